@@ -1,0 +1,160 @@
+"""Trajectories of sifting-surface points and how equal, rectilinear and steady they are.
+
+The paper's requirement (§1): every point of the sifting surface moves on an equal, rectilinear,
+steady trajectory. This module measures that for any simulated run.
+
+Conventions
+-----------
+Positions are in the paper's fixed frame ``Oxyz`` (metres), +x pointing down (gravity).
+The sifting surface is the frame's local ``y``-``z`` plane at ``x = x_s``; at static
+equilibrium the frame's axes coincide with the fixed axes, so the surface normal is the fixed
+``x`` axis.
+
+For one point with displacement samples ``u(t)`` over a steady window (whole shaft revolutions),
+the trajectory ellipse comes from principal component analysis of ``u``: the eigenvalues
+``l1 >= l2 >= l3`` of the covariance matrix of ``u`` and its eigenvectors. For a harmonic motion
+``u(t) = a cos(W t) + b sin(W t)`` sampled uniformly over whole periods, ``sqrt(2 l1)`` and
+``sqrt(2 l2)`` are exactly the ellipse's semi-major and semi-minor axes; this is what makes the
+definitions below exact on the paper's steady motion.
+
+- amplitude: ``sqrt(2 l1)`` (m), the semi-major axis, i.e. the single-sided amplitude along
+  the principal direction;
+- peak-to-peak: range of the displacement projected on the principal direction (m); ``2 A``
+  for a pure harmonic, larger when harmonics or drift are present;
+- rectilinearity: ``sqrt(l2 / l1)``, the minor/major axis ratio, 0 for a line, 1 for a circle;
+- principal direction: unit eigenvector of ``l1``, oriented to point up (``-x``) or, if it
+  lies in the surface, towards ``+y`` (then ``+z``);
+- direction angle: angle between the principal direction and the sifting surface, degrees in
+  [0, 90]: ``asin(-d_x)``. A frame translating along the excitation force of inclination
+  ``beta`` gives ``beta``.
+
+Across the points: amplitude spread ``(max - min) / mean`` of the amplitudes (dimensionless),
+and direction spread, the largest angle between the principal axes of any two points (degrees,
+[0, 90]); it sees differences in inclination and in azimuth alike and has no wrap-around.
+Points that hardly move (amplitude below :data:`MIN_RESOLVED_AMPLITUDE_M`) have no defined
+direction: their direction and rectilinearity are NaN and they are left out of the direction
+spread.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+#: Amplitude (m) below which a trajectory is treated as standing still: its direction and
+#: shape are round-off, not motion (a frame with ``y_d = 0`` moves by about 1e-18 m).
+MIN_RESOLVED_AMPLITUDE_M = 1e-12
+
+
+@dataclass(frozen=True)
+class TrajectoryMetrics:
+    """Shape of one point's trajectory over a steady window.
+
+    Attributes
+    ----------
+    amplitude_m : float
+        Semi-major axis of the trajectory ellipse, m.
+    peak_to_peak_m : float
+        Range of the displacement along the principal direction, m.
+    minor_amplitude_m : float
+        Semi-minor axis of the trajectory ellipse, m.
+    rectilinearity : float
+        Minor/major axis ratio in [0, 1]; NaN for a point that does not move.
+    direction : numpy.ndarray
+        Principal direction, unit vector, shape (3,), fixed frame; NaN for a point that does
+        not move.
+    direction_deg : float
+        Angle between the principal direction and the sifting surface, degrees in [0, 90];
+        NaN for a point that does not move.
+    """
+
+    amplitude_m: float
+    peak_to_peak_m: float
+    minor_amplitude_m: float
+    rectilinearity: float
+    direction: np.ndarray
+    direction_deg: float
+
+
+def _oriented(direction: np.ndarray) -> np.ndarray:
+    """Flip a principal axis so that it points up (-x), else +y, else +z."""
+    for component, sign in ((0, -1.0), (1, 1.0), (2, 1.0)):
+        if abs(direction[component]) > 1e-12:
+            return direction if sign * direction[component] > 0 else -direction
+    return direction
+
+
+def trajectory_metrics(displacement: np.ndarray) -> TrajectoryMetrics:
+    """Principal-component description of one point's trajectory.
+
+    Parameters
+    ----------
+    displacement : numpy.ndarray
+        Positions (or displacements; the mean is removed) of one point, shape (n, 3), m, fixed
+        frame, sampled uniformly over whole periods of the motion, n >= 3.
+
+    Returns
+    -------
+    TrajectoryMetrics
+        Amplitude, peak-to-peak, rectilinearity and direction as the module docstring defines.
+    """
+    samples = np.asarray(displacement, dtype=float)
+    if samples.ndim != 2 or samples.shape[1] != 3 or samples.shape[0] < 3:
+        raise ValueError(f"displacement: must have shape (n >= 3, 3) (got {samples.shape})")
+    if not np.all(np.isfinite(samples)):
+        raise ValueError("displacement: must be finite")
+    centred = samples - samples.mean(axis=0)
+    covariance = centred.T @ centred / samples.shape[0]
+    eigenvalues, eigenvectors = np.linalg.eigh(covariance)  # ascending
+    major, minor = np.sqrt(2.0 * np.clip(eigenvalues[[2, 1]], 0.0, None))
+    axis = eigenvectors[:, 2]
+    projection = centred @ axis
+    peak_to_peak = float(projection.max() - projection.min())
+    if major < MIN_RESOLVED_AMPLITUDE_M:
+        nan = float("nan")
+        return TrajectoryMetrics(float(major), peak_to_peak, float(minor), nan,
+                                 np.full(3, nan), nan)
+    direction = _oriented(axis)
+    direction_deg = float(np.degrees(np.arcsin(np.clip(-direction[0], -1.0, 1.0))))
+    return TrajectoryMetrics(
+        amplitude_m=float(major),
+        peak_to_peak_m=peak_to_peak,
+        minor_amplitude_m=float(minor),
+        rectilinearity=float(minor / major),
+        direction=direction,
+        direction_deg=direction_deg,
+    )
+
+
+def uniformity(metrics: list[TrajectoryMetrics]) -> dict[str, float]:
+    """How equal the trajectories of several points are.
+
+    Parameters
+    ----------
+    metrics : list of TrajectoryMetrics
+        One entry per sifting point, at least one.
+
+    Returns
+    -------
+    dict
+        ``amplitude_spread``: ``(max - min) / mean`` of the amplitudes (dimensionless; NaN if
+        nothing moves); ``direction_spread_deg``: largest angle between the principal axes of
+        any two moving points, degrees in [0, 90] (0 for fewer than two moving points, NaN if
+        none moves).
+    """
+    if not metrics:
+        raise ValueError("metrics: need at least one sifting point")
+    amplitudes = np.array([m.amplitude_m for m in metrics])
+    mean_amplitude = amplitudes.mean()
+    amplitude_spread = (float((amplitudes.max() - amplitudes.min()) / mean_amplitude)
+                        if mean_amplitude >= MIN_RESOLVED_AMPLITUDE_M else float("nan"))
+    directions = np.array([m.direction for m in metrics if np.isfinite(m.direction_deg)])
+    if len(directions) == 0:
+        direction_spread = float("nan")
+    else:
+        # atan2(|a x b|, |a . b|) keeps full precision for nearly parallel axes (arccos does not).
+        sines = np.linalg.norm(np.cross(directions[:, None, :], directions[None, :, :]), axis=-1)
+        cosines = np.abs(directions @ directions.T)
+        direction_spread = float(np.degrees(np.arctan2(sines, cosines).max()))
+    return {"amplitude_spread": amplitude_spread, "direction_spread_deg": direction_spread}

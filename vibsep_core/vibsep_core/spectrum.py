@@ -1,0 +1,116 @@
+"""Single-sided amplitude spectra (the paper's Fig. 5), dominant frequency and harmonics.
+
+Window: rectangular over a whole number of shaft revolutions (pass the samples of
+:func:`vibsep_core.analysis.steady_window`). For a periodic steady state this is the exact
+choice: every harmonic of the shaft frequency falls on a bin, there is no leakage, and the bin
+value is the harmonic's amplitude without any window correction. A Hann window would only
+trade this exactness for leakage suppression that a whole-revolution record does not need.
+
+Amplitude scaling: with ``X_k`` the DFT of ``n`` samples, the single-sided amplitude is
+``|X_0| / n`` at 0 Hz (the mean), ``2 |X_k| / n`` for ``0 < k < n/2`` and ``|X_{n/2}| / n``
+at the Nyquist frequency (even ``n``), so a sinusoid ``A cos(2 pi f t + p)`` on a bin reads
+``A``. Bin spacing is ``1 / (n dt)`` Hz.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+#: Largest relative deviation of the sample spacing from its mean that still counts as uniform.
+UNIFORM_SPACING_RTOL = 1e-6
+
+
+@dataclass(frozen=True)
+class Spectrum:
+    """Single-sided amplitude spectrum.
+
+    Attributes
+    ----------
+    frequency_hz : numpy.ndarray
+        Bin frequencies, shape (n_bins,), Hz, from 0 to the Nyquist frequency.
+    amplitude : numpy.ndarray
+        Amplitudes, shape (n_bins,) or (n_bins, n_signals), in the signal's unit.
+    """
+
+    frequency_hz: np.ndarray
+    amplitude: np.ndarray
+
+    @property
+    def resolution_hz(self) -> float:
+        """Bin spacing, Hz."""
+        return float(self.frequency_hz[1] - self.frequency_hz[0])
+
+    def bin_of(self, frequency_hz: float) -> int:
+        """Index of the bin nearest to a frequency (Hz); ValueError outside the band."""
+        if not 0.0 <= frequency_hz <= self.frequency_hz[-1] + 0.5 * self.resolution_hz:
+            raise ValueError(f"frequency_hz: must be in [0, {self.frequency_hz[-1]:.6g}] Hz "
+                             f"(got {frequency_hz!r})")
+        return int(round(frequency_hz / self.resolution_hz))
+
+
+def amplitude_spectrum(t: np.ndarray, signal: np.ndarray) -> Spectrum:
+    """Single-sided amplitude spectrum of uniformly sampled signals, rectangular window.
+
+    Parameters
+    ----------
+    t : numpy.ndarray
+        Sample times, shape (n,), s, uniformly spaced, n >= 4. For an exact result the record
+        spans a whole number of periods of the motion (whole shaft revolutions).
+    signal : numpy.ndarray
+        Samples, shape (n,) or (n, n_signals), any unit.
+
+    Returns
+    -------
+    Spectrum
+        Frequencies (Hz) and amplitudes (unit of ``signal``), shape (n // 2 + 1[, n_signals]).
+    """
+    times = np.asarray(t, dtype=float)
+    values = np.asarray(signal, dtype=float)
+    if times.ndim != 1 or times.size < 4:
+        raise ValueError(f"t: must be one-dimensional with at least 4 samples (got {times.shape})")
+    if values.shape[0] != times.size or values.ndim > 2:
+        raise ValueError(f"signal: must have shape ({times.size},) or ({times.size}, m) "
+                         f"(got {values.shape})")
+    spacing = np.diff(times)
+    dt = spacing.mean()
+    if dt <= 0 or np.max(np.abs(spacing - dt)) > UNIFORM_SPACING_RTOL * dt:
+        raise ValueError("t: samples must be uniformly spaced and increasing")
+    n = times.size
+    amplitude = np.abs(np.fft.rfft(values, axis=0)) / n
+    amplitude[1:(n + 1) // 2] *= 2.0  # the Nyquist bin of an even n has no mirror image
+    return Spectrum(frequency_hz=np.fft.rfftfreq(n, dt), amplitude=amplitude)
+
+
+def dominant_frequency_hz(spectrum: Spectrum) -> float | np.ndarray:
+    """Frequency of the largest non-zero-frequency bin, Hz (one per signal)."""
+    index = np.argmax(spectrum.amplitude[1:], axis=0) + 1
+    return spectrum.frequency_hz[index] if np.ndim(index) else float(spectrum.frequency_hz[index])
+
+
+def harmonics(spectrum: Spectrum, fundamental_hz: float, count: int) -> np.ndarray:
+    """Amplitudes at the first harmonics of a fundamental frequency.
+
+    Parameters
+    ----------
+    spectrum : Spectrum
+        From :func:`amplitude_spectrum` over whole periods of ``fundamental_hz``.
+    fundamental_hz : float
+        Fundamental frequency (the shaft frequency), Hz, > 0.
+    count : int
+        Number of harmonics, >= 1; those above the Nyquist frequency are left out.
+
+    Returns
+    -------
+    numpy.ndarray
+        Shape (n_harmonics,) or (n_harmonics, n_signals): amplitude of harmonic
+        ``k = 1 .. n_harmonics`` at the bin nearest ``k * fundamental_hz``.
+    """
+    if not fundamental_hz > 0:
+        raise ValueError(f"fundamental_hz: must be > 0 Hz (got {fundamental_hz!r})")
+    if count < 1:
+        raise ValueError(f"count: must be >= 1 (got {count!r})")
+    orders = [k for k in range(1, count + 1)
+              if k * fundamental_hz <= spectrum.frequency_hz[-1] + 0.5 * spectrum.resolution_hz]
+    return spectrum.amplitude[[spectrum.bin_of(k * fundamental_hz) for k in orders]]
