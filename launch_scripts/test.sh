@@ -1,0 +1,11 @@
+#!/usr/bin/env bash
+# The whole test suite: set up (fast when nothing changed), then pytest.
+#
+#   bash launch_scripts/test.sh [pytest arguments ...]
+set -euo pipefail
+REPO="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
+bash "$REPO/launch_scripts/setup_env.sh"
+# shellcheck source=/dev/null
+source "$REPO/launch_scripts/env.sh"
+cd "$REPO"
+exec python -m pytest tests "$@"

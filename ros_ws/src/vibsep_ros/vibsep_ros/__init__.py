@@ -1,0 +1,1 @@
+"""ROS 2 nodes of the vibsep live twin: thin message conversion over vibsep_core."""
