@@ -158,3 +158,102 @@ def uniformity(metrics: list[TrajectoryMetrics]) -> dict[str, float]:
         cosines = np.abs(directions @ directions.T)
         direction_spread = float(np.degrees(np.arctan2(sines, cosines).max()))
     return {"amplitude_spread": amplitude_spread, "direction_spread_deg": direction_spread}
+
+
+@dataclass(frozen=True)
+class SiftingAnalysis:
+    """Trajectories and metrics of the sifting-surface points over a run's steady window.
+
+    Attributes
+    ----------
+    local_points : numpy.ndarray
+        Points in frame coordinates, shape (n_points, 3), m.
+    t : numpy.ndarray
+        Times of the steady window, shape (n_t,), s.
+    positions : numpy.ndarray
+        Positions of the points in the fixed frame, shape (n_t, n_points, 3), m.
+    points : list of TrajectoryMetrics
+        One per point, in the order of ``local_points``.
+    uniformity : dict
+        :func:`uniformity` of ``points``.
+    """
+
+    local_points: np.ndarray
+    t: np.ndarray
+    positions: np.ndarray
+    points: list[TrajectoryMetrics]
+    uniformity: dict[str, float]
+
+
+def analyse(trajectory, local_points: np.ndarray | None = None,
+            x_s: float | None = None) -> SiftingAnalysis:
+    """Measure the sifting-surface trajectories of a simulated run.
+
+    Parameters
+    ----------
+    trajectory : vibsep_core.integrate.Trajectory
+        A run long enough for :func:`vibsep_core.analysis.steady_window`.
+    local_points : numpy.ndarray, optional
+        Points in frame coordinates, shape (n_points, 3), m; default
+        :func:`vibsep_core.model.default_sifting_grid` in the plane ``x = x_s``.
+    x_s : float, optional
+        Plane of the default grid, m (default ``x_1``); ignored with ``local_points``.
+
+    Returns
+    -------
+    SiftingAnalysis
+    """
+    from . import analysis, model
+
+    if local_points is None:
+        local_points = model.default_sifting_grid(trajectory.params, x_s)
+    local_points = np.asarray(local_points, dtype=float)
+    if local_points.ndim != 2 or local_points.shape[1] != 3 or len(local_points) == 0:
+        raise ValueError(f"local_points: must have shape (n >= 1, 3) (got {local_points.shape})")
+    window = analysis.steady_window(trajectory)
+    positions = np.stack([model.body_points(trajectory.variant, q, local_points)
+                          for q in trajectory.q[window]])
+    metrics = [trajectory_metrics(positions[:, i]) for i in range(len(local_points))]
+    return SiftingAnalysis(local_points=local_points, t=trajectory.t[window], positions=positions,
+                           points=metrics, uniformity=uniformity(metrics))
+
+
+def _finite_or_none(value: float) -> float | None:
+    return float(value) if np.isfinite(value) else None
+
+
+def json_fields(result: SiftingAnalysis) -> dict[str, object]:
+    """The ``sifting_points`` and ``sifting_uniformity`` fields of ``vibsep simulate --json``.
+
+    Undefined values (a point that does not move) are ``None`` (JSON ``null``).
+    """
+    return {
+        "sifting_points": [
+            {"local_position_m": [float(c) for c in position],
+             "amplitude_m": m.amplitude_m,
+             "peak_to_peak_m": m.peak_to_peak_m,
+             "direction_deg": _finite_or_none(m.direction_deg),
+             "rectilinearity": _finite_or_none(m.rectilinearity)}
+            for position, m in zip(result.local_points, result.points)],
+        "sifting_uniformity": {key: _finite_or_none(value)
+                               for key, value in result.uniformity.items()},
+    }
+
+
+def summary_row(result: SiftingAnalysis) -> dict[str, float]:
+    """Flat sifting-surface columns for a sweep table (NaN where undefined).
+
+    ``sifting_amplitude_mean_m`` (m), ``sifting_amplitude_spread`` (-),
+    ``sifting_direction_mean_deg`` and ``sifting_direction_spread_deg`` (deg),
+    ``sifting_rectilinearity_max`` (-, the least rectilinear point).
+    """
+    directions = np.array([m.direction_deg for m in result.points])
+    rectilinearity = np.array([m.rectilinearity for m in result.points])
+    moving = np.isfinite(directions)
+    return {
+        "sifting_amplitude_mean_m": float(np.mean([m.amplitude_m for m in result.points])),
+        "sifting_amplitude_spread": result.uniformity["amplitude_spread"],
+        "sifting_direction_mean_deg": float(directions[moving].mean()) if moving.any() else np.nan,
+        "sifting_direction_spread_deg": result.uniformity["direction_spread_deg"],
+        "sifting_rectilinearity_max": float(rectilinearity[moving].max()) if moving.any() else np.nan,
+    }

@@ -1,0 +1,39 @@
+# Vibrating separator of Stoyanov et al. (seed paper), section 5 table and section 6 case, SI units.
+# Angles in rad, lengths in m. Paper frame: +x points down (gravity), z along the shaft axes.
+M: 52.37          # kg, vibrating frame
+M_d: 7.37         # kg, each unbalanced shaft
+J_x1: 2.88        # kg m^2, frame principal moments of inertia
+J_y1: 1.63
+J_z1: 2.81
+J_xd: 0.07        # kg m^2, each unbalanced shaft about its centre of mass
+J_yd: 0.07
+J_zd: 0.015
+y_d: 0.0057       # m, eccentricity (paper range 0 .. 0.019), section 6 case
+x_1: 0.0          # m, leaf-spring attachment points (x_1, +-y_1, +-z_1) in the frame
+y_1: 0.235
+z_1: 0.290
+b_x: 273.5        # N s/m, each leaf spring, in the spring frame rotated by beta about z
+b_y: 26.5
+b_z: 77.0
+b_x5: 126.4       # N s/m, flexible coupling, fixed frame
+b_y5: 126.4
+b_z5: 87.4
+k_x: 882143.2     # N/m, each leaf spring
+k_y: 4801.0
+k_z: 18946.3
+k_x5: 9996.7      # N/m, flexible coupling
+k_y5: 9996.7
+k_z5: 54699.9
+r_c: 0.050        # m, coupling point (x_5, y_5) = (-r_c cos beta, r_c sin beta)
+z_5: -0.320       # m
+beta: 0.0         # rad, inclination of the excitation force (paper range 0 .. pi/2)
+r_O21: [-0.050, 0.0, 0.0]   # m, axis of shaft 1 in the frame
+r_O22: [0.050, 0.0, 0.0]    # m, axis of shaft 2 in the frame
+g: 9.81           # m/s^2
+omega: 104.72     # rad/s, no-load speed of the motor (1000 rpm)
+# N m, stall torque. Not given in the paper. 10 N m is the stall torque of a small
+# (about 0.25 kW, 1000 rpm) DC motor, roughly four times its 2.4 N m rated torque. It runs the
+# machine up through the frame resonances in under 2 s; steady running needs only about
+# 0.02 N m, so the steady slip is about 0.2 % of omega. Below about 0.2 N m the motor is held
+# at the first resonance (Sommerfeld effect).
+T_s: 10.0

@@ -1,0 +1,294 @@
+"""Symbolic derivation of the separator's equations of motion and generation of their code.
+
+Lagrange's equations (paper Eq. 1) are formed from the kinematics of Eqs. 6-16 — not
+transcribed from Eq. 24, whose printed form has typos and lost terms. For every body ``b``
+with centre-of-mass position ``r_b(q)`` and body-frame angular velocity
+``w_b = W_b(q) q_dot``::
+
+    T  = sum_b 1/2 m_b |d r_b/dt|^2 + 1/2 w_b^T J_b w_b
+    M  = sum_b m_b (dr_b/dq)^T (dr_b/dq) + W_b^T J_b W_b
+    M q_ddot = Q - h(q, q_dot) - dPi/dq - dPhi/dq_dot
+
+with the velocity-product terms ``h = d/dt(dT/dq_dot) - dT/dq - M q_ddot`` computed per body:
+``m J_v^T (dJ_v/dt q_dot) + W^T J (dW/dt q_dot) + (dW/dt - dw/dq)^T J w``.
+
+Energies, read physically (DESIGN.md):
+
+- leaf spring ``i`` sits at frame point ``r_i = (x_1, +-y_1, +-z_1)``; its deformation is the
+  displacement of that point ``D_i = r_O1 + R r_i - r_i`` and its stiffness ``diag(k_x, k_y,
+  k_z)`` acts in a frame rotated by ``beta`` about z: ``Pi_i = 1/2 D_i^T R_b K R_b^T D_i``;
+  the dampers alike with ``b`` (Rayleigh function);
+- the flexible coupling is the point ``(-r_c cos beta, r_c sin beta, z_5)`` with
+  ``diag(k_x5, k_y5, k_z5)`` in the fixed frame;
+- gravity (+x down) acts through the unbalances only, ``Pi_D = -M_d g (R R_phid r_d)_x`` per
+  shaft: the frame's weight and the shafts' weight at their axes are balanced by the static
+  spring preload (the axes' rotation terms cancel between the two symmetric shafts);
+- the motor torque is the generalised force on ``phi_d`` (added at run time, see
+  :mod:`vibsep_core.motor`).
+
+Two kinematic variants come from the same code: ``paper`` (small-angle ``R`` of Eq. 9 and
+``w = (psi_dot, theta_dot, phi_dot)`` of Eq. 14) and ``exact`` (``R = Rx(psi) Ry(theta)
+Rz(phi)`` and the angular velocity of Eq. 13).
+
+Deriving takes a while, so the numeric code is generated once into
+``vibsep_core/_generated.py`` (committed); ``python -m vibsep_core.derivation`` rewrites it
+and ``--check`` tells whether the committed file is current.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+
+import sympy as sp
+from sympy.printing.pycode import PythonCodePrinter
+
+from .params import PARAM_KEYS, VECTOR_KEYS
+
+VARIANTS = ("paper", "exact")
+COORDINATE_NAMES = ("x", "y", "z", "psi", "theta", "phi", "phi_d")
+GENERATED_PATH = Path(__file__).parent / "_generated.py"
+
+
+def parameter_symbols() -> dict[str, sp.Symbol | sp.Matrix]:
+    """Return the parameter symbols by key; vector keys map to 3x1 matrices of symbols."""
+    symbols: dict[str, sp.Symbol | sp.Matrix] = {}
+    for key in PARAM_KEYS:
+        if key in VECTOR_KEYS:
+            symbols[key] = sp.Matrix(sp.symbols(f"{key}_x {key}_y {key}_z", real=True))
+        else:
+            symbols[key] = sp.Symbol(key, real=True)
+    return symbols
+
+
+def flat_parameter_symbols(symbols: dict[str, sp.Symbol | sp.Matrix]) -> list[sp.Symbol]:
+    """Return the symbols in the order of :meth:`vibsep_core.params.Params.as_vector`."""
+    flat: list[sp.Symbol] = []
+    for key in PARAM_KEYS:
+        value = symbols[key]
+        flat.extend(list(value) if key in VECTOR_KEYS else [value])
+    return flat
+
+
+def _rot_x(angle):
+    c, s = sp.cos(angle), sp.sin(angle)
+    return sp.Matrix([[1, 0, 0], [0, c, -s], [0, s, c]])
+
+
+def _rot_y(angle):
+    c, s = sp.cos(angle), sp.sin(angle)
+    return sp.Matrix([[c, 0, s], [0, 1, 0], [-s, 0, c]])
+
+
+def _rot_z(angle):
+    c, s = sp.cos(angle), sp.sin(angle)
+    return sp.Matrix([[c, -s, 0], [s, c, 0], [0, 0, 1]])
+
+
+def frame_kinematics(variant: str, angles, rates):
+    """Return ``(R, w)``: the frame's rotation matrix and body-frame angular velocity.
+
+    ``paper``: Eq. 9 (with the sign of the (3,1) entry that makes it a rotation to first
+    order; the printed ``+theta`` is a typo, Eq. 11 uses ``-theta``) and Eq. 14.
+    ``exact``: ``Rx(psi) Ry(theta) Rz(phi)`` (rotations about the moving axes x-y-z) and
+    Eq. 13 (whose printed ``psi s(theta)`` is ``psi_dot s(theta)``).
+    """
+    psi, theta, phi = angles
+    psi_dot, theta_dot, phi_dot = rates
+    if variant == "paper":
+        rotation = sp.Matrix([[1, -phi, theta], [phi, 1, -psi], [-theta, psi, 1]])
+        omega = sp.Matrix([psi_dot, theta_dot, phi_dot])
+    elif variant == "exact":
+        rotation = _rot_x(psi) * _rot_y(theta) * _rot_z(phi)
+        omega = sp.Matrix([
+            psi_dot * sp.cos(theta) * sp.cos(phi) + theta_dot * sp.sin(phi),
+            theta_dot * sp.cos(phi) - psi_dot * sp.cos(theta) * sp.sin(phi),
+            phi_dot + psi_dot * sp.sin(theta),
+        ])
+    else:
+        raise ValueError(f"variant must be one of {VARIANTS}, got {variant!r}")
+    return rotation, omega
+
+
+@dataclass
+class Derivation:
+    """Symbolic equations of motion of one kinematic variant.
+
+    Attributes
+    ----------
+    q, q_dot : list of sympy.Symbol, length 7
+    params : list of sympy.Symbol, length 36, in parameter-vector order
+    mass : sympy.Matrix, shape (7, 7)
+        Mass matrix ``M(q)``.
+    force : sympy.Matrix, shape (7, 1)
+        ``-h(q, q_dot) - dPi/dq - dPhi/dq_dot`` (everything but the motor torque).
+    energy : sympy.Expr
+        Total mechanical energy ``T + Pi`` in J.
+    """
+
+    variant: str
+    q: list
+    q_dot: list
+    params: list
+    mass: sp.Matrix
+    force: sp.Matrix
+    energy: sp.Expr
+
+
+def derive(variant: str) -> Derivation:
+    """Form the equations of motion of ``variant`` (``'paper'`` or ``'exact'``)."""
+    p = parameter_symbols()
+    q = list(sp.symbols(" ".join(COORDINATE_NAMES), real=True))
+    q_dot = list(sp.symbols(" ".join(f"{name}_dot" for name in COORDINATE_NAMES), real=True))
+    qv, qdv = sp.Matrix(q), sp.Matrix(q_dot)
+    x, y, z, psi, theta, phi, phi_d = q
+    rotation, omega = frame_kinematics(variant, (psi, theta, phi), q_dot[3:6])
+    r_o1 = sp.Matrix([x, y, z])
+    beta = p["beta"]
+    r_d = sp.Matrix([0, p["y_d"], 0])
+
+    # Bodies: (mass, centre-of-mass position, body-frame angular velocity, inertia diagonal).
+    shaft_inertia = sp.diag(p["J_xd"], p["J_yd"], p["J_zd"])
+    bodies = [(p["M"], r_o1, omega, sp.diag(p["J_x1"], p["J_y1"], p["J_z1"]))]
+    gravity_potential = sp.Integer(0)
+    for mount, sign in ((p["r_O21"], 1), (p["r_O22"], -1)):
+        shaft_rotation = _rot_z(sign * phi_d + beta)
+        offset = rotation * shaft_rotation * r_d
+        position = r_o1 + rotation * mount + offset
+        shaft_omega = shaft_rotation.T * omega + sp.Matrix([0, 0, sign * q_dot[6]])
+        bodies.append((p["M_d"], position, shaft_omega, shaft_inertia))
+        gravity_potential += -p["M_d"] * p["g"] * offset[0]
+
+    mass = sp.zeros(7, 7)
+    velocity_terms = sp.zeros(7, 1)
+    kinetic = sp.Integer(0)
+    for body_mass, position, body_omega, inertia in bodies:
+        jac_v = position.jacobian(qv)
+        velocity = jac_v * qdv
+        accel_bias = velocity.jacobian(qv) * qdv
+        jac_w = body_omega.jacobian(qdv)
+        dw_dq = body_omega.jacobian(qv)
+        jac_w_dot = sp.zeros(3, 7)
+        for k in range(7):
+            jac_w_dot += jac_w.diff(q[k]) * q_dot[k]
+        spin = inertia * body_omega
+        mass += body_mass * jac_v.T * jac_v + jac_w.T * inertia * jac_w
+        velocity_terms += (
+            body_mass * jac_v.T * accel_bias
+            + jac_w.T * inertia * (dw_dq * qdv)
+            + (jac_w_dot - dw_dq).T * spin
+        )
+        kinetic += (body_mass * velocity.dot(velocity) + body_omega.dot(spin)) / 2
+
+    springs = []
+    rotation_beta = _rot_z(beta)
+    leaf_stiffness = rotation_beta * sp.diag(p["k_x"], p["k_y"], p["k_z"]) * rotation_beta.T
+    leaf_damping = rotation_beta * sp.diag(p["b_x"], p["b_y"], p["b_z"]) * rotation_beta.T
+    for sy in (1, -1):
+        for sz in (1, -1):
+            point = sp.Matrix([p["x_1"], sy * p["y_1"], sz * p["z_1"]])
+            springs.append((point, leaf_stiffness, leaf_damping))
+    coupling_point = sp.Matrix([-p["r_c"] * sp.cos(beta), p["r_c"] * sp.sin(beta), p["z_5"]])
+    springs.append((
+        coupling_point,
+        sp.diag(p["k_x5"], p["k_y5"], p["k_z5"]),
+        sp.diag(p["b_x5"], p["b_y5"], p["b_z5"]),
+    ))
+
+    potential = gravity_potential
+    damping_force = sp.zeros(7, 1)
+    for point, stiffness, damping in springs:
+        deformation = r_o1 + rotation * point - point
+        jac = deformation.jacobian(qv)
+        potential += (deformation.T * stiffness * deformation)[0, 0] / 2
+        damping_force += jac.T * (damping * (jac * qdv))
+
+    gradient = sp.Matrix([potential]).jacobian(qv).T
+    force = -velocity_terms - gradient - damping_force
+    return Derivation(
+        variant=variant,
+        q=q,
+        q_dot=q_dot,
+        params=flat_parameter_symbols(p),
+        mass=mass,
+        force=force,
+        energy=kinetic + potential,
+    )
+
+
+_HEADER = '''"""Numeric equations of motion of the separator, generated by vibsep_core.derivation.
+
+Do not edit: run ``python -m vibsep_core.derivation`` to regenerate; the test suite checks that
+this file equals a fresh derivation.
+"""
+# fmt: off
+# ruff: noqa
+
+import math
+
+import numba
+'''
+
+
+def _function_source(name: str, arguments: list[str], unpack: list[str], outputs, assign) -> str:
+    """Return the source of one njit function computing ``outputs`` with common subexpressions."""
+    replacements, reduced = sp.cse(outputs, symbols=sp.numbered_symbols("t"), optimizations="basic")
+    printer = PythonCodePrinter({"standard": "python3", "fully_qualified_modules": True})
+    lines = [f"\n\n@numba.njit(cache=True)", f"def {name}({', '.join(arguments)}):"]
+    lines += [f"    {line}" for line in unpack]
+    for symbol, expression in replacements:
+        lines.append(f"    {symbol} = {printer.doprint(expression)}")
+    lines += [f"    {line}" for line in assign(printer, reduced)]
+    return "\n".join(lines) + "\n"
+
+
+def generate_source(derivations: list[Derivation]) -> str:
+    """Return the text of ``_generated.py`` for the given derivations."""
+    chunks = [_HEADER]
+    for derivation in derivations:
+        unpack = [f"{s} = q[{i}]" for i, s in enumerate(derivation.q)]
+        unpack += [f"{s} = q_dot[{i}]" for i, s in enumerate(derivation.q_dot)]
+        unpack += [f"{s} = p[{i}]" for i, s in enumerate(derivation.params)]
+        upper = [(i, j) for i in range(7) for j in range(i, 7)]
+        outputs = [derivation.mass[i, j] for i, j in upper] + list(derivation.force)
+
+        def assign_dynamics(printer, reduced, upper=upper):
+            lines = []
+            for (i, j), expression in zip(upper, reduced):
+                lines.append(f"mass[{i}, {j}] = {printer.doprint(expression)}")
+                if i != j:
+                    lines.append(f"mass[{j}, {i}] = mass[{i}, {j}]")
+            for i, expression in enumerate(reduced[len(upper):]):
+                lines.append(f"force[{i}] = {printer.doprint(expression)}")
+            return lines
+
+        chunks.append(_function_source(
+            f"dynamics_{derivation.variant}", ["q", "q_dot", "p", "mass", "force"],
+            unpack, outputs, assign_dynamics,
+        ))
+        chunks.append(_function_source(
+            f"energy_{derivation.variant}", ["q", "q_dot", "p"], unpack, [derivation.energy],
+            lambda printer, reduced: [f"return {printer.doprint(reduced[0])}"],
+        ))
+    return "".join(chunks)
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--check", action="store_true", help="exit 1 if the committed code is stale")
+    args = parser.parse_args(argv)
+    source = generate_source([derive(variant) for variant in VARIANTS])
+    if args.check:
+        current = GENERATED_PATH.read_text(encoding="utf-8") if GENERATED_PATH.exists() else ""
+        if current != source:
+            print(f"{GENERATED_PATH} differs from a fresh derivation", file=sys.stderr)
+            return 1
+        return 0
+    GENERATED_PATH.write_text(source, encoding="utf-8")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,321 @@
+"""Time integration: a fixed-step RK4 for real time and an adaptive Dormand-Prince 5(4).
+
+Both run compiled (numba) over the generated equations of motion and accept a time-varying
+motor setpoint, given as a constant or as a piecewise-linear schedule ``(times, values)``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from pathlib import Path
+
+import numba
+import numpy as np
+from tqdm import tqdm
+
+from .model import DYNAMICS, STATE_SIZE, check_variant, state_derivative, static_equilibrium
+from .motor import motor_torque
+from .params import PARAM_INDEX, Params, load_params, validate_params
+
+DEFAULT_DT = 1e-3  # s; steady amplitudes within 1e-4 of a tight adaptive solution (tests)
+_T_S = PARAM_INDEX["T_s"]
+_OMEGA = PARAM_INDEX["omega"]
+
+
+@numba.njit(cache=True)
+def _rk4_step(dynamics, state, t, dt, p, sp_times, sp_values, work):
+    """Advance ``state`` (14,) in place by one classical RK4 step of ``dt`` seconds."""
+    mass, force, k1, k2, k3, k4, stage = work
+    setpoint = np.interp(t, sp_times, sp_values)
+    setpoint_mid = np.interp(t + 0.5 * dt, sp_times, sp_values)
+    setpoint_end = np.interp(t + dt, sp_times, sp_values)
+    state_derivative(dynamics, state, p, setpoint, mass, force, k1)
+    stage[:] = state + 0.5 * dt * k1
+    state_derivative(dynamics, stage, p, setpoint_mid, mass, force, k2)
+    stage[:] = state + 0.5 * dt * k2
+    state_derivative(dynamics, stage, p, setpoint_mid, mass, force, k3)
+    stage[:] = state + dt * k3
+    state_derivative(dynamics, stage, p, setpoint_end, mass, force, k4)
+    state += dt / 6.0 * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+
+
+@numba.njit(cache=True)
+def _rk4_work():
+    return (np.empty((7, 7)), np.empty(7), np.empty(14), np.empty(14), np.empty(14),
+            np.empty(14), np.empty(14))
+
+
+@numba.njit(cache=True)
+def rk4_run(dynamics, state, t0, dt, n_steps, p, sp_times, sp_values, record_every, records):
+    """Integrate ``n_steps`` RK4 steps from ``t0``; store every ``record_every``-th state.
+
+    ``records`` has shape (n_steps // record_every, 14); ``state`` ends as the final state.
+    """
+    work = _rk4_work()
+    for step in range(n_steps):
+        _rk4_step(dynamics, state, t0 + step * dt, dt, p, sp_times, sp_values, work)
+        if (step + 1) % record_every == 0:
+            records[(step + 1) // record_every - 1, :] = state
+
+
+# Dormand-Prince 5(4) tableau (Hairer, Norsett & Wanner, Solving ODEs I, table 5.2).
+_DP_C = np.array([0.0, 1 / 5, 3 / 10, 4 / 5, 8 / 9, 1.0, 1.0])
+_DP_A = np.array([
+    [0, 0, 0, 0, 0, 0],
+    [1 / 5, 0, 0, 0, 0, 0],
+    [3 / 40, 9 / 40, 0, 0, 0, 0],
+    [44 / 45, -56 / 15, 32 / 9, 0, 0, 0],
+    [19372 / 6561, -25360 / 2187, 64448 / 6561, -212 / 729, 0, 0],
+    [9017 / 3168, -355 / 33, 46732 / 5247, 49 / 176, -5103 / 18656, 0],
+    [35 / 384, 0, 500 / 1113, 125 / 192, -2187 / 6784, 11 / 84],
+])
+_DP_E = np.array([71 / 57600, 0, -71 / 16695, 71 / 1920, -17253 / 339200, 22 / 525, -1 / 40])
+
+
+@numba.njit(cache=True)
+def dopri5_run(dynamics, state, t0, sample_dt, n_samples, p, sp_times, sp_values, rtol, atol,
+               records, c, a, e):
+    """Adaptive Dormand-Prince 5(4) from ``t0``, landing exactly on each sample time.
+
+    Stores the state at ``t0 + (i + 1) * sample_dt`` in ``records[i]``; returns the number of
+    accepted steps. ``state`` ends as the final state.
+    """
+    mass = np.empty((7, 7))
+    force = np.empty(7)
+    k = np.empty((7, 14))
+    stage = np.empty(14)
+    new_state = np.empty(14)
+    error = np.empty(14)
+    t = t0
+    h = min(sample_dt, 1e-4)
+    accepted = 0
+    state_derivative(dynamics, state, p, np.interp(t, sp_times, sp_values), mass, force, k[0])
+    for sample in range(n_samples):
+        target = t0 + (sample + 1) * sample_dt
+        while t < target - 1e-15 * max(1.0, abs(target)):
+            step = min(h, target - t)
+            for s in range(1, 7):
+                stage[:] = state
+                for j in range(s):
+                    stage += step * a[s, j] * k[j]
+                state_derivative(dynamics, stage, p, np.interp(t + c[s] * step, sp_times, sp_values),
+                                 mass, force, k[s])
+            new_state[:] = stage  # the 7th stage point is the 5th-order solution (FSAL)
+            error[:] = 0.0
+            for j in range(7):
+                error += step * e[j] * k[j]
+            norm = 0.0
+            for i in range(14):
+                scale = atol + rtol * max(abs(state[i]), abs(new_state[i]))
+                norm += (error[i] / scale) ** 2
+            norm = math.sqrt(norm / 14)
+            if norm <= 1.0:
+                t += step
+                state[:] = new_state
+                k[0, :] = k[6]
+                accepted += 1
+            factor = 0.9 * norm ** -0.2 if norm > 0 else 5.0
+            h = step * min(5.0, max(0.2, factor))
+        records[sample, :] = state
+    return accepted
+
+
+@dataclasses.dataclass
+class Trajectory:
+    """A simulated run sampled at fixed times.
+
+    Attributes
+    ----------
+    t : ndarray, shape (n,)
+        Time in s.
+    q, qd : ndarray, shape (n, 7)
+        Coordinates (m, rad) and their rates (m/s, rad/s).
+    torque : ndarray, shape (n,)
+        Motor torque in N m.
+    setpoint : ndarray, shape (n,)
+        Motor no-load speed in rad/s.
+    variant : str
+    params : Params
+    """
+
+    t: np.ndarray
+    q: np.ndarray
+    qd: np.ndarray
+    torque: np.ndarray
+    setpoint: np.ndarray
+    variant: str
+    params: Params
+
+    @property
+    def states(self) -> np.ndarray:
+        """States (n, 14)."""
+        return np.hstack([self.q, self.qd])
+
+    def save(self, path: str | Path) -> None:
+        """Write the run to a ``.npz`` file (arrays plus the parameters as YAML text)."""
+        import yaml
+
+        np.savez_compressed(path, t=self.t, q=self.q, qd=self.qd, torque=self.torque,
+                            setpoint=self.setpoint, variant=self.variant,
+                            params_yaml=yaml.safe_dump(self.params.as_dict()))
+
+    @classmethod
+    def load(cls, path: str | Path) -> Trajectory:
+        """Read a run written by :meth:`save`."""
+        import yaml
+
+        with np.load(path) as data:
+            params = validate_params(yaml.safe_load(str(data["params_yaml"])))
+            return cls(t=data["t"], q=data["q"], qd=data["qd"], torque=data["torque"],
+                       setpoint=data["setpoint"], variant=str(data["variant"]), params=params)
+
+
+def setpoint_schedule(setpoint, params: Params) -> tuple[np.ndarray, np.ndarray]:
+    """Return ``(times, values)`` of a piecewise-linear setpoint in s and rad/s.
+
+    ``None`` means the rated no-load speed ``params.omega``; a number is constant.
+    """
+    if setpoint is None:
+        setpoint = params.omega
+    if np.isscalar(setpoint):
+        value = float(setpoint)
+        if not math.isfinite(value) or value < 0:
+            raise ValueError(f"setpoint must be a finite speed >= 0 rad/s, got {value!r}")
+        return np.array([0.0]), np.array([value])
+    times, values = (np.asarray(part, dtype=float) for part in setpoint)
+    if times.ndim != 1 or times.shape != values.shape or times.size == 0:
+        raise ValueError("setpoint schedule must be two 1-D arrays (times, values) of equal length")
+    if np.any(np.diff(times) <= 0):
+        raise ValueError("setpoint schedule times must increase strictly")
+    if not (np.all(np.isfinite(values)) and np.all(values >= 0)):
+        raise ValueError("setpoint schedule values must be finite speeds >= 0 rad/s")
+    return times, values
+
+
+def simulate(params: Params, duration: float, *, variant: str = "exact", method: str = "fixed",
+             dt: float = DEFAULT_DT, sample_dt: float = 1e-3, setpoint=None, initial_state=None,
+             rtol: float = 1e-10, atol: float = 1e-12, progress: bool = False) -> Trajectory:
+    """Simulate the separator from ``initial_state`` (default: rest at static equilibrium).
+
+    Parameters
+    ----------
+    params : Params
+    duration : float
+        Simulated time in s (> 0).
+    variant : {'exact', 'paper'}
+    method : {'fixed', 'adaptive'}
+        RK4 with step ``dt`` or Dormand-Prince 5(4) with tolerances ``rtol``/``atol``.
+    dt : float
+        RK4 step in s; ``sample_dt`` must be a whole multiple of it.
+    sample_dt : float
+        Output sampling interval in s.
+    setpoint : None, float or (times, values)
+        Motor no-load speed in rad/s; see :func:`setpoint_schedule`.
+    initial_state : array_like, shape (14,), optional
+    progress : bool
+        Show a progress bar over simulated time.
+
+    Returns
+    -------
+    Trajectory
+        ``n = round(duration / sample_dt) + 1`` samples including ``t = 0``.
+    """
+    check_variant(variant)
+    if not (math.isfinite(duration) and duration > 0):
+        raise ValueError(f"duration must be > 0 s, got {duration!r}")
+    if method not in ("fixed", "adaptive"):
+        raise ValueError(f"method must be 'fixed' or 'adaptive', got {method!r}")
+    if not (dt > 0 and sample_dt > 0):
+        raise ValueError("dt and sample_dt must be > 0 s")
+    record_every = round(sample_dt / dt)
+    if method == "fixed" and (record_every < 1 or abs(record_every * dt - sample_dt) > 1e-9 * sample_dt):
+        raise ValueError(f"sample_dt ({sample_dt} s) must be a whole multiple of dt ({dt} s)")
+    sp_times, sp_values = setpoint_schedule(setpoint, params)
+    state = (static_equilibrium(variant, params) if initial_state is None
+             else np.array(initial_state, dtype=float))
+    if state.shape != (STATE_SIZE,):
+        raise ValueError(f"initial_state must have shape ({STATE_SIZE},), got {state.shape}")
+    n_samples = round(duration / sample_dt)
+    records = np.empty((n_samples + 1, STATE_SIZE))
+    records[0] = state
+    dynamics = DYNAMICS[variant]
+    p = params.as_vector()
+    chunk = max(1, round(1.0 / sample_dt)) if progress else n_samples
+    with tqdm(total=n_samples * sample_dt, unit="sim s", disable=not progress,
+              bar_format="{l_bar}{bar}| {n:.1f}/{total:.1f} sim s [{elapsed}<{remaining}]") as bar:
+        for start in range(0, n_samples, chunk):
+            count = min(chunk, n_samples - start)
+            t_start = start * sample_dt
+            block = records[start + 1:start + 1 + count]
+            if method == "fixed":
+                rk4_run(dynamics, state, t_start, dt, count * record_every, p, sp_times, sp_values,
+                        record_every, block)
+            else:
+                dopri5_run(dynamics, state, t_start, sample_dt, count, p, sp_times, sp_values,
+                           rtol, atol, block, _DP_C, _DP_A, _DP_E)
+            bar.update(count * sample_dt)
+    t = np.arange(n_samples + 1) * sample_dt
+    setpoints = np.interp(t, sp_times, sp_values)
+    torque = motor_torque(records[:, 13], setpoints, params.T_s, params.omega)
+    return Trajectory(t=t, q=records[:, :7].copy(), qd=records[:, 7:].copy(), torque=torque,
+                      setpoint=setpoints, variant=variant, params=params)
+
+
+class FixedStepSimulator:
+    """Stepwise RK4 integration for the live twin.
+
+    Parameters
+    ----------
+    variant : {'exact', 'paper'}
+    params : Params, optional
+        The shipped defaults if omitted.
+    dt : float
+        Step in s.
+
+    Attributes
+    ----------
+    t : float
+        Simulation time in s.
+    state : ndarray, shape (14,)
+    torque : float
+        Motor torque at the current state and last setpoint, N m.
+    step_count : int
+    """
+
+    def __init__(self, variant: str = "exact", params: Params | None = None, dt: float = DEFAULT_DT):
+        if not (math.isfinite(dt) and dt > 0):
+            raise ValueError(f"dt must be > 0 s, got {dt!r}")
+        self.variant = check_variant(variant)
+        self.params = params if params is not None else load_params()
+        self.dt = float(dt)
+        self._p = self.params.as_vector()
+        self._times = np.array([0.0])
+        self._record = np.empty((1, STATE_SIZE))
+        self.reset()
+
+    def reset(self) -> None:
+        """Return to rest at static equilibrium with the shafts at angle 0, ``t = 0``."""
+        self.state = static_equilibrium(self.variant, self.params)
+        self.t = 0.0
+        self.step_count = 0
+        self.setpoint = 0.0
+        self.torque = 0.0
+
+    def set_params(self, params: Params) -> None:
+        """Use ``params`` from the next step on (the state is kept)."""
+        self.params = params
+        self._p = params.as_vector()
+
+    def advance(self, n_steps: int, setpoint: float) -> None:
+        """Integrate ``n_steps`` steps with the motor no-load speed ``setpoint`` (rad/s)."""
+        if n_steps < 1:
+            return
+        if not (math.isfinite(setpoint) and setpoint >= 0):
+            raise ValueError(f"setpoint must be a finite speed >= 0 rad/s, got {setpoint!r}")
+        self.setpoint = float(setpoint)
+        rk4_run(DYNAMICS[self.variant], self.state, self.t, self.dt, n_steps, self._p, self._times,
+                np.array([self.setpoint]), n_steps, self._record)
+        self.step_count += n_steps
+        self.t = self.step_count * self.dt
+        self.torque = float(motor_torque(self.state[13], self.setpoint, self.params.T_s, self.params.omega))

@@ -1,0 +1,218 @@
+"""Numeric equations of motion of the separator and the frame's kinematics.
+
+State vector ``s`` of shape (14,): ``q = s[:7] = (x, y, z, psi, theta, phi, phi_d)`` in m and
+rad, then ``q_dot = s[7:]``. The paper frame has +x pointing down (gravity) and z along the
+shaft axes. The equations come from :mod:`vibsep_core.derivation` via the generated module
+:mod:`vibsep_core._generated`.
+"""
+
+from __future__ import annotations
+
+import numba
+import numpy as np
+
+from . import _generated
+from .derivation import COORDINATE_NAMES, VARIANTS
+from .motor import motor_torque
+from .params import PARAM_INDEX, Params
+
+COORDINATES = COORDINATE_NAMES
+FRAME_COORDINATES = COORDINATES[:6]
+N_DOF = 7
+STATE_SIZE = 2 * N_DOF
+
+_T_S = PARAM_INDEX["T_s"]
+_OMEGA = PARAM_INDEX["omega"]
+
+DYNAMICS = {variant: getattr(_generated, f"dynamics_{variant}") for variant in VARIANTS}
+ENERGY = {variant: getattr(_generated, f"energy_{variant}") for variant in VARIANTS}
+
+
+def check_variant(variant: str) -> str:
+    """Return ``variant`` if it is a known kinematic variant, else raise ``ValueError``."""
+    if variant not in VARIANTS:
+        raise ValueError(f"model variant must be one of {', '.join(VARIANTS)}, got {variant!r}")
+    return variant
+
+
+@numba.njit(cache=True)
+def solve_spd(matrix, rhs, out):
+    """Solve ``matrix @ out = rhs`` for a symmetric positive definite matrix (Cholesky).
+
+    ``matrix`` (n, n) is overwritten by its Cholesky factor; raises if it is not positive
+    definite.
+    """
+    n = rhs.shape[0]
+    for j in range(n):
+        diagonal = matrix[j, j]
+        for k in range(j):
+            diagonal -= matrix[j, k] * matrix[j, k]
+        if diagonal <= 0.0:
+            raise ValueError("mass matrix is not positive definite")
+        diagonal = np.sqrt(diagonal)
+        matrix[j, j] = diagonal
+        for i in range(j + 1, n):
+            value = matrix[i, j]
+            for k in range(j):
+                value -= matrix[i, k] * matrix[j, k]
+            matrix[i, j] = value / diagonal
+    for i in range(n):
+        value = rhs[i]
+        for k in range(i):
+            value -= matrix[i, k] * out[k]
+        out[i] = value / matrix[i, i]
+    for i in range(n - 1, -1, -1):
+        value = out[i]
+        for k in range(i + 1, n):
+            value -= matrix[k, i] * out[k]
+        out[i] = value / matrix[i, i]
+
+
+@numba.njit(cache=True)
+def state_derivative(dynamics, state, p, setpoint, mass, force, out):
+    """Write ``d(state)/dt`` into ``out`` (14,); return the motor torque in N m.
+
+    ``mass`` (7, 7) and ``force`` (7,) are work arrays.
+    """
+    dynamics(state[:7], state[7:], p, mass, force)
+    torque = motor_torque(state[13], setpoint, p[_T_S], p[_OMEGA])
+    force[6] += torque
+    out[:7] = state[7:]
+    solve_spd(mass, force, out[7:])
+    return torque
+
+
+def accelerations(variant: str, state, params: Params, setpoint: float) -> np.ndarray:
+    """Generalised accelerations ``q_ddot`` (7,) in m/s^2 and rad/s^2.
+
+    Parameters
+    ----------
+    variant : {'paper', 'exact'}
+    state : array_like, shape (14,)
+    params : Params
+    setpoint : float
+        Motor no-load speed in rad/s.
+    """
+    out = np.empty(STATE_SIZE)
+    state_derivative(DYNAMICS[check_variant(variant)], np.asarray(state, dtype=float),
+                     params.as_vector(), float(setpoint), np.empty((7, 7)), np.empty(7), out)
+    return out[7:]
+
+
+def mass_matrix(variant: str, q, params: Params) -> np.ndarray:
+    """Mass matrix ``M(q)`` of shape (7, 7) in kg, kg m and kg m^2."""
+    mass = np.empty((7, 7))
+    DYNAMICS[check_variant(variant)](np.asarray(q, dtype=float), np.zeros(7), params.as_vector(),
+                                     mass, np.empty(7))
+    return mass
+
+
+def generalized_forces(variant: str, state, params: Params) -> np.ndarray:
+    """Forces ``-h - dPi/dq - dPhi/dq_dot`` (7,) without the motor torque, N and N m."""
+    state = np.asarray(state, dtype=float)
+    force = np.empty(7)
+    DYNAMICS[check_variant(variant)](state[:7], state[7:], params.as_vector(), np.empty((7, 7)), force)
+    return force
+
+
+def total_energy(variant: str, state, params: Params) -> float:
+    """Kinetic energy plus spring and unbalance-gravity potential, J."""
+    state = np.asarray(state, dtype=float)
+    return float(ENERGY[check_variant(variant)](state[:7], state[7:], params.as_vector()))
+
+
+def static_equilibrium(variant: str, params: Params, phi_d: float = 0.0) -> np.ndarray:
+    """State (14,) at rest where the springs balance the unbalances' weight.
+
+    The shafts are held at angle ``phi_d`` (rad); the six frame coordinates are solved for.
+    """
+    check_variant(variant)
+
+    state = np.zeros(STATE_SIZE)
+    state[6] = phi_d
+    # Newton's method on the frame's static forces; the spring forces are nearly linear, so a
+    # few iterations reach round-off.
+    for _ in range(20):
+        residual = generalized_forces(variant, state, params)[:6]
+        stiffness = stiffness_matrix(variant, state, params)[:6, :6]
+        correction = np.linalg.solve(stiffness, residual)
+        state[:6] += correction
+        if np.max(np.abs(correction)) < 1e-15:
+            return state
+    raise ValueError("no static equilibrium found: Newton's method did not converge")
+
+
+def _force_jacobian(variant: str, state, params: Params, offset: int, step: float) -> np.ndarray:
+    """``-d(force)/d(state[offset:offset + 7])`` (7, 7) by central differences."""
+    state = np.asarray(state, dtype=float)
+    columns = []
+    for k in range(offset, offset + N_DOF):
+        ahead, behind = state.copy(), state.copy()
+        ahead[k] += step
+        behind[k] -= step
+        columns.append((generalized_forces(variant, behind, params)
+                        - generalized_forces(variant, ahead, params)) / (2 * step))
+    return np.column_stack(columns)
+
+
+def stiffness_matrix(variant: str, state, params: Params) -> np.ndarray:
+    """Tangent stiffness ``-d(force)/dq`` (7, 7) at ``state``, N/m, N and N m/rad."""
+    return _force_jacobian(variant, state, params, 0, 1e-7)
+
+
+def damping_matrix(variant: str, state, params: Params) -> np.ndarray:
+    """Tangent damping ``-d(force)/dq_dot`` (7, 7) at ``state``, N s/m, N s and N m s."""
+    return _force_jacobian(variant, state, params, N_DOF, 1e-6)
+
+
+def frame_rotation(variant: str, angles) -> np.ndarray:
+    """Rotation matrix (3, 3) of the frame, local to fixed, for ``angles = (psi, theta, phi)``.
+
+    ``paper`` is the small-angle matrix of Eq. 9 (not orthogonal), ``exact`` is
+    ``Rx(psi) Ry(theta) Rz(phi)``.
+    """
+    psi, theta, phi = (float(a) for a in angles)
+    if check_variant(variant) == "paper":
+        return np.array([[1.0, -phi, theta], [phi, 1.0, -psi], [-theta, psi, 1.0]])
+    cx, sx, cy, sy, cz, sz = np.cos(psi), np.sin(psi), np.cos(theta), np.sin(theta), np.cos(phi), np.sin(phi)
+    rot_x = np.array([[1, 0, 0], [0, cx, -sx], [0, sx, cx]])
+    rot_y = np.array([[cy, 0, sy], [0, 1, 0], [-sy, 0, cy]])
+    rot_z = np.array([[cz, -sz, 0], [sz, cz, 0], [0, 0, 1]])
+    return rot_x @ rot_y @ rot_z
+
+
+def body_points(variant: str, q, local_points) -> np.ndarray:
+    """Positions (n, 3) in the fixed paper frame, m, of frame-fixed points ``local_points`` (n, 3).
+
+    A point's position at rest is its local position: the frame's centre of mass is the
+    origin at static equilibrium.
+    """
+    q = np.asarray(q, dtype=float)
+    rotation = frame_rotation(variant, q[3:6])
+    return q[:3] + np.asarray(local_points, dtype=float) @ rotation.T
+
+
+def body_point_velocities(variant: str, state, local_points) -> np.ndarray:
+    """Velocities (n, 3) in m/s of frame-fixed points, by differentiating :func:`body_points`.
+
+    The rotation rate is a central difference of the rotation along ``q_dot``: exact for the
+    linear ``paper`` matrix, about 1e-14 relative error for ``exact``.
+    """
+    state = np.asarray(state, dtype=float)
+    q, q_dot = state[:7], state[7:]
+    step = 1e-7
+    ahead = frame_rotation(variant, q[3:6] + step * q_dot[3:6])
+    behind = frame_rotation(variant, q[3:6] - step * q_dot[3:6])
+    rotation_rate = (ahead - behind) / (2 * step)
+    return q_dot[:3] + np.asarray(local_points, dtype=float) @ rotation_rate.T
+
+
+def default_sifting_grid(params: Params, x_s: float | None = None) -> np.ndarray:
+    """The default sifting-surface points (9, 3) in frame coordinates, m.
+
+    A 3 x 3 grid over the spring footprint, ``y`` in ``(-y_1, 0, y_1)`` and ``z`` in
+    ``(-z_1, 0, z_1)``, in the plane ``x = x_s`` (default ``x_1``, the springs' plane).
+    """
+    plane = params.x_1 if x_s is None else float(x_s)
+    return np.array([[plane, y, z] for y in (-params.y_1, 0.0, params.y_1)
+                     for z in (-params.z_1, 0.0, params.z_1)])

@@ -1,0 +1,296 @@
+"""Physical parameters of the separator: the paper's symbols, SI units, validated on load.
+
+The shipped default (``data/default_params.yaml``) is the paper's section 5 table with the
+section 6 case (``y_d = 5.7 mm``, ``omega = 104.72 rad/s``, ``beta = 0``).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import difflib
+import math
+from collections.abc import Mapping
+from pathlib import Path
+
+import numpy as np
+import yaml
+
+DEFAULT_PARAMS_PATH = Path(__file__).parent / "data" / "default_params.yaml"
+
+VECTOR_KEYS = ("r_O21", "r_O22")
+
+# key -> (unit, rule). Rules: "positive" (> 0), "nonnegative" (>= 0), "finite", or a closed
+# interval (low, high). Order is the order of the numeric parameter vector of the model.
+_RULES: dict[str, tuple[str, object]] = {
+    "M": ("kg", "positive"),
+    "M_d": ("kg", "positive"),
+    "J_x1": ("kg m^2", "positive"),
+    "J_y1": ("kg m^2", "positive"),
+    "J_z1": ("kg m^2", "positive"),
+    "J_xd": ("kg m^2", "positive"),
+    "J_yd": ("kg m^2", "positive"),
+    "J_zd": ("kg m^2", "positive"),
+    "y_d": ("m", "nonnegative"),
+    "x_1": ("m", "finite"),
+    "y_1": ("m", "positive"),
+    "z_1": ("m", "positive"),
+    "b_x": ("N s/m", "nonnegative"),
+    "b_y": ("N s/m", "nonnegative"),
+    "b_z": ("N s/m", "nonnegative"),
+    "b_x5": ("N s/m", "nonnegative"),
+    "b_y5": ("N s/m", "nonnegative"),
+    "b_z5": ("N s/m", "nonnegative"),
+    "k_x": ("N/m", "nonnegative"),
+    "k_y": ("N/m", "nonnegative"),
+    "k_z": ("N/m", "nonnegative"),
+    "k_x5": ("N/m", "nonnegative"),
+    "k_y5": ("N/m", "nonnegative"),
+    "k_z5": ("N/m", "nonnegative"),
+    "r_c": ("m", "nonnegative"),
+    "z_5": ("m", "finite"),
+    "beta": ("rad", (-math.pi, math.pi)),
+    "r_O21": ("m", "finite"),
+    "r_O22": ("m", "finite"),
+    "g": ("m/s^2", "nonnegative"),
+    "omega": ("rad/s", "positive"),
+    "T_s": ("N m", "nonnegative"),
+}
+
+PARAM_KEYS: tuple[str, ...] = tuple(_RULES)
+
+
+def _vector_offsets() -> dict[str, int]:
+    offsets, position = {}, 0
+    for key in PARAM_KEYS:
+        offsets[key] = position
+        position += 3 if key in VECTOR_KEYS else 1
+    return offsets
+
+
+#: Index of each key in :meth:`Params.as_vector` (first component for vector keys).
+PARAM_INDEX: dict[str, int] = _vector_offsets()
+
+_INERTIA_TRIPLES = (("J_x1", "J_y1", "J_z1"), ("J_xd", "J_yd", "J_zd"))
+
+
+class ParameterError(ValueError):
+    """A parameter value or file that breaks a rule; ``field`` names the parameter."""
+
+    def __init__(self, field: str, message: str):
+        super().__init__(f"{field}: {message}")
+        self.field = field
+
+
+def rule_text(key: str) -> str:
+    """Return the allowed range of parameter ``key`` in words, e.g. ``'must be > 0 kg'``."""
+    unit, rule = _RULES[key]
+    if rule == "positive":
+        return f"must be > 0 {unit}"
+    if rule == "nonnegative":
+        return f"must be >= 0 {unit}"
+    if rule == "finite":
+        return f"must be a finite number of {unit}"
+    low, high = rule
+    return f"must be in [{low:.6g}, {high:.6g}] {unit}"
+
+
+def _check_scalar(key: str, value: object) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float, np.floating, np.integer)):
+        raise ParameterError(key, f"must be a number, got {value!r}")
+    number = float(value)
+    unit, rule = _RULES[key]
+    ok = math.isfinite(number)
+    if ok and rule == "positive":
+        ok = number > 0
+    elif ok and rule == "nonnegative":
+        ok = number >= 0
+    elif ok and isinstance(rule, tuple):
+        ok = rule[0] <= number <= rule[1]
+    if not ok:
+        raise ParameterError(key, f"{rule_text(key)} (got {number!r})")
+    return number
+
+
+def _check_vector(key: str, value: object) -> tuple[float, float, float]:
+    if isinstance(value, str) or not hasattr(value, "__len__"):
+        raise ParameterError(key, f"must be a vector of 3 lengths in m, got {value!r}")
+    if len(value) != 3:
+        raise ParameterError(key, f"must be a vector of 3 lengths in m, got {len(value)} values")
+    items = []
+    for index, item in enumerate(value):
+        try:
+            items.append(_check_scalar(key, item))
+        except ParameterError as error:
+            raise ParameterError(key, f"component {index} {str(error).split(': ', 1)[1]}") from None
+    return tuple(items)
+
+
+@dataclasses.dataclass(frozen=True)
+class Params:
+    """Parameters of the separator in SI units; field names are the paper's symbols.
+
+    Build it with :func:`load_params` or :meth:`replace`, which validate every field.
+    """
+
+    M: float
+    M_d: float
+    J_x1: float
+    J_y1: float
+    J_z1: float
+    J_xd: float
+    J_yd: float
+    J_zd: float
+    y_d: float
+    x_1: float
+    y_1: float
+    z_1: float
+    b_x: float
+    b_y: float
+    b_z: float
+    b_x5: float
+    b_y5: float
+    b_z5: float
+    k_x: float
+    k_y: float
+    k_z: float
+    k_x5: float
+    k_y5: float
+    k_z5: float
+    r_c: float
+    z_5: float
+    beta: float
+    r_O21: tuple[float, float, float]
+    r_O22: tuple[float, float, float]
+    g: float
+    omega: float
+    T_s: float
+
+    def replace(self, **changes: object) -> Params:
+        """Return a validated copy with ``changes`` applied.
+
+        Raises
+        ------
+        ParameterError
+            If a key is unknown or a value breaks its rule.
+        """
+        values = self.as_dict()
+        for key, value in changes.items():
+            _check_known(key)
+            values[key] = value
+        return validate_params(values)
+
+    def as_dict(self) -> dict[str, float | list[float]]:
+        """Return ``{key: value}`` with vectors as lists (the YAML form)."""
+        return {
+            key: list(value) if key in VECTOR_KEYS else value
+            for key, value in dataclasses.asdict(self).items()
+        }
+
+    def as_vector(self) -> np.ndarray:
+        """Return the flat float64 parameter vector of the generated model code.
+
+        Returns
+        -------
+        numpy.ndarray, shape (36,)
+            Scalars in :data:`PARAM_KEYS` order with each 3-vector expanded in place.
+        """
+        flat: list[float] = []
+        for key in PARAM_KEYS:
+            value = getattr(self, key)
+            flat.extend(value if key in VECTOR_KEYS else (value,))
+        return np.asarray(flat, dtype=np.float64)
+
+
+def _check_known(key: str) -> None:
+    if key not in _RULES:
+        close = difflib.get_close_matches(key, PARAM_KEYS, n=1)
+        hint = f"; did you mean '{close[0]}'?" if close else ""
+        raise ParameterError(key, f"unknown parameter{hint}")
+
+
+def validate_params(values: Mapping[str, object]) -> Params:
+    """Check every field of ``values`` and build :class:`Params`.
+
+    Raises
+    ------
+    ParameterError
+        Unknown key (with the closest known key), missing key, non-number, non-finite or
+        out-of-range value, vector of wrong length, or inertias that break the triangle
+        inequality of a rigid body.
+    """
+    for key in values:
+        _check_known(key)
+    missing = [key for key in PARAM_KEYS if key not in values]
+    if missing:
+        raise ParameterError(missing[0], "missing (every parameter must be given)")
+    checked = {
+        key: _check_vector(key, values[key]) if key in VECTOR_KEYS else _check_scalar(key, values[key])
+        for key in PARAM_KEYS
+    }
+    for triple in _INERTIA_TRIPLES:
+        for index, key in enumerate(triple):
+            others = [checked[other] for other in triple if other != key]
+            if checked[key] > sum(others) * (1 + 1e-12):
+                raise ParameterError(
+                    key,
+                    f"must be <= {' + '.join(o for o in triple if o != key)} = {sum(others):.6g} kg m^2"
+                    f" for a rigid body (got {checked[key]!r})",
+                )
+    return Params(**checked)
+
+
+def load_params(path: str | Path | None = None, overrides: Mapping[str, object] | None = None) -> Params:
+    """Load and validate parameters from a YAML file, then apply ``overrides``.
+
+    Parameters
+    ----------
+    path : str or Path, optional
+        YAML mapping of every parameter key to its SI value; the shipped default if omitted.
+    overrides : mapping, optional
+        ``{key: value}`` applied after loading, validated alike.
+
+    Raises
+    ------
+    ParameterError
+        For an unreadable or malformed file (field ``'file'``) or any invalid value.
+    """
+    source = Path(path) if path is not None else DEFAULT_PARAMS_PATH
+    try:
+        with source.open(encoding="utf-8") as stream:
+            document = yaml.safe_load(stream)
+    except OSError as error:
+        raise ParameterError("file", f"cannot read {source}: {error.strerror}") from None
+    except yaml.YAMLError as error:
+        raise ParameterError("file", f"{source} is not valid YAML: {str(error).splitlines()[0]}") from None
+    if not isinstance(document, dict):
+        raise ParameterError("file", f"{source} must be a mapping of parameter keys to values")
+    values = dict(document)
+    for key, value in (overrides or {}).items():
+        _check_known(key)
+        values[key] = value
+    return validate_params(values)
+
+
+def parse_assignment(text: str) -> tuple[str, object]:
+    """Parse ``'KEY=VALUE'`` (SI value; vectors as ``'a,b,c'``) into ``(key, value)``.
+
+    Raises
+    ------
+    ParameterError
+        If the text has no ``=``, the key is unknown or the value is not a number.
+    """
+    key, sep, raw = text.partition("=")
+    key = key.strip()
+    if not sep:
+        raise ParameterError(key or text, f"expected KEY=VALUE, got {text!r}")
+    _check_known(key)
+    parts = [part.strip() for part in raw.split(",")]
+    try:
+        numbers = [float(part) for part in parts]
+    except ValueError:
+        raise ParameterError(key, f"{rule_text(key)}, got {raw!r} which is not a number") from None
+    if key in VECTOR_KEYS:
+        return key, numbers
+    if len(numbers) != 1:
+        raise ParameterError(key, f"takes one number, got {len(numbers)}")
+    return key, numbers[0]
