@@ -1,0 +1,180 @@
+"""Steady-state amplitudes, linearisation about static equilibrium and natural modes.
+
+Amplitudes and phases are single-sided and referred to the shaft angle: a coordinate moving as
+``A cos(phi_d + phase)`` has amplitude ``A`` and ``phase_rad = phase``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+
+from .integrate import Trajectory
+from .model import (FRAME_COORDINATES, N_DOF, check_variant, damping_matrix, generalized_forces,
+                    mass_matrix, stiffness_matrix, static_equilibrium)
+from .params import Params
+from .spectrum import amplitude_spectrum, dominant_frequency_hz as spectrum_peak_hz
+
+STEADY_FRACTION = 0.25  # the steady window is the last quarter of a run ...
+MIN_STEADY_S = 1.0  # ... but at least this long
+_AVERAGING_ANGLES = 24  # shaft angles over which the linear model is averaged per revolution
+
+
+def steady_window(traj: Trajectory) -> slice:
+    """Samples of whole shaft revolutions in the last quarter of the run (at least 1 s).
+
+    Raises
+    ------
+    ValueError
+        If the run is shorter than 1 s or the shafts turn less than one revolution in it.
+    """
+    duration = traj.t[-1] - traj.t[0]
+    if duration < MIN_STEADY_S:
+        raise ValueError(f"duration must be >= {MIN_STEADY_S} s for a steady state, got {duration:.6g} s")
+    start = int(np.searchsorted(traj.t, traj.t[-1] - max(STEADY_FRACTION * duration, MIN_STEADY_S)))
+    turns = traj.q[:, 6] / (2 * np.pi)
+    first, last = np.ceil(turns[start]), np.floor(turns[-1])
+    if last - first < 1:
+        raise ValueError("the shafts make less than one revolution in the steady window")
+    return slice(int(np.searchsorted(turns, first)), int(np.searchsorted(turns, last)))
+
+
+def harmonic_amplitude(shaft_angle, signal, order: int = 1) -> tuple[float, float]:
+    """Amplitude and phase of the ``order``-th shaft harmonic of ``signal`` by least squares.
+
+    Parameters
+    ----------
+    shaft_angle : ndarray, shape (n,)
+        ``phi_d`` in rad over whole revolutions.
+    signal : ndarray, shape (n,)
+    order : int
+        Harmonic number (1 = shaft frequency).
+
+    Returns
+    -------
+    amplitude : float
+        In the unit of ``signal``.
+    phase_rad : float
+        ``signal ~ amplitude cos(order phi_d + phase_rad)``.
+    """
+    angle = np.asarray(shaft_angle, dtype=float)
+    columns = [np.ones_like(angle)]
+    for k in range(1, max(order, 2) + 1):
+        columns += [np.cos(k * angle), np.sin(k * angle)]
+    coefficients, *_ = np.linalg.lstsq(np.column_stack(columns), np.asarray(signal, dtype=float),
+                                       rcond=None)
+    cosine, sine = coefficients[2 * order - 1], coefficients[2 * order]
+    return float(np.hypot(cosine, sine)), float(np.arctan2(-sine, cosine))
+
+
+def steady_state(traj: Trajectory) -> dict[str, dict[str, float]]:
+    """``{coordinate: {'amplitude', 'phase_rad'}}`` at the shaft frequency for the frame's six."""
+    window = steady_window(traj)
+    result = {}
+    for index, name in enumerate(FRAME_COORDINATES):
+        amplitude, phase = harmonic_amplitude(traj.q[window, 6], traj.q[window, index])
+        result[name] = {"amplitude": amplitude, "phase_rad": phase}
+    return result
+
+
+def mean_speed(traj: Trajectory) -> float:
+    """Mean shaft speed over the steady window, rad/s."""
+    window = steady_window(traj)
+    return float(np.mean(traj.qd[window, 6]))
+
+
+def dominant_frequency_hz(traj: Trajectory) -> float:
+    """Frequency (Hz) of the largest spectral peak of the translation that moves most."""
+    window = steady_window(traj)
+    translations = traj.q[window, :3]
+    spectrum = amplitude_spectrum(traj.t[window], translations - translations.mean(axis=0))
+    largest = int(np.argmax(np.ptp(translations, axis=0)))
+    return float(spectrum_peak_hz(spectrum)[largest])
+
+
+@dataclasses.dataclass(frozen=True)
+class LinearModel:
+    """The frame's six coordinates linearised about static equilibrium, shafts at speed.
+
+    ``mass``, ``damping``, ``stiffness`` (6, 6) and the unbalance force amplitude ``force``
+    (6,) complex, in N and N m, such that the steady response at shaft speed ``speed`` is
+    ``X`` with ``(K - speed^2 M + i speed C) X = F`` and ``q = Re(X exp(i phi_d))``.
+    Shaft-angle dependent terms are averaged over one revolution.
+    """
+
+    mass: np.ndarray
+    damping: np.ndarray
+    stiffness: np.ndarray
+    force: np.ndarray
+    speed: float
+
+    def response(self) -> np.ndarray:
+        """Complex amplitudes (6,) of the frame coordinates, m and rad."""
+        dynamic = self.stiffness - self.speed**2 * self.mass + 1j * self.speed * self.damping
+        return np.linalg.solve(dynamic, self.force)
+
+
+def linearize(params: Params, speed: float | None = None, variant: str = "exact") -> LinearModel:
+    """Linear model of the frame at shaft speed ``speed`` (rad/s, default ``params.omega``).
+
+    Mass, damping and stiffness come from the generated equations at static equilibrium; the
+    force is the first shaft harmonic of the generalised force on the frame with the frame held
+    at equilibrium and the shafts turning at constant ``speed``.
+    """
+    check_variant(variant)
+    speed = params.omega if speed is None else float(speed)
+    equilibrium = static_equilibrium(variant, params)
+    angles = 2 * np.pi * np.arange(_AVERAGING_ANGLES) / _AVERAGING_ANGLES
+    mass = np.zeros((6, 6))
+    damping = np.zeros((6, 6))
+    stiffness = np.zeros((6, 6))
+    force = np.zeros(6, dtype=complex)
+    for angle in angles:
+        at_rest = equilibrium.copy()
+        at_rest[6] = angle
+        mass += mass_matrix(variant, at_rest[:N_DOF], params)[:6, :6]
+        stiffness += stiffness_matrix(variant, at_rest, params)[:6, :6]
+        spinning = at_rest.copy()
+        spinning[N_DOF + 6] = speed
+        damping += damping_matrix(variant, spinning, params)[:6, :6]
+        # A constant shaft speed needs no shaft acceleration: the frame feels only these forces.
+        force += generalized_forces(variant, spinning, params)[:6] * np.exp(-1j * angle)
+    count = len(angles)
+    return LinearModel(mass=mass / count, damping=damping / count, stiffness=stiffness / count,
+                       force=2 * force / count, speed=speed)
+
+
+def modes(params: Params, variant: str = "exact") -> dict[str, object]:
+    """Natural frequencies, damping ratios and mode shapes of the linearised frame.
+
+    The frame (with the shafts at rest) about static equilibrium; from the complex eigenvalues
+    ``lambda = -zeta w_n +- i w_n sqrt(1 - zeta^2)`` of the damped system.
+
+    Returns
+    -------
+    dict
+        ``natural_frequencies_hz`` (6,) ascending, ``damping_ratios`` (6,), ``mode_shapes``:
+        one ``{coordinate: component}`` per mode, real, largest component 1.
+    """
+    model = linearize(params, speed=0.0, variant=variant)
+    inverse_mass = np.linalg.inv(model.mass)
+    system = np.block([[np.zeros((6, 6)), np.eye(6)],
+                       [-inverse_mass @ model.stiffness, -inverse_mass @ model.damping]])
+    eigenvalues, eigenvectors = np.linalg.eig(system)
+    upper = eigenvalues.imag > 0
+    eigenvalues, shapes = eigenvalues[upper], eigenvectors[:6, upper]
+    if eigenvalues.size != 6:
+        raise ValueError("a frame mode is overdamped or unstable; the modal summary needs six oscillating modes")
+    order = np.argsort(np.abs(eigenvalues))
+    natural = np.abs(eigenvalues[order])
+    mode_shapes = []
+    for column in shapes[:, order].T:
+        largest = column[np.argmax(np.abs(column))]
+        real = (column / largest).real
+        mode_shapes.append({name: float(value) for name, value in zip(FRAME_COORDINATES, real)})
+    return {
+        "natural_frequencies_hz": (natural / (2 * np.pi)).tolist(),
+        "damping_ratios": (-eigenvalues[order].real / natural).tolist(),
+        "mode_shapes": mode_shapes,
+    }
