@@ -14,7 +14,7 @@ import numba
 import numpy as np
 from tqdm import tqdm
 
-from .model import DYNAMICS, STATE_SIZE, check_variant, state_derivative, static_equilibrium
+from .model import VARIANT_CODE, STATE_SIZE, check_variant, state_derivative, static_equilibrium
 from .motor import motor_torque
 from .params import PARAM_INDEX, Params, load_params, validate_params
 
@@ -24,19 +24,19 @@ _OMEGA = PARAM_INDEX["omega"]
 
 
 @numba.njit(cache=True)
-def _rk4_step(dynamics, state, t, dt, p, sp_times, sp_values, work):
+def _rk4_step(variant_code, state, t, dt, p, sp_times, sp_values, work):
     """Advance ``state`` (14,) in place by one classical RK4 step of ``dt`` seconds."""
     mass, force, k1, k2, k3, k4, stage = work
     setpoint = np.interp(t, sp_times, sp_values)
     setpoint_mid = np.interp(t + 0.5 * dt, sp_times, sp_values)
     setpoint_end = np.interp(t + dt, sp_times, sp_values)
-    state_derivative(dynamics, state, p, setpoint, mass, force, k1)
+    state_derivative(variant_code, state, p, setpoint, mass, force, k1)
     stage[:] = state + 0.5 * dt * k1
-    state_derivative(dynamics, stage, p, setpoint_mid, mass, force, k2)
+    state_derivative(variant_code, stage, p, setpoint_mid, mass, force, k2)
     stage[:] = state + 0.5 * dt * k2
-    state_derivative(dynamics, stage, p, setpoint_mid, mass, force, k3)
+    state_derivative(variant_code, stage, p, setpoint_mid, mass, force, k3)
     stage[:] = state + dt * k3
-    state_derivative(dynamics, stage, p, setpoint_end, mass, force, k4)
+    state_derivative(variant_code, stage, p, setpoint_end, mass, force, k4)
     state += dt / 6.0 * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
 
 
@@ -47,14 +47,14 @@ def _rk4_work():
 
 
 @numba.njit(cache=True)
-def rk4_run(dynamics, state, t0, dt, n_steps, p, sp_times, sp_values, record_every, records):
+def rk4_run(variant_code, state, t0, dt, n_steps, p, sp_times, sp_values, record_every, records):
     """Integrate ``n_steps`` RK4 steps from ``t0``; store every ``record_every``-th state.
 
     ``records`` has shape (n_steps // record_every, 14); ``state`` ends as the final state.
     """
     work = _rk4_work()
     for step in range(n_steps):
-        _rk4_step(dynamics, state, t0 + step * dt, dt, p, sp_times, sp_values, work)
+        _rk4_step(variant_code, state, t0 + step * dt, dt, p, sp_times, sp_values, work)
         if (step + 1) % record_every == 0:
             records[(step + 1) // record_every - 1, :] = state
 
@@ -74,7 +74,7 @@ _DP_E = np.array([71 / 57600, 0, -71 / 16695, 71 / 1920, -17253 / 339200, 22 / 5
 
 
 @numba.njit(cache=True)
-def dopri5_run(dynamics, state, t0, sample_dt, n_samples, p, sp_times, sp_values, rtol, atol,
+def dopri5_run(variant_code, state, t0, sample_dt, n_samples, p, sp_times, sp_values, rtol, atol,
                records, c, a, e):
     """Adaptive Dormand-Prince 5(4) from ``t0``, landing exactly on each sample time.
 
@@ -90,7 +90,7 @@ def dopri5_run(dynamics, state, t0, sample_dt, n_samples, p, sp_times, sp_values
     t = t0
     h = min(sample_dt, 1e-4)
     accepted = 0
-    state_derivative(dynamics, state, p, np.interp(t, sp_times, sp_values), mass, force, k[0])
+    state_derivative(variant_code, state, p, np.interp(t, sp_times, sp_values), mass, force, k[0])
     for sample in range(n_samples):
         target = t0 + (sample + 1) * sample_dt
         while t < target - 1e-15 * max(1.0, abs(target)):
@@ -99,7 +99,7 @@ def dopri5_run(dynamics, state, t0, sample_dt, n_samples, p, sp_times, sp_values
                 stage[:] = state
                 for j in range(s):
                     stage += step * a[s, j] * k[j]
-                state_derivative(dynamics, stage, p, np.interp(t + c[s] * step, sp_times, sp_values),
+                state_derivative(variant_code, stage, p, np.interp(t + c[s] * step, sp_times, sp_values),
                                  mass, force, k[s])
             new_state[:] = stage  # the 7th stage point is the 5th-order solution (FSAL)
             error[:] = 0.0
@@ -239,7 +239,7 @@ def simulate(params: Params, duration: float, *, variant: str = "exact", method:
     n_samples = round(duration / sample_dt)
     records = np.empty((n_samples + 1, STATE_SIZE))
     records[0] = state
-    dynamics = DYNAMICS[variant]
+    variant_code = VARIANT_CODE[variant]
     p = params.as_vector()
     chunk = max(1, round(1.0 / sample_dt)) if progress else n_samples
     with tqdm(total=n_samples * sample_dt, unit="sim s", disable=not progress,
@@ -249,10 +249,10 @@ def simulate(params: Params, duration: float, *, variant: str = "exact", method:
             t_start = start * sample_dt
             block = records[start + 1:start + 1 + count]
             if method == "fixed":
-                rk4_run(dynamics, state, t_start, dt, count * record_every, p, sp_times, sp_values,
+                rk4_run(variant_code, state, t_start, dt, count * record_every, p, sp_times, sp_values,
                         record_every, block)
             else:
-                dopri5_run(dynamics, state, t_start, sample_dt, count, p, sp_times, sp_values,
+                dopri5_run(variant_code, state, t_start, sample_dt, count, p, sp_times, sp_values,
                            rtol, atol, block, _DP_C, _DP_A, _DP_E)
             bar.update(count * sample_dt)
     t = np.arange(n_samples + 1) * sample_dt
@@ -314,7 +314,7 @@ class FixedStepSimulator:
         if not (math.isfinite(setpoint) and setpoint >= 0):
             raise ValueError(f"setpoint must be a finite speed >= 0 rad/s, got {setpoint!r}")
         self.setpoint = float(setpoint)
-        rk4_run(DYNAMICS[self.variant], self.state, self.t, self.dt, n_steps, self._p, self._times,
+        rk4_run(VARIANT_CODE[self.variant], self.state, self.t, self.dt, n_steps, self._p, self._times,
                 np.array([self.setpoint]), n_steps, self._record)
         self.step_count += n_steps
         self.t = self.step_count * self.dt

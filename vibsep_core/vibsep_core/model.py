@@ -24,8 +24,21 @@ STATE_SIZE = 2 * N_DOF
 _T_S = PARAM_INDEX["T_s"]
 _OMEGA = PARAM_INDEX["omega"]
 
-DYNAMICS = {variant: getattr(_generated, f"dynamics_{variant}") for variant in VARIANTS}
+#: Integer code of each variant for the compiled kernels. Kernels branch on it rather than
+#: take the generated function as an argument: numba cannot cache a kernel compiled for a
+#: function-typed argument, and recompiling costs seconds at every start.
+VARIANT_CODE = {variant: code for code, variant in enumerate(VARIANTS)}
 ENERGY = {variant: getattr(_generated, f"energy_{variant}") for variant in VARIANTS}
+_PAPER = VARIANT_CODE["paper"]
+
+
+@numba.njit(cache=True)
+def dynamics(variant_code, q, q_dot, p, mass, force):
+    """Fill ``mass`` (7, 7) and ``force`` (7,) from the generated code of one variant."""
+    if variant_code == _PAPER:
+        _generated.dynamics_paper(q, q_dot, p, mass, force)
+    else:
+        _generated.dynamics_exact(q, q_dot, p, mass, force)
 
 
 def check_variant(variant: str) -> str:
@@ -69,12 +82,12 @@ def solve_spd(matrix, rhs, out):
 
 
 @numba.njit(cache=True)
-def state_derivative(dynamics, state, p, setpoint, mass, force, out):
+def state_derivative(variant_code, state, p, setpoint, mass, force, out):
     """Write ``d(state)/dt`` into ``out`` (14,); return the motor torque in N m.
 
     ``mass`` (7, 7) and ``force`` (7,) are work arrays.
     """
-    dynamics(state[:7], state[7:], p, mass, force)
+    dynamics(variant_code, state[:7], state[7:], p, mass, force)
     torque = motor_torque(state[13], setpoint, p[_T_S], p[_OMEGA])
     force[6] += torque
     out[:7] = state[7:]
@@ -94,7 +107,7 @@ def accelerations(variant: str, state, params: Params, setpoint: float) -> np.nd
         Motor no-load speed in rad/s.
     """
     out = np.empty(STATE_SIZE)
-    state_derivative(DYNAMICS[check_variant(variant)], np.asarray(state, dtype=float),
+    state_derivative(VARIANT_CODE[check_variant(variant)], np.asarray(state, dtype=float),
                      params.as_vector(), float(setpoint), np.empty((7, 7)), np.empty(7), out)
     return out[7:]
 
@@ -102,8 +115,8 @@ def accelerations(variant: str, state, params: Params, setpoint: float) -> np.nd
 def mass_matrix(variant: str, q, params: Params) -> np.ndarray:
     """Mass matrix ``M(q)`` of shape (7, 7) in kg, kg m and kg m^2."""
     mass = np.empty((7, 7))
-    DYNAMICS[check_variant(variant)](np.asarray(q, dtype=float), np.zeros(7), params.as_vector(),
-                                     mass, np.empty(7))
+    dynamics(VARIANT_CODE[check_variant(variant)], np.asarray(q, dtype=float), np.zeros(7),
+             params.as_vector(), mass, np.empty(7))
     return mass
 
 
@@ -111,7 +124,8 @@ def generalized_forces(variant: str, state, params: Params) -> np.ndarray:
     """Forces ``-h - dPi/dq - dPhi/dq_dot`` (7,) without the motor torque, N and N m."""
     state = np.asarray(state, dtype=float)
     force = np.empty(7)
-    DYNAMICS[check_variant(variant)](state[:7], state[7:], params.as_vector(), np.empty((7, 7)), force)
+    dynamics(VARIANT_CODE[check_variant(variant)], state[:7], state[7:], params.as_vector(),
+             np.empty((7, 7)), force)
     return force
 
 

@@ -1,0 +1,259 @@
+"""PNG pictures of runs, spectra, sifting-surface trajectories, frequency responses and sweeps.
+
+Everything renders with matplotlib's Agg backend (no display needed). Translations are drawn
+in mm and rotations in mrad, shaft speed in rad/s, frequencies in Hz.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402  (the backend must be chosen first)
+import numpy as np  # noqa: E402
+
+from . import analysis, model, spectrum  # noqa: E402
+
+DPI = 110
+#: (scale, unit) that makes each frame coordinate readable: translations in mm, angles in mrad.
+DISPLAY_UNITS = {"x": (1e3, "mm"), "y": (1e3, "mm"), "z": (1e3, "mm"),
+                 "psi": (1e3, "mrad"), "theta": (1e3, "mrad"), "phi": (1e3, "mrad")}
+SYMBOLS = {"x": "x", "y": "y", "z": "z", "psi": r"$\psi$", "theta": r"$\theta$",
+           "phi": r"$\varphi$"}
+
+
+def _save(figure, path: Path) -> Path:
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    figure.savefig(path, dpi=DPI)
+    plt.close(figure)
+    return path
+
+
+def plot_time_history(trajectory, path: str | Path) -> Path:
+    """Six frame coordinates and the shaft speed against time (the paper's Fig. 4).
+
+    Parameters
+    ----------
+    trajectory : vibsep_core.integrate.Trajectory
+    path : str or Path
+        PNG to write.
+    """
+    figure, axes = plt.subplots(7, 1, figsize=(10, 12), sharex=True)
+    for axis, (index, name) in zip(axes, enumerate(model.FRAME_COORDINATES)):
+        scale, unit = DISPLAY_UNITS[name]
+        axis.plot(trajectory.t, scale * trajectory.q[:, index], lw=0.6)
+        axis.set_ylabel(f"{SYMBOLS[name]} ({unit})")
+        axis.grid(alpha=0.3)
+    axes[-1].plot(trajectory.t, trajectory.qd[:, 6], lw=1.0, label="shaft speed")
+    axes[-1].plot(trajectory.t, trajectory.setpoint, lw=0.8, ls="--", label="motor setpoint")
+    axes[-1].set_ylabel(r"$\dot\varphi_d$ (rad/s)")
+    axes[-1].legend(loc="lower right", fontsize=8)
+    axes[-1].grid(alpha=0.3)
+    axes[-1].set_xlabel("time (s)")
+    figure.suptitle(f"Frame motion from rest ({trajectory.variant} model)")
+    figure.tight_layout()
+    return _save(figure, path)
+
+
+def plot_spectra(trajectory, path: str | Path, natural_frequencies_hz=None) -> Path:
+    """Single-sided amplitude spectra of the six frame coordinates (the paper's Fig. 5).
+
+    Over the steady window (whole shaft revolutions, rectangular window); log amplitude axis so
+    that the harmonics show next to the shaft frequency.
+
+    Parameters
+    ----------
+    trajectory : vibsep_core.integrate.Trajectory
+    path : str or Path
+        PNG to write.
+    natural_frequencies_hz : array_like, optional
+        Drawn as dotted vertical lines, Hz.
+    """
+    window = analysis.steady_window(trajectory)
+    shaft_hz = analysis.mean_speed(trajectory) / (2 * math.pi)
+    result = spectrum.amplitude_spectrum(trajectory.t[window], trajectory.q[window, :6])
+    upper = min(result.frequency_hz[-1], 6.5 * shaft_hz)
+    shown = (result.frequency_hz > 0) & (result.frequency_hz <= upper)
+    figure, axes = plt.subplots(3, 2, figsize=(11, 9), sharex=True)
+    for axis, (index, name) in zip(axes.T.ravel(), enumerate(model.FRAME_COORDINATES)):
+        scale, unit = DISPLAY_UNITS[name]
+        amplitude = scale * result.amplitude[shown, index]
+        axis.semilogy(result.frequency_hz[shown], np.maximum(amplitude, 1e-12), lw=0.8)
+        peak = scale * result.amplitude[result.bin_of(shaft_hz), index]
+        axis.plot([shaft_hz], [max(peak, 1e-12)], "o", ms=4, color="C3")
+        axis.annotate(f"{peak:.3g} {unit}", (shaft_hz, max(peak, 1e-12)), xytext=(6, 0),
+                      textcoords="offset points", fontsize=8, color="C3")
+        for frequency in natural_frequencies_hz if natural_frequencies_hz is not None else ():
+            if frequency <= upper:
+                axis.axvline(frequency, ls=":", lw=0.8, color="0.5")
+        axis.set_ylabel(f"{SYMBOLS[name]} amplitude ({unit})")
+        axis.grid(alpha=0.3, which="both")
+    for axis in axes[-1]:
+        axis.set_xlabel("frequency (Hz)")
+    figure.suptitle(f"Single-sided amplitude spectra, {len(result.frequency_hz) * 2 - 2} samples "
+                    f"over whole revolutions (shaft {shaft_hz:.2f} Hz, dotted: natural "
+                    "frequencies)", fontsize=10)
+    figure.tight_layout()
+    return _save(figure, path)
+
+
+def plot_sifting(result, path: str | Path) -> Path:
+    """Sifting-point trajectories in the vertical plane of their principal direction.
+
+    One panel per point, laid out as the points lie on the surface (rows: local ``y``,
+    columns: local ``z``). Horizontal axis: displacement along the in-surface part of the
+    principal direction; vertical axis: upward displacement (``-x``), both mm, equal scales,
+    so a line's slope is its direction angle.
+
+    Parameters
+    ----------
+    result : vibsep_core.sifting.SiftingAnalysis
+    path : str or Path
+        PNG to write.
+    """
+    ys = np.unique(np.round(result.local_points[:, 1], 9))
+    zs = np.unique(np.round(result.local_points[:, 2], 9))
+    grid = len(ys) * len(zs) == len(result.local_points)
+    rows, columns = (len(ys), len(zs)) if grid else (1, len(result.local_points))
+    figure, axes = plt.subplots(rows, columns, figsize=(3.3 * columns, 3.1 * rows + 0.8),
+                                squeeze=False)
+    limit = 1e3 * max(max(m.peak_to_peak_m for m in result.points) * 0.6, 1e-9)
+    for index, (position, metrics) in enumerate(zip(result.local_points, result.points)):
+        if grid:
+            row = len(ys) - 1 - int(np.argmin(np.abs(ys - position[1])))
+            axis = axes[row, int(np.argmin(np.abs(zs - position[2])))]
+        else:
+            axis = axes[0, index]
+        displacement = result.positions[:, index] - result.positions[:, index].mean(axis=0)
+        direction = metrics.direction if np.all(np.isfinite(metrics.direction)) else np.array(
+            [0.0, 1.0, 0.0])
+        horizontal = np.array([0.0, direction[1], direction[2]])
+        norm = np.linalg.norm(horizontal)
+        horizontal = horizontal / norm if norm > 1e-12 else np.array([0.0, 1.0, 0.0])
+        axis.plot(1e3 * displacement @ horizontal, -1e3 * displacement[:, 0], lw=0.8)
+        reach = 1e3 * metrics.amplitude_m
+        axis.plot([-reach * direction @ horizontal, reach * direction @ horizontal],
+                  [reach * direction[0], -reach * direction[0]], "--", lw=0.8, color="C3")
+        axis.set_xlim(-limit, limit)
+        axis.set_ylim(-limit, limit)
+        axis.set_aspect("equal")
+        axis.grid(alpha=0.3)
+        direction_text = ("-" if not np.isfinite(metrics.direction_deg)
+                          else f"{metrics.direction_deg:.2f}°")
+        rect_text = "-" if not np.isfinite(metrics.rectilinearity) else f"{metrics.rectilinearity:.2e}"
+        axis.set_title(f"y={1e3 * position[1]:.0f} mm, z={1e3 * position[2]:.0f} mm\n"
+                       f"A={1e3 * metrics.amplitude_m:.3f} mm, dir {direction_text}, "
+                       f"rect {rect_text}", fontsize=8)
+        axis.set_xlabel("along direction, in surface (mm)", fontsize=7)
+        axis.set_ylabel("up, -x (mm)", fontsize=7)
+        axis.tick_params(labelsize=7)
+    spread = result.uniformity
+    figure.suptitle("Sifting-surface trajectories (dashed: principal direction); amplitude "
+                    f"spread {spread['amplitude_spread']:.2e}, direction spread "
+                    f"{spread['direction_spread_deg']:.3f}°", fontsize=10)
+    figure.tight_layout()
+    return _save(figure, path)
+
+
+def plot_frf(response, path: str | Path, operating_speed_rad_s: float | None = None) -> Path:
+    """Steady amplitudes against shaft speed with the natural frequencies marked.
+
+    Parameters
+    ----------
+    response : vibsep_core.frf.FrequencyResponse
+    path : str or Path
+        PNG to write.
+    operating_speed_rad_s : float, optional
+        Marked as a solid vertical line, rad/s.
+    """
+    frequency_hz = response.speed_rad_s / (2 * math.pi)
+    figure, (top, middle, bottom) = plt.subplots(3, 1, figsize=(10, 11), sharex=True)
+    for index, name in enumerate(model.FRAME_COORDINATES):
+        scale, unit = DISPLAY_UNITS[name]
+        target = top if unit == "mm" else middle
+        target.semilogy(frequency_hz, np.maximum(scale * np.abs(response.amplitudes[:, index]),
+                                                 1e-12), label=SYMBOLS[name])
+    top.set_ylabel("translation amplitude (mm)")
+    middle.set_ylabel("rotation amplitude (mrad)")
+    bottom.semilogy(frequency_hz, 1e3 * response.sifting_amplitude_m.max(axis=1), label="largest")
+    bottom.semilogy(frequency_hz, 1e3 * response.sifting_amplitude_m.min(axis=1), label="smallest")
+    bottom.set_ylabel("sifting-point amplitude (mm)")
+    bottom.set_xlabel("shaft frequency (Hz)")
+    for axis in (top, middle, bottom):
+        for frequency in response.natural_frequencies_hz:
+            if frequency_hz[0] <= frequency <= frequency_hz[-1]:
+                axis.axvline(frequency, ls=":", lw=0.9, color="0.4")
+        if operating_speed_rad_s is not None:
+            axis.axvline(operating_speed_rad_s / (2 * math.pi), lw=1.0, color="C3")
+        axis.grid(alpha=0.3, which="both")
+        axis.legend(fontsize=8, ncol=3, loc="upper right")
+    natural = ", ".join(f"{f:.2f}" for f in response.natural_frequencies_hz)
+    figure.suptitle(f"Frequency response of the linearised frame (dotted: natural frequencies "
+                    f"{natural} Hz; red: operating speed)", fontsize=10)
+    figure.tight_layout()
+    return _save(figure, path)
+
+
+def _read_table(path: str | Path) -> dict[str, np.ndarray]:
+    path = Path(path)
+    if path.suffix == ".parquet":
+        import pyarrow.parquet
+
+        table = pyarrow.parquet.read_table(path)
+        return {name: np.asarray(table.column(name)) for name in table.column_names}
+    import csv
+
+    with path.open(encoding="utf-8", newline="") as stream:
+        rows = list(csv.DictReader(stream))
+    if not rows:
+        raise ValueError(f"table: {path} has no rows")
+    return {key: np.array([float(row[key]) for row in rows]) for key in rows[0]}
+
+
+def plot_sweep_map(table_path: str | Path, varied: list[str], path: str | Path) -> Path:
+    """Sifting amplitude and direction over one or two varied parameters of a sweep table.
+
+    Parameters
+    ----------
+    table_path : str or Path
+        Table written by :func:`vibsep_core.sweep.run_sweep`.
+    varied : list of str
+        One or two varied keys (columns of the table), horizontal axis first.
+    path : str or Path
+        PNG to write.
+    """
+    table = _read_table(table_path)
+    for key in varied:
+        if key not in table:
+            raise ValueError(f"varied: {key!r} is not a column of {table_path}")
+    quantities = [("sifting_amplitude_mean_m", 1e3, "mean sifting amplitude (mm)"),
+                  ("sifting_direction_mean_deg", 1.0, "mean direction angle (deg)")]
+    figure, axes = plt.subplots(1, 2, figsize=(12, 4.8))
+    if len(varied) == 1:
+        order = np.argsort(table[varied[0]])
+        for axis, (column, scale, label) in zip(axes, quantities):
+            axis.plot(table[varied[0]][order], scale * table[column][order], "o-", ms=3)
+            axis.set_xlabel(f"{varied[0]} (SI)")
+            axis.set_ylabel(label)
+            axis.grid(alpha=0.3)
+    elif len(varied) == 2:
+        xs, ys = np.unique(table[varied[0]]), np.unique(table[varied[1]])
+        for axis, (column, scale, label) in zip(axes, quantities):
+            grid = np.full((len(ys), len(xs)), np.nan)
+            grid[np.searchsorted(ys, table[varied[1]]), np.searchsorted(xs, table[varied[0]])] = (
+                scale * table[column])
+            mesh = axis.pcolormesh(xs, ys, grid, shading="nearest", cmap="viridis")
+            figure.colorbar(mesh, ax=axis, label=label)
+            axis.set_xlabel(f"{varied[0]} (SI)")
+            axis.set_ylabel(f"{varied[1]} (SI)")
+    else:
+        raise ValueError(f"varied: give one or two keys (got {len(varied)})")
+    figure.suptitle(f"Sweep {Path(table_path).name}: {len(table['case_id'])} cases", fontsize=10)
+    figure.tight_layout()
+    return _save(figure, path)
