@@ -208,3 +208,11 @@ def shaft_joint_values(angle, speed, torque):
         positions, velocities, efforts.
     """
     return [angle, -angle], [speed, -speed], [torque, -torque]
+
+
+def published_count_key(name):
+    """Diagnostics key of the count of messages a node published on topic ``name``.
+
+    Recorders compare it with what they received to detect gaps.
+    """
+    return 'published/' + name.lstrip('/')

@@ -1,0 +1,336 @@
+"""Logger node: records the twin's topics to a rosbag2 MCAP bag that survives a hard stop.
+
+Every topic under the recorded namespace plus ``/clock`` and ``/diagnostics`` is recorded,
+including topics that appear later (the graph is polled). Each subscription matches the
+publishers' offered QoS, takes the serialized bytes as received (``raw=True``) and writes them
+unchanged. Losses are counted three ways: the middleware's lost-message events, gaps in the
+publisher's sequence numbers, and the per-topic published counters the simulator puts in
+``/diagnostics`` (keys ``published <topic>``, see :data:`PUBLISHED_KEY_PREFIX`).
+
+A write error (disk full, unwritable path) stops the recording with one clear error; the bag
+keeps what was flushed before, and the node (and so the rest of the twin) keeps running and
+reports the failure in ``/diagnostics``.
+"""
+
+import dataclasses
+import time
+from pathlib import Path
+
+import rclpy
+import yaml
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
+from rcl_interfaces.msg import SetParametersResult
+from rclpy.event_handler import SubscriptionEventCallbacks
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rclpy.serialization import deserialize_message
+
+from vibsep_ros import interface
+from vibsep_ros.bag_qos import message_class, record_from_rclpy, subscription_qos
+from vibsep_ros.bag_writer import BagWriteError, BagWriter, MessageDefinitionError
+
+NODE_NAME = 'logger'
+# Diagnostics key of a publisher's running count: ``published <topic>``, the topic absolute
+# or relative to the recorded namespace; the value an integer.
+PUBLISHED_KEY_PREFIX = 'published '
+DIAGNOSTIC_NAME = 'vibsep logger'
+
+
+@dataclasses.dataclass
+class TopicStats:
+    """What the logger knows about one recorded topic."""
+
+    type_name: str
+    received: int = 0
+    lost_events: int = 0
+    sequence_gaps: int = 0
+    first_sequence: int | None = None
+    last_sequence: int | None = None
+    publishers: int = 0
+    # (publisher's count, logger's count) when the first publisher counter arrived.
+    counter_baseline: tuple[int, int] | None = None
+    counter_gap: int = 0
+
+    @property
+    def lost(self) -> int:
+        """Best estimate of messages lost: the largest of the three independent counts."""
+        return max(self.lost_events, self.sequence_gaps, self.counter_gap)
+
+
+def default_bag_path() -> str:
+    """``vibsep_YYYY_MM_DD-HH_MM_SS`` in the working directory, as rosbag2 names bags."""
+    return time.strftime('vibsep_%Y_%m_%d-%H_%M_%S')
+
+
+class BagLogger(Node):
+    """Record the twin's namespace, ``/clock`` and ``/diagnostics`` to an MCAP bag."""
+
+    def __init__(self, **kwargs):
+        super().__init__(NODE_NAME, **kwargs)
+        self.declare_parameter('output', '', ParameterDescriptor(
+            description='bag directory to create (empty: vibsep_<date-time> in the working '
+                        'directory)', read_only=True))
+        self.declare_parameter('record_namespace', interface.DEFAULT_NAMESPACE,
+                               ParameterDescriptor(
+                                   description='namespace whose topics are all recorded',
+                                   read_only=True))
+        self.declare_parameter(
+            'extra_topics', [interface.CLOCK, interface.DIAGNOSTICS], ParameterDescriptor(
+                description='absolute topics recorded besides the namespace', read_only=True))
+        self.declare_parameter('summary_file', '', ParameterDescriptor(
+            description='YAML file for the end-of-run summary (empty: log only)',
+            read_only=True))
+        self.declare_parameter('chunk_size', 1024 * 1024, ParameterDescriptor(
+            description='uncompressed bytes per MCAP chunk', read_only=True,
+            integer_range=[IntegerRange(from_value=1024, to_value=64 * 1024 * 1024, step=1)]))
+        self.declare_parameter('flush_interval', 0.5, ParameterDescriptor(
+            description='s; longest time data waits in memory (bounds the loss on a hard stop)',
+            read_only=True,
+            floating_point_range=[FloatingPointRange(from_value=0.01, to_value=1.0, step=0.0)]))
+        self.declare_parameter('fsync', True, ParameterDescriptor(
+            description='fsync each flush (survive power loss, not only a killed process)',
+            read_only=True))
+        self.declare_parameter('max_bagfile_size', 0, ParameterDescriptor(
+            description='bytes after which a new .mcap file starts (0: never)', read_only=True,
+            integer_range=[IntegerRange(from_value=0, to_value=2**62, step=1)]))
+        self.declare_parameter('max_bagfile_duration', 0.0, ParameterDescriptor(
+            description='s of receive time after which a new .mcap file starts (0: never)',
+            read_only=True,
+            floating_point_range=[FloatingPointRange(from_value=0.0, to_value=1e6, step=0.0)]))
+        self.declare_parameter('queue_depth', 1000, ParameterDescriptor(
+            description='subscription queue depth, messages', read_only=True,
+            integer_range=[IntegerRange(from_value=1, to_value=100000, step=1)]))
+        self.declare_parameter('discovery_period', 0.5, ParameterDescriptor(
+            description='s between polls of the ROS graph for new topics',
+            floating_point_range=[FloatingPointRange(from_value=0.05, to_value=10.0, step=0.0)]))
+        self.declare_parameter('diagnostics_period', 1.0, ParameterDescriptor(
+            description='s between /diagnostics reports',
+            floating_point_range=[FloatingPointRange(from_value=0.1, to_value=60.0, step=0.0)]))
+        self.add_on_set_parameters_callback(self._on_set_parameters)
+
+        self._namespace = '/' + self.get_parameter('record_namespace').value.strip('/')
+        self._extra_topics = set(self.get_parameter('extra_topics').value)
+        self._queue_depth = self.get_parameter('queue_depth').value
+        self._summary_file = self.get_parameter('summary_file').value
+        self._stats: dict[str, TopicStats] = {}
+        self._recorded = {}
+        self._error: str | None = None
+        self._started_ns = time.time_ns()
+        self.bag_path = Path(self.get_parameter('output').value or default_bag_path())
+        self.writer: BagWriter | None = None
+        try:
+            self.writer = BagWriter(
+                self.bag_path,
+                chunk_size=self.get_parameter('chunk_size').value,
+                flush_interval=self.get_parameter('flush_interval').value,
+                fsync=self.get_parameter('fsync').value,
+                max_bagfile_size=self.get_parameter('max_bagfile_size').value,
+                max_bagfile_duration=self.get_parameter('max_bagfile_duration').value,
+                custom_data={'recorder': 'vibsep logger', 'namespace': self._namespace})
+        except (BagWriteError, ValueError) as error:
+            self._fail(f'cannot record: {error}')
+        else:
+            self.get_logger().info(f'recording {self._namespace} and '
+                                   f'{sorted(self._extra_topics)} to {self.bag_path}')
+
+        self._diagnostics_pub = self.create_publisher(
+            DiagnosticArray, interface.DIAGNOSTICS, interface.DIAGNOSTICS_QOS)
+        self._flush_timer = self.create_timer(
+            self.get_parameter('flush_interval').value / 2, self._flush_if_due)
+        self._discovery_timer = self.create_timer(
+            self.get_parameter('discovery_period').value, self._discover)
+        self._diagnostics_timer = self.create_timer(
+            self.get_parameter('diagnostics_period').value, self._publish_diagnostics)
+        self._discover()
+
+    # -- parameters --------------------------------------------------------------------------
+
+    def _on_set_parameters(self, parameters):
+        for parameter in parameters:
+            if parameter.name in ('discovery_period', 'diagnostics_period'):
+                if parameter.value is None or not 0.05 <= float(parameter.value) <= 60.0:
+                    return SetParametersResult(
+                        successful=False,
+                        reason=f'{parameter.name}: must be in [0.05, 60] s '
+                               f'(got {parameter.value})')
+        return SetParametersResult(successful=True)
+
+    # -- recording ---------------------------------------------------------------------------
+
+    def _wanted(self, topic: str) -> bool:
+        return topic in self._extra_topics or topic.startswith(self._namespace + '/')
+
+    def _discover(self) -> None:
+        """Subscribe to wanted topics that have publishers and no subscription yet."""
+        for topic, types in self.get_topic_names_and_types():
+            if topic in self._recorded:
+                self._stats[topic].publishers = self.count_publishers(topic)
+                continue
+            if not self._wanted(topic) or len(types) != 1:
+                continue
+            publishers = self.get_publishers_info_by_topic(topic)
+            if publishers:
+                self._subscribe(topic, types[0], publishers)
+
+    def _subscribe(self, topic: str, type_name: str, publishers) -> None:
+        try:
+            msg_type = message_class(type_name)
+            if self.writer is not None:
+                self.writer.add_topic(
+                    topic, type_name, [record_from_rclpy(p.qos_profile) for p in publishers],
+                    str(publishers[0].topic_type_hash))
+        except (ValueError, MessageDefinitionError) as error:
+            self.get_logger().warning(f'not recording {topic}: {error}')
+            self._recorded[topic] = None
+            self._stats[topic] = TopicStats(type_name)
+            return
+        stats = TopicStats(type_name, publishers=len(publishers))
+        self._stats[topic] = stats
+        qos = subscription_qos([p.qos_profile for p in publishers], self._queue_depth)
+        events = SubscriptionEventCallbacks(
+            message_lost=lambda info, s=stats: self._on_lost(s, info))
+        callback = self._diagnostics_callback if topic == interface.DIAGNOSTICS else \
+            self._message_callback
+        self._recorded[topic] = self.create_subscription(
+            msg_type, topic, lambda data, info, t=topic, s=stats: callback(t, s, data, info),
+            qos, raw=True, event_callbacks=events)
+        self.get_logger().info(
+            f'recording {topic} [{type_name}] {qos.reliability.name.lower()} '
+            f'{qos.durability.name.lower()} from {len(publishers)} publisher(s)')
+
+    def _message_callback(self, topic, stats, data, info) -> None:
+        stats.received += 1
+        sequence = info.get('publication_sequence_number')
+        if sequence:
+            if stats.first_sequence is None or sequence <= (stats.last_sequence or 0):
+                # First message, or the publisher restarted its numbering.
+                stats.first_sequence = sequence
+            elif stats.publishers == 1 and sequence > stats.last_sequence + 1:
+                stats.sequence_gaps += sequence - stats.last_sequence - 1
+            stats.last_sequence = sequence
+        if self.writer is None:
+            return
+        try:
+            self.writer.write(topic, data, info['received_timestamp'],
+                              info['source_timestamp'], sequence or stats.received)
+        except BagWriteError as error:
+            self._fail(str(error))
+
+    def _diagnostics_callback(self, topic, stats, data, info) -> None:
+        self._message_callback(topic, stats, data, info)
+        message = deserialize_message(data, DiagnosticArray)
+        for status in message.status:
+            if status.name == DIAGNOSTIC_NAME:
+                continue
+            for value in status.values:
+                if value.key.startswith(PUBLISHED_KEY_PREFIX):
+                    self._on_publisher_count(status.name, value)
+
+    def _on_publisher_count(self, status_name: str, value: KeyValue) -> None:
+        name = interface.resolve(self._namespace, value.key[len(PUBLISHED_KEY_PREFIX):].strip())
+        stats = self._stats.get(name)
+        try:
+            published = int(value.value)
+        except ValueError:
+            self.get_logger().warning(
+                f'diagnostics {status_name}: {value.key} is not an integer ({value.value!r})')
+            return
+        if stats is None or stats.received == 0:
+            return
+        if stats.counter_baseline is None:
+            stats.counter_baseline = (published, stats.received)
+            return
+        expected = published - stats.counter_baseline[0]
+        got = stats.received - stats.counter_baseline[1]
+        stats.counter_gap = max(stats.counter_gap, expected - got)
+
+    def _on_lost(self, stats: TopicStats, info) -> None:
+        stats.lost_events += info.total_count_change
+
+    def _flush_if_due(self) -> None:
+        if self.writer is None:
+            return
+        try:
+            self.writer.flush_if_due()
+        except BagWriteError as error:
+            self._fail(str(error))
+
+    def _fail(self, message: str) -> None:
+        """Stop recording after an error; the node keeps running and reports it."""
+        self._error = message
+        self.writer = None
+        self.get_logger().error(f'{message}; recording stopped, the twin keeps running')
+
+    # -- reporting ---------------------------------------------------------------------------
+
+    def summary(self) -> dict:
+        """Topics, counts, losses and duration of the recording."""
+        topics = {
+            name: {'type': s.type_name, 'received': s.received, 'lost': s.lost,
+                   'lost_events': s.lost_events, 'sequence_gaps': s.sequence_gaps,
+                   'publisher_counter_gap': s.counter_gap}
+            for name, s in sorted(self._stats.items())}
+        return {
+            'bag': str(self.bag_path),
+            'status': 'error' if self._error else 'ok',
+            'error': self._error or '',
+            'wall_duration_s': round((time.time_ns() - self._started_ns) * 1e-9, 3),
+            'messages': sum(s.received for s in self._stats.values()),
+            'lost': sum(s.lost for s in self._stats.values()),
+            'topics': topics,
+        }
+
+    def _publish_diagnostics(self) -> None:
+        lost = sum(s.lost for s in self._stats.values())
+        status = DiagnosticStatus(
+            name=DIAGNOSTIC_NAME, hardware_id=str(self.bag_path),
+            level=DiagnosticStatus.ERROR if self._error else
+            (DiagnosticStatus.WARN if lost else DiagnosticStatus.OK),
+            message=self._error or (f'{lost} messages lost' if lost else 'recording'))
+        status.values = [
+            KeyValue(key='messages', value=str(sum(s.received for s in self._stats.values()))),
+            KeyValue(key='lost', value=str(lost)),
+            KeyValue(key='topics', value=str(len(self._stats)))]
+        status.values += [KeyValue(key=f'received {t}', value=str(s.received))
+                          for t, s in sorted(self._stats.items())]
+        status.values += [KeyValue(key=f'lost {t}', value=str(s.lost))
+                          for t, s in sorted(self._stats.items()) if s.lost]
+        message = DiagnosticArray(status=[status])
+        message.header.stamp = self.get_clock().now().to_msg()
+        self._diagnostics_pub.publish(message)
+
+    def finish(self) -> dict:
+        """Close the bag properly, write and log the summary; returns the summary."""
+        if self.writer is not None:
+            try:
+                self.writer.close()
+            except BagWriteError as error:
+                self._fail(str(error))
+            self.writer = None
+        summary = self.summary()
+        self.get_logger().info('recording finished: ' + ', '.join(
+            f'{t} {v["received"]} (lost {v["lost"]})' for t, v in summary['topics'].items()))
+        if self._summary_file:
+            with open(self._summary_file, 'w', encoding='utf-8') as stream:
+                yaml.safe_dump(summary, stream, sort_keys=False)
+        return summary
+
+
+def main(args=None):
+    rclpy.init(args=args)
+    node = None
+    try:
+        node = BagLogger()
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if node is not None:
+            node.finish()
+            node.destroy_node()
+        rclpy.try_shutdown()
+
+
+if __name__ == '__main__':
+    main()

@@ -1,0 +1,196 @@
+"""Motor node: the drive. Validates speed commands, ramps them, optionally closes a PI loop.
+
+It publishes the no-load speed the drive applies (``motor/setpoint``); the motor's
+torque-speed law itself is plant physics inside the simulator. The control loop runs on the
+node's clock, so with ``use_sim_time`` (as ``twin.sh`` starts it) ramps and the PI loop act in
+simulation time at any real-time factor.
+"""
+
+import math
+
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from rcl_interfaces.msg import ParameterType, SetParametersResult
+from rclpy.clock import Clock, ClockType
+from rclpy.node import Node
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64
+
+from vibsep_ros import interface
+from vibsep_ros.runtime import descriptor, run
+
+
+def _double(description, low, high):
+    return descriptor(description, ParameterType.PARAMETER_DOUBLE, floating=(low, high))
+
+
+def speed_command_error(value, max_speed):
+    """Why ``value`` is not an acceptable speed command, or ``None`` if it is.
+
+    Parameters
+    ----------
+    value : float
+        Commanded shaft speed, rad/s.
+    max_speed : float
+        Largest allowed command, rad/s.
+
+    Returns
+    -------
+    str or None
+        A sentence naming the value and the allowed range.
+    """
+    if not math.isfinite(value) or not 0.0 <= value <= max_speed:
+        return (f'speed command {value!r} rad/s rejected: must be a finite number in '
+                f'[0, {max_speed:g}] rad/s')
+    return None
+
+
+def ramp_toward(current, target, max_change):
+    """Move ``current`` toward ``target`` by at most ``max_change`` (>= 0)."""
+    return current + max(-max_change, min(max_change, target - current))
+
+
+class MotorNode(Node):
+    """Speed-command validation, acceleration ramp and optional PI loop of the drive."""
+
+    def __init__(self, **kwargs):
+        super().__init__(interface.MOTOR_NODE, **kwargs)
+        self.declare_parameter('max_speed', 160.0, _double(
+            'Largest accepted speed command, rad/s.', 0.0, 1000.0))
+        self.declare_parameter('initial_speed', 0.0, _double(
+            'Speed command in force at start, rad/s (at most max_speed).', 0.0, 1000.0))
+        self.declare_parameter('acceleration', 50.0, _double(
+            'Ramp limit of the speed reference, rad/s^2.', 0.01, 1e5))
+        self.declare_parameter('control_rate', 100.0, _double(
+            'Rate of the ramp and speed loop on the node clock, Hz.', 1.0, 1000.0))
+        self.declare_parameter('pi_enabled', False, descriptor(
+            'Close a PI loop on the measured shaft speed (shafts/joint_states).',
+            ParameterType.PARAMETER_BOOL))
+        self.declare_parameter('kp', 0.5, _double(
+            'PI proportional gain, (rad/s of setpoint) per (rad/s of speed error).', 0.0, 100.0))
+        self.declare_parameter('ki', 5.0, _double(
+            'PI integral gain, 1/s.', 0.0, 1000.0))
+        self.declare_parameter('max_setpoint', 200.0, _double(
+            'Largest no-load speed the drive applies, rad/s (PI output limit).', 0.0, 1000.0))
+        self.declare_parameter('diagnostics_period', 1.0, _double(
+            'Period of /diagnostics, wall-clock s.', 0.1, 60.0))
+
+        initial = self.get_parameter('initial_speed').value
+        error = speed_command_error(initial, self.get_parameter('max_speed').value)
+        if error is not None:
+            raise ValueError('initial_speed: ' + error)
+        self._command = initial
+        self._reference = 0.0
+        self._integral = 0.0
+        self._measured = None
+        self._setpoint = 0.0
+        self._last_tick = None
+        self._accepted = 0
+        self._rejected = 0
+        self._published = 0
+
+        message_type, qos = interface.TOPICS[interface.SETPOINT]
+        self._setpoint_pub = self.create_publisher(message_type, interface.SETPOINT, qos)
+        self._diag_pub = self.create_publisher(
+            DiagnosticArray, interface.DIAGNOSTICS, interface.DIAGNOSTICS_QOS)
+        self._command_sub = self.create_subscription(
+            Float64, interface.SPEED_CMD, self._on_speed_cmd, interface.COMMAND_QOS)
+        self._joint_sub = self.create_subscription(
+            JointState, interface.JOINT_STATES, self._on_joint_states, interface.STATE_QOS)
+        self._control_timer = None
+        self._restart_control_timer()
+        self._diag_timer = self.create_timer(
+            self.get_parameter('diagnostics_period').value, self._publish_diagnostics,
+            clock=Clock(clock_type=ClockType.STEADY_TIME))
+        self.add_on_set_parameters_callback(self._on_set_parameters)
+        self.add_post_set_parameters_callback(self._after_set_parameters)
+        self._publish_setpoint()
+        self.get_logger().info(f'drive ready, speed command {self._command:g} rad/s')
+
+    def _restart_control_timer(self):
+        if self._control_timer is not None:
+            self.destroy_timer(self._control_timer)
+        self._control_timer = self.create_timer(
+            1.0 / self.get_parameter('control_rate').value, self._on_control_tick)
+
+    def _on_set_parameters(self, parameters):
+        values = {p.name: p.value for p in parameters}
+        max_speed = values.get('max_speed', self.get_parameter('max_speed').value)
+        if max_speed < self._command:
+            return SetParametersResult(
+                successful=False,
+                reason=f'max_speed: must be >= the current speed command {self._command:g} rad/s '
+                       f'(got {max_speed:g})')
+        return SetParametersResult(successful=True)
+
+    def _after_set_parameters(self, parameters):
+        if any(p.name == 'control_rate' for p in parameters):
+            self._restart_control_timer()
+        if any(p.name == 'pi_enabled' for p in parameters):
+            self._integral = 0.0
+
+    def _on_speed_cmd(self, message):
+        error = speed_command_error(message.data, self.get_parameter('max_speed').value)
+        if error is not None:
+            self._rejected += 1
+            self.get_logger().warn(f'{error}; keeping {self._command:g} rad/s')
+            return
+        self._accepted += 1
+        self._command = message.data
+        self.get_logger().info(f'speed command {self._command:g} rad/s')
+
+    def _on_joint_states(self, message):
+        if message.velocity:
+            self._measured = message.velocity[0]
+
+    def _on_control_tick(self):
+        now = self.get_clock().now().nanoseconds
+        previous, self._last_tick = self._last_tick, now
+        if previous is None:
+            return
+        if now < previous:
+            # Simulation time went back (the simulator was reset): the shafts are at rest.
+            self._reference, self._integral = 0.0, 0.0
+            return
+        dt = (now - previous) * 1e-9
+        self._reference = ramp_toward(
+            self._reference, self._command, self.get_parameter('acceleration').value * dt)
+        limit = self.get_parameter('max_setpoint').value
+        setpoint = self._reference
+        if self.get_parameter('pi_enabled').value and self._measured is not None:
+            error = self._reference - self._measured
+            proportional = self.get_parameter('kp').value * error
+            # Conditional integration: the integral stops growing while the output saturates.
+            integral = self._integral + self.get_parameter('ki').value * error * dt
+            unclamped = self._reference + proportional + integral
+            if 0.0 <= unclamped <= limit:
+                self._integral = integral
+            setpoint = self._reference + proportional + self._integral
+        self._setpoint = min(max(setpoint, 0.0), limit)
+        self._publish_setpoint()
+
+    def _publish_setpoint(self):
+        self._setpoint_pub.publish(Float64(data=self._setpoint))
+        self._published += 1
+
+    def _publish_diagnostics(self):
+        values = {
+            'speed_command_rad_s': f'{self._command:.6g}',
+            'reference_rad_s': f'{self._reference:.6g}',
+            'setpoint_rad_s': f'{self._setpoint:.6g}',
+            'measured_speed_rad_s': 'none' if self._measured is None else f'{self._measured:.6g}',
+            'pi_enabled': str(self.get_parameter('pi_enabled').value),
+            'commands_accepted': str(self._accepted),
+            'commands_rejected': str(self._rejected),
+            interface.published_count_key(interface.SETPOINT): str(self._published),
+        }
+        status = DiagnosticStatus(name=self.get_fully_qualified_name(), hardware_id='vibsep',
+                                  level=DiagnosticStatus.OK, message='running')
+        status.values = [KeyValue(key=k, value=v) for k, v in values.items()]
+        array = DiagnosticArray(status=[status])
+        array.header.stamp = self.get_clock().now().to_msg()
+        self._diag_pub.publish(array)
+
+
+def main(args=None):
+    """Run the motor node until interrupted; exit code 2 for a bad configuration."""
+    return run(MotorNode, (ValueError,), args)

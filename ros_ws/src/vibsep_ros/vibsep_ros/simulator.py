@@ -1,0 +1,423 @@
+"""Simulator node: the separator model integrated in real time, its state published over ROS 2.
+
+A steady-clock timer fires once per state publish period (in wall time: the simulated
+publish period divided by the real-time factor). Each tick advances the physics to where the
+wall clock says simulation time should be, publishing the state at every publish instant it
+passes, so a late wake-up is caught up without gaps in the published stream. The catch-up is
+bounded (``max_catch_up_steps``); beyond it the lag is dropped and counted as an overrun.
+"""
+
+import math
+import time
+from collections import deque
+
+import numpy as np
+from builtin_interfaces.msg import Time
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from geometry_msgs.msg import Point, Pose, PoseArray, PoseStamped, TwistStamped
+from rcl_interfaces.msg import ParameterType, SetParametersResult
+from rclpy.clock import Clock, ClockType
+from rclpy.node import Node
+from rosgraph_msgs.msg import Clock as ClockMsg
+from sensor_msgs.msg import JointState
+from std_msgs.msg import ColorRGBA, Float64
+from std_srvs.srv import SetBool, Trigger
+from visualization_msgs.msg import Marker, MarkerArray
+
+from vibsep_core.integrate import FixedStepSimulator
+from vibsep_core.model import (VARIANTS, body_point_velocities, body_points,
+                               default_sifting_grid, frame_rotation)
+from vibsep_core.params import PARAM_KEYS, VECTOR_KEYS, ParameterError, load_params, rule_text
+
+from vibsep_ros import interface
+from vibsep_ros.runtime import descriptor, run
+
+SMALL_ANGLE_LIMIT = math.radians(5.0)  # rad; the paper model's small-angle assumption
+TRAIL_MAGNIFICATION = 20.0  # trails magnify the sub-millimetre motion to be visible in RViz
+TRAIL_MAX_SAMPLES = 200  # samples per trail marker, to bound the marker size
+MODEL_PREFIX = 'model.'
+# Parameters read once at start; changing them at run time is refused with this reason.
+RESTART_PARAMETERS = ('variant', 'physics_dt', 'params_file', 'sifting_x')
+RESTART_REASON = 'needs a restart: set it when starting the simulator (--ros-args -p {name}:=...)'
+
+
+def stamp_from_ns(nanoseconds):
+    """Return a ``builtin_interfaces/Time`` for ``nanoseconds`` of simulation time (int)."""
+    return Time(sec=nanoseconds // 1_000_000_000, nanosec=nanoseconds % 1_000_000_000)
+
+
+def frame_angular_velocity(variant, state):
+    """Angular velocity (3,) of the frame in the paper's fixed frame, rad/s.
+
+    The antisymmetric part of ``R_dot R^T``, with ``R_dot`` from the core's point velocities
+    of the three local unit vectors. Exact for ``exact``; for the paper model's linear matrix
+    it equals the angle rates up to second order in the angles.
+    """
+    state = np.asarray(state, dtype=float)
+    rotation_rate = (body_point_velocities(variant, state, np.eye(3)) - state[7:10]).T
+    spin = rotation_rate @ frame_rotation(variant, state[3:6]).T
+    return 0.5 * np.array([spin[2, 1] - spin[1, 2], spin[0, 2] - spin[2, 0],
+                           spin[1, 0] - spin[0, 1]])
+
+
+class SimulatorNode(Node):
+    """Integrates the separator model paced by the wall clock and publishes its state."""
+
+    def __init__(self, **kwargs):
+        super().__init__(interface.SIMULATOR_NODE, **kwargs)
+        restart = ' Needs a restart.'
+        self.declare_parameter('variant', 'exact', descriptor(
+            'Model variant: exact (full rotations) or paper (small-angle kinematics).' + restart,
+            ParameterType.PARAMETER_STRING, constraints='one of: ' + ', '.join(VARIANTS)))
+        self.declare_parameter('physics_dt', 1e-3, descriptor(
+            'Fixed physics step, s.' + restart, ParameterType.PARAMETER_DOUBLE,
+            floating=(1e-5, 1e-2)))
+        self.declare_parameter('params_file', '', descriptor(
+            'vibsep_core parameter YAML file; empty for the shipped defaults.' + restart,
+            ParameterType.PARAMETER_STRING))
+        self.declare_parameter('sifting_x', float('nan'), descriptor(
+            'Paper-frame x of the sifting surface points, m (NaN: the springs\' plane x_1).'
+            + restart, ParameterType.PARAMETER_DOUBLE))
+        self.declare_parameter('real_time_factor', 1.0, descriptor(
+            'Simulated seconds per wall-clock second; 0 runs as fast as possible.',
+            ParameterType.PARAMETER_DOUBLE, floating=(0.0, 1000.0)))
+        self.declare_parameter('state_rate', 200.0, descriptor(
+            'Publish rate of pose, twist, joint states, sifting points and /clock, '
+            'per simulated second, Hz (rounded to a whole number of physics steps).',
+            ParameterType.PARAMETER_DOUBLE, floating=(1.0, 1000.0)))
+        self.declare_parameter('marker_rate', 10.0, descriptor(
+            'Publish rate of the RViz markers per simulated second, Hz.',
+            ParameterType.PARAMETER_DOUBLE, floating=(0.1, 100.0)))
+        self.declare_parameter('trail_duration', 0.5, descriptor(
+            'Length of the sifting-point trails in the markers, simulated s.',
+            ParameterType.PARAMETER_DOUBLE, floating=(0.0, 60.0)))
+        self.declare_parameter('diagnostics_period', 1.0, descriptor(
+            'Period of /diagnostics, wall-clock s.', ParameterType.PARAMETER_DOUBLE,
+            floating=(0.1, 60.0)))
+        self.declare_parameter('max_catch_up_steps', 200, descriptor(
+            'Most physics steps one late tick may integrate to catch up; beyond it the lag '
+            'is dropped and counted as an overrun.', ParameterType.PARAMETER_INTEGER,
+            integer=(1, 1_000_000)))
+        self.declare_parameter('publish_clock', True, descriptor(
+            'Publish /clock from simulation time (for use_sim_time nodes).',
+            ParameterType.PARAMETER_BOOL))
+
+        params_file = self.get_parameter('params_file').value
+        base = load_params(params_file or None)
+        for key in PARAM_KEYS:
+            value = getattr(base, key)
+            is_vector = key in VECTOR_KEYS
+            self.declare_parameter(MODEL_PREFIX + key, list(value) if is_vector else value,
+                                   descriptor(
+                f'Model parameter {key} (the paper\'s symbol), SI units.',
+                ParameterType.PARAMETER_DOUBLE_ARRAY if is_vector
+                else ParameterType.PARAMETER_DOUBLE, constraints=rule_text(key)))
+        # Overrides from the command line or a ROS parameter file are validated like changes.
+        model_params = base.replace(**self._model_changes(
+            [self.get_parameter(MODEL_PREFIX + key) for key in PARAM_KEYS]))
+
+        variant = self.get_parameter('variant').value
+        if variant not in VARIANTS:
+            raise ParameterError('variant', f'must be one of {", ".join(VARIANTS)} (got {variant!r})')
+        self._sim = FixedStepSimulator(variant, model_params, self.get_parameter('physics_dt').value)
+        # The first step compiles the integrator; do it now rather than in the first tick.
+        self._sim.advance(1, 0.0)
+        self._sim.reset()
+        sifting_x = self.get_parameter('sifting_x').value
+        self._sifting_local = default_sifting_grid(
+            model_params, None if math.isnan(sifting_x) else sifting_x)
+
+        self._setpoint = 0.0
+        self._paused = False
+        self._published = {name: 0 for name in (
+            interface.FRAME_POSE, interface.FRAME_TWIST, interface.JOINT_STATES,
+            interface.SIFTING_POINTS, interface.SIFTING_MARKERS, interface.CLOCK)}
+        self._late_ticks = 0
+        self._overruns = 0
+        self._step_wall_s = 0.0
+        self._steps_timed = 0
+        self._trails = deque()
+
+        def publisher(name):
+            message_type, qos = interface.TOPICS[name]
+            return self.create_publisher(message_type, name, qos)
+
+        self._pose_pub = publisher(interface.FRAME_POSE)
+        self._twist_pub = publisher(interface.FRAME_TWIST)
+        self._joint_pub = publisher(interface.JOINT_STATES)
+        self._points_pub = publisher(interface.SIFTING_POINTS)
+        self._marker_pub = publisher(interface.SIFTING_MARKERS)
+        self._clock_pub = publisher(interface.CLOCK)
+        self._diag_pub = publisher(interface.DIAGNOSTICS)
+        self._setpoint_sub = self.create_subscription(
+            Float64, interface.SETPOINT, self._on_setpoint, interface.SETPOINT_QOS)
+        self._reset_srv = self.create_service(Trigger, interface.RESET_SERVICE, self._on_reset)
+        self._pause_srv = self.create_service(SetBool, interface.PAUSE_SERVICE, self._on_pause)
+        self._step_srv = self.create_service(Trigger, interface.STEP_SERVICE, self._on_step)
+
+        self._steady_clock = Clock(clock_type=ClockType.STEADY_TIME)
+        self._tick_timer = None
+        self._diag_timer = None
+        self._apply_rates()
+        self._restart_diagnostics_timer()
+        self._diag_anchor = (time.monotonic(), self._sim.step_count)
+        self.add_on_set_parameters_callback(self._on_set_parameters)
+        self.add_post_set_parameters_callback(self._after_set_parameters)
+        self._publish_state()
+        self.get_logger().info(
+            f'simulating the {variant} model, dt {self._sim.dt:g} s, '
+            f'real-time factor {self._rtf:g}, state at {1.0 / self._publish_period_s():g} Hz')
+
+    # -- parameters ------------------------------------------------------------------------
+
+    @staticmethod
+    def _model_changes(parameters):
+        changes = {}
+        for parameter in parameters:
+            key = parameter.name[len(MODEL_PREFIX):]
+            changes[key] = list(parameter.value) if key in VECTOR_KEYS else parameter.value
+        return changes
+
+    def _on_set_parameters(self, parameters):
+        model = [p for p in parameters if p.name.startswith(MODEL_PREFIX)]
+        for parameter in parameters:
+            if parameter.name in RESTART_PARAMETERS:
+                return SetParametersResult(
+                    successful=False,
+                    reason=f'{parameter.name}: ' + RESTART_REASON.format(name=parameter.name))
+        try:
+            self._pending_params = self._sim.params.replace(**self._model_changes(model))
+        except ParameterError as error:
+            return SetParametersResult(successful=False, reason=str(error))
+        return SetParametersResult(successful=True)
+
+    def _after_set_parameters(self, parameters):
+        if any(p.name.startswith(MODEL_PREFIX) for p in parameters):
+            self._sim.set_params(self._pending_params)
+        self._apply_rates()
+        if any(p.name == 'diagnostics_period' for p in parameters):
+            self._restart_diagnostics_timer()
+        self.get_logger().info('parameters set: ' + ', '.join(
+            f'{p.name}={p.value}' for p in parameters))
+
+    def _apply_rates(self):
+        """Read the rate parameters and (re)start the tick timer with its wall period."""
+        dt = self._sim.dt
+        self._rtf = self.get_parameter('real_time_factor').value
+        self._steps_per_state = max(1, round(1.0 / (self.get_parameter('state_rate').value * dt)))
+        self._steps_per_marker = self._steps_per_state * max(1, round(
+            1.0 / (self.get_parameter('marker_rate').value * self._steps_per_state * dt)))
+        self._trail_samples = round(self.get_parameter('trail_duration').value
+                                    / self._publish_period_s())
+        self._max_catch_up = self.get_parameter('max_catch_up_steps').value
+        self._publish_clock = self.get_parameter('publish_clock').value
+        wall_period = 0.0 if self._rtf == 0.0 else self._publish_period_s() / self._rtf
+        if self._tick_timer is not None:
+            self.destroy_timer(self._tick_timer)
+        self._tick_timer = self.create_timer(wall_period, self._on_tick, clock=self._steady_clock)
+        self._anchor()
+
+    def _restart_diagnostics_timer(self):
+        if self._diag_timer is not None:
+            self.destroy_timer(self._diag_timer)
+        self._diag_timer = self.create_timer(self.get_parameter('diagnostics_period').value,
+                                             self._publish_diagnostics, clock=self._steady_clock)
+
+    def _publish_period_s(self):
+        return self._steps_per_state * self._sim.dt
+
+    # -- pacing ----------------------------------------------------------------------------
+
+    def _anchor(self):
+        """Restart the wall-clock schedule from the current simulation state."""
+        self._anchor_wall = time.monotonic()
+        self._anchor_step = self._sim.step_count
+
+    def _on_tick(self):
+        if self._paused:
+            return
+        if self._rtf == 0.0:
+            target = self._sim.step_count + self._steps_per_state
+        else:
+            elapsed = time.monotonic() - self._anchor_wall
+            target = self._anchor_step + int(elapsed * self._rtf / self._sim.dt)
+        behind = target - self._sim.step_count
+        if behind > self._steps_per_state:
+            self._late_ticks += 1
+        if behind > self._max_catch_up:
+            self._overruns += 1
+            target = self._sim.step_count + self._max_catch_up
+        self._advance_to(target)
+        if behind > self._max_catch_up:
+            self._anchor()
+
+    def _advance_to(self, target_step):
+        """Integrate up to ``target_step``, publishing at every state instant passed."""
+        while self._sim.step_count < target_step:
+            to_boundary = self._steps_per_state - self._sim.step_count % self._steps_per_state
+            n = min(to_boundary, target_step - self._sim.step_count)
+            started = time.perf_counter()
+            self._sim.advance(n, self._setpoint)
+            self._step_wall_s += time.perf_counter() - started
+            self._steps_timed += n
+            if self._sim.step_count % self._steps_per_state == 0:
+                self._publish_state()
+
+    # -- publishing ------------------------------------------------------------------------
+
+    def _sim_time_ns(self):
+        return round(self._sim.t * 1e9)
+
+    def _publish_state(self):
+        sim = self._sim
+        variant, state = sim.variant, sim.state
+        stamp = stamp_from_ns(self._sim_time_ns())
+        rotation = interface.rotation_to_ros(frame_rotation(variant, state[3:6]))
+        qx, qy, qz, qw = interface.quaternion_from_rotation(rotation)
+
+        pose = PoseStamped()
+        pose.header.stamp = stamp
+        pose.header.frame_id = interface.WORLD_FRAME
+        px, py, pz = interface.vector_to_ros(state[0:3])
+        pose.pose.position.x, pose.pose.position.y, pose.pose.position.z = px, py, pz
+        orientation = pose.pose.orientation
+        orientation.x, orientation.y, orientation.z, orientation.w = qx, qy, qz, qw
+        self._publish(self._pose_pub, interface.FRAME_POSE, pose)
+
+        twist = TwistStamped()
+        twist.header = pose.header
+        vx, vy, vz = interface.vector_to_ros(state[7:10])
+        twist.twist.linear.x, twist.twist.linear.y, twist.twist.linear.z = vx, vy, vz
+        wx, wy, wz = interface.vector_to_ros(frame_angular_velocity(variant, state))
+        twist.twist.angular.x, twist.twist.angular.y, twist.twist.angular.z = wx, wy, wz
+        self._publish(self._twist_pub, interface.FRAME_TWIST, twist)
+
+        joints = JointState()
+        joints.header.stamp = stamp
+        joints.name = list(interface.SHAFT_JOINTS)
+        joints.position, joints.velocity, joints.effort = interface.shaft_joint_values(
+            float(state[6]), float(state[13]), sim.torque)
+        self._publish(self._joint_pub, interface.JOINT_STATES, joints)
+
+        points_ros = interface.vector_to_ros(body_points(variant, state[:7], self._sifting_local))
+        points = PoseArray()
+        points.header = pose.header
+        points.poses = [Pose(position=Point(x=x, y=y, z=z), orientation=orientation)
+                        for x, y, z in points_ros]
+        self._publish(self._points_pub, interface.SIFTING_POINTS, points)
+
+        if self._publish_clock:
+            self._publish(self._clock_pub, interface.CLOCK, ClockMsg(clock=stamp))
+
+        self._trails.append(points_ros)
+        while len(self._trails) > max(1, self._trail_samples):
+            self._trails.popleft()
+        if sim.step_count % self._steps_per_marker == 0:
+            self._publish_markers(stamp)
+
+    def _publish(self, publisher, name, message):
+        publisher.publish(message)
+        self._published[name] += 1
+
+    def _publish_markers(self, stamp):
+        history = np.array(self._trails)  # (samples, points, 3)
+        stride = math.ceil(len(history) / TRAIL_MAX_SAMPLES)
+        history = history[::-stride][::-1]  # evenly thinned, newest sample kept
+        current = history[-1]
+        markers = MarkerArray()
+        surface = Marker(type=Marker.SPHERE_LIST, action=Marker.ADD, ns='sifting_points', id=0)
+        surface.scale.x = surface.scale.y = surface.scale.z = 0.02
+        surface.color = ColorRGBA(r=0.9, g=0.6, b=0.1, a=1.0)
+        surface.points = [Point(x=x, y=y, z=z) for x, y, z in current]
+        markers.markers.append(surface)
+        # Trails show the motion about each point's mean position, magnified to be visible.
+        mean = history.mean(axis=0)
+        for index in range(current.shape[0]):
+            trail = Marker(type=Marker.LINE_STRIP, action=Marker.ADD, ns='sifting_trails',
+                           id=index)
+            trail.scale.x = 0.003
+            trail.color = ColorRGBA(r=0.1, g=0.5, b=0.9, a=1.0)
+            magnified = mean[index] + TRAIL_MAGNIFICATION * (history[:, index] - mean[index])
+            trail.points = [Point(x=x, y=y, z=z) for x, y, z in magnified]
+            markers.markers.append(trail)
+        for marker in markers.markers:
+            marker.header.stamp = stamp
+            marker.header.frame_id = interface.WORLD_FRAME
+        self._publish(self._marker_pub, interface.SIFTING_MARKERS, markers)
+
+    def _publish_diagnostics(self):
+        now = time.monotonic()
+        wall_elapsed = now - self._diag_anchor[0]
+        sim_elapsed = (self._sim.step_count - self._diag_anchor[1]) * self._sim.dt
+        achieved_rtf = sim_elapsed / wall_elapsed if wall_elapsed > 0 else 0.0
+        step_time_us = 1e6 * self._step_wall_s / self._steps_timed if self._steps_timed else 0.0
+        self._diag_anchor = (now, self._sim.step_count)
+        self._step_wall_s, self._steps_timed = 0.0, 0
+
+        status = DiagnosticStatus(name=self.get_fully_qualified_name(), hardware_id='vibsep')
+        level, message = DiagnosticStatus.OK, 'running'
+        if self._paused:
+            message = 'paused'
+        angles = np.abs(self._sim.state[3:6])
+        small_angles = bool(np.all(angles <= SMALL_ANGLE_LIMIT))
+        if self._sim.variant == 'paper' and not small_angles:
+            level, message = DiagnosticStatus.WARN, 'angles beyond +-5 deg: paper model invalid'
+        values = {
+            'sim_time_s': f'{self._sim.t:.6f}',
+            'paused': str(self._paused),
+            'variant': self._sim.variant,
+            'real_time_factor_target': f'{self._rtf:g}',
+            'real_time_factor_achieved': f'{achieved_rtf:.4f}',
+            'step_time_us': f'{step_time_us:.2f}',
+            'late_ticks': str(self._late_ticks),
+            'overruns': str(self._overruns),
+            'setpoint_rad_s': f'{self._setpoint:.6g}',
+            'shaft_speed_rad_s': f'{self._sim.state[13]:.6g}',
+            'max_angle_deg': f'{math.degrees(float(angles.max())):.4g}',
+            'small_angle_ok': str(small_angles),
+        }
+        values.update({interface.published_count_key(name): str(count)
+                       for name, count in self._published.items()})
+        status.level, status.message = level, message
+        status.values = [KeyValue(key=k, value=v) for k, v in values.items()]
+        array = DiagnosticArray(status=[status])
+        array.header.stamp = stamp_from_ns(self._sim_time_ns())
+        self._diag_pub.publish(array)
+
+    # -- subscriptions and services ----------------------------------------------------------
+
+    def _on_setpoint(self, message):
+        if math.isfinite(message.data) and message.data >= 0.0:
+            self._setpoint = message.data
+        else:
+            self.get_logger().warn(
+                f'setpoint {message.data!r} rad/s ignored: must be a finite speed >= 0 rad/s')
+
+    def _on_reset(self, request, response):
+        self._sim.reset()
+        self._trails.clear()
+        self._anchor()
+        self._publish_state()
+        response.success, response.message = True, 'reset to rest at static equilibrium, t = 0'
+        return response
+
+    def _on_pause(self, request, response):
+        self._paused = bool(request.data)
+        self._anchor()
+        response.success = True
+        response.message = (f'paused at t = {self._sim.t:.6f} s' if self._paused
+                            else f'running from t = {self._sim.t:.6f} s')
+        return response
+
+    def _on_step(self, request, response):
+        if not self._paused:
+            response.success, response.message = False, 'step only while paused'
+            return response
+        self._advance_to(self._sim.step_count + self._steps_per_state)
+        response.success, response.message = True, f't = {self._sim.t:.6f} s'
+        return response
+
+
+def main(args=None):
+    """Run the simulator node until interrupted; exit code 2 for a bad configuration."""
+    return run(SimulatorNode, (ParameterError, OSError), args)
