@@ -10,6 +10,7 @@ console_scripts = [
     'motor = vibsep_ros.motor:main',
     'supervisor = vibsep_ros.supervisor:main',
     'vibsep-ros = vibsep_ros.cli:main',
+    'logger = vibsep_ros.logger:main',
 ]
 
 setup(

@@ -24,6 +24,7 @@ from rcl_interfaces.msg import SetParametersResult
 from rclpy.event_handler import SubscriptionEventCallbacks
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
+from rclpy.parameter import Parameter
 from rclpy.serialization import deserialize_message
 
 from vibsep_ros import interface
@@ -35,6 +36,11 @@ NODE_NAME = 'logger'
 # or relative to the recorded namespace; the value an integer.
 PUBLISHED_KEY_PREFIX = 'published '
 DIAGNOSTIC_NAME = 'vibsep logger'
+# Parameters that may change while recording: name -> (default, min, max, description), s.
+RUNTIME_PERIODS = {
+    'discovery_period': (0.5, 0.05, 10.0, 's between polls of the ROS graph for new topics'),
+    'diagnostics_period': (1.0, 0.1, 60.0, 's between /diagnostics reports'),
+}
 
 
 @dataclasses.dataclass
@@ -101,13 +107,12 @@ class BagLogger(Node):
         self.declare_parameter('queue_depth', 1000, ParameterDescriptor(
             description='subscription queue depth, messages', read_only=True,
             integer_range=[IntegerRange(from_value=1, to_value=100000, step=1)]))
-        self.declare_parameter('discovery_period', 0.5, ParameterDescriptor(
-            description='s between polls of the ROS graph for new topics',
-            floating_point_range=[FloatingPointRange(from_value=0.05, to_value=10.0, step=0.0)]))
-        self.declare_parameter('diagnostics_period', 1.0, ParameterDescriptor(
-            description='s between /diagnostics reports',
-            floating_point_range=[FloatingPointRange(from_value=0.1, to_value=60.0, step=0.0)]))
+        for name, (default, low, high, description) in RUNTIME_PERIODS.items():
+            # Range checked by _on_set_parameters, which also refuses NaN.
+            self.declare_parameter(name, default, ParameterDescriptor(
+                description=f'{description}, in [{low}, {high}]'))
         self.add_on_set_parameters_callback(self._on_set_parameters)
+        self.add_post_set_parameters_callback(self._apply_parameters)
 
         self._namespace = '/' + self.get_parameter('record_namespace').value.strip('/')
         self._extra_topics = set(self.get_parameter('extra_topics').value)
@@ -148,13 +153,21 @@ class BagLogger(Node):
 
     def _on_set_parameters(self, parameters):
         for parameter in parameters:
-            if parameter.name in ('discovery_period', 'diagnostics_period'):
-                if parameter.value is None or not 0.05 <= float(parameter.value) <= 60.0:
+            if parameter.name in RUNTIME_PERIODS:
+                _, low, high, _ = RUNTIME_PERIODS[parameter.name]
+                if parameter.type_ != Parameter.Type.DOUBLE or \
+                        not low <= parameter.value <= high:
                     return SetParametersResult(
-                        successful=False,
-                        reason=f'{parameter.name}: must be in [0.05, 60] s '
-                               f'(got {parameter.value})')
+                        successful=False, reason=f'{parameter.name}: must be in '
+                        f'[{low}, {high}] s (got {parameter.value})')
         return SetParametersResult(successful=True)
+
+    def _apply_parameters(self, parameters):
+        timers = {'discovery_period': self._discovery_timer,
+                  'diagnostics_period': self._diagnostics_timer}
+        for parameter in parameters:
+            if parameter.name in timers:
+                timers[parameter.name].timer_period_ns = int(parameter.value * 1e9)
 
     # -- recording ---------------------------------------------------------------------------
 

@@ -1,0 +1,141 @@
+"""The logger as a real process: a clean stop finishes the bag, SIGKILL loses at most ~1 s."""
+
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import pytest
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
+from rosbags.highlevel import AnyReader
+from std_msgs.msg import Float64
+
+from vibsep_ros import interface
+from vibsep_ros.bag_writer import read_metadata_file
+
+DOMAIN_ID = 23
+NAMESPACE = '/stoptest'
+TOPIC = NAMESPACE + '/frame/x'
+RATE_HZ = 200.0
+
+
+@pytest.fixture
+def ros():
+    context = rclpy.Context()
+    rclpy.init(context=context, domain_id=DOMAIN_ID)
+    executor = SingleThreadedExecutor(context=context)
+    node = Node('source', namespace=NAMESPACE, context=context)
+    executor.add_node(node)
+    yield node, executor
+    executor.remove_node(node)
+    node.destroy_node()
+    executor.shutdown()
+    rclpy.try_shutdown(context=context)
+
+
+@pytest.fixture
+def start_logger(tmp_path):
+    processes = []
+
+    def start(bag):
+        env = dict(os.environ, ROS_DOMAIN_ID=str(DOMAIN_ID))
+        process = subprocess.Popen(
+            [sys.executable, '-m', 'vibsep_ros.logger', '--ros-args',
+             '-p', f'output:={bag}', '-p', f'record_namespace:={NAMESPACE}',
+             '-p', f'summary_file:={tmp_path / "summary.yaml"}',
+             '-p', 'discovery_period:=0.1', '-p', 'diagnostics_period:=0.2'],
+            env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+        processes.append(process)
+        return process
+
+    yield start
+    for process in processes:
+        if process.poll() is None:
+            process.kill()
+        process.communicate(timeout=10)
+
+
+def spin_until(executor, predicate, timeout, what):
+    deadline = time.monotonic() + timeout
+    while not predicate():
+        assert time.monotonic() < deadline, f'timed out after {timeout} s waiting for {what}'
+        executor.spin_once(timeout_sec=0.02)
+
+
+def publish_for(node, executor, publisher, seconds, first=0):
+    """Publish values first, first+1, ... at RATE_HZ; returns [(value, wall time ns)]."""
+    sent = []
+    start = time.monotonic()
+    while time.monotonic() - start < seconds:
+        value = first + len(sent)
+        publisher.publish(Float64(data=float(value)))
+        sent.append((value, time.time_ns()))
+        next_time = start + len(sent) / RATE_HZ
+        while time.monotonic() < next_time:
+            executor.spin_once(timeout_sec=max(0.0, next_time - time.monotonic()))
+    return sent
+
+
+def recorded_values(bag):
+    with AnyReader([bag]) as reader:
+        return [reader.deserialize(raw, c.msgtype).data
+                for c, _, raw in reader.messages() if c.topic == TOPIC]
+
+
+def recorded_count(bag):
+    """Message count of TOPIC that the bag's metadata.yaml states."""
+    return {t['topic_metadata']['name']: t['message_count']
+            for t in read_metadata_file(bag)['topics_with_message_count']}[TOPIC]
+
+
+@pytest.mark.parametrize('stop_signal', [signal.SIGINT, signal.SIGTERM])
+def test_clean_stop_finishes_bag_with_every_message(ros, start_logger, tmp_path, stop_signal):
+    node, executor = ros
+    publisher = node.create_publisher(Float64, 'frame/x', interface.STATE_QOS)
+    reports = {}
+
+    def on_diagnostics(message):
+        for status in message.status:
+            if status.name == 'vibsep logger':
+                reports.update({v.key: v.value for v in status.values})
+    node.create_subscription(DiagnosticArray, interface.DIAGNOSTICS, on_diagnostics, 10)
+    logger = start_logger(tmp_path / 'bag')
+    spin_until(executor, publisher.get_subscription_count, 20, 'logger subscription')
+    sent = publish_for(node, executor, publisher, 1.0)
+    spin_until(executor, lambda: reports.get(f'received {TOPIC}') == str(len(sent)), 10,
+               'logger diagnostics counting every message')
+    logger.send_signal(stop_signal)
+    assert logger.wait(timeout=15) == 0
+    assert recorded_values(tmp_path / 'bag') == [float(v) for v, _ in sent]
+    summary = (tmp_path / 'summary.yaml').read_text()
+    assert f'received: {len(sent)}' in summary
+
+
+def test_sigkill_keeps_all_but_the_last_second(ros, start_logger, tmp_path):
+    node, executor = ros
+    publisher = node.create_publisher(Float64, 'frame/x', interface.STATE_QOS)
+    logger = start_logger(tmp_path / 'bag')
+    spin_until(executor, publisher.get_subscription_count, 20, 'logger subscription')
+    sent = publish_for(node, executor, publisher, 3.0)
+    killed_at = time.time_ns()
+    logger.kill()
+    logger.wait(timeout=10)
+    before_last_second = [v for v, t in sent if t <= killed_at - 1_000_000_000]
+
+    # metadata.yaml is current as of the last flush, before any repair.
+    assert recorded_count(tmp_path / 'bag') >= len(before_last_second)
+    repair = subprocess.run(
+        [sys.executable, '-m', 'vibsep_ros.bag_repair', str(tmp_path / 'bag')],
+        capture_output=True, text=True, timeout=60)
+    assert repair.returncode == 0, repair.stdout + repair.stderr
+    assert 'repaired' in repair.stdout
+    values = recorded_values(tmp_path / 'bag')
+    # Contiguous from the first message the subscription got, through 1 s before the kill.
+    assert values == [float(v) for v in range(int(values[0]), int(values[-1]) + 1)]
+    assert values[0] == 0.0
+    assert values[-1] >= before_last_second[-1]
+    assert recorded_count(tmp_path / 'bag') == len(values)
