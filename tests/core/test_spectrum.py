@@ -68,3 +68,23 @@ def test_harmonics_reject_bad_fundamental():
     result = spectrum.amplitude_spectrum(_record(100), np.zeros(100))
     with pytest.raises(ValueError, match="fundamental_hz"):
         spectrum.harmonics(result, 0.0, 3)
+
+
+def test_whole_revolution_resampling_removes_leakage():
+    """60.1 samples per revolution: the plain record leaks, the resampled one is exact."""
+    shaft_hz = 1.0 / (60.1 * DT)
+    t = _record(2000)
+    angle = 2 * np.pi * shaft_hz * t + 0.3
+    amplitudes = [1.3e-3, 2e-5, 3e-4]
+    signal = sum(a * np.cos((k + 1) * angle + 0.2 * k) for k, a in enumerate(amplitudes))
+    plain = spectrum.amplitude_spectrum(t, signal)
+    assert abs(spectrum.harmonics(plain, shaft_hz, 1)[0] - amplitudes[0]) > 1e-3 * amplitudes[0]
+    resampled = spectrum.amplitude_spectrum(*spectrum.whole_revolution_samples(t, angle, signal))
+    assert_allclose(spectrum.harmonics(resampled, shaft_hz, 3), amplitudes, rtol=1e-6)
+    assert_allclose(spectrum.dominant_frequency_hz(resampled), shaft_hz, rtol=1e-3)
+
+
+def test_whole_revolution_needs_a_revolution():
+    t = _record(10)
+    with pytest.raises(ValueError, match="shaft_angle: .*less than one"):
+        spectrum.whole_revolution_samples(t, 0.1 + t, np.zeros(10))

@@ -14,7 +14,7 @@ import time
 
 import numpy as np
 
-from . import analysis
+from . import analysis, frf, plots, runup, sifting, sweep
 from .derivation import VARIANTS
 from .integrate import DEFAULT_DT, simulate
 from .params import ParameterError, load_params, parse_assignment
@@ -46,6 +46,7 @@ def _simulate_parser(subparsers) -> None:
     parser.add_argument("--dt", type=float, default=DEFAULT_DT, metavar="S", help="RK4 step, s")
     parser.add_argument("--json", action="store_true", help="print one JSON object")
     parser.add_argument("--out", metavar="RUN.npz", help="save the sampled trajectory")
+    parser.add_argument("--plot", metavar="DIR", help="write the run's PNG pictures to DIR")
     parser.add_argument("--progress", action=argparse.BooleanOptionalAction, default=None,
                         help="progress bar on stderr (default: when stderr is a terminal)")
     parser.set_defaults(handler=run_simulate)
@@ -60,6 +61,7 @@ def simulation_report(traj, wall_time: float) -> dict[str, object]:
         "mean_speed_rad_s": analysis.mean_speed(traj),
         "dominant_frequency_hz": analysis.dominant_frequency_hz(traj),
         "steady_state": analysis.steady_state(traj),
+        **sifting.json_fields(sifting.analyse(traj)),
         "wall_time_s": wall_time,
         "real_time_factor": duration / wall_time if wall_time > 0 else float("inf"),
     }
@@ -79,6 +81,8 @@ def run_simulate(args: argparse.Namespace) -> int:
     report = simulation_report(traj, wall_time)
     if args.out:
         traj.save(args.out)
+    if args.plot:
+        plots.plot_run(traj, args.plot)
     if args.json:
         print(json.dumps(report, indent=2))
         return 0
@@ -118,6 +122,8 @@ def build_parser() -> argparse.ArgumentParser:
     subparsers = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     _simulate_parser(subparsers)
     _modes_parser(subparsers)
+    for module in (frf, runup, sweep, plots):
+        module.add_parser(subparsers)
     return parser
 
 

@@ -147,21 +147,27 @@ def write_csv(response: FrequencyResponse, path: str | Path) -> None:
 
 def add_parser(subparsers: argparse._SubParsersAction) -> None:
     """Add the ``frf`` subcommand to the ``vibsep`` command line."""
+    from .cli import add_parameter_arguments
+
     parser = subparsers.add_parser(
         "frf", help="steady amplitudes against shaft speed from the linearised model",
         description="Frequency response of the linearised frame and the sifting points, with "
                     "the natural frequencies.")
+    add_parameter_arguments(parser)
     parser.add_argument("--min-hz", type=float, default=None, help="lowest shaft frequency, Hz")
     parser.add_argument("--max-hz", type=float, default=None, help="highest shaft frequency, Hz")
     parser.add_argument("--points", type=int, default=400, help="number of speeds (400)")
     parser.add_argument("--json", action="store_true", help="print one JSON object")
     parser.add_argument("--out", default=None, help="write the response table to this .csv")
     parser.add_argument("--plot", default=None, metavar="FILE.png", help="write the FRF plot")
-    parser.set_defaults(command_function=run_command)
+    parser.set_defaults(handler=run_command)
 
 
-def run_command(args: argparse.Namespace, params: Params) -> int:
-    """Execute ``vibsep frf``; ``params`` holds --config/--set."""
+def run_command(args: argparse.Namespace) -> int:
+    """Execute ``vibsep frf``."""
+    from .cli import params_from_args
+
+    params = params_from_args(args)
     if args.points < 2:
         raise ValueError(f"points: must be >= 2 (got {args.points})")
     natural = analysis.modes(params, args.model)["natural_frequencies_hz"]

@@ -64,8 +64,9 @@ def plot_time_history(trajectory, path: str | Path) -> Path:
 def plot_spectra(trajectory, path: str | Path, natural_frequencies_hz=None) -> Path:
     """Single-sided amplitude spectra of the six frame coordinates (the paper's Fig. 5).
 
-    Over the steady window (whole shaft revolutions, rectangular window); log amplitude axis so
-    that the harmonics show next to the shaft frequency.
+    Over the whole shaft revolutions of the steady window
+    (:func:`vibsep_core.spectrum.whole_revolution_samples`, rectangular window); log amplitude
+    axis so that the harmonics show next to the shaft frequency.
 
     Parameters
     ----------
@@ -77,7 +78,10 @@ def plot_spectra(trajectory, path: str | Path, natural_frequencies_hz=None) -> P
     """
     window = analysis.steady_window(trajectory)
     shaft_hz = analysis.mean_speed(trajectory) / (2 * math.pi)
-    result = spectrum.amplitude_spectrum(trajectory.t[window], trajectory.q[window, :6])
+    times, values = spectrum.whole_revolution_samples(
+        trajectory.t[window], trajectory.q[window, 6], trajectory.q[window, :6])
+    samples = len(times)
+    result = spectrum.amplitude_spectrum(times, values)
     upper = min(result.frequency_hz[-1], 6.5 * shaft_hz)
     shown = (result.frequency_hz > 0) & (result.frequency_hz <= upper)
     figure, axes = plt.subplots(3, 2, figsize=(11, 9), sharex=True)
@@ -96,7 +100,7 @@ def plot_spectra(trajectory, path: str | Path, natural_frequencies_hz=None) -> P
         axis.grid(alpha=0.3, which="both")
     for axis in axes[-1]:
         axis.set_xlabel("frequency (Hz)")
-    figure.suptitle(f"Single-sided amplitude spectra, {len(result.frequency_hz) * 2 - 2} samples "
+    figure.suptitle(f"Single-sided amplitude spectra, {samples} samples "
                     f"over whole revolutions (shaft {shaft_hz:.2f} Hz, dotted: natural "
                     "frequencies)", fontsize=10)
     figure.tight_layout()
@@ -104,12 +108,12 @@ def plot_spectra(trajectory, path: str | Path, natural_frequencies_hz=None) -> P
 
 
 def plot_sifting(result, path: str | Path) -> Path:
-    """Sifting-point trajectories in the vertical plane of their principal direction.
+    """Sifting-point trajectories in their plane of motion, true shape and scale.
 
     One panel per point, laid out as the points lie on the surface (rows: local ``y``,
-    columns: local ``z``). Horizontal axis: displacement along the in-surface part of the
-    principal direction; vertical axis: upward displacement (``-x``), both mm, equal scales,
-    so a line's slope is its direction angle.
+    columns: local ``z``). Each trajectory is drawn in its principal plane (major and minor
+    axes of its ellipse), turned so that the major axis makes the point's direction angle with
+    the horizontal line that stands for the sifting surface; both axes in mm at equal scale.
 
     Parameters
     ----------
@@ -131,15 +135,18 @@ def plot_sifting(result, path: str | Path) -> Path:
         else:
             axis = axes[0, index]
         displacement = result.positions[:, index] - result.positions[:, index].mean(axis=0)
-        direction = metrics.direction if np.all(np.isfinite(metrics.direction)) else np.array(
-            [0.0, 1.0, 0.0])
-        horizontal = np.array([0.0, direction[1], direction[2]])
-        norm = np.linalg.norm(horizontal)
-        horizontal = horizontal / norm if norm > 1e-12 else np.array([0.0, 1.0, 0.0])
-        axis.plot(1e3 * displacement @ horizontal, -1e3 * displacement[:, 0], lw=0.8)
+        _, _, principal = np.linalg.svd(displacement, full_matrices=False)
+        along, across = 1e3 * displacement @ principal[0], 1e3 * displacement @ principal[1]
+        if along @ (displacement @ np.nan_to_num(metrics.direction)) < 0:
+            along = -along  # major axis pointing the way the oriented direction points
+        angle = np.radians(metrics.direction_deg) if np.isfinite(metrics.direction_deg) else 0.0
+        rotation = np.array([[np.cos(angle), -np.sin(angle)], [np.sin(angle), np.cos(angle)]])
+        drawn = rotation @ np.vstack([along, across])
+        axis.axhline(0.0, color="0.6", lw=0.8)
+        axis.plot(drawn[0], drawn[1], lw=0.8)
         reach = 1e3 * metrics.amplitude_m
-        axis.plot([-reach * direction @ horizontal, reach * direction @ horizontal],
-                  [reach * direction[0], -reach * direction[0]], "--", lw=0.8, color="C3")
+        axis.plot([-reach * np.cos(angle), reach * np.cos(angle)],
+                  [-reach * np.sin(angle), reach * np.sin(angle)], "--", lw=0.8, color="C3")
         axis.set_xlim(-limit, limit)
         axis.set_ylim(-limit, limit)
         axis.set_aspect("equal")
@@ -150,12 +157,13 @@ def plot_sifting(result, path: str | Path) -> Path:
         axis.set_title(f"y={1e3 * position[1]:.0f} mm, z={1e3 * position[2]:.0f} mm\n"
                        f"A={1e3 * metrics.amplitude_m:.3f} mm, dir {direction_text}, "
                        f"rect {rect_text}", fontsize=8)
-        axis.set_xlabel("along direction, in surface (mm)", fontsize=7)
-        axis.set_ylabel("up, -x (mm)", fontsize=7)
+        axis.set_xlabel("in plane of motion (mm)", fontsize=7)
+        axis.set_ylabel("from surface (mm)", fontsize=7)
         axis.tick_params(labelsize=7)
     spread = result.uniformity
-    figure.suptitle("Sifting-surface trajectories (dashed: principal direction); amplitude "
-                    f"spread {spread['amplitude_spread']:.2e}, direction spread "
+    figure.suptitle("Sifting-surface trajectories in their planes of motion (grey: surface, "
+                    "dashed: principal direction)\namplitude spread "
+                    f"{spread['amplitude_spread']:.2e}, direction spread "
                     f"{spread['direction_spread_deg']:.3f}°", fontsize=10)
     figure.tight_layout()
     return _save(figure, path)
@@ -257,3 +265,70 @@ def plot_sweep_map(table_path: str | Path, varied: list[str], path: str | Path) 
     figure.suptitle(f"Sweep {Path(table_path).name}: {len(table['case_id'])} cases", fontsize=10)
     figure.tight_layout()
     return _save(figure, path)
+
+
+def plot_run(trajectory, directory: str | Path) -> list[Path]:
+    """All pictures of one run: time history, spectra, sifting trajectories, FRF.
+
+    Parameters
+    ----------
+    trajectory : vibsep_core.integrate.Trajectory
+    directory : str or Path
+        Folder for ``time_history.png``, ``spectra.png``, ``sifting.png`` and ``frf.png``.
+
+    Returns
+    -------
+    list of Path
+        The files written.
+    """
+    from . import frf, sifting
+
+    directory = Path(directory)
+    response = frf.frequency_response(trajectory.params, variant=trajectory.variant)
+    natural = response.natural_frequencies_hz
+    return [
+        plot_time_history(trajectory, directory / "time_history.png"),
+        plot_spectra(trajectory, directory / "spectra.png", natural),
+        plot_sifting(sifting.analyse(trajectory), directory / "sifting.png"),
+        plot_frf(response, directory / "frf.png", analysis.mean_speed(trajectory)),
+    ]
+
+
+def varied_keys(table_path: str | Path) -> list[str]:
+    """The varied parameters of a sweep table: its columns between ``case_id`` and the results."""
+    table = _read_table(table_path)
+    columns = list(table)
+    return columns[columns.index("case_id") + 1:columns.index("mean_speed_rad_s")]
+
+
+def add_parser(subparsers: argparse._SubParsersAction) -> None:
+    """Add the ``plot`` subcommand to the ``vibsep`` command line."""
+    from .cli import add_parameter_arguments
+
+    parser = subparsers.add_parser(
+        "plot", help="write PNG pictures of a run (or of a sweep table)",
+        description="Simulate (or load --run) and write time_history.png, spectra.png, "
+                    "sifting.png and frf.png; with --sweep, write sweep_map.png of a table.")
+    add_parameter_arguments(parser)
+    parser.add_argument("--out", required=True, metavar="DIR", help="folder for the PNG files")
+    parser.add_argument("--duration", type=float, default=8.0, metavar="S",
+                        help="simulated time, s (8)")
+    parser.add_argument("--run", metavar="RUN.npz", help="plot a run saved by simulate --out")
+    parser.add_argument("--sweep", metavar="TABLE", help="plot a sweep table (.csv or .parquet)")
+    parser.set_defaults(handler=run_command)
+
+
+def run_command(args: argparse.Namespace) -> int:
+    """Execute ``vibsep plot``."""
+    from .cli import params_from_args
+    from .integrate import Trajectory, simulate
+
+    if args.sweep:
+        written = [plot_sweep_map(args.sweep, varied_keys(args.sweep),
+                                  Path(args.out) / "sweep_map.png")]
+    else:
+        trajectory = (Trajectory.load(args.run) if args.run else
+                      simulate(params_from_args(args), args.duration, variant=args.model))
+        written = plot_run(trajectory, args.out)
+    print(json.dumps({"written": [str(path) for path in written]}))
+    return 0

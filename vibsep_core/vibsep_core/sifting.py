@@ -42,6 +42,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from . import analysis, model
+
 #: Amplitude (m) below which a trajectory is treated as standing still: its direction and
 #: shape are round-off, not motion (a frame with ``y_d = 0`` moves by about 1e-18 m).
 MIN_RESOLVED_AMPLITUDE_M = 1e-12
@@ -203,8 +205,6 @@ def analyse(trajectory, local_points: np.ndarray | None = None,
     -------
     SiftingAnalysis
     """
-    from . import analysis, model
-
     if local_points is None:
         local_points = model.default_sifting_grid(trajectory.params, x_s)
     local_points = np.asarray(local_points, dtype=float)

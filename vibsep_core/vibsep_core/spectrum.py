@@ -114,3 +114,45 @@ def harmonics(spectrum: Spectrum, fundamental_hz: float, count: int) -> np.ndarr
     orders = [k for k in range(1, count + 1)
               if k * fundamental_hz <= spectrum.frequency_hz[-1] + 0.5 * spectrum.resolution_hz]
     return spectrum.amplitude[[spectrum.bin_of(k * fundamental_hz) for k in orders]]
+
+
+def whole_revolution_samples(t: np.ndarray, shaft_angle: np.ndarray,
+                             signal: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Resample a record onto exactly the whole shaft revolutions it contains.
+
+    A record sampled at a fixed rate rarely holds an integer number of revolutions (the shaft
+    period is not a whole number of samples), and the rectangular window then leaks. This
+    finds the times at which the shaft angle passes its first and last whole multiple of
+    ``2 pi`` in the record and resamples the signal uniformly between them (quintic spline,
+    relative error about 1e-9 at 60 samples per revolution), keeping the sample spacing, so
+    that :func:`amplitude_spectrum` of the result puts every shaft harmonic on a bin.
+
+    Parameters
+    ----------
+    t : numpy.ndarray
+        Sample times, shape (n,), s, increasing.
+    shaft_angle : numpy.ndarray
+        Shaft angle ``phi_d`` at those times, shape (n,), rad, increasing.
+    signal : numpy.ndarray
+        Samples, shape (n,) or (n, n_signals).
+
+    Returns
+    -------
+    tuple of numpy.ndarray
+        Times (m,) s over the whole revolutions (end excluded: one period of a periodic signal)
+        and the resampled signal (m,) or (m, n_signals).
+    """
+    from scipy.interpolate import make_interp_spline
+
+    times = np.asarray(t, dtype=float)
+    angle = np.asarray(shaft_angle, dtype=float)
+    if angle.shape != times.shape or np.any(np.diff(angle) <= 0):
+        raise ValueError("shaft_angle: must increase strictly, one value per sample of t")
+    turns = angle / (2 * np.pi)
+    first, last = np.ceil(turns[0]), np.floor(turns[-1])
+    if last - first < 1:
+        raise ValueError("shaft_angle: the record holds less than one whole revolution")
+    start, stop = np.interp([first, last], turns, times)
+    count = max(4, int(round((stop - start) / np.mean(np.diff(times)))))
+    uniform = start + (stop - start) * np.arange(count) / count
+    return uniform, make_interp_spline(times, np.asarray(signal, dtype=float), k=5)(uniform)

@@ -28,7 +28,8 @@ from pathlib import Path
 
 import numpy as np
 
-from .params import PARAM_KEYS, VECTOR_KEYS, ParameterError, Params, load_params, parse_assignment
+from . import analysis, integrate, sifting
+from .params import VECTOR_KEYS, ParameterError, Params, load_params, parse_assignment
 
 #: Chunks handed to each worker on average: enough for an even load and a smooth progress bar,
 #: few enough that per-task overhead stays small against the cases' run time.
@@ -113,8 +114,6 @@ def steady_case(params: Params, variant: str, duration: float) -> dict[str, floa
         and ``<coordinate>_phase_rad`` for the six frame coordinates, and the sifting-surface
         columns of :func:`vibsep_core.sifting.summary_row`.
     """
-    from . import analysis, integrate, sifting
-
     trajectory = integrate.simulate(params, duration, variant=variant)
     row = {
         "mean_speed_rad_s": float(analysis.mean_speed(trajectory)),
@@ -334,10 +333,13 @@ def _execute(pending, case_function, base, variant, duration, jobs, scheduler):
 
 def add_parser(subparsers: argparse._SubParsersAction) -> None:
     """Add the ``sweep`` subcommand to the ``vibsep`` command line."""
+    from .cli import add_parameter_arguments
+
     parser = subparsers.add_parser(
         "sweep", help="simulate the cartesian product of varied parameters to steady state",
         description="Simulate every combination of the varied parameters from rest to steady "
                     "state; one table row per case, written as it finishes.")
+    add_parameter_arguments(parser)
     parser.add_argument("--vary", action="append", required=True, metavar="KEY=START:STOP:N",
                         help="varied parameter, SI units, N evenly spaced values (repeatable)")
     parser.add_argument("--out", required=True, help="result table, .csv or .parquet")
@@ -348,11 +350,14 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--resume", action="store_true",
                         help="continue an existing table, skipping its finished cases")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
-    parser.set_defaults(command_function=run_command)
+    parser.set_defaults(handler=run_command)
 
 
-def run_command(args: argparse.Namespace, base: Params) -> int:
-    """Execute ``vibsep sweep`` with parsed arguments; ``base`` holds --config/--set."""
+def run_command(args: argparse.Namespace) -> int:
+    """Execute ``vibsep sweep``; the cases start from --config/--set."""
+    from .cli import params_from_args
+
+    base = params_from_args(args)
     axes = [parse_vary(text) for text in args.vary]
     started = time.perf_counter()
     computed = run_sweep(axes, args.out, base=base, variant=args.model, duration=args.duration,

@@ -1,0 +1,74 @@
+"""Frequency response of the linearised model against simulated steady states."""
+
+import math
+
+import numpy as np
+import pytest
+from numpy.testing import assert_allclose
+
+from vibsep_core import analysis, frf, integrate, model, params, sifting
+
+TOLERANCE = 5e-3  # the model issue's: 0.5 % on every component above 1 % of the largest
+
+
+@pytest.fixture(scope="module")
+def paper_run():
+    return integrate.simulate(params.load_params(), 8.0)
+
+
+@pytest.fixture(scope="module")
+def paper_response(paper_run):
+    return frf.frequency_response(paper_run.params, [analysis.mean_speed(paper_run)])
+
+
+def _significant(values):
+    values = np.abs(np.asarray(values))
+    return values > 0.01 * values.max()
+
+
+def test_frame_response_at_paper_speed_equals_simulated_steady_state(paper_run, paper_response):
+    steady = analysis.steady_state(paper_run)
+    simulated = np.array([steady[name]["amplitude"] for name in model.FRAME_COORDINATES])
+    linear = np.abs(paper_response.amplitudes[0])
+    keep = _significant(simulated)
+    assert keep.sum() >= 2  # y and psi at least: the comparison is not empty
+    assert_allclose(linear[keep], simulated[keep], rtol=TOLERANCE)
+    phases = np.array([steady[name]["phase_rad"] for name in model.FRAME_COORDINATES])
+    phase_error = np.angle(np.exp(1j * (np.angle(paper_response.amplitudes[0]) - phases)))
+    assert_allclose(phase_error[keep], 0.0, atol=TOLERANCE)
+
+
+def test_sifting_response_equals_simulated_trajectories(paper_run, paper_response):
+    simulated = sifting.analyse(paper_run)
+    amplitudes = np.array([m.amplitude_m for m in simulated.points])
+    assert_allclose(paper_response.sifting_amplitude_m[0], amplitudes, rtol=TOLERANCE)
+    assert_allclose(paper_response.sifting_direction_deg[0],
+                    [m.direction_deg for m in simulated.points], atol=1e-3)
+    assert_allclose(paper_response.sifting_rectilinearity[0],
+                    [m.rectilinearity for m in simulated.points], atol=1e-3)
+
+
+def test_point_jacobian_of_a_pure_rotation():
+    """Small rotations move a point by (angles x position): the Jacobian's rotation columns."""
+    p = params.load_params()
+    point = np.array([[0.1, -0.235, 0.29]])
+    jacobian = frf.point_jacobian(p, point)[0]
+    assert_allclose(jacobian[:, :3], np.eye(3), atol=1e-9)
+    cross = np.array([np.cross(axis, point[0]) for axis in np.eye(3)]).T
+    assert_allclose(jacobian[:, 3:], cross, atol=1e-6)
+
+
+def test_response_peaks_at_the_natural_frequencies():
+    """|y| rises at least tenfold from well below the first mode to its resonance."""
+    p = params.load_params()
+    natural = analysis.modes(p)["natural_frequencies_hz"]
+    lowest = 2 * math.pi * natural[0]
+    response = frf.frequency_response(p, [0.3 * lowest, lowest, p.omega])
+    y = np.abs(response.amplitudes[:, 1])
+    assert y[1] > 10 * y[0]
+    assert_allclose(response.natural_frequencies_hz, natural, rtol=1e-12)
+
+
+def test_bad_speeds_are_rejected():
+    with pytest.raises(ValueError, match="speeds_rad_s"):
+        frf.frequency_response(params.load_params(), [0.0, 10.0])

@@ -1,0 +1,50 @@
+"""Start from rest: run-up time against the motor's first-order law, Sommerfeld capture."""
+
+import math
+
+import numpy as np
+import pytest
+from numpy.testing import assert_allclose
+
+from vibsep_core import frf, model, params, runup
+
+
+@pytest.fixture(scope="module")
+def strong_start():
+    return runup.simulate_runup(params.load_params(), 8.0)
+
+
+@pytest.fixture(scope="module")
+def weak_start():
+    return runup.simulate_runup(params.load_params().replace(T_s=0.1), 16.0)
+
+
+def test_run_up_time_follows_motor_and_shaft_inertia(strong_start):
+    """Shafts of inertia I on the motor line: speed ~ (1 - exp(-t T_s / (I omega))),
+    99 % after tau ln 100; the frame's light coupling changes this by a few per cent."""
+    p = params.load_params()
+    inertia = 2 * (p.J_zd + p.M_d * p.y_d ** 2)
+    expected = inertia * p.omega / p.T_s * math.log(100)
+    _, result = strong_start
+    assert_allclose(result.time_to_99_percent_s, expected, rtol=0.05)
+    assert_allclose(result.final_speed_rad_s, p.omega, rtol=0.01)
+    assert not result.captured
+
+
+def test_weak_motor_is_held_at_the_first_resonance(weak_start):
+    trajectory, result = weak_start
+    assert result.captured
+    assert result.final_speed_rad_s < 0.5 * trajectory.params.omega
+    assert_allclose(result.final_speed_rad_s / (2 * math.pi),
+                    result.nearest_natural_frequency_hz, rtol=runup.CAPTURE_TOLERANCE)
+
+
+def test_held_motion_is_the_linear_response_at_the_held_speed(weak_start):
+    """Held at resonance the frame still answers its speed as the linear model says."""
+    trajectory, result = weak_start
+    response = frf.frequency_response(trajectory.params, [result.final_speed_rad_s])
+    linear = np.abs(response.amplitudes[0])
+    simulated = np.array([result.steady_amplitude[n] for n in model.FRAME_COORDINATES])
+    keep = simulated > 0.01 * simulated.max()
+    assert_allclose(simulated[keep], linear[keep], rtol=0.01)
+
