@@ -1,0 +1,48 @@
+"""The derived model against other models of the same machine: the small-angle variant and
+an independent engine (MuJoCo) that builds its own equations from the three bodies."""
+
+import numpy as np
+import pytest
+
+from vibsep_core import analysis, model
+from vibsep_core.integrate import simulate
+
+mujoco_reference = pytest.importorskip("vibsep_core.mujoco_reference")
+pytest.importorskip("mujoco")
+
+
+def test_paper_and_exact_agree_at_paper_amplitudes(paper_runs):
+    paper = analysis.steady_state(paper_runs["paper"])
+    exact = analysis.steady_state(paper_runs["exact"])
+    largest = {kind: max(exact[name]["amplitude"] for name in names)
+               for kind, names in (("m", ("x", "y", "z")), ("rad", ("psi", "theta", "phi")))}
+    for name in exact:
+        kind = "m" if name in ("x", "y", "z") else "rad"
+        if exact[name]["amplitude"] > 0.01 * largest[kind]:
+            assert paper[name]["amplitude"] == pytest.approx(exact[name]["amplitude"], rel=0.01)
+            assert abs(paper[name]["phase_rad"] - exact[name]["phase_rad"]) < 0.01
+
+
+@pytest.mark.parametrize(
+    "changes", [{}, {"beta": np.deg2rad(45.0), "y_d": 0.012}], ids=["paper-case", "beta-45deg"])
+def test_mujoco_agrees_with_exact_over_two_seconds_of_steady_running(paper_params, changes):
+    params = paper_params.replace(**changes)
+    start = model.static_equilibrium("exact", params)
+    start[13] = 0.998 * params.omega  # near the steady speed, so the transient is the frame's only
+    duration, compared = 6.0, 2.0
+    ours = simulate(params, duration, variant="exact", method="adaptive", initial_state=start)
+    t, theirs = mujoco_reference.simulate_mujoco(params, duration, start)
+    window = t >= duration - compared
+    peaks = np.max(np.abs(ours.q[window, :6]), axis=0)
+    checked = 0
+    for group in (slice(0, 3), slice(3, 6)):
+        for index in np.arange(6)[group]:
+            # Coordinates below 1 % of the largest of their kind are at the level where the long
+            # tendons' second-order length change (about 1e-8 m here) dominates.
+            if peaks[index] > 0.01 * np.max(peaks[group]):
+                error = np.max(np.abs(theirs[window, index] - ours.q[window, index]))
+                assert error < 0.01 * peaks[index], (model.COORDINATES[index], error, peaks[index])
+                checked += 1
+    assert checked >= 3
+    # The shaft angle (the phase of the excitation) agrees too.
+    assert np.max(np.abs(theirs[window, 6] - ours.q[window, 6])) < 1e-3

@@ -1,0 +1,102 @@
+"""Parameter loading: the shipped case, and one clear error for every kind of bad input."""
+
+import math
+import re
+
+import pytest
+import yaml
+
+from vibsep_core.params import (DEFAULT_PARAMS_PATH, PARAM_KEYS, ParameterError, load_params,
+                                parse_assignment)
+
+
+def test_default_file_is_the_paper_case():
+    params = load_params()
+    assert set(yaml.safe_load(DEFAULT_PARAMS_PATH.read_text())) == set(PARAM_KEYS)
+    # Section 5 table and section 6 case, converted to SI.
+    assert params.M == 52.37 and params.M_d == 7.37
+    assert params.y_d == pytest.approx(5.7e-3) and params.omega == pytest.approx(104.72)
+    assert params.beta == 0.0 and params.z_5 == pytest.approx(-0.32)
+    assert params.r_O21 == pytest.approx((-0.05, 0.0, 0.0))
+    assert params.r_O22 == pytest.approx((0.05, 0.0, 0.0))
+    assert params.as_vector().shape == (36,)
+
+
+def _write(tmp_path, values):
+    path = tmp_path / "params.yaml"
+    path.write_text(yaml.safe_dump(values))
+    return path
+
+
+@pytest.mark.parametrize(
+    ("change", "field", "message"),
+    [
+        ({"kx": 1.0}, "kx", "did you mean 'k_x'"),
+        ({"M": -1.0}, "M", "must be > 0 kg"),
+        ({"J_zd": 0.0}, "J_zd", "must be > 0"),
+        ({"k_y": -5.0}, "k_y", "must be >= 0 N/m"),
+        ({"b_z5": -0.1}, "b_z5", "must be >= 0 N s/m"),
+        ({"y_d": -0.001}, "y_d", "must be >= 0 m"),
+        ({"g": math.nan}, "g", "must be >= 0"),
+        ({"omega": math.inf}, "omega", "must be > 0 rad/s"),
+        ({"beta": 4.0}, "beta", "must be in [-3.14159, 3.14159] rad"),
+        ({"M_d": "heavy"}, "M_d", "must be a number"),
+        ({"r_O21": [0.0, 0.0]}, "r_O21", "vector of 3"),
+        ({"r_O22": [0.0, "a", 0.0]}, "r_O22", "component 1"),
+        ({"J_z1": 10.0}, "J_z1", "rigid body"),
+    ],
+)
+def test_bad_value_names_field_and_rule(tmp_path, paper_params, change, field, message):
+    values = paper_params.as_dict() | change
+    with pytest.raises(ParameterError, match=re.escape(message)) as error:
+        load_params(_write(tmp_path, values))
+    assert error.value.field == field
+    assert str(error.value).startswith(f"{field}: ")
+    assert "\n" not in str(error.value)
+
+
+def test_missing_key(tmp_path, paper_params):
+    values = paper_params.as_dict()
+    del values["T_s"]
+    with pytest.raises(ParameterError, match="T_s: missing"):
+        load_params(_write(tmp_path, values))
+
+
+@pytest.mark.parametrize(
+    ("text", "message"),
+    [("M: [1", "not valid YAML"), ("- 1\n- 2\n", "must be a mapping")],
+)
+def test_malformed_file(tmp_path, text, message):
+    path = tmp_path / "bad.yaml"
+    path.write_text(text)
+    with pytest.raises(ParameterError, match=message):
+        load_params(path)
+
+
+def test_unreadable_file(tmp_path):
+    with pytest.raises(ParameterError, match="cannot read"):
+        load_params(tmp_path / "absent.yaml")
+
+
+@pytest.mark.parametrize(
+    ("text", "expected"),
+    [("k_x=1e5", ("k_x", 1e5)), ("r_O21=-0.05,0,0.01", ("r_O21", [-0.05, 0.0, 0.01])), (" y_d = 0.019", ("y_d", 0.019))],
+)
+def test_parse_assignment(text, expected):
+    assert parse_assignment(text) == expected
+
+
+@pytest.mark.parametrize(
+    ("text", "message"),
+    [("k_x", "expected KEY=VALUE"), ("k_x=stiff", "not a number"), ("k_xx=1", "did you mean 'k_x'"),
+     ("y_d=1,2", "takes one number")],
+)
+def test_bad_assignment(text, message):
+    with pytest.raises(ParameterError, match=message):
+        parse_assignment(text)
+
+
+def test_replace_validates(paper_params):
+    assert paper_params.replace(y_d=0.019).y_d == 0.019
+    with pytest.raises(ParameterError, match="k_x: must be >= 0"):
+        paper_params.replace(k_x=-1.0)
