@@ -127,7 +127,7 @@ def test_records_every_message_with_values_and_qos(ros, tmp_path):
 
 def _published_counter(count):
     status = DiagnosticStatus(name='simulator', values=[
-        KeyValue(key='published ' + interface.FRAME_POSE, value=str(count))])
+        KeyValue(key=interface.published_count_key(interface.FRAME_POSE), value=str(count))])
     return DiagnosticArray(status=[status])
 
 
@@ -156,7 +156,7 @@ def test_gap_against_publisher_counter_is_reported(ros, tmp_path):
     diagnostics.publish(_published_counter(35))
     spin_until(executor, lambda: stats().get('lost') == 5, what='gap of 5')
     spin_until(executor, lambda: any(
-        s.name == 'vibsep logger' and s.level == DiagnosticStatus.WARN
+        s.name == logger.get_fully_qualified_name() and s.level == DiagnosticStatus.WARN
         for r in reports for s in r.status), what='WARN diagnostics')
     assert logger.finish()['lost'] == 5
 

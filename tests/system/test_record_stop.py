@@ -100,7 +100,7 @@ def test_clean_stop_finishes_bag_with_every_message(ros, start_logger, tmp_path,
 
     def on_diagnostics(message):
         for status in message.status:
-            if status.name == 'vibsep logger':
+            if status.name.endswith('/logger'):
                 reports.update({v.key: v.value for v in status.values})
     node.create_subscription(DiagnosticArray, interface.DIAGNOSTICS, on_diagnostics, 10)
     logger = start_logger(tmp_path / 'bag')
@@ -109,7 +109,8 @@ def test_clean_stop_finishes_bag_with_every_message(ros, start_logger, tmp_path,
     spin_until(executor, lambda: reports.get(f'received {TOPIC}') == str(len(sent)), 10,
                'logger diagnostics counting every message')
     logger.send_signal(stop_signal)
-    assert logger.wait(timeout=15) == 0
+    output, _ = logger.communicate(timeout=15)
+    assert logger.returncode == 0, output
     assert recorded_values(tmp_path / 'bag') == [float(v) for v, _ in sent]
     summary = (tmp_path / 'summary.yaml').read_text()
     assert f'received: {len(sent)}' in summary

@@ -5,7 +5,7 @@ including topics that appear later (the graph is polled). Each subscription matc
 publishers' offered QoS, takes the serialized bytes as received (``raw=True``) and writes them
 unchanged. Losses are counted three ways: the middleware's lost-message events, gaps in the
 publisher's sequence numbers, and the per-topic published counters the simulator puts in
-``/diagnostics`` (keys ``published <topic>``, see :data:`PUBLISHED_KEY_PREFIX`).
+``/diagnostics`` (keys :func:`vibsep_ros.interface.published_count_key`).
 
 A write error (disk full, unwritable path) stops the recording with one clear error; the bag
 keeps what was flushed before, and the node (and so the rest of the twin) keeps running and
@@ -13,6 +13,7 @@ reports the failure in ``/diagnostics``.
 """
 
 import dataclasses
+import sys
 import time
 from pathlib import Path
 
@@ -22,7 +23,7 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.event_handler import SubscriptionEventCallbacks
-from rclpy.executors import ExternalShutdownException
+from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.serialization import deserialize_message
@@ -30,12 +31,9 @@ from rclpy.serialization import deserialize_message
 from vibsep_ros import interface
 from vibsep_ros.bag_qos import message_class, record_from_rclpy, subscription_qos
 from vibsep_ros.bag_writer import BagWriteError, BagWriter, MessageDefinitionError
+from vibsep_ros.runtime import run
 
 NODE_NAME = 'logger'
-# Diagnostics key of a publisher's running count: ``published <topic>``, the topic absolute
-# or relative to the recorded namespace; the value an integer.
-PUBLISHED_KEY_PREFIX = 'published '
-DIAGNOSTIC_NAME = 'vibsep logger'
 # Parameters that may change while recording: name -> (default, min, max, description), s.
 RUNTIME_PERIODS = {
     'discovery_period': (0.5, 0.05, 10.0, 's between polls of the ROS graph for new topics'),
@@ -77,10 +75,10 @@ class BagLogger(Node):
         self.declare_parameter('output', '', ParameterDescriptor(
             description='bag directory to create (empty: vibsep_<date-time> in the working '
                         'directory)', read_only=True))
-        self.declare_parameter('record_namespace', interface.DEFAULT_NAMESPACE,
-                               ParameterDescriptor(
-                                   description='namespace whose topics are all recorded',
-                                   read_only=True))
+        self.declare_parameter('record_namespace', '', ParameterDescriptor(
+            description='namespace whose topics are all recorded (empty: the node\'s own, '
+                        f'or {interface.DEFAULT_NAMESPACE} for a node in the root namespace)',
+            read_only=True))
         self.declare_parameter(
             'extra_topics', [interface.CLOCK, interface.DIAGNOSTICS], ParameterDescriptor(
                 description='absolute topics recorded besides the namespace', read_only=True))
@@ -114,13 +112,16 @@ class BagLogger(Node):
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self.add_post_set_parameters_callback(self._apply_parameters)
 
-        self._namespace = '/' + self.get_parameter('record_namespace').value.strip('/')
+        namespace = self.get_parameter('record_namespace').value or (
+            self.get_namespace() if self.get_namespace() != '/' else interface.DEFAULT_NAMESPACE)
+        self._namespace = '/' + namespace.strip('/')
         self._extra_topics = set(self.get_parameter('extra_topics').value)
         self._queue_depth = self.get_parameter('queue_depth').value
         self._summary_file = self.get_parameter('summary_file').value
         self._stats: dict[str, TopicStats] = {}
         self._recorded = {}
         self._error: str | None = None
+        self._final_summary: dict | None = None
         self._started_ns = time.time_ns()
         self.bag_path = Path(self.get_parameter('output').value or default_bag_path())
         self.writer: BagWriter | None = None
@@ -234,22 +235,35 @@ class BagLogger(Node):
         self._message_callback(topic, stats, data, info)
         message = deserialize_message(data, DiagnosticArray)
         for status in message.status:
-            if status.name == DIAGNOSTIC_NAME:
+            if status.name == self.get_fully_qualified_name():
                 continue
             for value in status.values:
-                if value.key.startswith(PUBLISHED_KEY_PREFIX):
-                    self._on_publisher_count(status.name, value)
+                stats = self._stats_by_counter_key().get(value.key)
+                if stats is not None:
+                    self._on_publisher_count(status.name, stats, value)
 
-    def _on_publisher_count(self, status_name: str, value: KeyValue) -> None:
-        name = interface.resolve(self._namespace, value.key[len(PUBLISHED_KEY_PREFIX):].strip())
-        stats = self._stats.get(name)
+    def _stats_by_counter_key(self) -> dict:
+        """Recorded topics by the diagnostics key of their publisher's count.
+
+        A publisher names its topic relative to its namespace or absolute
+        (:func:`interface.published_count_key`); both spellings map to the topic.
+        """
+        keys = {}
+        for topic, stats in self._stats.items():
+            keys[interface.published_count_key(topic)] = stats
+            if topic.startswith(self._namespace + '/'):
+                relative = topic[len(self._namespace) + 1:]
+                keys[interface.published_count_key(relative)] = stats
+        return keys
+
+    def _on_publisher_count(self, status_name: str, stats: TopicStats, value: KeyValue) -> None:
         try:
             published = int(value.value)
         except ValueError:
             self.get_logger().warning(
                 f'diagnostics {status_name}: {value.key} is not an integer ({value.value!r})')
             return
-        if stats is None or stats.received == 0:
+        if stats.received == 0:
             return
         if stats.counter_baseline is None:
             stats.counter_baseline = (published, stats.received)
@@ -297,7 +311,7 @@ class BagLogger(Node):
     def _publish_diagnostics(self) -> None:
         lost = sum(s.lost for s in self._stats.values())
         status = DiagnosticStatus(
-            name=DIAGNOSTIC_NAME, hardware_id=str(self.bag_path),
+            name=self.get_fully_qualified_name(), hardware_id=str(self.bag_path),
             level=DiagnosticStatus.ERROR if self._error else
             (DiagnosticStatus.WARN if lost else DiagnosticStatus.OK),
             message=self._error or (f'{lost} messages lost' if lost else 'recording'))
@@ -313,8 +327,15 @@ class BagLogger(Node):
         message.header.stamp = self.get_clock().now().to_msg()
         self._diagnostics_pub.publish(message)
 
+    def destroy_node(self):
+        """Finish the bag, then destroy the node."""
+        self.finish()
+        super().destroy_node()
+
     def finish(self) -> dict:
-        """Close the bag properly, write and log the summary; returns the summary."""
+        """Close the bag properly, write and log the summary (once); returns the summary."""
+        if self._final_summary is not None:
+            return self._final_summary
         if self.writer is not None:
             try:
                 self.writer.close()
@@ -327,23 +348,21 @@ class BagLogger(Node):
         if self._summary_file:
             with open(self._summary_file, 'w', encoding='utf-8') as stream:
                 yaml.safe_dump(summary, stream, sort_keys=False)
+        self._final_summary = summary
         return summary
 
 
 def main(args=None):
-    rclpy.init(args=args)
-    node = None
+    """Record until SIGINT/SIGTERM; the bag is finished when the node is destroyed."""
     try:
-        node = BagLogger()
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        if node is not None:
-            node.finish()
-            node.destroy_node()
-        rclpy.try_shutdown()
+        return run(BagLogger, (), args)
+    except _rclpy.RCLError:
+        if rclpy.ok():
+            raise
+        # A stop signal shut the context down while the executor built its wait set; the
+        # node was destroyed on the way out, so the bag is finished.
+        return 0
 
 
 if __name__ == '__main__':
-    main()
+    sys.exit(main())
