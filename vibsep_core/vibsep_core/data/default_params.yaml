@@ -34,6 +34,6 @@ omega: 104.72     # rad/s, no-load speed of the motor (1000 rpm)
 # N m, stall torque. Not given in the paper. 10 N m is the stall torque of a small
 # (about 0.25 kW, 1000 rpm) DC motor, roughly four times its 2.4 N m rated torque. It runs the
 # machine up through the frame resonances in under 2 s; steady running needs only about
-# 0.02 N m, so the steady slip is about 0.2 % of omega. Below about 0.2 N m the motor is held
-# at the first resonance (Sommerfeld effect).
+# 0.02 N m, so the steady slip is about 0.2 % of omega. A 0.15 N m motor is held at the first
+# resonance, 19.7 rad/s (Sommerfeld effect).
 T_s: 10.0
