@@ -1,0 +1,12 @@
+#!/usr/bin/env bash
+# Run the live twin: simulator, motor drive and, when installed, the MCAP logger and the
+# Rerun recorder, as one supervised group. Ctrl-C or --duration stops it (exit 0).
+#
+#   bash launch_scripts/twin.sh [--duration S] [--namespace NS] [--rtf F] [--speed RAD_S]
+#                               [--out DIR] [--no-log] [--no-rerun] [--network]
+set -euo pipefail
+REPO="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
+bash "$REPO/launch_scripts/setup_env.sh"
+# shellcheck source=/dev/null
+source "$REPO/launch_scripts/env.sh"
+exec python -m vibsep_ros.supervisor "$@"

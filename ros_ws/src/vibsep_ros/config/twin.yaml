@@ -1,0 +1,20 @@
+# ROS 2 parameter file of the live twin (twin.sh passes it to every node).
+# Model parameters are the simulator's model.<symbol> parameters (the paper's symbols, SI
+# units); unset ones come from vibsep_core's shipped defaults or from params_file.
+/**/simulator:
+  ros__parameters:
+    variant: exact            # exact | paper (needs a restart)
+    physics_dt: 0.001         # s (needs a restart)
+    real_time_factor: 1.0     # 0 = as fast as possible
+    state_rate: 200.0         # Hz of simulated time: pose, twist, joint states, points, /clock
+    marker_rate: 10.0         # Hz of simulated time: RViz markers
+    trail_duration: 0.5       # s of simulated time shown as marker trails
+    max_catch_up_steps: 200   # physics steps one late tick may catch up
+/**/motor:
+  ros__parameters:
+    max_speed: 160.0          # rad/s, largest accepted speed command
+    acceleration: 50.0        # rad/s^2 ramp limit
+    control_rate: 100.0       # Hz on the node clock (simulation time under twin.sh)
+    pi_enabled: false         # PI speed loop on the measured shaft speed
+    kp: 0.5
+    ki: 5.0

@@ -1,0 +1,201 @@
+"""Start the twin's nodes as one supervised group (what ``launch_scripts/twin.sh`` runs).
+
+Ctrl-C, SIGTERM or the end of ``--duration`` stops every node (SIGINT, then SIGTERM, then
+SIGKILL after a grace period each) and exits 0. A node that dies on its own is reported with
+its exit code, the others are stopped, and the supervisor exits with that code (1 if it was 0).
+Nodes run in their own sessions, so the terminal's Ctrl-C reaches only the supervisor, which
+stops them in order: the recorders last, so they see the end of the run.
+
+This is not a ROS node and needs neither ros2cli nor launch; with a full ROS 2 install the
+nodes can equally be started by ``ros2 run vibsep_ros simulator`` and ``ros2 run vibsep_ros motor``.
+"""
+
+import argparse
+import datetime
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+from ament_index_python.packages import get_package_prefix, get_package_share_directory
+
+from vibsep_ros import interface
+
+PACKAGE = 'vibsep_ros'
+STOP_GRACE_S = 10.0
+POLL_S = 0.1
+
+
+def report(text):
+    """Tell the user what the supervisor does (stderr, one line)."""
+    print(f'twin: {text}', file=sys.stderr, flush=True)
+
+
+def parse_args(argv=None):
+    """Parse the command line of ``twin.sh``."""
+    parser = argparse.ArgumentParser(
+        prog='twin.sh', description='Run the vibsep live twin (simulator, motor drive and, when '
+        'installed, the MCAP logger and the Rerun recorder) until Ctrl-C or --duration.')
+    parser.add_argument('--duration', type=float, default=None, metavar='S',
+                        help='stop after S wall-clock seconds (default: run until Ctrl-C)')
+    parser.add_argument('--namespace', default=interface.DEFAULT_NAMESPACE, metavar='NS',
+                        help='ROS namespace of the twin (default %(default)s)')
+    parser.add_argument('--rtf', type=float, default=1.0, metavar='F',
+                        help='real-time factor: 1 real time, 2 twice as fast, 0 as fast as '
+                        'possible (default %(default)s)')
+    parser.add_argument('--speed', type=float, default=104.72, metavar='RAD_S',
+                        help='initial speed command of the drive, rad/s (default %(default)s, '
+                        'the paper\'s 1000 rpm; 0 leaves the machine at rest)')
+    parser.add_argument('--variant', choices=('exact', 'paper'), default='exact',
+                        help='model variant (default %(default)s)')
+    parser.add_argument('--params-file', default=None, metavar='YAML',
+                        help='ROS parameter file for the nodes (default: the package\'s '
+                        'config/twin.yaml)')
+    parser.add_argument('--out', default=None, metavar='DIR',
+                        help='directory for the recordings (default out/twin-<time>)')
+    parser.add_argument('--no-log', action='store_true', help='do not start the MCAP logger')
+    parser.add_argument('--no-rerun', action='store_true',
+                        help='do not start the Rerun recorder')
+    parser.add_argument('--network', action='store_true',
+                        help='open DDS discovery to the network (ROS_AUTOMATIC_DISCOVERY_RANGE='
+                        'SUBNET); by default it stays on this host')
+    args = parser.parse_args(argv)
+    if args.duration is not None and not args.duration > 0:
+        parser.error(f'--duration: must be > 0 s (got {args.duration:g})')
+    if not args.rtf >= 0:
+        parser.error(f'--rtf: must be >= 0 (got {args.rtf:g})')
+    if not args.namespace.startswith('/'):
+        args.namespace = '/' + args.namespace
+    return args
+
+
+def node_commands(args, executables_dir, out_dir):
+    """The command line of each node to start, in start order (recorders first).
+
+    Returns
+    -------
+    list of (str, list of str)
+        ``(name, argv)`` for the nodes whose executables are installed.
+    """
+    params_file = args.params_file or str(
+        Path(get_package_share_directory(PACKAGE)) / 'config' / 'twin.yaml')
+    common = ['--ros-args', '-r', f'__ns:={args.namespace}', '--params-file', params_file]
+    nodes = []
+    # Recorders (the logger helper's executables), started when installed and not disabled.
+    recorders = [
+        ('logger', args.no_log, [f'output:={out_dir / "bag"}']),
+        ('visualizer', args.no_rerun, [f'output:={out_dir / "twin.rrd"}']),
+    ]
+    for name, disabled, parameters in recorders:
+        executable = executables_dir / name
+        if not disabled and executable.exists():
+            settings = [item for parameter in [*parameters, f'record_namespace:={args.namespace}']
+                        for item in ('-p', parameter)]
+            nodes.append((name, [str(executable), *common, *settings]))
+    nodes.append(('simulator', [str(executables_dir / 'simulator'), *common,
+                                '-p', f'real_time_factor:={args.rtf!r}',
+                                '-p', f'variant:={args.variant}']))
+    nodes.append(('motor', [str(executables_dir / 'motor'), *common,
+                            '-p', 'use_sim_time:=true', '-p', f'initial_speed:={args.speed!r}']))
+    return nodes
+
+
+class Group:
+    """Child processes started, watched and stopped together."""
+
+    def __init__(self):
+        self.children = []  # (name, Popen) in start order
+        self.stop_requested = None
+
+    def start(self, name, argv, env):
+        self.children.append((name, subprocess.Popen(argv, env=env, start_new_session=True)))
+        report(f'started {name} (pid {self.children[-1][1].pid})')
+
+    def request_stop(self, reason):
+        if self.stop_requested is None:
+            self.stop_requested = reason
+
+    def first_exited(self):
+        """``(name, returncode)`` of a child that has exited, else ``None``."""
+        for name, process in self.children:
+            if process.poll() is not None:
+                return name, process.returncode
+        return None
+
+    def stop(self):
+        """Stop the nodes before the recorders; return True if all stopped cleanly."""
+        clean = True
+        order = [c for c in self.children if c[0] not in ('logger', 'visualizer')]
+        order += [c for c in self.children if c[0] in ('logger', 'visualizer')]
+        for name, process in order:
+            if process.poll() is None:
+                clean &= self._stop_one(name, process)
+        return clean
+
+    @staticmethod
+    def _stop_one(name, process):
+        for sig, grace in ((signal.SIGINT, STOP_GRACE_S), (signal.SIGTERM, 3.0),
+                           (signal.SIGKILL, 3.0)):
+            try:
+                os.killpg(process.pid, sig)
+            except ProcessLookupError:
+                break
+            try:
+                process.wait(timeout=grace)
+                break
+            except subprocess.TimeoutExpired:
+                report(f'{name} did not stop after {signal.Signals(sig).name}')
+        code = process.wait()
+        clean = code in (0, -signal.SIGINT)
+        if not clean:
+            report(f'{name} stopped with exit code {code}')
+        return clean
+
+
+def main(argv=None):
+    """Run the twin; return the process exit code."""
+    args = parse_args(argv)
+    executables_dir = Path(get_package_prefix(PACKAGE)) / 'lib' / PACKAGE
+    out_dir = Path(args.out or Path.cwd() / 'out' /
+                   datetime.datetime.now().strftime('twin-%Y%m%d-%H%M%S')).resolve()
+    env = dict(os.environ)
+    env['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'SUBNET' if args.network else env.get(
+        'ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+    nodes = node_commands(args, executables_dir, out_dir)
+    if any(name in ('logger', 'visualizer') for name, _ in nodes):
+        out_dir.mkdir(parents=True, exist_ok=True)
+        report(f'recordings go to {out_dir}')
+
+    group = Group()
+    signal.signal(signal.SIGINT, lambda *_: group.request_stop('interrupted'))
+    signal.signal(signal.SIGTERM, lambda *_: group.request_stop('terminated'))
+    deadline = None if args.duration is None else time.monotonic() + args.duration
+    exit_code = 0
+    try:
+        for name, node_argv in nodes:
+            group.start(name, node_argv, env)
+        report(f'twin running in namespace {args.namespace} (discovery '
+               f'{env["ROS_AUTOMATIC_DISCOVERY_RANGE"]}); Ctrl-C stops it')
+        while group.stop_requested is None:
+            exited = group.first_exited()
+            if exited is not None:
+                name, code = exited
+                report(f'{name} exited with code {code}; stopping the others')
+                exit_code = code if code > 0 else 1
+                break
+            if deadline is not None and time.monotonic() >= deadline:
+                group.request_stop(f'duration of {args.duration:g} s reached')
+            time.sleep(POLL_S)
+    finally:
+        if group.stop_requested is not None:
+            report(f'{group.stop_requested}; stopping')
+        if not group.stop() and exit_code == 0:
+            exit_code = 1
+    report('stopped' if exit_code == 0 else f'stopped with exit code {exit_code}')
+    return exit_code
+
+
+if __name__ == '__main__':
+    sys.exit(main())
