@@ -130,7 +130,7 @@ def test_sigkill_keeps_all_but_the_last_second(ros, start_logger, tmp_path):
     # metadata.yaml is current as of the last flush, before any repair.
     assert recorded_count(tmp_path / 'bag') >= len(before_last_second)
     repair = subprocess.run(
-        [sys.executable, '-m', 'vibsep_ros.bag_repair', str(tmp_path / 'bag')],
+        [sys.executable, '-m', 'vibsep_core.cli', 'bag', 'repair', str(tmp_path / 'bag')],
         capture_output=True, text=True, timeout=60)
     assert repair.returncode == 0, repair.stdout + repair.stderr
     assert 'repaired' in repair.stdout

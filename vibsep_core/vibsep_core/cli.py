@@ -124,7 +124,36 @@ def build_parser() -> argparse.ArgumentParser:
     _modes_parser(subparsers)
     for module in (frf, runup, sweep, plots):
         module.add_parser(subparsers)
+    _ros_parsers(subparsers)
     return parser
+
+
+# Subcommands implemented in the ROS package, imported only when run, so that the core never
+# imports rclpy: name -> (module with main(argv), help).
+ROS_SUBCOMMANDS = {
+    "bag": ("vibsep_ros.bag_cli", "bag tools: 'vibsep bag repair BAG' recovers a cut recording"),
+    "replay": ("vibsep_ros.replay", "publish a recorded bag back on its topics (ROS 2)"),
+    "rerun": ("vibsep_ros.rerun_bag", "convert a recorded bag to a Rerun .rrd recording"),
+}
+
+
+def _ros_parsers(subparsers) -> None:
+    for name, (module, text) in ROS_SUBCOMMANDS.items():
+        # The ROS module parses its own arguments (and --help): pass everything through.
+        parser = subparsers.add_parser(name, help=text, add_help=False, prefix_chars="\0")
+        parser.add_argument("arguments", nargs=argparse.REMAINDER)
+        parser.set_defaults(handler=lambda args, module=module: _run_ros(module, args.arguments))
+
+
+def _run_ros(module: str, arguments: list[str]) -> int:
+    import importlib
+
+    try:
+        entry = importlib.import_module(module)
+    except ImportError as error:
+        raise ValueError(f"this command needs the vibsep_ros package ({error}); "
+                         "source launch_scripts/env.sh first") from error
+    return entry.main(arguments)
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -197,16 +197,18 @@ def derive(variant: str) -> Derivation:
         sp.diag(p["b_x5"], p["b_y5"], p["b_z5"]),
     ))
 
+    # Spring and damper forces as J^T (K D) and J^T (B J q_dot), the gradient of the potential
+    # and of the Rayleigh function in a factored form that keeps the generated code short.
     potential = gravity_potential
-    damping_force = sp.zeros(7, 1)
+    element_force = sp.zeros(7, 1)
     for point, stiffness, damping in springs:
         deformation = r_o1 + rotation * point - point
         jac = deformation.jacobian(qv)
         potential += (deformation.T * stiffness * deformation)[0, 0] / 2
-        damping_force += jac.T * (damping * (jac * qdv))
+        element_force += jac.T * (stiffness * deformation + damping * (jac * qdv))
 
-    gradient = sp.Matrix([potential]).jacobian(qv).T
-    force = -velocity_terms - gradient - damping_force
+    gravity_gradient = sp.Matrix([gravity_potential]).jacobian(qv).T
+    force = -velocity_terms - gravity_gradient - element_force
     return Derivation(
         variant=variant,
         q=q,
@@ -236,7 +238,7 @@ def _function_source(name: str, arguments: list[str], unpack: list[str], outputs
     """Return the source of one njit function computing ``outputs`` with common subexpressions."""
     replacements, reduced = sp.cse(outputs, symbols=sp.numbered_symbols("t"), optimizations="basic")
     printer = PythonCodePrinter({"standard": "python3", "fully_qualified_modules": True})
-    lines = [f"\n\n@numba.njit(cache=True)", f"def {name}({', '.join(arguments)}):"]
+    lines = [f"\n\n@numba.njit(cache=True, fastmath=True)", f"def {name}({', '.join(arguments)}):"]
     lines += [f"    {line}" for line in unpack]
     for symbol, expression in replacements:
         lines.append(f"    {symbol} = {printer.doprint(expression)}")

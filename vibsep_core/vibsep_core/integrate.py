@@ -14,7 +14,7 @@ import numba
 import numpy as np
 from tqdm import tqdm
 
-from .model import VARIANT_CODE, STATE_SIZE, check_variant, state_derivative, static_equilibrium
+from .model import STATE_SIZE, VARIANT_CODE, check_variant, new_work, state_derivative, static_equilibrium
 from .motor import motor_torque
 from .params import PARAM_INDEX, Params, load_params, validate_params
 
@@ -24,26 +24,25 @@ _OMEGA = PARAM_INDEX["omega"]
 
 
 @numba.njit(cache=True)
-def _rk4_step(variant_code, state, t, dt, p, sp_times, sp_values, work):
-    """Advance ``state`` (14,) in place by one classical RK4 step of ``dt`` seconds."""
-    mass, force, k1, k2, k3, k4, stage = work
-    setpoint = np.interp(t, sp_times, sp_values)
+def _rk4_step(variant_code, state, t, dt, p, sp_times, sp_values, work, slopes, stage):
+    """Advance ``state`` (14,) in place by one classical RK4 step of ``dt`` seconds.
+
+    ``slopes`` (4, 14) and ``stage`` (14,) are scratch; loops instead of array expressions
+    keep the step free of temporary arrays.
+    """
     setpoint_mid = np.interp(t + 0.5 * dt, sp_times, sp_values)
-    setpoint_end = np.interp(t + dt, sp_times, sp_values)
-    state_derivative(variant_code, state, p, setpoint, mass, force, k1)
-    stage[:] = state + 0.5 * dt * k1
-    state_derivative(variant_code, stage, p, setpoint_mid, mass, force, k2)
-    stage[:] = state + 0.5 * dt * k2
-    state_derivative(variant_code, stage, p, setpoint_mid, mass, force, k3)
-    stage[:] = state + dt * k3
-    state_derivative(variant_code, stage, p, setpoint_end, mass, force, k4)
-    state += dt / 6.0 * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
-
-
-@numba.njit(cache=True)
-def _rk4_work():
-    return (np.empty((7, 7)), np.empty(7), np.empty(14), np.empty(14), np.empty(14),
-            np.empty(14), np.empty(14))
+    state_derivative(variant_code, state, p, np.interp(t, sp_times, sp_values), work, slopes[0])
+    for i in range(14):
+        stage[i] = state[i] + 0.5 * dt * slopes[0, i]
+    state_derivative(variant_code, stage, p, setpoint_mid, work, slopes[1])
+    for i in range(14):
+        stage[i] = state[i] + 0.5 * dt * slopes[1, i]
+    state_derivative(variant_code, stage, p, setpoint_mid, work, slopes[2])
+    for i in range(14):
+        stage[i] = state[i] + dt * slopes[2, i]
+    state_derivative(variant_code, stage, p, np.interp(t + dt, sp_times, sp_values), work, slopes[3])
+    for i in range(14):
+        state[i] += dt / 6.0 * (slopes[0, i] + 2.0 * (slopes[1, i] + slopes[2, i]) + slopes[3, i])
 
 
 @numba.njit(cache=True)
@@ -52,9 +51,11 @@ def rk4_run(variant_code, state, t0, dt, n_steps, p, sp_times, sp_values, record
 
     ``records`` has shape (n_steps // record_every, 14); ``state`` ends as the final state.
     """
-    work = _rk4_work()
+    work = new_work()
+    slopes = np.empty((4, 14))
+    stage = np.empty(14)
     for step in range(n_steps):
-        _rk4_step(variant_code, state, t0 + step * dt, dt, p, sp_times, sp_values, work)
+        _rk4_step(variant_code, state, t0 + step * dt, dt, p, sp_times, sp_values, work, slopes, stage)
         if (step + 1) % record_every == 0:
             records[(step + 1) // record_every - 1, :] = state
 
@@ -81,8 +82,7 @@ def dopri5_run(variant_code, state, t0, sample_dt, n_samples, p, sp_times, sp_va
     Stores the state at ``t0 + (i + 1) * sample_dt`` in ``records[i]``; returns the number of
     accepted steps. ``state`` ends as the final state.
     """
-    mass = np.empty((7, 7))
-    force = np.empty(7)
+    work = new_work()
     k = np.empty((7, 14))
     stage = np.empty(14)
     new_state = np.empty(14)
@@ -90,7 +90,7 @@ def dopri5_run(variant_code, state, t0, sample_dt, n_samples, p, sp_times, sp_va
     t = t0
     h = min(sample_dt, 1e-4)
     accepted = 0
-    state_derivative(variant_code, state, p, np.interp(t, sp_times, sp_values), mass, force, k[0])
+    state_derivative(variant_code, state, p, np.interp(t, sp_times, sp_values), work, k[0])
     for sample in range(n_samples):
         target = t0 + (sample + 1) * sample_dt
         while t < target - 1e-15 * max(1.0, abs(target)):
@@ -100,7 +100,7 @@ def dopri5_run(variant_code, state, t0, sample_dt, n_samples, p, sp_times, sp_va
                 for j in range(s):
                     stage += step * a[s, j] * k[j]
                 state_derivative(variant_code, stage, p, np.interp(t + c[s] * step, sp_times, sp_values),
-                                 mass, force, k[s])
+                                 work, k[s])
             new_state[:] = stage  # the 7th stage point is the 5th-order solution (FSAL)
             error[:] = 0.0
             for j in range(7):

@@ -8,6 +8,8 @@ shaft axes. The equations come from :mod:`vibsep_core.derivation` via the genera
 
 from __future__ import annotations
 
+import math
+
 import numba
 import numpy as np
 
@@ -48,51 +50,75 @@ def check_variant(variant: str) -> str:
     return variant
 
 
-@numba.njit(cache=True)
-def solve_spd(matrix, rhs, out):
-    """Solve ``matrix @ out = rhs`` for a symmetric positive definite matrix (Cholesky).
+@numba.njit(cache=True, fastmath=True)
+def solve_mass_matrix(mass, rhs, out, work):
+    """Solve ``mass @ out = rhs`` for the separator's mass matrix (7, 7).
 
-    ``matrix`` (n, n) is overwritten by its Cholesky factor; raises if it is not positive
-    definite.
+    The translational block of the mass matrix is ``m I`` with ``m = M + 2 M_d`` (every
+    body translates with the frame), so the translations are eliminated first and the
+    remaining 4 x 4 Schur complement is solved by Cholesky: a third of the work of a full
+    7 x 7 factorisation. ``work`` is a (4, 5) scratch array. A Schur complement that is not
+    positive definite (an impossible mass matrix) gives NaN accelerations.
     """
-    n = rhs.shape[0]
-    for j in range(n):
-        diagonal = matrix[j, j]
+    inverse_mass = 1.0 / mass[0, 0]
+    for i in range(4):
+        value = rhs[3 + i]
+        for k in range(3):
+            value -= mass[3 + i, k] * rhs[k] * inverse_mass
+        work[i, 4] = value
+        for j in range(i + 1):
+            value = mass[3 + i, 3 + j]
+            for k in range(3):
+                value -= mass[3 + i, k] * mass[k, 3 + j] * inverse_mass
+            work[i, j] = value
+    for j in range(4):
+        diagonal = work[j, j]
         for k in range(j):
-            diagonal -= matrix[j, k] * matrix[j, k]
-        if diagonal <= 0.0:
-            raise ValueError("mass matrix is not positive definite")
-        diagonal = np.sqrt(diagonal)
-        matrix[j, j] = diagonal
-        for i in range(j + 1, n):
-            value = matrix[i, j]
+            diagonal -= work[j, k] * work[j, k]
+        diagonal = math.sqrt(diagonal) if diagonal > 0.0 else math.nan
+        work[j, j] = diagonal
+        for i in range(j + 1, 4):
+            value = work[i, j]
             for k in range(j):
-                value -= matrix[i, k] * matrix[j, k]
-            matrix[i, j] = value / diagonal
-    for i in range(n):
-        value = rhs[i]
+                value -= work[i, k] * work[j, k]
+            work[i, j] = value / diagonal
+    for i in range(4):
+        value = work[i, 4]
         for k in range(i):
-            value -= matrix[i, k] * out[k]
-        out[i] = value / matrix[i, i]
-    for i in range(n - 1, -1, -1):
-        value = out[i]
-        for k in range(i + 1, n):
-            value -= matrix[k, i] * out[k]
-        out[i] = value / matrix[i, i]
+            value -= work[i, k] * work[k, 4]
+        work[i, 4] = value / work[i, i]
+    for i in range(3, -1, -1):
+        value = work[i, 4]
+        for k in range(i + 1, 4):
+            value -= work[k, i] * out[3 + k]
+        out[3 + i] = value / work[i, i]
+    for k in range(3):
+        value = rhs[k]
+        for j in range(4):
+            value -= mass[k, 3 + j] * out[3 + j]
+        out[k] = value * inverse_mass
 
 
 @numba.njit(cache=True)
-def state_derivative(variant_code, state, p, setpoint, mass, force, out):
+def state_derivative(variant_code, state, p, setpoint, work, out):
     """Write ``d(state)/dt`` into ``out`` (14,); return the motor torque in N m.
 
-    ``mass`` (7, 7) and ``force`` (7,) are work arrays.
+    ``work`` is the scratch space of :func:`new_work`.
     """
+    mass, force, scratch = work
     dynamics(variant_code, state[:7], state[7:], p, mass, force)
     torque = motor_torque(state[13], setpoint, p[_T_S], p[_OMEGA])
     force[6] += torque
-    out[:7] = state[7:]
-    solve_spd(mass, force, out[7:])
+    for i in range(7):
+        out[i] = state[7 + i]
+    solve_mass_matrix(mass, force, out[7:], scratch)
     return torque
+
+
+@numba.njit(cache=True)
+def new_work():
+    """Scratch arrays for :func:`state_derivative`: mass (7, 7), force (7,), solver (4, 5)."""
+    return np.empty((7, 7)), np.empty(7), np.empty((4, 5))
 
 
 def accelerations(variant: str, state, params: Params, setpoint: float) -> np.ndarray:
@@ -108,7 +134,7 @@ def accelerations(variant: str, state, params: Params, setpoint: float) -> np.nd
     """
     out = np.empty(STATE_SIZE)
     state_derivative(VARIANT_CODE[check_variant(variant)], np.asarray(state, dtype=float),
-                     params.as_vector(), float(setpoint), np.empty((7, 7)), np.empty(7), out)
+                     params.as_vector(), float(setpoint), new_work(), out)
     return out[7:]
 
 

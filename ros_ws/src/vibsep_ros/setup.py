@@ -11,6 +11,7 @@ console_scripts = [
     'supervisor = vibsep_ros.supervisor:main',
     'vibsep-ros = vibsep_ros.cli:main',
     'logger = vibsep_ros.logger:main',
+    'replay = vibsep_ros.replay:main',
 ]
 
 setup(

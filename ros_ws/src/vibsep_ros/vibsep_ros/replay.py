@@ -1,0 +1,270 @@
+"""``vibsep replay BAG``: publish a rosbag2 MCAP bag back on its topics, like ``ros2 bag play``.
+
+Messages go out with the recorded receive-time spacing (scaled by ``--rate``), each topic with
+the QoS its publishers offered when recorded, as the serialized bytes stored in the bag. Works
+on any rosbag2 MCAP bag: a bag directory with ``metadata.yaml`` or a single ``.mcap`` file.
+"""
+
+import argparse
+import dataclasses
+import sys
+import time
+from pathlib import Path
+
+import rclpy
+from mcap.exceptions import McapError
+from mcap.reader import make_reader
+from rclpy.node import Node
+from rclpy.signals import SignalHandlerOptions
+from rosgraph_msgs.msg import Clock
+
+from vibsep_ros import interface
+from vibsep_ros.bag_qos import message_class, publisher_qos
+from vibsep_ros.bag_writer import METADATA_FILE_NAME, parse_qos_profiles, read_metadata_file
+
+WAIT_FOR_SUBSCRIBERS_TIMEOUT_S = 10.0
+
+
+class BagReadError(ValueError):
+    """A bag that cannot be replayed (missing, cut, not MCAP)."""
+
+
+@dataclasses.dataclass(frozen=True)
+class RecordedTopic:
+    """A topic as the bag recorded it."""
+
+    name: str
+    type_name: str
+    qos_profiles: tuple
+
+
+def bag_files(bag) -> list[Path]:
+    """The ``.mcap`` files of a bag, in recording order.
+
+    Parameters
+    ----------
+    bag : str or Path
+        Bag directory (``metadata.yaml`` lists the files) or one ``.mcap`` file.
+    """
+    bag = Path(bag)
+    if bag.is_file():
+        return [bag]
+    if (bag / METADATA_FILE_NAME).is_file():
+        metadata = read_metadata_file(bag)
+        files = [bag / name for name in metadata.get('relative_file_paths', [])]
+    else:
+        files = sorted(bag.glob('*.mcap'))
+    if not files:
+        raise BagReadError(f'bag {bag}: no .mcap files')
+    return files
+
+
+def recorded_namespace(bag) -> str:
+    """The namespace a vibsep logger recorded (``custom_data``), else the default one."""
+    bag = Path(bag)
+    if bag.is_dir() and (bag / METADATA_FILE_NAME).is_file():
+        custom = read_metadata_file(bag).get('custom_data') or {}
+        if custom.get('namespace'):
+            return custom['namespace']
+    return interface.DEFAULT_NAMESPACE
+
+
+def _open_reader(path: Path, stream):
+    reader = make_reader(stream)
+    try:
+        summary = reader.get_summary()
+    except (McapError, ValueError) as error:
+        raise BagReadError(f'{path}: {error}; if the recorder was killed, run '
+                           f'"vibsep bag repair {path.parent}" first') from error
+    if summary is None:
+        raise BagReadError(f'{path}: no summary (cut file?); run '
+                           f'"vibsep bag repair {path.parent}" first')
+    return reader, summary
+
+
+def read_topics(files) -> dict[str, RecordedTopic]:
+    """Topics of the bag's files: name -> RecordedTopic (type and offered QoS)."""
+    topics = {}
+    for path in files:
+        with open(path, 'rb') as stream:
+            _, summary = _open_reader(path, stream)
+            for channel in summary.channels.values():
+                schema = summary.schemas.get(channel.schema_id)
+                if channel.topic not in topics and schema is not None:
+                    topics[channel.topic] = RecordedTopic(
+                        channel.topic, schema.name, tuple(parse_qos_profiles(
+                            channel.metadata.get('offered_qos_profiles', ''))))
+    return topics
+
+
+def iter_messages(files, topics=None):
+    """``(topic, log_time_ns, data)`` of the bag's files in receive-time order."""
+    for path in files:
+        with open(path, 'rb') as stream:
+            reader, _ = _open_reader(path, stream)
+            for _, channel, message in reader.iter_messages(
+                    topics=topics, log_time_order=True):
+                yield channel.topic, message.log_time, message.data
+
+
+def remap(topic: str, old_namespace: str, new_namespace: str | None) -> str:
+    """Move ``topic`` from ``old_namespace`` to ``new_namespace`` (others unchanged)."""
+    if not new_namespace:
+        return topic
+    old = '/' + old_namespace.strip('/')
+    if topic.startswith(old + '/'):
+        return interface.resolve(new_namespace, topic[len(old) + 1:])
+    return topic
+
+
+class BagPlayer(Node):
+    """Publish a bag's messages with their recorded timing and QoS.
+
+    Parameters
+    ----------
+    bag : str or Path
+        Bag directory or ``.mcap`` file.
+    rate : float
+        Playback speed factor (> 0); 2 plays twice as fast.
+    start : float
+        Seconds into the bag to start from (>= 0).
+    topics : sequence of str, optional
+        Recorded topic names to play (default all).
+    clock_hz : float
+        If > 0, publish ``/clock`` with the bag's time at this rate instead of the
+        recorded ``/clock`` messages.
+    namespace : str, optional
+        Publish the recorded namespace's topics under this namespace instead.
+    """
+
+    def __init__(self, bag, *, rate=1.0, start=0.0, topics=None, clock_hz=0.0,
+                 namespace=None, **kwargs):
+        super().__init__('replay', **kwargs)
+        if not rate > 0:
+            raise ValueError(f'rate: must be > 0 (got {rate})')
+        if not start >= 0:
+            raise ValueError(f'start: must be >= 0 s (got {start})')
+        if not clock_hz >= 0:
+            raise ValueError(f'clock: must be >= 0 Hz (got {clock_hz})')
+        self.files = bag_files(bag)
+        recorded = read_topics(self.files)
+        unknown = sorted(set(topics or ()) - set(recorded))
+        if unknown:
+            raise ValueError(f'topics: {unknown} not in the bag (it has {sorted(recorded)})')
+        selected = [t for t in recorded if not topics or t in topics]
+        if clock_hz > 0:
+            selected = [t for t in selected if t != interface.CLOCK]
+        self.topics = selected
+        self.rate = rate
+        self.start = start
+        self.clock_hz = clock_hz
+        old_namespace = recorded_namespace(bag)
+        self.publishers_by_topic = {}
+        for name in selected:
+            topic = recorded[name]
+            self.publishers_by_topic[name] = self.create_publisher(
+                message_class(topic.type_name), remap(name, old_namespace, namespace),
+                publisher_qos(topic.qos_profiles))
+        self.clock_publisher = self.create_publisher(
+            Clock, interface.CLOCK, interface.CLOCK_QOS) if clock_hz > 0 else None
+        self.published = 0
+
+    def wait_for_subscribers(self, timeout=WAIT_FOR_SUBSCRIBERS_TIMEOUT_S) -> bool:
+        """Wait until every topic to play has a subscriber; False on timeout."""
+        deadline = time.monotonic() + timeout
+        while any(p.get_subscription_count() == 0 for p in self.publishers_by_topic.values()):
+            if time.monotonic() > deadline:
+                return False
+            time.sleep(0.01)
+        return True
+
+    def play_once(self) -> int:
+        """Play the bag once from ``start``; returns the number of messages published."""
+        first_log_time = None
+        wall_start = None
+        clock_period_ns = int(1e9 / self.clock_hz) if self.clock_hz > 0 else 0
+        next_clock_ns = 0
+        count = 0
+        for topic, log_time, data in iter_messages(self.files, self.topics):
+            if first_log_time is None:
+                first_log_time = log_time + int(self.start * 1e9)
+            if log_time < first_log_time:
+                continue
+            if wall_start is None:
+                wall_start = time.monotonic_ns()
+            due = wall_start + int((log_time - first_log_time) / self.rate)
+            while True:
+                now = time.monotonic_ns()
+                if clock_period_ns and now >= wall_start + next_clock_ns:
+                    self._publish_clock(first_log_time + int(next_clock_ns * self.rate))
+                    next_clock_ns += clock_period_ns
+                    continue
+                wake = min(due, wall_start + next_clock_ns) if clock_period_ns else due
+                if now >= due:
+                    break
+                time.sleep((wake - now) * 1e-9)
+            self.publishers_by_topic[topic].publish(bytes(data))
+            count += 1
+        self.published += count
+        return count
+
+    def _publish_clock(self, bag_time_ns: int) -> None:
+        message = Clock()
+        message.clock.sec, message.clock.nanosec = divmod(bag_time_ns, 1_000_000_000)
+        self.clock_publisher.publish(message)
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """Arguments of ``vibsep replay``."""
+    parser.add_argument('bag', type=Path, help='bag directory (metadata.yaml) or .mcap file')
+    parser.add_argument('--rate', type=float, default=1.0, help='playback speed factor (> 0)')
+    parser.add_argument('--loop', action='store_true', help='play again and again')
+    parser.add_argument('--start', type=float, default=0.0, metavar='S',
+                        help='start S seconds into the bag')
+    parser.add_argument('--topics', nargs='+', metavar='TOPIC', help='only these topics')
+    parser.add_argument('--clock', type=float, nargs='?', const=40.0, default=0.0,
+                        metavar='HZ', help='publish /clock with the bag time (default 40 Hz) '
+                        'instead of the recorded /clock')
+    parser.add_argument('--remap-namespace', metavar='NS',
+                        help='publish the recorded namespace\'s topics under NS')
+    parser.add_argument('--wait-for-subscribers', action='store_true',
+                        help=f'wait (up to {WAIT_FOR_SUBSCRIBERS_TIMEOUT_S:g} s) until every '
+                        'topic has a subscriber before playing')
+
+
+def run(args: argparse.Namespace) -> int:
+    """Run ``vibsep replay`` with parsed ``args``; returns the exit code."""
+    # No rclpy signal handlers: Ctrl-C raises KeyboardInterrupt in the timing loop, which does
+    # not spin an executor that would notice a shut-down context.
+    rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
+    player = None
+    try:
+        player = BagPlayer(args.bag, rate=args.rate, start=args.start, topics=args.topics,
+                           clock_hz=args.clock, namespace=args.remap_namespace)
+        if args.wait_for_subscribers and not player.wait_for_subscribers():
+            player.get_logger().warning('not every topic has a subscriber; playing anyway')
+        while True:
+            count = player.play_once()
+            player.get_logger().info(f'played {count} messages from {args.bag}')
+            if not args.loop or count == 0:
+                break
+    except (ValueError, OSError) as error:
+        print(f'vibsep replay: {error}', file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        pass
+    finally:
+        if player is not None:
+            player.destroy_node()
+        rclpy.try_shutdown()
+    return 0
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(prog='vibsep replay', description=__doc__.split('\n')[0])
+    add_arguments(parser)
+    return run(parser.parse_args(argv))
+
+
+if __name__ == '__main__':
+    sys.exit(main())

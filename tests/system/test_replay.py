@@ -1,0 +1,138 @@
+"""``vibsep replay`` as a process: every message, recorded timing, --rate, remap, QoS."""
+
+import os
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+import rclpy
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.serialization import serialize_message
+from std_msgs.msg import Float64
+
+from vibsep_ros.bag_writer import BagWriter, QosProfile
+
+DOMAIN_ID = 24
+TOPIC = '/vibsep/frame/x'
+LATCHED_TOPIC = '/vibsep/motor/setpoint'
+N = 150
+T0 = 1_700_000_000_000_000_000
+
+
+@pytest.fixture(scope='module')
+def recorded_bag(tmp_path_factory):
+    """N values with irregular receive-time spacing (4-16 ms), one latched setpoint."""
+    spacing_ns = np.random.default_rng(5).integers(4_000_000, 16_000_000, N)
+    log_times = T0 + np.concatenate([[0], np.cumsum(spacing_ns[1:])])
+    bag = tmp_path_factory.mktemp('replay') / 'bag'
+    with BagWriter(bag) as writer:
+        writer.add_topic(TOPIC, 'std_msgs/msg/Float64', [QosProfile()])
+        writer.add_topic(LATCHED_TOPIC, 'std_msgs/msg/Float64',
+                         [QosProfile(history='unknown', depth=0, durability='transient_local')])
+        writer.write(LATCHED_TOPIC, serialize_message(Float64(data=80.0)), T0 - 1_000_000)
+        for i, t in enumerate(log_times):
+            writer.write(TOPIC, serialize_message(Float64(data=float(i))), int(t))
+    return bag, (log_times - log_times[0]) * 1e-9
+
+
+@pytest.fixture
+def ros():
+    context = rclpy.Context()
+    rclpy.init(context=context, domain_id=DOMAIN_ID)
+    executor = SingleThreadedExecutor(context=context)
+    node = Node('listener', context=context)
+    executor.add_node(node)
+    yield node, executor
+    executor.remove_node(node)
+    node.destroy_node()
+    executor.shutdown()
+    rclpy.try_shutdown(context=context)
+
+
+def spin_until(executor, predicate, timeout, what):
+    deadline = time.monotonic() + timeout
+    while not predicate():
+        assert time.monotonic() < deadline, f'timed out after {timeout} s waiting for {what}'
+        executor.spin_once(timeout_sec=0.02)
+
+
+def replay(bag, *args, wait=True):
+    return subprocess.Popen(
+        [sys.executable, '-m', 'vibsep_core.cli', 'replay', str(bag), *args]
+        + (['--wait-for-subscribers'] if wait else []),
+        env=dict(os.environ, ROS_DOMAIN_ID=str(DOMAIN_ID)),
+        stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+
+
+def receive(node, executor, topic, args, bag, qos=10):
+    """Run a replay and return [(value, receive time s)] of ``topic``."""
+    received = []
+    node.create_subscription(
+        Float64, topic, lambda m, info: received.append(
+            (m.data, info['received_timestamp'] * 1e-9)), qos)
+    process = replay(bag, '--topics', TOPIC, *args)
+    deadline = time.monotonic() + 30
+    while process.poll() is None or len(received) < N:
+        assert time.monotonic() < deadline, f'received {len(received)} of {N}'
+        executor.spin_once(timeout_sec=0.01)
+        if process.poll() not in (None, 0):
+            break
+    output, _ = process.communicate(timeout=10)
+    assert process.returncode == 0, output
+    return received
+
+
+@pytest.mark.parametrize('rate', [1.0, 2.0])
+def test_replay_keeps_every_message_and_the_timing(ros, recorded_bag, rate):
+    node, executor = ros
+    bag, recorded_s = recorded_bag
+    received = receive(node, executor, TOPIC, ['--rate', str(rate)], bag)
+    assert [v for v, _ in received] == [float(i) for i in range(N)]
+    arrival = np.array([t for _, t in received])
+    interval_error = np.diff(arrival) - np.diff(recorded_s) / rate
+    assert np.median(np.abs(interval_error)) < 1e-3
+    span = arrival[-1] - arrival[0]
+    np.testing.assert_allclose(span, recorded_s[-1] / rate, rtol=0.05)
+
+
+def test_remapped_replay_runs_beside_the_namespace(ros, recorded_bag):
+    node, executor = ros
+    bag, _ = recorded_bag
+    received = receive(node, executor, '/replayed/frame/x',
+                       ['--remap-namespace', '/replayed', '--rate', '4'], bag)
+    assert len(received) == N
+
+
+def test_latched_topic_is_replayed_transient_local(ros, recorded_bag):
+    """A subscriber that joins after the replay published the setpoint still gets it."""
+    node, executor = ros
+    bag, _ = recorded_bag
+    playing, values = [], []
+    node.create_subscription(Float64, TOPIC, playing.append, 10)
+    process = replay(bag, '--topics', LATCHED_TOPIC, TOPIC, '--rate', '0.5', wait=False)
+    spin_until(executor, lambda: playing, 20, 'replay to start')
+    latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                         durability=DurabilityPolicy.TRANSIENT_LOCAL)
+    node.create_subscription(Float64, LATCHED_TOPIC, lambda m: values.append(m.data), latched)
+    spin_until(executor, lambda: values, 10, 'latched setpoint')
+    process.kill()
+    process.communicate(timeout=10)
+    assert values == [80.0]
+
+
+def test_cut_bag_names_the_repair_command(tmp_path):
+    bag = tmp_path / 'cut'
+    writer = BagWriter(bag)
+    writer.add_topic(TOPIC, 'std_msgs/msg/Float64')
+    writer.write(TOPIC, serialize_message(Float64(data=1.0)), T0)
+    writer.flush()
+    result = subprocess.run([sys.executable, '-m', 'vibsep_core.cli', 'replay', str(bag)],
+                            capture_output=True, text=True, timeout=30,
+                            env=dict(os.environ, ROS_DOMAIN_ID=str(DOMAIN_ID)))
+    assert result.returncode == 2
+    assert f'vibsep bag repair {bag}' in result.stderr
+    writer.close()
