@@ -167,3 +167,17 @@ def test_damping_ratios_match_single_mode_estimate(paper_params):
     z_mode = int(np.argmax([abs(shape["z"]) for shape in result["mode_shapes"]]))
     expected = damping[2, 2] / (2 * np.sqrt(stiffness[2, 2] * mass[2, 2]))
     assert_allclose(result["damping_ratios"][z_mode], expected, rtol=1e-3)
+
+
+@pytest.mark.parametrize("variant", ["paper", "exact"])
+def test_accelerations_solve_the_equations_of_motion(paper_runs, variant):
+    """The structured solver (translations eliminated first) against a general dense solve."""
+    run = paper_runs[variant]
+    for state, setpoint in zip(run.states[::500], run.setpoint[::500]):
+        mass = model.mass_matrix(variant, state[:7], run.params)
+        total = run.params.M + 2 * run.params.M_d
+        assert_allclose(mass[:3, :3], total * np.eye(3), rtol=1e-14, atol=1e-12)
+        force = model.generalized_forces(variant, state, run.params)
+        force[6] += run.params.T_s / run.params.omega * (setpoint - state[13])
+        assert_allclose(model.accelerations(variant, state, run.params, setpoint),
+                        np.linalg.solve(mass, force), rtol=1e-10, atol=1e-12)
