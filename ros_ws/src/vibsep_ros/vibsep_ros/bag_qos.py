@@ -8,8 +8,11 @@ from rclpy.qos import (DurabilityPolicy, HistoryPolicy, LivelinessPolicy, QoSPro
 
 from vibsep_ros.bag_writer import INFINITE_DURATION_NS, QosProfile
 
-# rosbag2's default publisher history when it replays (Rosbag2QoS::default_history).
-REPLAY_DEPTH = 10
+# Replay publisher history. Latched topics keep rosbag2's default (Rosbag2QoS::default_history)
+# so a late subscriber gets the last few values; streams keep many more, so a slow reliable
+# subscriber is not overrun (keep-last drops unacknowledged samples).
+LATCHED_REPLAY_DEPTH = 10
+STREAM_REPLAY_DEPTH = 1000
 
 
 def _duration_ns(duration) -> int:
@@ -67,20 +70,22 @@ def publisher_qos(records) -> QoSProfile:
     """The publisher QoS a replay offers for a topic recorded with ``records`` offers.
 
     As ``ros2 bag play``: the recorded profile when all offers agree on reliability and
-    durability (history reset to keep-last 10), otherwise reliable volatile keep-last 10.
+    durability (history reset to keep-last), otherwise reliable volatile keep-last.
 
     Parameters
     ----------
     records : sequence of vibsep_ros.bag_writer.QosProfile
     """
     if not records or len({(r.reliability, r.durability, r.liveliness) for r in records}) != 1:
-        return QoSProfile(depth=REPLAY_DEPTH)
+        return QoSProfile(depth=STREAM_REPLAY_DEPTH)
     first = records[0]
+    durability = _policy(DurabilityPolicy, first.durability)
     return QoSProfile(
         history=HistoryPolicy.KEEP_LAST,
-        depth=max(REPLAY_DEPTH, first.depth),
+        depth=LATCHED_REPLAY_DEPTH if durability == DurabilityPolicy.TRANSIENT_LOCAL
+        else STREAM_REPLAY_DEPTH,
         reliability=_policy(ReliabilityPolicy, first.reliability),
-        durability=_policy(DurabilityPolicy, first.durability),
+        durability=durability,
         deadline=_duration(first.deadline_ns),
         lifespan=_duration(first.lifespan_ns),
         liveliness=_policy(LivelinessPolicy, first.liveliness),

@@ -14,6 +14,7 @@ from pathlib import Path
 import rclpy
 from mcap.exceptions import McapError
 from mcap.reader import make_reader
+from rclpy.duration import Duration
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 from rosgraph_msgs.msg import Clock
@@ -208,6 +209,12 @@ class BagPlayer(Node):
         self.published += count
         return count
 
+    def wait_for_acknowledgements(self, timeout_s: float = 5.0) -> bool:
+        """Wait until reliable subscribers acknowledged everything; False on timeout."""
+        deadline = time.monotonic() + timeout_s
+        return all(p.wait_for_all_acked(Duration(seconds=max(0.0, deadline - time.monotonic())))
+                   for p in self.publishers_by_topic.values())
+
     def _publish_clock(self, bag_time_ns: int) -> None:
         message = Clock()
         message.clock.sec, message.clock.nanosec = divmod(bag_time_ns, 1_000_000_000)
@@ -248,6 +255,8 @@ def run(args: argparse.Namespace) -> int:
             player.get_logger().info(f'played {count} messages from {args.bag}')
             if not args.loop or count == 0:
                 break
+        if not player.wait_for_acknowledgements():
+            player.get_logger().warning('some subscribers did not acknowledge every message')
     except (ValueError, OSError) as error:
         print(f'vibsep replay: {error}', file=sys.stderr)
         return 2
