@@ -6,14 +6,14 @@ import numpy as np
 import pytest
 from numpy.testing import assert_allclose
 
-from vibsep_core import analysis, frf, integrate, model, params, sifting
+from vibsep_core import analysis, frf, model, params, sifting
 
 TOLERANCE = 5e-3  # the model issue's: 0.5 % on every component above 1 % of the largest
 
 
 @pytest.fixture(scope="module")
-def paper_run():
-    return integrate.simulate(params.load_params(), 8.0)
+def paper_run(paper_runs):
+    return paper_runs["exact"]
 
 
 @pytest.fixture(scope="module")

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 from numpy.testing import assert_allclose
 
-from vibsep_core import sifting
+from vibsep_core import analysis, integrate, params, sifting
 
 # Whole periods sampled uniformly: the PCA semi-axes are then exact (discrete orthogonality).
 PHASES = 2.0 * np.pi * np.arange(5 * 64) / 64
@@ -91,3 +91,33 @@ def test_amplitude_spread_is_range_over_mean():
     metrics = [sifting.trajectory_metrics(_harmonic(a * _unit(5.0), np.zeros(3)))
                for a in (1e-3, 2e-3, 3e-3)]
     assert_allclose(sifting.uniformity(metrics)["amplitude_spread"], 1.0, rtol=1e-12)
+
+
+def test_paper_case_surface_moves_along_the_force(paper_runs):
+    """beta = 0: the force is along y, in the surface; every point moves about equally with it."""
+    result = sifting.analyse(paper_runs["exact"])
+    assert len(result.points) == 9
+    y_amplitude = analysis.steady_state(paper_runs["exact"])["y"]["amplitude"]
+    for metrics in result.points:
+        assert_allclose(metrics.amplitude_m, y_amplitude, rtol=0.1)
+        assert metrics.direction_deg < 0.5
+        assert abs(metrics.direction[1]) > 0.99
+    centre = result.points[4]  # (x_1, 0, 0): on the axes of the rotations, moves as the centre
+    assert_allclose(centre.amplitude_m, y_amplitude, rtol=1e-3)
+    fields = sifting.json_fields(result)
+    assert [p["local_position_m"] for p in fields["sifting_points"]] == result.local_points.tolist()
+    assert set(fields["sifting_uniformity"]) == {"amplitude_spread", "direction_spread_deg"}
+
+
+@pytest.mark.parametrize("beta_deg", [20.0, 45.0])
+def test_inclined_force_gives_its_inclination(beta_deg):
+    """The trajectory of the surface centre is inclined by beta to the surface."""
+    run = integrate.simulate(params.load_params().replace(beta=np.radians(beta_deg)), 4.0)
+    centre = sifting.analyse(run, local_points=np.array([[0.0, 0.0, 0.0]])).points[0]
+    assert_allclose(centre.direction_deg, beta_deg, atol=0.5)
+    assert centre.rectilinearity < 0.01
+
+
+def test_bad_points_are_rejected(paper_runs):
+    with pytest.raises(ValueError, match="local_points"):
+        sifting.analyse(paper_runs["exact"], local_points=np.zeros((3, 2)))

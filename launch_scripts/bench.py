@@ -1,0 +1,189 @@
+"""Speed of the vibsep core, measured in one run on this machine, as ratios between peers.
+
+Prints the real-time factor (simulated s per wall-clock s) of the paper case (10 s; the naive
+baseline 1 s) for
+- the fixed-step RK4 (numba, default 1 ms step) and the adaptive Dormand-Prince 5(4);
+- a naive baseline: the same sympy equations lambdified to numpy, ``scipy.integrate.solve_ivp``;
+- the MuJoCo model of the same three bodies (RK4 at 0.5 ms);
+the cost of one evaluation of the equations of motion and of one RK4 step, the sweep
+throughput in cases (8 s each) per second on one and on all cores, and the ratios.
+
+Usage: ``launch_scripts/bench.sh [--quick]``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import platform
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from vibsep_core import analysis, integrate, model, params, sweep
+
+PAPER_SECONDS = 10.0
+#: The naive baseline runs at about 0.1x real time: 1 s of the run-up (its step size is set by
+#: the same fast frame dynamics throughout) gives its rate without a two-minute wait.
+NAIVE_SECONDS = 1.0
+
+
+def best_of(repeats: int, function) -> float:
+    """Shortest wall time (s) of ``repeats`` calls: the least disturbed by other load."""
+    times = []
+    for _ in range(repeats):
+        start = time.perf_counter()
+        function()
+        times.append(time.perf_counter() - start)
+    return min(times)
+
+
+def cpu_name() -> str:
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or "unknown CPU"
+
+
+def naive_simulation(p: params.Params, duration: float, start_state: np.ndarray):
+    """Lambdified sympy equations with solve_ivp: what one writes first."""
+    import sympy as sp
+    from scipy.integrate import solve_ivp
+
+    from vibsep_core import derivation
+
+    started = time.perf_counter()
+    derived = derivation.derive("exact")
+    mass_and_force = sp.lambdify([derived.q, derived.q_dot, derived.params],
+                                 [derived.mass, derived.force], modules="numpy")
+    preparation = time.perf_counter() - started
+    vector = p.as_vector()
+
+    def rhs(_t, state):
+        mass, force = mass_and_force(state[:7], state[7:], vector)
+        force = np.asarray(force, dtype=float).ravel()
+        force[6] += p.T_s / p.omega * (p.omega - state[13])
+        return np.concatenate([state[7:], np.linalg.solve(np.asarray(mass, dtype=float), force)])
+
+    evaluations = 2000
+    started = time.perf_counter()
+    for _ in range(evaluations):
+        rhs(0.0, start_state)
+    evaluation = (time.perf_counter() - started) / evaluations
+    started = time.perf_counter()
+    solution = solve_ivp(rhs, (0.0, duration), start_state, method="RK45", rtol=1e-8, atol=1e-10,
+                         t_eval=np.arange(0.0, duration + 5e-4, 1e-3))
+    wall = time.perf_counter() - started
+    return wall, evaluation, preparation, solution
+
+
+def steady_y(t, q) -> float:
+    """y amplitude at the shaft frequency over the last 2.5 s (whole revolutions)."""
+    window = t >= t[-1] - 2.5
+    amplitude, _ = analysis.harmonic_amplitude(q[window, 6], q[window, 1])
+    return amplitude
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--quick", action="store_true", help="fewer repeats and sweep cases")
+    args = parser.parse_args()
+    repeats = 2 if args.quick else 5
+    p = params.load_params()
+    start_state = model.static_equilibrium("exact", p)
+    cores = os.cpu_count() or 1
+    print(f"machine: {cpu_name()}, {cores} logical cores, Python {platform.python_version()}, "
+          f"numpy {np.__version__}")
+    print(f"paper case, {PAPER_SECONDS:g} s from rest, exact kinematics; best of {repeats}\n")
+
+    integrate.simulate(p, 0.01)  # load the compiled kernels before timing
+    integrate.simulate(p, 0.01, method="adaptive")
+    fixed = {}
+    for variant in ("exact", "paper"):
+        fixed[variant] = PAPER_SECONDS / best_of(
+            repeats, lambda v=variant: integrate.simulate(p, PAPER_SECONDS, variant=v))
+    adaptive = PAPER_SECONDS / best_of(
+        max(1, repeats // 2), lambda: integrate.simulate(p, PAPER_SECONDS, method="adaptive"))
+    reference = integrate.simulate(p, PAPER_SECONDS, method="adaptive")
+    fixed_run = integrate.simulate(p, PAPER_SECONDS)
+    fixed_error = abs(steady_y(fixed_run.t, fixed_run.q) / steady_y(reference.t, reference.q) - 1)
+
+    # One evaluation of the equations of motion and one RK4 step, compiled.
+    vector, out = p.as_vector(), np.empty(model.STATE_SIZE)
+    mass, force = np.empty((7, 7)), np.empty(7)
+    variant_code = model.VARIANT_CODE["exact"]
+    state = start_state.copy()
+    state[13] = 0.5 * p.omega
+    model.state_derivative(variant_code, state, vector, p.omega, mass, force, out)
+    calls = 200_000
+    # Called from Python, so this includes the interpreter's call overhead (an upper bound).
+    evaluation = best_of(3, lambda: [model.state_derivative(variant_code, state, vector, p.omega,
+                                                            mass, force, out)
+                                     for _ in range(calls)]) / calls
+    simulator = integrate.FixedStepSimulator("exact", p)
+    simulator.advance(10, p.omega)
+    steps = 100_000
+    step = best_of(3, lambda: simulator.advance(steps, p.omega)) / steps
+
+    naive_wall, naive_evaluation, naive_preparation, naive_solution = naive_simulation(
+        p, NAIVE_SECONDS, start_state)
+    naive = NAIVE_SECONDS / naive_wall
+    short = integrate.simulate(p, NAIVE_SECONDS, method="adaptive")
+    naive_error = np.max(np.abs(naive_solution.y[1] - short.q[:, 1])) / np.max(np.abs(short.q[:, 1]))
+
+    mujoco_rtf, mujoco_error = float("nan"), float("nan")
+    try:
+        from vibsep_core import mujoco_reference
+
+        mujoco_rtf = PAPER_SECONDS / best_of(max(1, repeats // 2), lambda: mujoco_reference.simulate_mujoco(
+            p, PAPER_SECONDS, start_state, timestep=5e-4))
+        t_mj, q_mj = mujoco_reference.simulate_mujoco(p, PAPER_SECONDS, start_state, timestep=5e-4)
+        mujoco_error = abs(steady_y(t_mj, q_mj) / steady_y(reference.t, reference.q) - 1)
+    except ImportError as error:
+        print(f"MuJoCo not available: {error}")
+
+    n_cases = 40 if args.quick else 200
+    axes = [sweep.parse_vary(f"y_d=0.002:0.019:{n_cases // 10}"), sweep.parse_vary("beta=0:1.5:10")]
+    throughput = {}
+    with tempfile.TemporaryDirectory() as folder:
+        for jobs in sorted({1, cores}):
+            out = Path(folder) / f"sweep_{jobs}.csv"
+            started = time.perf_counter()
+            sweep.run_sweep(axes, out, duration=8.0, jobs=jobs, progress=False)
+            throughput[jobs] = n_cases / (time.perf_counter() - started)
+
+    print("real-time factor (simulated s per wall s), 10 s of the paper case:")
+    print(f"  fixed-step RK4, 1 ms, exact     {fixed['exact']:10.0f}x   (steady y amplitude "
+          f"within {fixed_error:.1e} of the adaptive rtol 1e-10 run)")
+    print(f"  fixed-step RK4, 1 ms, paper     {fixed['paper']:10.0f}x")
+    print(f"  adaptive Dormand-Prince, 1e-10  {adaptive:10.0f}x")
+    print(f"  naive sympy+solve_ivp RK45 1e-8 {naive:10.2f}x   (first {NAIVE_SECONDS:g} s; y within "
+          f"{naive_error:.1e} of its peak; derivation + lambdify {naive_preparation:.1f} s "
+          "not counted)")
+    print(f"  MuJoCo RK4, 0.5 ms              {mujoco_rtf:10.1f}x   (steady y within "
+          f"{mujoco_error:.1e})")
+    print("cost of one evaluation of the equations of motion (state derivative):")
+    print(f"  compiled {1e9 * evaluation:8.0f} ns   naive {1e6 * naive_evaluation:8.1f} us   "
+          f"ratio {naive_evaluation / evaluation:.0f}")
+    print(f"cost of one RK4 step: {1e6 * step:.2f} us (real-time factor {1e-3 / step:.0f}x "
+          "at 1 ms without output)")
+    print(f"sweep throughput, {n_cases} cases of 8 s each:")
+    for jobs, rate in throughput.items():
+        print(f"  {jobs} worker(s)  {rate:8.1f} cases/s")
+    print("ratios:")
+    print(f"  fixed-step / naive      {fixed['exact'] / naive:10.0f}")
+    print(f"  fixed-step / MuJoCo     {fixed['exact'] / mujoco_rtf:10.1f}")
+    print(f"  adaptive / naive        {adaptive / naive:10.0f}")
+    print(f"  fixed-step / adaptive   {fixed['exact'] / adaptive:10.1f}")
+    if cores > 1:
+        print(f"  sweep {cores} cores / 1 core {throughput[cores] / throughput[1]:7.2f}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
