@@ -193,4 +193,4 @@ class MotorNode(Node):
 
 def main(args=None):
     """Run the motor node until interrupted; exit code 2 for a bad configuration."""
-    return run(MotorNode, (ValueError,), args)
+    return run(MotorNode, (ValueError,), args, logger_name=interface.MOTOR_NODE)

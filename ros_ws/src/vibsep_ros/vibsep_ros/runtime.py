@@ -32,7 +32,7 @@ def descriptor(description, type_, *, floating=None, integer=None, constraints='
     return result
 
 
-def run(node_class, configuration_errors, args=None):
+def run(node_class, configuration_errors, args=None, *, logger_name=None):
     """Create ``node_class()`` and spin it until Ctrl-C or shutdown.
 
     Parameters
@@ -43,6 +43,8 @@ def run(node_class, configuration_errors, args=None):
         Raised by the constructor for a bad configuration: logged as one line, exit code 2.
     args : list of str, optional
         Command-line arguments for ``rclpy.init``.
+    logger_name : str, optional
+        Logger that reports a bad configuration (default: the class name); the node's name.
 
     Returns
     -------
@@ -53,7 +55,7 @@ def run(node_class, configuration_errors, args=None):
     try:
         node = node_class()
     except (ParameterException, *configuration_errors) as error:
-        rclpy.logging.get_logger(node_class.__name__).fatal(f'cannot start: {error}')
+        rclpy.logging.get_logger(logger_name or node_class.__name__).fatal(f'cannot start: {error}')
         rclpy.try_shutdown()
         return EXIT_BAD_CONFIGURATION
     except KeyboardInterrupt:

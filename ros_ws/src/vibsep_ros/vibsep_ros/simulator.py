@@ -49,11 +49,13 @@ def stamp_from_ns(nanoseconds):
 def frame_angular_velocity(variant, state):
     """Angular velocity (3,) of the frame in the paper's fixed frame, rad/s.
 
-    The antisymmetric part of ``R_dot R^T``, with ``R_dot`` from the core's point velocities
-    of the three local unit vectors. Exact for ``exact``; for the paper model's linear matrix
-    it equals the angle rates up to second order in the angles.
+    The ``paper`` model defines it as the angle rates (Eq. 14). For ``exact`` it is the
+    antisymmetric part of ``R_dot R^T``, with ``R_dot`` from the core's velocities of the three
+    local unit vectors.
     """
     state = np.asarray(state, dtype=float)
+    if variant == 'paper':
+        return state[10:13].copy()
     rotation_rate = (body_point_velocities(variant, state, np.eye(3)) - state[7:10]).T
     spin = rotation_rate @ frame_rotation(variant, state[3:6]).T
     return 0.5 * np.array([spin[2, 1] - spin[1, 2], spin[0, 2] - spin[2, 0],
@@ -420,4 +422,5 @@ class SimulatorNode(Node):
 
 def main(args=None):
     """Run the simulator node until interrupted; exit code 2 for a bad configuration."""
-    return run(SimulatorNode, (ParameterError, OSError), args)
+    return run(SimulatorNode, (ParameterError, OSError), args,
+               logger_name=interface.SIMULATOR_NODE)

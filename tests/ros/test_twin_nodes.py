@@ -1,0 +1,366 @@
+"""Simulator and motor nodes over real DDS in a private context and executor."""
+
+import math
+import os
+import subprocess
+import time
+
+import numpy as np
+import pytest
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from geometry_msgs.msg import PoseStamped
+from numpy.testing import assert_allclose
+from rcl_interfaces.msg import Log
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.qos import QoSProfile
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64
+from std_srvs.srv import SetBool, Trigger
+
+from vibsep_core.model import VARIANTS, static_equilibrium
+from vibsep_core.params import load_params
+from vibsep_ros import interface
+from vibsep_ros.motor import MotorNode, ramp_toward, speed_command_error
+from vibsep_ros.simulator import SimulatorNode
+
+DOMAIN_ID = 13
+NAMESPACE = '/nodetest'
+STEP_NS = 5_000_000  # one state period at the default 200 Hz
+
+
+@pytest.fixture
+def ros():
+    """A private context and executor; yields an ``add(node)`` that spins ``node`` in it."""
+    context = rclpy.Context()
+    rclpy.init(context=context, domain_id=DOMAIN_ID)
+    executor = SingleThreadedExecutor(context=context)
+    nodes = []
+
+    def add(node):
+        nodes.append(node)
+        executor.add_node(node)
+        return node
+
+    yield context, executor, add
+    for node in nodes:
+        executor.remove_node(node)
+        node.destroy_node()
+    executor.shutdown()
+    rclpy.try_shutdown(context=context)
+
+
+def spin_until(executor, predicate, timeout=15.0, what='condition'):
+    deadline = time.monotonic() + timeout
+    while not predicate():
+        assert time.monotonic() < deadline, f'timed out after {timeout} s waiting for {what}'
+        executor.spin_once(timeout_sec=0.01)
+
+
+class Probe:
+    """A test node recording what it receives on the twin's topics."""
+
+    def __init__(self, context, add):
+        self.node = add(Node('probe', namespace=NAMESPACE, context=context))
+        self.received = {}
+        for name in (interface.FRAME_POSE, interface.JOINT_STATES, interface.CLOCK,
+                     interface.SETPOINT, interface.DIAGNOSTICS):
+            message_type, qos = interface.TOPICS[name]
+            self.received[name] = []
+            self.node.create_subscription(message_type, name, self.received[name].append, qos)
+        self.logs = []
+        self.node.create_subscription(Log, '/rosout', self.logs.append, QoSProfile(depth=100))
+
+    def call(self, executor, service_type, name, request):
+        client = self.node.create_client(service_type, name)
+        assert client.wait_for_service(timeout_sec=10.0), f'no service {name}'
+        future = client.call_async(request)
+        spin_until(executor, future.done, what=f'answer of {name}')
+        return future.result()
+
+    def stamps_ns(self, name=interface.FRAME_POSE):
+        stamps = [m.clock if name == interface.CLOCK else m.header.stamp
+                  for m in self.received[name]]
+        return np.array([s.sec * 1_000_000_000 + s.nanosec for s in stamps])
+
+    def status_values(self, node_name):
+        for array in reversed(self.received[interface.DIAGNOSTICS]):
+            for status in array.status:
+                if status.name == interface.resolve(NAMESPACE, node_name):
+                    return status, {kv.key: kv.value for kv in status.values}
+        return None, None
+
+
+def simulator(context, **parameters):
+    overrides = [Parameter(k, value=v) for k, v in parameters.items()]
+    return SimulatorNode(context=context, namespace=NAMESPACE, parameter_overrides=overrides)
+
+
+@pytest.fixture
+def fast_twin(ros):
+    """A simulator running as fast as possible, a probe, and the executor."""
+    context, executor, add = ros
+    probe = Probe(context, add)
+    node = add(simulator(context, real_time_factor=0.0, diagnostics_period=0.2))
+    return node, probe, executor
+
+
+def test_stamps_and_clock_are_simulation_time_at_the_state_period(fast_twin):
+    node, probe, executor = fast_twin
+    spin_until(executor, lambda: len(probe.received[interface.CLOCK]) >= 60
+               and len(probe.received[interface.FRAME_POSE]) >= 60, what='60 poses')
+    poses = probe.stamps_ns()
+    assert np.all(np.diff(poses) == STEP_NS), 'pose stamps are not 5 ms of sim time apart'
+    clock = probe.stamps_ns(interface.CLOCK)
+    assert np.all(np.diff(clock) == STEP_NS)
+    assert set(clock[:50]) <= set(poses.tolist() + [int(node._sim.t * 1e9)])
+    assert probe.received[interface.FRAME_POSE][0].header.frame_id == interface.WORLD_FRAME
+
+
+def test_rest_pose_is_the_static_equilibrium_in_world_frame(ros):
+    context, executor, add = ros
+    probe = Probe(context, add)
+    add(simulator(context, real_time_factor=1.0))
+    spin_until(executor, lambda: probe.received[interface.FRAME_POSE], what='first pose')
+    pose = probe.received[interface.FRAME_POSE][0].pose.position
+    rest = static_equilibrium('exact', load_params())
+    # (X, Y, Z) = (y, -z, -x), written out independently of interface.PAPER_TO_ROS.
+    assert_allclose([pose.x, pose.y, pose.z], [rest[1], -rest[2], -rest[0]], atol=1e-15)
+
+
+@pytest.mark.parametrize('name, value, reason', [
+    ('model.k_x', -1.0, 'k_x: must be >= 0 N/m (got -1.0)'),
+    ('model.M', 0.0, 'M: must be > 0 kg (got 0.0)'),
+    ('model.r_O21', [0.1, 0.2], 'r_O21: must be a vector of 3 lengths in m, got 2 values'),
+    ('variant', 'paper', 'variant: needs a restart'),
+    ('physics_dt', 2e-3, 'physics_dt: needs a restart'),
+    ('real_time_factor', -1.0, 'out of range'),
+    ('state_rate', 'fast', 'Wrong parameter type'),
+])
+def test_bad_parameter_is_refused_with_its_reason(fast_twin, name, value, reason):
+    node, _, _ = fast_twin
+    before = node._sim.params
+    result = node.set_parameters([Parameter(name, value=value)])[0]
+    assert not result.successful
+    assert reason in result.reason
+    assert node._sim.params is before
+
+
+def test_model_parameter_change_is_applied_at_next_step(fast_twin):
+    node, probe, executor = fast_twin
+    result = node.set_parameters([Parameter('model.k_y', value=5000.0),
+                                  Parameter('model.r_O21', value=[-0.06, 0.0, 0.0])])[0]
+    assert result.successful, result.reason
+    assert node._sim.params.k_y == 5000.0 and node._sim.params.r_O21 == (-0.06, 0.0, 0.0)
+    assert node.get_parameter('model.k_y').value == 5000.0
+
+
+def test_rate_change_changes_stamp_spacing(fast_twin):
+    node, probe, executor = fast_twin
+    assert node.set_parameters([Parameter('state_rate', value=100.0)])[0].successful
+    probe.received[interface.FRAME_POSE].clear()
+    spin_until(executor, lambda: len(probe.received[interface.FRAME_POSE]) >= 20, what='poses')
+    assert np.all(np.diff(probe.stamps_ns()) == 2 * STEP_NS)
+
+
+def test_pause_step_resume_and_reset(fast_twin):
+    node, probe, executor = fast_twin
+    spin_until(executor, lambda: len(probe.received[interface.FRAME_POSE]) > 20, what='poses')
+    assert probe.call(executor, Trigger, interface.STEP_SERVICE, Trigger.Request()).success is False
+
+    assert probe.call(executor, SetBool, interface.PAUSE_SERVICE, SetBool.Request(data=True)).success
+    paused_at = node._sim.step_count
+    deadline = time.monotonic() + 0.5
+    while time.monotonic() < deadline:
+        executor.spin_once(timeout_sec=0.01)
+    assert node._sim.step_count == paused_at, 'simulation time moved while paused'
+
+    probe.received[interface.FRAME_POSE].clear()
+    answer = probe.call(executor, Trigger, interface.STEP_SERVICE, Trigger.Request())
+    assert answer.success
+    spin_until(executor, lambda: probe.received[interface.FRAME_POSE], what='stepped pose')
+    stepped = probe.stamps_ns()
+    assert stepped.tolist() == [round(paused_at * 1e6) + STEP_NS]  # 1 ms physics steps
+
+    probe.received[interface.JOINT_STATES].clear()
+    assert probe.call(executor, Trigger, interface.RESET_SERVICE, Trigger.Request()).success
+    spin_until(executor, lambda: probe.received[interface.JOINT_STATES], what='joint states')
+    reset = probe.received[interface.JOINT_STATES]
+    assert len(reset) == 1  # still paused: only the reset state itself
+    assert (reset[0].header.stamp.sec, reset[0].header.stamp.nanosec) == (0, 0)
+    assert list(reset[0].position) == [0.0, 0.0] and list(reset[0].velocity) == [0.0, 0.0]
+
+    assert probe.call(executor, SetBool, interface.PAUSE_SERVICE,
+                      SetBool.Request(data=False)).success
+    spin_until(executor, lambda: node._sim.step_count > 50, what='time running after resume')
+
+
+def test_diagnostics_report_counts_and_small_angle_check(ros):
+    context, executor, add = ros
+    probe = Probe(context, add)
+    node = add(simulator(context, real_time_factor=0.0, diagnostics_period=0.2,
+                         variant='paper'))
+    spin_until(executor, lambda: probe.status_values('simulator')[0] is not None,
+               what='simulator diagnostics')
+    status, values = probe.status_values('simulator')
+    assert status.level == DiagnosticStatus.OK and values['small_angle_ok'] == 'True'
+    published = int(values[interface.published_count_key(interface.FRAME_POSE)])
+    assert published >= len(probe.received[interface.FRAME_POSE]) > 0
+
+    # Paused, so the springs do not pull the tilt back before the next report.
+    assert probe.call(executor, SetBool, interface.PAUSE_SERVICE, SetBool.Request(data=True)).success
+    node._sim.state[4] = math.radians(6.0)  # beyond the paper model's +-5 deg
+    probe.received[interface.DIAGNOSTICS].clear()
+    spin_until(executor, lambda: probe.status_values('simulator')[0] is not None,
+               what='diagnostics after the tilt')
+    status, values = probe.status_values('simulator')
+    assert status.level == DiagnosticStatus.WARN and values['small_angle_ok'] == 'False'
+
+
+def test_setpoint_drives_the_shafts(fast_twin):
+    node, probe, executor = fast_twin
+    commander = probe.node.create_publisher(Float64, interface.SETPOINT, interface.SETPOINT_QOS)
+    commander.publish(Float64(data=60.0))
+    spin_until(executor, lambda: probe.received[interface.JOINT_STATES]
+               and probe.received[interface.JOINT_STATES][-1].velocity[0] > 55.0,
+               timeout=30.0, what='shafts at speed')
+    joint = probe.received[interface.JOINT_STATES][-1]
+    assert joint.name == list(interface.SHAFT_JOINTS)
+    assert joint.velocity[1] == -joint.velocity[0]
+
+
+@pytest.mark.parametrize('overrides, message', [
+    (['-p', 'model.k_x:=-1.0'], 'k_x: must be >= 0 N/m (got -1.0)'),
+    (['-p', 'variant:=fancy'], f"variant: must be one of {', '.join(VARIANTS)} (got 'fancy')"),
+])
+def test_bad_start_configuration_stops_with_one_line(overrides, message):
+    from ament_index_python.packages import get_package_prefix
+    executable = os.path.join(get_package_prefix('vibsep_ros'), 'lib', 'vibsep_ros', 'simulator')
+    env = dict(os.environ, ROS_DOMAIN_ID=str(DOMAIN_ID))
+    done = subprocess.run([executable, '--ros-args', *overrides], env=env, capture_output=True,
+                          text=True, timeout=60)
+    assert done.returncode == 2
+    lines = [line for line in done.stderr.splitlines() if line.strip()]
+    assert len(lines) == 1 and message in lines[0], done.stderr
+
+
+def test_bad_params_file_stops_with_one_line(tmp_path):
+    from ament_index_python.packages import get_package_prefix
+    bad = tmp_path / 'machine.yaml'
+    bad.write_text(load_params().as_dict().__repr__().replace("'k_y'", "'k_yy'")
+                   .replace('{', '').replace('}', '').replace(', ', '\n').replace("'", ''))
+    executable = os.path.join(get_package_prefix('vibsep_ros'), 'lib', 'vibsep_ros', 'simulator')
+    done = subprocess.run([executable, '--ros-args', '-p', f'params_file:={bad}'],
+                          env=dict(os.environ, ROS_DOMAIN_ID=str(DOMAIN_ID)),
+                          capture_output=True, text=True, timeout=60)
+    assert done.returncode == 2
+    lines = [line for line in done.stderr.splitlines() if line.strip()]
+    assert len(lines) == 1 and 'k_yy' in lines[0], done.stderr
+
+
+# -- motor ---------------------------------------------------------------------------------
+
+@pytest.mark.parametrize('value, ok', [
+    (0.0, True), (80.0, True), (160.0, True),
+    (-1.0, False), (160.001, False), (math.nan, False), (math.inf, False), (-math.inf, False),
+])
+def test_speed_command_validation(value, ok):
+    error = speed_command_error(value, 160.0)
+    assert (error is None) == ok
+    if not ok:
+        assert repr(value) in error and '[0, 160] rad/s' in error
+
+
+@pytest.mark.parametrize('current, target, step, expected', [
+    (0.0, 10.0, 1.0, 1.0), (9.5, 10.0, 1.0, 10.0), (10.0, 0.0, 3.0, 7.0), (5.0, 5.0, 1.0, 5.0),
+])
+def test_ramp_toward(current, target, step, expected):
+    assert ramp_toward(current, target, step) == expected
+
+
+def motor(context, **parameters):
+    overrides = [Parameter(k, value=v) for k, v in parameters.items()]
+    return MotorNode(context=context, namespace=NAMESPACE, parameter_overrides=overrides)
+
+
+def test_motor_ramps_and_rejects_bad_commands(ros):
+    context, executor, add = ros
+    probe = Probe(context, add)
+    add(motor(context, acceleration=100.0, control_rate=200.0, diagnostics_period=0.2))
+    commands = probe.node.create_publisher(Float64, interface.SPEED_CMD, interface.COMMAND_QOS)
+    spin_until(executor, lambda: commands.get_subscription_count() > 0, what='motor subscription')
+    setpoints = probe.received[interface.SETPOINT]
+    commands.publish(Float64(data=20.0))
+    started = time.monotonic()
+    spin_until(executor, lambda: setpoints and setpoints[-1].data == 20.0, what='ramp to 20')
+    # The ramp limit: 20 rad/s at 100 rad/s^2 cannot take less than 0.2 s of node time.
+    assert time.monotonic() - started >= 0.2 * 0.95
+    values = np.array([m.data for m in setpoints])
+    assert np.all(np.diff(values) >= 0.0) and values.max() == 20.0
+
+    bad = [math.nan, math.inf, -1.0, 1000.0]
+    for value in bad:
+        commands.publish(Float64(data=value))
+    spin_until(executor, lambda: sum('rejected' in log.msg for log in probe.logs) >= len(bad),
+               what='four warnings')
+    warnings = [log for log in probe.logs if 'rejected' in log.msg]
+    for value, log in zip(bad, warnings):
+        assert log.level == Log.WARN
+        assert f'speed command {value!r} rad/s rejected' in log.msg
+        assert '[0, 160] rad/s' in log.msg and 'keeping 20 rad/s' in log.msg
+    probe.received[interface.DIAGNOSTICS].clear()
+    spin_until(executor, lambda: probe.status_values('motor')[0] is not None, what='diagnostics')
+    _, values = probe.status_values('motor')
+    assert values['commands_rejected'] == '4' and values['speed_command_rad_s'] == '20'
+    assert setpoints[-1].data == 20.0
+
+
+def test_motor_pi_loop_raises_setpoint_against_slip(ros):
+    context, executor, add = ros
+    probe = Probe(context, add)
+    add(motor(context, initial_speed=20.0, acceleration=1000.0, control_rate=200.0,
+              pi_enabled=True, kp=0.5, ki=5.0))
+    measured = probe.node.create_publisher(JointState, interface.JOINT_STATES,
+                                           interface.STATE_QOS)
+    setpoints = probe.received[interface.SETPOINT]
+    started = time.monotonic()
+    while time.monotonic() - started < 1.0:
+        measured.publish(JointState(name=list(interface.SHAFT_JOINTS), velocity=[18.0, -18.0]))
+        executor.spin_once(timeout_sec=0.005)
+    # Error 2 rad/s: proportional part 1 rad/s, the integral adds 10 rad/s per second.
+    assert setpoints[-1].data > 20.0 + 0.5 * 2.0 + 5.0 * 2.0 * 0.5
+    assert setpoints[-1].data <= 200.0
+
+
+def test_motor_refuses_bad_initial_speed(ros):
+    context, _, _ = ros
+    with pytest.raises(ValueError, match=r'initial_speed: speed command 170.0 rad/s rejected'):
+        motor(context, initial_speed=170.0)
+
+
+def test_motor_clock_reset_restarts_ramp(ros):
+    """With use_sim_time, a jump back of /clock (simulator reset) restarts the ramp from 0."""
+    context, executor, add = ros
+    probe = Probe(context, add)
+    add(motor(context, initial_speed=50.0, acceleration=100.0, control_rate=100.0,
+              use_sim_time=True))
+    clock = probe.node.create_publisher(Clock, interface.CLOCK, interface.CLOCK_QOS)
+    setpoints = probe.received[interface.SETPOINT]
+    now_ns = 0
+
+    def advance(seconds):
+        nonlocal now_ns
+        for _ in range(round(seconds / 0.01)):
+            now_ns += 10_000_000
+            clock.publish(Clock(clock=rclpy.time.Time(nanoseconds=now_ns).to_msg()))
+            for _ in range(3):
+                executor.spin_once(timeout_sec=0.002)
+
+    advance(1.0)
+    spin_until(executor, lambda: setpoints and setpoints[-1].data == 50.0, what='ramp done')
+    now_ns = 0
+    advance(0.1)
+    assert setpoints[-1].data < 50.0 * 0.5
