@@ -154,7 +154,9 @@ def derive(variant: str) -> Derivation:
     bodies = [(p["M"], r_o1, omega, sp.diag(p["J_x1"], p["J_y1"], p["J_z1"]))]
     gravity_potential = sp.Integer(0)
     for mount, sign in ((p["r_O21"], 1), (p["r_O22"], -1)):
-        shaft_rotation = _rot_z(sign * phi_d + beta)
+        # Rz(beta) Rz(+-phi_d) rather than Rz(+-phi_d + beta): the code then needs the sines and
+        # cosines of phi_d and beta only.
+        shaft_rotation = _rot_z(beta) * _rot_z(sign * phi_d)
         offset = rotation * shaft_rotation * r_d
         position = r_o1 + rotation * mount + offset
         shaft_omega = shaft_rotation.T * omega + sp.Matrix([0, 0, sign * q_dot[6]])
