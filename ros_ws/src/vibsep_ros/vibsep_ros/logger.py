@@ -352,16 +352,24 @@ class BagLogger(Node):
         return summary
 
 
-def main(args=None):
-    """Record until SIGINT/SIGTERM; the bag is finished when the node is destroyed."""
+def run_recorder(node_class, configuration_errors, args=None) -> int:
+    """:func:`vibsep_ros.runtime.run` for nodes that must finish a file when stopped.
+
+    A stop signal can shut the context down while the executor builds its wait set; rclpy
+    then raises ``RCLError``. The node was destroyed (its file finished) on the way out, so
+    that is a clean stop, exit code 0.
+    """
     try:
-        return run(BagLogger, (), args)
+        return run(node_class, configuration_errors, args)
     except _rclpy.RCLError:
         if rclpy.ok():
             raise
-        # A stop signal shut the context down while the executor built its wait set; the
-        # node was destroyed on the way out, so the bag is finished.
         return 0
+
+
+def main(args=None):
+    """Record until SIGINT/SIGTERM; the bag is finished when the node is destroyed."""
+    return run_recorder(BagLogger, (), args)
 
 
 if __name__ == '__main__':

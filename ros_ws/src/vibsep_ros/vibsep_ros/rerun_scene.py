@@ -1,0 +1,276 @@
+"""The twin's Rerun views, fed with the twin's messages, live or from a bag.
+
+Messages are used by attribute only (``msg.pose.position.x`` ...), so rclpy messages and
+``mcap_ros2``-decoded bag messages both work. Everything is logged on one timeline,
+:data:`TIMELINE`, the simulation time in integer nanoseconds from the message stamps.
+
+Entities (:data:`ENTITY_PATHS`): the 3D scene under ``world`` (frame box with its pose,
+both shafts with their eccentric masses, the resultant unbalance force, the sifting points and
+their fading trails), time series under ``plots`` (six frame coordinates, shaft speed,
+setpoint, motor torque), and the amplitude spectrum of one coordinate under ``spectrum``.
+Displacements in the 3D view are magnified by ``motion_scale`` (millimetre motion of a
+half-metre frame); the plots show true values in SI units.
+"""
+
+from collections import deque
+
+import numpy as np
+import rerun as rr
+import rerun.blueprint as rrb
+from vibsep_core.params import Params
+from vibsep_core.spectrum import amplitude_spectrum
+
+from vibsep_ros import interface
+from vibsep_ros.interface import PAPER_TO_ROS, vector_to_ros
+
+TIMELINE = 'sim_time'
+FRAME_COORDINATES = ('x', 'y', 'z', 'psi', 'theta', 'phi')
+ENTITY_PATHS = (
+    'world/frame', 'world/frame/box', 'world/frame/shaft_1', 'world/frame/shaft_1/mass',
+    'world/frame/shaft_2', 'world/frame/shaft_2/mass', 'world/frame/force',
+    'world/sifting/points', 'world/sifting/trails',
+    *(f'plots/coordinates/{c}' for c in FRAME_COORDINATES),
+    'plots/shaft/speed', 'plots/shaft/setpoint', 'plots/motor/torque', 'spectrum',
+)
+# Shaft marker radius in the 3D view, m: the true eccentricity y_d (mm) would be invisible.
+MASS_MARKER_RADIUS = 0.06
+FRAME_HALF_HEIGHT = 0.04
+TRAIL_COLOR = np.array([255, 170, 30])
+
+
+def stamp_ns(header) -> int:
+    """Integer nanoseconds of a ``std_msgs/Header`` stamp."""
+    return int(header.stamp.sec) * 1_000_000_000 + int(header.stamp.nanosec)
+
+
+def paper_angles(quaternion_xyzw) -> np.ndarray:
+    """``(psi, theta, phi)`` of a world-frame orientation, ``R = Rx(psi) Ry(theta) Rz(phi)``.
+
+    Parameters
+    ----------
+    quaternion_xyzw : array_like, shape (4,)
+        Orientation of the frame in ``vibsep/world``.
+
+    Returns
+    -------
+    numpy.ndarray, shape (3,)
+        Angles in rad about the paper frame's axes.
+    """
+    x, y, z, w = quaternion_xyzw
+    ros = np.array([
+        [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+        [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+        [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]])
+    r = PAPER_TO_ROS.T @ ros @ PAPER_TO_ROS
+    return np.array([np.arctan2(-r[1, 2], r[2, 2]), np.arcsin(np.clip(r[0, 2], -1.0, 1.0)),
+                     np.arctan2(-r[0, 1], r[0, 0])])
+
+
+def _scaled_axis_angle(quaternion_xyzw, scale: float) -> rr.RotationAxisAngle:
+    xyz = np.asarray(quaternion_xyzw[:3], dtype=float)
+    w = float(quaternion_xyzw[3])
+    norm = np.linalg.norm(xyz)
+    if norm < 1e-15:
+        return rr.RotationAxisAngle(axis=[0.0, 0.0, 1.0], radians=0.0)
+    return rr.RotationAxisAngle(axis=xyz / norm, radians=scale * 2.0 * np.arctan2(norm, w))
+
+
+def blueprint(spectrum_coordinate: str) -> rrb.Blueprint:
+    """Layout on first open: 3D scene left; coordinates, drive and spectrum right."""
+    return rrb.Blueprint(
+        rrb.Horizontal(
+            rrb.Spatial3DView(origin='world', name='separator (motion magnified)'),
+            rrb.Vertical(
+                rrb.TimeSeriesView(origin='plots/coordinates', name='frame x, y, z (m)',
+                                   contents=[f'plots/coordinates/{c}' for c in 'xyz']),
+                rrb.TimeSeriesView(
+                    origin='plots/coordinates', name='frame psi, theta, phi (rad)',
+                    contents=[f'plots/coordinates/{c}' for c in ('psi', 'theta', 'phi')]),
+                rrb.TimeSeriesView(origin='plots/shaft', name='shaft speed, setpoint (rad/s)'),
+                rrb.TimeSeriesView(origin='plots/motor', name='motor torque (N m)'),
+                rrb.BarChartView(origin='spectrum',
+                                 name=f'amplitude spectrum of {spectrum_coordinate}'),
+            ),
+            column_shares=[3, 2],
+        ),
+        collapse_panels=True,
+    )
+
+
+class SeparatorScene:
+    """Log the twin's messages to a Rerun recording.
+
+    Parameters
+    ----------
+    recording : rerun.RecordingStream
+        Where to log (already connected to its sink).
+    params : vibsep_core.params.Params
+        Machine geometry: spring points (box size), shaft mounts, force angle.
+    motion_scale : float
+        Magnification of frame displacement and rotation in the 3D view (> 0).
+    trail_length : int
+        Past positions kept per sifting point (>= 1).
+    spectrum_coordinate : str
+        One of :data:`FRAME_COORDINATES`.
+    spectrum_window : float
+        Seconds of the coordinate analysed (> 0).
+    spectrum_period : float
+        Seconds of simulation time between spectrum updates (> 0).
+    """
+
+    def __init__(self, recording: rr.RecordingStream, params: Params, *, motion_scale=20.0,
+                 trail_length=60, spectrum_coordinate='x', spectrum_window=2.0,
+                 spectrum_period=0.5):
+        if not motion_scale > 0:
+            raise ValueError(f'motion_scale: must be > 0 (got {motion_scale})')
+        if not trail_length >= 1:
+            raise ValueError(f'trail_length: must be >= 1 (got {trail_length})')
+        if not (spectrum_window > 0 and spectrum_period > 0):
+            raise ValueError('spectrum_window, spectrum_period: must be > 0 s '
+                             f'(got {spectrum_window}, {spectrum_period})')
+        self.recording = recording
+        self.params = params
+        self.motion_scale = float(motion_scale)
+        self._spectrum_window_ns = int(spectrum_window * 1e9)
+        self._spectrum_period_ns = int(spectrum_period * 1e9)
+        self._next_spectrum_ns = None
+        self._history = deque()
+        self._trails = deque(maxlen=int(trail_length))
+        self._rest_points = None
+        self._last_ns = 0
+        recording.set_log_time_enabled(False)
+        recording.set_log_tick_enabled(False)
+        self.set_spectrum_coordinate(spectrum_coordinate)
+        self._log_static_geometry()
+
+    def set_spectrum_coordinate(self, coordinate: str) -> None:
+        """Analyse another frame coordinate from now on (one of :data:`FRAME_COORDINATES`)."""
+        if coordinate not in FRAME_COORDINATES:
+            raise ValueError(f'spectrum_coordinate: must be one of {FRAME_COORDINATES} '
+                             f'(got {coordinate!r})')
+        self.spectrum_coordinate = coordinate
+        self._spectrum_index = FRAME_COORDINATES.index(coordinate)
+        self._history.clear()
+        self._next_spectrum_ns = None
+        self.recording.send_blueprint(blueprint(coordinate))
+
+    def _set_time(self, nanoseconds: int) -> None:
+        self._last_ns = nanoseconds
+        self.recording.set_time(TIMELINE, duration=np.timedelta64(nanoseconds, 'ns'))
+
+    def _log_static_geometry(self) -> None:
+        p = self.params
+        half = vector_to_ros([FRAME_HALF_HEIGHT, p.y_1, p.z_1])
+        self.recording.log('world/frame/box', rr.Boxes3D(
+            half_sizes=[np.abs(half)], colors=[[90, 140, 200]], fill_mode='solid'), static=True)
+        for index, mount in enumerate((p.r_O21, p.r_O22), 1):
+            # Each shaft turns about the frame's z axis (paper frame) at its mount.
+            ends = vector_to_ros([np.add(mount, [0, 0, -p.z_1]), np.add(mount, [0, 0, p.z_1])])
+            self.recording.log(f'world/frame/shaft_{index}', rr.LineStrips3D(
+                [ends], colors=[[60, 60, 60]], radii=[0.008]), static=True)
+
+    # -- message handlers (one per topic) ----------------------------------------------------
+
+    def on_pose(self, message) -> None:
+        """``frame/pose`` (geometry_msgs/PoseStamped): frame transform and six coordinates."""
+        self._set_time(stamp_ns(message.header))
+        position = message.pose.position
+        orientation = message.pose.orientation
+        quaternion = np.array([orientation.x, orientation.y, orientation.z, orientation.w])
+        translation = np.array([position.x, position.y, position.z])
+        self.recording.log('world/frame', rr.Transform3D(
+            translation=self.motion_scale * translation,
+            rotation_axis_angle=_scaled_axis_angle(quaternion, self.motion_scale)))
+        coordinates = np.concatenate([PAPER_TO_ROS.T @ translation, paper_angles(quaternion)])
+        for name, value in zip(FRAME_COORDINATES, coordinates):
+            self.recording.log(f'plots/coordinates/{name}', rr.Scalars(float(value)))
+        self._add_spectrum_sample(self._last_ns, coordinates[self._spectrum_index])
+
+    def on_joint_states(self, message) -> None:
+        """``shafts/joint_states``: eccentric masses, force direction, speed and torque."""
+        self._set_time(stamp_ns(message.header))
+        angle, speed = float(message.position[0]), float(message.velocity[0])
+        p = self.params
+        force = np.zeros(3)
+        for index, (mount, sign) in enumerate(((p.r_O21, 1.0), (p.r_O22, -1.0)), 1):
+            phase = p.beta + sign * angle
+            # Rz(beta) Rz(+-phi_d) (0, y_d, 0): the mass direction in the frame (paper axes).
+            direction = np.array([-np.sin(phase), np.cos(phase), 0.0])
+            force += p.M_d * p.y_d * speed ** 2 * direction
+            marker = vector_to_ros(np.asarray(mount) + MASS_MARKER_RADIUS * direction)
+            self.recording.log(f'world/frame/shaft_{index}/mass', rr.Points3D(
+                [marker], radii=[0.025], colors=[[200, 40, 40]]))
+        peak = 2.0 * p.M_d * p.y_d * max(speed ** 2, 1e-12)
+        self.recording.log('world/frame/force', rr.Arrows3D(
+            origins=[[0.0, 0.0, 0.0]], vectors=[0.3 * vector_to_ros(force) / peak],
+            colors=[[220, 30, 160]]))
+        self.recording.log('plots/shaft/speed', rr.Scalars(speed))
+        if len(message.effort):
+            self.recording.log('plots/motor/torque', rr.Scalars(float(message.effort[0])))
+
+    def on_setpoint(self, message) -> None:
+        """``motor/setpoint`` (std_msgs/Float64, no stamp): logged at the latest sim time."""
+        self._set_time(self._last_ns)
+        self.recording.log('plots/shaft/setpoint', rr.Scalars(float(message.data)))
+
+    def on_sifting_points(self, message) -> None:
+        """``sifting/points`` (geometry_msgs/PoseArray): points and fading trails, magnified."""
+        self._set_time(stamp_ns(message.header))
+        points = np.array([[p.position.x, p.position.y, p.position.z] for p in message.poses])
+        if points.size == 0:
+            return
+        if self._rest_points is None or self._rest_points.shape != points.shape:
+            self._rest_points = points.copy()
+        # Slow running mean as the rest position, so a recording that starts mid-motion
+        # settles; the magnified display is rest + scale * (point - rest).
+        self._rest_points += 0.01 * (points - self._rest_points)
+        shown = self._rest_points + self.motion_scale * (points - self._rest_points)
+        self._trails.append(shown)
+        self.recording.log('world/sifting/points', rr.Points3D(
+            shown, radii=[0.012], colors=[[250, 220, 40]]))
+        trail = np.concatenate(list(self._trails))
+        ages = np.repeat(np.linspace(0.0, 1.0, len(self._trails)), len(points))
+        colors = np.column_stack([np.tile(TRAIL_COLOR, (len(trail), 1)), 255 * ages ** 2])
+        self.recording.log('world/sifting/trails', rr.Points3D(
+            trail, radii=[0.004], colors=colors.astype(np.uint8)))
+
+    # -- spectrum ------------------------------------------------------------------------------
+
+    def _add_spectrum_sample(self, nanoseconds: int, value: float) -> None:
+        if self._history and nanoseconds <= self._history[-1][0]:
+            # Time went back (reset, or a replay loop): start a new window.
+            self._history.clear()
+            self._next_spectrum_ns = None
+        self._history.append((nanoseconds, value))
+        while nanoseconds - self._history[0][0] > self._spectrum_window_ns:
+            self._history.popleft()
+        if self._next_spectrum_ns is None:
+            self._next_spectrum_ns = nanoseconds + self._spectrum_period_ns
+        if nanoseconds >= self._next_spectrum_ns and len(self._history) >= 16:
+            self._next_spectrum_ns = nanoseconds + self._spectrum_period_ns
+            self._log_spectrum()
+
+    def _log_spectrum(self) -> None:
+        times = np.array([t for t, _ in self._history], dtype=float) * 1e-9
+        values = np.array([v for _, v in self._history])
+        # Stamps can skip (pause, a lost message): resample onto a uniform grid at the median
+        # spacing, as the spectrum needs uniform samples.
+        dt = float(np.median(np.diff(times)))
+        grid = np.arange(times[0], times[-1] + 0.5 * dt, dt)
+        result = amplitude_spectrum(grid, np.interp(grid, times, values - values.mean()))
+        self.recording.log('spectrum', rr.BarChart(
+            result.amplitude, abscissa=result.frequency_hz))
+
+
+def log_message(scene: SeparatorScene, relative_topic: str, message) -> bool:
+    """Dispatch a message by its topic relative to the twin's namespace; False if not shown."""
+    handler = {
+        interface.FRAME_POSE: scene.on_pose,
+        interface.JOINT_STATES: scene.on_joint_states,
+        interface.SETPOINT: scene.on_setpoint,
+        interface.SIFTING_POINTS: scene.on_sifting_points,
+    }.get(relative_topic)
+    if handler is None:
+        return False
+    handler(message)
+    return True

@@ -1,0 +1,205 @@
+"""The whole twin (twin.sh: supervisor, simulator, motor) over DDS, as a user runs it."""
+
+import json
+import math
+import os
+import subprocess
+
+import numpy as np
+import pytest
+from rcl_interfaces.srv import GetParameters, SetParameters
+from rclpy.parameter import Parameter
+from std_srvs.srv import SetBool, Trigger
+
+from twin_harness import Probe, Twin, domain_for, stamp_ns
+from vibsep_core.model import static_equilibrium
+from vibsep_core.params import load_params
+from vibsep_ros import interface
+
+NAMESPACE = '/systest'
+DOMAIN_ID = domain_for(0)
+STATE_RATE_HZ = 200.0
+STEP_NS = 5_000_000
+
+
+@pytest.fixture(scope='module')
+def twin(tmp_path_factory):
+    process = Twin(tmp_path_factory.mktemp('twin') / 'twin.log', '--namespace', NAMESPACE,
+                   '--speed', '0', domain_id=DOMAIN_ID)
+    probe = Probe(DOMAIN_ID, NAMESPACE)
+    try:
+        probe.wait_for_twin()
+        yield process, probe
+    finally:
+        probe.close()
+        process.kill()
+
+
+def test_every_topic_exists_with_its_type(twin):
+    _, probe = twin
+
+    def graph():
+        return dict(probe.node.get_topic_names_and_types())
+
+    def type_name(message_type):
+        module = message_type.__module__.split('.')[0]
+        return f'{module}/msg/{message_type.__name__}'
+
+    expected = {interface.resolve(NAMESPACE, name): type_name(message_type)
+                for name, (message_type, _) in interface.TOPICS.items()}
+    probe.spin_until(lambda: all(name in graph() for name in expected), 20.0, 'all topics')
+    topics = graph()
+    for name, type_ in expected.items():
+        assert topics[name] == [type_], name
+
+
+def test_state_arrives_at_the_configured_rate(twin):
+    _, probe = twin
+    probe.clear()
+    probe.spin_for(4.0)
+    times = np.array(probe.receive_times[interface.FRAME_POSE])
+    rate = (len(times) - 1) / (times[-1] - times[0])
+    assert rate == pytest.approx(STATE_RATE_HZ, rel=0.05)
+    stamps = np.array([stamp_ns(m.header.stamp) for m in probe.received[interface.FRAME_POSE]])
+    gaps = np.diff(stamps)
+    # Stamps are whole state periods of simulation time; a busy Python subscriber may miss one.
+    assert np.all(gaps % STEP_NS == 0) and np.all(gaps > 0)
+    assert np.mean(gaps == STEP_NS) > 0.99
+    for name in (interface.FRAME_TWIST, interface.JOINT_STATES, interface.SIFTING_POINTS):
+        assert len(probe.received[name]) == pytest.approx(len(times), abs=3), name
+    # /clock is best effort, as ROS clocks are: most but not necessarily all arrive.
+    assert len(probe.received[interface.CLOCK]) > 0.9 * len(times)
+    assert len(probe.received[interface.SIFTING_POINTS][-1].poses) == 9
+
+
+def test_speed_command_of_80_reaches_steady_speed(twin):
+    _, probe = twin
+    probe.command_speed(80.0)
+    # Run-up at the 50 rad/s^2 ramp through the frame resonances, then steady running.
+    probe.spin_until(lambda: probe.received[interface.JOINT_STATES]
+                     and abs(probe.shaft_speed() - 80.0) < 0.8, 30.0, 'shaft speed near 80')
+    probe.clear()
+    probe.spin_for(2.0)
+    speeds = np.array([m.velocity[0] for m in probe.received[interface.JOINT_STATES]])
+    steady = speeds[len(speeds) // 2:].mean()
+    # The DC motor law slips below its no-load setpoint; 1 % covers the slip and the ripple.
+    assert abs(steady - 80.0) < 0.01 * 80.0
+    assert np.all(np.abs(speeds[len(speeds) // 2:] - steady) < 0.01 * steady)
+    # beta = 0: the excitation is along the paper's y, i.e. world X; the others barely move.
+    positions = np.array([[m.pose.position.x, m.pose.position.y, m.pose.position.z]
+                          for m in probe.received[interface.FRAME_POSE]])
+    span = positions.max(axis=0) - positions.min(axis=0)
+    assert span[0] > 1e-4 and span[1] < 1e-3 * span[0] and span[2] < 1e-3 * span[0]
+
+
+@pytest.mark.parametrize('bad', [math.nan, math.inf, -5.0, 1000.0])
+def test_bad_speed_command_is_rejected_while_the_twin_keeps_publishing(twin, bad):
+    _, probe = twin
+    before = probe.fresh_status(interface.MOTOR_NODE)
+    probe.clear()
+    probe.command_speed(bad)
+    probe.spin_until(lambda: any('rejected' in log.msg for log in probe.logs), 10.0,
+                     'the motor warning')
+    warning = next(log for log in probe.logs if 'rejected' in log.msg)
+    assert f'speed command {bad!r} rad/s rejected' in warning.msg
+    assert '[0, 160] rad/s' in warning.msg
+    after = probe.fresh_status(interface.MOTOR_NODE)
+    assert int(after['commands_rejected']) == int(before['commands_rejected']) + 1
+    assert after['speed_command_rad_s'] == before['speed_command_rad_s']
+    count = len(probe.received[interface.FRAME_POSE])
+    probe.spin_for(0.5)
+    assert len(probe.received[interface.FRAME_POSE]) > count + 50
+
+
+def set_parameter(probe, name, value):
+    request = SetParameters.Request(parameters=[Parameter(name, value=value).to_parameter_msg()])
+    return probe.call(SetParameters, f'{interface.SIMULATOR_NODE}/set_parameters',
+                      request).results[0]
+
+
+def get_parameter(probe, name):
+    response = probe.call(GetParameters, f'{interface.SIMULATOR_NODE}/get_parameters',
+                          GetParameters.Request(names=[name]))
+    return response.values[0]
+
+
+def test_parameter_change_is_applied_and_a_bad_one_refused(twin):
+    _, probe = twin
+    result = set_parameter(probe, 'model.b_y', 30.0)
+    assert result.successful, result.reason
+    assert get_parameter(probe, 'model.b_y').double_value == 30.0
+
+    result = set_parameter(probe, 'model.k_x', -1.0)
+    assert not result.successful
+    assert result.reason == 'k_x: must be >= 0 N/m (got -1.0)'
+    assert get_parameter(probe, 'model.k_x').double_value == load_params().k_x
+
+    result = set_parameter(probe, 'variant', 'paper')
+    assert not result.successful and 'needs a restart' in result.reason
+
+
+def test_pause_stops_time_step_and_resume_advance_it(twin):
+    _, probe = twin
+    assert probe.call(SetBool, interface.PAUSE_SERVICE, SetBool.Request(data=True)).success
+    probe.spin_for(0.3)  # messages in flight at the pause
+    probe.clear()
+    probe.spin_for(1.0)
+    assert probe.received[interface.CLOCK] == []
+
+    status = probe.fresh_status(interface.SIMULATOR_NODE)
+    paused_ns = round(float(status['sim_time_s']) * 1e9)
+    for k in (1, 2):
+        assert probe.call(Trigger, interface.STEP_SERVICE, Trigger.Request()).success
+        probe.spin_until(lambda: len(probe.received[interface.CLOCK]) >= k, 10.0, 'stepped clock')
+    clocks = [stamp_ns(m.clock) for m in probe.received[interface.CLOCK]]
+    assert clocks == [paused_ns + STEP_NS, paused_ns + 2 * STEP_NS]
+
+    assert probe.call(SetBool, interface.PAUSE_SERVICE, SetBool.Request(data=False)).success
+    probe.spin_until(lambda: len(probe.received[interface.CLOCK]) > 100, 10.0, 'running clock')
+    assert stamp_ns(probe.received[interface.CLOCK][-1].clock) > paused_ns + 100 * STEP_NS
+
+
+def test_reset_returns_to_rest(twin):
+    _, probe = twin
+    assert probe.call(SetBool, interface.PAUSE_SERVICE, SetBool.Request(data=True)).success
+    probe.spin_for(0.3)
+    probe.clear()
+    assert probe.call(Trigger, interface.RESET_SERVICE, Trigger.Request()).success
+    probe.spin_until(lambda: probe.received[interface.FRAME_POSE]
+                     and probe.received[interface.JOINT_STATES], 10.0, 'the reset state')
+    pose, joints = probe.received[interface.FRAME_POSE][0], probe.received[interface.JOINT_STATES][0]
+    assert stamp_ns(pose.header.stamp) == 0 and stamp_ns(joints.header.stamp) == 0
+    assert list(joints.velocity) == [0.0, 0.0] and list(joints.position) == [0.0, 0.0]
+    rest = static_equilibrium('exact', load_params().replace(b_y=30.0))
+    p = pose.pose.position
+    np.testing.assert_allclose([p.x, p.y, p.z], [rest[1], -rest[2], -rest[0]], atol=1e-12)
+    assert probe.call(SetBool, interface.PAUSE_SERVICE, SetBool.Request(data=False)).success
+
+
+def test_vibsep_ros_cli_status_and_speed(twin):
+    env = dict(os.environ, ROS_DOMAIN_ID=str(DOMAIN_ID))
+    command = ['vibsep-ros', '--namespace', NAMESPACE]
+    sent = subprocess.run([*command, 'speed', '70'], env=env, capture_output=True, text=True,
+                          timeout=60)
+    assert sent.returncode == 0, sent.stderr
+    assert 'accepted' in sent.stdout
+    refused = subprocess.run([*command, 'speed', '-3'], env=env, capture_output=True, text=True,
+                             timeout=60)
+    assert refused.returncode == 1 and 'rejected -3.0 rad/s' in refused.stderr
+    status = subprocess.run([*command, 'status', '--json', '--window', '1'], env=env,
+                            capture_output=True, text=True, timeout=60)
+    assert status.returncode == 0, status.stderr
+    report = json.loads(status.stdout)
+    assert report['namespace'] == NAMESPACE and report['paused'] is False
+    assert 0.0 < report['shaft_speed_rad_s'] <= 70.0 * 1.01
+    assert report['real_time_factor'] == pytest.approx(1.0, abs=0.1)
+
+
+def test_ctrl_c_stops_every_node_cleanly(twin):
+    process, probe = twin
+    pids = [process.child_pid(name) for name in ('simulator', 'motor')]
+    assert process.stop() == 0, process.log()
+    assert 'stopping' in process.log() and 'twin: stopped' in process.log()
+    for pid in pids:
+        with pytest.raises(ProcessLookupError):
+            os.kill(pid, 0)

@@ -1,0 +1,171 @@
+"""Run ``launch_scripts/twin.sh`` as a process group and talk to it over DDS from the test."""
+
+import os
+import re
+import signal
+import subprocess
+import time
+from pathlib import Path
+
+import rclpy
+from rcl_interfaces.msg import Log
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.qos import QoSProfile
+
+from vibsep_ros import interface
+
+REPO = Path(__file__).resolve().parents[2]
+TWIN_SH = REPO / 'launch_scripts' / 'twin.sh'
+START_TIMEOUT_S = 90.0
+
+
+def domain_for(offset):
+    """A DDS domain for one test module: distinct per module and per concurrent pytest run."""
+    return 100 + (os.getpid() * 7 + offset) % 100
+
+
+class Twin:
+    """One ``twin.sh`` process group; ``stop()`` is Ctrl-C."""
+
+    def __init__(self, log_path, *args, domain_id, env=None, prefix=()):
+        self.log_path = Path(log_path)
+        environment = dict(os.environ, ROS_DOMAIN_ID=str(domain_id), **(env or {}))
+        with open(self.log_path, 'wb') as log:
+            self.process = subprocess.Popen(
+                [*prefix, 'bash', str(TWIN_SH), '--no-log', '--no-rerun', *args],
+                env=environment, stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
+                start_new_session=True)
+
+    def log(self):
+        return self.log_path.read_text(errors='replace')
+
+    def child_pid(self, name):
+        """Pid of node ``name`` as the supervisor reported it, waiting for the report."""
+        deadline = time.monotonic() + START_TIMEOUT_S
+        while time.monotonic() < deadline:
+            match = re.search(rf'started {name} \(pid (\d+)\)', self.log())
+            if match:
+                return int(match.group(1))
+            assert self.process.poll() is None, f'twin exited early:\n{self.log()}'
+            time.sleep(0.1)
+        raise AssertionError(f'{name} not started within {START_TIMEOUT_S} s:\n{self.log()}')
+
+    def wait(self, timeout):
+        try:
+            return self.process.wait(timeout=timeout)
+        except subprocess.TimeoutExpired:
+            raise AssertionError(f'twin still running after {timeout} s:\n{self.log()}') from None
+
+    def stop(self, timeout=40.0):
+        """Ctrl-C the group (as a terminal does) and return the exit code."""
+        if self.process.poll() is None:
+            os.killpg(self.process.pid, signal.SIGINT)
+        return self.wait(timeout)
+
+    def kill(self):
+        """Last-resort cleanup for a failed test: nothing of the twin may outlive it."""
+        if self.process.poll() is None:
+            os.killpg(self.process.pid, signal.SIGINT)
+            try:
+                self.process.wait(timeout=30)
+            except subprocess.TimeoutExpired:
+                os.killpg(self.process.pid, signal.SIGKILL)
+                self.process.wait()
+        for match in re.finditer(r'started \w+ \(pid (\d+)\)', self.log()):
+            try:
+                os.killpg(int(match.group(1)), signal.SIGKILL)
+            except ProcessLookupError:
+                pass
+
+
+class Probe:
+    """A DDS participant of the test: subscribes to a twin's topics and calls its services."""
+
+    def __init__(self, domain_id, namespace):
+        self.namespace = namespace
+        self.context = rclpy.Context()
+        rclpy.init(context=self.context, domain_id=domain_id)
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.node = Node('system_probe', namespace=namespace, context=self.context)
+        self.executor.add_node(self.node)
+        self.received = {}
+        self.receive_times = {}
+        for name, (message_type, qos) in interface.TOPICS.items():
+            if name in (interface.SPEED_CMD,):
+                continue
+            self.received[name], self.receive_times[name] = [], []
+            self.node.create_subscription(message_type, name, self._keeper(name), qos)
+        self.logs = []
+        self.node.create_subscription(Log, '/rosout', self.logs.append, QoSProfile(depth=200))
+        self.speed = self.node.create_publisher(
+            interface.TOPICS[interface.SPEED_CMD][0], interface.SPEED_CMD, interface.COMMAND_QOS)
+
+    def _keeper(self, name):
+        def keep(message):
+            self.received[name].append(message)
+            self.receive_times[name].append(time.monotonic())
+        return keep
+
+    def close(self):
+        self.executor.remove_node(self.node)
+        self.node.destroy_node()
+        self.executor.shutdown()
+        rclpy.try_shutdown(context=self.context)
+
+    def spin_until(self, predicate, timeout, what):
+        deadline = time.monotonic() + timeout
+        while not predicate():
+            assert time.monotonic() < deadline, f'timed out after {timeout} s waiting for {what}'
+            self.executor.spin_once(timeout_sec=0.01)
+
+    def spin_for(self, seconds):
+        deadline = time.monotonic() + seconds
+        while time.monotonic() < deadline:
+            self.executor.spin_once(timeout_sec=0.01)
+
+    def clear(self):
+        for name in self.received:
+            self.received[name].clear()
+            self.receive_times[name].clear()
+        self.logs.clear()
+
+    def wait_for_twin(self, timeout=START_TIMEOUT_S):
+        self.spin_until(lambda: self.received[interface.FRAME_POSE]
+                        and self.speed.get_subscription_count() > 0, timeout, 'the twin')
+
+    def command_speed(self, value):
+        self.speed.publish(interface.TOPICS[interface.SPEED_CMD][0](data=value))
+
+    def call(self, service_type, name, request, timeout=15.0):
+        client = self.node.create_client(service_type, name)
+        try:
+            assert client.wait_for_service(timeout_sec=timeout), f'no service {name}'
+            future = client.call_async(request)
+            self.spin_until(future.done, timeout, f'answer of {name}')
+            return future.result()
+        finally:
+            self.node.destroy_client(client)
+
+    def status(self, node_name):
+        """Key-value dict of the newest diagnostics of ``node_name`` (None if none yet)."""
+        wanted = interface.resolve(self.namespace, node_name)
+        for array in reversed(self.received[interface.DIAGNOSTICS]):
+            for status in array.status:
+                if status.name == wanted:
+                    return {kv.key: kv.value for kv in status.values}
+        return None
+
+    def fresh_status(self, node_name, timeout=10.0):
+        """Diagnostics of ``node_name`` published after this call."""
+        self.received[interface.DIAGNOSTICS].clear()
+        self.spin_until(lambda: self.status(node_name) is not None, timeout,
+                        f'diagnostics of {node_name}')
+        return self.status(node_name)
+
+    def shaft_speed(self):
+        return self.received[interface.JOINT_STATES][-1].velocity[0]
+
+
+def stamp_ns(stamp):
+    return stamp.sec * 1_000_000_000 + stamp.nanosec
