@@ -185,3 +185,11 @@ def test_cli_bad_vary_is_one_line_and_exit_2(tmp_path):
     assert result.returncode == 2
     assert result.stderr.strip().splitlines() == [
         "vibsep: error: beta: expected START:STOP:N with numbers and an integer N, got '0:1:x'"]
+
+
+def test_unreachable_scheduler_is_a_clear_error(tmp_path, monkeypatch):
+    monkeypatch.setattr(sweep, "SCHEDULER_TIMEOUT_S", 2)
+    out = tmp_path / "t.csv"
+    with pytest.raises(ValueError, match="scheduler: cannot reach tcp://127.0.0.1:9 within 2 s"):
+        _small_sweep(out, scheduler="tcp://127.0.0.1:9")
+    assert not out.exists()

@@ -37,6 +37,8 @@ CHUNKS_PER_WORKER = 8
 #: Upper bound on cases per chunk (a chunk's rows are written together when it finishes).
 MAX_CHUNK = 16
 TABLE_SUFFIXES = (".csv", ".parquet")
+#: How long to wait for a Dask scheduler to answer, s.
+SCHEDULER_TIMEOUT_S = 30
 
 CaseFunction = Callable[[Params, str, float], dict[str, float]]
 
@@ -306,7 +308,12 @@ def _execute(pending, case_function, base, variant, duration, jobs, scheduler):
     if scheduler is not None:
         from distributed import Client, as_completed
 
-        with Client(scheduler, timeout="30s") as client:
+        try:
+            client = Client(scheduler, timeout=f"{SCHEDULER_TIMEOUT_S}s")
+        except OSError as error:  # refused or timed out: one readable line, not a traceback
+            raise ValueError(f"scheduler: cannot reach {scheduler} within "
+                             f"{SCHEDULER_TIMEOUT_S} s ({error})") from None
+        with client:
             workers = max(1, sum(client.nthreads().values()))
             futures = [client.submit(_run_chunk, case_function, base, variant, duration, chunk,
                                      pure=False) for chunk in _chunks(pending, workers)]
