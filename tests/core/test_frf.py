@@ -1,12 +1,13 @@
 """Frequency response of the linearised model against simulated steady states."""
 
+import json
 import math
 
 import numpy as np
 import pytest
 from numpy.testing import assert_allclose
 
-from vibsep_core import analysis, frf, model, params, sifting
+from vibsep_core import analysis, cli, frf, model, params, sifting
 
 TOLERANCE = 5e-3  # the model issue's: 0.5 % on every component above 1 % of the largest
 
@@ -72,3 +73,24 @@ def test_response_peaks_at_the_natural_frequencies():
 def test_bad_speeds_are_rejected():
     with pytest.raises(ValueError, match="speeds_rad_s"):
         frf.frequency_response(params.load_params(), [0.0, 10.0])
+
+
+def test_frf_command_line(tmp_path, capsys):
+    out, picture = tmp_path / "frf.csv", tmp_path / "frf.png"
+    assert cli.main(["frf", "--points", "30", "--json", "--out", str(out),
+                     "--plot", str(picture)]) == 0
+    report = json.loads(capsys.readouterr().out)
+    p = params.load_params()
+    assert_allclose(report["natural_frequencies_hz"], analysis.modes(p)["natural_frequencies_hz"],
+                    rtol=1e-12)
+    direct = frf.frequency_response(p, [p.omega])
+    assert report["at_omega"]["speed_rad_s"] == p.omega
+    assert_allclose([report["at_omega"][n] for n in model.FRAME_COORDINATES],
+                    np.abs(direct.amplitudes[0]), rtol=1e-12)
+    assert len(out.read_text().splitlines()) == 1 + len(report["speed_rad_s"])
+    assert picture.stat().st_size > 20_000
+
+
+def test_frf_command_line_rejects_an_empty_band(capsys):
+    assert cli.main(["frf", "--min-hz", "5", "--max-hz", "2"]) == 2
+    assert "min-hz, max-hz: need 0 < min-hz < max-hz" in capsys.readouterr().err

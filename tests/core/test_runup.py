@@ -1,5 +1,6 @@
 """Start from rest: run-up time against the motor's first-order law, Sommerfeld capture."""
 
+import json
 import math
 
 import numpy as np
@@ -48,3 +49,14 @@ def test_held_motion_is_the_linear_response_at_the_held_speed(weak_start):
     keep = simulated > 0.01 * simulated.max()
     assert_allclose(simulated[keep], linear[keep], rtol=0.01)
 
+
+
+def test_runup_command_line(capsys, strong_start):
+    from vibsep_core import cli
+
+    assert cli.main(["runup", "--duration", "8", "--json"]) == 0
+    report = json.loads(capsys.readouterr().out)
+    _, result = strong_start
+    assert report["sommerfeld_captured"] is False
+    assert report["time_to_99_percent_s"] == result.time_to_99_percent_s
+    assert report["peak_displacement"] == result.peak_displacement
