@@ -1,5 +1,6 @@
 """Run ``launch_scripts/twin.sh`` as a process group and talk to it over DDS from the test."""
 
+import math
 import os
 import re
 import signal
@@ -164,7 +165,9 @@ class Probe:
         return self.status(node_name)
 
     def shaft_speed(self):
-        return self.received[interface.JOINT_STATES][-1].velocity[0]
+        """Newest measured speed of shaft 1, rad/s (NaN before the first joint state)."""
+        joints = self.received[interface.JOINT_STATES]
+        return joints[-1].velocity[0] if joints else math.nan
 
 
 def stamp_ns(stamp):
