@@ -153,6 +153,8 @@ def test_gap_against_publisher_counter_is_reported(ros, tmp_path):
     for i in range(10, 30):
         poses.publish(_pose(i))
     spin_until(executor, lambda: stats().get('received') == 30, what='more poses')
+    # A count is checked at the next report (messages sent just before it may be in flight).
+    diagnostics.publish(_published_counter(35))
     diagnostics.publish(_published_counter(35))
     spin_until(executor, lambda: stats().get('lost') == 5, what='gap of 5')
     spin_until(executor, lambda: any(

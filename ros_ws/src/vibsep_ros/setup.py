@@ -12,6 +12,7 @@ console_scripts = [
     'vibsep-ros = vibsep_ros.cli:main',
     'logger = vibsep_ros.logger:main',
     'replay = vibsep_ros.replay:main',
+    'visualizer = vibsep_ros.visualizer:main',
 ]
 
 setup(

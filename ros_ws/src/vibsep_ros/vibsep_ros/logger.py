@@ -54,7 +54,18 @@ class TopicStats:
     publishers: int = 0
     # (publisher's count, logger's count) when the first publisher counter arrived.
     counter_baseline: tuple[int, int] | None = None
+    # Latest publisher's count not yet compared with what arrived.
+    counter_pending: int | None = None
     counter_gap: int = 0
+
+    def check_counter(self) -> None:
+        """Compare the pending publisher count with what arrived since the baseline."""
+        if self.counter_pending is None:
+            return
+        expected = self.counter_pending - self.counter_baseline[0]
+        got = self.received - self.counter_baseline[1]
+        self.counter_gap = max(self.counter_gap, expected - got)
+        self.counter_pending = None
 
     @property
     def lost(self) -> int:
@@ -83,7 +94,7 @@ class BagLogger(Node):
             'extra_topics', [interface.CLOCK, interface.DIAGNOSTICS], ParameterDescriptor(
                 description='absolute topics recorded besides the namespace', read_only=True))
         self.declare_parameter('summary_file', '', ParameterDescriptor(
-            description='YAML file for the end-of-run summary (empty: log only)',
+            description='YAML file for the end-of-run summary (empty: <output>_summary.yaml)',
             read_only=True))
         self.declare_parameter('chunk_size', 1024 * 1024, ParameterDescriptor(
             description='uncompressed bytes per MCAP chunk', read_only=True,
@@ -117,13 +128,14 @@ class BagLogger(Node):
         self._namespace = '/' + namespace.strip('/')
         self._extra_topics = set(self.get_parameter('extra_topics').value)
         self._queue_depth = self.get_parameter('queue_depth').value
-        self._summary_file = self.get_parameter('summary_file').value
         self._stats: dict[str, TopicStats] = {}
         self._recorded = {}
         self._error: str | None = None
         self._final_summary: dict | None = None
         self._started_ns = time.time_ns()
         self.bag_path = Path(self.get_parameter('output').value or default_bag_path())
+        self._summary_file = Path(self.get_parameter('summary_file').value or
+                                  self.bag_path.with_name(self.bag_path.name + '_summary.yaml'))
         self.writer: BagWriter | None = None
         try:
             self.writer = BagWriter(
@@ -268,9 +280,10 @@ class BagLogger(Node):
         if stats.counter_baseline is None:
             stats.counter_baseline = (published, stats.received)
             return
-        expected = published - stats.counter_baseline[0]
-        got = stats.received - stats.counter_baseline[1]
-        stats.counter_gap = max(stats.counter_gap, expected - got)
+        # Messages sent just before this report may still be in flight on their own topic:
+        # the previous report's count is checked now, one report period later.
+        stats.check_counter()
+        stats.counter_pending = published
 
     def _on_lost(self, stats: TopicStats, info) -> None:
         stats.lost_events += info.total_count_change
@@ -336,6 +349,8 @@ class BagLogger(Node):
         """Close the bag properly, write and log the summary (once); returns the summary."""
         if self._final_summary is not None:
             return self._final_summary
+        for stats in self._stats.values():
+            stats.check_counter()
         if self.writer is not None:
             try:
                 self.writer.close()
@@ -345,9 +360,11 @@ class BagLogger(Node):
         summary = self.summary()
         self.get_logger().info('recording finished: ' + ', '.join(
             f'{t} {v["received"]} (lost {v["lost"]})' for t, v in summary['topics'].items()))
-        if self._summary_file:
+        try:
             with open(self._summary_file, 'w', encoding='utf-8') as stream:
                 yaml.safe_dump(summary, stream, sort_keys=False)
+        except OSError as error:
+            self.get_logger().error(f'cannot write summary {self._summary_file}: {error}')
         self._final_summary = summary
         return summary
 
