@@ -113,7 +113,9 @@ def plot_sifting(result, path: str | Path) -> Path:
     One panel per point, laid out as the points lie on the surface (rows: local ``y``,
     columns: local ``z``). Each trajectory is drawn in its principal plane (major and minor
     axes of its ellipse), turned so that the major axis makes the point's direction angle with
-    the horizontal line that stands for the sifting surface; both axes in mm at equal scale.
+    a horizontal line that stands for the sifting surface; both axes in mm at equal scale. The
+    drawing shows shape, size and inclination; the minor axis lies in the trajectory's plane,
+    which need not be vertical.
 
     Parameters
     ----------
@@ -157,12 +159,12 @@ def plot_sifting(result, path: str | Path) -> Path:
         axis.set_title(f"y={1e3 * position[1]:.0f} mm, z={1e3 * position[2]:.0f} mm\n"
                        f"A={1e3 * metrics.amplitude_m:.3f} mm, dir {direction_text}, "
                        f"rect {rect_text}", fontsize=8)
-        axis.set_xlabel("in plane of motion (mm)", fontsize=7)
-        axis.set_ylabel("from surface (mm)", fontsize=7)
+        axis.set_xlabel("along the surface line (mm)", fontsize=7)
+        axis.set_ylabel("across it, in the plane of motion (mm)", fontsize=7)
         axis.tick_params(labelsize=7)
     spread = result.uniformity
-    figure.suptitle("Sifting-surface trajectories in their planes of motion (grey: surface, "
-                    "dashed: principal direction)\namplitude spread "
+    figure.suptitle("Sifting-surface trajectories, true shape in their planes of motion, major "
+                    "axis (dashed) at its direction angle to the surface (grey)\namplitude spread "
                     f"{spread['amplitude_spread']:.2e}, direction spread "
                     f"{spread['direction_spread_deg']:.3f}°", fontsize=10)
     figure.tight_layout()
