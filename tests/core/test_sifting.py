@@ -121,3 +121,16 @@ def test_inclined_force_gives_its_inclination(beta_deg):
 def test_bad_points_are_rejected(paper_runs):
     with pytest.raises(ValueError, match="local_points"):
         sifting.analyse(paper_runs["exact"], local_points=np.zeros((3, 2)))
+
+
+def test_surface_plane_offset_adds_the_rocking_lever_arm(paper_runs):
+    """A point (x_s, 0, 0) moves as y + x_s phi (small angles): phasors from the steady state."""
+    run = paper_runs["exact"]
+    steady = analysis.steady_state(run)
+    phasor = {n: steady[n]["amplitude"] * np.exp(1j * steady[n]["phase_rad"]) for n in ("y", "phi")}
+    x_s = -0.5
+    expected = abs(phasor["y"] + x_s * phasor["phi"])
+    assert abs(expected / steady["y"]["amplitude"] - 1) > 2e-3  # the lever arm is visible
+    result = sifting.analyse(run, x_s=x_s)
+    assert_allclose(result.local_points[:, 0], x_s)
+    assert_allclose(result.points[4].amplitude_m, expected, rtol=2e-4)

@@ -47,13 +47,15 @@ def _simulate_parser(subparsers) -> None:
     parser.add_argument("--json", action="store_true", help="print one JSON object")
     parser.add_argument("--out", metavar="RUN.npz", help="save the sampled trajectory")
     parser.add_argument("--plot", metavar="DIR", help="write the run's PNG pictures to DIR")
+    parser.add_argument("--sifting-x", type=float, default=None, metavar="M",
+                        help="frame x of the sifting-surface plane, m (default: x_1)")
     parser.add_argument("--progress", action=argparse.BooleanOptionalAction, default=None,
                         help="progress bar on stderr (default: when stderr is a terminal)")
     parser.set_defaults(handler=run_simulate)
 
 
-def simulation_report(traj, wall_time: float) -> dict[str, object]:
-    """The ``simulate --json`` object for a finished run."""
+def simulation_report(traj, wall_time: float, sifting_x: float | None = None) -> dict[str, object]:
+    """The ``simulate --json`` object for a finished run (sifting plane ``x = sifting_x``, m)."""
     duration = float(traj.t[-1] - traj.t[0])
     return {
         "model": traj.variant,
@@ -61,7 +63,7 @@ def simulation_report(traj, wall_time: float) -> dict[str, object]:
         "mean_speed_rad_s": analysis.mean_speed(traj),
         "dominant_frequency_hz": analysis.dominant_frequency_hz(traj),
         "steady_state": analysis.steady_state(traj),
-        **sifting.json_fields(sifting.analyse(traj)),
+        **sifting.json_fields(sifting.analyse(traj, x_s=sifting_x)),
         "wall_time_s": wall_time,
         "real_time_factor": duration / wall_time if wall_time > 0 else float("inf"),
     }
@@ -78,11 +80,11 @@ def run_simulate(args: argparse.Namespace) -> int:
     traj = simulate(params, args.duration, variant=args.model, method=args.method, dt=args.dt,
                     progress=progress)
     wall_time = time.perf_counter() - start
-    report = simulation_report(traj, wall_time)
+    report = simulation_report(traj, wall_time, args.sifting_x)
     if args.out:
         traj.save(args.out)
     if args.plot:
-        plots.plot_run(traj, args.plot)
+        plots.plot_run(traj, args.plot, args.sifting_x)
     if args.json:
         print(json.dumps(report, indent=2))
         return 0

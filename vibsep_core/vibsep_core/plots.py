@@ -269,7 +269,7 @@ def plot_sweep_map(table_path: str | Path, varied: list[str], path: str | Path) 
     return _save(figure, path)
 
 
-def plot_run(trajectory, directory: str | Path) -> list[Path]:
+def plot_run(trajectory, directory: str | Path, sifting_x: float | None = None) -> list[Path]:
     """All pictures of one run: time history, spectra, sifting trajectories, FRF.
 
     Parameters
@@ -277,6 +277,8 @@ def plot_run(trajectory, directory: str | Path) -> list[Path]:
     trajectory : vibsep_core.integrate.Trajectory
     directory : str or Path
         Folder for ``time_history.png``, ``spectra.png``, ``sifting.png`` and ``frf.png``.
+    sifting_x : float, optional
+        Frame x of the sifting-surface plane, m (default ``x_1``).
 
     Returns
     -------
@@ -286,12 +288,14 @@ def plot_run(trajectory, directory: str | Path) -> list[Path]:
     from . import frf, sifting
 
     directory = Path(directory)
-    response = frf.frequency_response(trajectory.params, variant=trajectory.variant)
+    surface = model.default_sifting_grid(trajectory.params, sifting_x)
+    response = frf.frequency_response(trajectory.params, variant=trajectory.variant,
+                                      local_points=surface)
     natural = response.natural_frequencies_hz
     return [
         plot_time_history(trajectory, directory / "time_history.png"),
         plot_spectra(trajectory, directory / "spectra.png", natural),
-        plot_sifting(sifting.analyse(trajectory), directory / "sifting.png"),
+        plot_sifting(sifting.analyse(trajectory, surface), directory / "sifting.png"),
         plot_frf(response, directory / "frf.png", analysis.mean_speed(trajectory)),
     ]
 
@@ -317,6 +321,8 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
                         help="simulated time, s (8)")
     parser.add_argument("--run", metavar="RUN.npz", help="plot a run saved by simulate --out")
     parser.add_argument("--sweep", metavar="TABLE", help="plot a sweep table (.csv or .parquet)")
+    parser.add_argument("--sifting-x", type=float, default=None, metavar="M",
+                        help="frame x of the sifting-surface plane, m (default: x_1)")
     parser.set_defaults(handler=run_command)
 
 
@@ -331,6 +337,6 @@ def run_command(args: argparse.Namespace) -> int:
     else:
         trajectory = (Trajectory.load(args.run) if args.run else
                       simulate(params_from_args(args), args.duration, variant=args.model))
-        written = plot_run(trajectory, args.out)
+        written = plot_run(trajectory, args.out, args.sifting_x)
     print(json.dumps({"written": [str(path) for path in written]}))
     return 0
