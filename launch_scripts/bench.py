@@ -14,7 +14,6 @@ Usage: ``launch_scripts/bench.sh [--quick]``.
 from __future__ import annotations
 
 import argparse
-import os
 import platform
 import tempfile
 import time
@@ -96,7 +95,7 @@ def main() -> int:
     repeats = 2 if args.quick else 5
     p = params.load_params()
     start_state = model.static_equilibrium("exact", p)
-    cores = os.cpu_count() or 1
+    cores = sweep.available_cores()
     print(f"machine: {cpu_name()}, {cores} logical cores, Python {platform.python_version()}, "
           f"numpy {np.__version__}")
     print(f"paper case, {PAPER_SECONDS:g} s from rest, exact kinematics; best of {repeats}\n")
@@ -114,16 +113,15 @@ def main() -> int:
     fixed_error = abs(steady_y(fixed_run.t, fixed_run.q) / steady_y(reference.t, reference.q) - 1)
 
     # One evaluation of the equations of motion and one RK4 step, compiled.
-    vector, out = p.as_vector(), np.empty(model.STATE_SIZE)
-    mass, force = np.empty((7, 7)), np.empty(7)
+    vector, out, work = p.as_vector(), np.empty(model.STATE_SIZE), model.new_work()
     variant_code = model.VARIANT_CODE["exact"]
     state = start_state.copy()
     state[13] = 0.5 * p.omega
-    model.state_derivative(variant_code, state, vector, p.omega, mass, force, out)
+    model.state_derivative(variant_code, state, vector, p.omega, work, out)
     calls = 200_000
     # Called from Python, so this includes the interpreter's call overhead (an upper bound).
     evaluation = best_of(3, lambda: [model.state_derivative(variant_code, state, vector, p.omega,
-                                                            mass, force, out)
+                                                            work, out)
                                      for _ in range(calls)]) / calls
     simulator = integrate.FixedStepSimulator("exact", p)
     simulator.advance(10, p.omega)

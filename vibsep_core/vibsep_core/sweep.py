@@ -231,6 +231,14 @@ def _check_resumed(rows: list[dict[str, float]], cases: list[dict[str, float]], 
                              f"does not match this sweep's {case}); use another --out")
 
 
+def available_cores() -> int:
+    """Cores this process may run on (its CPU affinity, which a container may restrict)."""
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # platforms without affinity masks
+        return os.cpu_count() or 1
+
+
 def _chunks(pending: list[tuple[int, dict[str, float]]], workers: int) -> list[list]:
     size = max(1, min(MAX_CHUNK, math.ceil(len(pending) / (workers * CHUNKS_PER_WORKER))))
     return [pending[i:i + size] for i in range(0, len(pending), size)]
@@ -255,7 +263,8 @@ def run_sweep(axes: Sequence[SweepAxis], out: str | Path, *, base: Params | None
     duration : float
         Simulated time per case, s (>= 4 s so that the steady window holds 1 s).
     jobs : int, optional
-        Local worker processes; default every core (``os.cpu_count()``); 1 runs in this process.
+        Local worker processes; default every core this process may use
+        (:func:`available_cores`); 1 runs in this process.
     scheduler : str, optional
         Dask distributed scheduler address (``tcp://HOST:PORT``); the cases run there instead.
     resume : bool
@@ -320,7 +329,7 @@ def _execute(pending, case_function, base, variant, duration, jobs, scheduler):
             for future in as_completed(futures):
                 yield future.result()
         return
-    workers = jobs or os.cpu_count() or 1
+    workers = jobs or available_cores()
     if workers == 1:
         for chunk in _chunks(pending, 1):
             yield _run_chunk(case_function, base, variant, duration, chunk)
