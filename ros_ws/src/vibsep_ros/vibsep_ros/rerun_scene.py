@@ -35,7 +35,8 @@ ENTITY_PATHS = (
 # Shaft marker radius in the 3D view, m: the true eccentricity y_d (mm) would be invisible.
 MASS_MARKER_RADIUS = 0.06
 FRAME_HALF_HEIGHT = 0.04
-TRAIL_COLOR = np.array([255, 170, 30])
+TRAIL_COLOR = np.array([230, 120, 0])
+TRAIL_BACKGROUND = np.array([235, 235, 235])
 
 
 def stamp_ns(header) -> int:
@@ -229,8 +230,9 @@ class SeparatorScene:
         self.recording.log('world/sifting/points', rr.Points3D(
             shown, radii=[0.012], colors=[[250, 220, 40]]))
         trail = np.concatenate(list(self._trails))
-        ages = np.repeat(np.linspace(0.0, 1.0, len(self._trails)), len(points))
-        colors = np.column_stack([np.tile(TRAIL_COLOR, (len(trail), 1)), 255 * ages ** 2])
+        # Older positions fade into the viewer's light background (1 = newest).
+        freshness = np.repeat(np.linspace(0.0, 1.0, len(self._trails)), len(points))[:, None]
+        colors = TRAIL_BACKGROUND + freshness * (TRAIL_COLOR - TRAIL_BACKGROUND)
         self.recording.log('world/sifting/trails', rr.Points3D(
             trail, radii=[0.004], colors=colors.astype(np.uint8)))
 

@@ -34,7 +34,7 @@ from vibsep_ros.runtime import descriptor, run
 
 SMALL_ANGLE_LIMIT = math.radians(5.0)  # rad; the paper model's small-angle assumption
 TRAIL_MAGNIFICATION = 20.0  # trails magnify the sub-millimetre motion to be visible in RViz
-TRAIL_MAX_SAMPLES = 200  # samples per trail marker, to bound the marker size
+TRAIL_MAX_SAMPLES = 50  # samples per trail marker: bounds the marker size and its cost
 MODEL_PREFIX = 'model.'
 # Parameters read once at start; changing them at run time is refused with this reason.
 RESTART_PARAMETERS = ('variant', 'physics_dt', 'params_file', 'sifting_x')
@@ -128,6 +128,8 @@ class SimulatorNode(Node):
         sifting_x = self.get_parameter('sifting_x').value
         self._sifting_local = default_sifting_grid(
             model_params, None if math.isnan(sifting_x) else sifting_x)
+        # Reused every publish: building nine Pose objects per message costs more than the physics.
+        self._points_msg = PoseArray(poses=[Pose() for _ in self._sifting_local])
 
         self._setpoint = 0.0
         self._paused = False
@@ -302,10 +304,11 @@ class SimulatorNode(Node):
         self._publish(self._joint_pub, interface.JOINT_STATES, joints)
 
         points_ros = interface.vector_to_ros(body_points(variant, state[:7], self._sifting_local))
-        points = PoseArray()
+        points = self._points_msg
         points.header = pose.header
-        points.poses = [Pose(position=Point(x=x, y=y, z=z), orientation=orientation)
-                        for x, y, z in points_ros]
+        for point_pose, (x, y, z) in zip(points.poses, points_ros):
+            point_pose.position.x, point_pose.position.y, point_pose.position.z = x, y, z
+            point_pose.orientation = orientation
         self._publish(self._points_pub, interface.SIFTING_POINTS, points)
 
         if self._publish_clock:

@@ -1,0 +1,171 @@
+"""A twin run recorded by twin.sh: the bag, its summary, the live .rrd, the offline .rrd and
+the web viewer showing it."""
+
+import os
+import re
+import shutil
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+from mcap.reader import make_reader
+from mcap_ros2.decoder import DecoderFactory
+from rerun.chunk import RrdReader
+from rosbags.highlevel import AnyReader
+
+from vibsep_ros import interface
+from vibsep_ros.bag_writer import read_metadata_file
+from vibsep_ros.rerun_scene import ENTITY_PATHS, TIMELINE
+
+REPO = Path(__file__).resolve().parents[2]
+DOMAIN_ID = 25
+DURATION_S = 6
+NS = interface.DEFAULT_NAMESPACE
+# Topics the twin publishes by itself (a speed command needs a user).
+PUBLISHED = sorted(interface.resolve(NS, t) for t in interface.TOPICS if t != interface.SPEED_CMD)
+CHROMIUM = '/usr/bin/chromium'
+CHROMIUM_ARGS = ['--no-sandbox', '--disable-gpu', '--disable-quic', '--no-first-run',
+                 '--disable-background-networking', '--disable-component-update',
+                 '--disable-sync', '--enable-unsafe-swiftshader', '--use-angle=swiftshader']
+BOX_COLOR = np.array([90, 140, 200])
+
+
+@pytest.fixture(scope='module')
+def run_dir(tmp_path_factory):
+    out = tmp_path_factory.mktemp('twin') / 'run'
+    result = subprocess.run(
+        ['bash', str(REPO / 'launch_scripts' / 'twin.sh'), '--duration', str(DURATION_S),
+         '--out', str(out)], env=dict(os.environ, ROS_DOMAIN_ID=str(DOMAIN_ID)),
+        capture_output=True, text=True, timeout=180)
+    assert result.returncode == 0, result.stdout + result.stderr
+    return out
+
+
+@pytest.fixture(scope='module')
+def offline_rrd(run_dir):
+    output = run_dir / 'offline.rrd'
+    result = subprocess.run(
+        [sys.executable, '-m', 'vibsep_core.cli', 'rerun', str(run_dir / 'bag'), '-o',
+         str(output)], capture_output=True, text=True, timeout=120)
+    assert result.returncode == 0, result.stdout + result.stderr
+    return output
+
+
+def test_bag_holds_every_topic_and_matches_summary_and_metadata(run_dir):
+    summary = yaml.safe_load((run_dir / 'bag_summary.yaml').read_text())
+    metadata = read_metadata_file(run_dir / 'bag')
+    with AnyReader([run_dir / 'bag']) as reader:
+        counts = {}
+        for connection, _, raw in reader.messages():
+            reader.deserialize(raw, connection.msgtype)
+            counts[connection.topic] = counts.get(connection.topic, 0) + 1
+    assert sorted(counts) == PUBLISHED
+    assert counts == {t: v['received'] for t, v in summary['topics'].items()}
+    assert counts == {t['topic_metadata']['name']: t['message_count']
+                      for t in metadata['topics_with_message_count']}
+    # The simulator's real-time pace depends on the machine's load: just require a stream.
+    assert counts[interface.resolve(NS, interface.FRAME_POSE)] > 20
+    assert summary['lost'] == 0
+
+
+def test_mcap_decoder_reads_the_same_messages(run_dir):
+    metadata = read_metadata_file(run_dir / 'bag')
+    decoded = 0
+    for name in metadata['relative_file_paths']:
+        with open(run_dir / 'bag' / name, 'rb') as stream:
+            reader = make_reader(stream, decoder_factories=[DecoderFactory()])
+            decoded += sum(1 for _ in reader.iter_decoded_messages())
+    assert decoded == metadata['message_count']
+
+
+def _rrd_chunks(path):
+    chunks = [c for c in RrdReader(path).stream() if not c.is_static]
+    return chunks, {c.entity_path for c in RrdReader(path).stream()}
+
+
+@pytest.mark.parametrize('which', ['live', 'offline'])
+def test_rrd_verifies_and_has_the_views_on_one_timeline(run_dir, offline_rrd, which):
+    path = run_dir / 'twin.rrd' if which == 'live' else offline_rrd
+    result = subprocess.run(['rerun', 'rrd', 'verify', str(path)], capture_output=True,
+                            text=True, timeout=120)
+    assert result.returncode == 0, result.stdout + result.stderr
+    chunks, paths = _rrd_chunks(path)
+    assert {'/' + p for p in ENTITY_PATHS} <= paths
+    assert {name for c in chunks for name in c.timeline_names} == {TIMELINE}
+
+
+def test_offline_shaft_speed_equals_the_bag(run_dir, offline_rrd):
+    """Shaft speed in the .rrd, by sim time, equals joint_states velocity[0] in the bag."""
+    from_rrd = {}
+    for chunk in RrdReader(offline_rrd).stream():
+        if chunk.entity_path == '/plots/shaft/speed':
+            batch = chunk.to_record_batch()
+            for t, value in zip(batch.column(TIMELINE).cast('int64').to_pylist(),
+                                batch.column('Scalars:scalars').to_pylist()):
+                from_rrd[t] = value[0]
+    from_bag = {}
+    with AnyReader([run_dir / 'bag']) as reader:
+        joints = [c for c in reader.connections if c.topic.endswith(interface.JOINT_STATES)]
+        for connection, _, raw in reader.messages(connections=joints):
+            message = reader.deserialize(raw, connection.msgtype)
+            stamp = message.header.stamp.sec * 1_000_000_000 + message.header.stamp.nanosec
+            from_bag[stamp] = message.velocity[0]
+    assert from_rrd.keys() == from_bag.keys()
+    assert [from_rrd[t] for t in sorted(from_rrd)] == [from_bag[t] for t in sorted(from_bag)]
+    assert max(from_bag.values()) > 1.0  # the run spun the shafts up
+
+
+def _free_port():
+    with socket.socket() as sock:
+        sock.bind(('127.0.0.1', 0))
+        return sock.getsockname()[1]
+
+
+def _shows_the_recording(png):
+    """True when the screenshot shows the frame box and plots, not a blank or loading page."""
+    from PIL import Image
+    pixels = np.asarray(Image.open(png).convert('RGB'), dtype=float).reshape(-1, 3)
+    box_share = np.mean(np.linalg.norm(pixels - BOX_COLOR, axis=1) < 40)
+    distinct = len(np.unique(pixels.astype(np.uint8), axis=0))
+    return box_share > 0.01 and distinct > 200
+
+
+def test_web_viewer_screenshot_shows_the_recording(run_dir, tmp_path):
+    if not os.access(CHROMIUM, os.X_OK):
+        pytest.skip(f'{CHROMIUM} missing: run launch_scripts/install_browser.sh')
+    from playwright.sync_api import sync_playwright
+    web_port, grpc_port = _free_port(), _free_port()
+    server = subprocess.Popen(
+        ['rerun', '--serve-web', '--bind', '127.0.0.1', '--web-viewer-port', str(web_port),
+         '--port', str(grpc_port), str(run_dir / 'twin.rrd')],
+        stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    try:
+        url = None
+        deadline = time.monotonic() + 30
+        while url is None:
+            assert time.monotonic() < deadline, 'rerun --serve-web printed no URL'
+            match = re.search(r'connect at (http\S+)', server.stdout.readline())
+            url = match.group(1) if match else None
+        shot = tmp_path / 'web_viewer.png'
+        with sync_playwright() as playwright:
+            browser = playwright.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS)
+            page = browser.new_page(viewport={'width': 1600, 'height': 900})
+            page.goto(url + '&renderer=webgl')
+            deadline = time.monotonic() + 90
+            while True:
+                # The WASM viewer takes ~20 s to start under a software renderer.
+                page.wait_for_timeout(3000)
+                page.screenshot(path=shot)
+                if _shows_the_recording(shot) or time.monotonic() > deadline:
+                    break
+            browser.close()
+        shutil.copy(shot, run_dir / 'web_viewer.png')
+        assert _shows_the_recording(shot), f'screenshot {shot} shows no recording'
+    finally:
+        server.kill()
+        server.communicate(timeout=10)
