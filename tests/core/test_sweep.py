@@ -193,3 +193,29 @@ def test_unreachable_scheduler_is_a_clear_error(tmp_path, monkeypatch):
     with pytest.raises(ValueError, match="scheduler: cannot reach tcp://127.0.0.1:9 within 2 s"):
         _small_sweep(out, scheduler="tcp://127.0.0.1:9")
     assert not out.exists()
+
+
+def test_ctrl_c_keeps_finished_rows_and_says_how_to_resume(tmp_path):
+    out = tmp_path / "interrupted.csv"
+    process = subprocess.Popen(
+        [sys.executable, "-m", "vibsep_core.cli", "sweep", "--duration", str(DURATION), "--jobs",
+         "2", "--no-progress", "--out", str(out), "--vary", "y_d=0.002:0.018:10",
+         "--vary", "beta=0:1.2:10"], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    try:
+        deadline = time.monotonic() + 120
+        while time.monotonic() < deadline and process.poll() is None:
+            if out.exists() and out.read_text().count("\n") >= 3:
+                break
+            time.sleep(0.02)
+        assert process.poll() is None
+        process.send_signal(signal.SIGINT)
+        _, stderr = process.communicate(timeout=60)
+    finally:
+        process.kill()
+        process.wait(timeout=30)
+    assert process.returncode == sweep.EXIT_INTERRUPTED
+    assert "sweep interrupted; the finished cases are in" in stderr
+    assert "Traceback" not in stderr
+    rows = _read_csv(out)
+    assert 2 <= len(rows) < 100
+    assert len({row["case_id"] for row in rows}) == len(rows)

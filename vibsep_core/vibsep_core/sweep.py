@@ -21,6 +21,8 @@ import csv
 import itertools
 import math
 import os
+import signal
+import sys
 import time
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass
@@ -37,6 +39,8 @@ CHUNKS_PER_WORKER = 8
 #: Upper bound on cases per chunk (a chunk's rows are written together when it finishes).
 MAX_CHUNK = 16
 TABLE_SUFFIXES = (".csv", ".parquet")
+#: Exit status of a sweep stopped by Ctrl-C (128 + SIGINT, as a shell reports it).
+EXIT_INTERRUPTED = 130
 #: How long to wait for a Dask scheduler to answer, s.
 SCHEDULER_TIMEOUT_S = 30
 
@@ -282,7 +286,8 @@ def run_sweep(axes: Sequence[SweepAxis], out: str | Path, *, base: Params | None
     from tqdm import tqdm
 
     if not duration >= 4.0:
-        raise ValueError(f"duration: must be >= 4 s so the steady window holds 1 s (got {duration!r})")
+        raise ValueError(f"duration: must be >= 4 s, so that the steady window (the last quarter, "
+                         f"at least 1 s) follows the run-up (got {duration!r})")
     if jobs is not None and jobs < 1:
         raise ValueError(f"jobs: must be >= 1 (got {jobs!r})")
     base = base if base is not None else load_params()
@@ -308,6 +313,12 @@ def run_sweep(axes: Sequence[SweepAxis], out: str | Path, *, base: Params | None
         bar.close()
         table.close(complete)
     return computed
+
+
+def _ignore_interrupts() -> None:
+    """Worker initialiser: Ctrl-C is the parent's to handle (it stops handing out chunks and
+    waits for the running ones), so a worker finishes its chunk instead of dying mid-case."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
 
 
 def _execute(pending, case_function, base, variant, duration, jobs, scheduler):
@@ -336,7 +347,7 @@ def _execute(pending, case_function, base, variant, duration, jobs, scheduler):
         return
     from concurrent.futures import ProcessPoolExecutor, as_completed
 
-    with ProcessPoolExecutor(max_workers=workers) as pool:
+    with ProcessPoolExecutor(max_workers=workers, initializer=_ignore_interrupts) as pool:
         futures = [pool.submit(_run_chunk, case_function, base, variant, duration, chunk)
                    for chunk in _chunks(pending, workers)]
         try:
@@ -376,9 +387,14 @@ def run_command(args: argparse.Namespace) -> int:
     base = params_from_args(args)
     axes = [parse_vary(text) for text in args.vary]
     started = time.perf_counter()
-    computed = run_sweep(axes, args.out, base=base, variant=args.model, duration=args.duration,
-                         jobs=args.jobs, scheduler=args.scheduler, resume=args.resume,
-                         progress=not args.no_progress)
+    try:
+        computed = run_sweep(axes, args.out, base=base, variant=args.model,
+                             duration=args.duration, jobs=args.jobs, scheduler=args.scheduler,
+                             resume=args.resume, progress=not args.no_progress)
+    except KeyboardInterrupt:
+        print(f"vibsep: sweep interrupted; the finished cases are in {args.out}, "
+              "--resume continues it", file=sys.stderr)
+        return EXIT_INTERRUPTED
     elapsed = time.perf_counter() - started
     rate = len(computed) / elapsed if elapsed > 0 else float("inf")
     print(f"{len(computed)} cases computed in {elapsed:.1f} s ({rate:.1f} cases/s); "
