@@ -88,3 +88,18 @@ def test_whole_revolution_needs_a_revolution():
     t = _record(10)
     with pytest.raises(ValueError, match="shaft_angle: .*less than one"):
         spectrum.whole_revolution_samples(t, 0.1 + t, np.zeros(10))
+
+
+def test_frame_harmonics_agree_with_the_shaft_angle_fit(paper_runs):
+    """Two estimators of the first harmonic: the spectrum (time, whole revolutions) and the
+    lead's least-squares fit against the shaft angle; they differ only by the 3.2 Hz
+    transient still decaying in the window (a few 1e-4)."""
+    from vibsep_core import analysis
+
+    run = paper_runs["exact"]
+    harmonics = spectrum.frame_harmonics(run, count=3)
+    steady = analysis.steady_state(run)
+    for name in ("y", "psi", "phi"):
+        assert_allclose(harmonics[name][0], steady[name]["amplitude"], rtol=1e-3)
+    # The paper's Fig. 5: the shaft frequency dominates; the harmonics are tiny.
+    assert max(harmonics["y"][1:]) < 1e-3 * harmonics["y"][0]

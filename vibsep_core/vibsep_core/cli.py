@@ -14,7 +14,7 @@ import time
 
 import numpy as np
 
-from . import analysis, frf, plots, runup, sifting, sweep
+from . import analysis, frf, plots, runup, sifting, spectrum, sweep
 from .derivation import VARIANTS
 from .integrate import DEFAULT_DT, simulate
 from .params import ParameterError, load_params, parse_assignment
@@ -63,6 +63,7 @@ def simulation_report(traj, wall_time: float, sifting_x: float | None = None) ->
         "mean_speed_rad_s": analysis.mean_speed(traj),
         "dominant_frequency_hz": analysis.dominant_frequency_hz(traj),
         "steady_state": analysis.steady_state(traj),
+        "harmonic_amplitudes": spectrum.frame_harmonics(traj),
         **sifting.json_fields(sifting.analyse(traj, x_s=sifting_x)),
         "wall_time_s": wall_time,
         "real_time_factor": duration / wall_time if wall_time > 0 else float("inf"),

@@ -65,7 +65,7 @@ def plot_spectra(trajectory, path: str | Path, natural_frequencies_hz=None) -> P
     """Single-sided amplitude spectra of the six frame coordinates (the paper's Fig. 5).
 
     Over the whole shaft revolutions of the steady window
-    (:func:`vibsep_core.spectrum.whole_revolution_samples`, rectangular window); log amplitude
+    (:func:`vibsep_core.spectrum.frame_spectrum`, rectangular window); log amplitude
     axis so that the harmonics show next to the shaft frequency.
 
     Parameters
@@ -76,12 +76,9 @@ def plot_spectra(trajectory, path: str | Path, natural_frequencies_hz=None) -> P
     natural_frequencies_hz : array_like, optional
         Drawn as dotted vertical lines, Hz.
     """
-    window = analysis.steady_window(trajectory)
     shaft_hz = analysis.mean_speed(trajectory) / (2 * math.pi)
-    times, values = spectrum.whole_revolution_samples(
-        trajectory.t[window], trajectory.q[window, 6], trajectory.q[window, :6])
-    samples = len(times)
-    result = spectrum.amplitude_spectrum(times, values)
+    result = spectrum.frame_spectrum(trajectory)
+    samples = round(1.0 / (result.resolution_hz * (trajectory.t[1] - trajectory.t[0])))
     upper = min(result.frequency_hz[-1], 6.5 * shaft_hz)
     shown = (result.frequency_hz > 0) & (result.frequency_hz <= upper)
     figure, axes = plt.subplots(3, 2, figsize=(11, 9), sharex=True)

@@ -156,3 +156,38 @@ def whole_revolution_samples(t: np.ndarray, shaft_angle: np.ndarray,
     count = max(4, int(round((stop - start) / np.mean(np.diff(times)))))
     uniform = start + (stop - start) * np.arange(count) / count
     return uniform, make_interp_spline(times, np.asarray(signal, dtype=float), k=5)(uniform)
+
+
+def frame_spectrum(trajectory) -> Spectrum:
+    """Spectrum of the six frame coordinates over the whole revolutions of the steady window.
+
+    Parameters
+    ----------
+    trajectory : vibsep_core.integrate.Trajectory
+
+    Returns
+    -------
+    Spectrum
+        Amplitudes of shape (n_bins, 6): x, y, z in m, psi, theta, phi in rad.
+    """
+    from .analysis import steady_window  # analysis builds on this module
+
+    window = steady_window(trajectory)
+    return amplitude_spectrum(*whole_revolution_samples(
+        trajectory.t[window], trajectory.q[window, 6], trajectory.q[window, :6]))
+
+
+def frame_harmonics(trajectory, count: int = 5) -> dict[str, list[float]]:
+    """Amplitudes of the first ``count`` shaft harmonics of each frame coordinate.
+
+    Returns
+    -------
+    dict
+        Frame coordinate -> amplitudes of orders ``1 .. count`` of the mean shaft frequency
+        (m or rad), from :func:`frame_spectrum`.
+    """
+    from .analysis import mean_speed
+    from .model import FRAME_COORDINATES
+
+    amplitudes = harmonics(frame_spectrum(trajectory), mean_speed(trajectory) / (2 * np.pi), count)
+    return {name: amplitudes[:, i].tolist() for i, name in enumerate(FRAME_COORDINATES)}
