@@ -133,4 +133,5 @@ def test_surface_plane_offset_adds_the_rocking_lever_arm(paper_runs):
     assert abs(expected / steady["y"]["amplitude"] - 1) > 2e-3  # the lever arm is visible
     result = sifting.analyse(run, x_s=x_s)
     assert_allclose(result.local_points[:, 0], x_s)
-    assert_allclose(result.points[4].amplitude_m, expected, rtol=2e-4)
+    # PCA also sees the residual 3.2 Hz transient (a few 1e-4, see test_spectrum).
+    assert_allclose(result.points[4].amplitude_m, expected, rtol=5e-4)

@@ -103,3 +103,20 @@ def test_frame_harmonics_agree_with_the_shaft_angle_fit(paper_runs):
         assert_allclose(harmonics[name][0], steady[name]["amplitude"], rtol=1e-3)
     # The paper's Fig. 5: the shaft frequency dominates; the harmonics are tiny.
     assert max(harmonics["y"][1:]) < 1e-3 * harmonics["y"][0]
+
+
+@pytest.mark.parametrize("per_revolution", [8, 24])
+def test_resampling_at_a_few_samples_per_revolution_keeps_the_low_harmonics(per_revolution):
+    shaft_hz = 1.0 / (60.1 * DT)
+    t = _record(2000)
+    angle = 2 * np.pi * shaft_hz * t
+    signal = 1.3e-3 * np.cos(angle + 0.2) + 3e-4 * np.cos(3 * angle)
+    times, values = spectrum.whole_revolution_samples(t, angle, signal, per_revolution)
+    revolutions = len(times) // per_revolution
+    assert len(times) == per_revolution * revolutions
+    assert_allclose(times[per_revolution] - times[0], 1.0 / shaft_hz, rtol=1e-9)
+    result = spectrum.amplitude_spectrum(times, values)
+    assert_allclose(spectrum.harmonics(result, shaft_hz, 3), [1.3e-3, 0.0, 3e-4], rtol=1e-6,
+                    atol=1e-12)
+    with pytest.raises(ValueError, match="samples_per_revolution: must be >= 4"):
+        spectrum.whole_revolution_samples(t, angle, signal, 3)

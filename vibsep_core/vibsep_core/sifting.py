@@ -42,7 +42,14 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from . import analysis, model
+from . import analysis, model, spectrum
+
+#: Samples per shaft revolution at which the trajectories are analysed. Resampled onto exactly
+#: the whole revolutions of the steady window, the PCA covariance is exact for every shaft
+#: harmonic below order 12 (discrete orthogonality); the paper case's harmonics above the
+#: first are below 1e-3 of it. Fewer samples than the 1 kHz record: the frame kinematics are
+#: evaluated once per sample.
+SAMPLES_PER_REVOLUTION = 24
 
 #: Amplitude (m) below which a trajectory is treated as standing still: its direction and
 #: shape are round-off, not motion (a frame with ``y_d = 0`` moves by about 1e-18 m).
@@ -171,7 +178,8 @@ class SiftingAnalysis:
     local_points : numpy.ndarray
         Points in frame coordinates, shape (n_points, 3), m.
     t : numpy.ndarray
-        Times of the steady window, shape (n_t,), s.
+        Times, shape (n_t,), s: :data:`SAMPLES_PER_REVOLUTION` per revolution over the whole
+        revolutions of the steady window.
     positions : numpy.ndarray
         Positions of the points in the fixed frame, shape (n_t, n_points, 3), m.
     points : list of TrajectoryMetrics
@@ -211,10 +219,13 @@ def analyse(trajectory, local_points: np.ndarray | None = None,
     if local_points.ndim != 2 or local_points.shape[1] != 3 or len(local_points) == 0:
         raise ValueError(f"local_points: must have shape (n >= 1, 3) (got {local_points.shape})")
     window = analysis.steady_window(trajectory)
+    times, coordinates = spectrum.whole_revolution_samples(
+        trajectory.t[window], trajectory.q[window, 6], trajectory.q[window],
+        SAMPLES_PER_REVOLUTION)
     positions = np.stack([model.body_points(trajectory.variant, q, local_points)
-                          for q in trajectory.q[window]])
+                          for q in coordinates])
     metrics = [trajectory_metrics(positions[:, i]) for i in range(len(local_points))]
-    return SiftingAnalysis(local_points=local_points, t=trajectory.t[window], positions=positions,
+    return SiftingAnalysis(local_points=local_points, t=times, positions=positions,
                            points=metrics, uniformity=uniformity(metrics))
 
 

@@ -116,16 +116,18 @@ def harmonics(spectrum: Spectrum, fundamental_hz: float, count: int) -> np.ndarr
     return spectrum.amplitude[[spectrum.bin_of(k * fundamental_hz) for k in orders]]
 
 
-def whole_revolution_samples(t: np.ndarray, shaft_angle: np.ndarray,
-                             signal: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def whole_revolution_samples(t: np.ndarray, shaft_angle: np.ndarray, signal: np.ndarray,
+                             samples_per_revolution: int | None = None
+                             ) -> tuple[np.ndarray, np.ndarray]:
     """Resample a record onto exactly the whole shaft revolutions it contains.
 
     A record sampled at a fixed rate rarely holds an integer number of revolutions (the shaft
     period is not a whole number of samples), and the rectangular window then leaks. This
     finds the times at which the shaft angle passes its first and last whole multiple of
     ``2 pi`` in the record and resamples the signal uniformly between them (quintic spline,
-    relative error about 1e-9 at 60 samples per revolution), keeping the sample spacing, so
-    that :func:`amplitude_spectrum` of the result puts every shaft harmonic on a bin.
+    relative error about 1e-9 at 60 samples per revolution), keeping the sample spacing or
+    with a given number of samples per revolution, so that :func:`amplitude_spectrum` of the
+    result puts every shaft harmonic on a bin.
 
     Parameters
     ----------
@@ -135,6 +137,8 @@ def whole_revolution_samples(t: np.ndarray, shaft_angle: np.ndarray,
         Shaft angle ``phi_d`` at those times, shape (n,), rad, increasing.
     signal : numpy.ndarray
         Samples, shape (n,) or (n, n_signals).
+    samples_per_revolution : int, optional
+        Uniform samples per revolution (>= 4); default: about the record's own spacing.
 
     Returns
     -------
@@ -153,7 +157,12 @@ def whole_revolution_samples(t: np.ndarray, shaft_angle: np.ndarray,
     if last - first < 1:
         raise ValueError("shaft_angle: the record holds less than one whole revolution")
     start, stop = np.interp([first, last], turns, times)
-    count = max(4, int(round((stop - start) / np.mean(np.diff(times)))))
+    if samples_per_revolution is None:
+        count = max(4, int(round((stop - start) / np.mean(np.diff(times)))))
+    elif samples_per_revolution >= 4:
+        count = int(samples_per_revolution) * int(last - first)
+    else:
+        raise ValueError(f"samples_per_revolution: must be >= 4 (got {samples_per_revolution!r})")
     uniform = start + (stop - start) * np.arange(count) / count
     return uniform, make_interp_spline(times, np.asarray(signal, dtype=float), k=5)(uniform)
 
