@@ -44,10 +44,11 @@ WORLD_FRAME = 'vibsep/world'
 FRAME_LINK = 'vibsep/frame'
 SHAFT_JOINTS = ('shaft_1', 'shaft_2')
 
-# QoS. State streams are reliable so recorders see every sample; the setpoint is latched
+# QoS. State streams are reliable so recorders see every sample, with half a second of
+# history at 200 Hz to absorb the burst after a late wake-up; the setpoint is latched
 # (transient local) so a simulator started after the motor node still gets the current value.
 STATE_QOS = QoSProfile(
-    history=HistoryPolicy.KEEP_LAST, depth=10,
+    history=HistoryPolicy.KEEP_LAST, depth=100,
     reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
 MARKER_QOS = QoSProfile(
     history=HistoryPolicy.KEEP_LAST, depth=2,

@@ -168,6 +168,8 @@ class SimulatorNode(Node):
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self.add_post_set_parameters_callback(self._after_set_parameters)
         self._publish_state()
+        # Pace from the first tick: the time until spinning starts is not lag to catch up.
+        self._anchor_wall = None
         self.get_logger().info(
             f'simulating the {variant} model, dt {self._sim.dt:g} s, '
             f'real-time factor {self._rtf:g}, state at {1.0 / self._publish_period_s():g} Hz')
@@ -240,6 +242,8 @@ class SimulatorNode(Node):
     def _on_tick(self):
         if self._paused:
             return
+        if self._anchor_wall is None:
+            self._anchor()
         if self._rtf == 0.0:
             target = self._sim.step_count + self._steps_per_state
         else:
