@@ -12,7 +12,6 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import PoseStamped
 from numpy.testing import assert_allclose
 from rcl_interfaces.msg import Log
-from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile
@@ -30,27 +29,6 @@ from vibsep_ros.simulator import SimulatorNode
 DOMAIN_ID = 13
 NAMESPACE = '/nodetest'
 STEP_NS = 5_000_000  # one state period at the default 200 Hz
-
-
-@pytest.fixture
-def ros():
-    """A private context and executor; yields an ``add(node)`` that spins ``node`` in it."""
-    context = rclpy.Context()
-    rclpy.init(context=context, domain_id=DOMAIN_ID)
-    executor = SingleThreadedExecutor(context=context)
-    nodes = []
-
-    def add(node):
-        nodes.append(node)
-        executor.add_node(node)
-        return node
-
-    yield context, executor, add
-    for node in nodes:
-        executor.remove_node(node)
-        node.destroy_node()
-    executor.shutdown()
-    rclpy.try_shutdown(context=context)
 
 
 def spin_until(executor, predicate, timeout=15.0, what='condition'):

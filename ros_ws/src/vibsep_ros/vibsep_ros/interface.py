@@ -44,28 +44,23 @@ WORLD_FRAME = 'vibsep/world'
 FRAME_LINK = 'vibsep/frame'
 SHAFT_JOINTS = ('shaft_1', 'shaft_2')
 
+
+def _keep_last(depth, reliability=ReliabilityPolicy.RELIABLE,
+               durability=DurabilityPolicy.VOLATILE):
+    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=depth, reliability=reliability,
+                      durability=durability)
+
+
 # QoS. State streams are reliable so recorders see every sample, with half a second of
 # history at 200 Hz to absorb the burst after a late wake-up; the setpoint is latched
 # (transient local) so a simulator started after the motor node still gets the current value.
-STATE_QOS = QoSProfile(
-    history=HistoryPolicy.KEEP_LAST, depth=100,
-    reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
-MARKER_QOS = QoSProfile(
-    history=HistoryPolicy.KEEP_LAST, depth=2,
-    reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
-COMMAND_QOS = QoSProfile(
-    history=HistoryPolicy.KEEP_LAST, depth=10,
-    reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
-SETPOINT_QOS = QoSProfile(
-    history=HistoryPolicy.KEEP_LAST, depth=1,
-    reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+STATE_QOS = _keep_last(100)
+MARKER_QOS = _keep_last(2)
+COMMAND_QOS = _keep_last(10)
+SETPOINT_QOS = _keep_last(1, durability=DurabilityPolicy.TRANSIENT_LOCAL)
 # As rclcpp's ClockQoS and rclpy's TimeSource subscription: best effort, newest only.
-CLOCK_QOS = QoSProfile(
-    history=HistoryPolicy.KEEP_LAST, depth=1,
-    reliability=ReliabilityPolicy.BEST_EFFORT, durability=DurabilityPolicy.VOLATILE)
-DIAGNOSTICS_QOS = QoSProfile(
-    history=HistoryPolicy.KEEP_LAST, depth=10,
-    reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
+CLOCK_QOS = _keep_last(1, reliability=ReliabilityPolicy.BEST_EFFORT)
+DIAGNOSTICS_QOS = _keep_last(10)
 
 # Every topic of the twin: name -> (message type, QoS). Recorders and tests iterate this.
 TOPICS = {
