@@ -360,3 +360,43 @@ def test_motor_clock_reset_restarts_ramp(ros):
     now_ns = 0
     advance(0.1)
     assert setpoints[-1].data < 50.0 * 0.5
+
+
+@pytest.mark.parametrize('rtf', [0.5, 2.0])
+def test_real_time_factor_paces_simulation_time(ros, rtf):
+    context, executor, add = ros
+    node = add(simulator(context, real_time_factor=rtf))
+    spin_until(executor, lambda: node._sim.step_count > 20, what='the first ticks')
+    start_steps, start_wall = node._sim.step_count, time.monotonic()
+    while time.monotonic() - start_wall < 1.5:
+        executor.spin_once(timeout_sec=0.01)
+    achieved = (node._sim.step_count - start_steps) * node._sim.dt / (time.monotonic() - start_wall)
+    # Simulation time follows the wall clock to within a state period or two per second.
+    assert achieved == pytest.approx(rtf, rel=0.05)
+
+
+def test_late_wake_up_is_caught_up_within_the_bound_and_counted(ros):
+    context, executor, add = ros
+    probe = Probe(context, add)
+    node = add(simulator(context, real_time_factor=1.0, max_catch_up_steps=100,
+                         diagnostics_period=0.2))
+    spin_until(executor, lambda: node._sim.step_count > 20, what='the first ticks')
+    executor.spin_once(timeout_sec=0.01)
+    before, wall = node._sim.step_count, time.monotonic()
+    time.sleep(0.05)  # the stimulus: a 50 ms late wake-up, within the 100-step bound
+    spin_until(executor, lambda: node._sim.step_count >= before + 50, what='catch-up')
+    assert node._overruns == 0
+    time.sleep(0.3)  # 300 ms late: more than the bound, so 100 steps then the lag is dropped
+    behind = round((time.monotonic() - wall) / node._sim.dt) - (node._sim.step_count - before)
+    assert behind > 100
+    executor.spin_once(timeout_sec=0.01)
+    spin_until(executor, lambda: node._overruns == 1, what='the overrun')
+    probe.received[interface.DIAGNOSTICS].clear()
+    spin_until(executor, lambda: probe.status_values('simulator')[0] is not None,
+               what='diagnostics')
+    assert probe.status_values('simulator')[1]['overruns'] == '1'
+    # After dropping the lag the simulator paces from now on instead of racing to catch up.
+    steps, wall = node._sim.step_count, time.monotonic()
+    while time.monotonic() - wall < 0.5:
+        executor.spin_once(timeout_sec=0.01)
+    assert (node._sim.step_count - steps) * node._sim.dt < 0.5 + 0.05
