@@ -26,7 +26,7 @@ from vibsep_ros import interface
 from vibsep_ros.motor import MotorNode, ramp_toward, speed_command_error
 from vibsep_ros.simulator import SimulatorNode
 
-DOMAIN_ID = 13
+DOMAIN_ID = 200 + os.getpid() % 30  # a run of its own: parallel runs must not cross-talk
 NAMESPACE = '/nodetest'
 STEP_NS = 5_000_000  # one state period at the default 200 Hz
 
@@ -176,7 +176,9 @@ def test_pause_step_resume_and_reset(fast_twin):
     assert answer.success
     spin_until(executor, lambda: probe.received[interface.FRAME_POSE], what='stepped pose')
     stepped = probe.stamps_ns()
-    assert stepped.tolist() == [round(paused_at * 1e6) + STEP_NS]  # 1 ms physics steps
+    steps_per_state = STEP_NS // 1_000_000  # 1 ms physics steps
+    next_instant = (paused_at // steps_per_state + 1) * STEP_NS
+    assert stepped.tolist() == [next_instant]
 
     probe.received[interface.JOINT_STATES].clear()
     assert probe.call(executor, Trigger, interface.RESET_SERVICE, Trigger.Request()).success

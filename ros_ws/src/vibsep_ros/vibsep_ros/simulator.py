@@ -422,7 +422,9 @@ class SimulatorNode(Node):
         if not self._paused:
             response.success, response.message = False, 'step only while paused'
             return response
-        self._advance_to(self._sim.step_count + self._steps_per_state)
+        # To the next state instant, so each step publishes exactly one state.
+        self._advance_to((self._sim.step_count // self._steps_per_state + 1)
+                         * self._steps_per_state)
         response.success, response.message = True, f't = {self._sim.t:.6f} s'
         return response
 
