@@ -14,7 +14,9 @@ Usage: ``launch_scripts/bench.sh [--quick]``.
 from __future__ import annotations
 
 import argparse
+import os
 import platform
+import resource
 import tempfile
 import time
 from pathlib import Path
@@ -29,14 +31,30 @@ PAPER_SECONDS = 10.0
 NAIVE_SECONDS = 1.0
 
 
-def best_of(repeats: int, function) -> float:
-    """Shortest wall time (s) of ``repeats`` calls: the least disturbed by other load."""
-    times = []
+def best_of(repeats: int, function) -> tuple[float, float]:
+    """Shortest wall time and shortest CPU time (s) of ``repeats`` calls.
+
+    On a shared machine the wall time grows with the others' load; this process's CPU time
+    (user + system) much less, so both are reported.
+    """
+    walls, cpus = [], []
     for _ in range(repeats):
-        start = time.perf_counter()
+        wall, cpu = time.perf_counter(), time.process_time()
         function()
-        times.append(time.perf_counter() - start)
-    return min(times)
+        walls.append(time.perf_counter() - wall)
+        cpus.append(time.process_time() - cpu)
+    return min(walls), min(cpus)
+
+
+def children_cpu_s() -> float:
+    """CPU time (s) of the finished child processes (the sweep's pool workers)."""
+    usage = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return usage.ru_utime + usage.ru_stime
+
+
+def factors(seconds: float, timing: tuple[float, float]) -> tuple[float, float]:
+    """Real-time factors (simulated s per wall s, per CPU s)."""
+    return seconds / timing[0], seconds / timing[1]
 
 
 def cpu_name() -> str:
@@ -74,11 +92,11 @@ def naive_simulation(p: params.Params, duration: float, start_state: np.ndarray)
     for _ in range(evaluations):
         rhs(0.0, start_state)
     evaluation = (time.perf_counter() - started) / evaluations
-    started = time.perf_counter()
+    wall, cpu = time.perf_counter(), time.process_time()
     solution = solve_ivp(rhs, (0.0, duration), start_state, method="RK45", rtol=1e-8, atol=1e-10,
                          t_eval=np.arange(0.0, duration + 5e-4, 1e-3))
-    wall = time.perf_counter() - started
-    return wall, evaluation, preparation, solution
+    timing = (time.perf_counter() - wall, time.process_time() - cpu)
+    return timing, evaluation, preparation, solution
 
 
 def steady_y(t, q) -> float:
@@ -98,16 +116,17 @@ def main() -> int:
     cores = sweep.available_cores()
     print(f"machine: {cpu_name()}, {cores} logical cores, Python {platform.python_version()}, "
           f"numpy {np.__version__}")
+    print(f"load average {os.getloadavg()[0]:.1f} (1 min) at the start")
     print(f"paper case, {PAPER_SECONDS:g} s from rest, exact kinematics; best of {repeats}\n")
 
     integrate.simulate(p, 0.01)  # load the compiled kernels before timing
     integrate.simulate(p, 0.01, method="adaptive")
     fixed = {}
     for variant in ("exact", "paper"):
-        fixed[variant] = PAPER_SECONDS / best_of(
-            repeats, lambda v=variant: integrate.simulate(p, PAPER_SECONDS, variant=v))
-    adaptive = PAPER_SECONDS / best_of(
-        max(1, repeats // 2), lambda: integrate.simulate(p, PAPER_SECONDS, method="adaptive"))
+        fixed[variant] = factors(PAPER_SECONDS, best_of(
+            repeats, lambda v=variant: integrate.simulate(p, PAPER_SECONDS, variant=v)))
+    adaptive = factors(PAPER_SECONDS, best_of(
+        max(1, repeats // 2), lambda: integrate.simulate(p, PAPER_SECONDS, method="adaptive")))
     reference = integrate.simulate(p, PAPER_SECONDS, method="adaptive")
     fixed_run = integrate.simulate(p, PAPER_SECONDS)
     fixed_error = abs(steady_y(fixed_run.t, fixed_run.q) / steady_y(reference.t, reference.q) - 1)
@@ -122,24 +141,25 @@ def main() -> int:
     # Called from Python, so this includes the interpreter's call overhead (an upper bound).
     evaluation = best_of(3, lambda: [model.state_derivative(variant_code, state, vector, p.omega,
                                                             work, out)
-                                     for _ in range(calls)]) / calls
+                                     for _ in range(calls)])[1] / calls
     simulator = integrate.FixedStepSimulator("exact", p)
     simulator.advance(10, p.omega)
     steps = 100_000
-    step = best_of(3, lambda: simulator.advance(steps, p.omega)) / steps
+    step = best_of(3, lambda: simulator.advance(steps, p.omega))[1] / steps
 
-    naive_wall, naive_evaluation, naive_preparation, naive_solution = naive_simulation(
+    naive_timing, naive_evaluation, naive_preparation, naive_solution = naive_simulation(
         p, NAIVE_SECONDS, start_state)
-    naive = NAIVE_SECONDS / naive_wall
+    naive = factors(NAIVE_SECONDS, naive_timing)
     short = integrate.simulate(p, NAIVE_SECONDS, method="adaptive")
     naive_error = np.max(np.abs(naive_solution.y[1] - short.q[:, 1])) / np.max(np.abs(short.q[:, 1]))
 
-    mujoco_rtf, mujoco_error = float("nan"), float("nan")
+    mujoco_rtf, mujoco_error = (float("nan"), float("nan")), float("nan")
     try:
         from vibsep_core import mujoco_reference
 
-        mujoco_rtf = PAPER_SECONDS / best_of(max(1, repeats // 2), lambda: mujoco_reference.simulate_mujoco(
-            p, PAPER_SECONDS, start_state, timestep=5e-4))
+        mujoco_rtf = factors(PAPER_SECONDS, best_of(
+            max(1, repeats // 2),
+            lambda: mujoco_reference.simulate_mujoco(p, PAPER_SECONDS, start_state, timestep=5e-4)))
         t_mj, q_mj = mujoco_reference.simulate_mujoco(p, PAPER_SECONDS, start_state, timestep=5e-4)
         mujoco_error = abs(steady_y(t_mj, q_mj) / steady_y(reference.t, reference.q) - 1)
     except ImportError as error:
@@ -151,35 +171,40 @@ def main() -> int:
     with tempfile.TemporaryDirectory() as folder:
         for jobs in sorted({1, cores}):
             out = Path(folder) / f"sweep_{jobs}.csv"
-            started = time.perf_counter()
+            wall, cpu = time.perf_counter(), time.process_time() + children_cpu_s()
             sweep.run_sweep(axes, out, duration=8.0, jobs=jobs, progress=False)
-            throughput[jobs] = n_cases / (time.perf_counter() - started)
+            throughput[jobs] = (n_cases / (time.perf_counter() - wall),
+                                n_cases / (time.process_time() + children_cpu_s() - cpu))
 
-    print("real-time factor (simulated s per wall s), 10 s of the paper case:")
-    print(f"  fixed-step RK4, 1 ms, exact     {fixed['exact']:10.0f}x   (steady y amplitude "
-          f"within {fixed_error:.1e} of the adaptive rtol 1e-10 run)")
-    print(f"  fixed-step RK4, 1 ms, paper     {fixed['paper']:10.0f}x")
-    print(f"  adaptive Dormand-Prince, 1e-10  {adaptive:10.0f}x")
-    print(f"  naive sympy+solve_ivp RK45 1e-8 {naive:10.2f}x   (first {NAIVE_SECONDS:g} s; y within "
-          f"{naive_error:.1e} of its peak; derivation + lambdify {naive_preparation:.1f} s "
-          "not counted)")
-    print(f"  MuJoCo RK4, 0.5 ms              {mujoco_rtf:10.1f}x   (steady y within "
-          f"{mujoco_error:.1e})")
-    print("cost of one evaluation of the equations of motion (state derivative):")
-    print(f"  compiled {1e9 * evaluation:8.0f} ns   naive {1e6 * naive_evaluation:8.1f} us   "
-          f"ratio {naive_evaluation / evaluation:.0f}")
-    print(f"cost of one RK4 step: {1e6 * step:.2f} us (real-time factor {1e-3 / step:.0f}x "
+    def row(label, pair, digits=0, note=""):
+        print(f"  {label:<34}{pair[0]:10.{digits}f}x {pair[1]:10.{digits}f}x   {note}")
+
+    print("real-time factor (simulated s per wall s, per CPU s):")
+    row("fixed-step RK4, 1 ms, exact", fixed["exact"],
+        note=f"(steady y within {fixed_error:.1e} of the adaptive rtol 1e-10 run)")
+    row("fixed-step RK4, 1 ms, paper", fixed["paper"])
+    row("adaptive Dormand-Prince, 1e-10", adaptive)
+    row("naive sympy+solve_ivp RK45 1e-8", naive, 2,
+        f"(first {NAIVE_SECONDS:g} s; y within {naive_error:.1e} of its peak; derivation + "
+        f"lambdify {naive_preparation:.1f} s not counted)")
+    row("MuJoCo RK4, 0.5 ms", mujoco_rtf, 1, f"(steady y within {mujoco_error:.1e})")
+    print("cost of one evaluation of the equations of motion (state derivative, CPU time):")
+    print(f"  compiled {1e9 * evaluation:8.0f} ns (called from Python)   naive "
+          f"{1e6 * naive_evaluation:8.1f} us   ratio {naive_evaluation / evaluation:.0f}")
+    print(f"cost of one RK4 step: {1e6 * step:.2f} us CPU (real-time factor {1e-3 / step:.0f}x "
           "at 1 ms without output)")
-    print(f"sweep throughput, {n_cases} cases of 8 s each:")
-    for jobs, rate in throughput.items():
-        print(f"  {jobs} worker(s)  {rate:8.1f} cases/s")
-    print("ratios:")
-    print(f"  fixed-step / naive      {fixed['exact'] / naive:10.0f}")
-    print(f"  fixed-step / MuJoCo     {fixed['exact'] / mujoco_rtf:10.1f}")
-    print(f"  adaptive / naive        {adaptive / naive:10.0f}")
-    print(f"  fixed-step / adaptive   {fixed['exact'] / adaptive:10.1f}")
+    print(f"sweep throughput, {n_cases} cases of 8 s each (per wall s, per CPU s of all workers):")
+    for jobs, (per_wall, per_cpu) in throughput.items():
+        print(f"  {jobs} worker(s)  {per_wall:8.1f} cases/s   {per_cpu:8.1f} cases per CPU s")
+    print("ratios (wall, CPU):")
+    for label, ours, theirs in (("fixed-step / naive", fixed["exact"], naive),
+                                ("fixed-step / MuJoCo", fixed["exact"], mujoco_rtf),
+                                ("adaptive / naive", adaptive, naive),
+                                ("fixed-step / adaptive", fixed["exact"], adaptive)):
+        print(f"  {label:<24}{ours[0] / theirs[0]:10.1f} {ours[1] / theirs[1]:10.1f}")
     if cores > 1:
-        print(f"  sweep {cores} cores / 1 core {throughput[cores] / throughput[1]:7.2f}")
+        print(f"  sweep {cores} workers / 1 worker {throughput[cores][0] / throughput[1][0]:8.2f}"
+              " (wall; below the worker count when other jobs hold the cores)")
     return 0
 
 
