@@ -4,6 +4,7 @@ the web viewer showing it."""
 import os
 import re
 import shutil
+import signal
 import socket
 import subprocess
 import sys
@@ -64,13 +65,19 @@ def test_bag_holds_every_topic_and_matches_summary_and_metadata(run_dir):
         for connection, _, raw in reader.messages():
             reader.deserialize(raw, connection.msgtype)
             counts[connection.topic] = counts.get(connection.topic, 0) + 1
+        reliable = {c.topic for c in reader.connections
+                    if c.ext.offered_qos_profiles[0].reliability.name == 'RELIABLE'}
     assert sorted(counts) == PUBLISHED
     assert counts == {t: v['received'] for t, v in summary['topics'].items()}
     assert counts == {t['topic_metadata']['name']: t['message_count']
                       for t in metadata['topics_with_message_count']}
     # The simulator's real-time pace depends on the machine's load: just require a stream.
     assert counts[interface.resolve(NS, interface.FRAME_POSE)] > 20
-    assert summary['lost'] == 0
+    # Best-effort /clock may drop samples on a loaded machine (and the summary would say so);
+    # reliable topics lose none.
+    assert interface.CLOCK not in reliable and len(reliable) == len(PUBLISHED) - 1
+    assert {t: v['lost'] for t, v in summary['topics'].items() if t in reliable} == \
+        {t: 0 for t in reliable}
 
 
 def test_mcap_decoder_reads_the_same_messages(run_dir):
@@ -140,10 +147,11 @@ def test_web_viewer_screenshot_shows_the_recording(run_dir, tmp_path):
         pytest.skip(f'{CHROMIUM} missing: run launch_scripts/install_browser.sh')
     from playwright.sync_api import sync_playwright
     web_port, grpc_port = _free_port(), _free_port()
+    # Own session: the rerun command is a wrapper that runs the viewer binary as a child.
     server = subprocess.Popen(
         ['rerun', '--serve-web', '--bind', '127.0.0.1', '--web-viewer-port', str(web_port),
          '--port', str(grpc_port), str(run_dir / 'twin.rrd')],
-        stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+        stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, start_new_session=True)
     try:
         url = None
         deadline = time.monotonic() + 30
@@ -167,5 +175,5 @@ def test_web_viewer_screenshot_shows_the_recording(run_dir, tmp_path):
         shutil.copy(shot, run_dir / 'web_viewer.png')
         assert _shows_the_recording(shot), f'screenshot {shot} shows no recording'
     finally:
-        server.kill()
+        os.killpg(server.pid, signal.SIGKILL)
         server.communicate(timeout=10)
