@@ -138,7 +138,9 @@ class SeparatorScene:
         self._history = deque()
         self._trails = deque(maxlen=int(trail_length))
         self._rest_points = None
-        self._last_ns = 0
+        # Simulation time of the latest message shown, ns, and how many were shown.
+        self.last_time_ns = 0
+        self.shown = 0
         recording.set_log_time_enabled(False)
         recording.set_log_tick_enabled(False)
         self.set_spectrum_coordinate(spectrum_coordinate)
@@ -156,7 +158,7 @@ class SeparatorScene:
         self.recording.send_blueprint(blueprint(coordinate))
 
     def _set_time(self, nanoseconds: int) -> None:
-        self._last_ns = nanoseconds
+        self.last_time_ns = nanoseconds
         self.recording.set_time(TIMELINE, duration=np.timedelta64(nanoseconds, 'ns'))
 
     def _log_static_geometry(self) -> None:
@@ -185,7 +187,7 @@ class SeparatorScene:
         coordinates = np.concatenate([PAPER_TO_ROS.T @ translation, paper_angles(quaternion)])
         for name, value in zip(FRAME_COORDINATES, coordinates):
             self.recording.log(f'plots/coordinates/{name}', rr.Scalars(float(value)))
-        self._add_spectrum_sample(self._last_ns, coordinates[self._spectrum_index])
+        self._add_spectrum_sample(self.last_time_ns, coordinates[self._spectrum_index])
 
     def on_joint_states(self, message) -> None:
         """``shafts/joint_states``: eccentric masses, force direction, speed and torque."""
@@ -211,7 +213,7 @@ class SeparatorScene:
 
     def on_setpoint(self, message) -> None:
         """``motor/setpoint`` (std_msgs/Float64, no stamp): logged at the latest sim time."""
-        self._set_time(self._last_ns)
+        self._set_time(self.last_time_ns)
         self.recording.log('plots/shaft/setpoint', rr.Scalars(float(message.data)))
 
     def on_sifting_points(self, message) -> None:
@@ -275,4 +277,5 @@ def log_message(scene: SeparatorScene, relative_topic: str, message) -> bool:
     if handler is None:
         return False
     handler(message)
+    scene.shown += 1
     return True

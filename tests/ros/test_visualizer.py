@@ -1,0 +1,114 @@
+"""Visualizer node in a private context: the .rrd holds the frame coordinates it was sent."""
+
+import time
+
+import numpy as np
+import pytest
+import rclpy
+from geometry_msgs.msg import Pose, PoseArray, PoseStamped
+from numpy.testing import assert_allclose
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rerun.chunk import RrdReader
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64
+from vibsep_core.model import frame_rotation
+
+from vibsep_ros import interface
+from vibsep_ros.rerun_scene import FRAME_COORDINATES, TIMELINE
+from vibsep_ros.visualizer import Visualizer
+
+DOMAIN_ID = 26
+NAMESPACE = '/vistest'
+# Paper-frame coordinates (m, rad) of the frame in the published poses, one row per sample.
+COORDINATES = np.array([[1e-3 * k, -2e-3, 0.5e-3 * k, 0.01, -0.02 * k, 0.03] for k in range(5)])
+
+
+@pytest.fixture
+def ros():
+    context = rclpy.Context()
+    rclpy.init(context=context, domain_id=DOMAIN_ID)
+    executor = SingleThreadedExecutor(context=context)
+    yield context, executor
+    executor.shutdown()
+    rclpy.try_shutdown(context=context)
+
+
+def _pose(k, q):
+    message = PoseStamped()
+    message.header.frame_id = interface.WORLD_FRAME
+    message.header.stamp.nanosec = 5_000_000 * (k + 1)
+    x, y, z = interface.vector_to_ros(q[:3])
+    message.pose.position.x, message.pose.position.y, message.pose.position.z = x, y, z
+    quaternion = interface.quaternion_from_rotation(
+        interface.rotation_to_ros(frame_rotation('exact', q[3:6])))
+    o = message.pose.orientation
+    o.x, o.y, o.z, o.w = quaternion
+    return message
+
+
+def _scalars(path, entity):
+    values = {}
+    for chunk in RrdReader(path).stream():
+        if chunk.entity_path == entity:
+            batch = chunk.to_record_batch()
+            for t, v in zip(batch.column(TIMELINE).cast('int64').to_pylist(),
+                            batch.column('Scalars:scalars').to_pylist()):
+                values[t] = v[0]
+    return [values[t] for t in sorted(values)]
+
+
+def test_rrd_holds_the_paper_coordinates_of_the_poses(ros, tmp_path):
+    context, executor = ros
+    output = tmp_path / 'live.rrd'
+    visualizer = Visualizer(context=context, parameter_overrides=[
+        Parameter('output', value=str(output)), Parameter('record_namespace', value=NAMESPACE)])
+    source = Node('source', namespace=NAMESPACE, context=context)
+    for node in (visualizer, source):
+        executor.add_node(node)
+    poses = source.create_publisher(PoseStamped, interface.FRAME_POSE, interface.STATE_QOS)
+    joints = source.create_publisher(JointState, interface.JOINT_STATES, interface.STATE_QOS)
+    points = source.create_publisher(PoseArray, interface.SIFTING_POINTS, interface.STATE_QOS)
+    setpoint = source.create_publisher(Float64, interface.SETPOINT, interface.SETPOINT_QOS)
+    deadline = time.monotonic() + 10
+    while not all(p.get_subscription_count() for p in (poses, joints, points, setpoint)):
+        assert time.monotonic() < deadline, 'visualizer did not subscribe'
+        executor.spin_once(timeout_sec=0.02)
+    for k, q in enumerate(COORDINATES):
+        message = _pose(k, q)
+        poses.publish(message)
+        joints.publish(JointState(header=message.header, name=list(interface.SHAFT_JOINTS),
+                                  position=[0.1 * k, -0.1 * k], velocity=[50.0, -50.0],
+                                  effort=[1.0, -1.0]))
+        points.publish(PoseArray(header=message.header, poses=[Pose() for _ in range(9)]))
+    setpoint.publish(Float64(data=80.0))
+    deadline = time.monotonic() + 10
+    while visualizer.scene.shown < 3 * len(COORDINATES) + 1:
+        assert time.monotonic() < deadline, 'visualizer did not show every message'
+        executor.spin_once(timeout_sec=0.02)
+    for node in (source, visualizer):
+        executor.remove_node(node)
+        node.destroy_node()
+    for index, name in enumerate(FRAME_COORDINATES):
+        assert_allclose(_scalars(output, f'/plots/coordinates/{name}'), COORDINATES[:, index],
+                        rtol=0, atol=1e-12, err_msg=name)
+    assert _scalars(output, '/plots/shaft/setpoint') == [80.0]
+    assert _scalars(output, '/plots/shaft/speed') == [50.0] * len(COORDINATES)
+
+
+@pytest.mark.parametrize('name, value, accepted, reason', [
+    ('spectrum_coordinate', 'psi', True, ''),
+    ('spectrum_coordinate', 'phi_d', False, "spectrum_coordinate: must be one of"),
+    ('sink', 'spawn', False, 'sink: fixed at start'),
+])
+def test_parameter_changes(ros, tmp_path, name, value, accepted, reason):
+    context, _ = ros
+    visualizer = Visualizer(context=context, parameter_overrides=[
+        Parameter('output', value=str(tmp_path / 'v.rrd'))])
+    result = visualizer.set_parameters([Parameter(name, value=value)])[0]
+    assert result.successful == accepted
+    assert reason in result.reason
+    if accepted:
+        assert visualizer.scene.spectrum_coordinate == value
+    visualizer.destroy_node()
