@@ -219,3 +219,12 @@ def test_ctrl_c_keeps_finished_rows_and_says_how_to_resume(tmp_path):
     rows = _read_csv(out)
     assert 2 <= len(rows) < 100
     assert len({row["case_id"] for row in rows}) == len(rows)
+
+
+def test_a_case_the_model_refuses_is_named_and_earlier_rows_stay(tmp_path):
+    out = tmp_path / "t.csv"
+    # At 0.5 rad/s the shafts turn less than once in the steady window.
+    with pytest.raises(ValueError, match=r"case 1 \(omega=0\.5\): the shafts make less than one"):
+        sweep.run_sweep([sweep.parse_vary("omega=104.72:0.5:2")], out, duration=DURATION, jobs=1,
+                        progress=False)
+    assert [int(row["case_id"]) for row in _read_csv(out)] == [0]

@@ -134,11 +134,19 @@ def steady_case(params: Params, variant: str, duration: float) -> dict[str, floa
 
 def _run_chunk(case_function: CaseFunction, base: Params, variant: str, duration: float,
                chunk: list[tuple[int, dict[str, float]]]) -> list[dict[str, float]]:
-    """Worker task: run a chunk of ``(case_id, overrides)`` and return their rows."""
+    """Worker task: run a chunk of ``(case_id, overrides)`` and return their rows.
+
+    A case the model refuses (``ValueError``, e.g. shafts too slow for a steady window) stops
+    the sweep with the case named; the rows finished before it stay in the table.
+    """
     rows = []
     for case_id, overrides in chunk:
         row = {"case_id": case_id, **overrides}
-        row.update(case_function(base.replace(**overrides), variant, duration))
+        try:
+            row.update(case_function(base.replace(**overrides), variant, duration))
+        except ValueError as error:
+            values = ", ".join(f"{key}={value!r}" for key, value in overrides.items())
+            raise ValueError(f"case {case_id} ({values}): {error}") from None
         rows.append(row)
     return rows
 
