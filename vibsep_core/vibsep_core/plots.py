@@ -169,7 +169,8 @@ def plot_sifting(result, path: str | Path) -> Path:
 
 
 def plot_frf(response, path: str | Path, operating_speed_rad_s: float | None = None) -> Path:
-    """Steady amplitudes against shaft speed with the natural frequencies marked.
+    """Steady amplitudes, sifting direction and rectilinearity against shaft speed, with the
+    natural frequencies marked.
 
     Parameters
     ----------
@@ -180,7 +181,7 @@ def plot_frf(response, path: str | Path, operating_speed_rad_s: float | None = N
         Marked as a solid vertical line, rad/s.
     """
     frequency_hz = response.speed_rad_s / (2 * math.pi)
-    figure, (top, middle, bottom) = plt.subplots(3, 1, figsize=(10, 11), sharex=True)
+    figure, (top, middle, bottom, shape) = plt.subplots(4, 1, figsize=(10, 13.5), sharex=True)
     for index, name in enumerate(model.FRAME_COORDINATES):
         scale, unit = DISPLAY_UNITS[name]
         target = top if unit == "mm" else middle
@@ -191,8 +192,20 @@ def plot_frf(response, path: str | Path, operating_speed_rad_s: float | None = N
     bottom.semilogy(frequency_hz, 1e3 * response.sifting_amplitude_m.max(axis=1), label="largest")
     bottom.semilogy(frequency_hz, 1e3 * response.sifting_amplitude_m.min(axis=1), label="smallest")
     bottom.set_ylabel("sifting-point amplitude (mm)")
-    bottom.set_xlabel("shaft frequency (Hz)")
-    for axis in (top, middle, bottom):
+    with np.errstate(all="ignore"):  # speeds where a point stands still give NaN directions
+        shape.plot(frequency_hz, np.nanmax(response.sifting_direction_deg, axis=1),
+                   label="direction, largest")
+        shape.plot(frequency_hz, np.nanmin(response.sifting_direction_deg, axis=1),
+                   label="direction, smallest")
+    shape.set_ylabel("sifting direction angle (deg)")
+    shape.set_xlabel("shaft frequency (Hz)")
+    ratio = shape.twinx()
+    ratio.plot(frequency_hz, np.nanmax(response.sifting_rectilinearity, axis=1), color="C2",
+               lw=1.0, label="rectilinearity, largest")
+    ratio.set_ylabel("rectilinearity (minor/major)", color="C2")
+    ratio.set_ylim(0.0, 1.0)
+    ratio.legend(fontsize=8, loc="upper left")
+    for axis in (top, middle, bottom, shape):
         for frequency in response.natural_frequencies_hz:
             if frequency_hz[0] <= frequency <= frequency_hz[-1]:
                 axis.axvline(frequency, ls=":", lw=0.9, color="0.4")
