@@ -1,5 +1,6 @@
 """Logger node over real DDS in a private context: counts, values, QoS, losses, errors."""
 
+import os
 import time
 
 import pytest
@@ -20,7 +21,8 @@ from vibsep_ros import interface
 from vibsep_ros.bag_writer import read_metadata_file
 from vibsep_ros.logger import BagLogger
 
-DOMAIN_ID = 22
+# Per process, so that parallel runs of the suite (other checkouts, CI) do not cross-talk.
+DOMAIN_ID = 100 + (os.getpid() + 0) % 130
 NAMESPACE = '/logtest'
 N_POSES = 300
 

@@ -1,5 +1,6 @@
 """Visualizer node in a private context: the .rrd holds the frame coordinates it was sent."""
 
+import os
 import time
 
 import numpy as np
@@ -19,7 +20,8 @@ from vibsep_ros import interface
 from vibsep_ros.rerun_scene import FRAME_COORDINATES, TIMELINE
 from vibsep_ros.visualizer import Visualizer
 
-DOMAIN_ID = 26
+# Per process, so that parallel runs of the suite (other checkouts, CI) do not cross-talk.
+DOMAIN_ID = 100 + (os.getpid() + 1) % 130
 NAMESPACE = '/vistest'
 # Paper-frame coordinates (m, rad) of the frame in the published poses, one row per sample.
 COORDINATES = np.array([[1e-3 * k, -2e-3, 0.5e-3 * k, 0.01, -0.02 * k, 0.03] for k in range(5)])

@@ -17,7 +17,8 @@ from std_msgs.msg import Float64
 from vibsep_ros import interface
 from vibsep_ros.bag_writer import read_metadata_file
 
-DOMAIN_ID = 23
+# Per process, so that parallel runs of the suite (other checkouts, CI) do not cross-talk.
+DOMAIN_ID = 100 + (os.getpid() + 2) % 130
 NAMESPACE = '/stoptest'
 TOPIC = NAMESPACE + '/frame/x'
 RATE_HZ = 200.0

@@ -12,11 +12,14 @@ from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.serialization import serialize_message
+from rosgraph_msgs.msg import Clock
 from std_msgs.msg import Float64
 
+from vibsep_ros import interface
 from vibsep_ros.bag_writer import BagWriter, QosProfile
 
-DOMAIN_ID = 24
+# Per process, so that parallel runs of the suite (other checkouts, CI) do not cross-talk.
+DOMAIN_ID = 100 + (os.getpid() + 3) % 130
 TOPIC = '/vibsep/frame/x'
 LATCHED_TOPIC = '/vibsep/motor/setpoint'
 N = 150
@@ -68,7 +71,7 @@ def replay(bag, *args, wait=True):
         stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
 
 
-def receive(node, executor, topic, args, bag, qos=10):
+def receive(node, executor, topic, args, bag, qos=10, expected=N):
     """Run a replay and return [(value, receive time s)] of ``topic``."""
     received = []
     node.create_subscription(
@@ -76,14 +79,20 @@ def receive(node, executor, topic, args, bag, qos=10):
             (m.data, info['received_timestamp'] * 1e-9)), qos)
     process = replay(bag, '--topics', TOPIC, *args)
     deadline = time.monotonic() + 30
-    while process.poll() is None or len(received) < N:
-        assert time.monotonic() < deadline, f'received {len(received)} of {N}'
+    while process.poll() is None or len(received) < expected:
+        assert time.monotonic() < deadline, f'received {len(received)} of {expected}'
         executor.spin_once(timeout_sec=0.01)
         if process.poll() not in (None, 0):
             break
     output, _ = process.communicate(timeout=10)
     assert process.returncode == 0, output
     return received
+
+
+def receive_values(node, executor, bag, args, expected):
+    """Values and receive times (s) of TOPIC from a replay with ``args``."""
+    received = receive(node, executor, TOPIC, args, bag, expected=expected)
+    return [v for v, _ in received], [t for _, t in received]
 
 
 @pytest.mark.parametrize('rate', [1.0, 2.0])
@@ -136,3 +145,25 @@ def test_cut_bag_names_the_repair_command(tmp_path):
     assert result.returncode == 2
     assert f'vibsep bag repair {bag}' in result.stderr
     writer.close()
+
+
+def test_start_skips_the_first_seconds(ros, recorded_bag):
+    node, executor = ros
+    bag, recorded_s = recorded_bag
+    received, _ = receive_values(node, executor, bag, ['--start', '0.5', '--rate', '4'],
+                                 expected=int(np.sum(recorded_s >= 0.5)))
+    assert received == [float(i) for i in range(N) if recorded_s[i] >= 0.5]
+
+
+def test_clock_publishes_the_bag_time(ros, recorded_bag):
+    node, executor = ros
+    bag, recorded_s = recorded_bag
+    ticks = []
+    node.create_subscription(Clock, '/clock', lambda m: ticks.append(
+        m.clock.sec * 1_000_000_000 + m.clock.nanosec), interface.CLOCK_QOS)
+    received, _ = receive_values(node, executor, bag, ['--clock', '50', '--rate', '2'],
+                                 expected=N)
+    assert len(received) == N
+    assert len(ticks) > 10
+    assert ticks == sorted(ticks)
+    assert T0 <= ticks[0] and ticks[-1] <= T0 + int(recorded_s[-1] * 1e9)

@@ -24,7 +24,8 @@ from vibsep_ros.bag_writer import read_metadata_file
 from vibsep_ros.rerun_scene import ENTITY_PATHS, TIMELINE
 
 REPO = Path(__file__).resolve().parents[2]
-DOMAIN_ID = 25
+# Per process, so that parallel runs of the suite (other checkouts, CI) do not cross-talk.
+DOMAIN_ID = 100 + (os.getpid() + 4) % 130
 DURATION_S = 6
 NS = interface.DEFAULT_NAMESPACE
 # Topics the twin publishes by itself (a speed command needs a user).
