@@ -8,6 +8,7 @@ import time
 
 import pytest
 import rclpy
+import yaml
 from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
@@ -113,8 +114,11 @@ def test_clean_stop_finishes_bag_with_every_message(ros, start_logger, tmp_path,
     output, _ = logger.communicate(timeout=15)
     assert logger.returncode == 0, output
     assert recorded_values(tmp_path / 'bag') == [float(v) for v, _ in sent]
-    summary = (tmp_path / 'summary.yaml').read_text()
-    assert f'received: {len(sent)}' in summary
+    summary = yaml.safe_load((tmp_path / 'summary.yaml').read_text())
+    assert summary['topics'][TOPIC]['received'] == len(sent)
+    assert summary['lost'] == 0
+    # The 1 s of publishing (and the logger's own reports, sent every 0.2 s) span the recording.
+    assert 0.9 < summary['recorded_duration_s'] < 5.0
 
 
 def test_sigkill_keeps_all_but_the_last_second(ros, start_logger, tmp_path):

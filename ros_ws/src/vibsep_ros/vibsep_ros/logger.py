@@ -132,6 +132,8 @@ class BagLogger(Node):
         self._recorded = {}
         self._error: str | None = None
         self._final_summary: dict | None = None
+        # (first, last) receive time of a recorded message, ns.
+        self._receive_span: tuple[int, int] | None = None
         self._started_ns = time.time_ns()
         self.bag_path = Path(self.get_parameter('output').value or default_bag_path())
         self._summary_file = Path(self.get_parameter('summary_file').value or
@@ -227,6 +229,9 @@ class BagLogger(Node):
 
     def _message_callback(self, topic, stats, data, info) -> None:
         stats.received += 1
+        received_ns = info['received_timestamp']
+        first = received_ns if self._receive_span is None else self._receive_span[0]
+        self._receive_span = (first, received_ns)
         sequence = info.get('publication_sequence_number')
         if sequence:
             if stats.first_sequence is None or sequence <= (stats.last_sequence or 0):
@@ -238,7 +243,7 @@ class BagLogger(Node):
         if self.writer is None:
             return
         try:
-            self.writer.write(topic, data, info['received_timestamp'],
+            self.writer.write(topic, data, received_ns,
                               info['source_timestamp'], sequence or stats.received)
         except BagWriteError as error:
             self._fail(str(error))
@@ -316,6 +321,8 @@ class BagLogger(Node):
             'status': 'error' if self._error else 'ok',
             'error': self._error or '',
             'wall_duration_s': round((time.time_ns() - self._started_ns) * 1e-9, 3),
+            'recorded_duration_s': round((self._receive_span[1] - self._receive_span[0]) * 1e-9, 3)
+            if self._receive_span else 0.0,
             'messages': sum(s.received for s in self._stats.values()),
             'lost': sum(s.lost for s in self._stats.values()),
             'topics': topics,
