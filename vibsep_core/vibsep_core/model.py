@@ -206,30 +206,55 @@ def damping_matrix(variant: str, state, params: Params) -> np.ndarray:
 
 
 def frame_rotation(variant: str, angles) -> np.ndarray:
-    """Rotation matrix (3, 3) of the frame, local to fixed, for ``angles = (psi, theta, phi)``.
+    """Rotation matrices of the frame, local to fixed, for ``angles = (psi, theta, phi)``.
 
-    ``paper`` is the small-angle matrix of Eq. 9 (not orthogonal), ``exact`` is
-    ``Rx(psi) Ry(theta) Rz(phi)``.
+    Parameters
+    ----------
+    variant : {'paper', 'exact'}
+        ``paper`` is the small-angle matrix of Eq. 9 (not orthogonal), ``exact`` is
+        ``Rx(psi) Ry(theta) Rz(phi)``.
+    angles : array_like, shape (..., 3)
+        rad.
+
+    Returns
+    -------
+    ndarray, shape (..., 3, 3)
     """
-    psi, theta, phi = (float(a) for a in angles)
+    angles = np.asarray(angles, dtype=float)
+    psi, theta, phi = angles[..., 0], angles[..., 1], angles[..., 2]
     if check_variant(variant) == "paper":
-        return np.array([[1.0, -phi, theta], [phi, 1.0, -psi], [-theta, psi, 1.0]])
-    cx, sx, cy, sy, cz, sz = np.cos(psi), np.sin(psi), np.cos(theta), np.sin(theta), np.cos(phi), np.sin(phi)
-    rot_x = np.array([[1, 0, 0], [0, cx, -sx], [0, sx, cx]])
-    rot_y = np.array([[cy, 0, sy], [0, 1, 0], [-sy, 0, cy]])
-    rot_z = np.array([[cz, -sz, 0], [sz, cz, 0], [0, 0, 1]])
-    return rot_x @ rot_y @ rot_z
+        one = np.ones_like(psi)
+        rows = [[one, -phi, theta], [phi, one, -psi], [-theta, psi, one]]
+    else:
+        cx, sx, cy, sy = np.cos(psi), np.sin(psi), np.cos(theta), np.sin(theta)
+        cz, sz = np.cos(phi), np.sin(phi)
+        rows = [[cy * cz, -cy * sz, sy],
+                [cx * sz + sx * sy * cz, cx * cz - sx * sy * sz, -sx * cy],
+                [sx * sz - cx * sy * cz, sx * cz + cx * sy * sz, cx * cy]]
+    return np.stack([np.stack(row, axis=-1) for row in rows], axis=-2)
 
 
 def body_points(variant: str, q, local_points) -> np.ndarray:
-    """Positions (n, 3) in the fixed paper frame, m, of frame-fixed points ``local_points`` (n, 3).
+    """Positions in the fixed paper frame, m, of frame-fixed points.
 
     A point's position at rest is its local position: the frame's centre of mass is the
     origin at static equilibrium.
+
+    Parameters
+    ----------
+    q : array_like, shape (..., 7) or (..., 6)
+        Coordinates, one set per sample.
+    local_points : array_like, shape (n, 3)
+        Points in frame coordinates, m.
+
+    Returns
+    -------
+    ndarray, shape (..., n, 3)
     """
     q = np.asarray(q, dtype=float)
-    rotation = frame_rotation(variant, q[3:6])
-    return q[:3] + np.asarray(local_points, dtype=float) @ rotation.T
+    rotation = frame_rotation(variant, q[..., 3:6])
+    local = np.asarray(local_points, dtype=float)
+    return q[..., None, :3] + np.einsum("...ij,nj->...ni", rotation, local)
 
 
 def body_point_velocities(variant: str, state, local_points) -> np.ndarray:

@@ -81,6 +81,12 @@ class ParameterError(ValueError):
         self.field = field
 
 
+def unit(key: str) -> str:
+    """SI unit of parameter ``key``, e.g. ``'N/m'``; raises ParameterError for an unknown key."""
+    _check_known(key)
+    return _RULES[key][0]
+
+
 def rule_text(key: str) -> str:
     """Return the allowed range of parameter ``key`` in words, e.g. ``'must be > 0 kg'``."""
     unit, rule = _RULES[key]

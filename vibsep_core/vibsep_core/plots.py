@@ -18,6 +18,7 @@ import matplotlib.pyplot as plt  # noqa: E402  (the backend must be chosen first
 import numpy as np  # noqa: E402
 
 from . import analysis, model, spectrum  # noqa: E402
+from .params import unit  # noqa: E402
 
 DPI = 110
 #: (scale, unit) that makes each frame coordinate readable: translations in mm, angles in mrad.
@@ -259,7 +260,7 @@ def plot_sweep_map(table_path: str | Path, varied: list[str], path: str | Path) 
         order = np.argsort(table[varied[0]])
         for axis, (column, scale, label) in zip(axes, quantities):
             axis.plot(table[varied[0]][order], scale * table[column][order], "o-", ms=3)
-            axis.set_xlabel(f"{varied[0]} (SI)")
+            axis.set_xlabel(f"{varied[0]} ({unit(varied[0])})")
             axis.set_ylabel(label)
             axis.grid(alpha=0.3)
     elif len(varied) == 2:
@@ -270,8 +271,8 @@ def plot_sweep_map(table_path: str | Path, varied: list[str], path: str | Path) 
                 scale * table[column])
             mesh = axis.pcolormesh(xs, ys, grid, shading="nearest", cmap="viridis")
             figure.colorbar(mesh, ax=axis, label=label)
-            axis.set_xlabel(f"{varied[0]} (SI)")
-            axis.set_ylabel(f"{varied[1]} (SI)")
+            axis.set_xlabel(f"{varied[0]} ({unit(varied[0])})")
+            axis.set_ylabel(f"{varied[1]} ({unit(varied[1])})")
     else:
         raise ValueError(f"varied: give one or two keys (got {len(varied)})")
     figure.suptitle(f"Sweep {Path(table_path).name}: {len(table['case_id'])} cases", fontsize=10)

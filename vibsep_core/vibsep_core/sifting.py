@@ -222,8 +222,7 @@ def analyse(trajectory, local_points: np.ndarray | None = None,
     times, coordinates = spectrum.whole_revolution_samples(
         trajectory.t[window], trajectory.q[window, 6], trajectory.q[window],
         SAMPLES_PER_REVOLUTION)
-    positions = np.stack([model.body_points(trajectory.variant, q, local_points)
-                          for q in coordinates])
+    positions = model.body_points(trajectory.variant, coordinates, local_points)
     metrics = [trajectory_metrics(positions[:, i]) for i in range(len(local_points))]
     return SiftingAnalysis(local_points=local_points, t=times, positions=positions,
                            points=metrics, uniformity=uniformity(metrics))
