@@ -18,11 +18,13 @@ import textwrap
 import time
 from pathlib import Path
 
+import numpy as np
 import rclpy
 import yaml
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import Pose, PoseArray, PoseStamped, TwistStamped
 from rclpy.node import Node
+from rclpy.serialization import deserialize_message, serialize_message
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from tqdm import tqdm
@@ -64,6 +66,33 @@ COUNTER = textwrap.dedent('''
 ''')
 
 
+VARIANTS = 500
+
+
+def _randomized(message, rng):
+    """A copy of ``message`` with every float field (nested, in lists too) drawn at random,
+    so that the bag compresses like recorded motion, not like repeated bytes."""
+    copy = deserialize_message(serialize_message(message), type(message))
+
+    def is_message(value):
+        return hasattr(value, 'get_fields_and_field_types')
+
+    def fill(item):
+        for name in item.get_fields_and_field_types():
+            value = getattr(item, name)
+            if isinstance(value, float):
+                setattr(item, name, float(rng.normal()))
+            elif is_message(value):
+                fill(value)
+            elif isinstance(value, (list, tuple)) and value and is_message(value[0]):
+                for element in value:
+                    fill(element)
+            elif hasattr(value, '__len__') and len(value) and isinstance(value[0], float):
+                setattr(item, name, [float(v) for v in rng.normal(size=len(value))])
+    fill(copy)
+    return copy
+
+
 def twin_messages():
     """One message of each twin topic, sized as the simulator's (9 sifting points, trails)."""
     pose = PoseStamped()
@@ -98,9 +127,11 @@ class LoadPublisher(Node):
     def __init__(self):
         super().__init__('load', namespace=NAMESPACE)
         self.streams = []
+        rng = np.random.default_rng(0)
         for name, message, rate in twin_messages():
             _, qos = interface.TOPICS[name]
-            self.streams.append((self.create_publisher(type(message), name, qos), message, rate))
+            variants = [_randomized(message, rng) for _ in range(VARIANTS)]
+            self.streams.append((self.create_publisher(type(message), name, qos), variants, rate))
         self.sent = {interface.resolve(NAMESPACE, n): 0 for n, _, _ in twin_messages()}
 
     def wait_for(self, subscribers: int, timeout: float = 20.0) -> None:
@@ -116,10 +147,11 @@ class LoadPublisher(Node):
         due = [start] * len(self.streams)
         with tqdm(total=int(seconds), desc=label, unit='s', leave=False) as bar:
             while (now := time.monotonic()) - start < seconds:
-                for i, (publisher, message, rate) in enumerate(self.streams):
+                for i, (publisher, variants, rate) in enumerate(self.streams):
                     while due[i] <= now:
-                        publisher.publish(message)
-                        self.sent[publisher.topic_name] += 1
+                        count = self.sent[publisher.topic_name]
+                        publisher.publish(variants[count % VARIANTS])
+                        self.sent[publisher.topic_name] = count + 1
                         due[i] += 1.0 / (rate * factor)
                 if int(now - start) > bar.n:
                     bar.update(int(now - start) - bar.n)
@@ -158,8 +190,9 @@ def measure(load: LoadPublisher, receiver: str, seconds: float, factor: float, w
     # The logger's /diagnostics count includes its own reports: a topic's loss is its shortfall.
     lost = sum(max(0, sent[t] - received.get(t, 0)) for t in sent)
     total = sum(sent.values())
-    return {'messages_per_s': total / elapsed, 'mb_per_s': written / elapsed / 1e6,
-            'cpu_percent': 100 * cpu / elapsed, 'sent': total, 'lost': lost}
+    return {'offered_per_s': total / elapsed, 'received_per_s': (total - lost) / elapsed,
+            'mb_per_s': written / elapsed / 1e6, 'cpu_percent': 100 * cpu / elapsed,
+            'sent': total, 'lost': lost}
 
 
 def main(argv=None) -> int:
@@ -182,7 +215,8 @@ def main(argv=None) -> int:
     print('logger benchmark (CPU in % of one core)')
     for factor in (1, BURST_FACTOR):
         counter, logger = results['counter', factor], results['logger', factor]
-        print(f'  {factor:>2}x default rates: logger {logger["messages_per_s"]:.0f} msg/s, '
+        print(f'  {factor:>2}x default rates ({logger["offered_per_s"]:.0f} msg/s offered): '
+              f'logger recorded {logger["received_per_s"]:.0f} msg/s, '
               f'{logger["mb_per_s"]:.3f} MB/s written, CPU {logger["cpu_percent"]:.1f} % '
               f'(counting subscriber {counter["cpu_percent"]:.1f} %, ratio '
               f'{logger["cpu_percent"] / max(counter["cpu_percent"], 1e-9):.2f}), '
