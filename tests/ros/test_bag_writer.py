@@ -4,7 +4,6 @@ import os
 import subprocess
 import sys
 import textwrap
-from pathlib import Path
 
 import pytest
 import yaml
@@ -17,7 +16,6 @@ from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
 from geometry_msgs.msg import PoseStamped
 from sensor_msgs.msg import JointState
-from std_msgs.msg import Float64
 from vibsep_ros.bag_repair import repair_bag
 from vibsep_ros.bag_writer import (BagWriteError, BagWriter, QosProfile, message_definition,
                                    parse_qos_profiles, qos_profiles_yaml, read_metadata_file,
