@@ -137,8 +137,17 @@ class Derivation:
     energy: sp.Expr
 
 
-def derive(variant: str) -> Derivation:
-    """Form the equations of motion of ``variant`` (``'paper'`` or ``'exact'``)."""
+def derive(variant: str, euler_form: bool | None = None) -> Derivation:
+    """Form the equations of motion of ``variant`` (``'paper'`` or ``'exact'``).
+
+    ``euler_form`` chooses how the rotational velocity-product terms are written: Euler's
+    ``J_w^T (J dw/dt + w x J w)``, valid when ``w`` is the true angular velocity (``exact``,
+    the default there), or Lagrange's general form (the only one valid for ``paper``).
+    """
+    if euler_form is None:
+        euler_form = variant == "exact"
+    if euler_form and variant != "exact":
+        raise ValueError("Euler's form needs the true angular velocity: variant 'exact' only")
     p = parameter_symbols()
     q = list(sp.symbols(" ".join(COORDINATE_NAMES), real=True))
     q_dot = list(sp.symbols(" ".join(f"{name}_dot" for name in COORDINATE_NAMES), real=True))
@@ -172,16 +181,21 @@ def derive(variant: str) -> Derivation:
         accel_bias = velocity.jacobian(qv) * qdv
         jac_w = body_omega.jacobian(qdv)
         dw_dq = body_omega.jacobian(qv)
-        jac_w_dot = sp.zeros(3, 7)
-        for k in range(7):
-            jac_w_dot += jac_w.diff(q[k]) * q_dot[k]
         spin = inertia * body_omega
         mass += body_mass * jac_v.T * jac_v + jac_w.T * inertia * jac_w
-        velocity_terms += (
-            body_mass * jac_v.T * accel_bias
-            + jac_w.T * inertia * (dw_dq * qdv)
-            + (jac_w_dot - dw_dq).T * spin
-        )
+        if euler_form:
+            # w is the body's true angular velocity, so Lagrange's rotational terms reduce to
+            # Euler's equations, J_w^T (J dw/dt + w x J w): the same equations in fewer
+            # operations (a test checks the identity against the general form).
+            rotational = jac_w.T * (inertia * (dw_dq * qdv) + body_omega.cross(spin))
+        else:
+            # The paper's w (Eq. 14) is not the angular velocity of its R (Eq. 9): keep
+            # Lagrange's general form.
+            jac_w_dot = sp.zeros(3, 7)
+            for k in range(7):
+                jac_w_dot += jac_w.diff(q[k]) * q_dot[k]
+            rotational = jac_w.T * inertia * (dw_dq * qdv) + (jac_w_dot - dw_dq).T * spin
+        velocity_terms += body_mass * jac_v.T * accel_bias + rotational
         kinetic += (body_mass * velocity.dot(velocity) + body_omega.dot(spin)) / 2
 
     springs = []

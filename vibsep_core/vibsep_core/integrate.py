@@ -24,14 +24,22 @@ _OMEGA = PARAM_INDEX["omega"]
 
 
 @numba.njit(cache=True)
+def setpoint_at(t, times, values):
+    """Setpoint (rad/s) at time ``t`` of a piecewise-linear schedule; constant if one knot."""
+    if times.shape[0] == 1:
+        return values[0]
+    return np.interp(t, times, values)
+
+
+@numba.njit(cache=True)
 def _rk4_step(variant_code, state, t, dt, p, sp_times, sp_values, work, slopes, stage):
     """Advance ``state`` (14,) in place by one classical RK4 step of ``dt`` seconds.
 
     ``slopes`` (4, 14) and ``stage`` (14,) are scratch; loops instead of array expressions
     keep the step free of temporary arrays.
     """
-    setpoint_mid = np.interp(t + 0.5 * dt, sp_times, sp_values)
-    state_derivative(variant_code, state, p, np.interp(t, sp_times, sp_values), work, slopes[0])
+    setpoint_mid = setpoint_at(t + 0.5 * dt, sp_times, sp_values)
+    state_derivative(variant_code, state, p, setpoint_at(t, sp_times, sp_values), work, slopes[0])
     for i in range(14):
         stage[i] = state[i] + 0.5 * dt * slopes[0, i]
     state_derivative(variant_code, stage, p, setpoint_mid, work, slopes[1])
@@ -40,7 +48,7 @@ def _rk4_step(variant_code, state, t, dt, p, sp_times, sp_values, work, slopes, 
     state_derivative(variant_code, stage, p, setpoint_mid, work, slopes[2])
     for i in range(14):
         stage[i] = state[i] + dt * slopes[2, i]
-    state_derivative(variant_code, stage, p, np.interp(t + dt, sp_times, sp_values), work, slopes[3])
+    state_derivative(variant_code, stage, p, setpoint_at(t + dt, sp_times, sp_values), work, slopes[3])
     for i in range(14):
         state[i] += dt / 6.0 * (slopes[0, i] + 2.0 * (slopes[1, i] + slopes[2, i]) + slopes[3, i])
 
@@ -90,7 +98,7 @@ def dopri5_run(variant_code, state, t0, sample_dt, n_samples, p, sp_times, sp_va
     t = t0
     h = min(sample_dt, 1e-4)
     accepted = 0
-    state_derivative(variant_code, state, p, np.interp(t, sp_times, sp_values), work, k[0])
+    state_derivative(variant_code, state, p, setpoint_at(t, sp_times, sp_values), work, k[0])
     for sample in range(n_samples):
         target = t0 + (sample + 1) * sample_dt
         while t < target - 1e-15 * max(1.0, abs(target)):
@@ -99,7 +107,7 @@ def dopri5_run(variant_code, state, t0, sample_dt, n_samples, p, sp_times, sp_va
                 stage[:] = state
                 for j in range(s):
                     stage += step * a[s, j] * k[j]
-                state_derivative(variant_code, stage, p, np.interp(t + c[s] * step, sp_times, sp_values),
+                state_derivative(variant_code, stage, p, setpoint_at(t + c[s] * step, sp_times, sp_values),
                                  work, k[s])
             new_state[:] = stage  # the 7th stage point is the 5th-order solution (FSAL)
             error[:] = 0.0
