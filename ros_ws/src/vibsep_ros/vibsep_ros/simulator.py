@@ -122,6 +122,7 @@ class SimulatorNode(Node):
         if variant not in VARIANTS:
             raise ParameterError('variant', f'must be one of {", ".join(VARIANTS)} (got {variant!r})')
         self._sim = FixedStepSimulator(variant, model_params, self.get_parameter('physics_dt').value)
+        self._pending_params = model_params  # validated by the on-set callback, applied after
         # The first step compiles the integrator; do it now rather than in the first tick.
         self._sim.advance(1, 0.0)
         self._sim.reset()
