@@ -71,7 +71,7 @@ def replay(bag, *args, wait=True):
         stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
 
 
-def receive(node, executor, topic, args, bag, qos=10, expected=N):
+def receive(node, executor, topic, args, bag, qos=1000, expected=N):
     """Run a replay and return [(value, receive time s)] of ``topic``."""
     received = []
     node.create_subscription(
@@ -167,3 +167,19 @@ def test_clock_publishes_the_bag_time(ros, recorded_bag):
     assert len(ticks) > 10
     assert ticks == sorted(ticks)
     assert T0 <= ticks[0] and ticks[-1] <= T0 + int(recorded_s[-1] * 1e9)
+
+
+def test_bag_from_another_writer_replays(ros, tmp_path):
+    """A rosbag2 MCAP bag written by rosbags (not by vibsep) replays as well."""
+    from rosbags.rosbag2 import StoragePlugin, Writer
+    from rosbags.typesys import Stores, get_typestore
+    store = get_typestore(Stores.ROS2_JAZZY)
+    float64 = store.types['std_msgs/msg/Float64']
+    with Writer(tmp_path / 'other', version=9, storage_plugin=StoragePlugin.MCAP) as writer:
+        connection = writer.add_connection(TOPIC, float64.__msgtype__, typestore=store)
+        for i in range(N):
+            writer.write(connection, T0 + i * 2_000_000,
+                         store.serialize_cdr(float64(data=float(i)), float64.__msgtype__))
+    node, executor = ros
+    received, _ = receive_values(node, executor, tmp_path / 'other', [], expected=N)
+    assert received == [float(i) for i in range(N)]
