@@ -2,6 +2,7 @@
 
 import os
 import signal
+import time
 
 import pytest
 
@@ -81,3 +82,24 @@ def test_bad_configuration_stops_the_twin_with_one_line(twins, tmp_path):
     assert 'cannot start: k_y: must be >= 0 N/m (got -3.0)' in log
     assert 'simulator exited with code 2; stopping the others' in log
     assert 'Traceback' not in log
+
+
+def test_nodes_stop_when_the_supervisor_is_killed(twins):
+    start, _ = twins
+    twin = start('orphans', '--namespace', '/orphans')
+    pids = [twin.child_pid('simulator'), twin.child_pid('motor')]
+    os.kill(twin.process.pid, signal.SIGKILL)
+    twin.wait(timeout=10.0)
+    deadline = time.monotonic() + 30.0
+    while any(alive(pid) for pid in pids):
+        assert time.monotonic() < deadline, 'nodes outlived their killed supervisor'
+        time.sleep(0.1)
+
+
+def alive(pid):
+    """True while ``pid`` runs (a zombie, exited but not yet reaped, counts as stopped)."""
+    try:
+        with open(f'/proc/{pid}/stat') as stat:
+            return stat.read().split(')')[-1].split()[0] != 'Z'
+    except FileNotFoundError:
+        return False

@@ -1,6 +1,6 @@
 """Start the twin's nodes as one supervised group (what ``launch_scripts/twin.sh`` runs).
 
-Ctrl-C, SIGTERM or the end of ``--duration`` stops every node (SIGINT, then SIGTERM, then
+Ctrl-C, SIGTERM, SIGHUP or the end of ``--duration`` stops every node (SIGINT, then SIGTERM, then
 SIGKILL after a grace period each) and exits 0. A node that dies on its own is reported with
 its exit code, the others are stopped, and the supervisor exits with that code (1 if it was 0).
 Nodes run in their own sessions, so the terminal's Ctrl-C reaches only the supervisor, which
@@ -11,6 +11,7 @@ nodes can equally be started by ``ros2 run vibsep_ros simulator`` and ``ros2 run
 """
 
 import argparse
+import ctypes
 import datetime
 import os
 import signal
@@ -26,6 +27,7 @@ from vibsep_ros import interface
 PACKAGE = 'vibsep_ros'
 STOP_GRACE_S = 10.0
 POLL_S = 0.1
+PR_SET_PDEATHSIG = 1  # linux/prctl.h
 
 
 def report(text):
@@ -102,6 +104,17 @@ def node_commands(args, executables_dir, out_dir):
     return nodes
 
 
+def _stop_with_parent():
+    """In the child before exec: get SIGINT if the supervisor dies (Linux prctl).
+
+    The nodes run in their own sessions, so without this a killed supervisor would leave
+    them running.
+    """
+    libc = ctypes.CDLL(None, use_errno=True)
+    if libc.prctl(PR_SET_PDEATHSIG, signal.SIGINT, 0, 0, 0) != 0:
+        raise OSError(ctypes.get_errno(), 'prctl(PR_SET_PDEATHSIG) failed')
+
+
 class Group:
     """Child processes started, watched and stopped together."""
 
@@ -110,7 +123,8 @@ class Group:
         self.stop_requested = None
 
     def start(self, name, argv, env):
-        self.children.append((name, subprocess.Popen(argv, env=env, start_new_session=True)))
+        self.children.append((name, subprocess.Popen(
+            argv, env=env, start_new_session=True, preexec_fn=_stop_with_parent)))
         report(f'started {name} (pid {self.children[-1][1].pid})')
 
     def request_stop(self, reason):
@@ -171,6 +185,7 @@ def main(argv=None):
     group = Group()
     signal.signal(signal.SIGINT, lambda *_: group.request_stop('interrupted'))
     signal.signal(signal.SIGTERM, lambda *_: group.request_stop('terminated'))
+    signal.signal(signal.SIGHUP, lambda *_: group.request_stop('hung up'))
     deadline = None if args.duration is None else time.monotonic() + args.duration
     exit_code = 0
     try:
