@@ -1,6 +1,7 @@
 """The logger as a real process: a clean stop finishes the bag, SIGKILL loses at most ~1 s."""
 
 import os
+import resource
 import signal
 import subprocess
 import sys
@@ -9,7 +10,7 @@ import time
 import pytest
 import rclpy
 import yaml
-from diagnostic_msgs.msg import DiagnosticArray
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rosbags.highlevel import AnyReader
@@ -43,14 +44,19 @@ def ros():
 def start_logger(tmp_path):
     processes = []
 
-    def start(bag):
+    def start(bag, file_size_limit=None, chunk_size=1024 * 1024):
         env = dict(os.environ, ROS_DOMAIN_ID=str(DOMAIN_ID))
+
+        def limit_file_size():
+            # Writes beyond the limit fail with EFBIG, as they fail with ENOSPC on a full disk.
+            resource.setrlimit(resource.RLIMIT_FSIZE, (file_size_limit, file_size_limit))
         process = subprocess.Popen(
             [sys.executable, '-m', 'vibsep_ros.logger', '--ros-args',
              '-p', f'output:={bag}', '-p', f'record_namespace:={NAMESPACE}',
-             '-p', f'summary_file:={tmp_path / "summary.yaml"}',
+             '-p', f'summary_file:={tmp_path / "summary.yaml"}', '-p', f'chunk_size:={chunk_size}',
              '-p', 'discovery_period:=0.1', '-p', 'diagnostics_period:=0.2'],
-            env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+            env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+            preexec_fn=limit_file_size if file_size_limit else None)
         processes.append(process)
         return process
 
@@ -145,3 +151,38 @@ def test_sigkill_keeps_all_but_the_last_second(ros, start_logger, tmp_path):
     assert values[0] == 0.0
     assert values[-1] >= before_last_second[-1]
     assert recorded_count(tmp_path / 'bag') == len(values)
+
+
+def test_full_disk_stops_recording_keeps_the_bag_and_the_node(ros, start_logger, tmp_path):
+    node, executor = ros
+    publisher = node.create_publisher(Float64, 'frame/x', interface.STATE_QOS)
+    errors = []
+
+    def on_diagnostics(message):
+        errors.extend(s.message for s in message.status
+                      if s.name.endswith('/logger') and s.level == DiagnosticStatus.ERROR)
+    node.create_subscription(DiagnosticArray, interface.DIAGNOSTICS, on_diagnostics, 10)
+    logger = start_logger(tmp_path / 'bag', file_size_limit=30_000, chunk_size=2048)
+    spin_until(executor, publisher.get_subscription_count, 20, 'logger subscription')
+    first = 0
+    while not errors:
+        # ~60 bytes a message on disk: the limit is reached after a few hundred.
+        first += len(publish_for(node, executor, publisher, 0.5, first))
+        assert first < 20_000, 'the file size limit was never reached'
+    assert 'File too large' in errors[0] and 'vibsep bag repair' in errors[0]
+    # Still running and reporting after the failure.
+    count = len(errors)
+    spin_until(executor, lambda: len(errors) > count, 5, 'diagnostics after the failure')
+    assert logger.poll() is None
+    logger.send_signal(signal.SIGINT)
+    output, _ = logger.communicate(timeout=15)
+    assert logger.returncode == 0, output
+    summary = yaml.safe_load((tmp_path / 'summary.yaml').read_text())
+    assert summary['status'] == 'error'
+    repair = subprocess.run(
+        [sys.executable, '-m', 'vibsep_core.cli', 'bag', 'repair', str(tmp_path / 'bag')],
+        capture_output=True, text=True, timeout=60)
+    assert repair.returncode == 0, repair.stdout + repair.stderr
+    values = recorded_values(tmp_path / 'bag')
+    assert len(values) > 100
+    assert values == [float(v) for v in range(len(values))]
