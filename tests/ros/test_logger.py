@@ -4,13 +4,11 @@ import os
 import time
 
 import pytest
-import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import PoseStamped
 from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
 from numpy.testing import assert_allclose
-from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rosbags.highlevel import AnyReader
@@ -22,29 +20,9 @@ from vibsep_ros.bag_writer import read_metadata_file
 from vibsep_ros.logger import BagLogger
 
 # Per process, so that parallel runs of the suite (other checkouts, CI) do not cross-talk.
-DOMAIN_ID = 100 + (os.getpid() + 0) % 130
+DOMAIN_ID = 100 + os.getpid() % 130
 NAMESPACE = '/logtest'
 N_POSES = 300
-
-
-@pytest.fixture
-def ros():
-    context = rclpy.Context()
-    rclpy.init(context=context, domain_id=DOMAIN_ID)
-    executor = SingleThreadedExecutor(context=context)
-    nodes = []
-
-    def add(node):
-        nodes.append(node)
-        executor.add_node(node)
-        return node
-
-    yield context, executor, add
-    for node in nodes:
-        executor.remove_node(node)
-        node.destroy_node()
-    executor.shutdown()
-    rclpy.try_shutdown(context=context)
 
 
 def spin_until(executor, predicate, timeout=10.0, what='condition'):

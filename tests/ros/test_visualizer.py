@@ -5,10 +5,8 @@ import time
 
 import numpy as np
 import pytest
-import rclpy
 from geometry_msgs.msg import Pose, PoseArray, PoseStamped
 from numpy.testing import assert_allclose
-from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rerun.chunk import RrdReader
@@ -25,16 +23,6 @@ DOMAIN_ID = 100 + (os.getpid() + 1) % 130
 NAMESPACE = '/vistest'
 # Paper-frame coordinates (m, rad) of the frame in the published poses, one row per sample.
 COORDINATES = np.array([[1e-3 * k, -2e-3, 0.5e-3 * k, 0.01, -0.02 * k, 0.03] for k in range(5)])
-
-
-@pytest.fixture
-def ros():
-    context = rclpy.Context()
-    rclpy.init(context=context, domain_id=DOMAIN_ID)
-    executor = SingleThreadedExecutor(context=context)
-    yield context, executor
-    executor.shutdown()
-    rclpy.try_shutdown(context=context)
 
 
 def _pose(k, q):
@@ -62,13 +50,12 @@ def _scalars(path, entity):
 
 
 def test_rrd_holds_the_paper_coordinates_of_the_poses(ros, tmp_path):
-    context, executor = ros
+    context, executor, add = ros
     output = tmp_path / 'live.rrd'
     visualizer = Visualizer(context=context, parameter_overrides=[
         Parameter('output', value=str(output)), Parameter('record_namespace', value=NAMESPACE)])
-    source = Node('source', namespace=NAMESPACE, context=context)
-    for node in (visualizer, source):
-        executor.add_node(node)
+    executor.add_node(visualizer)
+    source = add(Node('source', namespace=NAMESPACE, context=context))
     poses = source.create_publisher(PoseStamped, interface.FRAME_POSE, interface.STATE_QOS)
     joints = source.create_publisher(JointState, interface.JOINT_STATES, interface.STATE_QOS)
     points = source.create_publisher(PoseArray, interface.SIFTING_POINTS, interface.STATE_QOS)
@@ -89,9 +76,9 @@ def test_rrd_holds_the_paper_coordinates_of_the_poses(ros, tmp_path):
     while visualizer.scene.shown < 3 * len(COORDINATES) + 1:
         assert time.monotonic() < deadline, 'visualizer did not show every message'
         executor.spin_once(timeout_sec=0.02)
-    for node in (source, visualizer):
-        executor.remove_node(node)
-        node.destroy_node()
+    # Destroying the visualizer closes the recording, so the file is complete.
+    executor.remove_node(visualizer)
+    visualizer.destroy_node()
     for index, name in enumerate(FRAME_COORDINATES):
         assert_allclose(_scalars(output, f'/plots/coordinates/{name}'), COORDINATES[:, index],
                         rtol=0, atol=1e-12, err_msg=name)
@@ -105,7 +92,7 @@ def test_rrd_holds_the_paper_coordinates_of_the_poses(ros, tmp_path):
     ('sink', 'spawn', False, 'sink: fixed at start'),
 ])
 def test_parameter_changes(ros, tmp_path, name, value, accepted, reason):
-    context, _ = ros
+    context, _, _ = ros
     visualizer = Visualizer(context=context, parameter_overrides=[
         Parameter('output', value=str(tmp_path / 'v.rrd'))])
     result = visualizer.set_parameters([Parameter(name, value=value)])[0]

@@ -8,19 +8,16 @@ import sys
 import time
 
 import pytest
-import rclpy
 import yaml
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
-from rclpy.executors import SingleThreadedExecutor
-from rclpy.node import Node
 from rosbags.highlevel import AnyReader
 from std_msgs.msg import Float64
 
+from twin_harness import Probe, domain_for
 from vibsep_ros import interface
 from vibsep_ros.bag_writer import read_metadata_file
 
-# Per process, so that parallel runs of the suite (other checkouts, CI) do not cross-talk.
-DOMAIN_ID = 100 + (os.getpid() + 2) % 130
+DOMAIN_ID = domain_for(12)
 NAMESPACE = '/stoptest'
 TOPIC = NAMESPACE + '/frame/x'
 RATE_HZ = 200.0
@@ -28,16 +25,10 @@ RATE_HZ = 200.0
 
 @pytest.fixture
 def ros():
-    context = rclpy.Context()
-    rclpy.init(context=context, domain_id=DOMAIN_ID)
-    executor = SingleThreadedExecutor(context=context)
-    node = Node('source', namespace=NAMESPACE, context=context)
-    executor.add_node(node)
-    yield node, executor
-    executor.remove_node(node)
-    node.destroy_node()
-    executor.shutdown()
-    rclpy.try_shutdown(context=context)
+    """A DDS participant of the test: ``(node, executor, probe)``."""
+    probe = Probe(DOMAIN_ID, NAMESPACE)
+    yield probe.node, probe.executor, probe
+    probe.close()
 
 
 @pytest.fixture
@@ -65,13 +56,6 @@ def start_logger(tmp_path):
         if process.poll() is None:
             process.kill()
         process.communicate(timeout=10)
-
-
-def spin_until(executor, predicate, timeout, what):
-    deadline = time.monotonic() + timeout
-    while not predicate():
-        assert time.monotonic() < deadline, f'timed out after {timeout} s waiting for {what}'
-        executor.spin_once(timeout_sec=0.02)
 
 
 def publish_for(node, executor, publisher, seconds, first=0):
@@ -102,7 +86,7 @@ def recorded_count(bag):
 
 @pytest.mark.parametrize('stop_signal', [signal.SIGINT, signal.SIGTERM])
 def test_clean_stop_finishes_bag_with_every_message(ros, start_logger, tmp_path, stop_signal):
-    node, executor = ros
+    node, executor, probe = ros
     publisher = node.create_publisher(Float64, 'frame/x', interface.STATE_QOS)
     reports = {}
 
@@ -112,9 +96,9 @@ def test_clean_stop_finishes_bag_with_every_message(ros, start_logger, tmp_path,
                 reports.update({v.key: v.value for v in status.values})
     node.create_subscription(DiagnosticArray, interface.DIAGNOSTICS, on_diagnostics, 10)
     logger = start_logger(tmp_path / 'bag')
-    spin_until(executor, publisher.get_subscription_count, 20, 'logger subscription')
+    probe.spin_until(publisher.get_subscription_count, 20, 'logger subscription')
     sent = publish_for(node, executor, publisher, 1.0)
-    spin_until(executor, lambda: reports.get(f'received {TOPIC}') == str(len(sent)), 10,
+    probe.spin_until(lambda: reports.get(f'received {TOPIC}') == str(len(sent)), 10,
                'logger diagnostics counting every message')
     logger.send_signal(stop_signal)
     output, _ = logger.communicate(timeout=15)
@@ -128,10 +112,10 @@ def test_clean_stop_finishes_bag_with_every_message(ros, start_logger, tmp_path,
 
 
 def test_sigkill_keeps_all_but_the_last_second(ros, start_logger, tmp_path):
-    node, executor = ros
+    node, executor, probe = ros
     publisher = node.create_publisher(Float64, 'frame/x', interface.STATE_QOS)
     logger = start_logger(tmp_path / 'bag')
-    spin_until(executor, publisher.get_subscription_count, 20, 'logger subscription')
+    probe.spin_until(publisher.get_subscription_count, 20, 'logger subscription')
     sent = publish_for(node, executor, publisher, 3.0)
     killed_at = time.time_ns()
     logger.kill()
@@ -154,7 +138,7 @@ def test_sigkill_keeps_all_but_the_last_second(ros, start_logger, tmp_path):
 
 
 def test_full_disk_stops_recording_keeps_the_bag_and_the_node(ros, start_logger, tmp_path):
-    node, executor = ros
+    node, executor, probe = ros
     publisher = node.create_publisher(Float64, 'frame/x', interface.STATE_QOS)
     errors = []
 
@@ -163,7 +147,7 @@ def test_full_disk_stops_recording_keeps_the_bag_and_the_node(ros, start_logger,
                       if s.name.endswith('/logger') and s.level == DiagnosticStatus.ERROR)
     node.create_subscription(DiagnosticArray, interface.DIAGNOSTICS, on_diagnostics, 10)
     logger = start_logger(tmp_path / 'bag', file_size_limit=30_000, chunk_size=2048)
-    spin_until(executor, publisher.get_subscription_count, 20, 'logger subscription')
+    probe.spin_until(publisher.get_subscription_count, 20, 'logger subscription')
     first = 0
     while not errors:
         # ~60 bytes a message on disk: the limit is reached after a few hundred.
@@ -172,7 +156,7 @@ def test_full_disk_stops_recording_keeps_the_bag_and_the_node(ros, start_logger,
     assert 'File too large' in errors[0] and 'vibsep bag repair' in errors[0]
     # Still running and reporting after the failure.
     count = len(errors)
-    spin_until(executor, lambda: len(errors) > count, 5, 'diagnostics after the failure')
+    probe.spin_until(lambda: len(errors) > count, 5, 'diagnostics after the failure')
     assert logger.poll() is None
     logger.send_signal(signal.SIGINT)
     output, _ = logger.communicate(timeout=15)

@@ -7,19 +7,16 @@ import time
 
 import numpy as np
 import pytest
-import rclpy
-from rclpy.executors import SingleThreadedExecutor
-from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.serialization import serialize_message
 from rosgraph_msgs.msg import Clock
 from std_msgs.msg import Float64
 
+from twin_harness import Probe, domain_for
 from vibsep_ros import interface
 from vibsep_ros.bag_writer import BagWriter, QosProfile
 
-# Per process, so that parallel runs of the suite (other checkouts, CI) do not cross-talk.
-DOMAIN_ID = 100 + (os.getpid() + 3) % 130
+DOMAIN_ID = domain_for(13)
 TOPIC = '/vibsep/frame/x'
 LATCHED_TOPIC = '/vibsep/motor/setpoint'
 N = 150
@@ -44,23 +41,10 @@ def recorded_bag(tmp_path_factory):
 
 @pytest.fixture
 def ros():
-    context = rclpy.Context()
-    rclpy.init(context=context, domain_id=DOMAIN_ID)
-    executor = SingleThreadedExecutor(context=context)
-    node = Node('listener', context=context)
-    executor.add_node(node)
-    yield node, executor
-    executor.remove_node(node)
-    node.destroy_node()
-    executor.shutdown()
-    rclpy.try_shutdown(context=context)
-
-
-def spin_until(executor, predicate, timeout, what):
-    deadline = time.monotonic() + timeout
-    while not predicate():
-        assert time.monotonic() < deadline, f'timed out after {timeout} s waiting for {what}'
-        executor.spin_once(timeout_sec=0.02)
+    """A DDS participant of the test: ``(node, executor, probe)``."""
+    probe = Probe(DOMAIN_ID, '/')
+    yield probe.node, probe.executor, probe
+    probe.close()
 
 
 def replay(bag, *args, wait=True):
@@ -97,7 +81,7 @@ def receive_values(node, executor, bag, args, expected):
 
 @pytest.mark.parametrize('rate', [1.0, 2.0])
 def test_replay_keeps_every_message_and_the_timing(ros, recorded_bag, rate):
-    node, executor = ros
+    node, executor, probe = ros
     bag, recorded_s = recorded_bag
     received = receive(node, executor, TOPIC, ['--rate', str(rate)], bag)
     assert [v for v, _ in received] == [float(i) for i in range(N)]
@@ -109,7 +93,7 @@ def test_replay_keeps_every_message_and_the_timing(ros, recorded_bag, rate):
 
 
 def test_remapped_replay_runs_beside_the_namespace(ros, recorded_bag):
-    node, executor = ros
+    node, executor, probe = ros
     bag, _ = recorded_bag
     received = receive(node, executor, '/replayed/frame/x',
                        ['--remap-namespace', '/replayed', '--rate', '4'], bag)
@@ -118,16 +102,16 @@ def test_remapped_replay_runs_beside_the_namespace(ros, recorded_bag):
 
 def test_latched_topic_is_replayed_transient_local(ros, recorded_bag):
     """A subscriber that joins after the replay published the setpoint still gets it."""
-    node, executor = ros
+    node, executor, probe = ros
     bag, _ = recorded_bag
     playing, values = [], []
     node.create_subscription(Float64, TOPIC, playing.append, 10)
     process = replay(bag, '--topics', LATCHED_TOPIC, TOPIC, '--rate', '0.5', wait=False)
-    spin_until(executor, lambda: playing, 20, 'replay to start')
+    probe.spin_until(lambda: playing, 20, 'replay to start')
     latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
                          durability=DurabilityPolicy.TRANSIENT_LOCAL)
     node.create_subscription(Float64, LATCHED_TOPIC, lambda m: values.append(m.data), latched)
-    spin_until(executor, lambda: values, 10, 'latched setpoint')
+    probe.spin_until(lambda: values, 10, 'latched setpoint')
     process.kill()
     process.communicate(timeout=10)
     assert values == [80.0]
@@ -148,7 +132,7 @@ def test_cut_bag_names_the_repair_command(tmp_path):
 
 
 def test_start_skips_the_first_seconds(ros, recorded_bag):
-    node, executor = ros
+    node, executor, probe = ros
     bag, recorded_s = recorded_bag
     received, _ = receive_values(node, executor, bag, ['--start', '0.5', '--rate', '4'],
                                  expected=int(np.sum(recorded_s >= 0.5)))
@@ -156,7 +140,7 @@ def test_start_skips_the_first_seconds(ros, recorded_bag):
 
 
 def test_clock_publishes_the_bag_time(ros, recorded_bag):
-    node, executor = ros
+    node, executor, probe = ros
     bag, recorded_s = recorded_bag
     ticks = []
     node.create_subscription(Clock, '/clock', lambda m: ticks.append(
@@ -180,6 +164,6 @@ def test_bag_from_another_writer_replays(ros, tmp_path):
         for i in range(N):
             writer.write(connection, T0 + i * 2_000_000,
                          store.serialize_cdr(float64(data=float(i)), float64.__msgtype__))
-    node, executor = ros
+    node, executor, probe = ros
     received, _ = receive_values(node, executor, tmp_path / 'other', [], expected=N)
     assert received == [float(i) for i in range(N)]

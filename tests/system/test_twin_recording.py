@@ -19,13 +19,13 @@ from mcap_ros2.decoder import DecoderFactory
 from rerun.chunk import RrdReader
 from rosbags.highlevel import AnyReader
 
+from twin_harness import domain_for
 from vibsep_ros import interface
 from vibsep_ros.bag_writer import read_metadata_file
 from vibsep_ros.rerun_scene import ENTITY_PATHS, TIMELINE
 
 REPO = Path(__file__).resolve().parents[2]
-# Per process, so that parallel runs of the suite (other checkouts, CI) do not cross-talk.
-DOMAIN_ID = 100 + (os.getpid() + 4) % 130
+DOMAIN_ID = domain_for(14)
 DURATION_S = 6
 NS = interface.DEFAULT_NAMESPACE
 # Topics the twin publishes by itself (a speed command needs a user).
