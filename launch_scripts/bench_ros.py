@@ -151,7 +151,7 @@ def main():
           f"{real_time['cpu_s_per_sim_s'] / bare:.1f}")
     print(f'  speed command -> setpoint: median {statistics.median(latencies) * 1e3:.1f} ms, '
           f'max {max(latencies) * 1e3:.1f} ms over {len(latencies)} commands '
-          f'(motor loop at 100 Hz of simulation time)')
+          f'(the drive steps once per joint state, 5 ms of simulation time)')
     print(f'  fastest sustained real-time factor (real_time_factor 0): {fastest_rtf:.1f} '
           f'(overruns {fastest_overruns})')
     print(f'  twin stopped with exit code {code}')

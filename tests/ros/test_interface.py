@@ -8,7 +8,8 @@ from numpy.testing import assert_allclose
 
 from vibsep_core.model import frame_rotation
 from vibsep_ros import interface
-from vibsep_ros.simulator import frame_angular_velocity, stamp_from_ns
+from vibsep_ros.interface import ns_from_stamp, stamp_from_ns
+from vibsep_ros.simulator import frame_angular_velocity
 
 
 def rotate_by_quaternion(q, v):
@@ -111,6 +112,7 @@ def test_frame_angular_velocity_paper_is_the_angle_rates_of_eq_14():
 def test_stamp_from_ns(ns, sec, nanosec):
     stamp = stamp_from_ns(ns)
     assert (stamp.sec, stamp.nanosec) == (sec, nanosec)
+    assert ns_from_stamp(stamp) == ns
 
 
 def test_shaft_joints_turn_opposite():

@@ -15,7 +15,6 @@ from rcl_interfaces.msg import Log
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile
-from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64
 from std_srvs.srv import SetBool, Trigger
@@ -281,20 +280,48 @@ def motor(context, **parameters):
     return MotorNode(context=context, namespace=NAMESPACE, parameter_overrides=overrides)
 
 
-def test_motor_ramps_and_rejects_bad_commands(ros):
+class Shafts:
+    """Stands in for the simulator: joint states stamped in simulation time, 5 ms apart."""
+
+    def __init__(self, probe, executor):
+        self.publisher = probe.node.create_publisher(JointState, interface.JOINT_STATES,
+                                                     interface.STATE_QOS)
+        self.executor = executor
+        self.setpoints = probe.received[interface.SETPOINT]
+        self.stamp_ns = 0
+        spin_until(executor, lambda: self.publisher.get_subscription_count() > 0,
+                   what='the motor subscription')
+        # The setpoint the motor latched at start must not pass for an answer.
+        spin_until(executor, lambda: self.setpoints, what='the latched initial setpoint')
+
+    def run(self, count, speed=0.0):
+        """Publish ``count`` joint states; return the setpoints the motor answered with."""
+        answers = []
+        for _ in range(count):
+            self.stamp_ns += STEP_NS
+            message = JointState(name=list(interface.SHAFT_JOINTS), velocity=[speed, -speed])
+            message.header.stamp = interface.stamp_from_ns(self.stamp_ns)
+            answered = len(self.setpoints)
+            self.publisher.publish(message)
+            spin_until(self.executor, lambda: len(self.setpoints) > answered,
+                       what='the setpoint answering a joint state')
+            answers.append(self.setpoints[-1].data)
+        return answers
+
+
+def test_motor_ramps_in_simulation_time_and_rejects_bad_commands(ros):
     context, executor, add = ros
     probe = Probe(context, add)
-    add(motor(context, acceleration=100.0, control_rate=200.0, diagnostics_period=0.2))
+    add(motor(context, acceleration=100.0, diagnostics_period=0.2))
     commands = probe.node.create_publisher(Float64, interface.SPEED_CMD, interface.COMMAND_QOS)
     spin_until(executor, lambda: commands.get_subscription_count() > 0, what='motor subscription')
-    setpoints = probe.received[interface.SETPOINT]
+    shafts = Shafts(probe, executor)
     commands.publish(Float64(data=20.0))
-    started = time.monotonic()
-    spin_until(executor, lambda: setpoints and setpoints[-1].data == 20.0, what='ramp to 20')
-    # The ramp limit: 20 rad/s at 100 rad/s^2 cannot take less than 0.2 s of node time.
-    assert time.monotonic() - started >= 0.2 * 0.95
-    values = np.array([m.data for m in setpoints])
-    assert np.all(np.diff(values) >= 0.0) and values.max() == 20.0
+    spin_until(executor, lambda: (probe.status_values('motor')[1] or {}).get(
+        'speed_command_rad_s') == '20', what='the command accepted')
+    # The first joint state starts the clock; then 100 rad/s^2 over 5 ms steps is 0.5 rad/s
+    # per joint state, and 20 rad/s after 40 of them.
+    assert_allclose(shafts.run(46), np.minimum(0.5 * np.arange(46), 20.0), atol=1e-12)
 
     bad = [math.nan, math.inf, -1.0, 1000.0]
     for value in bad:
@@ -310,27 +337,19 @@ def test_motor_ramps_and_rejects_bad_commands(ros):
     spin_until(executor, lambda: probe.status_values('motor')[0] is not None, what='diagnostics')
     _, values = probe.status_values('motor')
     assert values['commands_rejected'] == '4' and values['speed_command_rad_s'] == '20'
-    assert setpoints[-1].data == 20.0
+    assert shafts.run(3) == [20.0, 20.0, 20.0]
 
 
 def test_motor_pi_loop_raises_setpoint_against_slip(ros):
     context, executor, add = ros
     probe = Probe(context, add)
-    add(motor(context, initial_speed=20.0, acceleration=1000.0, control_rate=200.0,
-              pi_enabled=True, kp=0.5, ki=5.0))
-    measured = probe.node.create_publisher(JointState, interface.JOINT_STATES,
-                                           interface.STATE_QOS)
-    setpoints = probe.received[interface.SETPOINT]
-
-    def integrating():
-        measured.publish(JointState(name=list(interface.SHAFT_JOINTS), velocity=[18.0, -18.0]))
-        # Error 2 rad/s: the proportional part alone gives 21 rad/s; only the integral
-        # (10 rad/s per second) can take the setpoint past 26 rad/s.
-        return setpoints and setpoints[-1].data > 20.0 + 0.5 * 2.0 + 5.0
-
-    spin_until(executor, integrating, timeout=10.0, what='the integral to act')
-    values = np.array([m.data for m in setpoints])
-    assert np.all(np.diff(values[values > 20.0]) >= 0.0)
+    add(motor(context, initial_speed=20.0, acceleration=1e5, pi_enabled=True, kp=0.5, ki=5.0))
+    shafts = Shafts(probe, executor)
+    setpoints = shafts.run(201, speed=18.0)
+    # From the second joint state on the reference is 20 and the measured speed 18: error
+    # 2 rad/s, proportional part 1 rad/s, integral 5 * 2 * t after t s of simulation time.
+    t = STEP_NS * 1e-9 * np.arange(1, 201)
+    assert_allclose(setpoints[1:], 20.0 + 0.5 * 2.0 + 5.0 * 2.0 * t, rtol=1e-12)
 
 
 def test_motor_refuses_bad_initial_speed(ros):
@@ -339,29 +358,14 @@ def test_motor_refuses_bad_initial_speed(ros):
         motor(context, initial_speed=170.0)
 
 
-def test_motor_clock_reset_restarts_ramp(ros):
-    """With use_sim_time, a jump back of /clock (simulator reset) restarts the ramp from 0."""
+def test_motor_restarts_its_ramp_when_simulation_time_goes_back(ros):
     context, executor, add = ros
     probe = Probe(context, add)
-    add(motor(context, initial_speed=50.0, acceleration=100.0, control_rate=100.0,
-              use_sim_time=True))
-    clock = probe.node.create_publisher(Clock, interface.CLOCK, interface.CLOCK_QOS)
-    setpoints = probe.received[interface.SETPOINT]
-    now_ns = 0
-
-    def advance(seconds):
-        nonlocal now_ns
-        for _ in range(round(seconds / 0.01)):
-            now_ns += 10_000_000
-            clock.publish(Clock(clock=rclpy.time.Time(nanoseconds=now_ns).to_msg()))
-            for _ in range(3):
-                executor.spin_once(timeout_sec=0.002)
-
-    advance(1.0)
-    spin_until(executor, lambda: setpoints and setpoints[-1].data == 50.0, what='ramp done')
-    now_ns = 0
-    advance(0.1)
-    assert setpoints[-1].data < 50.0 * 0.5
+    add(motor(context, initial_speed=50.0, acceleration=100.0))
+    shafts = Shafts(probe, executor)
+    assert shafts.run(120)[-1] == 50.0
+    shafts.stamp_ns = 0  # the simulator was reset
+    assert_allclose(shafts.run(4), [0.0, 0.5, 1.0, 1.5], atol=1e-12)
 
 
 @pytest.mark.parametrize('rtf', [0.5, 2.0])

@@ -14,7 +14,6 @@
   ros__parameters:
     max_speed: 160.0          # rad/s, largest accepted speed command
     acceleration: 50.0        # rad/s^2 ramp limit
-    control_rate: 100.0       # Hz on the node clock (simulation time under twin.sh)
     pi_enabled: false         # PI speed loop on the measured shaft speed
     kp: 0.5
     ki: 5.0

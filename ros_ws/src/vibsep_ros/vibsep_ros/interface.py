@@ -10,6 +10,7 @@ frame has +x pointing down (gravity); the one mapping between the two is the pro
 """
 
 import numpy as np
+from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseArray, PoseStamped, TwistStamped
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -212,3 +213,13 @@ def published_count_key(name):
     Recorders compare it with what they received to detect gaps.
     """
     return 'published/' + name.lstrip('/')
+
+
+def stamp_from_ns(nanoseconds):
+    """``builtin_interfaces/Time`` of ``nanoseconds`` (int) of simulation time."""
+    return Time(sec=nanoseconds // 1_000_000_000, nanosec=nanoseconds % 1_000_000_000)
+
+
+def ns_from_stamp(stamp):
+    """Integer nanoseconds of a ``builtin_interfaces/Time``."""
+    return stamp.sec * 1_000_000_000 + stamp.nanosec

@@ -1,9 +1,11 @@
 """Motor node: the drive. Validates speed commands, ramps them, optionally closes a PI loop.
 
 It publishes the no-load speed the drive applies (``motor/setpoint``); the motor's
-torque-speed law itself is plant physics inside the simulator. The control loop runs on the
-node's clock, so with ``use_sim_time`` (as ``twin.sh`` starts it) ramps and the PI loop act in
-simulation time at any real-time factor.
+torque-speed law itself is plant physics inside the simulator. The control loop is sampled by
+the measurement: one step per ``shafts/joint_states`` message of its own twin, over the
+simulation time between their stamps. Ramps and the PI loop so act in simulation time at any
+real-time factor, stop while the simulator is paused, and are not disturbed by the ``/clock``
+of another twin in the same DDS domain.
 """
 
 import math
@@ -16,6 +18,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64
 
 from vibsep_ros import interface
+from vibsep_ros.interface import ns_from_stamp, stamp_from_ns
 from vibsep_ros.runtime import descriptor, run
 
 
@@ -60,8 +63,6 @@ class MotorNode(Node):
             'Speed command in force at start, rad/s (at most max_speed).', 0.0, 1000.0))
         self.declare_parameter('acceleration', 50.0, _double(
             'Ramp limit of the speed reference, rad/s^2.', 0.01, 1e5))
-        self.declare_parameter('control_rate', 100.0, _double(
-            'Rate of the ramp and speed loop on the node clock, Hz.', 1.0, 1000.0))
         self.declare_parameter('pi_enabled', False, descriptor(
             'Close a PI loop on the measured shaft speed (shafts/joint_states).',
             ParameterType.PARAMETER_BOOL))
@@ -83,7 +84,7 @@ class MotorNode(Node):
         self._integral = 0.0
         self._measured = None
         self._setpoint = 0.0
-        self._last_tick = None
+        self._last_stamp_ns = None
         self._accepted = 0
         self._rejected = 0
         self._published = 0
@@ -96,8 +97,6 @@ class MotorNode(Node):
             Float64, interface.SPEED_CMD, self._on_speed_cmd, interface.COMMAND_QOS)
         self._joint_sub = self.create_subscription(
             JointState, interface.JOINT_STATES, self._on_joint_states, interface.STATE_QOS)
-        self._control_timer = None
-        self._restart_control_timer()
         self._diag_timer = self.create_timer(
             self.get_parameter('diagnostics_period').value, self._publish_diagnostics,
             clock=Clock(clock_type=ClockType.STEADY_TIME))
@@ -105,12 +104,6 @@ class MotorNode(Node):
         self.add_post_set_parameters_callback(self._after_set_parameters)
         self._publish_setpoint()
         self.get_logger().info(f'drive ready, speed command {self._command:g} rad/s')
-
-    def _restart_control_timer(self):
-        if self._control_timer is not None:
-            self.destroy_timer(self._control_timer)
-        self._control_timer = self.create_timer(
-            1.0 / self.get_parameter('control_rate').value, self._on_control_tick)
 
     def _on_set_parameters(self, parameters):
         values = {p.name: p.value for p in parameters}
@@ -123,8 +116,6 @@ class MotorNode(Node):
         return SetParametersResult(successful=True)
 
     def _after_set_parameters(self, parameters):
-        if any(p.name == 'control_rate' for p in parameters):
-            self._restart_control_timer()
         if any(p.name == 'pi_enabled' for p in parameters):
             self._integral = 0.0
 
@@ -139,24 +130,26 @@ class MotorNode(Node):
         self.get_logger().info(f'speed command {self._command:g} rad/s')
 
     def _on_joint_states(self, message):
-        if message.velocity:
-            self._measured = message.velocity[0]
-
-    def _on_control_tick(self):
-        now = self.get_clock().now().nanoseconds
-        previous, self._last_tick = self._last_tick, now
-        if previous is None:
+        if not message.velocity:
             return
-        if now < previous:
+        self._measured = message.velocity[0]
+        stamp_ns = ns_from_stamp(message.header.stamp)
+        previous, self._last_stamp_ns = self._last_stamp_ns, stamp_ns
+        if previous is not None and stamp_ns < previous:
             # Simulation time went back (the simulator was reset): the shafts are at rest.
             self._reference, self._integral = 0.0, 0.0
-            return
-        dt = (now - previous) * 1e-9
+        # Every joint state is answered with a setpoint; the first and the one after a reset
+        # start the clock (no time has passed).
+        dt = 0.0 if previous is None or stamp_ns < previous else (stamp_ns - previous) * 1e-9
+        self._control_step(dt)
+
+    def _control_step(self, dt):
+        """Ramp the reference and apply the optional PI loop over ``dt`` s of simulation time."""
         self._reference = ramp_toward(
             self._reference, self._command, self.get_parameter('acceleration').value * dt)
         limit = self.get_parameter('max_setpoint').value
         setpoint = self._reference
-        if self.get_parameter('pi_enabled').value and self._measured is not None:
+        if self.get_parameter('pi_enabled').value:
             error = self._reference - self._measured
             proportional = self.get_parameter('kp').value * error
             # Conditional integration: the integral stops growing while the output saturates.
@@ -187,7 +180,8 @@ class MotorNode(Node):
                                   level=DiagnosticStatus.OK, message='running')
         status.values = [KeyValue(key=k, value=v) for k, v in values.items()]
         array = DiagnosticArray(status=[status])
-        array.header.stamp = self.get_clock().now().to_msg()
+        if self._last_stamp_ns is not None:
+            array.header.stamp = stamp_from_ns(self._last_stamp_ns)
         self._diag_pub.publish(array)
 
 

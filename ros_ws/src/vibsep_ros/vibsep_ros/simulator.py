@@ -12,7 +12,6 @@ import time
 from collections import deque
 
 import numpy as np
-from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import Point, Pose, PoseArray, PoseStamped, TwistStamped
 from rcl_interfaces.msg import ParameterType, SetParametersResult
@@ -39,11 +38,6 @@ MODEL_PREFIX = 'model.'
 # Parameters read once at start; changing them at run time is refused with this reason.
 RESTART_PARAMETERS = ('variant', 'physics_dt', 'params_file', 'sifting_x')
 RESTART_REASON = 'needs a restart: set it when starting the simulator (--ros-args -p {name}:=...)'
-
-
-def stamp_from_ns(nanoseconds):
-    """Return a ``builtin_interfaces/Time`` for ``nanoseconds`` of simulation time (int)."""
-    return Time(sec=nanoseconds // 1_000_000_000, nanosec=nanoseconds % 1_000_000_000)
 
 
 def frame_angular_velocity(variant, state):
@@ -280,7 +274,7 @@ class SimulatorNode(Node):
     def _publish_state(self):
         sim = self._sim
         variant, state = sim.variant, sim.state
-        stamp = stamp_from_ns(self._sim_time_ns())
+        stamp = interface.stamp_from_ns(self._sim_time_ns())
         rotation = interface.rotation_to_ros(frame_rotation(variant, state[3:6]))
         qx, qy, qz, qw = interface.quaternion_from_rotation(rotation)
 
@@ -391,7 +385,7 @@ class SimulatorNode(Node):
         status.level, status.message = level, message
         status.values = [KeyValue(key=k, value=v) for k, v in values.items()]
         array = DiagnosticArray(status=[status])
-        array.header.stamp = stamp_from_ns(self._sim_time_ns())
+        array.header.stamp = interface.stamp_from_ns(self._sim_time_ns())
         self._diag_pub.publish(array)
 
     # -- subscriptions and services ----------------------------------------------------------

@@ -100,7 +100,7 @@ def node_commands(args, executables_dir, out_dir):
                                 '-p', f'real_time_factor:={args.rtf!r}',
                                 '-p', f'variant:={args.variant}']))
     nodes.append(('motor', [str(executables_dir / 'motor'), *common,
-                            '-p', 'use_sim_time:=true', '-p', f'initial_speed:={args.speed!r}']))
+                            '-p', f'initial_speed:={args.speed!r}']))
     return nodes
 
 
