@@ -37,6 +37,12 @@ CHROMIUM_ARGS = ['--no-sandbox', '--disable-gpu', '--disable-quic', '--no-first-
 BOX_COLOR = np.array([90, 140, 200])
 
 
+@pytest.fixture(scope='module', autouse=True)
+def no_viewer_analytics():
+    """The Rerun viewer sends usage events unless disabled: keep all traffic on this host."""
+    subprocess.run(['rerun', 'analytics', 'disable'], capture_output=True, timeout=60, check=True)
+
+
 @pytest.fixture(scope='module')
 def run_dir(tmp_path_factory):
     out = tmp_path_factory.mktemp('twin') / 'run'
