@@ -7,9 +7,11 @@ from vibsep_ros import bag_repair
 
 
 def main(argv=None) -> int:
-    parser = argparse.ArgumentParser(prog='vibsep bag', description=__doc__.split('\n')[0])
+    parser = argparse.ArgumentParser(prog='vibsep bag', description='Tools for recorded bags.')
     commands = parser.add_subparsers(dest='command', required=True, metavar='COMMAND')
-    repair = commands.add_parser('repair', help=bag_repair.__doc__.split('\n')[0])
+    repair = commands.add_parser(
+        'repair', help='make a bag cut by a hard stop (SIGKILL, power loss) readable again',
+        description=bag_repair.__doc__)
     bag_repair.add_arguments(repair)
     repair.set_defaults(handler=bag_repair.run)
     args = parser.parse_args(argv)

@@ -209,7 +209,7 @@ def run(args: argparse.Namespace) -> int:
 
 
 def main(argv=None) -> int:
-    parser = argparse.ArgumentParser(prog='vibsep-bag-repair', description=__doc__.split('\n')[0])
+    parser = argparse.ArgumentParser(prog='vibsep bag repair', description=__doc__)
     add_arguments(parser)
     return run(parser.parse_args(argv))
 

@@ -56,7 +56,7 @@ def convert(bag, output, *, namespace=None, params=None, progress=False, **scene
 
 
 def main(argv=None) -> int:
-    parser = argparse.ArgumentParser(prog='vibsep rerun', description=__doc__.split('\n')[0])
+    parser = argparse.ArgumentParser(prog='vibsep rerun', description=__doc__)
     parser.add_argument('bag', type=Path, help='bag directory (metadata.yaml) or .mcap file')
     parser.add_argument('-o', '--output', type=Path, default=Path('run.rrd'),
                         help='.rrd file to write (default run.rrd)')
