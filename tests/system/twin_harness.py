@@ -15,6 +15,7 @@ from rclpy.node import Node
 from rclpy.qos import QoSProfile
 
 from vibsep_ros import interface
+from vibsep_ros.interface import ns_from_stamp as stamp_ns  # noqa: F401  (for the tests)
 
 REPO = Path(__file__).resolve().parents[2]
 TWIN_SH = REPO / 'launch_scripts' / 'twin.sh'
@@ -168,7 +169,3 @@ class Probe:
         """Newest measured speed of shaft 1, rad/s (NaN before the first joint state)."""
         joints = self.received[interface.JOINT_STATES]
         return joints[-1].velocity[0] if joints else math.nan
-
-
-def stamp_ns(stamp):
-    return stamp.sec * 1_000_000_000 + stamp.nanosec
