@@ -169,3 +169,27 @@ def test_bad_parameter_change_is_refused(ros, tmp_path, name, value, reason):
     assert not result.successful
     assert reason in result.reason
     logger.finish()
+
+
+def test_publisher_with_incompatible_qos_is_recorded_after_resubscribing(ros, tmp_path):
+    """A best-effort publisher joining a reliable topic is recorded too (rosbag2 #967)."""
+    context, executor, add = ros
+    source = add(Node('source', namespace=NAMESPACE, context=context))
+    reliable = source.create_publisher(Float64, 'mixed', interface.STATE_QOS)
+    logger = add(make_logger(context, tmp_path / 'bag'))
+    received = lambda: logger.summary()['topics'].get(  # noqa: E731
+        NAMESPACE + '/mixed', {}).get('received', 0)
+    spin_until(executor, reliable.get_subscription_count, what='reliable subscription')
+    reliable.publish(Float64(data=1.0))
+    spin_until(executor, lambda: received() == 1, what='reliable message')
+    best_effort = source.create_publisher(Float64, 'mixed', interface.CLOCK_QOS)
+    deadline = time.monotonic() + 10
+    while received() < 2:
+        assert time.monotonic() < deadline, 'best-effort publisher never recorded'
+        best_effort.publish(Float64(data=2.0))
+        executor.spin_once(timeout_sec=0.05)
+    logger.finish()
+    with AnyReader([tmp_path / 'bag']) as reader:
+        values = [reader.deserialize(raw, c.msgtype).data for c, _, raw in reader.messages()
+                  if c.topic == NAMESPACE + '/mixed']
+    assert values[0] == 1.0 and 2.0 in values

@@ -130,6 +130,8 @@ class BagLogger(Node):
         self._queue_depth = self.get_parameter('queue_depth').value
         self._stats: dict[str, TopicStats] = {}
         self._recorded = {}
+        # Topics whose subscription met an incompatible publisher, to subscribe again.
+        self._incompatible: set[str] = set()
         self._error: str | None = None
         self._final_summary: dict | None = None
         # (first, last) receive time of a recorded message, ns.
@@ -190,8 +192,17 @@ class BagLogger(Node):
         return topic in self._extra_topics or topic.startswith(self._namespace + '/')
 
     def _discover(self) -> None:
-        """Subscribe to wanted topics that have publishers and no subscription yet."""
+        """Subscribe to wanted topics that have publishers and no subscription yet.
+
+        A topic whose subscription met an incompatible publisher (say a best-effort one
+        joining a reliable topic) is subscribed again with a QoS that matches all of them.
+        """
         for topic, types in self.get_topic_names_and_types():
+            if topic in self._incompatible and self._recorded.get(topic) is not None:
+                self._incompatible.discard(topic)
+                self.destroy_subscription(self._recorded[topic])
+                self._create_subscription(topic, types[0], self._stats[topic],
+                                          self.get_publishers_info_by_topic(topic))
             if topic in self._recorded:
                 self._stats[topic].publishers = self.count_publishers(topic)
                 continue
@@ -203,7 +214,7 @@ class BagLogger(Node):
 
     def _subscribe(self, topic: str, type_name: str, publishers) -> None:
         try:
-            msg_type = message_class(type_name)
+            message_class(type_name)
             if self.writer is not None:
                 self.writer.add_topic(
                     topic, type_name, [record_from_rclpy(p.qos_profile) for p in publishers],
@@ -215,17 +226,29 @@ class BagLogger(Node):
             return
         stats = TopicStats(type_name, publishers=len(publishers))
         self._stats[topic] = stats
+        self._create_subscription(topic, type_name, stats, publishers)
+
+    def _create_subscription(self, topic: str, type_name: str, stats: TopicStats,
+                             publishers) -> None:
         qos = subscription_qos([p.qos_profile for p in publishers], self._queue_depth)
         events = SubscriptionEventCallbacks(
-            message_lost=lambda info, s=stats: self._on_lost(s, info))
+            message_lost=lambda info, s=stats: self._on_lost(s, info),
+            incompatible_qos=lambda info, t=topic: self._on_incompatible(t, info))
         callback = self._diagnostics_callback if topic == interface.DIAGNOSTICS else \
             self._message_callback
         self._recorded[topic] = self.create_subscription(
-            msg_type, topic, lambda data, info, t=topic, s=stats: callback(t, s, data, info),
+            message_class(type_name), topic,
+            lambda data, info, t=topic, s=stats: callback(t, s, data, info),
             qos, raw=True, event_callbacks=events)
         self.get_logger().info(
             f'recording {topic} [{type_name}] {qos.reliability.name.lower()} '
             f'{qos.durability.name.lower()} from {len(publishers)} publisher(s)')
+
+    def _on_incompatible(self, topic: str, info) -> None:
+        self.get_logger().warning(
+            f'{topic}: a publisher offers a QoS the recording subscription cannot match '
+            f'({info.last_policy_kind}); subscribing again to match every publisher')
+        self._incompatible.add(topic)
 
     def _message_callback(self, topic, stats, data, info) -> None:
         stats.received += 1
