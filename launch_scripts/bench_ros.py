@@ -9,7 +9,7 @@
 3. Fastest sustained real-time factor: the achieved factor with ``real_time_factor = 0``
    (as fast as possible), with overruns.
 
-    bash launch_scripts/bench_ros.sh [--window S] [--quick]
+    bash launch_scripts/bench_ros.sh [--window S] [--quick] [--png FILE]
 """
 
 import argparse
@@ -48,9 +48,14 @@ def measure_real_time(twin, probe, window):
     simulator = psutil.Process(twin.child_pid('simulator'))
     before = probe.fresh_status(interface.SIMULATOR_NODE)
     sim_start, cpu_start, wall_start = newest_pose_ns(probe), cpu_seconds(simulator), time.monotonic()
+    per_second = []  # (CPU % of one core, achieved real-time factor) of each second
     with tqdm(total=round(window), unit='s', desc='RTF 1 window', file=sys.stderr) as bar:
         while time.monotonic() - wall_start < window:
+            cpu, sim, wall = cpu_seconds(simulator), newest_pose_ns(probe), time.monotonic()
             probe.spin_for(1.0)
+            elapsed = time.monotonic() - wall
+            per_second.append((100.0 * (cpu_seconds(simulator) - cpu) / elapsed,
+                               (newest_pose_ns(probe) - sim) * 1e-9 / elapsed))
             bar.update(1)
     cpu_used, wall = cpu_seconds(simulator) - cpu_start, time.monotonic() - wall_start
     sim_seconds = (newest_pose_ns(probe) - sim_start) * 1e-9
@@ -62,6 +67,7 @@ def measure_real_time(twin, probe, window):
         'late_ticks': int(after['late_ticks']) - int(before['late_ticks']),
         'achieved_rtf': sim_seconds / wall,
         'sim_seconds': sim_seconds,
+        'per_second': per_second,
     }
 
 
@@ -115,11 +121,37 @@ def measure_fastest(probe, window):
     return rtf, int(after['overruns']) - int(before['overruns'])
 
 
+def plot(real_time, latencies, path):
+    """Save the per-second CPU use and real-time factor and the latency histogram as a PNG."""
+    import matplotlib
+    matplotlib.use('Agg')
+    from matplotlib import pyplot
+
+    cpu, rtf = zip(*real_time['per_second'])
+    seconds = range(1, len(cpu) + 1)
+    figure, (cpu_axes, rtf_axes, latency_axes) = pyplot.subplots(3, 1, figsize=(8, 9))
+    cpu_axes.plot(seconds, cpu, marker='.')
+    cpu_axes.axhline(30.0, color='tab:red', linestyle='--', label='target 30 %')
+    cpu_axes.set(xlabel='wall time (s)', ylabel='simulator CPU (% of one core)',
+                 title='Live twin at real-time factor 1 (1 kHz physics, 200 Hz state)')
+    cpu_axes.legend()
+    rtf_axes.plot(seconds, rtf, marker='.', color='tab:green')
+    rtf_axes.set(xlabel='wall time (s)', ylabel='achieved real-time factor')
+    latency_axes.hist([1e3 * value for value in latencies], bins=20)
+    latency_axes.set(xlabel='speed command -> setpoint latency (ms)', ylabel='commands')
+    figure.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    figure.savefig(path, dpi=100)
+    pyplot.close(figure)
+
+
 def main():
     parser = argparse.ArgumentParser(description=__doc__.split('\n')[0])
     parser.add_argument('--window', type=float, default=60.0,
                         help='seconds of the real-time CPU window (default %(default)s)')
     parser.add_argument('--quick', action='store_true', help='10 s window, fewer repeats')
+    parser.add_argument('--png', type=Path, default=Path('out/bench_ros.png'),
+                        help='picture of the figures (default %(default)s)')
     args = parser.parse_args()
     window = 10.0 if args.quick else args.window
     os.environ['ROS_DOMAIN_ID'] = str(DOMAIN_ID)
@@ -155,6 +187,8 @@ def main():
     print(f'  fastest sustained real-time factor (real_time_factor 0): {fastest_rtf:.1f} '
           f'(overruns {fastest_overruns})')
     print(f'  twin stopped with exit code {code}')
+    plot(real_time, latencies, args.png)
+    print(f'  picture: {args.png}')
     return 0
 
 
