@@ -1,6 +1,7 @@
 """The MCAP bag writer against independent readers (rosbags, mcap + mcap_ros2)."""
 
 import os
+import shutil
 import subprocess
 import sys
 import textwrap
@@ -141,6 +142,27 @@ def test_split_bag_reads_back_whole(tmp_path, options, files):
         xs = [reader.deserialize(raw, c.msgtype).pose.position.x
               for c, _, raw in reader.messages() if c.topic == '/vibsep/frame/pose']
     assert_allclose(xs, [1e-4 * i for i in range(400)], rtol=0, atol=0)
+
+
+def test_bag_is_readable_after_each_flush_without_close(tmp_path):
+    """What a SIGKILL leaves (the files as they are after a flush) opens with both readers."""
+    writer = BagWriter(tmp_path / 'live', chunk_size=4096)
+    writer.add_topic('/vibsep/frame/pose', 'geometry_msgs/msg/PoseStamped', [QosProfile()])
+    for flushes in range(1, 4):
+        for i in range(100 * (flushes - 1), 100 * flushes):
+            writer.write('/vibsep/frame/pose', serialize_message(_pose(i)), T0 + i * 5_000_000)
+        writer.flush()
+        snapshot = tmp_path / f'snapshot_{flushes}'
+        shutil.copytree(tmp_path / 'live', snapshot)
+        with AnyReader([snapshot]) as reader:
+            xs = [reader.deserialize(raw, c.msgtype).pose.position.x
+                  for c, _, raw in reader.messages()]
+        assert_allclose(xs, [1e-4 * i for i in range(100 * flushes)], rtol=0, atol=0)
+        with open(snapshot / 'live_0.mcap', 'rb') as stream:
+            summary = make_reader(stream).get_summary()
+        assert summary.statistics.message_count == 100 * flushes
+        assert read_metadata_file(snapshot)['message_count'] == 100 * flushes
+    writer.close()
 
 
 def test_topic_type_conflict_is_rejected(tmp_path):

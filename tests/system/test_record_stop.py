@@ -122,19 +122,19 @@ def test_sigkill_keeps_all_but_the_last_second(ros, start_logger, tmp_path):
     logger.wait(timeout=10)
     before_last_second = [v for v, t in sent if t <= killed_at - 1_000_000_000]
 
-    # metadata.yaml is current as of the last flush, before any repair.
-    assert recorded_count(tmp_path / 'bag') >= len(before_last_second)
-    repair = subprocess.run(
-        [sys.executable, '-m', 'vibsep_core.cli', 'bag', 'repair', str(tmp_path / 'bag')],
-        capture_output=True, text=True, timeout=60)
-    assert repair.returncode == 0, repair.stdout + repair.stderr
-    assert 'repaired' in repair.stdout
+    # The file opens as the kill left it.
     values = recorded_values(tmp_path / 'bag')
     # Contiguous from the first message the subscription got, through 1 s before the kill.
     assert values == [float(v) for v in range(int(values[0]), int(values[-1]) + 1)]
     assert values[0] == 0.0
     assert values[-1] >= before_last_second[-1]
-    assert recorded_count(tmp_path / 'bag') == len(values)
+    # metadata.yaml follows each file write: a kill between the two leaves it one flush behind.
+    assert len(before_last_second) <= recorded_count(tmp_path / 'bag') <= len(values)
+    repair = subprocess.run(
+        [sys.executable, '-m', 'vibsep_core.cli', 'bag', 'repair', str(tmp_path / 'bag')],
+        capture_output=True, text=True, timeout=60)
+    assert repair.returncode == 0, repair.stdout + repair.stderr
+    assert 'intact' in repair.stdout
 
 
 def test_full_disk_stops_recording_keeps_the_bag_and_the_node(ros, start_logger, tmp_path):

@@ -118,17 +118,18 @@ def test_latched_topic_is_replayed_transient_local(ros, recorded_bag):
 
 
 def test_cut_bag_names_the_repair_command(tmp_path):
+    """A file cut short (power loss during a write) is refused with the repair command."""
     bag = tmp_path / 'cut'
-    writer = BagWriter(bag)
-    writer.add_topic(TOPIC, 'std_msgs/msg/Float64')
-    writer.write(TOPIC, serialize_message(Float64(data=1.0)), T0)
-    writer.flush()
+    with BagWriter(bag) as writer:
+        writer.add_topic(TOPIC, 'std_msgs/msg/Float64')
+        writer.write(TOPIC, serialize_message(Float64(data=1.0)), T0)
+    path = bag / 'cut_0.mcap'
+    os.truncate(path, path.stat().st_size - 20)
     result = subprocess.run([sys.executable, '-m', 'vibsep_core.cli', 'replay', str(bag)],
                             capture_output=True, text=True, timeout=30,
                             env=dict(os.environ, ROS_DOMAIN_ID=str(DOMAIN_ID)))
     assert result.returncode == 2
     assert f'vibsep bag repair {bag}' in result.stderr
-    writer.close()
 
 
 def test_start_skips_the_first_seconds(ros, recorded_bag):

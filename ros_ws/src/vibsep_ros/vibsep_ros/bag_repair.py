@@ -1,10 +1,12 @@
 """``vibsep bag repair BAG``: make a bag cut by a hard stop readable again.
 
-A writer killed before finishing leaves an ``.mcap`` file without summary and footer, which
-``rosbags`` and ``mcap``'s indexed reader refuse. The repair reads the file sequentially
-(``mcap.stream_reader.StreamReader``) up to the last whole chunk, writes those records into a
-finished file (the cut original is kept beside it as ``<name>.mcap.cut``), and rebuilds
-``metadata.yaml`` from the files. Finished files are left as they are.
+vibsep's logger leaves a finished file after every flush, so a killed logger needs no repair;
+but a power loss or a full disk in the middle of a write, or another writer (``ros2 bag
+record``) killed before finishing, leaves an ``.mcap`` file without a valid summary and
+footer, which ``rosbags`` and ``mcap``'s indexed reader refuse. The repair reads the file
+sequentially (``mcap.stream_reader.StreamReader``) up to the last whole chunk, writes those
+records into a finished file (the cut original is kept beside it as ``<name>.mcap.cut``), and
+rebuilds ``metadata.yaml`` from the files. Finished files are left as they are.
 """
 
 import argparse

@@ -8,18 +8,18 @@ type holding the full definition text (dependencies appended after a line of 80 
 ``offered_qos_profiles`` and ``topic_type_hash`` metadata, zstd chunks, and, when finished, the
 ``rosbag2`` metadata record.
 
-Hard-stop safety: a chunk is closed, written and flushed to the OS whenever it holds
-``chunk_size`` bytes or ``flush_interval`` seconds have passed since the last flush, and
-``metadata.yaml`` is rewritten (atomically) right after, so after SIGKILL everything but the
-last ``flush_interval`` is in whole chunks that ``vibsep bag repair`` (``bag_repair.py``)
-turns back into a finished file.
+Hard-stop safety: a chunk is closed and written whenever it holds ``chunk_size`` bytes or
+``flush_interval`` seconds have passed since the last flush, together with a complete end of
+file (:mod:`vibsep_ros.mcap_file`), and ``metadata.yaml`` is rewritten (atomically) right
+after. After SIGKILL the bag opens directly with everything but the last ``flush_interval``;
+after a power loss in the middle of a write, ``vibsep bag repair`` (``bag_repair.py``) turns
+the cut file back into a finished one.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import functools
-import io
 import json
 import os
 import re
@@ -28,7 +28,8 @@ from pathlib import Path
 from typing import Mapping, Sequence
 
 import yaml
-from mcap.writer import CompressionType, Writer
+
+from vibsep_ros.mcap_file import McapFile
 
 METADATA_FILE_NAME = 'metadata.yaml'
 METADATA_VERSION = 9
@@ -375,10 +376,7 @@ class BagWriter:
         self._files: list[FileRecord] = []
         self._schema_ids: dict[str, int] = {}
         self._channel_ids: dict[str, int] = {}
-        self._raw = None
-        self._stream = None
-        self._mcap: Writer | None = None
-        self._pending_bytes = 0
+        self._file: McapFile | None = None
         self._last_flush_ns = time.monotonic_ns()
         self._closed = False
         if self.path.exists() and (not self.path.is_dir() or any(self.path.iterdir())):
@@ -471,24 +469,20 @@ class BagWriter:
             self._finish_file()
             self._open_file()
             current = self._files[-1]
-        try:
-            self._mcap.add_message(
-                self._channel_ids[topic], log_time=int(log_time_ns), data=bytes(data),
-                publish_time=int(log_time_ns if publish_time_ns is None else publish_time_ns),
-                sequence=int(sequence) & 0xFFFFFFFF)
-        except OSError as error:
-            raise self._write_error(error) from error
+        self._file.add_message(
+            self._channel_ids[topic], log_time=int(log_time_ns), data=bytes(data),
+            publish_time=int(log_time_ns if publish_time_ns is None else publish_time_ns),
+            sequence=int(sequence) & 0xFFFFFFFF)
         record.message_count += 1
         current.add(int(log_time_ns))
-        self._pending_bytes += len(data) + 31
-        if self._pending_bytes >= self._chunk_size:
+        if self._file.pending_bytes >= self._chunk_size:
             self.flush()
         else:
             self.flush_if_due()
 
     def flush_if_due(self) -> bool:
         """Flush when the flush interval has passed since the last one; True if it flushed."""
-        if self._pending_bytes and \
+        if not self._closed and self._file.pending_bytes and \
                 time.monotonic_ns() - self._last_flush_ns >= self._flush_interval_ns:
             self.flush()
             return True
@@ -499,12 +493,11 @@ class BagWriter:
         if self._closed:
             return
         try:
-            self._mcap.flush()
+            self._file.flush()
             if self._fsync:
-                os.fsync(self._raw.fileno())
+                self._file.fsync()
         except OSError as error:
             raise self._write_error(error) from error
-        self._pending_bytes = 0
         self._last_flush_ns = time.monotonic_ns()
         self._write_metadata()
 
@@ -527,7 +520,7 @@ class BagWriter:
     def _split_due(self, current: FileRecord, log_time_ns: int) -> bool:
         if current.message_count == 0:
             return False
-        if self._max_size and self._stream.tell() >= self._max_size:
+        if self._max_size and self._file.size >= self._max_size:
             return True
         return bool(self._max_duration_ns
                     and log_time_ns - current.start_ns >= self._max_duration_ns)
@@ -539,21 +532,14 @@ class BagWriter:
         failure = BagWriteError(
             error.errno, f'cannot write bag file {self.path / name}: {error.strerror}; '
             f'data up to the last flush is kept (run "vibsep bag repair {self.path}")')
-        if self._raw is not None:
-            # Closing the raw file under the buffer drops the unwritable buffered bytes
-            # instead of retrying the failed write.
-            self._raw.close()
+        if self._file is not None:
+            self._file.abandon()
         return failure
 
     def _open_file(self) -> None:
         file_record = FileRecord(f'{self.path.name}_{len(self._files)}.mcap')
         try:
-            self._raw = open(self.path / file_record.path, 'wb', buffering=0)
-            self._stream = io.BufferedWriter(self._raw)
-            # The MCAP writer's own size-based chunking is disabled: this class closes chunks
-            # itself so that every chunk write is followed by a metadata.yaml update.
-            self._mcap = Writer(self._stream, chunk_size=2**62, compression=CompressionType.ZSTD)
-            self._mcap.start(profile=MCAP_PROFILE, library=LIBRARY)
+            self._file = McapFile(self.path / file_record.path, MCAP_PROFILE, LIBRARY)
         except OSError as error:
             raise BagWriteError(error.errno, f'cannot create {self.path / file_record.path}: '
                                 f'{error.strerror}') from error
@@ -567,11 +553,11 @@ class BagWriter:
     def _register_channel(self, record: TopicRecord) -> None:
         schema_id = self._schema_ids.get(record.type_name)
         if schema_id is None:
-            schema_id = self._mcap.register_schema(
+            schema_id = self._file.register_schema(
                 name=record.type_name, encoding=SCHEMA_ENCODING,
                 data=message_definition(record.type_name).encode('utf-8'))
             self._schema_ids[record.type_name] = schema_id
-        self._channel_ids[record.name] = self._mcap.register_channel(
+        self._channel_ids[record.name] = self._file.register_channel(
             topic=record.name, message_encoding=record.serialization_format,
             schema_id=schema_id,
             metadata={'offered_qos_profiles': qos_profiles_yaml(record.offered_qos_profiles),
@@ -579,16 +565,13 @@ class BagWriter:
 
     def _finish_file(self) -> None:
         try:
-            self._mcap.add_metadata('rosbag2', {'serialized_metadata': _dump_yaml(
+            self._file.add_metadata('rosbag2', {'serialized_metadata': _dump_yaml(
                 bag_metadata(list(self._topics.values()), self._files, self._custom_data))})
-            self._mcap.finish()
-            self._stream.flush()
             if self._fsync:
-                os.fsync(self._raw.fileno())
-            self._stream.close()
+                self._file.fsync()
+            self._file.close()
         except OSError as error:
             raise self._write_error(error) from error
-        self._pending_bytes = 0
 
     def _write_metadata(self) -> None:
         write_metadata_file(
