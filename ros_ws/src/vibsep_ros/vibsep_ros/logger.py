@@ -109,7 +109,9 @@ class BagLogger(Node):
         self.declare_parameter('max_bagfile_size', 0, ParameterDescriptor(
             description='bytes after which a new .mcap file starts (0: never)', read_only=True,
             integer_range=[IntegerRange(from_value=0, to_value=2**62, step=1)]))
-        self.declare_parameter('max_bagfile_duration', 0.0, ParameterDescriptor(
+        # Files are split every 10 minutes by default: the end of file (with one index entry
+        # per chunk) is rewritten at every flush, so its size is kept bounded.
+        self.declare_parameter('max_bagfile_duration', 600.0, ParameterDescriptor(
             description='s of receive time after which a new .mcap file starts (0: never)',
             read_only=True,
             floating_point_range=[FloatingPointRange(from_value=0.0, to_value=1e6, step=0.0)]))

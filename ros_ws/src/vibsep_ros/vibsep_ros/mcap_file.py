@@ -54,7 +54,10 @@ class McapFile:
         self._size = 0
         self._schemas: dict[int, Schema] = {}
         self._channels: dict[int, Channel] = {}
-        self._chunk_indexes: list[ChunkIndex] = []
+        # Serialized chunk indexes, appended as chunks are written: the end of file is
+        # rewritten at every flush, and re-serializing thousands of indexes each time would
+        # cost more than the data.
+        self._chunk_indexes = bytearray()
         self._metadata_indexes: list[MetadataIndex] = []
         self._statistics = Statistics(
             attachment_count=0, channel_count=0, channel_message_counts={}, chunk_count=0,
@@ -152,7 +155,7 @@ class McapFile:
         for channel_id, index in builder.message_indices.items():
             index_offsets[channel_id] = self._data_end + len(chunk) + len(message_indexes)
             message_indexes += _serialize(index)
-        self._chunk_indexes.append(ChunkIndex(
+        self._chunk_indexes += _serialize(ChunkIndex(
             message_start_time=builder.message_start_time,
             message_end_time=builder.message_end_time, chunk_start_offset=self._data_end,
             chunk_length=len(chunk), message_index_offsets=index_offsets,
@@ -167,14 +170,13 @@ class McapFile:
         data_end_record = _serialize(DataEnd(data_section_crc=0))
         summary_start = data_end + len(data_end_record)
         summary, offsets = b'', []
-        groups = ((Opcode.SCHEMA, list(self._schemas.values())),
-                  (Opcode.CHANNEL, list(self._channels.values())),
-                  (Opcode.STATISTICS, [self._statistics]),
-                  (Opcode.CHUNK_INDEX, self._chunk_indexes),
-                  (Opcode.METADATA_INDEX, self._metadata_indexes))
-        for opcode, records in groups:
-            if records:
-                group = _serialize(*records)
+        groups = ((Opcode.SCHEMA, _serialize(*self._schemas.values())),
+                  (Opcode.CHANNEL, _serialize(*self._channels.values())),
+                  (Opcode.STATISTICS, _serialize(self._statistics)),
+                  (Opcode.CHUNK_INDEX, bytes(self._chunk_indexes)),
+                  (Opcode.METADATA_INDEX, _serialize(*self._metadata_indexes)))
+        for opcode, group in groups:
+            if group:
                 offsets.append(SummaryOffset(group_opcode=opcode,
                                              group_start=summary_start + len(summary),
                                              group_length=len(group)))
