@@ -2,13 +2,17 @@
 
 import os
 import shutil
+import struct
 import subprocess
 import sys
 import textwrap
+import zlib
 
 import pytest
 import yaml
 from mcap.reader import make_reader
+from mcap.records import Message
+from mcap.stream_reader import StreamReader
 from mcap_ros2.decoder import DecoderFactory
 from numpy.testing import assert_allclose
 from rclpy.serialization import serialize_message
@@ -222,3 +226,17 @@ def test_file_size_limit_keeps_flushed_data_readable(tmp_path):
     assert values == [float(i) for i in range(len(values))]
     assert report.messages == len(values)
     assert read_metadata_file(tmp_path / 'full')['message_count'] == len(values)
+
+
+def test_file_end_follows_the_mcap_specification(small_bag):
+    """Footer CRC over the summary as the MCAP spec defines it; chunk CRCs valid."""
+    data = (small_bag / 'run_0.mcap').read_bytes()
+    assert data[:8] == data[-8:] == b'\x89MCAP0\r\n'
+    footer = data[-8 - 29:-8]  # opcode, length, summary_start, summary_offset_start, crc
+    opcode, length, summary_start, offset_start, crc = struct.unpack('<BQQQI', footer)
+    assert (opcode, length) == (0x02, 20)
+    assert summary_start < offset_start < len(data) - 8 - 29
+    assert zlib.crc32(data[summary_start:len(data) - 8 - 4]) == crc
+    with open(small_bag / 'run_0.mcap', 'rb') as stream:
+        records = list(StreamReader(stream, validate_crcs=True).records)
+    assert sum(isinstance(r, Message) for r in records) == 600
