@@ -1,13 +1,30 @@
 #!/usr/bin/env bash
-# Benchmarks of the vibsep core: real-time factors (fixed-step, adaptive, naive sympy+solve_ivp,
-# MuJoCo), cost per evaluation and per step, sweep throughput, and their ratios.
+# All benchmarks, printed as figures and ratios measured in this one run on this machine:
+#   1. the core: real-time factors (fixed-step, adaptive, naive sympy+solve_ivp, MuJoCo), cost
+#      per evaluation and per step, sweep throughput (launch_scripts/bench.py);
+#   2. the live twin: simulator CPU and overruns at real time, command latency, fastest
+#      real-time factor (launch_scripts/bench_ros.py, picture in out/bench_ros.png);
+#   3. the logger: throughput and CPU at the twin's rates, loss under a 10x burst
+#      (launch_scripts/bench_logger.py).
 #
-#   launch_scripts/bench.sh [--quick]
+#   bash launch_scripts/bench.sh [--quick]
 set -euo pipefail
 repo="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
-if [ ! -x "$repo/.venv/bin/python" ]; then
-    bash "$repo/launch_scripts/setup_env.sh"
-fi
+bash "$repo/launch_scripts/setup_env.sh"
 # shellcheck source=/dev/null
 source "$repo/launch_scripts/env.sh"
-exec python "$repo/launch_scripts/bench.py" "$@"
+quick=()
+logger_args=()
+if [ "${1:-}" = "--quick" ]; then
+    quick=(--quick)
+    logger_args=(--window 5 --burst 5)
+fi
+cd "$repo"
+echo "== core =="
+python launch_scripts/bench.py "${quick[@]}"
+echo
+echo "== live twin =="
+python launch_scripts/bench_ros.py "${quick[@]}"
+echo
+echo "== logger =="
+python launch_scripts/bench_logger.py "${logger_args[@]}"
