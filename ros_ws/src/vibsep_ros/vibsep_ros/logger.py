@@ -23,7 +23,6 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.event_handler import SubscriptionEventCallbacks
-from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.serialization import deserialize_message
@@ -401,24 +400,9 @@ class BagLogger(Node):
         return summary
 
 
-def run_recorder(node_class, configuration_errors, args=None) -> int:
-    """:func:`vibsep_ros.runtime.run` for nodes that must finish a file when stopped.
-
-    A stop signal can shut the context down while the executor builds its wait set; rclpy
-    then raises ``RCLError``. The node was destroyed (its file finished) on the way out, so
-    that is a clean stop, exit code 0.
-    """
-    try:
-        return run(node_class, configuration_errors, args)
-    except _rclpy.RCLError:
-        if rclpy.ok():
-            raise
-        return 0
-
-
 def main(args=None):
     """Record until SIGINT/SIGTERM; the bag is finished when the node is destroyed."""
-    return run_recorder(BagLogger, (), args)
+    return run(BagLogger, (), args)
 
 
 if __name__ == '__main__':

@@ -4,6 +4,7 @@ import rclpy
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException
+from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 
 EXIT_BAD_CONFIGURATION = 2
 
@@ -50,6 +51,12 @@ def run(node_class, configuration_errors, args=None, *, logger_name=None):
     -------
     int
         Process exit code: 0 after a clean stop, 2 for a bad configuration.
+
+    Notes
+    -----
+    A stop signal can shut the context down while the executor builds its wait set; rclpy
+    then raises ``RCLError``. The node is destroyed (files finished) on the way out, so that is
+    a clean stop too.
     """
     rclpy.init(args=args)
     try:
@@ -65,6 +72,9 @@ def run(node_class, configuration_errors, args=None, *, logger_name=None):
         rclpy.spin(node)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
+    except _rclpy.RCLError:
+        if rclpy.ok():
+            raise
     finally:
         node.destroy_node()
         rclpy.try_shutdown()

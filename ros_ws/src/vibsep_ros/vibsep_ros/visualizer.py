@@ -15,8 +15,7 @@ from vibsep_core.params import ParameterError, load_params
 
 from vibsep_ros import interface
 from vibsep_ros.rerun_scene import FRAME_COORDINATES, SeparatorScene, log_message
-from vibsep_ros.logger import run_recorder
-from vibsep_ros.runtime import descriptor
+from vibsep_ros.runtime import descriptor, run
 
 NODE_NAME = 'visualizer'
 SINKS = ('file', 'spawn', 'connect', 'serve')
@@ -129,7 +128,7 @@ class Visualizer(Node):
 
 def main(args=None):
     """Run the visualizer until interrupted; exit code 2 for a bad configuration."""
-    return run_recorder(Visualizer, (ParameterError, ValueError, OSError), args)
+    return run(Visualizer, (ParameterError, ValueError, OSError), args)
 
 
 if __name__ == '__main__':
