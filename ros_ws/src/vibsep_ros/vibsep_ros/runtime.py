@@ -1,12 +1,16 @@
 """What every vibsep node shares: parameter descriptors and the jazzy-demo main loop."""
 
+import signal
+import threading
+
 import rclpy
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 from rclpy.exceptions import ParameterException
-from rclpy.executors import ExternalShutdownException
-from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.signals import SignalHandlerOptions
 
 EXIT_BAD_CONFIGURATION = 2
+STOP_POLL_S = 0.1  # s; longest a stop signal waits for the spin loop to see it
 
 
 def descriptor(description, type_, *, floating=None, integer=None, constraints=''):
@@ -34,7 +38,7 @@ def descriptor(description, type_, *, floating=None, integer=None, constraints='
 
 
 def run(node_class, configuration_errors, args=None, *, logger_name=None):
-    """Create ``node_class()`` and spin it until Ctrl-C or shutdown.
+    """Create ``node_class()`` and spin it until SIGINT, SIGTERM or shutdown.
 
     Parameters
     ----------
@@ -54,28 +58,36 @@ def run(node_class, configuration_errors, args=None, *, logger_name=None):
 
     Notes
     -----
-    A stop signal can shut the context down while the executor builds its wait set; rclpy
-    then raises ``RCLError``. The node is destroyed (files finished) on the way out, so that is
-    a clean stop too.
+    The stop signals only set a flag that the spin loop checks at least every
+    :data:`STOP_POLL_S`. rclpy's own handlers would instead shut the context down and raise
+    ``KeyboardInterrupt`` wherever the main thread happens to be — inside a callback, even
+    inside a C call, where it surfaces as another exception — and the node's last log lines and
+    file writes in ``destroy_node`` would then find the context gone. Here the node is
+    destroyed while the context is still valid, then the context is shut down.
     """
-    rclpy.init(args=args)
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    stop = threading.Event()
+    previous = {number: signal.signal(number, lambda *_: stop.set())
+                for number in (signal.SIGINT, signal.SIGTERM)}
     try:
-        node = node_class()
-    except (ParameterException, *configuration_errors) as error:
-        rclpy.logging.get_logger(logger_name or node_class.__name__).fatal(f'cannot start: {error}')
-        rclpy.try_shutdown()
-        return EXIT_BAD_CONFIGURATION
-    except KeyboardInterrupt:
-        rclpy.try_shutdown()
+        try:
+            node = node_class()
+        except (ParameterException, *configuration_errors) as error:
+            rclpy.logging.get_logger(logger_name or node_class.__name__).fatal(f'cannot start: {error}')
+            return EXIT_BAD_CONFIGURATION
+        executor = SingleThreadedExecutor()
+        executor.add_node(node)
+        try:
+            while not stop.is_set() and rclpy.ok():
+                executor.spin_once(timeout_sec=STOP_POLL_S)
+        except (KeyboardInterrupt, ExternalShutdownException):
+            pass
+        finally:
+            executor.remove_node(node)
+            node.destroy_node()
+            executor.shutdown()
         return 0
-    try:
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except _rclpy.RCLError:
-        if rclpy.ok():
-            raise
     finally:
-        node.destroy_node()
         rclpy.try_shutdown()
-    return 0
+        for number, handler in previous.items():
+            signal.signal(number, handler)
