@@ -6,6 +6,7 @@ motor setpoint, given as a constant or as a piecewise-linear schedule ``(times, 
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import math
 from pathlib import Path
@@ -250,8 +251,12 @@ def simulate(params: Params, duration: float, *, variant: str = "exact", method:
     variant_code = VARIANT_CODE[variant]
     p = params.as_vector()
     chunk = max(1, round(1.0 / sample_dt)) if progress else n_samples
-    with tqdm(total=n_samples * sample_dt, unit="sim s", disable=not progress,
-              bar_format="{l_bar}{bar}| {n:.1f}/{total:.1f} sim s [{elapsed}<{remaining}]") as bar:
+    # No bar object at all without progress: making a disabled one costs milliseconds, which
+    # a sweep of short cases would pay per case.
+    bar_context = (tqdm(total=n_samples * sample_dt, unit="sim s",
+                        bar_format="{l_bar}{bar}| {n:.1f}/{total:.1f} sim s [{elapsed}<{remaining}]")
+                   if progress else contextlib.nullcontext())
+    with bar_context as bar:
         for start in range(0, n_samples, chunk):
             count = min(chunk, n_samples - start)
             t_start = start * sample_dt
@@ -262,7 +267,8 @@ def simulate(params: Params, duration: float, *, variant: str = "exact", method:
             else:
                 dopri5_run(variant_code, state, t_start, sample_dt, count, p, sp_times, sp_values,
                            rtol, atol, block, _DP_C, _DP_A, _DP_E)
-            bar.update(count * sample_dt)
+            if bar is not None:
+                bar.update(count * sample_dt)
     t = np.arange(n_samples + 1) * sample_dt
     setpoints = np.interp(t, sp_times, sp_values)
     torque = motor_torque(records[:, 13], setpoints, params.T_s, params.omega)
