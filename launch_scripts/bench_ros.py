@@ -82,13 +82,16 @@ def bare_core_cpu_s_per_sim_s(sim_seconds, steps_per_call=5):
     return (time.process_time() - started) / (calls * steps_per_call * simulator.dt)
 
 
-def measure_latency(probe, repeats):
-    """Seconds from publishing a speed command to the first setpoint that moved toward it."""
+def measure_latency(probe, repeats, last):
+    """Seconds from publishing a speed command to the first setpoint that moved toward it.
+
+    ``last`` is the setpoint in force (rad/s): the drive publishes only changes.
+    """
     setpoints = probe.received[interface.SETPOINT]
     latencies = []
     for index in tqdm(range(repeats), desc='command latency', file=sys.stderr):
         probe.spin_for(0.3)
-        last = setpoints[-1].data
+        last = setpoints[-1].data if setpoints else last
         target = 60.0 if index % 2 == 0 else 100.0
         count = len(setpoints)
         sent = time.monotonic()
@@ -163,8 +166,9 @@ def main():
         probe.spin_until(lambda: probe.shaft_speed() > 100.0, 60.0, 'run-up to 104.72 rad/s')
         probe.spin_for(2.0)
         real_time = measure_real_time(twin, probe, window)
+        setpoint = probe.received[interface.SETPOINT][-1].data
         probe.clear()
-        latencies = measure_latency(probe, 10 if args.quick else 30)
+        latencies = measure_latency(probe, 10 if args.quick else 30, setpoint)
         fastest_rtf, fastest_overruns = measure_fastest(probe, 5.0 if args.quick else 10.0)
         code = twin.stop()
     finally:

@@ -283,10 +283,11 @@ def motor(context, **parameters):
 class Shafts:
     """Stands in for the simulator: joint states stamped in simulation time, 5 ms apart."""
 
-    def __init__(self, probe, executor):
+    def __init__(self, probe, executor, drive):
         self.publisher = probe.node.create_publisher(JointState, interface.JOINT_STATES,
                                                      interface.STATE_QOS)
         self.executor = executor
+        self.drive = drive
         self.setpoints = probe.received[interface.SETPOINT]
         self.stamp_ns = 0
         spin_until(executor, lambda: self.publisher.get_subscription_count() > 0,
@@ -295,16 +296,21 @@ class Shafts:
         spin_until(executor, lambda: self.setpoints, what='the latched initial setpoint')
 
     def run(self, count, speed=0.0):
-        """Publish ``count`` joint states; return the setpoints the motor answered with."""
+        """Publish ``count`` joint states; return the setpoint in force after each.
+
+        The drive publishes only changed setpoints (the topic is latched), so each step waits
+        until the drive has taken the joint state and the newest received setpoint is the
+        drive's.
+        """
         answers = []
         for _ in range(count):
             self.stamp_ns += STEP_NS
             message = JointState(name=list(interface.SHAFT_JOINTS), velocity=[speed, -speed])
             message.header.stamp = interface.stamp_from_ns(self.stamp_ns)
-            answered = len(self.setpoints)
             self.publisher.publish(message)
-            spin_until(self.executor, lambda: len(self.setpoints) > answered,
-                       what='the setpoint answering a joint state')
+            spin_until(self.executor, lambda: self.drive._last_stamp_ns == self.stamp_ns
+                       and self.setpoints[-1].data == self.drive._setpoint,
+                       what='the drive taking the joint state')
             answers.append(self.setpoints[-1].data)
         return answers
 
@@ -312,10 +318,10 @@ class Shafts:
 def test_motor_ramps_in_simulation_time_and_rejects_bad_commands(ros):
     context, executor, add = ros
     probe = Probe(context, add)
-    add(motor(context, acceleration=100.0, diagnostics_period=0.2))
+    drive = add(motor(context, acceleration=100.0, diagnostics_period=0.2))
     commands = probe.node.create_publisher(Float64, interface.SPEED_CMD, interface.COMMAND_QOS)
     spin_until(executor, lambda: commands.get_subscription_count() > 0, what='motor subscription')
-    shafts = Shafts(probe, executor)
+    shafts = Shafts(probe, executor, drive)
     commands.publish(Float64(data=20.0))
     spin_until(executor, lambda: (probe.status_values('motor')[1] or {}).get(
         'speed_command_rad_s') == '20', what='the command accepted')
@@ -343,8 +349,9 @@ def test_motor_ramps_in_simulation_time_and_rejects_bad_commands(ros):
 def test_motor_pi_loop_raises_setpoint_against_slip(ros):
     context, executor, add = ros
     probe = Probe(context, add)
-    add(motor(context, initial_speed=20.0, acceleration=1e5, pi_enabled=True, kp=0.5, ki=5.0))
-    shafts = Shafts(probe, executor)
+    drive = add(motor(context, initial_speed=20.0, acceleration=1e5, pi_enabled=True, kp=0.5,
+                      ki=5.0))
+    shafts = Shafts(probe, executor, drive)
     setpoints = shafts.run(201, speed=18.0)
     # From the second joint state on the reference is 20 and the measured speed 18: error
     # 2 rad/s, proportional part 1 rad/s, integral 5 * 2 * t after t s of simulation time.
@@ -361,8 +368,8 @@ def test_motor_refuses_bad_initial_speed(ros):
 def test_motor_restarts_its_ramp_when_simulation_time_goes_back(ros):
     context, executor, add = ros
     probe = Probe(context, add)
-    add(motor(context, initial_speed=50.0, acceleration=100.0))
-    shafts = Shafts(probe, executor)
+    drive = add(motor(context, initial_speed=50.0, acceleration=100.0))
+    shafts = Shafts(probe, executor, drive)
     assert shafts.run(120)[-1] == 50.0
     shafts.stamp_ns = 0  # the simulator was reset
     assert_allclose(shafts.run(4), [0.0, 0.5, 1.0, 1.5], atol=1e-12)

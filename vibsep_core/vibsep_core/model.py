@@ -222,16 +222,23 @@ def frame_rotation(variant: str, angles) -> np.ndarray:
     """
     angles = np.asarray(angles, dtype=float)
     psi, theta, phi = angles[..., 0], angles[..., 1], angles[..., 2]
+    rotation = np.empty(angles.shape[:-1] + (3, 3))
     if check_variant(variant) == "paper":
-        one = np.ones_like(psi)
-        rows = [[one, -phi, theta], [phi, one, -psi], [-theta, psi, one]]
-    else:
-        cx, sx, cy, sy = np.cos(psi), np.sin(psi), np.cos(theta), np.sin(theta)
-        cz, sz = np.cos(phi), np.sin(phi)
-        rows = [[cy * cz, -cy * sz, sy],
-                [cx * sz + sx * sy * cz, cx * cz - sx * sy * sz, -sx * cy],
-                [sx * sz - cx * sy * cz, sx * cz + cx * sy * sz, cx * cy]]
-    return np.stack([np.stack(row, axis=-1) for row in rows], axis=-2)
+        rotation[...] = np.eye(3)
+        rotation[..., 0, 1], rotation[..., 0, 2] = -phi, theta
+        rotation[..., 1, 0], rotation[..., 1, 2] = phi, -psi
+        rotation[..., 2, 0], rotation[..., 2, 1] = -theta, psi
+        return rotation
+    cx, sx, cy, sy = np.cos(psi), np.sin(psi), np.cos(theta), np.sin(theta)
+    cz, sz = np.cos(phi), np.sin(phi)
+    rotation[..., 0, 0], rotation[..., 0, 1], rotation[..., 0, 2] = cy * cz, -cy * sz, sy
+    rotation[..., 1, 0] = cx * sz + sx * sy * cz
+    rotation[..., 1, 1] = cx * cz - sx * sy * sz
+    rotation[..., 1, 2] = -sx * cy
+    rotation[..., 2, 0] = sx * sz - cx * sy * cz
+    rotation[..., 2, 1] = sx * cz + cx * sy * sz
+    rotation[..., 2, 2] = cx * cy
+    return rotation
 
 
 def body_points(variant: str, q, local_points) -> np.ndarray:

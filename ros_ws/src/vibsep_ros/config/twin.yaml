@@ -9,7 +9,7 @@
     state_rate: 200.0         # Hz of simulated time: pose, twist, joint states, points, /clock
     marker_rate: 10.0         # Hz of simulated time: RViz markers
     trail_duration: 0.5       # s of simulated time shown as marker trails
-    max_catch_up_steps: 200   # physics steps one late tick may catch up
+    max_catch_up_steps: 1000  # physics steps (1 s) one late tick may catch up
 /**/motor:
   ros__parameters:
     max_speed: 160.0          # rad/s, largest accepted speed command

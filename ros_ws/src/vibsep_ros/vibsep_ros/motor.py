@@ -158,8 +158,12 @@ class MotorNode(Node):
             if 0.0 <= unclamped <= limit:
                 self._integral = integral
             setpoint = self._reference + proportional + self._integral
-        self._setpoint = min(max(setpoint, 0.0), limit)
-        self._publish_setpoint()
+        setpoint = min(max(setpoint, 0.0), limit)
+        # The setpoint topic is latched, so an unchanged value is not sent again: at a steady
+        # command the simulator is not woken 200 times a second for nothing.
+        if setpoint != self._setpoint:
+            self._setpoint = setpoint
+            self._publish_setpoint()
 
     def _publish_setpoint(self):
         self._setpoint_pub.publish(Float64(data=self._setpoint))

@@ -90,7 +90,9 @@ class SimulatorNode(Node):
         self.declare_parameter('diagnostics_period', 1.0, descriptor(
             'Period of /diagnostics, wall-clock s.', ParameterType.PARAMETER_DOUBLE,
             floating=(0.1, 60.0)))
-        self.declare_parameter('max_catch_up_steps', 200, descriptor(
+        # 1 s of physics: a process starved for a moment by its neighbours (another node
+        # starting on the same two cores) catches up rather than losing simulation time.
+        self.declare_parameter('max_catch_up_steps', 1000, descriptor(
             'Most physics steps one late tick may integrate to catch up; beyond it the lag '
             'is dropped and counted as an overrun.', ParameterType.PARAMETER_INTEGER,
             integer=(1, 1_000_000)))
