@@ -1,5 +1,6 @@
 """Logger node over real DDS in a private context: counts, values, QoS, losses, errors."""
 
+import functools
 import os
 import time
 
@@ -15,6 +16,7 @@ from rosbags.highlevel import AnyReader
 from rosgraph_msgs.msg import Clock
 from std_msgs.msg import Float64
 
+import node_waits
 from vibsep_ros import interface
 from vibsep_ros.bag_writer import read_metadata_file
 from vibsep_ros.logger import BagLogger
@@ -25,11 +27,7 @@ NAMESPACE = '/logtest'
 N_POSES = 300
 
 
-def spin_until(executor, predicate, timeout=10.0, what='condition'):
-    deadline = time.monotonic() + timeout
-    while not predicate():
-        assert time.monotonic() < deadline, f'timed out after {timeout} s waiting for {what}'
-        executor.spin_once(timeout_sec=0.02)
+spin_until = functools.partial(node_waits.spin_until, timeout=10.0)
 
 
 def make_logger(context, bag, **parameters):

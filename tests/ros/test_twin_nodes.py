@@ -1,5 +1,6 @@
 """Simulator and motor nodes over real DDS in a private context and executor."""
 
+import functools
 import math
 import os
 import subprocess
@@ -21,6 +22,7 @@ from std_srvs.srv import SetBool, Trigger
 
 from vibsep_core.model import VARIANTS, static_equilibrium
 from vibsep_core.params import load_params
+import node_waits
 from vibsep_ros import interface
 from vibsep_ros.motor import MotorNode, ramp_toward, speed_command_error
 from vibsep_ros.simulator import SimulatorNode
@@ -30,11 +32,7 @@ NAMESPACE = '/nodetest'
 STEP_NS = 5_000_000  # one state period at the default 200 Hz
 
 
-def spin_until(executor, predicate, timeout=15.0, what='condition'):
-    deadline = time.monotonic() + timeout
-    while not predicate():
-        assert time.monotonic() < deadline, f'timed out after {timeout} s waiting for {what}'
-        executor.spin_once(timeout_sec=0.01)
+spin_until = functools.partial(node_waits.spin_until, timeout=15.0)
 
 
 class Probe:
