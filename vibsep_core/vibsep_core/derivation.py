@@ -45,10 +45,9 @@ from pathlib import Path
 import sympy as sp
 from sympy.printing.pycode import PythonCodePrinter
 
+from .coordinates import COORDINATE_NAMES, VARIANTS
 from .params import PARAM_KEYS, VECTOR_KEYS
 
-VARIANTS = ("paper", "exact")
-COORDINATE_NAMES = ("x", "y", "z", "psi", "theta", "phi", "phi_d")
 GENERATED_PATH = Path(__file__).parent / "_generated.py"
 
 

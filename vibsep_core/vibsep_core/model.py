@@ -14,7 +14,7 @@ import numba
 import numpy as np
 
 from . import _generated
-from .derivation import COORDINATE_NAMES, VARIANTS
+from .coordinates import COORDINATE_NAMES, VARIANTS
 from .motor import motor_torque
 from .params import PARAM_INDEX, Params
 
