@@ -8,6 +8,7 @@ import pytest
 from numpy.testing import assert_allclose
 
 from vibsep_core import analysis, cli, frf, model, params, sifting
+from vibsep_core.steady import mean_speed
 
 TOLERANCE = 5e-3  # the model issue's: 0.5 % on every component above 1 % of the largest
 
@@ -19,7 +20,7 @@ def paper_run(paper_runs):
 
 @pytest.fixture(scope="module")
 def paper_response(paper_run):
-    return frf.frequency_response(paper_run.params, [analysis.mean_speed(paper_run)])
+    return frf.frequency_response(paper_run.params, [mean_speed(paper_run)])
 
 
 def _significant(values):

@@ -7,6 +7,7 @@ from numpy.testing import assert_allclose
 
 from vibsep_core import analysis, model
 from vibsep_core.integrate import DEFAULT_DT, FixedStepSimulator, setpoint_schedule, simulate
+from vibsep_core.steady import mean_speed
 
 
 @pytest.fixture(scope="module")
@@ -67,7 +68,7 @@ def test_start_from_rest_runs_up_through_resonances(paper_runs, paper_params):
     early = run.t < 3 * tau
     assert_allclose(run.qd[early, 6], paper_params.omega * (1 - np.exp(-run.t[early] / tau)),
                     atol=0.01 * paper_params.omega)
-    assert analysis.mean_speed(run) == pytest.approx(paper_params.omega, rel=0.01)
+    assert mean_speed(run) == pytest.approx(paper_params.omega, rel=0.01)
 
 
 def test_stepwise_simulator_equals_batch_run(paper_params):

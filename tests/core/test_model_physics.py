@@ -7,6 +7,7 @@ from numpy.testing import assert_allclose
 
 from vibsep_core import analysis, model
 from vibsep_core.integrate import simulate
+from vibsep_core.steady import mean_speed, steady_window
 
 DAMPERS = ("b_x", "b_y", "b_z", "b_x5", "b_y5", "b_z5")
 
@@ -102,7 +103,7 @@ def hand_built_frequency_response(params, speed):
 def test_steady_state_equals_linear_frequency_response(paper_params, paper_runs, changes):
     params = paper_params.replace(**changes)
     run = paper_runs["exact"] if not changes else simulate(params, 8.0, variant="exact")
-    speed = analysis.mean_speed(run)
+    speed = mean_speed(run)
     expected = hand_built_frequency_response(params, speed)
     steady = analysis.steady_state(run)
     simulated = np.array([value["amplitude"] * np.exp(1j * value["phase_rad"]) for value in steady.values()])
@@ -115,7 +116,7 @@ def test_steady_state_equals_linear_frequency_response(paper_params, paper_runs,
 
 def test_beta_zero_keeps_motion_in_plane(paper_runs):
     run = paper_runs["exact"]
-    window = analysis.steady_window(run)
+    window = steady_window(run)
     y = np.ptp(run.q[window, 1])
     for index in (0, 2):  # x and z: the frame stays in the plane of the force
         assert np.ptp(run.q[window, index]) < 1e-3 * y

@@ -15,29 +15,9 @@ from .model import (FRAME_COORDINATES, N_DOF, check_variant, damping_matrix, gen
                     mass_matrix, stiffness_matrix, static_equilibrium)
 from .params import Params
 from .spectrum import amplitude_spectrum, dominant_frequency_hz as spectrum_peak_hz
+from .steady import steady_window
 
-STEADY_FRACTION = 0.25  # the steady window is the last quarter of a run ...
-MIN_STEADY_S = 1.0  # ... but at least this long
 _AVERAGING_ANGLES = 24  # shaft angles over which the linear model is averaged per revolution
-
-
-def steady_window(traj: Trajectory) -> slice:
-    """Samples of whole shaft revolutions in the last quarter of the run (at least 1 s).
-
-    Raises
-    ------
-    ValueError
-        If the run is shorter than 1 s or the shafts turn less than one revolution in it.
-    """
-    duration = traj.t[-1] - traj.t[0]
-    if duration < MIN_STEADY_S:
-        raise ValueError(f"duration must be >= {MIN_STEADY_S} s for a steady state, got {duration:.6g} s")
-    start = int(np.searchsorted(traj.t, traj.t[-1] - max(STEADY_FRACTION * duration, MIN_STEADY_S)))
-    turns = traj.q[:, 6] / (2 * np.pi)
-    first, last = np.ceil(turns[start]), np.floor(turns[-1])
-    if last - first < 1:
-        raise ValueError("the shafts make less than one revolution in the steady window")
-    return slice(int(np.searchsorted(turns, first)), int(np.searchsorted(turns, last)))
 
 
 def harmonic_amplitude(shaft_angle, signal, order: int = 1) -> tuple[float, float]:
@@ -76,12 +56,6 @@ def steady_state(traj: Trajectory) -> dict[str, dict[str, float]]:
         amplitude, phase = harmonic_amplitude(traj.q[window, 6], traj.q[window, index])
         result[name] = {"amplitude": amplitude, "phase_rad": phase}
     return result
-
-
-def mean_speed(traj: Trajectory) -> float:
-    """Mean shaft speed over the steady window, rad/s."""
-    window = steady_window(traj)
-    return float(np.mean(traj.qd[window, 6]))
 
 
 def dominant_frequency_hz(traj: Trajectory) -> float:

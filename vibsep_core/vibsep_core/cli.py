@@ -14,7 +14,7 @@ import time
 
 import numpy as np
 
-from . import analysis, frf, plots, runup, sifting, spectrum, sweep
+from . import analysis, frf, plots, runup, sifting, spectrum, steady, sweep
 from .derivation import VARIANTS
 from .integrate import DEFAULT_DT, simulate
 from .params import ParameterError, load_params, parse_assignment
@@ -60,7 +60,7 @@ def simulation_report(traj, wall_time: float, sifting_x: float | None = None) ->
     return {
         "model": traj.variant,
         "duration_s": duration,
-        "mean_speed_rad_s": analysis.mean_speed(traj),
+        "mean_speed_rad_s": steady.mean_speed(traj),
         "dominant_frequency_hz": analysis.dominant_frequency_hz(traj),
         "steady_state": analysis.steady_state(traj),
         "harmonic_amplitudes": spectrum.frame_harmonics(traj),
@@ -72,8 +72,8 @@ def simulation_report(traj, wall_time: float, sifting_x: float | None = None) ->
 
 def run_simulate(args: argparse.Namespace) -> int:
     params = params_from_args(args)
-    if not (np.isfinite(args.duration) and args.duration >= analysis.MIN_STEADY_S):
-        raise ParameterError("duration", f"must be >= {analysis.MIN_STEADY_S} s (got {args.duration!r})")
+    if not (np.isfinite(args.duration) and args.duration >= steady.MIN_STEADY_S):
+        raise ParameterError("duration", f"must be >= {steady.MIN_STEADY_S} s (got {args.duration!r})")
     progress = sys.stderr.isatty() if args.progress is None else args.progress
     # One step first, so that loading the compiled kernels is not counted as simulation time.
     simulate(params, args.dt, variant=args.model, method=args.method, dt=args.dt, sample_dt=args.dt)
@@ -134,9 +134,9 @@ def build_parser() -> argparse.ArgumentParser:
 # Subcommands implemented in the ROS package, imported only when run, so that the core never
 # imports rclpy: name -> (module with main(argv), help).
 ROS_SUBCOMMANDS = {
-    "bag": ("vibsep_ros.bag_cli", "bag tools: 'vibsep bag repair BAG' recovers a cut recording"),
+    "bag": ("vibsep_ros.bag.cli", "bag tools: 'vibsep bag repair BAG' recovers a cut recording"),
     "replay": ("vibsep_ros.replay", "publish a recorded bag back on its topics (ROS 2)"),
-    "rerun": ("vibsep_ros.rerun_bag", "convert a recorded bag to a Rerun .rrd recording"),
+    "rerun": ("vibsep_ros.rerun.convert", "convert a recorded bag to a Rerun .rrd recording"),
 }
 
 

@@ -17,7 +17,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402  (the backend must be chosen first)
 import numpy as np  # noqa: E402
 
-from . import analysis, model, spectrum  # noqa: E402
+from . import model, spectrum, steady  # noqa: E402
 from .params import unit  # noqa: E402
 
 DPI = 110
@@ -77,7 +77,7 @@ def plot_spectra(trajectory, path: str | Path, natural_frequencies_hz=None) -> P
     natural_frequencies_hz : array_like, optional
         Drawn as dotted vertical lines, Hz.
     """
-    shaft_hz = analysis.mean_speed(trajectory) / (2 * math.pi)
+    shaft_hz = steady.mean_speed(trajectory) / (2 * math.pi)
     result = spectrum.frame_spectrum(trajectory)
     samples = round(1.0 / (result.resolution_hz * (trajectory.t[1] - trajectory.t[0])))
     upper = min(result.frequency_hz[-1], 6.5 * shaft_hz)
@@ -307,7 +307,7 @@ def plot_run(trajectory, directory: str | Path, sifting_x: float | None = None) 
         plot_time_history(trajectory, directory / "time_history.png"),
         plot_spectra(trajectory, directory / "spectra.png", natural),
         plot_sifting(sifting.analyse(trajectory, surface), directory / "sifting.png"),
-        plot_frf(response, directory / "frf.png", analysis.mean_speed(trajectory)),
+        plot_frf(response, directory / "frf.png", steady.mean_speed(trajectory)),
     ]
 
 

@@ -7,7 +7,7 @@ all the power the motor can give (the Sommerfeld effect).
 
 Definitions
 -----------
-- final speed: mean shaft speed over the steady window (:func:`vibsep_core.analysis.mean_speed`);
+- final speed: mean shaft speed over the steady window (:func:`vibsep_core.steady.mean_speed`);
 - time to 99 %: first time the shaft speed reaches 99 % of the final speed (s);
 - run-up phase: from 0 to that time (the whole run if the speed never gets there);
 - peak displacement: largest ``|q_i(t) - q_i(0)|`` of each frame coordinate in the run-up phase;
@@ -26,7 +26,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from . import analysis, integrate, model
+from . import analysis, integrate, model, steady
 from .params import Params
 
 REACHED_FRACTION = 0.99
@@ -99,14 +99,14 @@ def analyse_runup(trajectory, natural_frequencies_hz) -> RunUp:
     RunUp
     """
     speed = trajectory.qd[:, 6]
-    final = analysis.mean_speed(trajectory)
+    final = steady.mean_speed(trajectory)
     reached = np.flatnonzero(speed >= REACHED_FRACTION * final) if final > 0 else np.array([])
     time_99 = float(trajectory.t[reached[0]]) if reached.size else float("nan")
     end = reached[0] + 1 if reached.size else len(speed)
     excursion = np.abs(trajectory.q[:end, :6] - trajectory.q[0, :6])
     peak_index = np.argmax(excursion, axis=0)
     names = model.FRAME_COORDINATES
-    window_speed = speed[analysis.steady_window(trajectory)]
+    window_speed = speed[steady.steady_window(trajectory)]
     tenth = max(1, len(window_speed) // 10)
     drift = float((window_speed[-tenth:].mean() - window_speed[:tenth].mean()) / final) if final else 0.0
     natural = np.asarray(natural_frequencies_hz, dtype=float)
@@ -115,13 +115,13 @@ def analyse_runup(trajectory, natural_frequencies_hz) -> RunUp:
     setpoint = float(trajectory.setpoint[-1])
     captured = bool(abs(drift) < HELD_DRIFT and final < CAPTURE_SPEED_FRACTION * setpoint
                     and abs(final_hz - nearest) <= CAPTURE_TOLERANCE * nearest)
-    steady = analysis.steady_state(trajectory)
+    at_shaft_frequency = analysis.steady_state(trajectory)
     return RunUp(
         final_speed_rad_s=final,
         time_to_99_percent_s=time_99,
         peak_displacement={n: float(excursion[peak_index[i], i]) for i, n in enumerate(names)},
         peak_time_s={n: float(trajectory.t[peak_index[i]]) for i, n in enumerate(names)},
-        steady_amplitude={n: steady[n]["amplitude"] for n in names},
+        steady_amplitude={n: at_shaft_frequency[n]["amplitude"] for n in names},
         speed_drift=drift,
         captured=captured,
         nearest_natural_frequency_hz=nearest,

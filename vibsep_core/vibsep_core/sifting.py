@@ -42,7 +42,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from . import analysis, model, spectrum
+from . import model, spectrum, steady
 
 #: Samples per shaft revolution at which the trajectories are analysed. Resampled onto exactly
 #: the whole revolutions of the steady window, the PCA covariance is exact for every shaft
@@ -202,7 +202,7 @@ def analyse(trajectory, local_points: np.ndarray | None = None,
     Parameters
     ----------
     trajectory : vibsep_core.integrate.Trajectory
-        A run long enough for :func:`vibsep_core.analysis.steady_window`.
+        A run long enough for :func:`vibsep_core.steady.steady_window`.
     local_points : numpy.ndarray, optional
         Points in frame coordinates, shape (n_points, 3), m; default
         :func:`vibsep_core.model.default_sifting_grid` in the plane ``x = x_s``.
@@ -218,7 +218,7 @@ def analyse(trajectory, local_points: np.ndarray | None = None,
     local_points = np.asarray(local_points, dtype=float)
     if local_points.ndim != 2 or local_points.shape[1] != 3 or len(local_points) == 0:
         raise ValueError(f"local_points: must have shape (n >= 1, 3) (got {local_points.shape})")
-    window = analysis.steady_window(trajectory)
+    window = steady.steady_window(trajectory)
     times, coordinates = spectrum.whole_revolution_samples(
         trajectory.t[window], trajectory.q[window, 6], trajectory.q[window],
         SAMPLES_PER_REVOLUTION)

@@ -1,7 +1,7 @@
 """Single-sided amplitude spectra (the paper's Fig. 5), dominant frequency and harmonics.
 
 Window: rectangular over a whole number of shaft revolutions (pass the samples of
-:func:`vibsep_core.analysis.steady_window`). For a periodic steady state this is the exact
+:func:`vibsep_core.steady.steady_window`). For a periodic steady state this is the exact
 choice: every harmonic of the shaft frequency falls on a bin, there is no leakage, and the bin
 value is the harmonic's amplitude without any window correction. A Hann window would only
 trade this exactness for leakage suppression that a whole-revolution record does not need.
@@ -17,6 +17,9 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+
+from .model import FRAME_COORDINATES
+from .steady import mean_speed, steady_window
 
 #: Largest relative deviation of the sample spacing from its mean that still counts as uniform.
 UNIFORM_SPACING_RTOL = 1e-6
@@ -179,8 +182,6 @@ def frame_spectrum(trajectory) -> Spectrum:
     Spectrum
         Amplitudes of shape (n_bins, 6): x, y, z in m, psi, theta, phi in rad.
     """
-    from .analysis import steady_window  # analysis builds on this module
-
     window = steady_window(trajectory)
     return amplitude_spectrum(*whole_revolution_samples(
         trajectory.t[window], trajectory.q[window, 6], trajectory.q[window, :6]))
@@ -195,8 +196,5 @@ def frame_harmonics(trajectory, count: int = 5) -> dict[str, list[float]]:
         Frame coordinate -> amplitudes of orders ``1 .. count`` of the mean shaft frequency
         (m or rad), from :func:`frame_spectrum`.
     """
-    from .analysis import mean_speed
-    from .model import FRAME_COORDINATES
-
     amplitudes = harmonics(frame_spectrum(trajectory), mean_speed(trajectory) / (2 * np.pi), count)
     return {name: amplitudes[:, i].tolist() for i, name in enumerate(FRAME_COORDINATES)}

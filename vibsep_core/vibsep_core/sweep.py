@@ -30,7 +30,7 @@ from pathlib import Path
 
 import numpy as np
 
-from . import analysis, integrate, sifting
+from . import analysis, integrate, sifting, steady
 from .params import VECTOR_KEYS, ParameterError, Params, load_params, parse_assignment
 
 #: Chunks handed to each worker on average: enough for an even load and a smooth progress bar,
@@ -122,7 +122,7 @@ def steady_case(params: Params, variant: str, duration: float) -> dict[str, floa
     """
     trajectory = integrate.simulate(params, duration, variant=variant)
     row = {
-        "mean_speed_rad_s": float(analysis.mean_speed(trajectory)),
+        "mean_speed_rad_s": float(steady.mean_speed(trajectory)),
         "dominant_frequency_hz": float(analysis.dominant_frequency_hz(trajectory)),
     }
     for coordinate, harmonic in analysis.steady_state(trajectory).items():
