@@ -43,7 +43,7 @@ COUNTER = textwrap.dedent('''
     import yaml
     from rclpy.executors import ExternalShutdownException
     from rclpy.node import Node
-    from vibsep_ros.bag_qos import message_class, subscription_qos
+    from vibsep_ros.bag.qos import message_class, subscription_qos
     rclpy.init()
     node = Node('counter')
     counts = {}

@@ -21,8 +21,8 @@ from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
 from geometry_msgs.msg import PoseStamped
 from sensor_msgs.msg import JointState
-from vibsep_ros.bag_repair import repair_bag
-from vibsep_ros.bag_writer import (BagWriteError, BagWriter, QosProfile, message_definition,
+from vibsep_ros.bag.repair import repair_bag
+from vibsep_ros.bag.writer import (BagWriteError, BagWriter, QosProfile, message_definition,
                                    parse_qos_profiles, qos_profiles_yaml, read_metadata_file,
                                    type_description_hash)
 
@@ -204,7 +204,7 @@ def test_file_size_limit_keeps_flushed_data_readable(tmp_path):
         import resource
         from rclpy.serialization import serialize_message
         from std_msgs.msg import Float64
-        from vibsep_ros.bag_writer import BagWriteError, BagWriter
+        from vibsep_ros.bag.writer import BagWriteError, BagWriter
         resource.setrlimit(resource.RLIMIT_FSIZE, (60_000, 60_000))
         writer = BagWriter({str(tmp_path / 'full')!r}, chunk_size=2048)
         writer.add_topic('/x', 'std_msgs/msg/Float64')

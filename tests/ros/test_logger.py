@@ -18,7 +18,7 @@ from std_msgs.msg import Float64
 
 import node_waits
 from vibsep_ros import interface
-from vibsep_ros.bag_writer import read_metadata_file
+from vibsep_ros.bag.writer import read_metadata_file
 from vibsep_ros.logger import BagLogger
 
 # Per process, so that parallel runs of the suite (other checkouts, CI) do not cross-talk.

@@ -15,7 +15,7 @@ from std_msgs.msg import Float64
 from vibsep_core.model import frame_rotation
 
 from vibsep_ros import interface
-from vibsep_ros.rerun_scene import FRAME_COORDINATES, TIMELINE
+from vibsep_ros.rerun.scene import FRAME_COORDINATES, TIMELINE
 from vibsep_ros.visualizer import Visualizer
 
 # Per process, so that parallel runs of the suite (other checkouts, CI) do not cross-talk.

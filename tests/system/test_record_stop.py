@@ -15,7 +15,7 @@ from std_msgs.msg import Float64
 
 from twin_harness import Probe, domain_for
 from vibsep_ros import interface
-from vibsep_ros.bag_writer import read_metadata_file
+from vibsep_ros.bag.writer import read_metadata_file
 
 DOMAIN_ID = domain_for(12)
 NAMESPACE = '/stoptest'

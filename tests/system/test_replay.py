@@ -14,7 +14,7 @@ from std_msgs.msg import Float64
 
 from twin_harness import Probe, domain_for
 from vibsep_ros import interface
-from vibsep_ros.bag_writer import BagWriter, QosProfile
+from vibsep_ros.bag.writer import BagWriter, QosProfile
 
 DOMAIN_ID = domain_for(13)
 TOPIC = '/vibsep/frame/x'

@@ -21,8 +21,8 @@ from rosbags.highlevel import AnyReader
 
 from twin_harness import domain_for
 from vibsep_ros import interface
-from vibsep_ros.bag_writer import read_metadata_file
-from vibsep_ros.rerun_scene import ENTITY_PATHS, TIMELINE
+from vibsep_ros.bag.writer import read_metadata_file
+from vibsep_ros.rerun.scene import ENTITY_PATHS, TIMELINE
 
 REPO = Path(__file__).resolve().parents[2]
 DOMAIN_ID = domain_for(14)

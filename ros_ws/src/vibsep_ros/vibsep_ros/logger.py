@@ -28,8 +28,8 @@ from rclpy.parameter import Parameter
 from rclpy.serialization import deserialize_message
 
 from vibsep_ros import interface
-from vibsep_ros.bag_qos import message_class, record_from_rclpy, subscription_qos
-from vibsep_ros.bag_writer import BagWriteError, BagWriter, MessageDefinitionError
+from vibsep_ros.bag.qos import message_class, record_from_rclpy, subscription_qos
+from vibsep_ros.bag.writer import BagWriteError, BagWriter, MessageDefinitionError
 from vibsep_ros.runtime import run
 
 NODE_NAME = 'logger'

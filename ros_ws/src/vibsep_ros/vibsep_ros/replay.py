@@ -17,8 +17,8 @@ from rclpy.signals import SignalHandlerOptions
 from rosgraph_msgs.msg import Clock
 
 from vibsep_ros import interface
-from vibsep_ros.bag_qos import message_class, publisher_qos
-from vibsep_ros.bag_reader import bag_files, iter_messages, read_topics, recorded_namespace
+from vibsep_ros.bag.qos import message_class, publisher_qos
+from vibsep_ros.bag.reader import bag_files, iter_messages, read_topics, recorded_namespace
 
 WAIT_FOR_SUBSCRIBERS_TIMEOUT_S = 10.0
 

@@ -1,6 +1,6 @@
 """Visualizer node: the live twin in Rerun (3D scene, time series, spectrum).
 
-The views are those of :mod:`vibsep_ros.rerun_scene`, the same ones ``vibsep rerun BAG``
+The views are those of :mod:`vibsep_ros.rerun.scene`, the same ones ``vibsep rerun BAG``
 writes offline. Sinks (parameter ``sink``): ``file`` (default, headless: the ``.rrd`` at
 ``output``), ``spawn`` (start a native viewer), ``connect`` (a running viewer at
 ``connect_url``), ``serve`` (gRPC server plus the web viewer on ``web_port``, localhost).
@@ -14,7 +14,7 @@ from rclpy.node import Node
 from vibsep_core.params import ParameterError, load_params
 
 from vibsep_ros import interface
-from vibsep_ros.rerun_scene import FRAME_COORDINATES, SeparatorScene, log_message
+from vibsep_ros.rerun.scene import FRAME_COORDINATES, SeparatorScene, log_message
 from vibsep_ros.runtime import descriptor, run
 
 NODE_NAME = 'visualizer'

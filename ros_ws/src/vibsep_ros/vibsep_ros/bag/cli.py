@@ -3,17 +3,17 @@
 import argparse
 import sys
 
-from vibsep_ros import bag_repair
+from vibsep_ros.bag import repair
 
 
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(prog='vibsep bag', description='Tools for recorded bags.')
     commands = parser.add_subparsers(dest='command', required=True, metavar='COMMAND')
-    repair = commands.add_parser(
+    repair_command = commands.add_parser(
         'repair', help='make a bag cut by a hard stop (SIGKILL, power loss) readable again',
-        description=bag_repair.__doc__)
-    bag_repair.add_arguments(repair)
-    repair.set_defaults(handler=bag_repair.run)
+        description=repair.__doc__)
+    repair.add_arguments(repair_command)
+    repair_command.set_defaults(handler=repair.run)
     args = parser.parse_args(argv)
     return args.handler(args)
 

@@ -6,7 +6,7 @@ from rclpy.duration import Duration
 from rclpy.qos import (DurabilityPolicy, HistoryPolicy, LivelinessPolicy, QoSProfile,
                        ReliabilityPolicy)
 
-from vibsep_ros.bag_writer import INFINITE_DURATION_NS, QosProfile
+from vibsep_ros.bag.writer import INFINITE_DURATION_NS, QosProfile
 
 # Replay publisher history. Latched topics keep rosbag2's default (Rosbag2QoS::default_history)
 # so a late subscriber gets the last few values; streams keep many more, so a slow reliable
@@ -74,7 +74,7 @@ def publisher_qos(records) -> QoSProfile:
 
     Parameters
     ----------
-    records : sequence of vibsep_ros.bag_writer.QosProfile
+    records : sequence of vibsep_ros.bag.writer.QosProfile
     """
     if not records or len({(r.reliability, r.durability, r.liveliness) for r in records}) != 1:
         return QoSProfile(depth=STREAM_REPLAY_DEPTH)

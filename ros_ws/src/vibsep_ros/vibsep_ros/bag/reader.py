@@ -7,7 +7,7 @@ from mcap.exceptions import McapError
 from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
 
-from vibsep_ros.bag_writer import METADATA_FILE_NAME, parse_qos_profiles, read_metadata_file
+from vibsep_ros.bag.writer import METADATA_FILE_NAME, parse_qos_profiles, read_metadata_file
 from vibsep_ros.interface import DEFAULT_NAMESPACE
 
 

@@ -23,7 +23,7 @@ from mcap.records import Channel, Header, Message, Metadata, Schema
 from mcap.stream_reader import StreamReader
 from mcap.writer import CompressionType, Writer
 
-from vibsep_ros.bag_writer import (FileRecord, TopicRecord, bag_metadata, parse_qos_profiles,
+from vibsep_ros.bag.writer import (FileRecord, TopicRecord, bag_metadata, parse_qos_profiles,
                                    write_metadata_file)
 
 CUT_SUFFIX = '.cut'

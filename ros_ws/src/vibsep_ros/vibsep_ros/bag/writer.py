@@ -10,10 +10,10 @@ type holding the full definition text (dependencies appended after a line of 80 
 
 Hard-stop safety: a chunk is closed and written whenever it holds ``chunk_size`` bytes or
 ``flush_interval`` seconds have passed since the last flush, together with a complete end of
-file (:mod:`vibsep_ros.mcap_file`), and ``metadata.yaml`` is rewritten (atomically) right
-after. After SIGKILL the bag opens directly with everything but the last ``flush_interval``;
-after a power loss in the middle of a write, ``vibsep bag repair`` (``bag_repair.py``) turns
-the cut file back into a finished one.
+file (:mod:`vibsep_ros.bag.mcap_file`), and ``metadata.yaml`` is rewritten (atomically)
+right after. After SIGKILL the bag opens directly with everything but the last
+``flush_interval``; after a power loss in the middle of a write, ``vibsep bag repair``
+(:mod:`vibsep_ros.bag.repair`) turns the cut file back into a finished one.
 """
 
 from __future__ import annotations
@@ -29,7 +29,7 @@ from typing import Mapping, Sequence
 
 import yaml
 
-from vibsep_ros.mcap_file import McapFile
+from vibsep_ros.bag.mcap_file import McapFile
 
 METADATA_FILE_NAME = 'metadata.yaml'
 METADATA_VERSION = 9

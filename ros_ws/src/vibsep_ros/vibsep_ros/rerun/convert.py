@@ -8,9 +8,9 @@ import rerun as rr
 from tqdm import tqdm
 from vibsep_core.params import ParameterError, load_params
 
-from vibsep_ros.bag_reader import (BagReadError, bag_files, iter_decoded_messages,
+from vibsep_ros.bag.reader import (BagReadError, bag_files, iter_decoded_messages,
                                    message_count, recorded_namespace)
-from vibsep_ros.rerun_scene import FRAME_COORDINATES, SeparatorScene, log_message
+from vibsep_ros.rerun.scene import FRAME_COORDINATES, SeparatorScene, log_message
 
 APPLICATION_ID = 'vibsep'
 
@@ -31,7 +31,7 @@ def convert(bag, output, *, namespace=None, params=None, progress=False, **scene
     progress : bool
         Show a progress bar on stderr.
     **scene_options
-        Passed to :class:`vibsep_ros.rerun_scene.SeparatorScene`.
+        Passed to :class:`vibsep_ros.rerun.scene.SeparatorScene`.
 
     Returns
     -------
