@@ -86,6 +86,15 @@ def test_rrd_holds_the_paper_coordinates_of_the_poses(ros, tmp_path):
     assert _scalars(output, '/plots/shaft/speed') == [50.0] * len(COORDINATES)
 
 
+def test_an_unknown_sink_is_refused_at_start_by_name(ros, tmp_path):
+    context, _, _ = ros
+    with pytest.raises(ValueError, match=r"^sink: must be one of \('file', 'spawn', 'connect', "
+                                         r"'serve'\) \(got 'printer'\)$"):
+        Visualizer(context=context, parameter_overrides=[
+            Parameter('sink', value='printer'), Parameter('output', value=str(tmp_path / 'v.rrd'))])
+    assert not (tmp_path / 'v.rrd').exists()
+
+
 @pytest.mark.parametrize('name, value, accepted, reason', [
     ('spectrum_coordinate', 'psi', True, ''),
     ('spectrum_coordinate', 'phi_d', False, "spectrum_coordinate: must be one of"),

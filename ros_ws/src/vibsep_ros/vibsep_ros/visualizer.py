@@ -1,9 +1,10 @@
 """Visualizer node: the live twin in Rerun (3D scene, time series, spectrum).
 
 The views are those of :mod:`vibsep_ros.rerun.scene`, the same ones ``vibsep rerun BAG``
-writes offline. Sinks (parameter ``sink``): ``file`` (default, headless: the ``.rrd`` at
-``output``), ``spawn`` (start a native viewer), ``connect`` (a running viewer at
-``connect_url``), ``serve`` (gRPC server plus the web viewer on ``web_port``, localhost).
+writes offline. Sinks (parameter ``sink``, :mod:`vibsep_ros.rerun.sink`): ``file`` (default,
+headless: the ``.rrd`` at ``output``), ``spawn`` (start a native viewer), ``connect`` (a
+running viewer at ``connect_url``), ``serve`` (gRPC server plus the web viewer on
+``web_port``, localhost).
 """
 
 import sys
@@ -15,10 +16,10 @@ from vibsep_core.params import ParameterError, load_params
 
 from vibsep_ros import interface
 from vibsep_ros.rerun.scene import FRAME_COORDINATES, SeparatorScene, log_message
+from vibsep_ros.rerun.sink import SINKS, open_sink
 from vibsep_ros.runtime import descriptor, run
 
 NODE_NAME = 'visualizer'
-SINKS = ('file', 'spawn', 'connect', 'serve')
 # Parameters read once in __init__ (the on-set callback is added after they are declared).
 FIXED_AT_START = ('sink', 'output', 'connect_url', 'grpc_port', 'web_port', 'record_namespace',
                   'params_file', 'trail_length', 'spectrum_window')
@@ -62,13 +63,13 @@ class Visualizer(Node):
         self.add_post_set_parameters_callback(self._apply_parameters)
 
         value = lambda name: self.get_parameter(name).value  # noqa: E731
-        sink = value('sink')
-        if sink not in SINKS:
-            raise ValueError(f'sink: must be one of {SINKS} (got {sink!r})')
         namespace = value('record_namespace') or (
             self.get_namespace() if self.get_namespace() != '/' else interface.DEFAULT_NAMESPACE)
         self.recording = rr.RecordingStream('vibsep', recording_id=f'live:{namespace}')
-        self.sink_description = self._connect(sink)
+        self.sink_description = open_sink(
+            self.recording, value('sink'), output=value('output'),
+            connect_url=value('connect_url'), grpc_port=value('grpc_port'),
+            web_port=value('web_port'))
         self.scene = SeparatorScene(
             self.recording, load_params(value('params_file') or None),
             motion_scale=value('motion_scale'), trail_length=value('trail_length'),
@@ -81,21 +82,6 @@ class Visualizer(Node):
                 msg_type, interface.resolve(namespace, relative),
                 lambda message, r=relative: log_message(self.scene, r, message), qos)
         self.get_logger().info(f'showing {namespace} in Rerun: {self.sink_description}')
-
-    def _connect(self, sink: str) -> str:
-        value = lambda name: self.get_parameter(name).value  # noqa: E731
-        if sink == 'file':
-            self.recording.save(value('output'))
-            return f'writing {value("output")}'
-        if sink == 'spawn':
-            self.recording.spawn()
-            return 'spawned a viewer'
-        if sink == 'connect':
-            self.recording.connect_grpc(value('connect_url'))
-            return f'connected to {value("connect_url")}'
-        url = self.recording.serve_grpc(grpc_port=value('grpc_port'))
-        rr.serve_web_viewer(web_port=value('web_port'), open_browser=False, connect_to=url)
-        return f'web viewer on http://127.0.0.1:{value("web_port")} (data {url})'
 
     def _on_set_parameters(self, parameters):
         for parameter in parameters:
