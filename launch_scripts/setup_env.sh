@@ -75,6 +75,15 @@ export ROS_AUTOMATIC_DISCOVERY_RANGE="\${ROS_AUTOMATIC_DISCOVERY_RANGE:-LOCALHOS
 EOF
 mv "$ENV_FILE.tmp" "$ENV_FILE"
 
+# colcon copies sources but never deletes: a module moved or removed in src would stay importable
+# from build/ and install/ and hide an import that was not updated.
+for built in "$REPO/ros_ws/build/vibsep_ros/build/lib" "$ROS_INSTALL/vibsep_ros/lib/python$PYVER/site-packages"; do
+    [ -d "$built/vibsep_ros" ] || continue
+    (cd "$built" && find vibsep_ros -name '*.py') | while read -r module; do
+        [ -e "$REPO/ros_ws/src/vibsep_ros/$module" ] || rm -f "$built/$module"
+    done
+done
+
 if [ -d "$REPO/ros_ws/src" ] && [ -n "$(ls -A "$REPO/ros_ws/src")" ]; then
     src_hash="$(tree_hash "$REPO/ros_ws/src")"
     if ! stamp_matches "$ROS_INSTALL/.vibsep_src.sha256" "$src_hash"; then
