@@ -14,6 +14,7 @@ import pytest
 from numpy.testing import assert_allclose
 
 from vibsep_core import cli, params, sweep
+from vibsep_core.cli.sweep import EXIT_INTERRUPTED
 
 DURATION = 4.0  # s: the shortest run with a 1 s steady window
 SMALL_SWEEP = ["y_d=0.004:0.012:2", "beta=0:0.6:2"]
@@ -213,7 +214,7 @@ def test_ctrl_c_keeps_finished_rows_and_says_how_to_resume(tmp_path):
     finally:
         process.kill()
         process.wait(timeout=30)
-    assert process.returncode == sweep.EXIT_INTERRUPTED
+    assert process.returncode == EXIT_INTERRUPTED
     assert "sweep interrupted; the finished cases are in" in stderr
     assert "Traceback" not in stderr
     rows = _read_csv(out)

@@ -16,14 +16,11 @@ when the sweep completes; the journal is then removed. Resume reads either.
 
 from __future__ import annotations
 
-import argparse
 import csv
 import itertools
 import math
 import os
 import signal
-import sys
-import time
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -39,8 +36,6 @@ CHUNKS_PER_WORKER = 8
 #: Upper bound on cases per chunk (a chunk's rows are written together when it finishes).
 MAX_CHUNK = 16
 TABLE_SUFFIXES = (".csv", ".parquet")
-#: Exit status of a sweep stopped by Ctrl-C (128 + SIGINT, as a shell reports it).
-EXIT_INTERRUPTED = 130
 #: How long to wait for a Dask scheduler to answer, s.
 SCHEDULER_TIMEOUT_S = 30
 
@@ -364,47 +359,3 @@ def _execute(pending, case_function, base, variant, duration, jobs, scheduler):
         finally:
             for future in futures:
                 future.cancel()
-
-
-def add_parser(subparsers: argparse._SubParsersAction) -> None:
-    """Add the ``sweep`` subcommand to the ``vibsep`` command line."""
-    from .cli import add_parameter_arguments
-
-    parser = subparsers.add_parser(
-        "sweep", help="simulate the cartesian product of varied parameters to steady state",
-        description="Simulate every combination of the varied parameters from rest to steady "
-                    "state; one table row per case, written as it finishes.")
-    add_parameter_arguments(parser)
-    parser.add_argument("--vary", action="append", required=True, metavar="KEY=START:STOP:N",
-                        help="varied parameter, SI units, N evenly spaced values (repeatable)")
-    parser.add_argument("--out", required=True, help="result table, .csv or .parquet")
-    parser.add_argument("--duration", type=float, default=8.0, help="simulated s per case (8)")
-    parser.add_argument("--jobs", type=int, default=None, help="worker processes (all cores)")
-    parser.add_argument("--scheduler", default=None, metavar="tcp://HOST:PORT",
-                        help="run the cases on this Dask distributed scheduler")
-    parser.add_argument("--resume", action="store_true",
-                        help="continue an existing table, skipping its finished cases")
-    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
-    parser.set_defaults(handler=run_command)
-
-
-def run_command(args: argparse.Namespace) -> int:
-    """Execute ``vibsep sweep``; the cases start from --config/--set."""
-    from .cli import params_from_args
-
-    base = params_from_args(args)
-    axes = [parse_vary(text) for text in args.vary]
-    started = time.perf_counter()
-    try:
-        computed = run_sweep(axes, args.out, base=base, variant=args.model,
-                             duration=args.duration, jobs=args.jobs, scheduler=args.scheduler,
-                             resume=args.resume, progress=not args.no_progress)
-    except KeyboardInterrupt:
-        print(f"vibsep: sweep interrupted; the finished cases are in {args.out}, "
-              "--resume continues it", file=sys.stderr)
-        return EXIT_INTERRUPTED
-    elapsed = time.perf_counter() - started
-    rate = len(computed) / elapsed if elapsed > 0 else float("inf")
-    print(f"{len(computed)} cases computed in {elapsed:.1f} s ({rate:.1f} cases/s); "
-          f"table {args.out}")
-    return 0

@@ -1,0 +1,82 @@
+"""``vibsep simulate``: run the separator from rest and report the steady state."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+
+import numpy as np
+
+from .. import analysis, sifting, spectrum, steady
+from ..integrate import DEFAULT_DT, Trajectory, simulate
+from ..params import ParameterError
+from .arguments import add_parameter_arguments, params_from_args
+
+
+def add_parser(subparsers: argparse._SubParsersAction) -> None:
+    """Add the ``simulate`` subcommand to the ``vibsep`` command line."""
+    parser = subparsers.add_parser("simulate", help="run the separator from rest and report the steady state")
+    add_parameter_arguments(parser)
+    parser.add_argument("--duration", type=float, required=True, metavar="S", help="simulated time, s")
+    parser.add_argument("--method", choices=("fixed", "adaptive"), default="fixed",
+                        help="RK4 at --dt (default) or adaptive Dormand-Prince 5(4)")
+    parser.add_argument("--dt", type=float, default=DEFAULT_DT, metavar="S", help="RK4 step, s")
+    parser.add_argument("--json", action="store_true", help="print one JSON object")
+    parser.add_argument("--out", metavar="RUN.npz", help="save the sampled trajectory")
+    parser.add_argument("--plot", metavar="DIR", help="write the run's PNG pictures to DIR")
+    parser.add_argument("--sifting-x", type=float, default=None, metavar="M",
+                        help="frame x of the sifting-surface plane, m (default: x_1)")
+    parser.add_argument("--progress", action=argparse.BooleanOptionalAction, default=None,
+                        help="progress bar on stderr (default: when stderr is a terminal)")
+    parser.set_defaults(handler=run)
+
+
+def simulation_report(traj: Trajectory, wall_time: float, sifting_x: float | None = None) -> dict[str, object]:
+    """The ``simulate --json`` object for a finished run (sifting plane ``x = sifting_x``, m)."""
+    duration = float(traj.t[-1] - traj.t[0])
+    return {
+        "model": traj.variant,
+        "duration_s": duration,
+        "mean_speed_rad_s": steady.mean_speed(traj),
+        "dominant_frequency_hz": analysis.dominant_frequency_hz(traj),
+        "steady_state": analysis.steady_state(traj),
+        "harmonic_amplitudes": spectrum.frame_harmonics(traj),
+        **sifting.json_fields(sifting.analyse(traj, x_s=sifting_x)),
+        "wall_time_s": wall_time,
+        "real_time_factor": duration / wall_time if wall_time > 0 else float("inf"),
+    }
+
+
+def run(args: argparse.Namespace) -> int:
+    """Execute ``vibsep simulate``."""
+    params = params_from_args(args)
+    if not (np.isfinite(args.duration) and args.duration >= steady.MIN_STEADY_S):
+        raise ParameterError("duration", f"must be >= {steady.MIN_STEADY_S} s (got {args.duration!r})")
+    progress = sys.stderr.isatty() if args.progress is None else args.progress
+    # One step first, so that loading the compiled kernels is not counted as simulation time.
+    simulate(params, args.dt, variant=args.model, method=args.method, dt=args.dt, sample_dt=args.dt)
+    start = time.perf_counter()
+    traj = simulate(params, args.duration, variant=args.model, method=args.method, dt=args.dt,
+                    progress=progress)
+    wall_time = time.perf_counter() - start
+    report = simulation_report(traj, wall_time, args.sifting_x)
+    if args.out:
+        traj.save(args.out)
+    if args.plot:
+        from .. import plots  # matplotlib only for the subcommands that draw
+
+        plots.plot_run(traj, args.plot, args.sifting_x)
+    if args.json:
+        print(json.dumps(report, indent=2))
+        return 0
+    print(f"model {report['model']}, {report['duration_s']:.3f} s simulated in {wall_time:.3f} s "
+          f"({report['real_time_factor']:.0f}x real time)")
+    print(f"mean shaft speed {report['mean_speed_rad_s']:.3f} rad/s, "
+          f"dominant frequency {report['dominant_frequency_hz']:.3f} Hz")
+    print("steady state at the shaft frequency (last quarter of the run):")
+    for name, value in report["steady_state"].items():
+        unit = "m" if name in ("x", "y", "z") else "rad"
+        print(f"  {name:>6}  amplitude {value['amplitude']:.4e} {unit:<3}  phase {value['phase_rad']:+.4f} rad")
+    return 0
