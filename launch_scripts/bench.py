@@ -17,6 +17,7 @@ import argparse
 import os
 import platform
 import resource
+import sys
 import tempfile
 import time
 from pathlib import Path
@@ -25,6 +26,8 @@ import numpy as np
 
 from vibsep_core import analysis, integrate, model, params, sweep
 
+#: The MuJoCo model of the same machine is a test oracle: it lives with the tests, not in the product.
+TEST_ORACLES = Path(__file__).resolve().parents[1] / "tests" / "core"
 PAPER_SECONDS = 10.0
 #: The naive baseline runs at about 0.1x real time: 1 s of the run-up (its step size is set by
 #: the same fast frame dynamics throughout) gives its rate without a two-minute wait.
@@ -155,7 +158,8 @@ def main() -> int:
 
     mujoco_rtf, mujoco_error = (float("nan"), float("nan")), float("nan")
     try:
-        from vibsep_core import mujoco_reference
+        sys.path.insert(0, str(TEST_ORACLES))
+        import mujoco_reference
 
         mujoco_rtf = factors(PAPER_SECONDS, best_of(
             max(1, repeats // 2),

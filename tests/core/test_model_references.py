@@ -1,13 +1,14 @@
 """The derived model against other models of the same machine: the small-angle variant and
-an independent engine (MuJoCo) that builds its own equations from the three bodies."""
+an independent engine (MuJoCo, :mod:`mujoco_reference` next to this file) that builds its own
+equations from the three bodies."""
 
+import mujoco_reference
 import numpy as np
 import pytest
 
 from vibsep_core import analysis, model
 from vibsep_core.integrate import simulate
 
-mujoco_reference = pytest.importorskip("vibsep_core.mujoco_reference")
 pytest.importorskip("mujoco")
 
 

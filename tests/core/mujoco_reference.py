@@ -1,7 +1,8 @@
 """The same three bodies in MuJoCo: an independent engine to check the derived model against.
 
-MuJoCo (``pip install mujoco``; a test and benchmark dependency, imported lazily) builds its
-own equations from the bodies' inertias and joints. The machine is modelled as
+MuJoCo (``pip install mujoco``, the ``reference`` extra of vibsep_core; a test and benchmark
+dependency, imported lazily) builds its own equations from the bodies' inertias and joints. The
+machine is modelled as
 
 - the frame: a free body with its principal inertia, weight cancelled by gravity
   compensation (its static spring preload);
@@ -24,7 +25,7 @@ import math
 
 import numpy as np
 
-from .params import Params
+from vibsep_core.params import Params
 
 ANCHOR_DISTANCE = 100.0  # m: long tendons keep their direction to about 1e-5 rad
 
@@ -125,7 +126,7 @@ def simulate_mujoco(params: Params, duration: float, initial_state, *, timestep:
     """
     import mujoco
 
-    from .model import frame_rotation
+    from vibsep_core.model import frame_rotation
 
     model = mujoco.MjModel.from_xml_string(model_xml(params, timestep))
     data = mujoco.MjData(model)
