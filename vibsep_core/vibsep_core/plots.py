@@ -15,7 +15,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402  (the backend must be chosen first)
 import numpy as np  # noqa: E402
 
-from . import model, spectrum, steady  # noqa: E402
+from . import frf, model, sifting, spectrum, steady  # noqa: E402
 from .params import unit  # noqa: E402
 
 DPI = 110
@@ -294,8 +294,6 @@ def plot_run(trajectory, directory: str | Path, sifting_x: float | None = None) 
     list of Path
         The files written.
     """
-    from . import frf, sifting
-
     directory = Path(directory)
     surface = model.default_sifting_grid(trajectory.params, sifting_x)
     response = frf.frequency_response(trajectory.params, variant=trajectory.variant,
