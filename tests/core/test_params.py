@@ -19,7 +19,10 @@ def test_default_file_is_the_paper_case():
     assert params.beta == 0.0 and params.z_5 == pytest.approx(-0.32)
     assert params.r_O21 == pytest.approx((-0.05, 0.0, 0.0))
     assert params.r_O22 == pytest.approx((0.05, 0.0, 0.0))
-    assert params.as_vector().shape == (36,)
+    assert params.as_vector().shape == (47,)
+    # The faults default to the paper's healthy machine.
+    assert params.spring_stiffness_factors == (1.0,) * 4 and params.spring_damping_factors == (1.0,) * 4
+    assert params.unbalance_factors == (1.0, 1.0) and params.gear_phase_error == 0.0
 
 
 def _write(tmp_path, values):
@@ -44,6 +47,17 @@ def _write(tmp_path, values):
         ({"r_O21": [0.0, 0.0]}, "r_O21", "vector of 3"),
         ({"r_O22": [0.0, "a", 0.0]}, "r_O22", "component 1"),
         ({"J_z1": 10.0}, "J_z1", "rigid body"),
+        ({"spring_stiffness_factors": [1.0, 1.0, -0.4, 1.0]}, "spring_stiffness_factors",
+         "component 2 must be >= 0 (got -0.4)"),
+        ({"spring_stiffness_factors": [1.0, 1.0, 0.6]}, "spring_stiffness_factors",
+         "must be a vector of 4 values, got 3 values"),
+        ({"spring_damping_factors": [1.0, math.inf, 1.0, 1.0]}, "spring_damping_factors",
+         "component 1 must be >= 0"),
+        ({"unbalance_factors": [1.0, 0.8, 1.0]}, "unbalance_factors", "must be a vector of 2 values"),
+        ({"unbalance_factors": [math.nan, 1.0]}, "unbalance_factors", "component 0 must be >= 0"),
+        ({"unbalance_factors": 1.0}, "unbalance_factors", "must be a vector of 2 values"),
+        ({"gear_phase_error": 3.5}, "gear_phase_error", "must be in [-3.14159, 3.14159] rad"),
+        ({"gear_phase_error": math.inf}, "gear_phase_error", "must be in [-3.14159, 3.14159] rad"),
     ],
 )
 def test_bad_value_names_field_and_rule(tmp_path, paper_params, change, field, message):
@@ -80,7 +94,9 @@ def test_unreadable_file(tmp_path):
 
 @pytest.mark.parametrize(
     ("text", "expected"),
-    [("k_x=1e5", ("k_x", 1e5)), ("r_O21=-0.05,0,0.01", ("r_O21", [-0.05, 0.0, 0.01])), (" y_d = 0.019", ("y_d", 0.019))],
+    [("k_x=1e5", ("k_x", 1e5)), ("r_O21=-0.05,0,0.01", ("r_O21", [-0.05, 0.0, 0.01])), (" y_d = 0.019", ("y_d", 0.019)),
+     ("spring_stiffness_factors=1,1,0.6,1", ("spring_stiffness_factors", [1.0, 1.0, 0.6, 1.0])),
+     ("unbalance_factors=1,0.8", ("unbalance_factors", [1.0, 0.8])), ("gear_phase_error=0.1", ("gear_phase_error", 0.1))],
 )
 def test_parse_assignment(text, expected):
     assert parse_assignment(text) == expected

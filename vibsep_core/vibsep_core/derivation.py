@@ -14,12 +14,17 @@ with the velocity-product terms ``h = d/dt(dT/dq_dot) - dT/dq - M q_ddot`` compu
 
 Energies, read physically (DESIGN.md):
 
-- leaf spring ``i`` sits at frame point ``r_i = (x_1, +-y_1, +-z_1)``; its deformation is the
-  displacement of that point ``D_i = r_O1 + R r_i - r_i`` and its stiffness ``diag(k_x, k_y,
-  k_z)`` acts in a frame rotated by ``beta`` about z: ``Pi_i = 1/2 D_i^T R_b K R_b^T D_i``;
-  the dampers alike with ``b`` (Rayleigh function);
+- leaf spring ``i`` sits at frame point ``r_i = (x_1, +-y_1, +-z_1)`` (corners 1-4 in the
+  order of :data:`vibsep_core.params.VECTOR_LENGTHS`); its deformation is the displacement of
+  that point ``D_i = r_O1 + R r_i - r_i`` and its stiffness ``f_i diag(k_x, k_y, k_z)``
+  (``f_i`` its ``spring_stiffness_factors`` entry) acts in a frame rotated by ``beta`` about
+  z: ``Pi_i = 1/2 f_i D_i^T R_b K R_b^T D_i``; the dampers alike with ``b`` and
+  ``spring_damping_factors`` (Rayleigh function);
 - the flexible coupling is the point ``(-r_c cos beta, r_c sin beta, z_5)`` with
   ``diag(k_x5, k_y5, k_z5)`` in the fixed frame;
+- shaft ``i`` has eccentricity ``r_di = (0, u_i y_d, 0)`` (``u_i`` its ``unbalance_factors``
+  entry; the mass ``M_d`` is the same) and turns at ``phi_d`` (shaft 1) and ``-phi_d + eps``
+  (shaft 2, ``eps = gear_phase_error``) about its axis;
 - gravity (+x down) acts through the unbalances only, ``Pi_D = -M_d g (R R_phid r_d)_x`` per
   shaft: the frame's weight and the shafts' weight at their axes are balanced by the static
   spring preload (the axes' rotation terms cancel between the two symmetric shafts);
@@ -46,17 +51,23 @@ import sympy as sp
 from sympy.printing.pycode import PythonCodePrinter
 
 from .coordinates import COORDINATE_NAMES, VARIANTS
-from .params import PARAM_KEYS, VECTOR_KEYS
+from .params import PARAM_KEYS, VECTOR_KEYS, VECTOR_LENGTHS
 
 GENERATED_PATH = Path(__file__).parent / "_generated.py"
 
 
 def parameter_symbols() -> dict[str, sp.Symbol | sp.Matrix]:
-    """Return the parameter symbols by key; vector keys map to 3x1 matrices of symbols."""
+    """Return the parameter symbols by key; vector keys map to n x 1 matrices of symbols.
+
+    Position vectors' components are ``<key>_x``, ``_y``, ``_z``; the fault factors' are
+    ``<key>_1``, ``_2``, ... (corner or shaft number).
+    """
     symbols: dict[str, sp.Symbol | sp.Matrix] = {}
     for key in PARAM_KEYS:
         if key in VECTOR_KEYS:
-            symbols[key] = sp.Matrix(sp.symbols(f"{key}_x {key}_y {key}_z", real=True))
+            length = VECTOR_LENGTHS[key]
+            suffixes = "x y z".split() if length == 3 else [str(i + 1) for i in range(length)]
+            symbols[key] = sp.Matrix(sp.symbols([f"{key}_{suffix}" for suffix in suffixes], real=True))
         else:
             symbols[key] = sp.Symbol(key, real=True)
     return symbols
@@ -118,7 +129,7 @@ class Derivation:
     Attributes
     ----------
     q, q_dot : list of sympy.Symbol, length 7
-    params : list of sympy.Symbol, length 36, in parameter-vector order
+    params : list of sympy.Symbol, length 47, in parameter-vector order
     mass : sympy.Matrix, shape (7, 7)
         Mass matrix ``M(q)``.
     force : sympy.Matrix, shape (7, 1)
@@ -155,17 +166,17 @@ def derive(variant: str, euler_form: bool | None = None) -> Derivation:
     rotation, omega = frame_kinematics(variant, (psi, theta, phi), q_dot[3:6])
     r_o1 = sp.Matrix([x, y, z])
     beta = p["beta"]
-    r_d = sp.Matrix([0, p["y_d"], 0])
 
     # Bodies: (mass, centre-of-mass position, body-frame angular velocity, inertia diagonal).
     shaft_inertia = sp.diag(p["J_xd"], p["J_yd"], p["J_zd"])
     bodies = [(p["M"], r_o1, omega, sp.diag(p["J_x1"], p["J_y1"], p["J_z1"]))]
     gravity_potential = sp.Integer(0)
-    for mount, sign in ((p["r_O21"], 1), (p["r_O22"], -1)):
-        # Rz(beta) Rz(+-phi_d) rather than Rz(+-phi_d + beta): the code then needs the sines and
-        # cosines of phi_d and beta only.
-        shaft_rotation = _rot_z(beta) * _rot_z(sign * phi_d)
-        offset = rotation * shaft_rotation * r_d
+    # Rz(beta) Rz(angle) rather than Rz(angle + beta): the code then needs the sines and cosines
+    # of the shaft angles and beta only (and one angle difference for the gear phase error).
+    shafts = ((p["r_O21"], 1, phi_d), (p["r_O22"], -1, p["gear_phase_error"] - phi_d))
+    for (mount, sign, shaft_angle), unbalance in zip(shafts, p["unbalance_factors"]):
+        shaft_rotation = _rot_z(beta) * _rot_z(shaft_angle)
+        offset = rotation * shaft_rotation * sp.Matrix([0, unbalance * p["y_d"], 0])
         position = r_o1 + rotation * mount + offset
         shaft_omega = shaft_rotation.T * omega + sp.Matrix([0, 0, sign * q_dot[6]])
         bodies.append((p["M_d"], position, shaft_omega, shaft_inertia))
@@ -201,26 +212,31 @@ def derive(variant: str, euler_form: bool | None = None) -> Derivation:
     rotation_beta = _rot_z(beta)
     leaf_stiffness = rotation_beta * sp.diag(p["k_x"], p["k_y"], p["k_z"]) * rotation_beta.T
     leaf_damping = rotation_beta * sp.diag(p["b_x"], p["b_y"], p["b_z"]) * rotation_beta.T
-    for sy in (1, -1):
-        for sz in (1, -1):
-            point = sp.Matrix([p["x_1"], sy * p["y_1"], sz * p["z_1"]])
-            springs.append((point, leaf_stiffness, leaf_damping))
+    corners = [(sy, sz) for sy in (1, -1) for sz in (1, -1)]  # corner order 1-4
+    for (sy, sz), stiffness_factor, damping_factor in zip(
+            corners, p["spring_stiffness_factors"], p["spring_damping_factors"]):
+        point = sp.Matrix([p["x_1"], sy * p["y_1"], sz * p["z_1"]])
+        springs.append((point, leaf_stiffness, leaf_damping, stiffness_factor, damping_factor))
     coupling_point = sp.Matrix([-p["r_c"] * sp.cos(beta), p["r_c"] * sp.sin(beta), p["z_5"]])
     springs.append((
         coupling_point,
         sp.diag(p["k_x5"], p["k_y5"], p["k_z5"]),
         sp.diag(p["b_x5"], p["b_y5"], p["b_z5"]),
+        sp.Integer(1),
+        sp.Integer(1),
     ))
 
     # Spring and damper forces as J^T (K D) and J^T (B J q_dot), the gradient of the potential
-    # and of the Rayleigh function in a factored form that keeps the generated code short.
+    # and of the Rayleigh function in a factored form that keeps the generated code short (a
+    # fault factor scales the element's force vector: three products, not nine).
     potential = gravity_potential
     element_force = sp.zeros(7, 1)
-    for point, stiffness, damping in springs:
+    for point, stiffness, damping, stiffness_factor, damping_factor in springs:
         deformation = r_o1 + rotation * point - point
         jac = deformation.jacobian(qv)
-        potential += (deformation.T * stiffness * deformation)[0, 0] / 2
-        element_force += jac.T * (stiffness * deformation + damping * (jac * qdv))
+        potential += stiffness_factor * (deformation.T * stiffness * deformation)[0, 0] / 2
+        element_force += jac.T * (stiffness_factor * (stiffness * deformation)
+                                  + damping_factor * (damping * (jac * qdv)))
 
     gravity_gradient = sp.Matrix([gravity_potential]).jacobian(qv).T
     force = -velocity_terms - gravity_gradient - element_force
@@ -304,7 +320,22 @@ def main(argv: list[str] | None = None) -> int:
             return 1
         return 0
     GENERATED_PATH.write_text(source, encoding="utf-8")
+    clear_compiled_cache()
     return 0
+
+
+def clear_compiled_cache() -> int:
+    """Delete numba's on-disk cache of the package; return the number of files removed.
+
+    Numba checks a cached kernel against its own source file only: the model and integrator
+    kernels that call the generated code would keep running the old equations after a
+    regeneration. They recompile (a few seconds) at the next start.
+    """
+    removed = 0
+    for cached in (GENERATED_PATH.parent / "__pycache__").glob("*.nb[ic]"):
+        cached.unlink(missing_ok=True)
+        removed += 1
+    return removed
 
 
 if __name__ == "__main__":

@@ -148,10 +148,14 @@ def mass_matrix(variant: str, q, params: Params) -> np.ndarray:
 
 def generalized_forces(variant: str, state, params: Params) -> np.ndarray:
     """Forces ``-h - dPi/dq - dPhi/dq_dot`` (7,) without the motor torque, N and N m."""
-    state = np.asarray(state, dtype=float)
+    return _forces(VARIANT_CODE[check_variant(variant)], np.asarray(state, dtype=float),
+                   params.as_vector())
+
+
+def _forces(variant_code: int, state: np.ndarray, p: np.ndarray) -> np.ndarray:
+    """:func:`generalized_forces` for a parameter vector ``p`` (built once by the callers)."""
     force = np.empty(7)
-    dynamics(VARIANT_CODE[check_variant(variant)], state[:7], state[7:], params.as_vector(),
-             np.empty((7, 7)), force)
+    dynamics(variant_code, state[:7], state[7:], p, np.empty((7, 7)), force)
     return force
 
 
@@ -166,15 +170,15 @@ def static_equilibrium(variant: str, params: Params, phi_d: float = 0.0) -> np.n
 
     The shafts are held at angle ``phi_d`` (rad); the six frame coordinates are solved for.
     """
-    check_variant(variant)
-
+    variant_code = VARIANT_CODE[check_variant(variant)]
+    p = params.as_vector()
     state = np.zeros(STATE_SIZE)
     state[6] = phi_d
     # Newton's method on the frame's static forces; the spring forces are nearly linear, so a
     # few iterations reach round-off.
     for _ in range(20):
-        residual = generalized_forces(variant, state, params)[:6]
-        stiffness = stiffness_matrix(variant, state, params)[:6, :6]
+        residual = _forces(variant_code, state, p)[:6]
+        stiffness = _force_jacobian(variant_code, state, p, 0, _STIFFNESS_STEP)[:6, :6]
         correction = np.linalg.solve(stiffness, residual)
         state[:6] += correction
         if np.max(np.abs(correction)) < 1e-15:
@@ -182,7 +186,11 @@ def static_equilibrium(variant: str, params: Params, phi_d: float = 0.0) -> np.n
     raise ValueError("no static equilibrium found: Newton's method did not converge")
 
 
-def _force_jacobian(variant: str, state, params: Params, offset: int, step: float) -> np.ndarray:
+_STIFFNESS_STEP = 1e-7  # m and rad
+_DAMPING_STEP = 1e-6  # m/s and rad/s
+
+
+def _force_jacobian(variant_code: int, state, p: np.ndarray, offset: int, step: float) -> np.ndarray:
     """``-d(force)/d(state[offset:offset + 7])`` (7, 7) by central differences."""
     state = np.asarray(state, dtype=float)
     columns = []
@@ -190,19 +198,20 @@ def _force_jacobian(variant: str, state, params: Params, offset: int, step: floa
         ahead, behind = state.copy(), state.copy()
         ahead[k] += step
         behind[k] -= step
-        columns.append((generalized_forces(variant, behind, params)
-                        - generalized_forces(variant, ahead, params)) / (2 * step))
+        columns.append((_forces(variant_code, behind, p) - _forces(variant_code, ahead, p)) / (2 * step))
     return np.column_stack(columns)
 
 
 def stiffness_matrix(variant: str, state, params: Params) -> np.ndarray:
     """Tangent stiffness ``-d(force)/dq`` (7, 7) at ``state``, N/m, N and N m/rad."""
-    return _force_jacobian(variant, state, params, 0, 1e-7)
+    return _force_jacobian(VARIANT_CODE[check_variant(variant)], state, params.as_vector(), 0,
+                           _STIFFNESS_STEP)
 
 
 def damping_matrix(variant: str, state, params: Params) -> np.ndarray:
     """Tangent damping ``-d(force)/dq_dot`` (7, 7) at ``state``, N s/m, N s and N m s."""
-    return _force_jacobian(variant, state, params, N_DOF, 1e-6)
+    return _force_jacobian(VARIANT_CODE[check_variant(variant)], state, params.as_vector(), N_DOF,
+                           _DAMPING_STEP)
 
 
 def frame_rotation(variant: str, angles) -> np.ndarray:

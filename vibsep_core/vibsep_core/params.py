@@ -17,10 +17,21 @@ import yaml
 
 DEFAULT_PARAMS_PATH = Path(__file__).parent / "data" / "default_params.yaml"
 
-VECTOR_KEYS = ("r_O21", "r_O22")
+#: Length of each vector parameter. Leaf springs are numbered by corner (paper frame):
+#: 1 = (x_1, +y_1, +z_1), 2 = (x_1, +y_1, -z_1), 3 = (x_1, -y_1, +z_1), 4 = (x_1, -y_1, -z_1);
+#: shafts 1 and 2 sit at ``r_O21`` and ``r_O22``.
+VECTOR_LENGTHS: dict[str, int] = {
+    "r_O21": 3,
+    "r_O22": 3,
+    "spring_stiffness_factors": 4,
+    "spring_damping_factors": 4,
+    "unbalance_factors": 2,
+}
+VECTOR_KEYS = tuple(VECTOR_LENGTHS)
 
 # key -> (unit, rule). Rules: "positive" (> 0), "nonnegative" (>= 0), "finite", or a closed
-# interval (low, high). Order is the order of the numeric parameter vector of the model.
+# interval (low, high); unit "" is dimensionless. Order is the order of the numeric parameter
+# vector of the model (the faults come last, so the older indices stay as they were).
 _RULES: dict[str, tuple[str, object]] = {
     "M": ("kg", "positive"),
     "M_d": ("kg", "positive"),
@@ -54,6 +65,15 @@ _RULES: dict[str, tuple[str, object]] = {
     "g": ("m/s^2", "nonnegative"),
     "omega": ("rad/s", "positive"),
     "T_s": ("N m", "nonnegative"),
+    # Faults of a real machine; the defaults (all factors 1, no phase error) are the paper's.
+    # Stiffness (k_x, k_y, k_z) and damping (b_x, b_y, b_z) of leaf spring i are multiplied by
+    # factor i (0: a broken spring).
+    "spring_stiffness_factors": ("", "nonnegative"),
+    "spring_damping_factors": ("", "nonnegative"),
+    # Eccentricity of shaft i is factor i times y_d (masses unchanged): unequal exciters.
+    "unbalance_factors": ("", "nonnegative"),
+    # Shaft 2 turns at -phi_d + gear_phase_error (gears meshed a tooth off).
+    "gear_phase_error": ("rad", (-math.pi, math.pi)),
 }
 
 PARAM_KEYS: tuple[str, ...] = tuple(_RULES)
@@ -63,7 +83,7 @@ def _vector_offsets() -> dict[str, int]:
     offsets, position = {}, 0
     for key in PARAM_KEYS:
         offsets[key] = position
-        position += 3 if key in VECTOR_KEYS else 1
+        position += VECTOR_LENGTHS.get(key, 1)
     return offsets
 
 
@@ -91,13 +111,13 @@ def rule_text(key: str) -> str:
     """Return the allowed range of parameter ``key`` in words, e.g. ``'must be > 0 kg'``."""
     unit, rule = _RULES[key]
     if rule == "positive":
-        return f"must be > 0 {unit}"
+        return f"must be > 0 {unit}".rstrip()
     if rule == "nonnegative":
-        return f"must be >= 0 {unit}"
+        return f"must be >= 0 {unit}".rstrip()
     if rule == "finite":
-        return f"must be a finite number of {unit}"
+        return f"must be a finite number of {unit}" if unit else "must be a finite number"
     low, high = rule
-    return f"must be in [{low:.6g}, {high:.6g}] {unit}"
+    return f"must be in [{low:.6g}, {high:.6g}] {unit}".rstrip()
 
 
 def _check_scalar(key: str, value: object) -> float:
@@ -117,11 +137,13 @@ def _check_scalar(key: str, value: object) -> float:
     return number
 
 
-def _check_vector(key: str, value: object) -> tuple[float, float, float]:
+def _check_vector(key: str, value: object) -> tuple[float, ...]:
+    length, unit = VECTOR_LENGTHS[key], _RULES[key][0]
+    kind = f"{length} lengths in m" if unit == "m" else f"{length} values"
     if isinstance(value, str) or not hasattr(value, "__len__"):
-        raise ParameterError(key, f"must be a vector of 3 lengths in m, got {value!r}")
-    if len(value) != 3:
-        raise ParameterError(key, f"must be a vector of 3 lengths in m, got {len(value)} values")
+        raise ParameterError(key, f"must be a vector of {kind}, got {value!r}")
+    if len(value) != length:
+        raise ParameterError(key, f"must be a vector of {kind}, got {len(value)} values")
     items = []
     for index, item in enumerate(value):
         try:
@@ -170,6 +192,10 @@ class Params:
     g: float
     omega: float
     T_s: float
+    spring_stiffness_factors: tuple[float, float, float, float]
+    spring_damping_factors: tuple[float, float, float, float]
+    unbalance_factors: tuple[float, float]
+    gear_phase_error: float
 
     def replace(self, **changes: object) -> Params:
         """Return a validated copy with ``changes`` applied.
@@ -197,8 +223,9 @@ class Params:
 
         Returns
         -------
-        numpy.ndarray, shape (36,)
-            Scalars in :data:`PARAM_KEYS` order with each 3-vector expanded in place.
+        numpy.ndarray, shape (47,)
+            Scalars in :data:`PARAM_KEYS` order with each vector expanded in place
+            (:data:`PARAM_INDEX` gives the positions).
         """
         flat: list[float] = []
         for key in PARAM_KEYS:
@@ -278,7 +305,7 @@ def load_params(path: str | Path | None = None, overrides: Mapping[str, object] 
 
 
 def parse_assignment(text: str) -> tuple[str, object]:
-    """Parse ``'KEY=VALUE'`` (SI value; vectors as ``'a,b,c'``) into ``(key, value)``.
+    """Parse ``'KEY=VALUE'`` (SI value; vectors as ``'a,b,c'`` or ``'a,b,c,d'``) into ``(key, value)``.
 
     Raises
     ------

@@ -37,3 +37,9 @@ omega: 104.72     # rad/s, no-load speed of the motor (1000 rpm)
 # 0.02 N m, so the steady slip is about 0.2 % of omega. A 0.15 N m motor is held at the first
 # resonance, 19.7 rad/s (Sommerfeld effect).
 T_s: 10.0
+# Faults of a real machine; these defaults are the paper's healthy machine. Leaf springs by
+# corner: 1 = (x_1, +y_1, +z_1), 2 = (x_1, +y_1, -z_1), 3 = (x_1, -y_1, +z_1), 4 = (x_1, -y_1, -z_1).
+spring_stiffness_factors: [1.0, 1.0, 1.0, 1.0]  # multiply (k_x, k_y, k_z) of spring i; 0 = broken
+spring_damping_factors: [1.0, 1.0, 1.0, 1.0]    # multiply (b_x, b_y, b_z) of spring i
+unbalance_factors: [1.0, 1.0]    # multiply the eccentricity y_d of shaft 1 / shaft 2 (masses unchanged)
+gear_phase_error: 0.0            # rad, shaft 2 turns at -phi_d + gear_phase_error
