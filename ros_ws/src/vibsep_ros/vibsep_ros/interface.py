@@ -15,9 +15,11 @@ from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseArray, PoseStamped, TwistStamped
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
-from sensor_msgs.msg import JointState
+from sensor_msgs.msg import Imu, JointState
 from std_msgs.msg import Float64
 from visualization_msgs.msg import MarkerArray
+
+from vibsep_core.axes import PAPER_TO_ROS
 
 DEFAULT_NAMESPACE = '/vibsep'
 
@@ -34,6 +36,9 @@ SPEED_CMD = 'motor/speed_cmd'
 SETPOINT = 'motor/setpoint'
 CLOCK = '/clock'
 DIAGNOSTICS = '/diagnostics'
+# Virtual IMUs: one topic per sensor name (see sensor_topic); the twin's default sensors.
+SENSOR_TOPIC = 'sensors/{name}/imu'
+DEFAULT_SENSOR_NAMES = ('corner_1', 'corner_2', 'corner_3', 'corner_4')
 
 # Services (relative names; std_srvs/Trigger for reset and step, std_srvs/SetBool for pause).
 RESET_SERVICE = 'simulator/reset'
@@ -43,6 +48,7 @@ STEP_SERVICE = 'simulator/step'
 # Frames.
 WORLD_FRAME = 'vibsep/world'
 FRAME_LINK = 'vibsep/frame'
+SENSOR_FRAME = 'vibsep/{name}'
 SHAFT_JOINTS = ('shaft_1', 'shaft_2')
 
 
@@ -62,6 +68,8 @@ SETPOINT_QOS = _keep_last(1, durability=DurabilityPolicy.TRANSIENT_LOCAL)
 # As rclcpp's ClockQoS and rclpy's TimeSource subscription: best effort, newest only.
 CLOCK_QOS = _keep_last(1, reliability=ReliabilityPolicy.BEST_EFFORT)
 DIAGNOSTICS_QOS = _keep_last(10)
+# Half a second of history at the default 500 Hz, as the state streams have at 200 Hz.
+SENSOR_QOS = _keep_last(250)
 
 # Every topic of the twin: name -> (message type, QoS). Recorders and tests iterate this.
 TOPICS = {
@@ -75,13 +83,11 @@ TOPICS = {
     CLOCK: (Clock, CLOCK_QOS),
     DIAGNOSTICS: (DiagnosticArray, DIAGNOSTICS_QOS),
 }
+# The sensor topics are per sensor name (parameter ``sensor_names``), so they are not in
+# TOPICS: name -> (message type, QoS) of the default sensors.
+SENSOR_TOPICS = {SENSOR_TOPIC.format(name=name): (Imu, SENSOR_QOS)
+                 for name in DEFAULT_SENSOR_NAMES}
 
-# Paper frame -> REP-103 world frame: (X, Y, Z) = (y, -z, -x). A proper rotation (det +1).
-PAPER_TO_ROS = np.array([
-    [0.0, 1.0, 0.0],
-    [0.0, 0.0, -1.0],
-    [-1.0, 0.0, 0.0],
-])
 
 
 def resolve(namespace, name):
@@ -103,6 +109,16 @@ def resolve(namespace, name):
         return name
     prefix = '/' + namespace.strip('/')
     return (prefix.rstrip('/') + '/' + name) if prefix != '/' else '/' + name
+
+
+def sensor_topic(name):
+    """Relative topic of the ``sensor_msgs/Imu`` stream of sensor ``name``."""
+    return SENSOR_TOPIC.format(name=name)
+
+
+def sensor_frame(name):
+    """``header.frame_id`` of sensor ``name``'s readings."""
+    return SENSOR_FRAME.format(name=name)
 
 
 def vector_to_ros(vectors):
@@ -181,6 +197,78 @@ def quaternion_from_rotation(rotation):
         q[1] = (r[1, 2] + r[2, 1]) * s
         q[3] = (r[1, 0] - r[0, 1]) * s
     return q if q[3] >= 0.0 else -q
+
+
+def frame_quaternions(variant, angles):
+    """World-frame orientation quaternions ``(x, y, z, w)`` of the frame, in closed form.
+
+    The same quaternions as :func:`quaternion_from_rotation` of ``rotation_to_ros(R)`` without
+    a matrix decomposition per sample. ``exact``: ``R = Rx(psi) Ry(theta) Rz(phi)`` is the
+    product of the three axis quaternions. ``paper``: the small-angle matrix ``I + [a]x``
+    (``a = (psi, theta, phi)``) is normal, so its nearest rotation (its polar factor) turns
+    about ``a`` by ``atan(|a|)``. A rotation ``R' = A R Aᵀ`` has the quaternion of ``R`` with
+    its vector part mapped by ``A`` (:data:`PAPER_TO_ROS`, a proper rotation).
+
+    Parameters
+    ----------
+    variant : {'exact', 'paper'}
+    angles : array_like, shape (..., 3)
+        ``(psi, theta, phi)``, rad.
+
+    Returns
+    -------
+    numpy.ndarray, shape (..., 4)
+        ``(x, y, z, w)`` with ``w >= 0``.
+    """
+    angles = np.asarray(angles, dtype=float)
+    paper_q = np.empty((*angles.shape[:-1], 4))
+    if variant == 'paper':
+        norm_squared = np.sum(angles * angles, axis=-1)
+        cos_angle = 1.0 / np.sqrt(1.0 + norm_squared)  # cos(atan |a|)
+        cos_half = np.sqrt(0.5 * (1.0 + cos_angle))
+        # sin(half) / |a| = sin(atan |a|) / (2 cos(half) |a|), without dividing by |a|.
+        paper_q[..., :3] = angles * (cos_angle / (2.0 * cos_half))[..., None]
+        paper_q[..., 3] = cos_half
+    elif variant == 'exact':
+        half = 0.5 * angles
+        cos_, sin_ = np.cos(half), np.sin(half)
+        ca, cb, cc = cos_[..., 0], cos_[..., 1], cos_[..., 2]
+        sa, sb, sc = sin_[..., 0], sin_[..., 1], sin_[..., 2]
+        paper_q[..., 0] = sa * cb * cc + ca * sb * sc
+        paper_q[..., 1] = ca * sb * cc - sa * cb * sc
+        paper_q[..., 2] = ca * cb * sc + sa * sb * cc
+        paper_q[..., 3] = ca * cb * cc - sa * sb * sc
+    else:
+        raise ValueError(f"variant: must be 'exact' or 'paper' (got {variant!r})")
+    world_q = np.empty_like(paper_q)
+    world_q[..., :3] = paper_q[..., :3] @ PAPER_TO_ROS.T
+    world_q[..., 3] = paper_q[..., 3]
+    return np.where(world_q[..., 3:] < 0.0, -world_q, world_q)
+
+
+def frame_angular_velocity(variant, state):
+    """Angular velocity (..., 3) of the frame in the paper's fixed frame, rad/s.
+
+    The ``paper`` model defines it as the angle rates (Eq. 14). For ``exact``,
+    ``R = Rx(psi) Ry(theta) Rz(phi)`` turns at
+    ``psi_dot e_x + theta_dot Rx e_y + phi_dot Rx Ry e_z`` (Eq. 13 in the fixed frame).
+
+    Parameters
+    ----------
+    variant : {'exact', 'paper'}
+    state : array_like, shape (..., 14)
+        Simulator states ``(q, q_dot)``.
+    """
+    state = np.asarray(state, dtype=float)
+    rates = state[..., 10:13]
+    if variant == 'paper':
+        return rates.copy()
+    psi, theta = state[..., 3], state[..., 4]
+    psi_d, theta_d, phi_d = rates[..., 0], rates[..., 1], rates[..., 2]
+    cos_psi, sin_psi, cos_theta = np.cos(psi), np.sin(psi), np.cos(theta)
+    return np.stack([psi_d + phi_d * np.sin(theta),
+                     theta_d * cos_psi - phi_d * sin_psi * cos_theta,
+                     theta_d * sin_psi + phi_d * cos_psi * cos_theta], axis=-1)
 
 
 def shaft_joint_values(angle, speed, torque):

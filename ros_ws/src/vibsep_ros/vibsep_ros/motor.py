@@ -1,11 +1,13 @@
 """Motor node: the drive. Validates speed commands, ramps them, optionally closes a PI loop.
 
 It publishes the no-load speed the drive applies (``motor/setpoint``); the motor's
-torque-speed law itself is plant physics inside the simulator. The control loop is sampled by
-the measurement: one step per ``shafts/joint_states`` message of its own twin, over the
-simulation time between their stamps. Ramps and the PI loop so act in simulation time at any
-real-time factor, stop while the simulator is paused, and are not disturbed by the ``/clock``
-of another twin in the same DDS domain.
+torque-speed law itself is plant physics inside the simulator. The control loop steps on a
+steady timer (``control_period``) over the newest ``shafts/joint_states`` message of its own
+twin, across the simulation time between the stamps of the joint states it stepped on. Ramps
+and the PI loop so act in simulation time at any real-time factor, stop while the simulator is
+paused, and are not disturbed by the ``/clock`` of another twin in the same DDS domain. The
+subscription only keeps the newest message: a step per message (200 a second) cost more than
+the rest of the node.
 """
 
 import math
@@ -13,6 +15,7 @@ import math
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import ParameterType, SetParametersResult
 from rclpy.clock import Clock, ClockType
+from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64
@@ -74,6 +77,9 @@ class MotorNode(Node):
             'Largest no-load speed the drive applies, rad/s (PI output limit).', 0.0, 1000.0))
         self.declare_parameter('diagnostics_period', 1.0, _double(
             'Period of /diagnostics, wall-clock s.', 0.1, 60.0))
+        self.declare_parameter('control_period', 0.02, _double(
+            'Wall-clock s between control steps over the newest joint state (the command '
+            'to setpoint latency is at most this plus a state period).', 0.001, 1.0))
 
         initial = self.get_parameter('initial_speed').value
         error = speed_command_error(initial, self.get_parameter('max_speed').value)
@@ -84,7 +90,8 @@ class MotorNode(Node):
         self._integral = 0.0
         self._measured = None
         self._setpoint = 0.0
-        self._last_stamp_ns = None
+        self._last_stamp_ns = None  # stamp of the joint state of the last control step
+        self._newest = None  # (stamp ns, measured speed) of the newest joint state
         self._accepted = 0
         self._rejected = 0
         self._published = 0
@@ -97,9 +104,12 @@ class MotorNode(Node):
             Float64, interface.SPEED_CMD, self._on_speed_cmd, interface.COMMAND_QOS)
         self._joint_sub = self.create_subscription(
             JointState, interface.JOINT_STATES, self._on_joint_states, interface.STATE_QOS)
+        steady = Clock(clock_type=ClockType.STEADY_TIME)
         self._diag_timer = self.create_timer(
             self.get_parameter('diagnostics_period').value, self._publish_diagnostics,
-            clock=Clock(clock_type=ClockType.STEADY_TIME))
+            clock=steady)
+        self._control_timer = self.create_timer(
+            self.get_parameter('control_period').value, self._on_control_tick, clock=steady)
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self.add_post_set_parameters_callback(self._after_set_parameters)
         self._publish_setpoint()
@@ -118,6 +128,9 @@ class MotorNode(Node):
     def _after_set_parameters(self, parameters):
         if any(p.name == 'pi_enabled' for p in parameters):
             self._integral = 0.0
+        if any(p.name == 'control_period' for p in parameters):
+            self._control_timer.timer_period_ns = round(
+                self.get_parameter('control_period').value * 1e9)
 
     def _on_speed_cmd(self, message):
         error = speed_command_error(message.data, self.get_parameter('max_speed').value)
@@ -130,16 +143,18 @@ class MotorNode(Node):
         self.get_logger().info(f'speed command {self._command:g} rad/s')
 
     def _on_joint_states(self, message):
-        if not message.velocity:
+        if message.velocity:
+            self._newest = (ns_from_stamp(message.header.stamp), message.velocity[0])
+
+    def _on_control_tick(self):
+        if self._newest is None or self._newest[0] == self._last_stamp_ns:
             return
-        self._measured = message.velocity[0]
-        stamp_ns = ns_from_stamp(message.header.stamp)
+        stamp_ns, self._measured = self._newest
         previous, self._last_stamp_ns = self._last_stamp_ns, stamp_ns
         if previous is not None and stamp_ns < previous:
             # Simulation time went back (the simulator was reset): the shafts are at rest.
             self._reference, self._integral = 0.0, 0.0
-        # Every joint state is answered with a setpoint; the first and the one after a reset
-        # start the clock (no time has passed).
+        # The first joint state and the one after a reset start the clock (no time has passed).
         dt = 0.0 if previous is None or stamp_ns < previous else (stamp_ns - previous) * 1e-9
         self._control_step(dt)
 
@@ -191,4 +206,5 @@ class MotorNode(Node):
 
 def main(args=None):
     """Run the motor node until interrupted; exit code 2 for a bad configuration."""
-    return run(MotorNode, (ValueError,), args, logger_name=interface.MOTOR_NODE)
+    return run(MotorNode, (ValueError,), args, logger_name=interface.MOTOR_NODE,
+               executor_class=EventsExecutor)

@@ -37,7 +37,8 @@ def descriptor(description, type_, *, floating=None, integer=None, constraints='
     return result
 
 
-def run(node_class, configuration_errors, args=None, *, logger_name=None):
+def run(node_class, configuration_errors, args=None, *, logger_name=None,
+        executor_class=SingleThreadedExecutor):
     """Create ``node_class()`` and spin it until SIGINT, SIGTERM or shutdown.
 
     Parameters
@@ -50,6 +51,10 @@ def run(node_class, configuration_errors, args=None, *, logger_name=None):
         Command-line arguments for ``rclpy.init``.
     logger_name : str, optional
         Logger that reports a bad configuration (default: the class name); the node's name.
+    executor_class : type
+        The executor to spin in. ``rclpy.experimental.EventsExecutor`` dispatches ready
+        timers and messages from a C++ event queue instead of rebuilding a wait set per
+        wake-up: a third of the CPU for a node woken hundreds of times a second.
 
     Returns
     -------
@@ -75,7 +80,7 @@ def run(node_class, configuration_errors, args=None, *, logger_name=None):
         except (ParameterException, *configuration_errors) as error:
             rclpy.logging.get_logger(logger_name or node_class.__name__).fatal(f'cannot start: {error}')
             return EXIT_BAD_CONFIGURATION
-        executor = SingleThreadedExecutor()
+        executor = executor_class()
         executor.add_node(node)
         try:
             while not stop.is_set() and rclpy.ok():
