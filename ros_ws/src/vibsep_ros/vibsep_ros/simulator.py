@@ -1,10 +1,16 @@
 """Simulator node: the separator model integrated in real time, its state published over ROS 2.
 
-A steady-clock timer fires once per state publish period (in wall time: the simulated
-publish period divided by the real-time factor). Each tick advances the physics to where the
-wall clock says simulation time should be, publishing the state at every publish instant it
-passes, so a late wake-up is caught up without gaps in the published stream. The catch-up is
-bounded (``max_catch_up_steps``); beyond it the lag is dropped and counted as an overrun.
+A steady-clock timer fires once per ``states_per_tick`` state periods (in wall time: the
+simulated period divided by the real-time factor; 4 x 5 ms by default). Each tick advances the
+physics to where the wall clock says simulation time should be, publishing the state at every
+state instant it passes (stamps stay on the state period's grid) and the virtual IMUs at every
+sensor instant, so a late wake-up is caught up without gaps in the published streams. The
+catch-up is bounded (``max_catch_up_steps``); beyond it the lag is dropped and counted as an
+overrun.
+
+Executor wake-ups, not the physics, set the node's CPU cost: several states per wake-up, the
+messages filled in place, and the per-state geometry computed for the states of a tick at once
+(closed-form quaternions, no matrix decomposition per sample).
 """
 
 import math
@@ -16,19 +22,20 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import Point, Pose, PoseArray, PoseStamped, TwistStamped
 from rcl_interfaces.msg import ParameterType, SetParametersResult
 from rclpy.clock import Clock, ClockType
+from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock as ClockMsg
-from sensor_msgs.msg import JointState
+from sensor_msgs.msg import Imu, JointState
 from std_msgs.msg import ColorRGBA, Float64
 from std_srvs.srv import SetBool, Trigger
 from visualization_msgs.msg import Marker, MarkerArray
 
 from vibsep_core.integrate import FixedStepSimulator
-from vibsep_core.model import (VARIANTS, body_point_velocities, body_points,
-                               default_sifting_grid, frame_rotation)
+from vibsep_core.model import VARIANTS, body_points, default_sifting_grid
 from vibsep_core.params import PARAM_KEYS, VECTOR_KEYS, ParameterError, load_params, rule_text
-
+from vibsep_core.sensors import MAX_RATE_HZ, LiveSensors, SensorSet, corner_positions
 from vibsep_ros import interface
+from vibsep_ros.interface import frame_angular_velocity, frame_quaternions
 from vibsep_ros.runtime import descriptor, run
 
 SMALL_ANGLE_LIMIT = math.radians(5.0)  # rad; the paper model's small-angle assumption
@@ -38,22 +45,12 @@ MODEL_PREFIX = 'model.'
 # Parameters read once at start; changing them at run time is refused with this reason.
 RESTART_PARAMETERS = ('variant', 'physics_dt', 'params_file', 'sifting_x')
 RESTART_REASON = 'needs a restart: set it when starting the simulator (--ros-args -p {name}:=...)'
+# ROS parameter -> vibsep_core.sensors.SensorSet field.
+SENSOR_FIELDS = {'sensor_names': 'names', 'sensor_positions': 'positions',
+                 'sensor_rate': 'rate', 'accel_noise_density': 'accel_noise_density',
+                 'accel_bias': 'accel_bias', 'gyro_noise_density': 'gyro_noise_density',
+                 'sensor_seed': 'seed'}
 
-
-def frame_angular_velocity(variant, state):
-    """Angular velocity (3,) of the frame in the paper's fixed frame, rad/s.
-
-    The ``paper`` model defines it as the angle rates (Eq. 14). For ``exact`` it is the
-    antisymmetric part of ``R_dot R^T``, with ``R_dot`` from the core's velocities of the three
-    local unit vectors.
-    """
-    state = np.asarray(state, dtype=float)
-    if variant == 'paper':
-        return state[10:13].copy()
-    rotation_rate = (body_point_velocities(variant, state, np.eye(3)) - state[7:10]).T
-    spin = rotation_rate @ frame_rotation(variant, state[3:6]).T
-    return 0.5 * np.array([spin[2, 1] - spin[1, 2], spin[0, 2] - spin[2, 0],
-                           spin[1, 0] - spin[0, 1]])
 
 
 class SimulatorNode(Node):
@@ -96,8 +93,13 @@ class SimulatorNode(Node):
             'Most physics steps one late tick may integrate to catch up; beyond it the lag '
             'is dropped and counted as an overrun.', ParameterType.PARAMETER_INTEGER,
             integer=(1, 1_000_000)))
+        self.declare_parameter('states_per_tick', 4, descriptor(
+            'State instants per timer wake-up: the tick timer runs at state_rate / this '
+            '(fewer wake-ups cost less CPU; states are published up to this many periods late).',
+            ParameterType.PARAMETER_INTEGER, integer=(1, 100)))
         self.declare_parameter('publish_clock', True, descriptor(
-            'Publish /clock from simulation time (for use_sim_time nodes).',
+            'Publish /clock from simulation time (for use_sim_time nodes). One /clock per DDS '
+            'domain: with several twins in a domain only one should publish it.',
             ParameterType.PARAMETER_BOOL))
 
         params_file = self.get_parameter('params_file').value
@@ -119,20 +121,33 @@ class SimulatorNode(Node):
             raise ParameterError('variant', f'must be one of {", ".join(VARIANTS)} (got {variant!r})')
         self._sim = FixedStepSimulator(variant, model_params, self.get_parameter('physics_dt').value)
         self._pending_params = model_params  # validated by the on-set callback, applied after
+        self._declare_sensor_parameters(model_params)
+        self._sensor_set = self._pending_sensors = self._sensor_set_from([])
         # The first step compiles the integrator; do it now rather than in the first tick.
         self._sim.advance(1, 0.0)
         self._sim.reset()
         sifting_x = self.get_parameter('sifting_x').value
         self._sifting_local = default_sifting_grid(
             model_params, None if math.isnan(sifting_x) else sifting_x)
-        # Reused every publish: building nine Pose objects per message costs more than the physics.
+        self._sifting_local_ros = interface.vector_to_ros(self._sifting_local)
+        # Messages are filled in place and reused for every publish: building them (nine Pose
+        # objects per PoseArray) cost more than the physics.
+        self._pose_msg = PoseStamped()
+        self._pose_msg.header.frame_id = interface.WORLD_FRAME
+        self._twist_msg = TwistStamped()
+        self._twist_msg.header.frame_id = interface.WORLD_FRAME
+        self._joint_msg = JointState(name=list(interface.SHAFT_JOINTS))
         self._points_msg = PoseArray(poses=[Pose() for _ in self._sifting_local])
+        self._points_msg.header.frame_id = interface.WORLD_FRAME
+        self._clock_msg = ClockMsg()
+        self._state_batch = []  # (step, state copy, torque) of the instants passed this tick
 
         self._setpoint = 0.0
         self._paused = False
         self._published = {name: 0 for name in (
             interface.FRAME_POSE, interface.FRAME_TWIST, interface.JOINT_STATES,
             interface.SIFTING_POINTS, interface.SIFTING_MARKERS, interface.CLOCK)}
+        self._sensor_pubs = {}  # sensor name -> (publisher, reused Imu message)
         self._late_ticks = 0
         self._overruns = 0
         self._step_wall_s = 0.0
@@ -155,6 +170,7 @@ class SimulatorNode(Node):
         self._reset_srv = self.create_service(Trigger, interface.RESET_SERVICE, self._on_reset)
         self._pause_srv = self.create_service(SetBool, interface.PAUSE_SERVICE, self._on_pause)
         self._step_srv = self.create_service(Trigger, interface.STEP_SERVICE, self._on_step)
+        self._apply_sensors()
 
         self._steady_clock = Clock(clock_type=ClockType.STEADY_TIME)
         self._tick_timer = None
@@ -164,12 +180,67 @@ class SimulatorNode(Node):
         self._diag_anchor = (time.monotonic(), self._sim.step_count)
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self.add_post_set_parameters_callback(self._after_set_parameters)
-        self._publish_state()
+        self._record_state()
+        self._publish_states()
         # Pace from the first tick: the time until spinning starts is not lag to catch up.
         self._anchor_wall = None
         self.get_logger().info(
             f'simulating the {variant} model, dt {self._sim.dt:g} s, '
-            f'real-time factor {self._rtf:g}, state at {1.0 / self._publish_period_s():g} Hz')
+            f'real-time factor {self._rtf:g}, state at {1.0 / self._publish_period_s():g} Hz, '
+            + (f'{len(self._sensor_set.names)} IMUs at {self._sensor_set.rate:g} Hz'
+               if self._sensor_set else 'no IMUs'))
+
+    def _declare_sensor_parameters(self, model_params):
+        corners = SensorSet.corners(model_params)
+        self.declare_parameter('sensors_enabled', True, descriptor(
+            'Publish the virtual IMUs (sensors/<name>/imu).', ParameterType.PARAMETER_BOOL))
+        self.declare_parameter('sensor_names', list(corners.names), descriptor(
+            'Names of the virtual IMUs rigidly on the frame (topics sensors/<name>/imu, frames '
+            'vibsep/<name>).', ParameterType.PARAMETER_STRING_ARRAY,
+            constraints='unique; a letter, then letters, digits or _'))
+        self.declare_parameter('sensor_positions', corner_positions(model_params).ravel().tolist(),
+                               descriptor(
+            'Positions of the IMUs on the frame, flattened (x, y, z) triples, paper body frame, '
+            'm (default: the four spring points).', ParameterType.PARAMETER_DOUBLE_ARRAY,
+            constraints='three numbers per sensor name'))
+        self.declare_parameter('sensor_rate', corners.rate, descriptor(
+            'IMU sample rate per simulated second, Hz.', ParameterType.PARAMETER_DOUBLE,
+            floating=(1.0, MAX_RATE_HZ), constraints='a whole number of physics steps per sample'))
+        self.declare_parameter('accel_noise_density', corners.accel_noise_density, descriptor(
+            'Accelerometer white-noise density, m/s^2/sqrt(Hz).', ParameterType.PARAMETER_DOUBLE,
+            floating=(0.0, 10.0)))
+        self.declare_parameter('accel_bias', corners.accel_bias, descriptor(
+            'Each accelerometer axis draws a constant bias in +-this, m/s^2.',
+            ParameterType.PARAMETER_DOUBLE, floating=(0.0, 100.0)))
+        self.declare_parameter('gyro_noise_density', corners.gyro_noise_density, descriptor(
+            'Gyroscope white-noise density, rad/s/sqrt(Hz).', ParameterType.PARAMETER_DOUBLE,
+            floating=(0.0, 10.0)))
+        self.declare_parameter('sensor_seed', corners.seed, descriptor(
+            'Seed of the IMU noise and biases: same seed, same numbers.',
+            ParameterType.PARAMETER_INTEGER, integer=(0, 2**31 - 1)))
+
+    def _sensor_set_from(self, parameters):
+        """The validated SensorSet of the sensor parameters with ``parameters`` applied.
+
+        Returns None when ``sensors_enabled`` is false (the other values are still checked).
+
+        Raises
+        ------
+        ParameterError
+            Naming the ROS parameter and its rule.
+        """
+        values = {name: self.get_parameter(name).value
+                  for name in ('sensors_enabled', *SENSOR_FIELDS)}
+        values.update({p.name: p.value for p in parameters if p.name in values})
+        fields = {field: (values[name] if isinstance(values[name], (int, float, str))
+                          else list(values[name])) for name, field in SENSOR_FIELDS.items()}
+        try:
+            sensors = SensorSet(**fields)
+            sensors.steps_per_sample(self._sim.dt)
+        except ParameterError as error:
+            ros_name = {field: name for name, field in SENSOR_FIELDS.items()}[error.field]
+            raise ParameterError(ros_name, str(error)[len(error.field) + 2:]) from None
+        return sensors if values['sensors_enabled'] else None
 
     # -- parameters ------------------------------------------------------------------------
 
@@ -188,8 +259,12 @@ class SimulatorNode(Node):
                 return SetParametersResult(
                     successful=False,
                     reason=f'{parameter.name}: ' + RESTART_REASON.format(name=parameter.name))
+        sensor_parameters = [p for p in parameters
+                             if p.name in SENSOR_FIELDS or p.name == 'sensors_enabled']
         try:
             self._pending_params = self._sim.params.replace(**self._model_changes(model))
+            if sensor_parameters:
+                self._pending_sensors = self._sensor_set_from(sensor_parameters)
         except ParameterError as error:
             return SetParametersResult(successful=False, reason=str(error))
         return SetParametersResult(successful=True)
@@ -197,6 +272,11 @@ class SimulatorNode(Node):
     def _after_set_parameters(self, parameters):
         if any(p.name.startswith(MODEL_PREFIX) for p in parameters):
             self._sim.set_params(self._pending_params)
+            if self._live_sensors is not None:
+                self._live_sensors.set_params(self._pending_params)
+        if any(p.name in SENSOR_FIELDS or p.name == 'sensors_enabled' for p in parameters):
+            self._sensor_set = self._pending_sensors
+            self._apply_sensors()
         self._apply_rates()
         if any(p.name == 'diagnostics_period' for p in parameters):
             self._restart_diagnostics_timer()
@@ -214,11 +294,35 @@ class SimulatorNode(Node):
                                     / self._publish_period_s())
         self._max_catch_up = self.get_parameter('max_catch_up_steps').value
         self._publish_clock = self.get_parameter('publish_clock').value
-        wall_period = 0.0 if self._rtf == 0.0 else self._publish_period_s() / self._rtf
+        self._steps_per_tick = self._steps_per_state * self.get_parameter('states_per_tick').value
+        wall_period = 0.0 if self._rtf == 0.0 else self._steps_per_tick * self._sim.dt / self._rtf
         if self._tick_timer is not None:
             self.destroy_timer(self._tick_timer)
         self._tick_timer = self.create_timer(wall_period, self._on_tick, clock=self._steady_clock)
         self._anchor()
+
+    def _apply_sensors(self):
+        """(Re)create the IMU publishers and the live reader for the current SensorSet."""
+        for publisher, _ in self._sensor_pubs.values():
+            self.destroy_publisher(publisher)
+        self._sensor_pubs = {}
+        self._live_sensors = None
+        sensors = self._sensor_set
+        if sensors is None:
+            return
+        self._live_sensors = LiveSensors(sensors, self._sim.variant, self._sim.params)
+        self._steps_per_sample = sensors.steps_per_sample(self._sim.dt)
+        for name in sensors.names:
+            message = Imu()
+            message.header.frame_id = interface.sensor_frame(name)
+            message.orientation_covariance[0] = -1.0  # no orientation estimate
+            for diagonal in (0, 4, 8):
+                message.linear_acceleration_covariance[diagonal] = sensors.accel_covariance
+                message.angular_velocity_covariance[diagonal] = sensors.gyro_covariance
+            topic = interface.sensor_topic(name)
+            self._sensor_pubs[name] = (
+                self.create_publisher(Imu, topic, interface.SENSOR_QOS), message)
+            self._published.setdefault(topic, 0)
 
     def _restart_diagnostics_timer(self):
         if self._diag_timer is not None:
@@ -242,12 +346,12 @@ class SimulatorNode(Node):
         if self._anchor_wall is None:
             self._anchor()
         if self._rtf == 0.0:
-            target = self._sim.step_count + self._steps_per_state
+            target = self._sim.step_count + self._steps_per_tick
         else:
             elapsed = time.monotonic() - self._anchor_wall
             target = self._anchor_step + int(elapsed * self._rtf / self._sim.dt)
         behind = target - self._sim.step_count
-        if behind > self._steps_per_state:
+        if behind > self._steps_per_tick:
             self._late_ticks += 1
         if behind > self._max_catch_up:
             self._overruns += 1
@@ -257,69 +361,94 @@ class SimulatorNode(Node):
             self._anchor()
 
     def _advance_to(self, target_step):
-        """Integrate up to ``target_step``, publishing at every state instant passed."""
-        while self._sim.step_count < target_step:
-            to_boundary = self._steps_per_state - self._sim.step_count % self._steps_per_state
-            n = min(to_boundary, target_step - self._sim.step_count)
+        """Integrate up to ``target_step``, publishing at every state and sensor instant passed."""
+        sim, per_state = self._sim, self._steps_per_state
+        per_sample = self._steps_per_sample if self._live_sensors is not None else None
+        while sim.step_count < target_step:
+            step = sim.step_count
+            n = min(per_state - step % per_state, target_step - step)
+            if per_sample is not None:
+                n = min(n, per_sample - step % per_sample)
             started = time.perf_counter()
-            self._sim.advance(n, self._setpoint)
+            sim.advance(n, self._setpoint)
             self._step_wall_s += time.perf_counter() - started
             self._steps_timed += n
-            if self._sim.step_count % self._steps_per_state == 0:
-                self._publish_state()
+            if per_sample is not None and sim.step_count % per_sample == 0:
+                self._publish_sensors(sim.step_count // per_sample)
+            if sim.step_count % per_state == 0:
+                self._record_state()
+        self._publish_states()
 
     # -- publishing ------------------------------------------------------------------------
 
     def _sim_time_ns(self):
         return round(self._sim.t * 1e9)
 
-    def _publish_state(self):
-        sim = self._sim
-        variant, state = sim.variant, sim.state
-        stamp = interface.stamp_from_ns(self._sim_time_ns())
-        rotation = interface.rotation_to_ros(frame_rotation(variant, state[3:6]))
-        qx, qy, qz, qw = interface.quaternion_from_rotation(rotation)
+    def _record_state(self):
+        """Keep the state at this state instant for the batch published at the end of the tick."""
+        self._state_batch.append((self._sim.step_count, self._sim.state.copy(), self._sim.torque))
 
-        pose = PoseStamped()
-        pose.header.stamp = stamp
-        pose.header.frame_id = interface.WORLD_FRAME
-        px, py, pz = interface.vector_to_ros(state[0:3])
-        pose.pose.position.x, pose.pose.position.y, pose.pose.position.z = px, py, pz
-        orientation = pose.pose.orientation
-        orientation.x, orientation.y, orientation.z, orientation.w = qx, qy, qz, qw
-        self._publish(self._pose_pub, interface.FRAME_POSE, pose)
+    def _publish_states(self):
+        """Publish the recorded state instants in order, their geometry computed at once."""
+        batch, self._state_batch = self._state_batch, []
+        if not batch:
+            return
+        variant = self._sim.variant
+        states = np.array([state for _, state, _ in batch])  # (n, 14)
+        positions = interface.vector_to_ros(states[:, 0:3]).tolist()
+        quaternions = frame_quaternions(variant, states[:, 3:6]).tolist()
+        velocities = interface.vector_to_ros(states[:, 7:10]).tolist()
+        rates = interface.vector_to_ros(frame_angular_velocity(variant, states)).tolist()
+        points = interface.vector_to_ros(body_points(variant, states[:, :7], self._sifting_local))
+        pose, twist, joints = self._pose_msg, self._twist_msg, self._joint_msg
+        point_poses = self._points_msg.poses
+        for index, (step, state, torque) in enumerate(batch):
+            stamp_ns = round(step * self._sim.dt * 1e9)
+            sec, nanosec = divmod(stamp_ns, 1_000_000_000)
+            for header in (pose.header, twist.header, joints.header, self._points_msg.header):
+                header.stamp.sec, header.stamp.nanosec = sec, nanosec
+            position = pose.pose.position
+            position.x, position.y, position.z = positions[index]
+            orientation = pose.pose.orientation
+            orientation.x, orientation.y, orientation.z, orientation.w = quaternions[index]
+            self._publish(self._pose_pub, interface.FRAME_POSE, pose)
 
-        twist = TwistStamped()
-        twist.header = pose.header
-        vx, vy, vz = interface.vector_to_ros(state[7:10])
-        twist.twist.linear.x, twist.twist.linear.y, twist.twist.linear.z = vx, vy, vz
-        wx, wy, wz = interface.vector_to_ros(frame_angular_velocity(variant, state))
-        twist.twist.angular.x, twist.twist.angular.y, twist.twist.angular.z = wx, wy, wz
-        self._publish(self._twist_pub, interface.FRAME_TWIST, twist)
+            linear, angular = twist.twist.linear, twist.twist.angular
+            linear.x, linear.y, linear.z = velocities[index]
+            angular.x, angular.y, angular.z = rates[index]
+            self._publish(self._twist_pub, interface.FRAME_TWIST, twist)
 
-        joints = JointState()
-        joints.header.stamp = stamp
-        joints.name = list(interface.SHAFT_JOINTS)
-        joints.position, joints.velocity, joints.effort = interface.shaft_joint_values(
-            float(state[6]), float(state[13]), sim.torque)
-        self._publish(self._joint_pub, interface.JOINT_STATES, joints)
+            joints.position, joints.velocity, joints.effort = interface.shaft_joint_values(
+                float(state[6]), float(state[13]), torque)
+            self._publish(self._joint_pub, interface.JOINT_STATES, joints)
 
-        points_ros = interface.vector_to_ros(body_points(variant, state[:7], self._sifting_local))
-        points = self._points_msg
-        points.header = pose.header
-        for point_pose, (x, y, z) in zip(points.poses, points_ros):
-            point_pose.position.x, point_pose.position.y, point_pose.position.z = x, y, z
-            point_pose.orientation = orientation
-        self._publish(self._points_pub, interface.SIFTING_POINTS, points)
+            for point_pose, (x, y, z) in zip(point_poses, points[index].tolist(), strict=True):
+                point_pose.position.x, point_pose.position.y, point_pose.position.z = x, y, z
+                point_pose.orientation = orientation
+            self._publish(self._points_pub, interface.SIFTING_POINTS, self._points_msg)
 
-        if self._publish_clock:
-            self._publish(self._clock_pub, interface.CLOCK, ClockMsg(clock=stamp))
+            if self._publish_clock:
+                self._clock_msg.clock.sec, self._clock_msg.clock.nanosec = sec, nanosec
+                self._publish(self._clock_pub, interface.CLOCK, self._clock_msg)
 
-        self._trails.append(points_ros)
-        while len(self._trails) > max(1, self._trail_samples):
-            self._trails.popleft()
-        if sim.step_count % self._steps_per_marker == 0:
-            self._publish_markers(stamp)
+            self._trails.append(points[index])
+            while len(self._trails) > max(1, self._trail_samples):
+                self._trails.popleft()
+            if step % self._steps_per_marker == 0:
+                self._publish_markers(interface.stamp_from_ns(stamp_ns))
+
+    def _publish_sensors(self, sample):
+        """Publish every IMU's reading of the current state, sample number ``sample``."""
+        accelerations, rates = self._live_sensors.read(self._sim.state, self._setpoint, sample)
+        sec, nanosec = divmod(self._sim_time_ns(), 1_000_000_000)
+        for (name, (publisher, message)), (ax, ay, az), (wx, wy, wz) in zip(
+                self._sensor_pubs.items(), accelerations.tolist(), rates.tolist(), strict=True):
+            message.header.stamp.sec, message.header.stamp.nanosec = sec, nanosec
+            acceleration, rate = message.linear_acceleration, message.angular_velocity
+            acceleration.x, acceleration.y, acceleration.z = ax, ay, az
+            rate.x, rate.y, rate.z = wx, wy, wz
+            publisher.publish(message)
+            self._published[interface.sensor_topic(name)] += 1
 
     def _publish(self, publisher, name, message):
         publisher.publish(message)
@@ -403,7 +532,8 @@ class SimulatorNode(Node):
         self._sim.reset()
         self._trails.clear()
         self._anchor()
-        self._publish_state()
+        self._record_state()
+        self._publish_states()
         response.success, response.message = True, 'reset to rest at static equilibrium, t = 0'
         return response
 
@@ -429,4 +559,4 @@ class SimulatorNode(Node):
 def main(args=None):
     """Run the simulator node until interrupted; exit code 2 for a bad configuration."""
     return run(SimulatorNode, (ParameterError, OSError), args,
-               logger_name=interface.SIMULATOR_NODE)
+               logger_name=interface.SIMULATOR_NODE, executor_class=EventsExecutor)
