@@ -3,7 +3,10 @@
 # Rerun recorder, as one supervised group. Ctrl-C or --duration stops it (exit 0).
 #
 #   bash launch_scripts/twin.sh [--duration S] [--namespace NS] [--rtf F] [--speed RAD_S]
-#                               [--out DIR] [--no-log] [--no-rerun] [--network]
+#                               [--out DIR] [--no-log] [--no-rerun] [--no-clock] [--no-sensors]
+#                               [--fleet N] [--network]
+# Several twins in one DDS domain: one /clock per domain, so pass --no-clock to all but one
+# (--fleet N does that itself: only NS_1 publishes /clock).
 set -euo pipefail
 REPO="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 bash "$REPO/launch_scripts/setup_env.sh"

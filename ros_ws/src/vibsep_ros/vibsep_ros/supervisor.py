@@ -6,6 +6,12 @@ its exit code, the others are stopped, and the supervisor exits with that code (
 Nodes run in their own sessions, so the terminal's Ctrl-C reaches only the supervisor, which
 stops them in order: the recorders last, so they see the end of the run.
 
+Several twins in one DDS domain: their topics are namespaced, but ``/clock`` is global, and
+the ROS convention is one ``/clock`` per domain. So the first twin publishes it (the default),
+every further one is started with ``--no-clock``; ``--fleet N`` starts N twins (namespaces
+``NS_1`` .. ``NS_N``, each with its own recorders and recordings under ``DIR/<name>``) of
+which only the first publishes ``/clock``.
+
 This is not a ROS node and needs neither ros2cli nor launch; with a full ROS 2 install the
 nodes can equally be started by ``ros2 run vibsep_ros simulator`` and ``ros2 run vibsep_ros motor``.
 """
@@ -60,17 +66,39 @@ def parse_args(argv=None):
     parser.add_argument('--no-log', action='store_true', help='do not start the MCAP logger')
     parser.add_argument('--no-rerun', action='store_true',
                         help='do not start the Rerun recorder')
+    parser.add_argument('--no-clock', action='store_true',
+                        help='do not publish /clock (one /clock per DDS domain: pass this to '
+                        'every twin but one in a domain)')
+    parser.add_argument('--no-sensors', action='store_true',
+                        help='do not publish the virtual IMUs (sensors/<name>/imu)')
+    parser.add_argument('--fleet', type=int, default=1, metavar='N',
+                        help='start N twins in namespaces NS_1 .. NS_N; only the first publishes '
+                        '/clock (default %(default)s: one twin in NS)')
     parser.add_argument('--network', action='store_true',
                         help='open DDS discovery to the network (ROS_AUTOMATIC_DISCOVERY_RANGE='
                         'SUBNET); by default it stays on this host')
     args = parser.parse_args(argv)
     if args.duration is not None and not args.duration > 0:
         parser.error(f'--duration: must be > 0 s (got {args.duration:g})')
+    if args.fleet < 1:
+        parser.error(f'--fleet: must be >= 1 twins (got {args.fleet})')
     if not args.rtf >= 0:
         parser.error(f'--rtf: must be >= 0 (got {args.rtf:g})')
     if not args.namespace.startswith('/'):
         args.namespace = '/' + args.namespace
     return args
+
+
+RECORDERS = ('logger', 'visualizer')
+
+
+def fleet(args, out_dir):
+    """``(name suffix, namespace, recordings directory, publishes /clock)`` of each twin."""
+    if args.fleet == 1:
+        return [('', args.namespace, out_dir, not args.no_clock)]
+    return [(f'_{index}', f'{args.namespace.rstrip("/")}_{index}',
+             out_dir / f'{args.namespace.strip("/").replace("/", "_")}_{index}',
+             index == 1 and not args.no_clock) for index in range(1, args.fleet + 1)]
 
 
 def node_commands(args, executables_dir, out_dir):
@@ -79,11 +107,20 @@ def node_commands(args, executables_dir, out_dir):
     Returns
     -------
     list of (str, list of str)
-        ``(name, argv)`` for the nodes whose executables are installed.
+        ``(name, argv)`` for the nodes whose executables are installed; with ``--fleet`` the
+        names end in ``_<twin number>``.
     """
+    nodes = []
+    for suffix, namespace, twin_dir, clock in fleet(args, out_dir):
+        nodes += [(name + suffix, argv) for name, argv in
+                  _twin_commands(args, executables_dir, namespace, twin_dir, clock)]
+    return nodes
+
+
+def _twin_commands(args, executables_dir, namespace, out_dir, clock):
     params_file = args.params_file or str(
         Path(get_package_share_directory(PACKAGE)) / 'config' / 'twin.yaml')
-    common = ['--ros-args', '-r', f'__ns:={args.namespace}', '--params-file', params_file]
+    common = ['--ros-args', '-r', f'__ns:={namespace}', '--params-file', params_file]
     nodes = []
     # Recorders (the logger helper's executables), started when installed and not disabled.
     recorders = [
@@ -93,12 +130,14 @@ def node_commands(args, executables_dir, out_dir):
     for name, disabled, parameters in recorders:
         executable = executables_dir / name
         if not disabled and executable.exists():
-            settings = [item for parameter in [*parameters, f'record_namespace:={args.namespace}']
+            settings = [item for parameter in [*parameters, f'record_namespace:={namespace}']
                         for item in ('-p', parameter)]
             nodes.append((name, [str(executable), *common, *settings]))
     nodes.append(('simulator', [str(executables_dir / 'simulator'), *common,
                                 '-p', f'real_time_factor:={args.rtf!r}',
-                                '-p', f'variant:={args.variant}']))
+                                '-p', f'variant:={args.variant}',
+                                '-p', f'publish_clock:={"true" if clock else "false"}',
+                                '-p', f'sensors_enabled:={"false" if args.no_sensors else "true"}']))
     nodes.append(('motor', [str(executables_dir / 'motor'), *common,
                             '-p', f'initial_speed:={args.speed!r}']))
     return nodes
@@ -141,8 +180,11 @@ class Group:
     def stop(self):
         """Stop the nodes before the recorders; return True if all stopped cleanly."""
         clean = True
-        order = [c for c in self.children if c[0] not in ('logger', 'visualizer')]
-        order += [c for c in self.children if c[0] in ('logger', 'visualizer')]
+        def recorder(child):
+            return child[0].rsplit('_', 1)[0] in RECORDERS or child[0] in RECORDERS
+
+        order = [c for c in self.children if not recorder(c)]
+        order += [c for c in self.children if recorder(c)]
         for name, process in order:
             if process.poll() is None:
                 clean &= self._stop_one(name, process)
@@ -178,7 +220,7 @@ def main(argv=None):
     env['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'SUBNET' if args.network else env.get(
         'ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
     nodes = node_commands(args, executables_dir, out_dir)
-    if any(name in ('logger', 'visualizer') for name, _ in nodes):
+    if any(name.rsplit('_', 1)[0] in RECORDERS or name in RECORDERS for name, _ in nodes):
         out_dir.mkdir(parents=True, exist_ok=True)
         report(f'recordings go to {out_dir}')
 
@@ -191,8 +233,10 @@ def main(argv=None):
     try:
         for name, node_argv in nodes:
             group.start(name, node_argv, env)
-        report(f'twin running in namespace {args.namespace} (discovery '
-               f'{env["ROS_AUTOMATIC_DISCOVERY_RANGE"]}); Ctrl-C stops it')
+        twins = fleet(args, out_dir)
+        report(f'twin running in namespace{"s" if len(twins) > 1 else ""} {", ".join(t[1] for t in twins)} (discovery '
+               f'{env["ROS_AUTOMATIC_DISCOVERY_RANGE"]}; /clock from '
+               f'{next((t[1] for t in twins if t[3]), "none")}); Ctrl-C stops it')
         while group.stop_requested is None:
             exited = group.first_exited()
             if exited is not None:
