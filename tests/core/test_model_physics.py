@@ -3,6 +3,7 @@ response built from the spring geometry by hand, symmetry, and the mass matrix."
 
 import numpy as np
 import pytest
+from hand_built import hand_built_frequency_response, hand_built_matrices
 from numpy.testing import assert_allclose
 
 from vibsep_core import analysis, model
@@ -25,74 +26,6 @@ def test_energy_is_conserved_without_damping_and_motor(paper_params, variant):
     frame_kinetic = 0.5 * params.M * np.sum(start[7:10] ** 2)
     assert frame_kinetic > 1e-6 * energy[0]  # the check would see a lost frame energy
     assert np.max(np.abs(energy - energy[0])) / energy[0] < 1e-8
-
-
-def _skew(v):
-    return np.array([[0, -v[2], v[1]], [v[2], 0, -v[0]], [-v[1], v[0], 0]])
-
-
-def _rotation_z(angle):
-    c, s = np.cos(angle), np.sin(angle)
-    return np.array([[c, -s, 0], [s, c, 0], [0, 0, 1]])
-
-
-def hand_built_matrices(params):
-    """Mass, damping and stiffness (6, 6) of the frame from the geometry, not the generated code.
-
-    Springs and dampers: a point ``r`` of the frame moves by ``u + theta x r = G q`` with
-    ``G = [I, -skew(r)]``, so each element adds ``G^T K G``. Mass: frame plus shafts, the
-    eccentric masses averaged over a revolution. Gravity stiffness (order ``M_d g y_d``, 1e-6
-    of the spring stiffness) is left out.
-    """
-    beta, y_d, m_d = params.beta, params.y_d, params.M_d
-    leaf_axes = _rotation_z(beta)
-    elements = []
-    for sy in (1, -1):
-        for sz in (1, -1):
-            point = np.array([params.x_1, sy * params.y_1, sz * params.z_1])
-            elements.append((point, leaf_axes @ np.diag([params.k_x, params.k_y, params.k_z]) @ leaf_axes.T,
-                             leaf_axes @ np.diag([params.b_x, params.b_y, params.b_z]) @ leaf_axes.T))
-    coupling = np.array([-params.r_c * np.cos(beta), params.r_c * np.sin(beta), params.z_5])
-    elements.append((coupling, np.diag([params.k_x5, params.k_y5, params.k_z5]),
-                     np.diag([params.b_x5, params.b_y5, params.b_z5])))
-    stiffness, damping = np.zeros((6, 6)), np.zeros((6, 6))
-    for point, k, b in elements:
-        g = np.hstack([np.eye(3), -_skew(point)])
-        stiffness += g.T @ k @ g
-        damping += g.T @ b @ g
-
-    mass = np.zeros((6, 6))
-    mass[:3, :3] = (params.M + 2 * m_d) * np.eye(3)
-    inertia = np.diag([params.J_x1, params.J_y1, params.J_z1])
-    shaft_inertia = np.diag([(params.J_xd + params.J_yd) / 2] * 2 + [params.J_zd])
-    for mount in (np.array(params.r_O21), np.array(params.r_O22)):
-        inertia = inertia + shaft_inertia + m_d * (mount @ mount * np.eye(3) - np.outer(mount, mount))
-        inertia = inertia + m_d * y_d**2 * np.diag([0.5, 0.5, 1.0])
-        mass[:3, 3:] += m_d * _skew(mount).T
-        mass[3:, :3] += m_d * _skew(mount)
-    mass[3:, 3:] = inertia
-    return mass, damping, stiffness
-
-
-def hand_built_frequency_response(params, speed):
-    """``X`` from ``(K - speed^2 M + i speed C) X = F`` with the hand-built matrices.
-
-    Force: the unbalances' centrifugal forces ``M_d y_d speed^2`` at the shaft axes and the
-    weight moment of the eccentrics about z.
-    """
-    mass, damping, stiffness = hand_built_matrices(params)
-    beta, y_d, m_d = params.beta, params.y_d, params.M_d
-    # Eccentric offsets o_i = Re(e^{i phi_d} a_i) in frame coordinates.
-    offsets = [y_d * np.exp(1j * beta) * np.array([1j, 1, 0]),
-               y_d * np.exp(-1j * beta) * np.array([-1j, 1, 0])]
-    force = np.zeros(6, dtype=complex)
-    for mount, offset in zip((np.array(params.r_O21), np.array(params.r_O22)), offsets):
-        centrifugal = m_d * speed**2 * offset
-        force[:3] += centrifugal
-        force[3:] += np.cross(mount, centrifugal)
-        force[5] -= m_d * params.g * offset[1]  # weight (+x) of the eccentric about z
-    dynamic = stiffness - speed**2 * mass + 1j * speed * damping
-    return np.linalg.solve(dynamic, force)
 
 
 @pytest.mark.parametrize(

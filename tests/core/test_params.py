@@ -94,9 +94,11 @@ def test_unreadable_file(tmp_path):
 
 @pytest.mark.parametrize(
     ("text", "expected"),
-    [("k_x=1e5", ("k_x", 1e5)), ("r_O21=-0.05,0,0.01", ("r_O21", [-0.05, 0.0, 0.01])), (" y_d = 0.019", ("y_d", 0.019)),
+    [("k_x=1e5", ("k_x", 1e5)), ("r_O21=-0.05,0,0.01", ("r_O21", [-0.05, 0.0, 0.01])),
+     (" y_d = 0.019", ("y_d", 0.019)),
      ("spring_stiffness_factors=1,1,0.6,1", ("spring_stiffness_factors", [1.0, 1.0, 0.6, 1.0])),
-     ("unbalance_factors=1,0.8", ("unbalance_factors", [1.0, 0.8])), ("gear_phase_error=0.1", ("gear_phase_error", 0.1))],
+     ("unbalance_factors=1,0.8", ("unbalance_factors", [1.0, 0.8])),
+     ("gear_phase_error=0.1", ("gear_phase_error", 0.1))],
 )
 def test_parse_assignment(text, expected):
     assert parse_assignment(text) == expected

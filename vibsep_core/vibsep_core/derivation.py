@@ -174,7 +174,7 @@ def derive(variant: str, euler_form: bool | None = None) -> Derivation:
     # Rz(beta) Rz(angle) rather than Rz(angle + beta): the code then needs the sines and cosines
     # of the shaft angles and beta only (and one angle difference for the gear phase error).
     shafts = ((p["r_O21"], 1, phi_d), (p["r_O22"], -1, p["gear_phase_error"] - phi_d))
-    for (mount, sign, shaft_angle), unbalance in zip(shafts, p["unbalance_factors"]):
+    for (mount, sign, shaft_angle), unbalance in zip(shafts, p["unbalance_factors"], strict=True):
         shaft_rotation = _rot_z(beta) * _rot_z(shaft_angle)
         offset = rotation * shaft_rotation * sp.Matrix([0, unbalance * p["y_d"], 0])
         position = r_o1 + rotation * mount + offset
@@ -214,7 +214,7 @@ def derive(variant: str, euler_form: bool | None = None) -> Derivation:
     leaf_damping = rotation_beta * sp.diag(p["b_x"], p["b_y"], p["b_z"]) * rotation_beta.T
     corners = [(sy, sz) for sy in (1, -1) for sz in (1, -1)]  # corner order 1-4
     for (sy, sz), stiffness_factor, damping_factor in zip(
-            corners, p["spring_stiffness_factors"], p["spring_damping_factors"]):
+            corners, p["spring_stiffness_factors"], p["spring_damping_factors"], strict=True):
         point = sp.Matrix([p["x_1"], sy * p["y_1"], sz * p["z_1"]])
         springs.append((point, leaf_stiffness, leaf_damping, stiffness_factor, damping_factor))
     coupling_point = sp.Matrix([-p["r_c"] * sp.cos(beta), p["r_c"] * sp.sin(beta), p["z_5"]])
