@@ -4,6 +4,7 @@ import functools
 import math
 import os
 
+import node_waits
 import numpy as np
 import pytest
 from numpy.testing import assert_allclose
@@ -13,7 +14,6 @@ from sensor_msgs.msg import Imu
 from std_msgs.msg import Float64
 from std_srvs.srv import SetBool
 
-import node_waits
 from vibsep_core.params import load_params
 from vibsep_core.sensors import LiveSensors, SensorSet
 from vibsep_ros import interface

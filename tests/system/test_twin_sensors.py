@@ -3,8 +3,8 @@
 import numpy as np
 from numpy.testing import assert_allclose
 from sensor_msgs.msg import Imu
-
 from twin_harness import Probe, Twin, domain_for, stamp_ns
+
 from vibsep_core.params import load_params
 from vibsep_ros import interface
 
