@@ -6,8 +6,12 @@ machine is modelled as
 
 - the frame: a free body with its principal inertia, weight cancelled by gravity
   compensation (its static spring preload);
-- each shaft: a hinge about frame z at ``r_O2i``, its eccentric mass an offset inertial; the
-  spur gearing is a joint equality ``phi_d2 = -phi_d1``;
+- each shaft: a hinge about frame z at ``r_O2i``, its eccentric mass an offset inertial at
+  its own eccentricity ``unbalance_factors[i] y_d``; the spur gearing is a joint equality
+  ``phi_d2 = -phi_d1``, shaft 2's body turned by ``gear_phase_error`` at assembly;
+- the leaf springs' stiffness and damping scaled per corner by ``spring_stiffness_factors``
+  and ``spring_damping_factors`` (corners 1-4 = ``(x_1, +y_1, +z_1)``, ``(x_1, +y_1, -z_1)``,
+  ``(x_1, -y_1, +z_1)``, ``(x_1, -y_1, -z_1)``);
 - the shafts' weight at their axes is cancelled by a constant force on the frame (preload),
   so only the unbalance's weight acts, as in the derived model;
 - every directional spring and damper at a point is a long spatial tendon to an anchor 100 m
@@ -43,12 +47,13 @@ def spring_elements(params: Params) -> list[tuple[np.ndarray, np.ndarray, float,
     """``(point, direction, stiffness, damping)`` of every directional spring, frame coordinates."""
     elements = []
     leaf_axes = _rotation_z(params.beta)
-    for sy in (1.0, -1.0):
-        for sz in (1.0, -1.0):
-            point = np.array([params.x_1, sy * params.y_1, sz * params.z_1])
-            for axis, (k, b) in enumerate(((params.k_x, params.b_x), (params.k_y, params.b_y),
-                                           (params.k_z, params.b_z))):
-                elements.append((point, leaf_axes[:, axis], k, b))
+    corners = [(sy, sz) for sy in (1.0, -1.0) for sz in (1.0, -1.0)]
+    for (sy, sz), k_factor, b_factor in zip(corners, params.spring_stiffness_factors,
+                                            params.spring_damping_factors, strict=True):
+        point = np.array([params.x_1, sy * params.y_1, sz * params.z_1])
+        for axis, (k, b) in enumerate(((params.k_x, params.b_x), (params.k_y, params.b_y),
+                                       (params.k_z, params.b_z))):
+            elements.append((point, leaf_axes[:, axis], k_factor * k, b_factor * b))
     coupling = np.array([-params.r_c * math.cos(params.beta), params.r_c * math.sin(params.beta), params.z_5])
     for axis, (k, b) in enumerate(((params.k_x5, params.b_x5), (params.k_y5, params.b_y5),
                                    (params.k_z5, params.b_z5))):
@@ -58,14 +63,18 @@ def spring_elements(params: Params) -> list[tuple[np.ndarray, np.ndarray, float,
 
 def model_xml(params: Params, timestep: float = 2e-4) -> str:
     """MJCF text of the separator with ``params``; integrator RK4 at ``timestep`` s."""
-    half_beta = params.beta / 2
-    shaft_quat = _vec((math.cos(half_beta), 0.0, 0.0, math.sin(half_beta)))
+    def about_z(angle):
+        return _vec((math.cos(angle / 2), 0.0, 0.0, math.sin(angle / 2)))
+
+    eccentricities = [factor * params.y_d for factor in params.unbalance_factors]
+    assembly = [params.beta, params.beta + params.gear_phase_error]
     shafts = "".join(f"""
-      <body name="shaft{i}" pos="{_vec(mount)}" quat="{shaft_quat}">
+      <body name="shaft{i}" pos="{_vec(mount)}" quat="{about_z(angle)}">
         <joint name="phi_d{i}" type="hinge" axis="0 0 1" armature="0" damping="0"/>
-        <inertial pos="0 {params.y_d!r} 0" mass="{params.M_d!r}"
+        <inertial pos="0 {eccentricity!r} 0" mass="{params.M_d!r}"
                   diaginertia="{params.J_xd!r} {params.J_yd!r} {params.J_zd!r}"/>
-      </body>""" for i, mount in ((1, params.r_O21), (2, params.r_O22)))
+      </body>""" for i, mount, eccentricity, angle in zip(
+        (1, 2), (params.r_O21, params.r_O22), eccentricities, assembly, strict=True))
     sites, anchors, tendons = [], [], []
     for index, (point, direction, k, b) in enumerate(spring_elements(params)):
         sites.append(f'<site name="point{index}" pos="{_vec(point)}"/>')

@@ -25,7 +25,12 @@ def test_paper_and_exact_agree_at_paper_amplitudes(paper_runs):
 
 
 @pytest.mark.parametrize(
-    "changes", [{}, {"beta": np.deg2rad(45.0), "y_d": 0.012}], ids=["paper-case", "beta-45deg"])
+    "changes",
+    [{}, {"beta": np.deg2rad(45.0), "y_d": 0.012},
+     {"spring_stiffness_factors": [1.0, 1.0, 0.6, 1.0], "unbalance_factors": [1.0, 0.8]},
+     {"spring_stiffness_factors": [1.0, 0.5, 1.0, 1.0], "spring_damping_factors": [1.0, 1.0, 0.3, 1.0],
+      "unbalance_factors": [0.7, 1.0], "gear_phase_error": 0.2, "beta": np.deg2rad(30.0)}],
+    ids=["paper-case", "beta-45deg", "weak-spring-unequal-shafts", "faults-beta-30deg"])
 def test_mujoco_agrees_with_exact_over_two_seconds_of_steady_running(paper_params, changes):
     params = paper_params.replace(**changes)
     start = model.static_equilibrium("exact", params)
