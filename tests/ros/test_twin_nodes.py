@@ -125,6 +125,9 @@ def test_rest_pose_is_the_static_equilibrium_in_world_frame(ros):
     ('model.k_x', -1.0, 'k_x: must be >= 0 N/m (got -1.0)'),
     ('model.M', 0.0, 'M: must be > 0 kg (got 0.0)'),
     ('model.r_O21', [0.1, 0.2], 'r_O21: must be a vector of 3 lengths in m, got 2 values'),
+    ('model.spring_stiffness_factors', [1.0, 1.0, 0.6],
+     'spring_stiffness_factors: must be a vector of 4 values, got 3 values'),
+    ('model.unbalance_factors', [1.0, -0.2], 'unbalance_factors: component 1 must be >= 0 (got -0.2)'),
     ('variant', 'paper', 'variant: needs a restart'),
     ('physics_dt', 2e-3, 'physics_dt: needs a restart'),
     ('real_time_factor', -1.0, 'out of range'),
@@ -142,9 +145,13 @@ def test_bad_parameter_is_refused_with_its_reason(fast_twin, name, value, reason
 def test_model_parameter_change_is_applied_at_next_step(fast_twin):
     node, probe, executor = fast_twin
     result = node.set_parameters([Parameter('model.k_y', value=5000.0),
-                                  Parameter('model.r_O21', value=[-0.06, 0.0, 0.0])])[0]
+                                  Parameter('model.r_O21', value=[-0.06, 0.0, 0.0]),
+                                  Parameter('model.spring_stiffness_factors', value=[1.0, 1.0, 0.6, 1.0]),
+                                  Parameter('model.unbalance_factors', value=[1.0, 0.8])])[0]
     assert result.successful, result.reason
     assert node._sim.params.k_y == 5000.0 and node._sim.params.r_O21 == (-0.06, 0.0, 0.0)
+    assert node._sim.params.spring_stiffness_factors == (1.0, 1.0, 0.6, 1.0)
+    assert node._sim.params.unbalance_factors == (1.0, 0.8)
     assert node.get_parameter('model.k_y').value == 5000.0
 
 
