@@ -198,27 +198,28 @@ def test_unreachable_scheduler_is_a_clear_error(tmp_path, monkeypatch):
 
 def test_ctrl_c_keeps_finished_rows_and_says_how_to_resume(tmp_path):
     out = tmp_path / "interrupted.csv"
+    # 10 000 cases: when the first rows are in (after two chunks of 16), hundreds of chunks
+    # remain, so the sweep is still running when the Ctrl-C comes, however fast a case is.
+    cases = 100 * 100
     process = subprocess.Popen(
         [sys.executable, "-m", "vibsep_core.cli", "sweep", "--duration", str(DURATION), "--jobs",
-         "2", "--no-progress", "--out", str(out), "--vary", "y_d=0.002:0.018:10",
-         "--vary", "beta=0:1.2:10"], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+         "2", "--no-progress", "--out", str(out), "--vary", "y_d=0.002:0.018:100",
+         "--vary", "beta=0:1.2:100"], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
     try:
         deadline = time.monotonic() + 120
-        while time.monotonic() < deadline and process.poll() is None:
-            if out.exists() and out.read_text().count("\n") >= 3:
-                break
-            time.sleep(0.02)
-        assert process.poll() is None
+        while not (out.exists() and out.read_text().count("\n") >= 3):
+            assert time.monotonic() < deadline and process.poll() is None, process.stderr.read()
+            time.sleep(0.02)  # polling a file another process writes; the wait is bounded
         process.send_signal(signal.SIGINT)
-        _, stderr = process.communicate(timeout=60)
+        _, stderr = process.communicate(timeout=120)
     finally:
         process.kill()
         process.wait(timeout=30)
-    assert process.returncode == EXIT_INTERRUPTED
+    assert process.returncode == EXIT_INTERRUPTED, stderr
     assert "sweep interrupted; the finished cases are in" in stderr
     assert "Traceback" not in stderr
     rows = _read_csv(out)
-    assert 2 <= len(rows) < 100
+    assert 2 <= len(rows) < cases
     assert len({row["case_id"] for row in rows}) == len(rows)
 
 

@@ -385,36 +385,48 @@ def test_real_time_factor_paces_simulation_time(ros, rtf):
     context, executor, add = ros
     node = add(simulator(context, real_time_factor=rtf))
     spin_until(executor, lambda: node._sim.step_count > 20, what='the first ticks')
-    start_steps, start_wall = node._sim.step_count, time.monotonic()
+    anchor = node._anchor_wall, node._anchor_step
+    lags = []
+    start_wall = time.monotonic()
     while time.monotonic() - start_wall < 1.5:
         executor.spin_once(timeout_sec=0.01)
-    achieved = (node._sim.step_count - start_steps) * node._sim.dt / (time.monotonic() - start_wall)
-    # Simulation time follows the wall clock to within a state period or two per second.
-    assert achieved == pytest.approx(rtf, rel=0.05)
+        sim_s = (node._sim.step_count - anchor[1]) * node._sim.dt
+        lags.append((time.monotonic() - anchor[0]) * rtf - sim_s)  # wall read last: lag >= 0
+    # Paced, never re-anchored: simulation time is rtf x wall time since the anchor, never
+    # ahead of it, and right after a prompt tick less than one state period behind (the
+    # smallest lag is a prompt tick's, whatever else the machine is doing).
+    assert (node._anchor_wall, node._anchor_step) == anchor and node._overruns == 0
+    assert min(lags) >= 0.0
+    assert min(lags[len(lags) // 2:]) < STEP_NS * 1e-9
 
 
 def test_late_wake_up_is_caught_up_within_the_bound_and_counted(ros):
     context, executor, add = ros
     probe = Probe(context, add)
-    node = add(simulator(context, real_time_factor=1.0, max_catch_up_steps=100,
+    # A 1 s bound against a 50 ms stimulus: a loaded machine cannot add the other 950 ms.
+    bound_steps = 1000
+    node = add(simulator(context, real_time_factor=1.0, max_catch_up_steps=bound_steps,
                          diagnostics_period=0.2))
     spin_until(executor, lambda: node._sim.step_count > 20, what='the first ticks')
     executor.spin_once(timeout_sec=0.01)
     before, wall = node._sim.step_count, time.monotonic()
-    time.sleep(0.05)  # the stimulus: a 50 ms late wake-up, within the 100-step bound
+    time.sleep(0.05)  # the stimulus: a 50 ms late wake-up, within the bound
     spin_until(executor, lambda: node._sim.step_count >= before + 50, what='catch-up')
     assert node._overruns == 0
-    time.sleep(0.3)  # 300 ms late: more than the bound, so 100 steps then the lag is dropped
+    time.sleep(1.3)  # 1.3 s late: more than the bound, so bound steps, then the lag is dropped
     behind = round((time.monotonic() - wall) / node._sim.dt) - (node._sim.step_count - before)
-    assert behind > 100
+    assert behind > bound_steps
     executor.spin_once(timeout_sec=0.01)
     spin_until(executor, lambda: node._overruns == 1, what='the overrun')
     probe.received[interface.DIAGNOSTICS].clear()
     spin_until(executor, lambda: probe.status_values('simulator')[0] is not None,
                what='diagnostics')
     assert probe.status_values('simulator')[1]['overruns'] == '1'
-    # After dropping the lag the simulator paces from now on instead of racing to catch up.
-    steps, wall = node._sim.step_count, time.monotonic()
-    while time.monotonic() - wall < 0.5:
+    # After dropping the lag the simulator paces from a new anchor instead of racing to catch
+    # up: from then on it is never ahead of the wall clock.
+    assert node._anchor_wall > wall
+    started = time.monotonic()
+    while time.monotonic() - started < 0.5:
         executor.spin_once(timeout_sec=0.01)
-    assert (node._sim.step_count - steps) * node._sim.dt < 0.5 + 0.05
+        sim_s = (node._sim.step_count - node._anchor_step) * node._sim.dt
+        assert sim_s <= time.monotonic() - node._anchor_wall

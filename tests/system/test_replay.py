@@ -21,6 +21,11 @@ TOPIC = '/vibsep/frame/x'
 LATCHED_TOPIC = '/vibsep/motor/setpoint'
 N = 150
 T0 = 1_700_000_000_000_000_000
+# The replay schedules on the monotonic clock, DDS stamps on the system clock: NTP may slew the
+# latter by up to 500 ppm, 1 ms over a replay of this bag.
+CLOCK_SLEW_S = 1e-3
+# A sleeping process wakes within ~0.1 ms here; most wake-ups of a replay are that prompt.
+SCHEDULE_TOLERANCE_S = 1e-3
 
 
 @pytest.fixture(scope='module')
@@ -56,11 +61,11 @@ def replay(bag, *args, wait=True):
 
 
 def receive(node, executor, topic, args, bag, qos=1000, expected=N):
-    """Run a replay and return [(value, receive time s)] of ``topic``."""
+    """Run a replay and return [(value, publish time s, receive time s)] of ``topic``."""
     received = []
     node.create_subscription(
         Float64, topic, lambda m, info: received.append(
-            (m.data, info['received_timestamp'] * 1e-9)), qos)
+            (m.data, info['source_timestamp'] * 1e-9, info['received_timestamp'] * 1e-9)), qos)
     process = replay(bag, '--topics', TOPIC, *args)
     deadline = time.monotonic() + 30
     while process.poll() is None or len(received) < expected:
@@ -76,7 +81,7 @@ def receive(node, executor, topic, args, bag, qos=1000, expected=N):
 def receive_values(node, executor, bag, args, expected):
     """Values and receive times (s) of TOPIC from a replay with ``args``."""
     received = receive(node, executor, TOPIC, args, bag, expected=expected)
-    return [v for v, _ in received], [t for _, t in received]
+    return [v for v, _, _ in received], [t for _, _, t in received]
 
 
 @pytest.mark.parametrize('rate', [1.0, 2.0])
@@ -84,12 +89,20 @@ def test_replay_keeps_every_message_and_the_timing(ros, recorded_bag, rate):
     node, executor, probe = ros
     bag, recorded_s = recorded_bag
     received = receive(node, executor, TOPIC, ['--rate', str(rate)], bag)
-    assert [v for v, _ in received] == [float(i) for i in range(N)]
-    arrival = np.array([t for _, t in received])
-    interval_error = np.diff(arrival) - np.diff(recorded_s) / rate
-    assert np.median(np.abs(interval_error)) < 1e-3
-    span = arrival[-1] - arrival[0]
-    np.testing.assert_allclose(span, recorded_s[-1] / rate, rtol=0.05)
+    assert [v for v, _, _ in received] == [float(i) for i in range(N)]
+    # The replay's timing is when it published (the writer's source timestamps). Receive times
+    # are not: the replay starts when it sees this subscriber, which may not have matched the
+    # replay's writer yet; the first messages then come as reliable repairs, in a burst.
+    published = np.array([t for _, t, _ in received])
+    offset = published - recorded_s / rate
+    # On schedule but for the odd late wake-up (the median), and lateness does not accumulate
+    # (the schedule is absolute): the last quarter keeps the first quarter's offset, so the
+    # span is the recorded one divided by the rate.
+    assert np.median(np.abs(offset - np.median(offset))) < SCHEDULE_TOLERANCE_S
+    drift = np.median(offset[-N // 4:]) - np.median(offset[:N // 4])
+    assert abs(drift) < SCHEDULE_TOLERANCE_S, f'{drift * 1e3:.2f} ms over {recorded_s[-1] / rate:.2f} s'
+    arrival = np.array([t for _, _, t in received])
+    assert np.all(arrival >= published - CLOCK_SLEW_S)
 
 
 def test_remapped_replay_runs_beside_the_namespace(ros, recorded_bag):
@@ -103,10 +116,12 @@ def test_remapped_replay_runs_beside_the_namespace(ros, recorded_bag):
 def test_latched_topic_is_replayed_transient_local(ros, recorded_bag):
     """A subscriber that joins after the replay published the setpoint still gets it."""
     node, executor, probe = ros
-    bag, _ = recorded_bag
     playing, values = [], []
     node.create_subscription(Float64, TOPIC, playing.append, 10)
-    process = replay(bag, '--topics', LATCHED_TOPIC, TOPIC, '--rate', '0.5', wait=False)
+    bag, recorded_s = recorded_bag
+    # Slow enough that the replay is still playing (and holding the latched value) a minute on.
+    rate = recorded_s[-1] / 60.0
+    process = replay(bag, '--topics', LATCHED_TOPIC, TOPIC, '--rate', str(rate), wait=False)
     probe.spin_until(lambda: playing, 20, 'replay to start')
     latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
                          durability=DurabilityPolicy.TRANSIENT_LOCAL)
@@ -149,8 +164,11 @@ def test_clock_publishes_the_bag_time(ros, recorded_bag):
     received, _ = receive_values(node, executor, bag, ['--clock', '50', '--rate', '2'],
                                  expected=N)
     assert len(received) == N
-    assert len(ticks) > 10
-    assert ticks == sorted(ticks)
+    # Best effort: some ticks may be lost, but those that come are 50 Hz of wall time, i.e.
+    # whole multiples of 40 ms of bag time at rate 2, in order, within the bag.
+    assert len(ticks) >= 2
+    assert all((t - T0) % 40_000_000 == 0 for t in ticks)
+    assert np.all(np.diff(ticks) > 0)
     assert T0 <= ticks[0] and ticks[-1] <= T0 + int(recorded_s[-1] * 1e9)
 
 

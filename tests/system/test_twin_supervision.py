@@ -45,7 +45,8 @@ def test_namespaced_twins_do_not_see_each_others_commands_and_die_alone(twins):
     left_probe.command_speed(60.0)
     left_probe.spin_until(lambda: left_probe.shaft_speed() > 30.0, 30.0, 'left shafts turning')
     right_probe.clear()
-    right_probe.spin_for(0.5)
+    right_probe.spin_until(lambda: len(right_probe.received[interface.JOINT_STATES]) >= 100, 10.0,
+                           'joint states of the right twin')
     assert max(abs(m.velocity[0]) for m in right_probe.received[interface.JOINT_STATES]) < 1e-6
     assert right_probe.fresh_status(interface.MOTOR_NODE)['speed_command_rad_s'] == '0'
     assert left_probe.fresh_status(interface.MOTOR_NODE)['speed_command_rad_s'] == '60'
@@ -60,8 +61,8 @@ def test_namespaced_twins_do_not_see_each_others_commands_and_die_alone(twins):
     with pytest.raises(ProcessLookupError):
         os.kill(motor, 0)
     left_probe.clear()
-    left_probe.spin_for(0.5)
-    assert len(left_probe.received[interface.FRAME_POSE]) > 50
+    left_probe.spin_until(lambda: len(left_probe.received[interface.FRAME_POSE]) > 50, 10.0,
+                          'poses of the left twin after the right one stopped')
     assert left.stop() == 0, left.log()
 
 

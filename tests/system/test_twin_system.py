@@ -55,20 +55,47 @@ def test_every_topic_exists_with_its_type(twin):
 
 def test_state_arrives_at_the_configured_rate(twin):
     _, probe = twin
+    # DDS arrival times (system clock), not the moment the Python probe got to the callback.
+    arrivals = []
+    subscription = probe.node.create_subscription(
+        interface.TOPICS[interface.FRAME_POSE][0], interface.FRAME_POSE,
+        lambda m, info: arrivals.append((stamp_ns(m.header.stamp), info['received_timestamp'])),
+        interface.STATE_QOS)
+    probe.spin_until(lambda: subscription.get_publisher_count() > 0, 20.0, 'pose publisher')
+    # Samples sent before this reader knew the writer come as late repairs: not arrival times.
+    first = probe.fresh_status(interface.SIMULATOR_NODE)
+    arrivals.clear()
     probe.clear()
-    probe.spin_for(4.0)
-    times = np.array(probe.receive_times[interface.FRAME_POSE])
-    rate = (len(times) - 1) / (times[-1] - times[0])
-    assert rate == pytest.approx(STATE_RATE_HZ, rel=0.05)
-    stamps = np.array([stamp_ns(m.header.stamp) for m in probe.received[interface.FRAME_POSE]])
+    window = int(4 * STATE_RATE_HZ)
+    probe.spin_until(lambda: len(arrivals) >= window, 60.0, '4 s of poses')
+    last = probe.fresh_status(interface.SIMULATOR_NODE)
+    probe.node.destroy_subscription(subscription)
+    # The configured rate in simulation time: stamps are whole state periods apart, and the
+    # simulator published one pose per period it passed (its own counter, not what the probe
+    # happened to take off its queue on a loaded machine).
+    stamps = np.array([s for s, _ in arrivals])
     gaps = np.diff(stamps)
-    # Stamps are whole state periods of simulation time; a busy Python subscriber may miss one.
-    assert np.all(gaps % STEP_NS == 0) and np.all(gaps > 0)
-    assert np.mean(gaps == STEP_NS) > 0.99
+    assert np.all(gaps > 0) and np.all(gaps % STEP_NS == 0)
+    periods = [round(float(s['sim_time_s']) * 1e9) // STEP_NS for s in (first, last)]
+    published = [int(s[interface.published_count_key(interface.FRAME_POSE)]) for s in (first, last)]
+    assert published[1] - published[0] == periods[1] - periods[0]
+    # Real time: a state goes out at the first tick after its instant, so its lag behind the
+    # wall clock is a fixed tick phase plus the delivery latency; the smallest lag of a second
+    # of states is a prompt delivery's (a few ms apart between seconds on a loaded machine,
+    # where single deliveries take 100 ms). Real time to 1 %: over the window that smallest
+    # lag moves by less than 1 % of the window.
+    lag = np.array([received - stamp for stamp, received in arrivals])
+    per_second = int(STATE_RATE_HZ)
+    drift = lag[-per_second:].min() - lag[:per_second].min()
+    window_ns = stamps[-1] - stamps[0]
+    assert abs(drift) < 0.01 * window_ns, f'sim time drifted {drift * 1e-6:.2f} ms from wall ' \
+        f'time over {window_ns * 1e-9:.1f} s'
     for name in (interface.FRAME_TWIST, interface.JOINT_STATES, interface.SIFTING_POINTS):
-        assert len(probe.received[name]) == pytest.approx(len(times), abs=3), name
-    # /clock is best effort, as ROS clocks are: on a loaded machine some do not arrive.
-    assert len(probe.received[interface.CLOCK]) > 0.5 * len(times)
+        assert all(stamp_ns(m.header.stamp) % STEP_NS == 0 for m in probe.received[name]), name
+        assert (int(last[interface.published_count_key(name)])
+                - int(first[interface.published_count_key(name)])) == periods[1] - periods[0]
+    # /clock is best effort, as ROS clocks are: some may not arrive; those that do are states.
+    assert all(stamp_ns(m.clock) % STEP_NS == 0 for m in probe.received[interface.CLOCK])
     assert len(probe.received[interface.SIFTING_POINTS][-1].poses) == 9
 
 
@@ -79,7 +106,9 @@ def test_speed_command_of_80_reaches_steady_speed(twin):
     probe.spin_until(lambda: probe.received[interface.JOINT_STATES]
                      and abs(probe.shaft_speed() - 80.0) < 0.8, 30.0, 'shaft speed near 80')
     probe.clear()
-    probe.spin_for(2.0)
+    probe.spin_until(lambda: len(probe.received[interface.JOINT_STATES]) >= 2 * STATE_RATE_HZ
+                     and len(probe.received[interface.FRAME_POSE]) >= 2 * STATE_RATE_HZ, 30.0,
+                     '2 s of states')
     speeds = np.array([m.velocity[0] for m in probe.received[interface.JOINT_STATES]])
     steady = speeds[len(speeds) // 2:].mean()
     # The DC motor law slips below its no-load setpoint; 1 % covers the slip and the ripple.
@@ -107,8 +136,8 @@ def test_bad_speed_command_is_rejected_while_the_twin_keeps_publishing(twin, bad
     assert int(after['commands_rejected']) == int(before['commands_rejected']) + 1
     assert after['speed_command_rad_s'] == before['speed_command_rad_s']
     count = len(probe.received[interface.FRAME_POSE])
-    probe.spin_for(0.5)
-    assert len(probe.received[interface.FRAME_POSE]) > count + 50
+    probe.spin_until(lambda: len(probe.received[interface.FRAME_POSE]) > count + 50, 10.0,
+                     'poses after the rejected command')
 
 
 def set_parameter(probe, name, value):
@@ -138,39 +167,51 @@ def test_parameter_change_is_applied_and_a_bad_one_refused(twin):
     assert not result.successful and 'needs a restart' in result.reason
 
 
+def paused_sim_time_ns(probe):
+    """Simulation time of a paused simulator, from its first report that says it is paused."""
+    probe.received[interface.DIAGNOSTICS].clear()
+    probe.spin_until(lambda: (probe.status(interface.SIMULATOR_NODE) or {}).get('paused')
+                     == 'True', 10.0, 'a paused simulator report')
+    return round(float(probe.status(interface.SIMULATOR_NODE)['sim_time_s']) * 1e9)
+
+
 def test_pause_stops_time_step_and_resume_advance_it(twin):
     _, probe = twin
     assert probe.call(SetBool, interface.PAUSE_SERVICE, SetBool.Request(data=True)).success
-    probe.spin_for(0.3)  # messages in flight at the pause
+    paused_ns = paused_sim_time_ns(probe)
     probe.clear()
     probe.spin_for(1.0)
-    assert probe.received[interface.CLOCK] == []
+    # Clocks still in flight at the pause are from before it; none is newer.
+    assert all(stamp_ns(m.clock) <= paused_ns for m in probe.received[interface.CLOCK])
 
-    status = probe.fresh_status(interface.SIMULATOR_NODE)
-    paused_ns = round(float(status['sim_time_s']) * 1e9)
+    def clocks_after_pause():
+        return [c for c in (stamp_ns(m.clock) for m in probe.received[interface.CLOCK])
+                if c > paused_ns]
     for k in (1, 2):
         assert probe.call(Trigger, interface.STEP_SERVICE, Trigger.Request()).success
-        probe.spin_until(lambda: len(probe.received[interface.CLOCK]) >= k, 10.0, 'stepped clock')
-    clocks = [stamp_ns(m.clock) for m in probe.received[interface.CLOCK]]
+        probe.spin_until(lambda: len(clocks_after_pause()) >= k, 10.0, 'stepped clock')
+    clocks = clocks_after_pause()
     # Each step goes to the next state instant: one state period, from wherever it paused.
     assert len(clocks) == 2 and clocks[1] - clocks[0] == STEP_NS
     assert paused_ns < clocks[0] <= paused_ns + STEP_NS and clocks[0] % STEP_NS == 0
 
     assert probe.call(SetBool, interface.PAUSE_SERVICE, SetBool.Request(data=False)).success
-    probe.spin_until(lambda: len(probe.received[interface.CLOCK]) > 100, 10.0, 'running clock')
-    assert stamp_ns(probe.received[interface.CLOCK][-1].clock) > paused_ns + 100 * STEP_NS
+    probe.spin_until(lambda: len(clocks_after_pause()) > 100, 10.0, 'running clock')
+    assert clocks_after_pause()[-1] > paused_ns + 100 * STEP_NS
 
 
 def test_reset_returns_to_rest(twin):
     _, probe = twin
     assert probe.call(SetBool, interface.PAUSE_SERVICE, SetBool.Request(data=True)).success
-    probe.spin_for(0.3)
+    paused_sim_time_ns(probe)
     probe.clear()
     assert probe.call(Trigger, interface.RESET_SERVICE, Trigger.Request()).success
-    probe.spin_until(lambda: probe.received[interface.FRAME_POSE]
-                     and probe.received[interface.JOINT_STATES], 10.0, 'the reset state')
-    pose, joints = probe.received[interface.FRAME_POSE][0], probe.received[interface.JOINT_STATES][0]
-    assert stamp_ns(pose.header.stamp) == 0 and stamp_ns(joints.header.stamp) == 0
+
+    def at_zero(name):  # states still in flight from before the pause are not the reset state
+        return [m for m in probe.received[name] if stamp_ns(m.header.stamp) == 0]
+    probe.spin_until(lambda: at_zero(interface.FRAME_POSE) and at_zero(interface.JOINT_STATES),
+                     10.0, 'the reset state')
+    pose, joints = at_zero(interface.FRAME_POSE)[0], at_zero(interface.JOINT_STATES)[0]
     assert list(joints.velocity) == [0.0, 0.0] and list(joints.position) == [0.0, 0.0]
     rest = static_equilibrium('exact', load_params().replace(b_y=30.0))
     p = pose.pose.position

@@ -86,9 +86,12 @@ class BagPlayer(Node):
         self.published = 0
 
     def wait_for_subscribers(self, timeout=WAIT_FOR_SUBSCRIBERS_TIMEOUT_S) -> bool:
-        """Wait until every topic to play has a subscriber; False on timeout."""
+        """Wait until every topic to play (and ``/clock`` if published) has a subscriber;
+        False on timeout."""
+        publishers = [*self.publishers_by_topic.values(),
+                      *([self.clock_publisher] if self.clock_publisher else [])]
         deadline = time.monotonic() + timeout
-        while any(p.get_subscription_count() == 0 for p in self.publishers_by_topic.values()):
+        while any(p.get_subscription_count() == 0 for p in publishers):
             if time.monotonic() > deadline:
                 return False
             time.sleep(0.01)
