@@ -1,35 +1,47 @@
-"""Benchmarks of the live twin (issue 4), printed as figures, never asserted.
+"""Benchmarks of the live twin (issues 4, 9, 11), printed as figures, never asserted.
 
-1. CPU use of the simulator process at real-time factor 1 (1 kHz physics, 200 Hz state)
-   over a window, against its peer: the same number of physics steps by the bare core in
-   this process (the ratio is what ROS publishing costs on top of the physics);
-   overruns and late ticks over the window.
-2. Latency from a speed command to the changed setpoint on ``motor/setpoint`` (what the
+1. CPU use of the simulator and motor processes at real-time factor 1 (1 kHz physics, 200 Hz
+   state, 10 Hz markers, four 500 Hz IMUs), from /proc over a window, against their peer: the
+   same number of physics steps by the bare core in this process (the ratio is what ROS costs
+   on top of the physics); overruns and late ticks over the window. Then the same without
+   the IMUs (``--no-sensors``): what the sensors cost.
+2. Time from starting ``twin.sh`` to the first pose on the topic.
+3. Latency from a speed command to the changed setpoint on ``motor/setpoint`` (what the
    simulator's subscription receives), as seen by a subscriber on the same host.
-3. Fastest sustained real-time factor: the achieved factor with ``real_time_factor = 0``
+4. Fastest sustained real-time factor: the achieved factor with ``real_time_factor = 0``
    (as fast as possible), with overruns.
+5. ``--fleet``: the largest number N of full twins (``twin.sh --fleet N``: each with its own
+   namespace, logger and Rerun recorder) that hold RTF 1 with 0 overruns and 0 lost messages
+   over the window (default 60 s), trying N = 1, 2, ... (launch_scripts/bench_fleet.sh).
 
     bash launch_scripts/bench_ros.sh [--window S] [--quick] [--png FILE]
+    bash launch_scripts/bench_ros.sh --fleet [--window S] [--max-twins N]
 """
 
 import argparse
 import os
+import signal
 import statistics
+import subprocess
 import sys
 import tempfile
 import time
 from pathlib import Path
 
 import psutil
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray
 from rcl_interfaces.srv import SetParameters
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
 from rclpy.parameter import Parameter
 from tqdm import tqdm
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / 'tests' / 'system'))
-from twin_harness import Probe, Twin, stamp_ns  # noqa: E402  (the system tests' process harness)
+from twin_harness import TWIN_SH, Probe, Twin, stamp_ns
 
-from vibsep_core.integrate import FixedStepSimulator  # noqa: E402
-from vibsep_ros import interface  # noqa: E402
+from vibsep_core.integrate import FixedStepSimulator
+from vibsep_ros import interface
 
 DOMAIN_ID = 19
 NAMESPACE = '/bench'
@@ -44,12 +56,14 @@ def newest_pose_ns(probe):
     return stamp_ns(probe.received[interface.FRAME_POSE][-1].header.stamp)
 
 
-def measure_real_time(twin, probe, window):
+def measure_real_time(twin, probe, window, desc='RTF 1 window'):
     simulator = psutil.Process(twin.child_pid('simulator'))
+    motor = psutil.Process(twin.child_pid('motor'))
     before = probe.fresh_status(interface.SIMULATOR_NODE)
+    motor_start = cpu_seconds(motor)
     sim_start, cpu_start, wall_start = newest_pose_ns(probe), cpu_seconds(simulator), time.monotonic()
     per_second = []  # (CPU % of one core, achieved real-time factor) of each second
-    with tqdm(total=round(window), unit='s', desc='RTF 1 window', file=sys.stderr) as bar:
+    with tqdm(total=round(window), unit='s', desc=desc, file=sys.stderr) as bar:
         while time.monotonic() - wall_start < window:
             cpu, sim, wall = cpu_seconds(simulator), newest_pose_ns(probe), time.monotonic()
             probe.spin_for(1.0)
@@ -58,10 +72,12 @@ def measure_real_time(twin, probe, window):
                                (newest_pose_ns(probe) - sim) * 1e-9 / elapsed))
             bar.update(1)
     cpu_used, wall = cpu_seconds(simulator) - cpu_start, time.monotonic() - wall_start
+    motor_used = cpu_seconds(motor) - motor_start
     sim_seconds = (newest_pose_ns(probe) - sim_start) * 1e-9
     after = probe.fresh_status(interface.SIMULATOR_NODE)
     return {
         'cpu_percent_of_one_core': 100.0 * cpu_used / wall,
+        'motor_cpu_percent_of_one_core': 100.0 * motor_used / wall,
         'cpu_s_per_sim_s': cpu_used / sim_seconds,
         'overruns': int(after['overruns']) - int(before['overruns']),
         'late_ticks': int(after['late_ticks']) - int(before['late_ticks']),
@@ -96,8 +112,8 @@ def measure_latency(probe, repeats, last):
         count = len(setpoints)
         sent = time.monotonic()
         probe.command_speed(target)
-        probe.spin_until(lambda: any(abs(m.data - last) > 1e-9
-                                     for m in setpoints[count:]), 10.0, 'setpoint change')
+        probe.spin_until(lambda last=last, count=count: any(
+            abs(m.data - last) > 1e-9 for m in setpoints[count:]), 10.0, 'setpoint change')
         moved = next(i for i in range(count, len(setpoints))
                      if abs(setpoints[i].data - last) > 1e-9)
         latencies.append(probe.receive_times[interface.SETPOINT][moved] - sent)
@@ -130,7 +146,7 @@ def plot(real_time, latencies, path):
     matplotlib.use('Agg')
     from matplotlib import pyplot
 
-    cpu, rtf = zip(*real_time['per_second'])
+    cpu, rtf = zip(*real_time['per_second'], strict=True)
     seconds = range(1, len(cpu) + 1)
     figure, (cpu_axes, rtf_axes, latency_axes) = pyplot.subplots(3, 1, figsize=(8, 9))
     cpu_axes.plot(seconds, cpu, marker='.')
@@ -148,24 +164,36 @@ def plot(real_time, latencies, path):
     pyplot.close(figure)
 
 
-def main():
-    parser = argparse.ArgumentParser(description=__doc__.split('\n')[0])
-    parser.add_argument('--window', type=float, default=60.0,
-                        help='seconds of the real-time CPU window (default %(default)s)')
-    parser.add_argument('--quick', action='store_true', help='10 s window, fewer repeats')
-    parser.add_argument('--png', type=Path, default=Path('out/bench_ros.png'),
-                        help='picture of the figures (default %(default)s)')
-    args = parser.parse_args()
-    window = 10.0 if args.quick else args.window
-    os.environ['ROS_DOMAIN_ID'] = str(DOMAIN_ID)
-    log = Path(tempfile.mkdtemp(prefix='vibsep_bench_')) / 'twin.log'
-    twin = Twin(log, '--namespace', NAMESPACE, '--speed', '104.72', domain_id=DOMAIN_ID)
+def start_twin(log_dir, *args):
+    """A twin (simulator and motor, no recorders), its probe, and seconds to the first pose."""
+    started = time.monotonic()
+    twin = Twin(Path(log_dir) / 'twin.log', '--namespace', NAMESPACE, '--speed', '104.72', *args,
+                domain_id=DOMAIN_ID)
     probe = Probe(DOMAIN_ID, NAMESPACE)
     try:
+        probe.spin_until(lambda: probe.received[interface.FRAME_POSE], 90.0, 'the first pose')
+        first_pose_s = time.monotonic() - started
         probe.wait_for_twin()
         probe.spin_until(lambda: probe.shaft_speed() > 100.0, 60.0, 'run-up to 104.72 rad/s')
         probe.spin_for(2.0)
-        real_time = measure_real_time(twin, probe, window)
+    except BaseException:
+        probe.close()
+        twin.kill()
+        raise
+    return twin, probe, first_pose_s
+
+
+def percent_line(name, percent, bare_percent, target):
+    return (f'  {name:<22} {percent:5.1f} % of one core  ({percent / bare_percent:5.0f} x the bare '
+            f'physics; target <= {target:g} %)')
+
+
+def main_twin(args):
+    window = 10.0 if args.quick else args.window
+    log_dir = tempfile.mkdtemp(prefix='vibsep_bench_')
+    twin, probe, first_pose_s = start_twin(log_dir)
+    try:
+        real_time = measure_real_time(twin, probe, window, 'RTF 1, four IMUs')
         setpoint = probe.received[interface.SETPOINT][-1].data
         probe.clear()
         latencies = measure_latency(probe, 10 if args.quick else 30, setpoint)
@@ -174,26 +202,159 @@ def main():
     finally:
         probe.close()
         twin.kill()
+    twin, probe, _ = start_twin(log_dir, '--no-sensors')
+    try:
+        no_sensors = measure_real_time(twin, probe, window, 'RTF 1, no IMUs')
+        twin.stop()
+    finally:
+        probe.close()
+        twin.kill()
     bare = bare_core_cpu_s_per_sim_s(real_time['sim_seconds'])
+    bare_percent = 100.0 * bare  # at RTF 1 one simulated second per wall second
 
-    print(f'vibsep live twin benchmark ({os.cpu_count()} cores; 1 kHz physics, 200 Hz state, '
-          f'10 Hz markers; one subscriber to every topic)')
-    print(f"  real time, {window:.0f} s window: simulator CPU "
-          f"{real_time['cpu_percent_of_one_core']:.1f} % of one core (target < 30 %), "
-          f"achieved RTF {real_time['achieved_rtf']:.4f}, overruns {real_time['overruns']}, "
-          f"late ticks {real_time['late_ticks']}")
-    print(f"  CPU per simulated second: node {real_time['cpu_s_per_sim_s'] * 1e3:.1f} ms, "
-          f"bare core {bare * 1e3:.1f} ms, ratio node/core "
-          f"{real_time['cpu_s_per_sim_s'] / bare:.1f}")
+    cpu_model = next((line.split(':', 1)[1].strip() for line in
+                      Path('/proc/cpuinfo').read_text().splitlines()
+                      if line.startswith('model name')), 'unknown CPU')
+    print(f'vibsep live twin benchmark ({cpu_model}, {os.cpu_count()} cores; 1 kHz physics, '
+          f'200 Hz state, 10 Hz markers, four 500 Hz IMUs; one subscriber to every topic)')
+    print(f'  CPU from /proc over {window:.0f} s at RTF 1, against the bare physics '
+          f'({bare_percent:.2f} % of one core, {bare * 1e3:.2f} ms per simulated second):')
+    print(percent_line('simulator, no IMUs', no_sensors['cpu_percent_of_one_core'], bare_percent, 12))
+    print(percent_line('simulator, four IMUs', real_time['cpu_percent_of_one_core'], bare_percent, 20))
+    print(percent_line('motor', real_time['motor_cpu_percent_of_one_core'], bare_percent, 3))
+    print(f"  the four IMUs cost {real_time['cpu_percent_of_one_core'] - no_sensors['cpu_percent_of_one_core']:.1f}"
+          ' % of one core (2000 Imu messages a second)')
+    for label, run in (('four IMUs', real_time), ('no IMUs', no_sensors)):
+        print(f"  {label}: achieved RTF {run['achieved_rtf']:.4f}, overruns {run['overruns']}, "
+              f"late ticks {run['late_ticks']}")
+    print(f'  first pose on the topic {first_pose_s:.2f} s after starting twin.sh (target <= 3 s)')
     print(f'  speed command -> setpoint: median {statistics.median(latencies) * 1e3:.1f} ms, '
           f'max {max(latencies) * 1e3:.1f} ms over {len(latencies)} commands '
-          f'(the drive steps once per joint state, 5 ms of simulation time)')
+          f'(the drive steps every 20 ms over the newest joint state)')
     print(f'  fastest sustained real-time factor (real_time_factor 0): {fastest_rtf:.1f} '
           f'(overruns {fastest_overruns})')
     print(f'  twin stopped with exit code {code}')
     plot(real_time, latencies, args.png)
     print(f'  picture: {args.png}')
     return 0
+
+
+class DiagnosticsWatch:
+    """Newest values of every /diagnostics status, by status name (a light probe)."""
+
+    def __init__(self, domain_id):
+        self.context = rclpy.Context()
+        rclpy.init(context=self.context, domain_id=domain_id)
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.node = Node('fleet_probe', context=self.context)
+        self.executor.add_node(self.node)
+        self.history = {}  # status name -> list of value dicts
+        self.node.create_subscription(DiagnosticArray, interface.DIAGNOSTICS, self._keep,
+                                      interface.DIAGNOSTICS_QOS)
+
+    def _keep(self, array):
+        for status in array.status:
+            self.history.setdefault(status.name, []).append(
+                {kv.key: kv.value for kv in status.values})
+
+    def spin_for(self, seconds):
+        deadline = time.monotonic() + seconds
+        while time.monotonic() < deadline:
+            self.executor.spin_once(timeout_sec=0.05)
+
+    def close(self):
+        self.executor.remove_node(self.node)
+        self.node.destroy_node()
+        self.executor.shutdown()
+        rclpy.try_shutdown(context=self.context)
+
+
+def run_fleet(count, window, out_dir):
+    """Run ``twin.sh --fleet count`` for ``window`` s; per twin: RTF, overruns, lost."""
+    env = dict(os.environ, ROS_DOMAIN_ID=str(DOMAIN_ID))
+    log = open(Path(out_dir) / f'fleet_{count}.log', 'wb')
+    process = subprocess.Popen(
+        ['bash', str(TWIN_SH), '--namespace', NAMESPACE, '--fleet', str(count),
+         '--out', str(Path(out_dir) / f'fleet_{count}')], env=env, stdout=log,
+        stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, start_new_session=True)
+    watch = DiagnosticsWatch(DOMAIN_ID)
+    names = [f'{NAMESPACE}_{i}' if count > 1 else NAMESPACE for i in range(1, count + 1)]
+    try:
+        deadline = time.monotonic() + 120.0
+        # Steady running: every simulator up to speed and every logger reporting.
+        while not all(watch.history.get(f'{ns}/simulator') and float(
+                watch.history[f'{ns}/simulator'][-1]['shaft_speed_rad_s']) > 100.0
+                and watch.history.get(f'{ns}/logger') for ns in names):
+            if time.monotonic() > deadline or process.poll() is not None:
+                return None
+            watch.spin_for(0.5)
+        watch.spin_for(3.0)
+        start = {ns: (watch.history[f'{ns}/simulator'][-1], len(watch.history[f'{ns}/simulator']))
+                 for ns in names}
+        for _ in tqdm(range(round(window)), desc=f'{count} twins', unit='s', file=sys.stderr):
+            watch.spin_for(1.0)
+        rows = []
+        for ns in names:
+            first, index = start[ns]
+            statuses = watch.history[f'{ns}/simulator'][index:]
+            last = statuses[-1]
+            logger = watch.history[f'{ns}/logger'][-1]
+            rows.append({'namespace': ns,
+                         'min_rtf': min(float(s['real_time_factor_achieved']) for s in statuses),
+                         'overruns': int(last['overruns']) - int(first['overruns']),
+                         'lost': int(logger.get('lost', '-1'))})
+        return rows
+    finally:
+        watch.close()
+        if process.poll() is None:
+            os.killpg(process.pid, signal.SIGINT)
+            try:
+                process.wait(timeout=60)
+            except subprocess.TimeoutExpired:
+                os.killpg(process.pid, signal.SIGKILL)
+        log.close()
+
+
+def main_fleet(args):
+    out_dir = Path(tempfile.mkdtemp(prefix='vibsep_fleet_'))
+    window = 10.0 if args.quick else args.window
+    print(f'vibsep fleet benchmark ({os.cpu_count()} cores): twin.sh --fleet N, every twin with '
+          f'its logger and Rerun recorder, {window:.0f} s per N; holds = RTF 1 (>= 0.99 every '
+          f'second), 0 overruns, 0 lost')
+    largest = 0
+    for count in range(1, args.max_twins + 1):
+        rows = run_fleet(count, window, out_dir)
+        if rows is None:
+            print(f'  N = {count}: did not reach steady running (log {out_dir}/fleet_{count}.log)')
+            break
+        holds = all(r['min_rtf'] >= 0.99 and r['overruns'] == 0 and r['lost'] == 0 for r in rows)
+        print(f'  N = {count}: ' + '; '.join(
+            f"{r['namespace']} min RTF {r['min_rtf']:.3f}, overruns {r['overruns']}, "
+            f"lost {r['lost']}" for r in rows) + ('  -> holds' if holds else '  -> fails'))
+        if not holds:
+            break
+        largest = count
+    print(f'  largest fleet holding RTF 1, 0 overruns, 0 lost for {window:.0f} s: N = {largest} '
+          f'(target >= 5)')
+    return 0
+
+
+def main():
+    parser = argparse.ArgumentParser(description=__doc__.split('\n')[0])
+    parser.add_argument('--window', type=float, default=None,
+                        help='seconds of each measuring window (default 30; 60 with --fleet)')
+    parser.add_argument('--quick', action='store_true', help='10 s windows, fewer repeats')
+    parser.add_argument('--png', type=Path, default=Path('out/bench_ros.png'),
+                        help='picture of the figures (default %(default)s)')
+    parser.add_argument('--fleet', action='store_true',
+                        help='find the largest fleet of full twins that holds real time')
+    parser.add_argument('--max-twins', type=int, default=8,
+                        help='largest fleet tried with --fleet (default %(default)s)')
+    args = parser.parse_args()
+    if args.window is None:
+        args.window = 60.0 if args.fleet else 30.0
+    os.environ['ROS_DOMAIN_ID'] = str(DOMAIN_ID)
+    return main_fleet(args) if args.fleet else main_twin(args)
 
 
 if __name__ == '__main__':

@@ -311,6 +311,8 @@ class SimulatorNode(Node):
         if sensors is None:
             return
         self._live_sensors = LiveSensors(sensors, self._sim.variant, self._sim.params)
+        # The first reading loads the compiled kernels: now, rather than stalling a tick.
+        self._live_sensors.read(self._sim.state, self._setpoint)
         self._steps_per_sample = sensors.steps_per_sample(self._sim.dt)
         for name in sensors.names:
             message = Imu()
