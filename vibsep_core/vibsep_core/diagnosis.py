@@ -1,0 +1,513 @@
+"""Which spring is weakening, which exciter is off: model-based diagnosis from accelerometers.
+
+From the tri-axial accelerometers at the four spring supports (:mod:`vibsep_core.sensors` axes,
+``(X, Y, Z) = (y, -z, -x)`` of the paper frame) over at least 20 s of steady running, estimate
+the fault parameters of the model against a nominal machine (:class:`vibsep_core.params.Params`):
+``spring_stiffness_factors`` (4) and ``unbalance_factors`` (2), each with a standard deviation,
+and say in words what is wrong.
+
+Method
+------
+1. **Speed and phase reference.** With the shaft angle ``phi_d`` at each sample (from
+   ``shafts/joint_states``) the speed is the slope of the angle; without it the speed is the
+   signals' fundamental (:func:`vibsep_core.figures.shaft_speed`) and ``phi_d = W t``. The run is
+   steady if the speed of each quarter of the window is within ``max_speed_change`` of the mean.
+2. **First shaft harmonic** of the 12 axes by least squares over whole revolutions (a constant
+   and the first :data:`FITTED_ORDERS` orders): complex amplitudes ``A`` with
+   ``a(t) = Re(A exp(i phi_d))``. The constant absorbs gravity and sensor bias, so neither
+   enters. The fit's residual gives each axis's noise standard deviation ``s`` and the
+   amplitude's ``s sqrt(2 / n)`` per real component.
+3. **Linear model with fault parameters.** At the measured speed ``W`` the frame's response is
+   ``X = (K(f) - W^2 M + i W C)^-1 (u_1 F_1 + u_2 F_2)`` (:func:`vibsep_core.analysis.linearize`),
+   with ``K(f) = K_0 + sum_i f_i K_i`` affine in the spring factors and the force linear in the
+   unbalance factors (each shaft's eccentricity multiplies its force). The sensors read
+   ``A = P (-W^2 J X + X_rot x g_vec)``: the point acceleration (``J``, the (3, 6) Jacobian of
+   the sensor point, :func:`vibsep_core.frf.point_jacobian`), plus gravity seen through the
+   frame's tilt, mapped to sensor axes by ``P`` (:data:`vibsep_core.axes.PAPER_TO_ROS`). Without
+   a shaft angle an overall phase ``exp(i alpha)`` is a nuisance parameter.
+4. **Weighted least squares** (:func:`scipy.optimize.least_squares`, trust-region reflective,
+   analytic Jacobian, factors bounded to [0, 3]): residuals ``(A_meas - A_model) / sigma`` with
+   ``sigma^2 = (s^2 2/n) + (MODEL_ERROR |A|)^2`` (the linear model's own error against the
+   nonlinear twin, measured in the tests, is an error floor). The basis (``K_i``, ``F_j``, ``M``,
+   ``C``) is rebuilt once at the estimate so that what is only nearly affine (the static
+   equilibrium, the unbalance's own inertia) is taken where the machine is.
+5. **Uncertainty**: covariance ``(J^T J)^-1`` of the weighted problem, scaled by the reduced
+   chi-square when that exceeds 1. A factor whose standard deviation exceeds
+   ``max_observable_std`` is reported as not observable rather than as a number to act on.
+
+Static tilt is not used: a sensor's bias (default +/-0.05 m/s^2) is 5 mrad of tilt, far more
+than a weak spring tilts the frame. Higher harmonics are not used: the model's first harmonic
+carries the faults; the second is a small nonlinear effect the linear model does not predict.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+from scipy.optimize import least_squares
+
+from . import analysis, frf, sensors
+from .axes import PAPER_TO_ROS
+from .figures import shaft_speed
+from .params import Params
+
+#: Shortest steady window a diagnosis accepts, s.
+MIN_WINDOW_S = 20.0
+#: Shaft orders in the harmonic fit (the higher ones only keep the first clean).
+FITTED_ORDERS = 3
+#: Relative error of the linear model's sensor amplitudes against the nonlinear twin (measured
+#: at most 4e-5 of the largest amplitude in tests/core/test_diagnosis.py), used as a floor.
+MODEL_ERROR = 5e-5
+#: Quarters of the window whose mean speeds are compared for the steady-speed check.
+_SPEED_SEGMENTS = 4
+#: Segments whose first-harmonic phases refine the speed when no shaft angle is given.
+_PHASE_SEGMENTS = 16
+#: Factor change of the central differences that build the affine basis (exact for affine terms).
+_BASIS_STEP = 0.1
+_FACTOR_BOUNDS = (0.0, 3.0)
+#: Corner signs (y, z) in corner order, for the findings.
+CORNER_LABELS = ("+y, +z", "+y, \u2212z", "\u2212y, +z", "\u2212y, \u2212z")
+NO_FAULT = "no fault found"
+
+
+class DiagnosisError(ValueError):
+    """Data a diagnosis cannot use: too short, not at steady speed, or malformed."""
+
+
+@dataclasses.dataclass(frozen=True)
+class Thresholds:
+    """When an estimate becomes a finding.
+
+    Attributes
+    ----------
+    spring_tolerance : float
+        A spring factor further than this from 1 is reported (dimensionless).
+    unbalance_tolerance : float
+        An unbalance factor further than this from 1 is reported.
+    max_observable_std : float
+        A factor with a larger standard deviation is reported as not observable.
+    """
+
+    spring_tolerance: float = 0.1
+    unbalance_tolerance: float = 0.05
+    max_observable_std: float = 0.1
+
+
+@dataclasses.dataclass(frozen=True)
+class Harmonics:
+    """First shaft harmonic of every sensor axis over a window of whole revolutions.
+
+    Attributes
+    ----------
+    amplitudes : numpy.ndarray
+        Complex, shape (n_sensors, 3), m/s^2, sensor axes: ``a = Re(A exp(i phi_d))``.
+    amplitude_std : numpy.ndarray
+        Shape (n_sensors, 3), m/s^2: standard deviation of the real (and of the imaginary) part.
+    speed_rad_s, speed_std : float
+        Mean shaft speed over the window and its standard deviation, rad/s.
+    samples : int
+        Samples in the fitted window.
+    phase_referenced : bool
+        True if the phases refer to the shaft angle, False if to the window's first sample.
+    """
+
+    amplitudes: np.ndarray
+    amplitude_std: np.ndarray
+    speed_rad_s: float
+    speed_std: float
+    samples: int
+    phase_referenced: bool
+
+
+@dataclasses.dataclass(frozen=True)
+class Diagnosis:
+    """Estimated faults of a machine, their uncertainty and what they mean.
+
+    Attributes
+    ----------
+    spring_stiffness_factors, spring_stiffness_factors_std : numpy.ndarray
+        Shape (4,), corner order: stiffness of each leaf spring relative to nominal, and its
+        standard deviation.
+    unbalance_factors, unbalance_factors_std : numpy.ndarray
+        Shape (2,): each shaft's unbalance relative to nominal, and its standard deviation.
+    speed_rad_s, speed_std : float
+        Shaft speed and its standard deviation, rad/s.
+    residual : float
+        ``||A_meas - A_model|| / ||A_meas||`` over the 12 axes (dimensionless).
+    observable : numpy.ndarray
+        Shape (6,) bool: springs 1-4, shafts 1-2 with a standard deviation below the threshold.
+    findings : tuple of str
+        One sentence per finding, or :data:`NO_FAULT`.
+    """
+
+    spring_stiffness_factors: np.ndarray
+    spring_stiffness_factors_std: np.ndarray
+    unbalance_factors: np.ndarray
+    unbalance_factors_std: np.ndarray
+    speed_rad_s: float
+    speed_std: float
+    residual: float
+    observable: np.ndarray
+    findings: tuple[str, ...]
+
+    def as_dict(self) -> dict[str, object]:
+        """The JSON form of ``vibsep diagnose --json`` (keys exactly as documented)."""
+        return {
+            "spring_stiffness_factors": self.spring_stiffness_factors.tolist(),
+            "spring_stiffness_factors_std": self.spring_stiffness_factors_std.tolist(),
+            "unbalance_factors": self.unbalance_factors.tolist(),
+            "unbalance_factors_std": self.unbalance_factors_std.tolist(),
+            "speed_rad_s": self.speed_rad_s,
+            "residual": self.residual,
+            "findings": list(self.findings),
+        }
+
+
+def _check_inputs(acceleration, rate, shaft_angle):
+    samples = np.asarray(acceleration, dtype=float)
+    if samples.ndim != 3 or samples.shape[2] != 3 or samples.shape[1] < 1:
+        raise DiagnosisError(f"acceleration: must have shape (n, n_sensors, 3), m/s^2 (got {samples.shape})")
+    if not np.all(np.isfinite(samples)):
+        raise DiagnosisError("acceleration: must be finite")
+    if isinstance(rate, bool) or not isinstance(rate, (int, float, np.integer, np.floating)) \
+            or not (math.isfinite(rate) and rate > 0):
+        raise DiagnosisError(f"rate: must be a sampling rate > 0 Hz (got {rate!r})")
+    angle = None
+    if shaft_angle is not None:
+        angle = np.asarray(shaft_angle, dtype=float)
+        if angle.shape != (samples.shape[0],) or not np.all(np.isfinite(angle)):
+            raise DiagnosisError(f"shaft_angle: must be {samples.shape[0]} finite angles in rad, one per sample")
+    return samples, float(rate), angle
+
+
+def _check_steady(segment_speeds: np.ndarray, max_change: float) -> None:
+    mean = float(np.mean(segment_speeds))
+    if not mean > 0:
+        raise DiagnosisError(f"not at steady speed: the shafts do not turn (mean speed {mean:.4g} rad/s)")
+    change = float(np.max(np.abs(segment_speeds - mean)) / mean)
+    if change > max_change:
+        raise DiagnosisError(f"not at steady speed: the speed changes by {100 * change:.2g} % over the window"
+                             f" (quarters at {', '.join(f'{s:.4g}' for s in segment_speeds)} rad/s; at most"
+                             f" {100 * max_change:.2g} %)")
+
+
+def _speed_from_signals(samples: np.ndarray, rate: float) -> tuple[float, float, np.ndarray]:
+    """Shaft speed (rad/s), its std and the quarters' speeds from the signals alone.
+
+    A coarse speed from the fundamental of the last 2 s (:func:`vibsep_core.figures.shaft_speed`),
+    refined by the drift of the first harmonic's phase across :data:`_PHASE_SEGMENTS` segments:
+    at a speed off by ``dW`` the phase of every axis grows as ``dW t``. Cheaper than refining
+    the fundamental over the whole window, and as exact.
+    """
+    per_sensor = list(np.moveaxis(samples, 1, 0))
+    speed = shaft_speed(per_sensor, rate)
+    flat = samples.reshape(samples.shape[0], -1)
+    times = np.arange(flat.shape[0]) / rate
+    segments = np.array_split(np.arange(flat.shape[0]), _PHASE_SEGMENTS)
+    centres = np.array([times[s].mean() for s in segments])
+    for _ in range(2):
+        phasors = []
+        for segment in segments:
+            angle = speed * times[segment]
+            design = np.column_stack([np.ones_like(angle), np.cos(angle), np.sin(angle)])
+            coefficients, *_ = np.linalg.lstsq(design, flat[segment], rcond=None)
+            phasors.append(coefficients[1] - 1j * coefficients[2])
+        phasors = np.array(phasors)
+        # Each segment's phase against the mean phasor, weighted by the axes' amplitudes.
+        phases = np.unwrap(np.angle(phasors @ np.conj(phasors.mean(axis=0))))
+        drift, offset = np.polyfit(centres, phases, 1)
+        speed += drift
+    per_quarter = np.array_split(np.arange(_PHASE_SEGMENTS), _SPEED_SEGMENTS)
+    quarter_speeds = np.array([speed + np.polyfit(centres[q], phases[q], 1)[0] - drift for q in per_quarter])
+    scatter = np.std(phases - (drift * centres + offset))
+    speed_std = float(scatter / (np.std(centres) * math.sqrt(_PHASE_SEGMENTS)))
+    return float(speed), speed_std, quarter_speeds
+
+
+def first_harmonics(acceleration, rate: float, *, shaft_angle=None, window_s: float = MIN_WINDOW_S,
+                    min_window_s: float = MIN_WINDOW_S, max_speed_change: float = 0.01) -> Harmonics:
+    """First shaft harmonic of each accelerometer axis over the last ``window_s`` of data.
+
+    Parameters
+    ----------
+    acceleration : array_like, shape (n, n_sensors, 3)
+        Specific force, m/s^2, sensor axes, uniformly sampled at ``rate``.
+    rate : float
+        Hz.
+    shaft_angle : array_like, shape (n,), optional
+        ``phi_d`` at each sample, rad (unwrapped or not). Without it the speed comes from the
+        signals and the phase from the window's first sample.
+    window_s : float
+        Length of the last window, s; cut to whole revolutions.
+    min_window_s : float
+        Shortest window accepted, s.
+    max_speed_change : float
+        Largest relative deviation of a quarter-window's mean speed from the window's mean.
+
+    Returns
+    -------
+    Harmonics
+
+    Raises
+    ------
+    DiagnosisError
+        Data too short ("too short: ..."), not at steady speed ("not at steady speed: ...") or
+        malformed.
+    """
+    samples, rate, angle = _check_inputs(acceleration, rate, shaft_angle)
+    if not (math.isfinite(window_s) and window_s >= min_window_s):
+        raise DiagnosisError(f"window_s: must be >= {min_window_s:g} s of steady running (got {window_s!r})")
+    count = round(window_s * rate)
+    available = samples.shape[0] / rate
+    if samples.shape[0] < count:
+        raise DiagnosisError(f"too short: {available:.3g} s of sensor data, needs {window_s:g} s of steady running")
+    samples = samples[-count:]
+    segments = np.array_split(np.arange(count), _SPEED_SEGMENTS)
+    if angle is not None:
+        angle = np.unwrap(angle[-count:])
+        times = np.arange(count) / rate
+        segment_speeds = np.array([np.polyfit(times[s], angle[s], 1)[0] for s in segments])
+        _check_steady(np.abs(segment_speeds), max_speed_change)
+        slope, offset = np.polyfit(times, angle, 1)
+        # phi_d turns negative for a reversed motor: the harmonic is then at -phi_d's frequency.
+        speed = abs(float(slope))
+        speed_std = float(np.std(angle - (slope * times + offset)) * math.sqrt(12 / count) * rate / count)
+    else:
+        speed, speed_std, segment_speeds = _speed_from_signals(samples, rate)
+        _check_steady(segment_speeds, max_speed_change)
+        angle = speed * np.arange(count) / rate
+    if FITTED_ORDERS * speed >= math.pi * rate:
+        raise DiagnosisError(f"rate: {rate:g} Hz is too low for order {FITTED_ORDERS} at {speed:.4g} rad/s")
+    turns = abs(angle - angle[-1]) / (2 * math.pi)
+    first = int(np.searchsorted(-turns, -math.floor(turns[0])))  # whole revolutions ending at the last sample
+    angle, samples = angle[first:], samples[first:]
+    orders = np.outer(angle, np.arange(1, FITTED_ORDERS + 1))
+    design = np.column_stack([np.ones_like(angle), np.cos(orders), np.sin(orders)])
+    flat = samples.reshape(samples.shape[0], -1)
+    coefficients, *_ = np.linalg.lstsq(design, flat, rcond=None)
+    noise = np.std(flat - design @ coefficients, axis=0) * math.sqrt(flat.shape[0] / (flat.shape[0] - design.shape[1]))
+    # a = c cos(phi) + s sin(phi) = Re((c - i s) exp(i phi)).
+    amplitudes = coefficients[1] - 1j * coefficients[1 + FITTED_ORDERS]
+    return Harmonics(amplitudes=amplitudes.reshape(samples.shape[1], 3),
+                     amplitude_std=(noise * math.sqrt(2 / flat.shape[0])).reshape(samples.shape[1], 3),
+                     speed_rad_s=speed, speed_std=speed_std, samples=flat.shape[0],
+                     phase_referenced=shaft_angle is not None)
+
+
+@dataclasses.dataclass(frozen=True)
+class FaultModel:
+    """The linear model's sensor amplitudes as a function of the fault factors at one speed.
+
+    ``A(f, u) = B (K_0 + sum_i f_i K_i - W^2 M + i W C)^-1 (sum_j u_j F_j)``, flattened to the
+    sensor axes (n_sensors * 3,).
+
+    Attributes
+    ----------
+    constant_stiffness : numpy.ndarray
+        ``K_0`` (6, 6): the stiffness that does not scale with the leaf-spring factors.
+    spring_stiffness : numpy.ndarray
+        ``K_i`` (4, 6, 6): each leaf spring's stiffness at factor 1.
+    dynamic_rest : numpy.ndarray
+        ``-W^2 M + i W C`` (6, 6), complex.
+    shaft_forces : numpy.ndarray
+        ``F_j`` (2, 6) complex: each shaft's force at unbalance factor 1, N and N m.
+    readout : numpy.ndarray
+        ``B`` (n_sensors * 3, 6) complex: sensor-axis accelerations per frame amplitude.
+    """
+
+    constant_stiffness: np.ndarray
+    spring_stiffness: np.ndarray
+    dynamic_rest: np.ndarray
+    shaft_forces: np.ndarray
+    readout: np.ndarray
+
+    def response(self, factors: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Frame amplitudes ``X`` (6,) and the dynamic stiffness (6, 6) at ``factors`` (6,)."""
+        dynamic = (self.constant_stiffness + np.tensordot(factors[:4], self.spring_stiffness, axes=1)
+                   + self.dynamic_rest)
+        return np.linalg.solve(dynamic, factors[4:] @ self.shaft_forces), dynamic
+
+    def amplitudes(self, factors) -> np.ndarray:
+        """Sensor-axis amplitudes (n_sensors * 3,) complex, m/s^2, at ``factors`` (f_1..f_4, u_1, u_2)."""
+        return self.readout @ self.response(np.asarray(factors, dtype=float))[0]
+
+    def jacobian(self, factors) -> tuple[np.ndarray, np.ndarray]:
+        """Amplitudes (m,) and their derivatives (m, 6) by the six factors."""
+        factors = np.asarray(factors, dtype=float)
+        response, dynamic = self.response(factors)
+        # dX/df_i = -D^-1 K_i X ; dX/du_j = D^-1 F_j.
+        right = np.column_stack([-(k @ response) for k in self.spring_stiffness] + list(self.shaft_forces))
+        return self.readout @ response, self.readout @ np.linalg.solve(dynamic, right)
+
+
+def _with_factors(params: Params, factors) -> Params:
+    return params.replace(spring_stiffness_factors=[float(v) for v in factors[:4]],
+                          unbalance_factors=[float(v) for v in factors[4:]])
+
+
+def fault_model(params: Params, speed: float, positions=None, factors=None, variant: str = "exact") -> FaultModel:
+    """Build the :class:`FaultModel` of ``params`` at shaft speed ``speed`` (rad/s).
+
+    Parameters
+    ----------
+    params : Params
+        The nominal machine (its damping factors and gear phase error are kept).
+    speed : float
+        rad/s.
+    positions : array_like, shape (n_sensors, 3), optional
+        Sensor points, paper body frame, m; default the four spring points.
+    factors : array_like, shape (6,), optional
+        Where to linearise (f_1..f_4, u_1, u_2); default the nominal ``params``' own.
+    variant : {'exact', 'paper'}
+    """
+    if factors is None:
+        factors = list(params.spring_stiffness_factors) + list(params.unbalance_factors)
+    factors = np.asarray(factors, dtype=float)
+    here = analysis.linearize(_with_factors(params, factors), speed=speed, variant=variant)
+    spring_stiffness = np.empty((4, 6, 6))
+    for i in range(4):
+        up, down = factors.copy(), factors.copy()
+        up[i] += _BASIS_STEP
+        down[i] = max(down[i] - _BASIS_STEP, 0.0)
+        spring_stiffness[i] = ((analysis.linearize(_with_factors(params, up), speed=speed, variant=variant).stiffness
+                                - analysis.linearize(_with_factors(params, down), speed=speed,
+                                                     variant=variant).stiffness) / (up[i] - down[i]))
+    shaft_forces = np.empty((2, 6), dtype=complex)
+    for j in range(2):
+        alone = factors.copy()
+        alone[4:] = 0.0
+        alone[4 + j] = 1.0
+        shaft_forces[j] = analysis.linearize(_with_factors(params, alone), speed=speed, variant=variant).force
+    points = sensors.corner_positions(params) if positions is None else np.asarray(positions, dtype=float)
+    jacobian = frf.point_jacobian(params, points, variant)  # (n_sensors, 3, 6)
+    gravity = np.array([params.g, 0.0, 0.0])
+    readout = -speed**2 * jacobian.astype(complex)
+    # Gravity seen through the tilt: R^T(-g_vec) gains rot x g_vec to first order.
+    for column in range(3):
+        unit_rotation = np.zeros(3)
+        unit_rotation[column] = 1.0
+        readout[:, :, 3 + column] += np.cross(unit_rotation, gravity)
+    readout = np.einsum("ij,sjk->sik", PAPER_TO_ROS, readout).reshape(-1, 6)
+    constant = here.stiffness - np.tensordot(factors[:4], spring_stiffness, axes=1)
+    return FaultModel(constant_stiffness=constant, spring_stiffness=spring_stiffness,
+                      dynamic_rest=-speed**2 * here.mass + 1j * speed * here.damping,
+                      shaft_forces=shaft_forces, readout=readout)
+
+
+def _fit(model: FaultModel, measured: np.ndarray, sigma: np.ndarray, start: np.ndarray, with_phase: bool):
+    weights = 1.0 / sigma
+
+    def split(x):
+        return x[:6], (np.exp(1j * x[6]) if with_phase else 1.0)
+
+    def residuals(x):
+        factors, turn = split(x)
+        difference = (measured - turn * model.amplitudes(factors)) * weights
+        return np.concatenate([difference.real, difference.imag])
+
+    def jacobian(x):
+        factors, turn = split(x)
+        predicted, derivative = model.jacobian(factors)
+        columns = [-turn * derivative * weights[:, None]]
+        if with_phase:
+            columns.append((-1j * turn * predicted * weights)[:, None])
+        full = np.hstack(columns)
+        return np.vstack([full.real, full.imag])
+
+    low = [_FACTOR_BOUNDS[0]] * 6 + ([-np.inf] if with_phase else [])
+    high = [_FACTOR_BOUNDS[1]] * 6 + ([np.inf] if with_phase else [])
+    if with_phase:
+        # The overall phase that best aligns the nominal prediction: a start inside the basin.
+        predicted = model.amplitudes(start[:6])
+        start = np.append(start[:6], np.angle(np.vdot(predicted * weights, measured * weights)))
+    return least_squares(residuals, np.clip(start, low, high), jac=jacobian, bounds=(low, high),
+                         method="trf", x_scale="jac", xtol=1e-10, ftol=1e-12)
+
+
+def _percent(value: float) -> str:
+    return f"{100 * value:.0f} %" if abs(value) >= 0.01 else f"{100 * value:.1f} %"
+
+
+def describe(factors: np.ndarray, stds: np.ndarray, observable: np.ndarray, thresholds: Thresholds) -> tuple[str, ...]:
+    """Findings in words from the six factors (f_1..f_4, u_1, u_2), their stds and observability."""
+    findings = []
+    for i in range(4):
+        if not observable[i]:
+            findings.append(f"spring {i + 1} ({CORNER_LABELS[i]}) stiffness not observable from these data"
+                            f" (\u00b1 {_percent(stds[i])})")
+        elif abs(factors[i] - 1) > thresholds.spring_tolerance:
+            findings.append(f"spring {i + 1} ({CORNER_LABELS[i]}) at {_percent(factors[i])} of nominal stiffness"
+                            f" (\u00b1 {_percent(stds[i])})")
+    for j in range(2):
+        k = 4 + j
+        if not observable[k]:
+            findings.append(f"shaft {j + 1}'s unbalance not observable from these data (\u00b1 {_percent(stds[k])})")
+        elif abs(factors[k] - 1) > thresholds.unbalance_tolerance:
+            findings.append(f"shaft {j + 1}'s unbalance {_percent(factors[k])} of nominal"
+                            f" (\u00b1 {_percent(stds[k])})")
+    return tuple(findings) or (NO_FAULT,)
+
+
+def diagnose(acceleration, rate: float, params: Params, *, shaft_angle=None, positions=None,
+             window_s: float = MIN_WINDOW_S, min_window_s: float = MIN_WINDOW_S, max_speed_change: float = 0.01,
+             thresholds: Thresholds = Thresholds(), variant: str = "exact") -> Diagnosis:
+    """Estimate the spring and unbalance factors of a running machine from its accelerometers.
+
+    Parameters
+    ----------
+    acceleration : array_like, shape (n, n_sensors, 3)
+        Specific force, m/s^2, sensor axes ``(X, Y, Z) = (y, -z, -x)``, uniformly at ``rate``,
+        the last ``window_s`` at steady speed.
+    rate : float
+        Sampling rate, Hz.
+    params : Params
+        The nominal machine; its factors are the starting point and the reference of "nominal".
+    shaft_angle : array_like, shape (n,), optional
+        ``phi_d`` (``shafts/joint_states`` ``shaft_1``) at each sample, rad.
+    positions : array_like, shape (n_sensors, 3), optional
+        Sensor points, paper body frame, m; default :func:`vibsep_core.sensors.corner_positions`.
+    window_s, min_window_s, max_speed_change : float
+        See :func:`first_harmonics`.
+    thresholds : Thresholds
+    variant : {'exact', 'paper'}
+
+    Returns
+    -------
+    Diagnosis
+
+    Raises
+    ------
+    DiagnosisError
+        Too short, not at steady speed, or malformed data (the message says which).
+    """
+    harmonics = first_harmonics(acceleration, rate, shaft_angle=shaft_angle, window_s=window_s,
+                                min_window_s=min_window_s, max_speed_change=max_speed_change)
+    points = sensors.corner_positions(params) if positions is None else np.asarray(positions, dtype=float)
+    if points.shape != (harmonics.amplitudes.shape[0], 3):
+        raise DiagnosisError(f"positions: must be one (x, y, z) per sensor, {harmonics.amplitudes.shape[0]}"
+                             f" sensors (got shape {points.shape})")
+    measured = harmonics.amplitudes.reshape(-1)
+    sigma = np.sqrt(harmonics.amplitude_std.reshape(-1) ** 2 + (MODEL_ERROR * np.abs(measured).max()) ** 2)
+    nominal = np.array(list(params.spring_stiffness_factors) + list(params.unbalance_factors), dtype=float)
+    with_phase = not harmonics.phase_referenced
+    estimate = nominal
+    for _ in range(2):  # linearise at the nominal machine, then once more where the fit landed
+        model = fault_model(params, harmonics.speed_rad_s, points, estimate, variant)
+        solution = _fit(model, measured, sigma, estimate, with_phase)
+        estimate = solution.x[:6]
+    dof = max(2 * measured.size - solution.x.size, 1)
+    chi_square = float(np.sum(solution.fun ** 2)) / dof
+    information = solution.jac.T @ solution.jac
+    covariance = np.linalg.pinv(information, rcond=1e-12) * max(chi_square, 1.0)
+    stds = np.sqrt(np.clip(np.diag(covariance)[:6], 0, None))
+    turn = np.exp(1j * solution.x[6]) if with_phase else 1.0
+    residual = float(np.linalg.norm(measured - turn * model.amplitudes(estimate)) / np.linalg.norm(measured))
+    observable = stds <= thresholds.max_observable_std
+    nominal_scale = np.where(nominal > 0, nominal, 1.0)
+    relative, relative_std = estimate / nominal_scale, stds / nominal_scale
+    return Diagnosis(spring_stiffness_factors=estimate[:4].copy(), spring_stiffness_factors_std=stds[:4].copy(),
+                     unbalance_factors=estimate[4:].copy(), unbalance_factors_std=stds[4:].copy(),
+                     speed_rad_s=harmonics.speed_rad_s, speed_std=harmonics.speed_std, residual=residual,
+                     observable=observable, findings=describe(relative, relative_std, observable, thresholds))
