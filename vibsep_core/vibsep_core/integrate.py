@@ -13,7 +13,6 @@ from pathlib import Path
 
 import numba
 import numpy as np
-from tqdm import tqdm
 
 from .model import STATE_SIZE, VARIANT_CODE, check_variant, new_work, state_derivative, static_equilibrium
 from .motor import motor_torque
@@ -253,6 +252,8 @@ def simulate(params: Params, duration: float, *, variant: str = "exact", method:
     chunk = max(1, round(1.0 / sample_dt)) if progress else n_samples
     # No bar object at all without progress: making a disabled one costs milliseconds, which
     # a sweep of short cases would pay per case.
+    if progress:
+        from tqdm import tqdm  # only with a bar: the import costs a few ms at every start
     bar_context = (tqdm(total=n_samples * sample_dt, unit="sim s",
                         bar_format="{l_bar}{bar}| {n:.1f}/{total:.1f} sim s [{elapsed}<{remaining}]")
                    if progress else contextlib.nullcontext())

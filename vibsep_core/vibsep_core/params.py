@@ -290,7 +290,8 @@ def load_params(path: str | Path | None = None, overrides: Mapping[str, object] 
     source = Path(path) if path is not None else DEFAULT_PARAMS_PATH
     try:
         with source.open(encoding="utf-8") as stream:
-            document = yaml.safe_load(stream)
+            # libyaml's loader where PyYAML has it: a tenth of the pure-Python loader's time.
+            document = yaml.load(stream, Loader=getattr(yaml, "CSafeLoader", yaml.SafeLoader))
     except OSError as error:
         raise ParameterError("file", f"cannot read {source}: {error.strerror}") from None
     except yaml.YAMLError as error:

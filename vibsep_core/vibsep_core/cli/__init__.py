@@ -4,18 +4,27 @@ Every subcommand takes ``--config FILE`` and ``--set KEY=VALUE`` (SI units, vect
 ``a,b,c``). A bad file or value ends the program with one line naming the field and the rule
 and exit code 2.
 
-One module per subcommand formats what the computations return; only the subcommands that
-draw import matplotlib (:mod:`vibsep_core.plots`), and only when they run.
+One module per subcommand formats what the computations return. The subcommand modules import
+the computations (numpy, numba, scipy) inside their ``run``, so that ``vibsep --help`` and a
+usage error load none of them; only the subcommands that draw import matplotlib
+(:mod:`vibsep_core.plots`), and only when they run.
 """
 
 from __future__ import annotations
 
 import argparse
+import os
+import sys
 
 from . import frf, modes, plot, ros, runup, simulate, sweep
 from .arguments import run_handler
 
-__all__ = ["build_parser", "main"]
+__all__ = ["EXIT_BROKEN_PIPE", "build_parser", "main"]
+
+#: Exit status when the reader of standard output went away (``vibsep simulate --json | head``):
+#: 128 + SIGPIPE, what the shell reports for ``cat`` or any program killed by SIGPIPE, so that a
+#: ``set -o pipefail`` script sees the same truncation from vibsep as from the other tools.
+EXIT_BROKEN_PIPE = 141
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -29,6 +38,20 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Run ``vibsep`` with ``argv`` (default ``sys.argv[1:]``); returns the exit status."""
-    return run_handler(build_parser().parse_args(argv))
+    """Run ``vibsep`` with ``argv`` (default ``sys.argv[1:]``); returns the exit status.
+
+    A closed standard output ends the command quietly with :data:`EXIT_BROKEN_PIPE` (the
+    recipe of the Python documentation on SIGPIPE) instead of a BrokenPipeError traceback.
+    """
+    try:
+        try:
+            return run_handler(build_parser().parse_args(argv))
+        finally:
+            # Flush inside the try: at interpreter exit a closed pipe can only be reported.
+            sys.stdout.flush()
+    except BrokenPipeError:
+        # Python flushes stdout again at exit: point it at devnull so that this flush succeeds.
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        return EXIT_BROKEN_PIPE
 

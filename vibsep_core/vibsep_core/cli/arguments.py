@@ -4,9 +4,12 @@ from __future__ import annotations
 
 import argparse
 import sys
+from typing import TYPE_CHECKING
 
 from ..coordinates import VARIANTS
-from ..params import ParameterError, Params, load_params, parse_assignment
+
+if TYPE_CHECKING:
+    from ..params import Params
 
 #: Exit status of a bad file or value (as argparse's own usage errors).
 EXIT_USAGE = 2
@@ -23,6 +26,8 @@ def add_parameter_arguments(parser: argparse.ArgumentParser) -> None:
 
 def params_from_args(args: argparse.Namespace) -> Params:
     """Load the parameters named by ``--config`` and ``--set``; raises ParameterError."""
+    from ..params import load_params, parse_assignment  # numpy and yaml only once a command runs
+
     overrides = dict(parse_assignment(text) for text in args.set)
     return load_params(args.config, overrides)
 
@@ -31,6 +36,6 @@ def run_handler(args: argparse.Namespace) -> int:
     """Run the subcommand chosen in ``args``; a bad input ends with one line and :data:`EXIT_USAGE`."""
     try:
         return args.handler(args)
-    except (ParameterError, ValueError) as error:
+    except ValueError as error:  # ParameterError is one
         print(f"vibsep: error: {error}", file=sys.stderr)
         return EXIT_USAGE

@@ -6,10 +6,6 @@ import argparse
 import json
 import math
 
-import numpy as np
-
-from .. import analysis, model
-from ..frf import default_speeds, frequency_response, write_csv
 from .arguments import add_parameter_arguments, params_from_args
 
 
@@ -31,6 +27,11 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Execute ``vibsep frf``."""
+    import numpy as np
+
+    from .. import analysis, model
+    from ..frf import default_speeds, frequency_response, write_csv
+
     params = params_from_args(args)
     if args.points < 2:
         raise ValueError(f"points: must be >= 2 (got {args.points})")

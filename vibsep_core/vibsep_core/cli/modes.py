@@ -5,7 +5,6 @@ from __future__ import annotations
 import argparse
 import json
 
-from .. import analysis
 from .arguments import add_parameter_arguments, params_from_args
 
 
@@ -19,6 +18,8 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Execute ``vibsep modes``."""
+    from .. import analysis
+
     result = analysis.modes(params_from_args(args), variant=args.model)
     if args.json:
         print(json.dumps(result, indent=2))

@@ -6,7 +6,6 @@ import argparse
 import json
 from pathlib import Path
 
-from ..integrate import Trajectory, simulate
 from .arguments import add_parameter_arguments, params_from_args
 
 
@@ -30,6 +29,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
 def run(args: argparse.Namespace) -> int:
     """Execute ``vibsep plot``."""
     from .. import plots  # matplotlib only for the subcommands that draw
+    from ..integrate import Trajectory, simulate
 
     if args.sweep:
         written = [plots.plot_sweep_map(args.sweep, plots.varied_keys(args.sweep),

@@ -5,8 +5,6 @@ from __future__ import annotations
 import argparse
 import json
 
-from .. import model
-from ..runup import simulate_runup
 from .arguments import add_parameter_arguments, params_from_args
 
 
@@ -24,6 +22,9 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Execute ``vibsep runup``."""
+    from .. import model
+    from ..runup import simulate_runup
+
     _, result = simulate_runup(params_from_args(args), args.duration, args.model)
     summary = result.as_dict()
     if args.json:

@@ -4,15 +4,15 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
 import time
+from typing import TYPE_CHECKING
 
-import numpy as np
-
-from .. import analysis, sifting, spectrum, steady
-from ..integrate import DEFAULT_DT, Trajectory, simulate
-from ..params import ParameterError
 from .arguments import add_parameter_arguments, params_from_args
+
+if TYPE_CHECKING:
+    from ..integrate import Trajectory
 
 
 def add_parser(subparsers: argparse._SubParsersAction) -> None:
@@ -22,7 +22,8 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--duration", type=float, required=True, metavar="S", help="simulated time, s")
     parser.add_argument("--method", choices=("fixed", "adaptive"), default="fixed",
                         help="RK4 at --dt (default) or adaptive Dormand-Prince 5(4)")
-    parser.add_argument("--dt", type=float, default=DEFAULT_DT, metavar="S", help="RK4 step, s")
+    parser.add_argument("--dt", type=float, default=None, metavar="S",
+                        help="RK4 step, s (default: vibsep_core.integrate.DEFAULT_DT)")
     parser.add_argument("--json", action="store_true", help="print one JSON object")
     parser.add_argument("--out", metavar="RUN.npz", help="save the sampled trajectory")
     parser.add_argument("--plot", metavar="DIR", help="write the run's PNG pictures to DIR")
@@ -35,6 +36,8 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
 
 def simulation_report(traj: Trajectory, wall_time: float, sifting_x: float | None = None) -> dict[str, object]:
     """The ``simulate --json`` object for a finished run (sifting plane ``x = sifting_x``, m)."""
+    from .. import analysis, sifting, spectrum, steady
+
     duration = float(traj.t[-1] - traj.t[0])
     return {
         "model": traj.variant,
@@ -51,14 +54,19 @@ def simulation_report(traj: Trajectory, wall_time: float, sifting_x: float | Non
 
 def run(args: argparse.Namespace) -> int:
     """Execute ``vibsep simulate``."""
+    from .. import steady
+    from ..integrate import DEFAULT_DT, simulate
+    from ..params import ParameterError
+
     params = params_from_args(args)
-    if not (np.isfinite(args.duration) and args.duration >= steady.MIN_STEADY_S):
+    if not (math.isfinite(args.duration) and args.duration >= steady.MIN_STEADY_S):
         raise ParameterError("duration", f"must be >= {steady.MIN_STEADY_S} s (got {args.duration!r})")
+    dt = DEFAULT_DT if args.dt is None else args.dt
     progress = sys.stderr.isatty() if args.progress is None else args.progress
     # One step first, so that loading the compiled kernels is not counted as simulation time.
-    simulate(params, args.dt, variant=args.model, method=args.method, dt=args.dt, sample_dt=args.dt)
+    simulate(params, dt, variant=args.model, method=args.method, dt=dt, sample_dt=dt)
     start = time.perf_counter()
-    traj = simulate(params, args.duration, variant=args.model, method=args.method, dt=args.dt,
+    traj = simulate(params, args.duration, variant=args.model, method=args.method, dt=dt,
                     progress=progress)
     wall_time = time.perf_counter() - start
     report = simulation_report(traj, wall_time, args.sifting_x)

@@ -6,7 +6,6 @@ import argparse
 import sys
 import time
 
-from ..sweep import parse_vary, run_sweep
 from .arguments import add_parameter_arguments, params_from_args
 
 #: Exit status of a sweep stopped by Ctrl-C (128 + SIGINT, as a shell reports it).
@@ -35,6 +34,8 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Execute ``vibsep sweep``; the cases start from --config/--set."""
+    from ..sweep import parse_vary, run_sweep
+
     base = params_from_args(args)
     axes = [parse_vary(text) for text in args.vary]
     started = time.perf_counter()
