@@ -4,22 +4,23 @@ import functools
 import os
 import time
 
+import node_waits
 import pytest
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import PoseStamped
 from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
 from numpy.testing import assert_allclose
+from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rosbags.highlevel import AnyReader
 from rosgraph_msgs.msg import Clock
 from std_msgs.msg import Float64
 
-import node_waits
 from vibsep_ros import interface
 from vibsep_ros.bag.writer import read_metadata_file
-from vibsep_ros.logger import BagLogger
+from vibsep_ros.logger import BagLogger, PublisherSequences
 
 # Per process, so that parallel runs of the suite (other checkouts, CI) do not cross-talk.
 DOMAIN_ID = 100 + os.getpid() % 130
@@ -191,3 +192,107 @@ def test_publisher_with_incompatible_qos_is_recorded_after_resubscribing(ros, tm
         values = [reader.deserialize(raw, c.msgtype).data for c, _, raw in reader.messages()
                   if c.topic == NAMESPACE + '/mixed']
     assert values[0] == 1.0 and 2.0 in values
+
+
+@pytest.mark.parametrize('order', ['alternating', 'in runs of 7'])
+def test_publisher_sequences_count_no_gap_for_interleaved_publishers(order):
+    """Two publishers, numbered 1.. and 500.., interleaved without loss: no gap at all."""
+    first, second = list(range(1, 101)), list(range(500, 600))
+    if order == 'alternating':
+        merged = [s for pair in zip(first, second, strict=True) for s in pair]
+    else:
+        runs = [chunk for i in range(0, 100, 7) for chunk in (first[i:i + 7], second[i:i + 7])]
+        merged = [s for run in runs for s in run]
+    sequences = PublisherSequences()
+    for sequence in merged:
+        sequences.add(sequence, publishers=2)
+    assert (sequences.gaps, sequences.publishers) == (0, 2)
+
+
+@pytest.mark.parametrize('dropped', [[5], [5, 6, 7], [50, 51, 90]])
+def test_publisher_sequences_count_each_dropped_message(dropped):
+    first = [s for s in range(1, 101) if s not in dropped]
+    second = list(range(1000, 1100))
+    sequences = PublisherSequences()
+    for pair in zip(first, second, strict=False):
+        for sequence in pair:
+            sequences.add(sequence, publishers=2)
+    assert sequences.gaps == len(dropped)
+
+
+def test_two_publishers_on_one_topic_no_false_gap_then_a_real_gap_counted(ros, tmp_path):
+    """Two nodes publish one topic; later the logger's 5-message queue overflows."""
+    context, executor, add = ros
+    sources = [add(Node(f'source_{i}', namespace=NAMESPACE, context=context)) for i in (1, 2)]
+    publishers = [s.create_publisher(PoseStamped, interface.FRAME_POSE, interface.STATE_QOS)
+                  for s in sources]
+    logger = add(make_logger(context, tmp_path / 'bag', queue_depth=5))
+    stats = lambda: logger.summary()['topics'].get(NAMESPACE + '/frame/pose', {})  # noqa: E731
+    spin_until(executor, lambda: all(p.get_subscription_count() for p in publishers),
+               what='logger subscription')
+    for i in range(N_POSES):
+        publishers[i % 2].publish(_pose(i))
+        # Each one recorded before the next: the queue of 5 never fills, however many timer
+        # callbacks a loaded machine lets fall due in between.
+        spin_until(executor, lambda i=i: stats().get('received') == i + 1, what=f'pose {i}')
+    assert (stats()['lost'], stats()['publishers']) == (0, 2)
+
+    # A witness in its own executor tells when everything arrived; meanwhile the logger is
+    # not spun, so its queue of 5 keeps only the newest.
+    witness_executor = SingleThreadedExecutor(context=context)
+    witness = Node('witness', namespace=NAMESPACE, context=context)
+    witness_executor.add_node(witness)
+    seen = []
+    witness.create_subscription(PoseStamped, interface.FRAME_POSE, seen.append,
+                                interface.STATE_QOS)
+    spin_until(witness_executor, lambda: publishers[0].get_subscription_count() == 2,
+               what='witness subscription')
+    burst = 20 * 5
+    for i in range(burst):
+        publishers[0].publish(_pose(N_POSES + i))
+    spin_until(witness_executor, lambda: len(seen) == burst, what='burst at the witness')
+    witness_executor.remove_node(witness)
+    witness.destroy_node()
+    witness_executor.shutdown()
+    spin_until(executor, lambda: stats()['received'] > N_POSES, what='burst at the logger')
+    summary = logger.finish()['topics'][NAMESPACE + '/frame/pose']
+    assert summary['received'] - N_POSES + summary['lost'] == burst
+    assert summary['lost'] >= burst - 5
+
+
+def test_another_twins_clock_and_diagnostics_are_not_recorded(ros, tmp_path):
+    """Twin /logtest and twin /other in one domain: /logtest's logger keeps its own only."""
+    context, executor, add = ros
+    own = add(Node('simulator', namespace=NAMESPACE, context=context))
+    other = add(Node('simulator', namespace='/other', context=context))
+    own_diagnostics, other_diagnostics = (
+        node.create_publisher(DiagnosticArray, interface.DIAGNOSTICS, interface.DIAGNOSTICS_QOS)
+        for node in (own, other))
+    other_clock = other.create_publisher(Clock, interface.CLOCK, interface.CLOCK_QOS)
+    logger = add(make_logger(context, tmp_path / 'bag', extra_topics=[
+        interface.CLOCK, interface.DIAGNOSTICS]))
+    topics = lambda: logger.summary()['topics']  # noqa: E731
+    spin_until(executor, lambda: own_diagnostics.get_subscription_count() and
+               other_diagnostics.get_subscription_count(), what='diagnostics subscription')
+    for i in range(20):
+        for node, publisher in ((own, own_diagnostics), (other, other_diagnostics)):
+            publisher.publish(DiagnosticArray(status=[DiagnosticStatus(
+                name=node.get_fully_qualified_name(), message=str(i))]))
+        other_clock.publish(Clock())
+        executor.spin_once(timeout_sec=0.001)
+    spin_until(executor, lambda: topics()['/diagnostics']['received'] == 20,
+               what='own diagnostics')
+    # The other twin's clock was never subscribed; once this twin publishes /clock too, the
+    # topic cannot be told apart by message and is not recorded.
+    own_clock = own.create_publisher(Clock, interface.CLOCK, interface.CLOCK_QOS)
+    spin_until(executor, lambda: topics().get('/clock', {}).get('skipped'),
+               what='/clock skipped')
+    own_clock.publish(Clock())
+    assert '/other/simulator' in topics()['/clock']['skipped']
+    summary = logger.finish()
+    with AnyReader([tmp_path / 'bag']) as reader:
+        names = [s.name for c, _, raw in reader.messages() if c.topic == '/diagnostics'
+                 for s in reader.deserialize(raw, c.msgtype).status]
+        counts = {c.topic: c.msgcount for c in reader.connections}
+    assert names == [own.get_fully_qualified_name()] * 20
+    assert '/clock' not in counts and summary['lost'] == 0

@@ -3,9 +3,23 @@
 Every topic under the recorded namespace plus ``/clock`` and ``/diagnostics`` is recorded,
 including topics that appear later (the graph is polled). Each subscription matches the
 publishers' offered QoS, takes the serialized bytes as received (``raw=True``) and writes them
-unchanged. Losses are counted three ways: the middleware's lost-message events, gaps in the
-publisher's sequence numbers, and the per-topic published counters the simulator puts in
-``/diagnostics`` (keys :func:`vibsep_ros.interface.published_count_key`).
+unchanged.
+
+Messages are not taken one executor wake-up each: the subscriptions live on a second node that
+no executor spins, and a timer on this node drains every queue each ``drain_period`` (the queue
+of ``queue_depth`` messages holds them meanwhile). At the twin's ~1000 messages a second that
+replaces ~1000 wake-ups by 20 and keeps rmw's message info (receive time, publication sequence
+number), which rclpy's ``EventsExecutor`` does not pass to callbacks.
+
+The global topics belong to the twin whose nodes publish them: a global topic (``/clock``) is
+recorded only while its publishers are all nodes of the recorded namespace (or this logger);
+``/diagnostics``, which every twin shares, is filtered per message by the status names (a fully
+qualified name outside the namespace is another twin's).
+
+Losses are counted two ways: gaps in the publishers' sequence numbers (each publisher's own
+numbering, see :class:`PublisherSequences`; a message the middleware drops, from a full queue
+or a best-effort link, leaves one), and the per-topic published counters the simulator puts in ``/diagnostics`` (keys
+:func:`vibsep_ros.interface.published_count_key`, compared when one node reports the topic).
 
 A write error (disk full, unwritable path) stops the recording with one clear error; the bag
 keeps what was flushed before, and the node (and so the rest of the twin) keeps running and
@@ -17,11 +31,9 @@ import sys
 import time
 from pathlib import Path
 
-import rclpy
 import yaml
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
-from rcl_interfaces.msg import SetParametersResult
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, SetParametersResult
 from rclpy.event_handler import SubscriptionEventCallbacks
 from rclpy.node import Node
 from rclpy.parameter import Parameter
@@ -35,9 +47,54 @@ from vibsep_ros.runtime import run
 NODE_NAME = 'logger'
 # Parameters that may change while recording: name -> (default, min, max, description), s.
 RUNTIME_PERIODS = {
+    'drain_period': (0.05, 0.005, 0.5, 's between drains of the subscription queues'),
     'discovery_period': (0.5, 0.05, 10.0, 's between polls of the ROS graph for new topics'),
     'diagnostics_period': (1.0, 0.1, 60.0, 's between /diagnostics reports'),
 }
+
+
+class PublisherSequences:
+    """Gaps in the publication sequence numbers of the publishers of one topic.
+
+    rmw numbers each publisher's messages 1, 2, 3 ... but rclpy's message info does not say
+    which publisher sent a message (no publisher gid in Jazzy). Each publisher heard is a
+    stream of numbers: a message continues the stream whose last number is one below its own;
+    failing that, while fewer streams are known than publishers are matched, it starts a new
+    stream (a publisher heard for the first time, at whatever number it has reached); else it
+    continues the stream whose last number is the largest one below its own, and the numbers
+    skipped are counted as lost (a number at or below every last one is a restarted publisher).
+    Without loss every publisher's next number is its last plus one, so no gap is ever counted,
+    however the publishers' messages interleave; a publisher that skips ``k`` numbers adds at
+    most ``k`` (exactly ``k`` unless another publisher's last number lies inside the skipped
+    range).
+    """
+
+    def __init__(self):
+        # Last number of each stream, the most recently heard last.
+        self._last: list[int] = []
+        self.gaps = 0
+
+    @property
+    def publishers(self) -> int:
+        """Publishers heard (streams kept)."""
+        return len(self._last)
+
+    def add(self, sequence: int, publishers: int) -> None:
+        """Account for one message numbered ``sequence`` (> 0) from one of ``publishers``."""
+        last = self._last
+        if sequence - 1 in last:
+            last.remove(sequence - 1)
+        elif len(last) < publishers:
+            pass
+        else:
+            below = [previous for previous in last if previous < sequence]
+            if below:
+                previous = max(below)
+                self.gaps += sequence - previous - 1
+                last.remove(previous)
+        last.append(sequence)
+        while len(last) > max(publishers, 1):
+            last.pop(0)  # a publisher gone (or restarted): the one heard least recently
 
 
 @dataclasses.dataclass
@@ -46,16 +103,22 @@ class TopicStats:
 
     type_name: str
     received: int = 0
-    lost_events: int = 0
-    sequence_gaps: int = 0
-    first_sequence: int | None = None
-    last_sequence: int | None = None
+    sequences: PublisherSequences = dataclasses.field(default_factory=PublisherSequences)
     publishers: int = 0
+    # Why the topic is not recorded (empty while it is).
+    skipped: str = ''
+    # Diagnostics status names that reported a published count of this topic.
+    counter_reporters: set = dataclasses.field(default_factory=set)
     # (publisher's count, logger's count) when the first publisher counter arrived.
     counter_baseline: tuple[int, int] | None = None
     # Latest publisher's count not yet compared with what arrived.
     counter_pending: int | None = None
     counter_gap: int = 0
+
+    @property
+    def sequence_gaps(self) -> int:
+        """Messages missing from the publishers' sequence numbers."""
+        return self.sequences.gaps
 
     def check_counter(self) -> None:
         """Compare the pending publisher count with what arrived since the baseline."""
@@ -68,8 +131,8 @@ class TopicStats:
 
     @property
     def lost(self) -> int:
-        """Best estimate of messages lost: the largest of the three independent counts."""
-        return max(self.lost_events, self.sequence_gaps, self.counter_gap)
+        """Best estimate of messages lost: the larger of the two independent counts."""
+        return max(self.sequence_gaps, self.counter_gap)
 
 
 def default_bag_path() -> str:
@@ -130,13 +193,17 @@ class BagLogger(Node):
         self._extra_topics = set(self.get_parameter('extra_topics').value)
         self._queue_depth = self.get_parameter('queue_depth').value
         self._stats: dict[str, TopicStats] = {}
+        # Topic -> its subscription on the intake node (None: not recorded).
         self._recorded = {}
-        # Topics whose subscription met an incompatible publisher, to subscribe again.
-        self._incompatible: set[str] = set()
+        # The subscriptions' node: never spun, its queues are drained by self._drain.
+        self._intake = Node(f'{NODE_NAME}_intake', namespace=self.get_namespace(),
+                            context=self.context, use_global_arguments=False,
+                            start_parameter_services=False, enable_rosout=False)
         self._error: str | None = None
         self._final_summary: dict | None = None
-        # (first, last) receive time of a recorded message, ns.
-        self._receive_span: tuple[int, int] | None = None
+        # First and last receive time of a recorded message, ns (0: none yet).
+        self._first_receive_ns = 0
+        self._last_receive_ns = 0
         self._started_ns = time.time_ns()
         self.bag_path = Path(self.get_parameter('output').value or default_bag_path())
         self._summary_file = Path(self.get_parameter('summary_file').value or
@@ -161,6 +228,8 @@ class BagLogger(Node):
             DiagnosticArray, interface.DIAGNOSTICS, interface.DIAGNOSTICS_QOS)
         self._flush_timer = self.create_timer(
             self.get_parameter('flush_interval').value / 2, self._flush_if_due)
+        self._drain_timer = self.create_timer(
+            self.get_parameter('drain_period').value, self._drain)
         self._discovery_timer = self.create_timer(
             self.get_parameter('discovery_period').value, self._discover)
         self._diagnostics_timer = self.create_timer(
@@ -181,7 +250,8 @@ class BagLogger(Node):
         return SetParametersResult(successful=True)
 
     def _apply_parameters(self, parameters):
-        timers = {'discovery_period': self._discovery_timer,
+        timers = {'drain_period': self._drain_timer,
+                  'discovery_period': self._discovery_timer,
                   'diagnostics_period': self._diagnostics_timer}
         for parameter in parameters:
             if parameter.name in timers:
@@ -190,28 +260,67 @@ class BagLogger(Node):
     # -- recording ---------------------------------------------------------------------------
 
     def _wanted(self, topic: str) -> bool:
-        return topic in self._extra_topics or topic.startswith(self._namespace + '/')
+        return topic in self._extra_topics or self._in_namespace(topic)
+
+    def _in_namespace(self, name: str) -> bool:
+        return name.startswith(self._namespace + '/')
+
+    def _own(self, publisher) -> bool:
+        """Whether a publisher (``get_publishers_info_by_topic``) is a node of this twin."""
+        namespace = publisher.node_namespace.rstrip('/')
+        return namespace == self._namespace or self._in_namespace(namespace) or (
+            publisher.node_name == self.get_name() and
+            publisher.node_namespace == self.get_namespace())
 
     def _discover(self) -> None:
         """Subscribe to wanted topics that have publishers and no subscription yet.
 
-        A topic whose subscription met an incompatible publisher (say a best-effort one
-        joining a reliable topic) is subscribed again with a QoS that matches all of them.
+        A recorded topic whose publishers now need another subscription QoS (say a
+        best-effort one joining a reliable topic) is subscribed again with a QoS that matches
+        all of them. A global topic other than ``/diagnostics`` is recorded only while no node
+        outside the twin publishes it: the messages of two publishers cannot be told apart.
         """
         for topic, types in self.get_topic_names_and_types():
-            if topic in self._incompatible and self._recorded.get(topic) is not None:
-                self._incompatible.discard(topic)
-                self.destroy_subscription(self._recorded[topic])
-                self._create_subscription(topic, types[0], self._stats[topic],
-                                          self.get_publishers_info_by_topic(topic))
-            if topic in self._recorded:
-                self._stats[topic].publishers = self.count_publishers(topic)
-                continue
             if not self._wanted(topic) or len(types) != 1:
                 continue
+            if topic in self._recorded and self._recorded[topic] is None:
+                continue  # cannot be recorded (unknown type)
             publishers = self.get_publishers_info_by_topic(topic)
-            if publishers:
+            if not publishers:
+                continue
+            if topic != interface.DIAGNOSTICS and not self._in_namespace(topic):
+                foreign = sorted({f'{p.node_namespace.rstrip("/")}/{p.node_name}'
+                                  for p in publishers if not self._own(p)})
+                if foreign:
+                    self._skip_foreign(topic, types[0], foreign)
+                    continue
+            if topic not in self._recorded:
                 self._subscribe(topic, types[0], publishers)
+                continue
+            subscription = self._recorded[topic]
+            stats = self._stats[topic]
+            stats.publishers = len(publishers)
+            wanted = subscription_qos([p.qos_profile for p in publishers], self._queue_depth)
+            current = subscription.qos_profile
+            if (wanted.reliability, wanted.durability) != \
+                    (current.reliability, current.durability):
+                self.get_logger().warning(
+                    f'{topic}: a publisher offers a QoS the recording subscription cannot '
+                    f'match; subscribing again to match every publisher')
+                self._drain_topic(topic, subscription, stats)
+                self._unsubscribe(topic)
+                self._create_subscription(topic, types[0], stats, publishers)
+
+    def _skip_foreign(self, topic: str, type_name: str, foreign: list[str]) -> None:
+        """Stop (or do not start) recording a global topic another twin publishes too."""
+        stats = self._stats.setdefault(topic, TopicStats(type_name))
+        if self._recorded.get(topic) is not None:
+            self._drain_topic(topic, self._recorded[topic], stats)
+            self._unsubscribe(topic)
+        reason = f'published outside {self._namespace} by {", ".join(foreign)}'
+        if stats.skipped != reason:
+            self.get_logger().warning(f'not recording {topic}: {reason}')
+            stats.skipped = reason
 
     def _subscribe(self, topic: str, type_name: str, publishers) -> None:
         try:
@@ -223,47 +332,62 @@ class BagLogger(Node):
         except (ValueError, MessageDefinitionError) as error:
             self.get_logger().warning(f'not recording {topic}: {error}')
             self._recorded[topic] = None
-            self._stats[topic] = TopicStats(type_name)
+            self._stats[topic] = TopicStats(type_name, skipped=str(error))
             return
-        stats = TopicStats(type_name, publishers=len(publishers))
-        self._stats[topic] = stats
+        stats = self._stats.setdefault(topic, TopicStats(type_name))
+        stats.publishers, stats.skipped = len(publishers), ''
         self._create_subscription(topic, type_name, stats, publishers)
 
     def _create_subscription(self, topic: str, type_name: str, stats: TopicStats,
                              publishers) -> None:
         qos = subscription_qos([p.qos_profile for p in publishers], self._queue_depth)
-        events = SubscriptionEventCallbacks(
-            message_lost=lambda info, s=stats: self._on_lost(s, info),
-            incompatible_qos=lambda info, t=topic: self._on_incompatible(t, info))
-        callback = self._diagnostics_callback if topic == interface.DIAGNOSTICS else \
-            self._message_callback
-        self._recorded[topic] = self.create_subscription(
-            message_class(type_name), topic,
-            lambda data, info, t=topic, s=stats: callback(t, s, data, info),
-            qos, raw=True, event_callbacks=events)
+        # No event handlers: in a wait set they would wake the executor continually.
+        subscription = self._intake.create_subscription(
+            message_class(type_name), topic, _never_called, qos, raw=True,
+            event_callbacks=SubscriptionEventCallbacks(use_default_callbacks=False))
+        self._recorded[topic] = subscription
         self.get_logger().info(
             f'recording {topic} [{type_name}] {qos.reliability.name.lower()} '
             f'{qos.durability.name.lower()} from {len(publishers)} publisher(s)')
 
-    def _on_incompatible(self, topic: str, info) -> None:
-        self.get_logger().warning(
-            f'{topic}: a publisher offers a QoS the recording subscription cannot match '
-            f'({info.last_policy_kind}); subscribing again to match every publisher')
-        self._incompatible.add(topic)
+    def _unsubscribe(self, topic: str) -> None:
+        self._intake.destroy_subscription(self._recorded.pop(topic))
 
-    def _message_callback(self, topic, stats, data, info) -> None:
+    def _drain(self) -> None:
+        """Record every message waiting in the subscription queues."""
+        for topic, subscription in list(self._recorded.items()):
+            if subscription is None:
+                continue
+            if not self._in_namespace(topic) and topic != interface.DIAGNOSTICS and \
+                    subscription.get_publisher_count() > self._stats[topic].publishers:
+                # A new publisher of a global topic: its messages wait in the queue until the
+                # graph says whether it is this twin's node.
+                self._discover()
+                if self._recorded.get(topic) is not subscription or \
+                        subscription.get_publisher_count() > self._stats[topic].publishers:
+                    continue
+            self._drain_topic(topic, subscription, self._stats[topic])
+
+    def _drain_topic(self, topic: str, subscription, stats: TopicStats) -> None:
+        take = subscription.handle.take_message
+        message_type = subscription.msg_type
+        diagnostics = topic == interface.DIAGNOSTICS
+        publishers = subscription.get_publisher_count()
+        while (taken := take(message_type, True)) is not None:
+            data, info = taken
+            if diagnostics and not self._on_diagnostics(data):
+                continue
+            self._record(topic, stats, data, info, publishers)
+
+    def _record(self, topic, stats, data, info, publishers) -> None:
         stats.received += 1
         received_ns = info['received_timestamp']
-        first = received_ns if self._receive_span is None else self._receive_span[0]
-        self._receive_span = (first, received_ns)
-        sequence = info.get('publication_sequence_number')
+        if not self._first_receive_ns:
+            self._first_receive_ns = received_ns
+        self._last_receive_ns = received_ns
+        sequence = info['publication_sequence_number']
         if sequence:
-            if stats.first_sequence is None or sequence <= (stats.last_sequence or 0):
-                # First message, or the publisher restarted its numbering.
-                stats.first_sequence = sequence
-            elif stats.publishers == 1 and sequence > stats.last_sequence + 1:
-                stats.sequence_gaps += sequence - stats.last_sequence - 1
-            stats.last_sequence = sequence
+            stats.sequences.add(sequence, publishers)
         if self.writer is None:
             return
         try:
@@ -272,16 +396,29 @@ class BagLogger(Node):
         except BagWriteError as error:
             self._fail(str(error))
 
-    def _diagnostics_callback(self, topic, stats, data, info) -> None:
-        self._message_callback(topic, stats, data, info)
+    def _on_diagnostics(self, data: bytes) -> bool:
+        """Take the publisher counters of a ``/diagnostics`` message; False if not this twin's.
+
+        A status named by a fully qualified node name outside the namespace is another
+        twin's; an array of only such statuses is not recorded.
+        """
         message = deserialize_message(data, DiagnosticArray)
-        for status in message.status:
+        own = [s for s in message.status
+               if not s.name.startswith('/') or self._in_namespace(s.name)
+               or s.name == self.get_fully_qualified_name()]
+        if message.status and not own:
+            return False
+        keys = None
+        for status in own:
             if status.name == self.get_fully_qualified_name():
                 continue
             for value in status.values:
-                stats = self._stats_by_counter_key().get(value.key)
+                if keys is None:
+                    keys = self._stats_by_counter_key()
+                stats = keys.get(value.key)
                 if stats is not None:
                     self._on_publisher_count(status.name, stats, value)
+        return True
 
     def _stats_by_counter_key(self) -> dict:
         """Recorded topics by the diagnostics key of their publisher's count.
@@ -304,6 +441,12 @@ class BagLogger(Node):
             self.get_logger().warning(
                 f'diagnostics {status_name}: {value.key} is not an integer ({value.value!r})')
             return
+        stats.counter_reporters.add(status_name)
+        if len(stats.counter_reporters) > 1:
+            # Several nodes publish the topic: their counts cannot be compared with the one
+            # received count (the sequence numbers are counted per publisher instead).
+            stats.counter_baseline = stats.counter_pending = None
+            return
         if stats.received == 0:
             return
         if stats.counter_baseline is None:
@@ -313,9 +456,6 @@ class BagLogger(Node):
         # the previous report's count is checked now, one report period later.
         stats.check_counter()
         stats.counter_pending = published
-
-    def _on_lost(self, stats: TopicStats, info) -> None:
-        stats.lost_events += info.total_count_change
 
     def _flush_if_due(self) -> None:
         if self.writer is None:
@@ -337,16 +477,18 @@ class BagLogger(Node):
         """Topics, counts, losses and duration of the recording."""
         topics = {
             name: {'type': s.type_name, 'received': s.received, 'lost': s.lost,
-                   'lost_events': s.lost_events, 'sequence_gaps': s.sequence_gaps,
-                   'publisher_counter_gap': s.counter_gap}
+                   'sequence_gaps': s.sequence_gaps,
+                   'publisher_counter_gap': s.counter_gap,
+                   'publishers': max(s.publishers, s.sequences.publishers),
+                   **({'skipped': s.skipped} if s.skipped else {})}
             for name, s in sorted(self._stats.items())}
         return {
             'bag': str(self.bag_path),
             'status': 'error' if self._error else 'ok',
             'error': self._error or '',
             'wall_duration_s': round((time.time_ns() - self._started_ns) * 1e-9, 3),
-            'recorded_duration_s': round((self._receive_span[1] - self._receive_span[0]) * 1e-9, 3)
-            if self._receive_span else 0.0,
+            'recorded_duration_s': round(
+                (self._last_receive_ns - self._first_receive_ns) * 1e-9, 3),
             'messages': sum(s.received for s in self._stats.values()),
             'lost': sum(s.lost for s in self._stats.values()),
             'topics': topics,
@@ -372,14 +514,16 @@ class BagLogger(Node):
         self._diagnostics_pub.publish(message)
 
     def destroy_node(self):
-        """Finish the bag, then destroy the node."""
+        """Record what is still queued, finish the bag, then destroy both nodes."""
         self.finish()
+        self._intake.destroy_node()
         super().destroy_node()
 
     def finish(self) -> dict:
         """Close the bag properly, write and log the summary (once); returns the summary."""
         if self._final_summary is not None:
             return self._final_summary
+        self._drain()
         for stats in self._stats.values():
             stats.check_counter()
         if self.writer is not None:
@@ -398,6 +542,10 @@ class BagLogger(Node):
             self.get_logger().error(f'cannot write summary {self._summary_file}: {error}')
         self._final_summary = summary
         return summary
+
+
+def _never_called(_message) -> None:
+    """Callback of the intake subscriptions, whose node no executor spins."""
 
 
 def main(args=None):
