@@ -2,10 +2,13 @@
 # All benchmarks, printed as figures and ratios measured in this one run on this machine:
 #   1. the core: real-time factors (fixed-step, adaptive, naive sympy+solve_ivp, MuJoCo), cost
 #      per evaluation and per step, sweep throughput (launch_scripts/bench.py);
-#   2. the live twin: simulator CPU and overruns at real time, command latency, fastest
+#   2. the live twin: simulator (with and without the IMUs) and motor CPU at real time as ratios
+#      against the bare physics, overruns, first pose after start, command latency, fastest
 #      real-time factor (launch_scripts/bench_ros.py, picture in out/bench_ros.png);
 #   3. the logger: throughput and CPU at the twin's rates, loss under a 10x burst
-#      (launch_scripts/bench_logger.py).
+#      (launch_scripts/bench_logger.py);
+#   4. the fleet: the largest number of full twins holding real time with 0 overruns and 0 lost
+#      messages (launch_scripts/bench_fleet.sh).
 #
 #   bash launch_scripts/bench.sh [--quick]
 set -euo pipefail
@@ -15,9 +18,11 @@ bash "$repo/launch_scripts/setup_env.sh"
 source "$repo/launch_scripts/env.sh"
 quick=()
 logger_args=()
+fleet_args=()
 if [ "${1:-}" = "--quick" ]; then
     quick=(--quick)
     logger_args=(--window 5 --burst 5)
+    fleet_args=(--window 10 --max-twins 3)
 fi
 cd "$repo"
 echo "== core =="
@@ -28,3 +33,6 @@ python launch_scripts/bench_ros.py "${quick[@]}"
 echo
 echo "== logger =="
 python launch_scripts/bench_logger.py "${logger_args[@]}"
+echo
+echo "== fleet =="
+python launch_scripts/bench_ros.py --fleet "${fleet_args[@]}"
