@@ -13,6 +13,7 @@ console_scripts = [
     'logger = vibsep_ros.logger:main',
     'replay = vibsep_ros.replay:main',
     'visualizer = vibsep_ros.visualizer:main',
+    'monitor = vibsep_ros.monitor:main',
 ]
 
 setup(

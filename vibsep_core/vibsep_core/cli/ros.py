@@ -1,4 +1,4 @@
-"""``vibsep bag``, ``vibsep replay``, ``vibsep rerun``: subcommands of the ROS package.
+"""``vibsep bag``, ``vibsep replay``, ``vibsep rerun``, ``vibsep monitor``: subcommands of the ROS package.
 
 They are imported only when run, so that the core never imports rclpy; each ROS module parses
 its own arguments (and ``--help``).
@@ -14,6 +14,10 @@ ROS_SUBCOMMANDS = {
     "bag": ("vibsep_ros.bag.cli", "bag tools: 'vibsep bag repair BAG' recovers a cut recording"),
     "replay": ("vibsep_ros.replay", "publish a recorded bag back on its topics (ROS 2)"),
     "rerun": ("vibsep_ros.rerun.convert", "convert a recorded bag to a Rerun .rrd recording"),
+    "monitor": ("vibsep_ros.monitor_cli", "operating figures (stroke, g, working angle, ...) of the "
+                "sensors/<name>/imu in a recorded bag"),
+    "diagnose": ("vibsep_ros.diagnose_cli", "which spring is weakening, which exciter is off: fault "
+                 "factors of the model from the sensors/<name>/imu in a recorded bag"),
 }
 
 

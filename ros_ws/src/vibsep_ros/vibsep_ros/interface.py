@@ -25,6 +25,7 @@ DEFAULT_NAMESPACE = '/vibsep'
 
 SIMULATOR_NODE = 'simulator'
 MOTOR_NODE = 'motor'
+MONITOR_NODE = 'monitor'
 
 # Topics (relative names unless a leading slash says otherwise).
 FRAME_POSE = 'frame/pose'
@@ -39,6 +40,12 @@ DIAGNOSTICS = '/diagnostics'
 # Virtual IMUs: one topic per sensor name (see sensor_topic); the twin's default sensors.
 SENSOR_TOPIC = 'sensors/{name}/imu'
 DEFAULT_SENSOR_NAMES = ('corner_1', 'corner_2', 'corner_3', 'corner_4')
+# Operating figures of the monitor node (diagnostic_msgs/DiagnosticArray at 1 Hz, one status
+# per sensor plus one of the spreads): of the machine it watches, of its own twin when it
+# watches another one (follow mode), and their difference (measured minus twin).
+MONITOR_METRICS = 'monitor/metrics'
+MONITOR_TWIN_METRICS = 'monitor/twin_metrics'
+MONITOR_DEVIATION = 'monitor/deviation'
 
 # Services (relative names; std_srvs/Trigger for reset and step, std_srvs/SetBool for pause).
 RESET_SERVICE = 'simulator/reset'
@@ -70,6 +77,8 @@ CLOCK_QOS = _keep_last(1, reliability=ReliabilityPolicy.BEST_EFFORT)
 DIAGNOSTICS_QOS = _keep_last(10)
 # Half a second of history at the default 500 Hz, as the state streams have at 200 Hz.
 SENSOR_QOS = _keep_last(250)
+# Figures are a slow stream (1 Hz); ten of them cover a late subscriber's discovery.
+METRICS_QOS = _keep_last(10)
 
 # Every topic of the twin: name -> (message type, QoS). Recorders and tests iterate this.
 TOPICS = {
@@ -87,6 +96,10 @@ TOPICS = {
 # TOPICS: name -> (message type, QoS) of the default sensors.
 SENSOR_TOPICS = {SENSOR_TOPIC.format(name=name): (Imu, SENSOR_QOS)
                  for name in DEFAULT_SENSOR_NAMES}
+# The monitor's topics (name -> (message type, QoS)); deviation and twin metrics only in
+# follow mode.
+MONITOR_TOPICS = {name: (DiagnosticArray, METRICS_QOS)
+                  for name in (MONITOR_METRICS, MONITOR_TWIN_METRICS, MONITOR_DEVIATION)}
 
 
 

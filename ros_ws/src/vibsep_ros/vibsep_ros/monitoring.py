@@ -1,0 +1,214 @@
+"""Operating figures over the last window of stamped IMU samples (no rclpy).
+
+The one path from stamped samples to :func:`vibsep_core.figures.machine_figures`, shared by the
+live ``monitor`` node (over its ring buffers) and ``vibsep monitor BAG`` (over a recording), so
+that both give the same figures for the same samples.
+
+The window of each sensor is its last ``round(window_s * rate)`` samples stamped at or before a
+common end time (default: the newest sample every sensor has). The rate comes from the stamps
+(``sensor_msgs/Imu`` ``header.stamp``, simulation time or the machine's clock, integer ns) and
+must be uniform: a dropped or duplicated sample would shift the shaft harmonics' phases.
+"""
+
+import dataclasses
+import math
+
+import numpy as np
+
+from vibsep_core import figures
+
+#: Largest deviation of one sample interval from the window's mean interval, as a fraction of
+#: it: stamp jitter of a measured machine passes, a dropped sample (one whole interval) does not.
+STAMP_JITTER_FRACTION = 0.25
+#: Largest relative difference between the sensors' rates that still counts as one rate.
+RATE_AGREEMENT = 1e-3
+#: Newest samples whose stamps give the first rate estimate (the sample count of the window).
+RATE_ESTIMATE_SAMPLES = 64
+
+
+class SensorDataError(ValueError):
+    """Samples that do not give figures: missing, too short, or not uniformly sampled."""
+
+
+@dataclasses.dataclass(frozen=True)
+class ShaftSeries:
+    """Shaft 1 of ``shafts/joint_states``: the phase reference of the figures.
+
+    Attributes
+    ----------
+    stamps_ns : numpy.ndarray
+        Shape (n,), int64, ns.
+    angle : numpy.ndarray
+        Shape (n,), rad (``phi_d``, not wrapped).
+    speed : numpy.ndarray
+        Shape (n,), rad/s.
+    """
+
+    stamps_ns: np.ndarray
+    angle: np.ndarray
+    speed: np.ndarray
+
+
+@dataclasses.dataclass(frozen=True)
+class WindowFigures:
+    """Figures of one window and where it lies.
+
+    Attributes
+    ----------
+    figures : vibsep_core.figures.MachineFigures
+    end_ns : int
+        Stamp of the window's last sample, ns.
+    samples : int
+        Samples per sensor in the window.
+    rate : float
+        Sample rate from the stamps, Hz.
+    speed_source : str
+        ``'shafts/joint_states'`` (shaft angle interpolated at the samples) or ``'fundamental'``.
+    """
+
+    figures: figures.MachineFigures
+    end_ns: int
+    samples: int
+    rate: float
+    speed_source: str
+
+
+def uniform_rate(stamps_ns, what):
+    """Sample rate, Hz, of uniformly spaced stamps.
+
+    Parameters
+    ----------
+    stamps_ns : array_like of int, shape (n,)
+        ns, n >= 2.
+    what : str
+        Names the samples in the error message (e.g. the topic).
+
+    Raises
+    ------
+    SensorDataError
+        If the stamps do not increase or an interval is off their mean by more than
+        :data:`STAMP_JITTER_FRACTION` of it.
+    """
+    stamps = np.asarray(stamps_ns, dtype=np.int64)
+    if stamps.size < 2:
+        raise SensorDataError(f'{what}: needs at least 2 samples for a rate (got {stamps.size})')
+    intervals = np.diff(stamps)
+    if np.any(intervals <= 0):
+        raise SensorDataError(f'{what}: stamps must increase (sample {int(np.argmin(intervals)) + 1} '
+                              'is not later than the one before)')
+    mean = (stamps[-1] - stamps[0]) / (stamps.size - 1)
+    worst = int(np.argmax(np.abs(intervals - mean)))
+    if abs(intervals[worst] - mean) > STAMP_JITTER_FRACTION * mean:
+        raise SensorDataError(
+            f'{what}: non-uniform stamps: interval {int(intervals[worst])} ns after sample {worst} '
+            f'against a mean of {mean:.0f} ns (a dropped or repeated sample); figures need '
+            'uniformly sampled signals')
+    return 1e9 / mean
+
+
+def last_samples(name, stamps_ns, window_s, end_ns):
+    """Where the last window of one sensor lies in its samples, and its rate.
+
+    Parameters
+    ----------
+    name : str
+        Names the sensor (or topic) in error messages.
+    stamps_ns : array_like of int, shape (n,)
+        Increasing, ns.
+    window_s : float
+        s.
+    end_ns : int
+        The window holds the last ``round(window_s * rate)`` samples stamped at or before it.
+
+    Returns
+    -------
+    window : slice
+    rate : float
+        Hz, from the window's stamps.
+
+    Raises
+    ------
+    SensorDataError
+        Too few samples for the window, or non-uniform stamps in it.
+    """
+    stamps = np.asarray(stamps_ns, dtype=np.int64)
+    stop = int(np.searchsorted(stamps, end_ns, side='right'))
+    # A first rate from the newest intervals sets the count; the whole window is checked after.
+    rate = uniform_rate(stamps[max(0, stop - RATE_ESTIMATE_SAMPLES):stop], name)
+    count = round(window_s * rate)
+    if count < 8 or stop < count:
+        raise SensorDataError(
+            f'{name}: too short for the window: window_s = {window_s:g} s needs {max(count, 8)} samples '
+            f'at {rate:.6g} Hz, the data hold {stop} up to the window end')
+    window = slice(stop - count, stop)
+    return window, uniform_rate(stamps[window], name)
+
+
+def window_figures(stamps, accelerations, *, window_s=figures.DEFAULT_WINDOW_S,
+                   harmonics=figures.DEFAULT_HARMONICS, shaft=None, end_ns=None):
+    """Operating figures of the sensors over their last window.
+
+    Parameters
+    ----------
+    stamps : mapping of str to array_like of int
+        Sensor name -> sample stamps (n_i,), ns, increasing.
+    accelerations : mapping of str to array_like
+        Sensor name -> ``linear_acceleration`` (n_i, 3), m/s^2, sensor axes.
+    window_s : float
+        Window length, s (cut to whole revolutions by the figures).
+    harmonics : int
+        Shaft orders fitted.
+    shaft : ShaftSeries, optional
+        Joint states of the same machine. When they cover the window, the shaft angle at each
+        sample (linear interpolation) is the phase reference and sets the speed; otherwise the
+        speed comes from the signals' fundamental.
+    end_ns : int, optional
+        Window end, ns; default the newest stamp that every sensor has.
+
+    Returns
+    -------
+    WindowFigures
+
+    Raises
+    ------
+    SensorDataError
+        No sensors, too few samples for the window, non-uniform stamps, sensors at different
+        rates.
+    ValueError
+        From :func:`vibsep_core.figures.machine_figures` (e.g. no whole revolution).
+    """
+    if not stamps:
+        raise SensorDataError('no sensors: need at least one sensors/<name>/imu stream')
+    if not (isinstance(window_s, (int, float)) and math.isfinite(window_s) and window_s > 0):
+        raise SensorDataError(f'window_s: must be > 0 s (got {window_s!r})')
+    empty = [name for name, series in stamps.items() if len(series) == 0]
+    if empty:
+        raise SensorDataError(f'no samples from {", ".join(empty)}')
+    if end_ns is None:
+        end_ns = min(int(series[-1]) for series in stamps.values())
+    windows, rates, cuts = {}, {}, {}
+    for name, series in stamps.items():
+        cuts[name], rates[name] = last_samples(name, series, window_s, end_ns)
+        windows[name] = np.asarray(accelerations[name])[cuts[name]]
+    rate = float(np.mean(list(rates.values())))
+    if max(abs(r - rate) for r in rates.values()) > RATE_AGREEMENT * rate:
+        raise SensorDataError('sensors at different rates: ' + ', '.join(
+            f'{name} {value:.6g} Hz' for name, value in rates.items()))
+    count = min(window.shape[0] for window in windows.values())
+    windows = {name: window[-count:] for name, window in windows.items()}
+    window_stamps = {name: np.asarray(stamps[name], dtype=np.int64)[cuts[name]][-count:] for name in stamps}
+    shaft_angles = None
+    if shaft is not None and len(shaft.stamps_ns) >= 2:
+        reference = np.asarray(shaft.stamps_ns, dtype=np.int64)
+        first = min(int(series[0]) for series in window_stamps.values())
+        last = max(int(series[-1]) for series in window_stamps.values())
+        if reference[0] <= first and last <= reference[-1]:
+            # Relative to the first joint state, so that float64 keeps the ns of long runs.
+            shaft_angles = {name: np.interp((series - reference[0]).astype(float),
+                                            (reference - reference[0]).astype(float), shaft.angle)
+                            for name, series in window_stamps.items()}
+    result = figures.machine_figures(windows, rate, shaft_angles=shaft_angles,
+                                     window_s=count / rate, harmonics=harmonics)
+    end_ns = min(int(series[-1]) for series in window_stamps.values())
+    return WindowFigures(figures=result, end_ns=end_ns, samples=count, rate=rate,
+                         speed_source='fundamental' if shaft_angles is None else 'shafts/joint_states')
