@@ -6,6 +6,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import imu_signals
 import numpy as np
 import pytest
 from numpy.testing import assert_allclose
@@ -13,7 +14,6 @@ from rclpy.serialization import serialize_message
 from rosbags.rosbag2 import StoragePlugin, Writer
 from rosbags.typesys import Stores, get_typestore
 
-import imu_signals
 from vibsep_core.figures import FIGURE_KEYS
 from vibsep_ros.bag.sensor_data import read_sensor_recording
 from vibsep_ros.bag.writer import BagWriter
