@@ -9,6 +9,7 @@ from __future__ import annotations
 import dataclasses
 import difflib
 import math
+import os
 from collections.abc import Mapping
 from pathlib import Path
 
@@ -123,7 +124,10 @@ def rule_text(key: str) -> str:
 def _check_scalar(key: str, value: object) -> float:
     if isinstance(value, bool) or not isinstance(value, (int, float, np.floating, np.integer)):
         raise ParameterError(key, f"must be a number, got {value!r}")
-    number = float(value)
+    try:
+        number = float(value)
+    except OverflowError:  # an integer beyond any float: out of every range
+        number = math.copysign(math.inf, value)
     unit, rule = _RULES[key]
     ok = math.isfinite(number)
     if ok and rule == "positive":
@@ -140,7 +144,7 @@ def _check_scalar(key: str, value: object) -> float:
 def _check_vector(key: str, value: object) -> tuple[float, ...]:
     length, unit = VECTOR_LENGTHS[key], _RULES[key][0]
     kind = f"{length} lengths in m" if unit == "m" else f"{length} values"
-    if isinstance(value, str) or not hasattr(value, "__len__"):
+    if isinstance(value, (str, bytes, Mapping)) or not hasattr(value, "__len__"):
         raise ParameterError(key, f"must be a vector of {kind}, got {value!r}")
     if len(value) != length:
         raise ParameterError(key, f"must be a vector of {kind}, got {len(value)} values")
@@ -235,6 +239,8 @@ class Params:
 
 
 def _check_known(key: str) -> None:
+    if not isinstance(key, str):  # YAML keys may be numbers, booleans, null...
+        raise ParameterError(repr(key), "unknown parameter (keys are parameter names)")
     if key not in _RULES:
         close = difflib.get_close_matches(key, PARAM_KEYS, n=1)
         hint = f"; did you mean '{close[0]}'?" if close else ""
@@ -272,6 +278,27 @@ def validate_params(values: Mapping[str, object]) -> Params:
     return Params(**checked)
 
 
+#: Largest parameter file read, bytes (the shipped one is about 2 kB).
+MAX_FILE_BYTES = 1_000_000
+
+
+# libyaml's loader where PyYAML has it: a tenth of the pure-Python loader's time.
+class _UniqueKeyLoader(getattr(yaml, "CSafeLoader", yaml.SafeLoader)):
+    """Safe loader refusing a mapping that gives a key twice (PyYAML keeps the last silently)."""
+
+    def construct_mapping(self, node, deep=False):
+        seen = set()
+        for key_node, _ in node.value:
+            if not isinstance(key_node, yaml.ScalarNode):
+                continue
+            if key_node.value in seen:
+                raise yaml.constructor.ConstructorError(
+                    None, None, f"key {key_node.value!r} given twice (line "
+                    f"{key_node.start_mark.line + 1})", key_node.start_mark)
+            seen.add(key_node.value)
+        return super().construct_mapping(node, deep=deep)
+
+
 def load_params(path: str | Path | None = None, overrides: Mapping[str, object] | None = None) -> Params:
     """Load and validate parameters from a YAML file, then apply ``overrides``.
 
@@ -290,12 +317,19 @@ def load_params(path: str | Path | None = None, overrides: Mapping[str, object] 
     source = Path(path) if path is not None else DEFAULT_PARAMS_PATH
     try:
         with source.open(encoding="utf-8") as stream:
-            # libyaml's loader where PyYAML has it: a tenth of the pure-Python loader's time.
-            document = yaml.load(stream, Loader=getattr(yaml, "CSafeLoader", yaml.SafeLoader))
+            size = os.fstat(stream.fileno()).st_size
+            if size > MAX_FILE_BYTES:
+                raise ParameterError("file", f"{source} is {size / 1e6:.1f} MB; a parameter file "
+                                     f"is at most {MAX_FILE_BYTES / 1e6:g} MB")
+            document = yaml.load(stream, Loader=_UniqueKeyLoader)
     except OSError as error:
         raise ParameterError("file", f"cannot read {source}: {error.strerror}") from None
+    except UnicodeDecodeError as error:
+        raise ParameterError("file", f"{source} is not UTF-8 text (byte {error.start})") from None
     except yaml.YAMLError as error:
         raise ParameterError("file", f"{source} is not valid YAML: {str(error).splitlines()[0]}") from None
+    except RecursionError:
+        raise ParameterError("file", f"{source} is nested too deeply") from None
     if not isinstance(document, dict):
         raise ParameterError("file", f"{source} must be a mapping of parameter keys to values")
     values = dict(document)

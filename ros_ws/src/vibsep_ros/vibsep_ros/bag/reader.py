@@ -1,8 +1,10 @@
 """Reading rosbag2 MCAP bags: files, topics and messages in receive-time order."""
 
 import dataclasses
+import struct
 from pathlib import Path
 
+import zstandard
 from mcap.exceptions import McapError
 from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
@@ -55,17 +57,37 @@ def recorded_namespace(bag) -> str:
     return DEFAULT_NAMESPACE
 
 
+# What reading a damaged file (cut, zero-filled, random bytes) raises from mcap and its
+# decompressors (lz4.frame raises RuntimeError); each becomes a BagReadError naming the file
+# and the repair command.
+_DAMAGE_ERRORS = (McapError, ValueError, EOFError, struct.error, zstandard.ZstdError,
+                  RuntimeError)
+
+
+def _damaged(path: Path, error) -> BagReadError:
+    detail = str(error) or "the file ends early (empty or cut)"
+    return BagReadError(f'{path}: {detail}; if the recorder was killed, run '
+                        f'"vibsep bag repair {path.parent}" first')
+
+
 def _open_reader(path: Path, stream, decoder_factories=()):
-    reader = make_reader(stream, decoder_factories=list(decoder_factories))
     try:
+        reader = make_reader(stream, decoder_factories=list(decoder_factories))
         summary = reader.get_summary()
-    except (McapError, ValueError) as error:
-        raise BagReadError(f'{path}: {error}; if the recorder was killed, run '
-                           f'"vibsep bag repair {path.parent}" first') from error
-    if summary is None:
+    except _DAMAGE_ERRORS as error:
+        raise _damaged(path, error) from error
+    if summary is None or summary.statistics is None:
         raise BagReadError(f'{path}: no summary (cut file?); run '
                            f'"vibsep bag repair {path.parent}" first')
     return reader, summary
+
+
+def _undamaged(path: Path, records):
+    """``records`` of ``path``, a damaged record ending them with a BagReadError."""
+    try:
+        yield from records
+    except _DAMAGE_ERRORS as error:
+        raise _damaged(path, error) from error
 
 
 def read_topics(files) -> dict[str, RecordedTopic]:
@@ -88,8 +110,8 @@ def iter_messages(files, topics=None):
     for path in files:
         with open(path, 'rb') as stream:
             reader, _ = _open_reader(path, stream)
-            for _, channel, message in reader.iter_messages(
-                    topics=topics, log_time_order=True):
+            for _, channel, message in _undamaged(path, reader.iter_messages(
+                    topics=topics, log_time_order=True)):
                 yield channel.topic, message.log_time, message.data
 
 
@@ -98,8 +120,8 @@ def iter_decoded_messages(files, topics=None):
     for path in files:
         with open(path, 'rb') as stream:
             reader, _ = _open_reader(path, stream, [DecoderFactory()])
-            for _, channel, message, decoded in reader.iter_decoded_messages(
-                    topics=topics, log_time_order=True):
+            for _, channel, message, decoded in _undamaged(path, reader.iter_decoded_messages(
+                    topics=topics, log_time_order=True)):
                 yield channel.topic, message.log_time, decoded
 
 

@@ -59,7 +59,8 @@ class RepairReport:
 def _is_finished(path: Path) -> bool:
     try:
         with open(path, 'rb') as stream:
-            return make_reader(stream).get_summary() is not None
+            summary = make_reader(stream).get_summary()
+            return summary is not None and summary.statistics is not None
     except _CUT_ERRORS:
         return False
 
@@ -205,7 +206,7 @@ def run(args: argparse.Namespace) -> int:
         report = repair_bag(args.bag)
     except (ValueError, OSError) as error:
         print(f'vibsep bag repair: {error}', file=sys.stderr)
-        return 1
+        return 2
     print(report)
     return 0
 

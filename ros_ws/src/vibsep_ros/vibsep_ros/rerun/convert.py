@@ -39,12 +39,13 @@ def convert(bag, output, *, namespace=None, params=None, progress=False, **scene
         Number of messages shown.
     """
     files = bag_files(bag)
+    total = message_count(files)  # a bag that cannot be read fails before any output exists
     prefix = '/' + (namespace or recorded_namespace(bag)).strip('/') + '/'
     recording = rr.RecordingStream(APPLICATION_ID, recording_id=f'bag:{Path(bag).name}')
     recording.save(output)
     scene = SeparatorScene(recording, params or load_params(), **scene_options)
     shown = 0
-    with tqdm(total=message_count(files), unit='msg', disable=not progress,
+    with tqdm(total=total, unit='msg', disable=not progress,
               desc='bag -> rrd') as bar:
         for topic, _, message in iter_decoded_messages(files):
             bar.update()
