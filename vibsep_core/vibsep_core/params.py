@@ -98,7 +98,8 @@ class ParameterError(ValueError):
     """A parameter value or file that breaks a rule; ``field`` names the parameter."""
 
     def __init__(self, field: str, message: str):
-        super().__init__(f"{field}: {message}")
+        # A field from user text (an unknown key) may hold line breaks: the message stays one line.
+        super().__init__(f"{field if field.isprintable() else repr(field)}: {message}")
         self.field = field
 
 
@@ -127,7 +128,7 @@ def _check_scalar(key: str, value: object) -> float:
     try:
         number = float(value)
     except OverflowError:  # an integer beyond any float: out of every range
-        number = math.copysign(math.inf, value)
+        number = math.inf if value > 0 else -math.inf
     unit, rule = _RULES[key]
     ok = math.isfinite(number)
     if ok and rule == "positive":
