@@ -7,7 +7,9 @@
 # 2. installs launch_scripts/requirements.lock when the lock changed since the last install,
 # 3. installs vibsep_core in editable mode (the lock already holds its dependencies),
 # 4. builds ros_ws with colcon when its sources changed since the last build,
-# 5. writes .venv/vibsep_env.sh, the environment that launch_scripts/env.sh sources, and the
+# 5. compiles the core's numba kernels into their on-disk cache when the core's sources (or the
+#    lock) changed since the last warm-up, so that no process compiles at start,
+# 6. writes .venv/vibsep_env.sh, the environment that launch_scripts/env.sh sources, and the
 #    .venv/bin/vibsep-ros wrapper.
 # Re-running it with nothing changed takes a few seconds.
 set -euo pipefail
@@ -99,6 +101,22 @@ if [ -d "$REPO/ros_ws/src" ] && [ -n "$(ls -A "$REPO/ros_ws/src")" ]; then
                 || { cat "$REPO/ros_ws/log/last_build.txt" >&2; log "colcon build failed"; exit 1; }
         )
         echo "$src_hash" > "$ROS_INSTALL/.vibsep_src.sha256"
+    fi
+fi
+
+# numba's cache lives next to the modules (vibsep_core/vibsep_core/__pycache__, shared by the CLI,
+# the nodes and the tests); the stamp lives there too, so that a deleted cache is rebuilt.
+CORE_SRC="$REPO/vibsep_core/vibsep_core"
+kernels_hash="$(tree_hash "$CORE_SRC") $lock_hash"
+if ! stamp_matches "$CORE_SRC/__pycache__/.vibsep_kernels.sha256" "$kernels_hash"; then
+    log "compiling the core's numba kernels (python -m vibsep_core.warmup)"
+    # Not fatal: without a warm cache every process still compiles what it needs, as before;
+    # no stamp is written, so the next run tries again.
+    if "$VENV/bin/python" -m vibsep_core.warmup; then
+        mkdir -p "$CORE_SRC/__pycache__"
+        echo "$kernels_hash" > "$CORE_SRC/__pycache__/.vibsep_kernels.sha256"
+    else
+        log "warning: the kernel warm-up failed; processes will compile at their first start"
     fi
 fi
 
