@@ -1,10 +1,13 @@
 """Benchmark of the MCAP logger: throughput, CPU and loss, printed as figures and ratios.
 
 A publisher in this process sends the twin's topics with messages of the twin's sizes at the
-twin's default rates (200 Hz state, 10 Hz markers, 1 Hz diagnostics), and then at 10 times
-those rates for a burst. Each load is received by two peers, one at a time, as separate
-processes: a plain subscriber that only counts the serialized messages, and the logger that
-records them. Figures: messages/s and MB/s written, CPU of one core, and messages lost.
+twin's default rates (200 Hz state, 10 Hz markers, 1 Hz diagnostics), then the same plus the
+four virtual IMUs (``sensor_msgs/Imu`` at 500 Hz each, +2000 messages/s), and then the state
+topics at 10 times their rates for a burst. Each load is received by two peers, one at a time,
+as separate processes: a plain subscriber that only counts the serialized messages (spun by
+rclpy's ``SingleThreadedExecutor``), and the logger that records them. Figures: messages/s and
+MB/s written, CPU of one core (from /proc), the ratio to the counting subscriber, and messages
+lost (per topic when any).
 
     python launch_scripts/bench_logger.py [--window S] [--burst S]
 """
@@ -26,7 +29,7 @@ from geometry_msgs.msg import Pose, PoseArray, PoseStamped, TwistStamped
 from rclpy.node import Node
 from rclpy.serialization import deserialize_message, serialize_message
 from rosgraph_msgs.msg import Clock
-from sensor_msgs.msg import JointState
+from sensor_msgs.msg import Imu, JointState
 from tqdm import tqdm
 from visualization_msgs.msg import Marker, MarkerArray
 
@@ -34,7 +37,7 @@ from vibsep_ros import interface
 
 DOMAIN_ID = 29
 NAMESPACE = '/benchlog'
-STATE_HZ, MARKER_HZ, DIAGNOSTICS_HZ = 200.0, 10.0, 1.0
+STATE_HZ, MARKER_HZ, DIAGNOSTICS_HZ, IMU_HZ = 200.0, 10.0, 1.0, 500.0
 BURST_FACTOR = 10
 # A subscriber that only counts what arrives (the peer of the logger), as a process.
 COUNTER = textwrap.dedent('''
@@ -93,6 +96,17 @@ def _randomized(message, rng):
     return copy
 
 
+def imu_messages():
+    """One ``Imu`` message per virtual sensor, with the rate the simulator will publish."""
+    messages = []
+    for name in interface.DEFAULT_SENSOR_NAMES:
+        imu = Imu()
+        imu.header.frame_id = interface.sensor_frame(name)
+        imu.orientation_covariance[0] = -1.0
+        messages.append((interface.sensor_topic(name), imu, IMU_HZ))
+    return messages
+
+
 def twin_messages():
     """One message of each twin topic, sized as the simulator's (9 sifting points, trails)."""
     pose = PoseStamped()
@@ -124,15 +138,18 @@ def cpu_seconds(pid: int) -> float:
 class LoadPublisher(Node):
     """Publishes the twin's topics at a multiple of the default rates."""
 
-    def __init__(self):
+    def __init__(self, imu: bool = False):
         super().__init__('load', namespace=NAMESPACE)
         self.streams = []
         rng = np.random.default_rng(0)
-        for name, message, rate in twin_messages():
-            _, qos = interface.TOPICS[name]
+        topics = {**interface.TOPICS, **interface.SENSOR_TOPICS}
+        for name, message, rate in twin_messages() + imu_messages():
+            _, qos = topics[name]
             variants = [_randomized(message, rng) for _ in range(VARIANTS)]
             self.streams.append((self.create_publisher(type(message), name, qos), variants, rate))
-        self.sent = {interface.resolve(NAMESPACE, n): 0 for n, _, _ in twin_messages()}
+        self.sent = {p.topic_name: 0 for p, _, _ in self.streams}
+        self.imu_topics = {interface.resolve(NAMESPACE, n) for n, _, _ in imu_messages()}
+        self.imu = imu
 
     def wait_for(self, subscribers: int, timeout: float = 20.0) -> None:
         deadline = time.monotonic() + timeout
@@ -148,6 +165,9 @@ class LoadPublisher(Node):
         with tqdm(total=int(seconds), desc=label, unit='s', leave=False) as bar:
             while (now := time.monotonic()) - start < seconds:
                 for i, (publisher, variants, rate) in enumerate(self.streams):
+                    if publisher.topic_name in self.imu_topics and not self.imu:
+                        due[i] = now + 1.0
+                        continue
                     while due[i] <= now:
                         count = self.sent[publisher.topic_name]
                         publisher.publish(variants[count % VARIANTS])
@@ -162,7 +182,7 @@ class LoadPublisher(Node):
 def measure(load: LoadPublisher, receiver: str, seconds: float, factor: float, workdir: Path):
     """Run one receiver process under one load; returns its figures."""
     env = dict(os.environ, ROS_DOMAIN_ID=str(DOMAIN_ID))
-    output = workdir / f'{receiver}_{factor:g}'
+    output = workdir / f'{receiver}_{factor:g}x_{"imu" if load.imu else "twin"}'
     if receiver == 'logger':
         argv = [sys.executable, '-m', 'vibsep_ros.logger', '--ros-args',
                 '-p', f'output:={output}', '-p', f'record_namespace:={NAMESPACE}',
@@ -179,7 +199,7 @@ def measure(load: LoadPublisher, receiver: str, seconds: float, factor: float, w
     time.sleep(1.0)  # let the last messages arrive before the stop
     process.send_signal(2)
     process.wait(timeout=60)
-    sent = {t: load.sent[t] - sent_before[t] for t in load.sent}
+    sent = {t: load.sent[t] - sent_before[t] for t in load.sent if load.sent[t] > sent_before[t]}
     if receiver == 'logger':
         summary = yaml.safe_load(output.with_name(output.name + '_summary.yaml').read_text())
         received = {t: v['received'] for t, v in summary['topics'].items()}
@@ -188,11 +208,12 @@ def measure(load: LoadPublisher, receiver: str, seconds: float, factor: float, w
         received = yaml.safe_load(Path(str(output) + '.yaml').read_text())
         written = 0
     # The logger's /diagnostics count includes its own reports: a topic's loss is its shortfall.
-    lost = sum(max(0, sent[t] - received.get(t, 0)) for t in sent)
+    shortfall = {t: sent[t] - received.get(t, 0) for t in sent if sent[t] > received.get(t, 0)}
+    lost = sum(shortfall.values())
     total = sum(sent.values())
     return {'offered_per_s': total / elapsed, 'received_per_s': (total - lost) / elapsed,
             'mb_per_s': written / elapsed / 1e6, 'cpu_percent': 100 * cpu / elapsed,
-            'sent': total, 'lost': lost}
+            'sent': total, 'lost': lost, 'lost_by_topic': shortfall}
 
 
 def main(argv=None) -> int:
@@ -202,27 +223,40 @@ def main(argv=None) -> int:
     args = parser.parse_args(argv)
     rclpy.init(domain_id=DOMAIN_ID)
     load = LoadPublisher()
+    loads = (('default rates', 1, False, args.window),
+             ('default rates + 4 IMUs at 500 Hz', 1, True, args.window),
+             (f'{BURST_FACTOR}x default rates', BURST_FACTOR, False, args.burst))
     results = {}
     try:
         with tempfile.TemporaryDirectory() as workdir:
-            for factor, seconds in ((1, args.window), (BURST_FACTOR, args.burst)):
+            for label, factor, imu, seconds in loads:
+                load.imu = imu
                 for receiver in ('counter', 'logger'):
-                    results[receiver, factor] = measure(load, receiver, seconds, factor,
-                                                        Path(workdir))
+                    results[receiver, label] = measure(load, receiver, seconds, factor,
+                                                       Path(workdir))
     finally:
         load.destroy_node()
         rclpy.try_shutdown()
-    print('logger benchmark (CPU in % of one core)')
-    for factor in (1, BURST_FACTOR):
-        counter, logger = results['counter', factor], results['logger', factor]
-        print(f'  {factor:>2}x default rates ({logger["offered_per_s"]:.0f} msg/s offered): '
+    print(f'logger benchmark on {cpu_model()} (CPU in % of one core, from /proc)')
+    for label, _, _, _ in loads:
+        counter, logger = results['counter', label], results['logger', label]
+        print(f'  {label} ({logger["offered_per_s"]:.0f} msg/s offered): '
               f'logger recorded {logger["received_per_s"]:.0f} msg/s, '
               f'{logger["mb_per_s"]:.3f} MB/s written, CPU {logger["cpu_percent"]:.1f} % '
               f'(counting subscriber {counter["cpu_percent"]:.1f} %, ratio '
               f'{logger["cpu_percent"] / max(counter["cpu_percent"], 1e-9):.2f}), '
               f'lost {logger["lost"]} of {logger["sent"]} '
               f'(counting subscriber lost {counter["lost"]})')
+        if logger['lost']:
+            print(f'    logger short of: {logger["lost_by_topic"]}')
     return 0
+
+
+def cpu_model() -> str:
+    """The CPU's model name (/proc/cpuinfo) and the number of cores."""
+    names = [line.split(':', 1)[1].strip() for line in
+             Path('/proc/cpuinfo').read_text().splitlines() if line.startswith('model name')]
+    return f'{names[0] if names else "unknown CPU"} x {os.cpu_count()}'
 
 
 if __name__ == '__main__':
