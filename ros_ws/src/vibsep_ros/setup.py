@@ -14,6 +14,7 @@ console_scripts = [
     'replay = vibsep_ros.replay:main',
     'visualizer = vibsep_ros.visualizer:main',
     'monitor = vibsep_ros.monitor:main',
+    'diagnosis = vibsep_ros.diagnosis:main',
 ]
 
 setup(

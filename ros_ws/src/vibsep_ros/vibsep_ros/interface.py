@@ -26,6 +26,7 @@ DEFAULT_NAMESPACE = '/vibsep'
 SIMULATOR_NODE = 'simulator'
 MOTOR_NODE = 'motor'
 MONITOR_NODE = 'monitor'
+DIAGNOSIS_NODE = 'diagnosis'
 
 # Topics (relative names unless a leading slash says otherwise).
 FRAME_POSE = 'frame/pose'
@@ -46,6 +47,9 @@ DEFAULT_SENSOR_NAMES = ('corner_1', 'corner_2', 'corner_3', 'corner_4')
 MONITOR_METRICS = 'monitor/metrics'
 MONITOR_TWIN_METRICS = 'monitor/twin_metrics'
 MONITOR_DEVIATION = 'monitor/deviation'
+# Fault factors of the diagnosis node (diagnostic_msgs/DiagnosticArray every 10 s: one status per
+# spring and shaft with factor, std, observable, and one of the findings).
+MONITOR_HEALTH = 'monitor/health'
 
 # Services (relative names; std_srvs/Trigger for reset and step, std_srvs/SetBool for pause).
 RESET_SERVICE = 'simulator/reset'

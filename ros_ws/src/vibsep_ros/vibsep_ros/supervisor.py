@@ -140,6 +140,8 @@ def _twin_commands(args, executables_dir, namespace, out_dir, clock):
                                 '-p', f'sensors_enabled:={"false" if args.no_sensors else "true"}']))
     nodes.append(('motor', [str(executables_dir / 'motor'), *common,
                             '-p', f'initial_speed:={args.speed!r}']))
+    if not args.no_sensors and (executables_dir / 'diagnosis').exists():
+        nodes.append(('diagnosis', [str(executables_dir / 'diagnosis'), *common]))
     return nodes
 
 
