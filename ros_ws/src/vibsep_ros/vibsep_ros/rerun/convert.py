@@ -45,12 +45,17 @@ def convert(bag, output, *, namespace=None, params=None, progress=False, **scene
     recording.save(output)
     scene = SeparatorScene(recording, params or load_params(), **scene_options)
     shown = 0
-    with tqdm(total=total, unit='msg', disable=not progress,
-              desc='bag -> rrd') as bar:
-        for topic, _, message in iter_decoded_messages(files):
-            bar.update()
-            if topic.startswith(prefix) and log_message(scene, topic[len(prefix):], message):
-                shown += 1
+    try:
+        with tqdm(total=total, unit='msg', disable=not progress,
+                  desc='bag -> rrd') as bar:
+            for topic, _, message in iter_decoded_messages(files):
+                bar.update()
+                if topic.startswith(prefix) and log_message(scene, topic[len(prefix):], message):
+                    shown += 1
+    except BagReadError:  # damaged further in: no half-written recording is left behind
+        recording.disconnect()
+        Path(output).unlink(missing_ok=True)
+        raise
     recording.flush()
     recording.disconnect()
     return shown
