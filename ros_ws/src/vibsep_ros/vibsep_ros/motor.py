@@ -8,6 +8,10 @@ and the PI loop so act in simulation time at any real-time factor, stop while th
 paused, and are not disturbed by the ``/clock`` of another twin in the same DDS domain. The
 subscription only keeps the newest message: a step per message (200 a second) cost more than
 the rest of the node.
+
+Twin beside a machine (``follow_topic``, what ``twin.sh --follow NS`` sets): the measured shaft
+speed of another machine's joint states replaces ``motor/speed_cmd`` as the command, and with
+the PI loop on the twin turns at the machine's speed, not at the no-load speed less its slip.
 """
 
 import math
@@ -77,6 +81,12 @@ class MotorNode(Node):
             'Largest no-load speed the drive applies, rad/s (PI output limit).', 0.0, 1000.0))
         self.declare_parameter('diagnostics_period', 1.0, _double(
             'Period of /diagnostics, wall-clock s.', 0.1, 60.0))
+        follow = descriptor(
+            'Twin beside a machine: absolute sensor_msgs/JointState topic (e.g. '
+            '/machine/shafts/joint_states) whose shaft_1 speed is the speed command, instead of '
+            'motor/speed_cmd (empty: not following).', ParameterType.PARAMETER_STRING)
+        follow.read_only = True
+        self.declare_parameter('follow_topic', '', follow)
         self.declare_parameter('control_period', 0.02, _double(
             'Wall-clock s between control steps over the newest joint state (the command '
             'to setpoint latency is at most this plus a state period).', 0.001, 1.0))
@@ -92,6 +102,7 @@ class MotorNode(Node):
         self._setpoint = 0.0
         self._last_stamp_ns = None  # stamp of the joint state of the last control step
         self._newest = None  # (stamp ns, measured speed) of the newest joint state
+        self._followed = None  # newest shaft speed of the followed machine, rad/s
         self._accepted = 0
         self._rejected = 0
         self._published = 0
@@ -104,6 +115,13 @@ class MotorNode(Node):
             Float64, interface.SPEED_CMD, self._on_speed_cmd, interface.COMMAND_QOS)
         self._joint_sub = self.create_subscription(
             JointState, interface.JOINT_STATES, self._on_joint_states, interface.STATE_QOS)
+        follow_topic = self.get_parameter('follow_topic').value
+        if follow_topic and not follow_topic.startswith('/'):
+            raise ValueError(f'follow_topic: must be an absolute topic such as '
+                             f'/machine/{interface.JOINT_STATES} (got {follow_topic!r})')
+        self._follow_sub = self.create_subscription(
+            JointState, follow_topic, self._on_followed_joint_states,
+            interface.STATE_QOS) if follow_topic else None
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         self._diag_timer = self.create_timer(
             self.get_parameter('diagnostics_period').value, self._publish_diagnostics,
@@ -146,6 +164,10 @@ class MotorNode(Node):
         if message.velocity:
             self._newest = (ns_from_stamp(message.header.stamp), message.velocity[0])
 
+    def _on_followed_joint_states(self, message):
+        if message.velocity:
+            self._followed = message.velocity[0]
+
     def _on_control_tick(self):
         if self._newest is None or self._newest[0] == self._last_stamp_ns:
             return
@@ -160,6 +182,9 @@ class MotorNode(Node):
 
     def _control_step(self, dt):
         """Ramp the reference and apply the optional PI loop over ``dt`` s of simulation time."""
+        if self._followed is not None:
+            # Following: the machine's speed, within the accepted commands, is the command.
+            self._command = min(max(self._followed, 0.0), self.get_parameter('max_speed').value)
         self._reference = ramp_toward(
             self._reference, self._command, self.get_parameter('acceleration').value * dt)
         limit = self.get_parameter('max_setpoint').value

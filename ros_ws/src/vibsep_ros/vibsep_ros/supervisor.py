@@ -66,6 +66,12 @@ def parse_args(argv=None):
     parser.add_argument('--no-log', action='store_true', help='do not start the MCAP logger')
     parser.add_argument('--no-rerun', action='store_true',
                         help='do not start the Rerun recorder')
+    parser.add_argument('--no-monitor', action='store_true',
+                        help='do not start the monitor (operating figures on monitor/metrics)')
+    parser.add_argument('--follow', default=None, metavar='NS',
+                        help='twin beside a machine: the drive follows the shaft speed on '
+                        'NS/shafts/joint_states and the monitor compares NS\'s sensors with this '
+                        'twin\'s (monitor/deviation); also implies --no-clock')
     parser.add_argument('--no-clock', action='store_true',
                         help='do not publish /clock (one /clock per DDS domain: pass this to '
                         'every twin but one in a domain)')
@@ -86,6 +92,13 @@ def parse_args(argv=None):
         parser.error(f'--rtf: must be >= 0 (got {args.rtf:g})')
     if not args.namespace.startswith('/'):
         args.namespace = '/' + args.namespace
+    if args.follow is not None:
+        args.follow = '/' + args.follow.strip('/')
+        if args.follow == '/' or args.follow == args.namespace.rstrip('/') or args.fleet != 1:
+            parser.error(f'--follow: must name another machine\'s namespace than --namespace '
+                         f'{args.namespace}, with one twin (got {args.follow})')
+        # The followed machine (a twin or a measured one) owns the domain's /clock.
+        args.no_clock = True
     return args
 
 
@@ -138,8 +151,14 @@ def _twin_commands(args, executables_dir, namespace, out_dir, clock):
                                 '-p', f'variant:={args.variant}',
                                 '-p', f'publish_clock:={"true" if clock else "false"}',
                                 '-p', f'sensors_enabled:={"false" if args.no_sensors else "true"}']))
+    follow = [] if args.follow is None else [
+        '-p', f'follow_topic:={interface.resolve(args.follow, interface.JOINT_STATES)}',
+        '-p', 'pi_enabled:=true']
     nodes.append(('motor', [str(executables_dir / 'motor'), *common,
-                            '-p', f'initial_speed:={args.speed!r}']))
+                            '-p', f'initial_speed:={args.speed!r}', *follow]))
+    if not args.no_monitor and (executables_dir / 'monitor').exists():
+        source = [] if args.follow is None else ['-p', f'source_namespace:={args.follow}']
+        nodes.append(('monitor', [str(executables_dir / 'monitor'), *common, *source]))
     if not args.no_sensors and (executables_dir / 'diagnosis').exists():
         nodes.append(('diagnosis', [str(executables_dir / 'diagnosis'), *common]))
     return nodes
