@@ -1,0 +1,125 @@
+"""The monitor in the running twin: live figures equal the offline ones of the recording, and a
+twin following another machine reports its deviation."""
+
+import json
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from numpy.testing import assert_allclose
+from rosbags.highlevel import AnyReader
+
+from twin_harness import Probe, Twin, domain_for
+from vibsep_core.figures import FIGURE_KEYS
+from vibsep_ros import interface
+
+REPO = Path(__file__).resolve().parents[2]
+NS = interface.DEFAULT_NAMESPACE
+MACHINE = '/machine'
+VIBSEP = shutil.which('vibsep') or str(Path(sys.executable).with_name('vibsep'))
+VIBSEP_ROS = shutil.which('vibsep-ros') or str(Path(sys.executable).with_name('vibsep-ros'))
+DURATION_S = 30
+#: The followed machine's weaker exciters: the stroke is 15 % below the twin's (far above
+#: resonance the stroke scales with the unbalance).
+WEAK_UNBALANCE = 0.85
+
+
+@pytest.fixture(scope='module')
+def recorded_run(tmp_path_factory):
+    out = tmp_path_factory.mktemp('monitor') / 'run'
+    result = subprocess.run(
+        ['bash', str(REPO / 'launch_scripts' / 'twin.sh'), '--duration', str(DURATION_S), '--out', str(out),
+         '--no-rerun'], env=dict(os.environ, ROS_DOMAIN_ID=str(domain_for(21))),
+        capture_output=True, text=True, timeout=DURATION_S + 150)
+    assert result.returncode == 0, result.stdout + result.stderr
+    return out
+
+
+def test_recorded_figures_equal_the_live_metrics_of_the_same_window(recorded_run):
+    bag = recorded_run / 'bag'
+    with AnyReader([bag]) as reader:
+        topics = {connection.topic for connection in reader.connections}
+        metrics_connections = [c for c in reader.connections
+                               if c.topic == interface.resolve(NS, interface.MONITOR_METRICS)]
+        live = [reader.deserialize(raw, connection.msgtype)
+                for connection, _, raw in reader.messages(connections=metrics_connections)]
+    assert {interface.resolve(NS, topic) for topic in interface.SENSOR_TOPICS} <= topics
+    # A figure a second once the first 2 s window is full.
+    assert len(live) >= DURATION_S // 2, len(live)
+    newest = live[-1]
+    table = {status.name: {item.key: item.value for item in status.values} for status in newest.status}
+    end_ns = int(table['corner_1']['window_end_ns'])
+    assert end_ns == newest.header.stamp.sec * 10**9 + newest.header.stamp.nanosec
+    result = subprocess.run([VIBSEP, 'monitor', str(bag), '--json', '--at', f'{end_ns * 1e-9:.9f}'],
+                            capture_output=True, text=True, timeout=120)
+    assert result.returncode == 0, result.stderr
+    offline = json.loads(result.stdout)
+    assert list(offline['sensors']) == list(interface.DEFAULT_SENSOR_NAMES)
+    worst = 0.0
+    for name, figures in offline['sensors'].items():
+        for key in FIGURE_KEYS:
+            assert_allclose(figures[key], float(table[name][key]), rtol=0.01, err_msg=f'{name} {key}')
+            worst = max(worst, abs(figures[key] / float(table[name][key]) - 1))
+    assert_allclose(offline['speed_rpm'], float(table['spread']['speed_rpm']), rtol=0.01)
+    for key in FIGURE_KEYS:
+        assert_allclose(offline['spread'][key], float(table['spread'][key]), rtol=0.01, err_msg=f'spread {key}')
+    print(f'live vs offline figures of the window ending at {end_ns * 1e-9:.3f} s: '
+          f'largest relative difference {worst:.2e}')
+
+
+def _deviation(probe):
+    messages = probe.received['deviation']
+    if not messages:
+        return None
+    return {status.name: (status.level, {item.key: float(item.value) for item in status.values})
+            for status in messages[-1].status}
+
+
+def _deviation_status(probe):
+    for array in reversed(probe.received[interface.DIAGNOSTICS]):
+        for status in array.status:
+            if status.name == f'{NS}/{interface.MONITOR_NODE}/deviation':
+                return status
+    return None
+
+
+def test_a_twin_following_a_machine_reports_its_weaker_exciters(tmp_path):
+    domain = domain_for(22)
+    machine = Twin(tmp_path / 'machine.log', '--namespace', MACHINE, '--no-monitor', domain_id=domain)
+    follower = Twin(tmp_path / 'follower.log', '--namespace', NS, '--follow', MACHINE, domain_id=domain)
+    probe = Probe(domain, NS)
+    probe.received['deviation'] = []
+    probe.node.create_subscription(DiagnosticArray, interface.MONITOR_DEVIATION,
+                                   probe.received['deviation'].append, interface.METRICS_QOS)
+    try:
+        probe.wait_for_twin()
+        # Healthy machine: the twin runs at its speed and its figures agree with it.
+        probe.spin_until(lambda: _deviation(probe) is not None and all(
+            abs(values['stroke_fraction']) < 0.02 and abs(values['speed_rpm']) < 1.0
+            for _, values in _deviation(probe).values()), 120, 'twin and machine agreeing')
+        assert all(level == DiagnosticStatus.OK for level, _ in _deviation(probe).values())
+        result = subprocess.run([VIBSEP_ROS, '--namespace', MACHINE, 'set', 'simulator',
+                                 'model.unbalance_factors', f'{WEAK_UNBALANCE},{WEAK_UNBALANCE}'],
+                                env=dict(os.environ, ROS_DOMAIN_ID=str(domain)),
+                                capture_output=True, text=True, timeout=60)
+        assert result.returncode == 0, result.stdout + result.stderr
+        probe.received[interface.DIAGNOSTICS].clear()
+        probe.spin_until(lambda: _deviation_status(probe) is not None
+                         and _deviation_status(probe).level == DiagnosticStatus.WARN
+                         and 'stroke' in _deviation_status(probe).message, 60, 'the deviation WARN')
+        # Once the transient has left the window the stroke is 15 % short at every corner.
+        probe.spin_until(lambda: all(
+            abs(values['stroke_fraction'] - (WEAK_UNBALANCE - 1)) < 0.01
+            for _, values in _deviation(probe).values()), 60, 'the steady deviation')
+        assert all(level == DiagnosticStatus.WARN for level, _ in _deviation(probe).values())
+        print('deviation (measured - twin):', {name: round(values['stroke_fraction'], 4)
+                                              for name, (_, values) in _deviation(probe).items()})
+    finally:
+        probe.close()
+        for twin in (follower, machine):
+            twin.kill()
+    assert 'started monitor' in follower.log()
