@@ -12,8 +12,8 @@ import pytest
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from numpy.testing import assert_allclose
 from rosbags.highlevel import AnyReader
-
 from twin_harness import Probe, Twin, domain_for
+
 from vibsep_core.figures import FIGURE_KEYS
 from vibsep_ros import interface
 
