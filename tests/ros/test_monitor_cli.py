@@ -31,9 +31,11 @@ def _imu_topic(namespace, name):
     return f'{namespace}/sensors/{name}/imu'
 
 
-def write_project_bag(path, data, namespace, *, samples=None, joints=False):
-    """The twin's logger format (vibsep_ros.bag.writer), messages serialized by rclpy."""
+def write_project_bag(path, data, namespace, *, samples=None, joints=False, joints_until=None):
+    """The twin's logger format (vibsep_ros.bag.writer), messages serialized by rclpy; joint
+    states (when ``joints``) at the samples before ``joints_until``."""
     samples = range(len(data.stamps_ns)) if samples is None else samples
+    joints_until = len(data.stamps_ns) if joints_until is None else joints_until
     with BagWriter(path, fsync=False) as writer:
         for name in data.names:
             writer.add_topic(_imu_topic(namespace, name), 'sensor_msgs/msg/Imu')
@@ -44,7 +46,7 @@ def write_project_bag(path, data, namespace, *, samples=None, joints=False):
             for sensor, name in enumerate(data.names):
                 writer.write(_imu_topic(namespace, name),
                              serialize_message(imu_signals.imu_message(data, k, sensor)), log_time)
-            if joints:
+            if joints and k < joints_until:
                 writer.write(f'{namespace}/shafts/joint_states',
                              serialize_message(imu_signals.joint_message(data, k)), log_time)
     return path
@@ -124,6 +126,15 @@ def test_window_at_a_time_with_the_shaft_angle_and_the_text_table(tmp_path, data
     expected = imu_signals.expected_figures(data, with_shaft=True)
     assert_allclose([float(v) for v in lines[2].split()[1:]],
                     [getattr(expected.sensors['corner_1'], key) for key in FIGURE_KEYS], atol=5e-5)
+
+
+def test_the_newest_window_ends_at_the_newest_joint_state(tmp_path, data):
+    """Joint states at their own rate end a little before the IMUs: the window ends with them."""
+    bag = write_project_bag(tmp_path / 'bag', data, '/vibsep', joints=True, joints_until=len(data.stamps_ns) - 2)
+    result = run_vibsep('monitor', str(bag), '--json')
+    assert result.returncode == 0, result.stderr
+    assert_json_figures(result.stdout, imu_signals.expected_figures(data, end=len(data.stamps_ns) - 2,
+                                                                   with_shaft=True))
 
 
 def _bag_without_imu(path, data):

@@ -163,7 +163,8 @@ def window_figures(stamps, accelerations, *, window_s=figures.DEFAULT_WINDOW_S,
         sample (linear interpolation) is the phase reference and sets the speed; otherwise the
         speed comes from the signals' fundamental.
     end_ns : int, optional
-        Window end, ns; default the newest stamp that every sensor has.
+        Window end, ns; default the newest stamp that every sensor (and, when they are recent,
+        the joint states) has.
 
     Returns
     -------
@@ -186,6 +187,11 @@ def window_figures(stamps, accelerations, *, window_s=figures.DEFAULT_WINDOW_S,
         raise SensorDataError(f'no samples from {", ".join(empty)}')
     if end_ns is None:
         end_ns = min(int(series[-1]) for series in stamps.values())
+        # Joint states come at their own rate (200 Hz against 500): end where they do, so that
+        # the newest window has its phase reference instead of flipping to the fundamental.
+        if shaft is not None and len(shaft.stamps_ns) >= 2 and \
+                end_ns - window_s * 1e9 < shaft.stamps_ns[-1] < end_ns:
+            end_ns = int(shaft.stamps_ns[-1])
     windows, rates, cuts = {}, {}, {}
     for name, series in stamps.items():
         cuts[name], rates[name] = last_samples(name, series, window_s, end_ns)
