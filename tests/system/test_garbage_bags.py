@@ -17,8 +17,8 @@ from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 from rclpy.serialization import serialize_message
 from std_msgs.msg import Float64
-
 from twin_harness import domain_for
+
 from vibsep_ros.bag.writer import BagWriter
 
 DOMAIN_ID = domain_for(15)
@@ -90,7 +90,7 @@ def _run_all(bag, out):
         except subprocess.TimeoutExpired:
             for other in processes.values():
                 other.kill()
-            raise AssertionError(f'vibsep {name} still running after {TOOL_TIMEOUT_S} s')
+            raise AssertionError(f'vibsep {name} still running after {TOOL_TIMEOUT_S} s') from None
         results[name] = process.returncode, stdout, stderr
     return results
 
@@ -108,7 +108,7 @@ def test_damaged_bag_is_refused_in_one_line_or_read_and_never_changed(tmp_path_f
         _damage(_write_bag(bags[name]), *damage)
     before = {name: _digests(bag) for name, bag in bags.items()}
     results = _run_all(bags, root)
-    for name, (code, stdout, stderr) in results.items():
+    for name, (code, _, stderr) in results.items():
         assert 'Traceback' not in stderr, (name, damage, stderr)
         assert code in (0, 2), (name, damage, code, stderr)
         if code == 2:

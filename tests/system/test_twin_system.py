@@ -189,7 +189,7 @@ def test_pause_stops_time_step_and_resume_advance_it(twin):
                 if c > paused_ns]
     for k in (1, 2):
         assert probe.call(Trigger, interface.STEP_SERVICE, Trigger.Request()).success
-        probe.spin_until(lambda: len(clocks_after_pause()) >= k, 10.0, 'stepped clock')
+        probe.spin_until(lambda k=k: len(clocks_after_pause()) >= k, 10.0, 'stepped clock')
     clocks = clocks_after_pause()
     # Each step goes to the next state instant: one state period, from wherever it paused.
     assert len(clocks) == 2 and clocks[1] - clocks[0] == STEP_NS

@@ -1,0 +1,46 @@
+"""The soak script (launch_scripts/soak.sh): its measures on synthetic data, and a 60 s run of
+the full twin (logger and Rerun on) that must pass every check."""
+
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+REPO = Path(__file__).resolve().parents[2]
+sys.path.insert(0, str(REPO / 'launch_scripts'))
+import soak  # noqa: E402
+
+
+@pytest.mark.parametrize('rtf', [1.0, 0.99, 1.02])
+def test_achieved_rtf_ignores_late_deliveries(rtf):
+    """Poses at 200 Hz of simulation time, delivered after 0-100 ms (a few after 2 s)."""
+    rng = np.random.default_rng(3)
+    stamps = np.arange(0, 60_000_000_000, 5_000_000)
+    latency = rng.exponential(2e6, stamps.size) + np.where(rng.random(stamps.size) < 0.01,
+                                                           rng.uniform(0, 2e9, stamps.size), 0)
+    received = 7e17 + stamps / rtf + latency
+    poses = list(zip(stamps.tolist(), received.astype(np.int64).tolist(), strict=True))
+    # One delivery latency (ms, exponential) at each end of 60 s: 1e-4 at most.
+    assert soak.achieved_rtf(poses) == pytest.approx(rtf, abs=1e-4)
+
+
+def test_rss_growth_is_measured_over_the_window():
+    samples = [(t, 100.0 + (50.0 if t < 30 else 0.1 * (t - 30)), 0.0) for t in range(0, 61, 10)]
+    assert soak.rss_growth(samples, soak.rss_window_start(60.0)) == pytest.approx(3.0 / 100.0)
+    assert soak.rss_window_start(600.0) == 120.0
+
+
+def test_soak_of_60_s_passes_every_check(tmp_path):
+    result = subprocess.run(['bash', str(REPO / 'launch_scripts' / 'soak.sh'), '--duration', '60',
+                             '--out', str(tmp_path / 'soak')], capture_output=True, text=True,
+                            timeout=600)
+    assert result.returncode == 0, result.stdout + result.stderr
+    verdicts = [line for line in result.stdout.splitlines() if line.startswith(('PASS', 'FAIL'))]
+    assert verdicts and all(line.startswith('PASS') for line in verdicts), result.stdout
+    names = '\n'.join(verdicts)
+    for check in ('lost messages', 'poses published vs recorded', 'real-time factor',
+                  'pose count vs 200 x recorded span', 'RSS growth simulator',
+                  'RSS growth logger', 'RSS growth visualizer'):
+        assert check in names, result.stdout
