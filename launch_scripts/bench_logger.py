@@ -170,7 +170,12 @@ class LoadPublisher(Node):
                         continue
                     while due[i] <= now:
                         count = self.sent[publisher.topic_name]
-                        publisher.publish(variants[count % VARIANTS])
+                        message = variants[count % VARIANTS]
+                        if hasattr(message, 'header'):
+                            # Simulation time on the stream's own grid, as the twin stamps.
+                            stamp = message.header.stamp
+                            stamp.sec, stamp.nanosec = divmod(int(count * 1e9 / rate), 10**9)
+                        publisher.publish(message)
                         self.sent[publisher.topic_name] = count + 1
                         due[i] += 1.0 / (rate * factor)
                 if int(now - start) > bar.n:

@@ -5,11 +5,11 @@ including topics that appear later (the graph is polled). Each subscription matc
 publishers' offered QoS, takes the serialized bytes as received (``raw=True``) and writes them
 unchanged.
 
-Messages are not taken one executor wake-up each: the subscriptions live on a second node that
-no executor spins, and a timer on this node drains every queue each ``drain_period`` (the queue
-of ``queue_depth`` messages holds them meanwhile). At the twin's ~1000 messages a second that
-replaces ~1000 wake-ups by 20 and keeps rmw's message info (receive time, publication sequence
-number), which rclpy's ``EventsExecutor`` does not pass to callbacks.
+Messages are not taken one executor wake-up each: the subscriptions are an
+:class:`vibsep_ros.intake.Intake`, and a timer drains every queue each ``drain_period`` (the
+queue of ``queue_depth`` messages holds them meanwhile). At the twin's ~1000 messages a second
+that replaces ~1000 wake-ups by 20 and keeps rmw's message info (receive time, publication
+sequence number).
 
 The global topics belong to the twin whose nodes publish them: a global topic (``/clock``) is
 recorded only while its publishers are all nodes of the recorded namespace (or this logger);
@@ -34,7 +34,6 @@ from pathlib import Path
 import yaml
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, SetParametersResult
-from rclpy.event_handler import SubscriptionEventCallbacks
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.serialization import deserialize_message
@@ -42,6 +41,7 @@ from rclpy.serialization import deserialize_message
 from vibsep_ros import interface
 from vibsep_ros.bag.qos import message_class, record_from_rclpy, subscription_qos
 from vibsep_ros.bag.writer import BagWriteError, BagWriter, MessageDefinitionError
+from vibsep_ros.intake import Intake, drain
 from vibsep_ros.runtime import run
 
 NODE_NAME = 'logger'
@@ -195,10 +195,7 @@ class BagLogger(Node):
         self._stats: dict[str, TopicStats] = {}
         # Topic -> its subscription on the intake node (None: not recorded).
         self._recorded = {}
-        # The subscriptions' node: never spun, its queues are drained by self._drain.
-        self._intake = Node(f'{NODE_NAME}_intake', namespace=self.get_namespace(),
-                            context=self.context, use_global_arguments=False,
-                            start_parameter_services=False, enable_rosout=False)
+        self._intake = Intake(self)
         self._error: str | None = None
         self._final_summary: dict | None = None
         # First and last receive time of a recorded message, ns (0: none yet).
@@ -341,17 +338,14 @@ class BagLogger(Node):
     def _create_subscription(self, topic: str, type_name: str, stats: TopicStats,
                              publishers) -> None:
         qos = subscription_qos([p.qos_profile for p in publishers], self._queue_depth)
-        # No event handlers: in a wait set they would wake the executor continually.
-        subscription = self._intake.create_subscription(
-            message_class(type_name), topic, _never_called, qos, raw=True,
-            event_callbacks=SubscriptionEventCallbacks(use_default_callbacks=False))
+        subscription = self._intake.subscribe(message_class(type_name), topic, qos, raw=True)
         self._recorded[topic] = subscription
         self.get_logger().info(
             f'recording {topic} [{type_name}] {qos.reliability.name.lower()} '
             f'{qos.durability.name.lower()} from {len(publishers)} publisher(s)')
 
     def _unsubscribe(self, topic: str) -> None:
-        self._intake.destroy_subscription(self._recorded.pop(topic))
+        self._intake.unsubscribe(self._recorded.pop(topic))
 
     def _drain(self) -> None:
         """Record every message waiting in the subscription queues."""
@@ -369,12 +363,9 @@ class BagLogger(Node):
             self._drain_topic(topic, subscription, self._stats[topic])
 
     def _drain_topic(self, topic: str, subscription, stats: TopicStats) -> None:
-        take = subscription.handle.take_message
-        message_type = subscription.msg_type
         diagnostics = topic == interface.DIAGNOSTICS
         publishers = subscription.get_publisher_count()
-        while (taken := take(message_type, True)) is not None:
-            data, info = taken
+        for data, info in drain(subscription):
             if diagnostics and not self._on_diagnostics(data):
                 continue
             self._record(topic, stats, data, info, publishers)
@@ -516,7 +507,7 @@ class BagLogger(Node):
     def destroy_node(self):
         """Record what is still queued, finish the bag, then destroy both nodes."""
         self.finish()
-        self._intake.destroy_node()
+        self._intake.destroy()
         super().destroy_node()
 
     def finish(self) -> dict:
@@ -542,10 +533,6 @@ class BagLogger(Node):
             self.get_logger().error(f'cannot write summary {self._summary_file}: {error}')
         self._final_summary = summary
         return summary
-
-
-def _never_called(_message) -> None:
-    """Callback of the intake subscriptions, whose node no executor spins."""
 
 
 def main(args=None):

@@ -5,6 +5,11 @@ writes offline. Sinks (parameter ``sink``, :mod:`vibsep_ros.rerun.sink`): ``file
 headless: the ``.rrd`` at ``output``), ``spawn`` (start a native viewer), ``connect`` (a
 running viewer at ``connect_url``), ``serve`` (gRPC server plus the web viewer on
 ``web_port``, localhost).
+
+The subscriptions are an :class:`vibsep_ros.intake.Intake`: a timer takes what arrived every
+``drain_period`` and the scene sends each ``batch_period`` of simulation time as columns,
+instead of one executor wake-up and a dozen ``log`` calls per message. The 3D scene is drawn
+every ``scene_period`` (50 Hz), the plots keep every sample.
 """
 
 import sys
@@ -12,9 +17,10 @@ import sys
 import rerun as rr
 from rcl_interfaces.msg import ParameterType, SetParametersResult
 from rclpy.node import Node
-from vibsep_core.params import ParameterError, load_params
 
+from vibsep_core.params import ParameterError, load_params
 from vibsep_ros import interface
+from vibsep_ros.intake import Intake, drain
 from vibsep_ros.rerun.scene import FRAME_COORDINATES, SeparatorScene, log_message
 from vibsep_ros.rerun.sink import SINKS, open_sink
 from vibsep_ros.runtime import descriptor, run
@@ -22,7 +28,8 @@ from vibsep_ros.runtime import descriptor, run
 NODE_NAME = 'visualizer'
 # Parameters read once in __init__ (the on-set callback is added after they are declared).
 FIXED_AT_START = ('sink', 'output', 'connect_url', 'grpc_port', 'web_port', 'record_namespace',
-                  'params_file', 'trail_length', 'spectrum_window')
+                  'params_file', 'trail_length', 'spectrum_window', 'scene_period',
+                  'batch_period')
 SHOWN_TOPICS = (interface.FRAME_POSE, interface.JOINT_STATES, interface.SETPOINT,
                 interface.SIFTING_POINTS)
 
@@ -59,6 +66,17 @@ class Visualizer(Node):
             constraints=str(FRAME_COORDINATES)))
         self.declare_parameter('spectrum_window', 2.0, descriptor(
             's of simulation time analysed by the spectrum', double, floating=(0.1, 60.0)))
+        self.declare_parameter('drain_period', 0.1, descriptor(
+            'wall-clock s between two takes of the arrived messages', double,
+            floating=(0.01, 1.0)))
+        # Each batch is one chunk per entity in the .rrd: 0.1 s batches made the file 2.5
+        # times the size of 0.5 s ones (chunk overhead), 0.25 s is 1.4 times.
+        self.declare_parameter('batch_period', 0.25, descriptor(
+            's of simulation time sent to Rerun in one batch (the delay of the live view)',
+            double, floating=(0.0, 5.0)))
+        self.declare_parameter('scene_period', 0.02, descriptor(
+            's of simulation time between two drawings of the 3D scene (the plots keep every '
+            'sample)', double, floating=(0.0, 1.0)))
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self.add_post_set_parameters_callback(self._apply_parameters)
 
@@ -74,13 +92,15 @@ class Visualizer(Node):
             self.recording, load_params(value('params_file') or None),
             motion_scale=value('motion_scale'), trail_length=value('trail_length'),
             spectrum_coordinate=value('spectrum_coordinate'),
-            spectrum_window=value('spectrum_window'))
-        self._handlers = {}
+            spectrum_window=value('spectrum_window'), scene_period=value('scene_period'),
+            batch_period=value('batch_period'))
+        self._intake = Intake(self)
+        self._shown_subscriptions = {}
         for relative in SHOWN_TOPICS:
             msg_type, qos = interface.TOPICS[relative]
-            self._handlers[relative] = self.create_subscription(
-                msg_type, interface.resolve(namespace, relative),
-                lambda message, r=relative: log_message(self.scene, r, message), qos)
+            self._shown_subscriptions[relative] = self._intake.subscribe(
+                msg_type, interface.resolve(namespace, relative), qos)
+        self._drain_timer = self.create_timer(value('drain_period'), self._drain)
         self.get_logger().info(f'showing {namespace} in Rerun: {self.sink_description}')
 
     def _on_set_parameters(self, parameters):
@@ -98,17 +118,30 @@ class Visualizer(Node):
                     f'{parameter.name}: fixed at start; restart the visualizer to change it'))
         return SetParametersResult(successful=True)
 
+    def _drain(self) -> None:
+        """Show what arrived; send a batch that waits for no more (a paused twin) now."""
+        shown = self.scene.shown
+        for relative, subscription in self._shown_subscriptions.items():
+            for message, _ in drain(subscription):
+                log_message(self.scene, relative, message)
+        if self.scene.shown == shown:
+            self.scene.flush()
+
     def _apply_parameters(self, parameters):
         for parameter in parameters:
+            if parameter.name == 'drain_period':
+                self._drain_timer.timer_period_ns = int(parameter.value * 1e9)
             if parameter.name == 'spectrum_coordinate':
                 self.scene.set_spectrum_coordinate(parameter.value)
             elif parameter.name == 'motion_scale':
                 self.scene.motion_scale = parameter.value
 
     def destroy_node(self):
-        """Flush and close the recording, then destroy the node."""
+        """Show what is still queued, flush and close the recording, then destroy the nodes."""
+        self._drain()
         self.recording.flush()
         self.recording.disconnect()
+        self._intake.destroy()
         super().destroy_node()
 
 

@@ -6,10 +6,9 @@ from pathlib import Path
 
 import rerun as rr
 from tqdm import tqdm
-from vibsep_core.params import ParameterError, load_params
 
-from vibsep_ros.bag.reader import (BagReadError, bag_files, iter_decoded_messages,
-                                   message_count, recorded_namespace)
+from vibsep_core.params import ParameterError, load_params
+from vibsep_ros.bag.reader import BagReadError, bag_files, iter_decoded_messages, message_count, recorded_namespace
 from vibsep_ros.rerun.scene import FRAME_COORDINATES, SeparatorScene, log_message
 
 APPLICATION_ID = 'vibsep'
@@ -56,6 +55,7 @@ def convert(bag, output, *, namespace=None, params=None, progress=False, **scene
         recording.disconnect()
         Path(output).unlink(missing_ok=True)
         raise
+    scene.flush()
     recording.flush()
     recording.disconnect()
     return shown

@@ -10,6 +10,13 @@ their fading trails), time series under ``plots`` (six frame coordinates, shaft 
 setpoint, motor torque), and the amplitude spectrum of one coordinate under ``spectrum``.
 Displacements in the 3D view are magnified by ``motion_scale`` (millimetre motion of a
 half-metre frame); the plots show true values in SI units.
+
+Samples are not logged one ``log`` call each: they are kept and sent per entity as columns
+(``send_columns``) once ``batch_period`` of simulation time has gathered, and at
+:meth:`SeparatorScene.flush`. The plots keep every sample (200 Hz); the 3D scene (frame
+transform, masses, force, sifting points and trails) is drawn at most once per
+``scene_period`` (default 20 ms, 50 Hz: more than a screen shows at real time), while the
+trails still collect every sample.
 """
 
 from collections import deque
@@ -17,9 +24,9 @@ from collections import deque
 import numpy as np
 import rerun as rr
 import rerun.blueprint as rrb
+
 from vibsep_core.params import Params
 from vibsep_core.spectrum import amplitude_spectrum
-
 from vibsep_ros import interface
 from vibsep_ros.interface import PAPER_TO_ROS, vector_to_ros
 
@@ -117,11 +124,16 @@ class SeparatorScene:
         Seconds of the coordinate analysed (> 0).
     spectrum_period : float
         Seconds of simulation time between spectrum updates (> 0).
+    batch_period : float
+        Seconds of simulation time gathered before the samples are sent (>= 0).
+    scene_period : float
+        Seconds of simulation time between two drawings of the 3D scene (>= 0; 0 draws
+        every sample).
     """
 
     def __init__(self, recording: rr.RecordingStream, params: Params, *, motion_scale=20.0,
                  trail_length=60, spectrum_coordinate='x', spectrum_window=2.0,
-                 spectrum_period=0.5):
+                 spectrum_period=0.5, batch_period=0.25, scene_period=0.02):
         if not motion_scale > 0:
             raise ValueError(f'motion_scale: must be > 0 (got {motion_scale})')
         if not trail_length >= 1:
@@ -129,6 +141,9 @@ class SeparatorScene:
         if not (spectrum_window > 0 and spectrum_period > 0):
             raise ValueError('spectrum_window, spectrum_period: must be > 0 s '
                              f'(got {spectrum_window}, {spectrum_period})')
+        if not (batch_period >= 0 and scene_period >= 0):
+            raise ValueError('batch_period, scene_period: must be >= 0 s '
+                             f'(got {batch_period}, {scene_period})')
         self.recording = recording
         self.params = params
         self.motion_scale = float(motion_scale)
@@ -138,6 +153,13 @@ class SeparatorScene:
         self._history = deque()
         self._trails = deque(maxlen=int(trail_length))
         self._rest_points = None
+        self._batch_period_ns = int(batch_period * 1e9)
+        self._scene_period_ns = int(scene_period * 1e9)
+        # Entity -> (times in ns, rows) not sent yet; the oldest time buffered (None: empty).
+        self._pending: dict[str, tuple[list[int], list]] = {}
+        self._batch_start_ns = None
+        # Next simulation time the 3D scene is drawn, per message kind.
+        self._next_draw_ns = {}
         # Simulation time of the latest message shown, ns, and how many were shown.
         self.last_time_ns = 0
         self.shown = 0
@@ -164,6 +186,16 @@ class SeparatorScene:
     def _log_static_geometry(self) -> None:
         p = self.params
         half = vector_to_ros([FRAME_HALF_HEIGHT, p.y_1, p.z_1])
+        # Styles, static, so each sample carries only its positions.
+        for index in (1, 2):
+            self.recording.log(f'world/frame/shaft_{index}/mass', rr.Points3D.from_fields(
+                radii=[0.025], colors=[[200, 40, 40]]), static=True)
+        self.recording.log('world/frame/force', rr.Arrows3D.from_fields(
+            origins=[[0.0, 0.0, 0.0]], colors=[[220, 30, 160]]), static=True)
+        self.recording.log('world/sifting/points', rr.Points3D.from_fields(
+            radii=[0.012], colors=[[250, 220, 40]]), static=True)
+        self.recording.log('world/sifting/trails', rr.Points3D.from_fields(radii=[0.004]),
+                           static=True)
         self.recording.log('world/frame/box', rr.Boxes3D(
             half_sizes=[np.abs(half)], colors=[[90, 140, 200]], fill_mode='solid'), static=True)
         for index, mount in enumerate((p.r_O21, p.r_O22), 1):
@@ -172,53 +204,89 @@ class SeparatorScene:
             self.recording.log(f'world/frame/shaft_{index}', rr.LineStrips3D(
                 [ends], colors=[[60, 60, 60]], radii=[0.008]), static=True)
 
+    # -- batching ----------------------------------------------------------------------------
+
+    def _add(self, entity: str, nanoseconds: int, row) -> None:
+        times, rows = self._pending.setdefault(entity, ([], []))
+        times.append(nanoseconds)
+        rows.append(row)
+
+    def _draw_due(self, kind: str, nanoseconds: int) -> bool:
+        """Whether the 3D scene of ``kind`` is drawn at this sample (every ``scene_period``)."""
+        due = self._next_draw_ns.get(kind)
+        if due is not None and due - self._scene_period_ns <= nanoseconds < due:
+            return False
+        self._next_draw_ns[kind] = nanoseconds + self._scene_period_ns
+        return True
+
+    def _sample_done(self, nanoseconds: int) -> None:
+        if self._batch_start_ns is None:
+            self._batch_start_ns = nanoseconds
+        elif abs(nanoseconds - self._batch_start_ns) >= self._batch_period_ns:
+            self.flush()
+
+    def flush(self) -> None:
+        """Send every buffered sample to the recording, one ``send_columns`` per entity."""
+        for entity, (times, rows) in self._pending.items():
+            if times:
+                self.recording.send_columns(
+                    entity, indexes=[rr.TimeColumn(
+                        TIMELINE, duration=np.array(times, dtype='timedelta64[ns]'))],
+                    columns=_columns(entity, rows))
+        self._pending.clear()
+        self._batch_start_ns = None
+
     # -- message handlers (one per topic) ----------------------------------------------------
 
     def on_pose(self, message) -> None:
         """``frame/pose`` (geometry_msgs/PoseStamped): frame transform and six coordinates."""
-        self._set_time(stamp_ns(message.header))
+        nanoseconds = stamp_ns(message.header)
+        self.last_time_ns = nanoseconds
         position = message.pose.position
         orientation = message.pose.orientation
-        quaternion = np.array([orientation.x, orientation.y, orientation.z, orientation.w])
+        quaternion = (orientation.x, orientation.y, orientation.z, orientation.w)
         translation = np.array([position.x, position.y, position.z])
-        self.recording.log('world/frame', rr.Transform3D(
-            translation=self.motion_scale * translation,
-            rotation_axis_angle=_scaled_axis_angle(quaternion, self.motion_scale)))
+        if self._draw_due('pose', nanoseconds):
+            self._add('world/frame', nanoseconds, (
+                self.motion_scale * translation,
+                _scaled_axis_angle(quaternion, self.motion_scale)))
         coordinates = np.concatenate([PAPER_TO_ROS.T @ translation, paper_angles(quaternion)])
-        for name, value in zip(FRAME_COORDINATES, coordinates):
-            self.recording.log(f'plots/coordinates/{name}', rr.Scalars(float(value)))
-        self._add_spectrum_sample(self.last_time_ns, coordinates[self._spectrum_index])
+        for name, value in zip(FRAME_COORDINATES, coordinates.tolist(), strict=True):
+            self._add(f'plots/coordinates/{name}', nanoseconds, value)
+        self._add_spectrum_sample(nanoseconds, coordinates[self._spectrum_index])
+        self._sample_done(nanoseconds)
 
     def on_joint_states(self, message) -> None:
         """``shafts/joint_states``: eccentric masses, force direction, speed and torque."""
-        self._set_time(stamp_ns(message.header))
+        nanoseconds = stamp_ns(message.header)
+        self.last_time_ns = nanoseconds
         angle, speed = float(message.position[0]), float(message.velocity[0])
-        p = self.params
-        force = np.zeros(3)
-        for index, (mount, sign) in enumerate(((p.r_O21, 1.0), (p.r_O22, -1.0)), 1):
-            phase = p.beta + sign * angle
-            # Rz(beta) Rz(+-phi_d) (0, y_d, 0): the mass direction in the frame (paper axes).
-            direction = np.array([-np.sin(phase), np.cos(phase), 0.0])
-            force += p.M_d * p.y_d * speed ** 2 * direction
-            marker = vector_to_ros(np.asarray(mount) + MASS_MARKER_RADIUS * direction)
-            self.recording.log(f'world/frame/shaft_{index}/mass', rr.Points3D(
-                [marker], radii=[0.025], colors=[[200, 40, 40]]))
-        peak = 2.0 * p.M_d * p.y_d * max(speed ** 2, 1e-12)
-        self.recording.log('world/frame/force', rr.Arrows3D(
-            origins=[[0.0, 0.0, 0.0]], vectors=[0.3 * vector_to_ros(force) / peak],
-            colors=[[220, 30, 160]]))
-        self.recording.log('plots/shaft/speed', rr.Scalars(speed))
+        if self._draw_due('joints', nanoseconds):
+            p = self.params
+            force = np.zeros(3)
+            for index, (mount, sign) in enumerate(((p.r_O21, 1.0), (p.r_O22, -1.0)), 1):
+                phase = p.beta + sign * angle
+                # Rz(beta) Rz(+-phi_d) (0, y_d, 0): the mass direction in the frame (paper axes).
+                direction = np.array([-np.sin(phase), np.cos(phase), 0.0])
+                force += p.M_d * p.y_d * speed ** 2 * direction
+                self._add(f'world/frame/shaft_{index}/mass', nanoseconds, vector_to_ros(
+                    np.asarray(mount) + MASS_MARKER_RADIUS * direction))
+            peak = 2.0 * p.M_d * p.y_d * max(speed ** 2, 1e-12)
+            self._add('world/frame/force', nanoseconds, 0.3 * vector_to_ros(force) / peak)
+        self._add('plots/shaft/speed', nanoseconds, speed)
         if len(message.effort):
-            self.recording.log('plots/motor/torque', rr.Scalars(float(message.effort[0])))
+            self._add('plots/motor/torque', nanoseconds, float(message.effort[0]))
+        self._sample_done(nanoseconds)
 
     def on_setpoint(self, message) -> None:
         """``motor/setpoint`` (std_msgs/Float64, no stamp): logged at the latest sim time."""
-        self._set_time(self.last_time_ns)
-        self.recording.log('plots/shaft/setpoint', rr.Scalars(float(message.data)))
+        self._add('plots/shaft/setpoint', self.last_time_ns, float(message.data))
+        self._sample_done(self.last_time_ns)
 
     def on_sifting_points(self, message) -> None:
         """``sifting/points`` (geometry_msgs/PoseArray): points and fading trails, magnified."""
-        self._set_time(stamp_ns(message.header))
+        nanoseconds = stamp_ns(message.header)
+        self.last_time_ns = nanoseconds
         points = np.array([[p.position.x, p.position.y, p.position.z] for p in message.poses])
         if points.size == 0:
             return
@@ -229,14 +297,14 @@ class SeparatorScene:
         self._rest_points += 0.01 * (points - self._rest_points)
         shown = self._rest_points + self.motion_scale * (points - self._rest_points)
         self._trails.append(shown)
-        self.recording.log('world/sifting/points', rr.Points3D(
-            shown, radii=[0.012], colors=[[250, 220, 40]]))
-        trail = np.concatenate(list(self._trails))
-        # Older positions fade into the viewer's light background (1 = newest).
-        freshness = np.repeat(np.linspace(0.0, 1.0, len(self._trails)), len(points))[:, None]
-        colors = TRAIL_BACKGROUND + freshness * (TRAIL_COLOR - TRAIL_BACKGROUND)
-        self.recording.log('world/sifting/trails', rr.Points3D(
-            trail, radii=[0.004], colors=colors.astype(np.uint8)))
+        if self._draw_due('points', nanoseconds):
+            trail = np.concatenate(list(self._trails))
+            # Older positions fade into the viewer's light background (1 = newest).
+            freshness = np.repeat(np.linspace(0.0, 1.0, len(self._trails)), len(points))[:, None]
+            colors = TRAIL_BACKGROUND + freshness * (TRAIL_COLOR - TRAIL_BACKGROUND)
+            self._add('world/sifting/points', nanoseconds, shown)
+            self._add('world/sifting/trails', nanoseconds, (trail, colors.astype(np.uint8)))
+        self._sample_done(nanoseconds)
 
     # -- spectrum ------------------------------------------------------------------------------
 
@@ -262,8 +330,28 @@ class SeparatorScene:
         dt = float(np.median(np.diff(times)))
         grid = np.arange(times[0], times[-1] + 0.5 * dt, dt)
         result = amplitude_spectrum(grid, np.interp(grid, times, values - values.mean()))
+        self._set_time(self._history[-1][0])
         self.recording.log('spectrum', rr.BarChart(
             result.amplitude, abscissa=result.frequency_hz))
+
+
+def _columns(entity: str, rows: list):
+    """The component columns of one entity's buffered rows (see the handlers)."""
+    if entity == 'world/frame':
+        return rr.Transform3D.columns(translation=np.array([r[0] for r in rows]),
+                                      rotation_axis_angle=[r[1] for r in rows])
+    if entity == 'world/frame/force':
+        return rr.Arrows3D.columns(vectors=np.array(rows))
+    if entity == 'world/sifting/points':
+        return rr.Points3D.columns(positions=np.concatenate(rows)).partition(
+            [len(r) for r in rows])
+    if entity == 'world/sifting/trails':
+        return rr.Points3D.columns(
+            positions=np.concatenate([r[0] for r in rows]),
+            colors=np.concatenate([r[1] for r in rows])).partition([len(r[0]) for r in rows])
+    if entity.startswith('world/'):
+        return rr.Points3D.columns(positions=np.array(rows))
+    return rr.Scalars.columns(scalars=np.array(rows, dtype=float))
 
 
 def log_message(scene: SeparatorScene, relative_topic: str, message) -> bool:

@@ -1,0 +1,97 @@
+"""Benchmark of the Rerun visualizer: CPU at the twin's rates, printed as figures and ratios.
+
+The load of ``bench_logger.py`` (the twin's topics with messages of the twin's sizes at the
+default rates, stamps on each stream's grid) is received, one at a time, by two processes: a
+plain subscriber that only counts the serialized messages (the peer), and the visualizer
+writing its ``.rrd`` file (file sink), once as configured by default and once drawing the 3D
+scene at every sample (``scene_period:=0``). Figures: CPU of one core (from /proc), the ratio
+to the counting subscriber, and the size of the recording per minute.
+
+    python launch_scripts/bench_visualizer.py [--window S]
+"""
+
+import argparse
+import os
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import rclpy
+import yaml
+from bench_logger import COUNTER, DOMAIN_ID, NAMESPACE, LoadPublisher, cpu_model, cpu_seconds
+
+from vibsep_ros import interface
+
+SHOWN = {interface.resolve(NAMESPACE, t)
+         for t in (interface.FRAME_POSE, interface.JOINT_STATES, interface.SIFTING_POINTS)}
+
+
+def wait_for_subscribers(load: LoadPublisher, topics, timeout: float = 20.0) -> None:
+    deadline = time.monotonic() + timeout
+    while any(p.get_subscription_count() < 1 for p, _, _ in load.streams
+              if p.topic_name in topics):
+        if time.monotonic() > deadline:
+            raise RuntimeError('the receiving process did not subscribe to every topic')
+        time.sleep(0.05)
+
+
+def measure(load: LoadPublisher, label: str, argv, seconds: float, topics) -> dict:
+    """Run one receiver process under the default load; returns CPU % and the process."""
+    env = dict(os.environ, ROS_DOMAIN_ID=str(DOMAIN_ID))
+    process = subprocess.Popen(argv, env=env, stdout=subprocess.DEVNULL,
+                               stderr=subprocess.DEVNULL)
+    try:
+        wait_for_subscribers(load, topics)
+        cpu_start = cpu_seconds(process.pid)
+        elapsed = load.run(seconds, 1.0, label)
+        cpu = cpu_seconds(process.pid) - cpu_start
+    finally:
+        process.send_signal(2)
+        process.wait(timeout=60)
+    return {'cpu_percent': 100 * cpu / elapsed, 'elapsed': elapsed}
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split('\n')[0])
+    parser.add_argument('--window', type=float, default=15.0, help='s per receiver')
+    args = parser.parse_args(argv)
+    rclpy.init(domain_id=DOMAIN_ID)
+    load = LoadPublisher()
+    results = {}
+    try:
+        with tempfile.TemporaryDirectory() as workdir:
+            counts = Path(workdir) / 'counter.yaml'
+            results['counter'] = measure(
+                load, 'counting subscriber', [sys.executable, '-c', COUNTER, NAMESPACE + '/',
+                                              str(counts)], args.window, SHOWN)
+            received = sum(yaml.safe_load(counts.read_text()).values())
+            results['counter']['per_s'] = received / results['counter']['elapsed']
+            for label, extra in (('visualizer', []),
+                                 ('visualizer, 3D at every sample', ['scene_period:=0.0'])):
+                output = Path(workdir) / f'{len(results)}.rrd'
+                command = [sys.executable, '-m', 'vibsep_ros.visualizer', '--ros-args',
+                           '-p', f'output:={output}', '-p', f'record_namespace:={NAMESPACE}']
+                for item in extra:
+                    command += ['-p', item]
+                results[label] = measure(load, label, command, args.window, SHOWN)
+                results[label]['mb_per_min'] = \
+                    output.stat().st_size / 1e6 / results[label]['elapsed'] * 60
+    finally:
+        load.destroy_node()
+        rclpy.try_shutdown()
+    counter = results.pop('counter')
+    print(f'visualizer benchmark on {cpu_model()} (CPU in % of one core, from /proc), '
+          f'twin topics at default rates ({counter["per_s"]:.0f} msg/s to the counting '
+          f'subscriber, all topics)')
+    print(f'  counting subscriber: CPU {counter["cpu_percent"]:.1f} %')
+    for label, figures in results.items():
+        print(f'  {label}: CPU {figures["cpu_percent"]:.1f} % (ratio to the counting '
+              f'subscriber {figures["cpu_percent"] / max(counter["cpu_percent"], 1e-9):.2f}), '
+              f'.rrd {figures["mb_per_min"]:.1f} MB/min')
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())

@@ -1,0 +1,59 @@
+"""Subscriptions taken in batches: one timer wake-up for many messages.
+
+rclpy wakes its executor once per message, and at the twin's ~1000 (soon ~3000) messages a
+second those wake-ups cost more than the work. An :class:`Intake` keeps its subscriptions on a
+second node that no executor spins; the owning node drains the queues from a timer, so the
+messages wait in the subscription queue (``depth`` messages) until then. Taking a message
+keeps rmw's message info (receive time, publication sequence number), which rclpy's
+``EventsExecutor`` does not pass to callbacks in Jazzy.
+"""
+
+from collections.abc import Iterator
+
+from rclpy.event_handler import SubscriptionEventCallbacks
+from rclpy.node import Node
+from rclpy.subscription import Subscription
+
+
+def _never_called(_message) -> None:
+    """Callback of the intake subscriptions, whose node no executor spins."""
+
+
+class Intake:
+    """Subscriptions of ``owner`` that are drained by it, not by an executor.
+
+    Parameters
+    ----------
+    owner : rclpy.node.Node
+        The node whose timer drains the queues; the intake node takes its name with
+        ``_intake`` appended, its namespace and its context.
+    """
+
+    def __init__(self, owner: Node):
+        # No global arguments: a command-line node-name remap would give both the same name.
+        self.node = Node(f'{owner.get_name()}_intake', namespace=owner.get_namespace(),
+                         context=owner.context, use_global_arguments=False,
+                         start_parameter_services=False, enable_rosout=False)
+
+    def subscribe(self, msg_type, topic: str, qos, *, raw: bool = False) -> Subscription:
+        """A subscription whose messages wait in its queue until :func:`drain`."""
+        # No event handlers: they are waitables, which would need an executor.
+        return self.node.create_subscription(
+            msg_type, topic, _never_called, qos, raw=raw,
+            event_callbacks=SubscriptionEventCallbacks(use_default_callbacks=False))
+
+    def unsubscribe(self, subscription: Subscription) -> None:
+        """Destroy one subscription (what is still queued is dropped)."""
+        self.node.destroy_subscription(subscription)
+
+    def destroy(self) -> None:
+        """Destroy every subscription and the intake node."""
+        self.node.destroy_node()
+
+
+def drain(subscription: Subscription) -> Iterator[tuple[object, dict]]:
+    """Take every queued message: ``(message or serialized bytes, message info)`` each."""
+    take = subscription.handle.take_message
+    message_type, raw = subscription.msg_type, subscription.raw
+    while (taken := take(message_type, raw)) is not None:
+        yield taken
