@@ -240,3 +240,50 @@ def test_file_end_follows_the_mcap_specification(small_bag):
     with open(small_bag / 'run_0.mcap', 'rb') as stream:
         records = list(StreamReader(stream, validate_crcs=True).records)
     assert sum(isinstance(r, Message) for r in records) == 600
+
+
+@pytest.mark.parametrize('options', [
+    {'max_bagfile_duration': 0.25, 'retain_duration': 0.6},
+    {'max_bagfile_size': 8192, 'chunk_size': 2048, 'retain_bytes': 30_000},
+])
+def test_retention_keeps_the_newest_whole_files_and_metadata_matches(tmp_path, options):
+    """400 poses (2 s): the oldest files are gone, what is left is the newest, read whole."""
+    bag = _write_bag(tmp_path / 'kept', 400, **options)
+    metadata = read_metadata_file(bag)
+    left = sorted(bag.glob('*.mcap'), key=lambda p: int(p.stem.rsplit('_', 1)[1]))
+    assert metadata['relative_file_paths'] == [p.name for p in left]
+    assert left[0].name != 'kept_0.mcap', 'nothing was deleted'
+    with AnyReader([bag]) as reader:
+        counts = {c.topic: c.msgcount for c in reader.connections}
+        times = [t for c, t, _ in reader.messages() if c.topic == '/vibsep/frame/pose']
+        xs = [reader.deserialize(raw, c.msgtype).pose.position.x
+              for c, _, raw in reader.messages() if c.topic == '/vibsep/frame/pose']
+    first = 400 - len(xs)
+    # A contiguous tail of the poses, the newest one included.
+    assert_allclose(xs, [1e-4 * i for i in range(first, 400)], rtol=0, atol=0)
+    assert {t['topic_metadata']['name']: t['message_count']
+            for t in metadata['topics_with_message_count']} == counts
+    assert metadata['message_count'] == sum(counts.values()) == \
+        sum(f['message_count'] for f in metadata['files'])
+    assert metadata['starting_time']['nanoseconds_since_epoch'] == min(
+        f['starting_time']['nanoseconds_since_epoch'] for f in metadata['files'])
+    for path in left:
+        with open(path, 'rb') as stream:
+            assert make_reader(stream).get_summary().statistics.message_count > 0
+    if 'retain_duration' in options:
+        # Deleted whole files only: at least the retained span is left, at most one file more.
+        span_s = (times[-1] - times[0]) * 1e-9
+        assert options['retain_duration'] <= span_s + 0.005
+        assert span_s <= options['retain_duration'] + 2 * options['max_bagfile_duration']
+    else:
+        sizes = [p.stat().st_size for p in left]
+        assert sum(sizes) - max(sizes) <= options['retain_bytes']
+
+
+@pytest.mark.parametrize('options, message', [
+    ({'retain_bytes': -1, 'max_bagfile_size': 8192}, 'retain_bytes, retain_duration: must be'),
+    ({'retain_duration': 60.0}, 'max_bagfile_size or max_bagfile_duration must be > 0'),
+])
+def test_bad_retention_names_the_field(tmp_path, options, message):
+    with pytest.raises(ValueError, match=message):
+        BagWriter(tmp_path / 'b', **options)

@@ -296,3 +296,31 @@ def test_another_twins_clock_and_diagnostics_are_not_recorded(ros, tmp_path):
         counts = {c.topic: c.msgcount for c in reader.connections}
     assert names == [own.get_fully_qualified_name()] * 20
     assert '/clock' not in counts and summary['lost'] == 0
+
+
+def test_retention_deletes_the_oldest_split_files_and_the_rest_reads_back(ros, tmp_path):
+    context, executor, add = ros
+    source = add(Node('source', namespace=NAMESPACE, context=context))
+    poses = source.create_publisher(PoseStamped, interface.FRAME_POSE, interface.STATE_QOS)
+    logger = add(make_logger(context, tmp_path / 'bag', chunk_size=2048,
+                             max_bagfile_size=8192, retain_bytes=30_000))
+    received = lambda: logger.summary()['topics'].get(  # noqa: E731
+        NAMESPACE + '/frame/pose', {}).get('received', 0)
+    spin_until(executor, poses.get_subscription_count, what='logger subscription')
+    for batch in range(3):
+        # STATE_QOS keeps 100 at the publisher and the logger's queue 1000: none overwritten.
+        for i in range(batch * N_POSES, (batch + 1) * N_POSES):
+            poses.publish(_pose(i))
+            if i % 50 == 49:
+                spin_until(executor, lambda i=i: received() == i + 1, what=f'pose {i}')
+    summary = logger.finish()
+    assert summary['lost'] == 0 and summary['deleted_files'] > 0
+    with AnyReader([tmp_path / 'bag']) as reader:
+        zs = [reader.deserialize(raw, c.msgtype).pose.position.z
+              for c, _, raw in reader.messages() if c.topic == NAMESPACE + '/frame/pose']
+    kept = len(zs)
+    assert kept < 3 * N_POSES
+    assert_allclose(zs, [1e-5 * i for i in range(3 * N_POSES - kept, 3 * N_POSES)],
+                    rtol=0, atol=0)
+    assert {t['topic_metadata']['name']: t['message_count'] for t in read_metadata_file(
+        tmp_path / 'bag')['topics_with_message_count']}[NAMESPACE + '/frame/pose'] == kept

@@ -177,6 +177,14 @@ class BagLogger(Node):
             description='s of receive time after which a new .mcap file starts (0: never)',
             read_only=True,
             floating_point_range=[FloatingPointRange(from_value=0.0, to_value=1e6, step=0.0)]))
+        self.declare_parameter('retain_bytes', 0, ParameterDescriptor(
+            description='bytes the bag may hold: the oldest split files beyond are deleted '
+                        '(0: keep everything)', read_only=True,
+            integer_range=[IntegerRange(from_value=0, to_value=2**62, step=1)]))
+        self.declare_parameter('retain_duration', 0.0, ParameterDescriptor(
+            description='s of receive time kept: older split files are deleted (0: keep '
+                        'everything)', read_only=True,
+            floating_point_range=[FloatingPointRange(from_value=0.0, to_value=1e9, step=0.0)]))
         self.declare_parameter('queue_depth', 1000, ParameterDescriptor(
             description='subscription queue depth, messages', read_only=True,
             integer_range=[IntegerRange(from_value=1, to_value=100000, step=1)]))
@@ -206,6 +214,8 @@ class BagLogger(Node):
         self._summary_file = Path(self.get_parameter('summary_file').value or
                                   self.bag_path.with_name(self.bag_path.name + '_summary.yaml'))
         self.writer: BagWriter | None = None
+        # The writer, kept after it is closed, for its retention counts.
+        self._retention: BagWriter | None = None
         try:
             self.writer = BagWriter(
                 self.bag_path,
@@ -214,10 +224,13 @@ class BagLogger(Node):
                 fsync=self.get_parameter('fsync').value,
                 max_bagfile_size=self.get_parameter('max_bagfile_size').value,
                 max_bagfile_duration=self.get_parameter('max_bagfile_duration').value,
+                retain_bytes=self.get_parameter('retain_bytes').value,
+                retain_duration=self.get_parameter('retain_duration').value,
                 custom_data={'recorder': 'vibsep logger', 'namespace': self._namespace})
         except (BagWriteError, ValueError) as error:
             self._fail(f'cannot record: {error}')
         else:
+            self._retention = self.writer
             self.get_logger().info(f'recording {self._namespace} and '
                                    f'{sorted(self._extra_topics)} to {self.bag_path}')
 
@@ -482,6 +495,8 @@ class BagLogger(Node):
                 (self._last_receive_ns - self._first_receive_ns) * 1e-9, 3),
             'messages': sum(s.received for s in self._stats.values()),
             'lost': sum(s.lost for s in self._stats.values()),
+            'deleted_files': self._retention.deleted_files if self._retention else 0,
+            'deleted_messages': self._retention.deleted_messages if self._retention else 0,
             'topics': topics,
         }
 

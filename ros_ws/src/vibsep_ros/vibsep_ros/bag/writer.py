@@ -8,6 +8,12 @@ type holding the full definition text (dependencies appended after a line of 80 
 ``offered_qos_profiles`` and ``topic_type_hash`` metadata, zstd chunks, and, when finished, the
 ``rosbag2`` metadata record.
 
+Retention (``retain_bytes``, ``retain_duration``): once the bag's files together hold more
+bytes, or the oldest finished file ended longer ago than the duration before the newest
+message, the oldest finished files are deleted, whole, and ``metadata.yaml`` lists only the
+files left with their counts (topics with no message left stay listed with count 0). The file
+being written is never deleted, so the limit holds to within one split file.
+
 Hard-stop safety: a chunk is closed and written whenever it holds ``chunk_size`` bytes or
 ``flush_interval`` seconds have passed since the last flush, together with a complete end of
 file (:mod:`vibsep_ros.bag.mcap_file`), and ``metadata.yaml`` is rewritten (atomically)
@@ -256,11 +262,14 @@ class FileRecord:
     start_ns: int | None = None
     end_ns: int | None = None
     message_count: int = 0
+    # Messages per topic in this file (what deleting it takes from the topics' counts).
+    topic_counts: dict = dataclasses.field(default_factory=dict)
 
-    def add(self, log_time_ns: int) -> None:
+    def add(self, log_time_ns: int, topic: str) -> None:
         self.start_ns = log_time_ns if self.start_ns is None else min(self.start_ns, log_time_ns)
         self.end_ns = log_time_ns if self.end_ns is None else max(self.end_ns, log_time_ns)
         self.message_count += 1
+        self.topic_counts[topic] = self.topic_counts.get(topic, 0) + 1
 
     def metadata_entry(self) -> dict:
         return {
@@ -347,6 +356,12 @@ class BagWriter:
         loses. :meth:`flush_if_due` should be called at least this often when idle.
     fsync : bool
         Also ``fsync`` each flush, so the data survives power loss, not only a killed process.
+    retain_bytes : int
+        Delete the oldest finished files while all files hold more bytes than this (0: keep
+        everything). Needs a split limit.
+    retain_duration : float
+        Delete the oldest finished files that ended more than this many seconds of receive
+        time before the newest message (0: keep everything). Needs a split limit.
     custom_data : mapping of str to str, optional
         Stored as rosbag2 ``custom_data`` in the metadata.
 
@@ -360,6 +375,7 @@ class BagWriter:
 
     def __init__(self, path, *, max_bagfile_size: int = 0, max_bagfile_duration: float = 0.0,
                  chunk_size: int = 1024 * 1024, flush_interval: float = 0.5, fsync: bool = True,
+                 retain_bytes: int = 0, retain_duration: float = 0.0,
                  custom_data: Mapping[str, str] | None = None):
         if max_bagfile_size < 0:
             raise ValueError(f'max_bagfile_size: must be >= 0 bytes (got {max_bagfile_size})')
@@ -370,12 +386,25 @@ class BagWriter:
             raise ValueError(f'chunk_size: must be >= 1024 bytes (got {chunk_size})')
         if not 0 < flush_interval <= 60:
             raise ValueError(f'flush_interval: must be in (0, 60] s (got {flush_interval})')
+        if retain_bytes < 0 or not retain_duration >= 0:
+            raise ValueError(f'retain_bytes, retain_duration: must be >= 0 (got {retain_bytes} '
+                             f'bytes, {retain_duration} s)')
+        if (retain_bytes or retain_duration) and not (max_bagfile_size or max_bagfile_duration):
+            raise ValueError('retain_bytes, retain_duration: files are deleted whole, so '
+                             'max_bagfile_size or max_bagfile_duration must be > 0')
         self.path = Path(path)
         self._max_size = int(max_bagfile_size)
         self._max_duration_ns = int(max_bagfile_duration * 1e9)
         self._chunk_size = int(chunk_size)
         self._flush_interval_ns = int(flush_interval * 1e9)
         self._fsync = fsync
+        self._retain_bytes = int(retain_bytes)
+        self._retain_duration_ns = int(retain_duration * 1e9)
+        # Sizes of the finished files, bytes, by name (the open one is asked for its own).
+        self._finished_sizes: dict[str, int] = {}
+        self.deleted_files = 0
+        self._files_opened = 0
+        self.deleted_messages = 0
         self._custom_data = dict(custom_data or {})
         self._topics: dict[str, TopicRecord] = {}
         self._files: list[FileRecord] = []
@@ -474,12 +503,13 @@ class BagWriter:
             self._finish_file()
             self._open_file()
             current = self._files[-1]
+            self._apply_retention(int(log_time_ns))
         self._file.add_message(
             self._channel_ids[topic], log_time=int(log_time_ns), data=bytes(data),
             publish_time=int(log_time_ns if publish_time_ns is None else publish_time_ns),
             sequence=int(sequence) & 0xFFFFFFFF)
         record.message_count += 1
-        current.add(int(log_time_ns))
+        current.add(int(log_time_ns), topic)
         if self._file.pending_bytes >= self._chunk_size:
             self.flush()
         else:
@@ -542,13 +572,15 @@ class BagWriter:
         return failure
 
     def _open_file(self) -> None:
-        file_record = FileRecord(f'{self.path.name}_{len(self._files)}.mcap')
+        # Numbered by files opened, not files left (retention deletes the oldest).
+        file_record = FileRecord(f'{self.path.name}_{self._files_opened}.mcap')
         try:
             self._file = McapFile(self.path / file_record.path, MCAP_PROFILE, LIBRARY)
         except OSError as error:
             raise BagWriteError(error.errno, f'cannot create {self.path / file_record.path}: '
                                 f'{error.strerror}') from error
         self._files.append(file_record)
+        self._files_opened += 1
         self._schema_ids = {}
         self._channel_ids = {}
         for record in self._topics.values():
@@ -577,6 +609,35 @@ class BagWriter:
             self._file.close()
         except OSError as error:
             raise self._write_error(error) from error
+        self._finished_sizes[self._files[-1].path] = self._file.size
+
+    def _apply_retention(self, newest_ns: int) -> None:
+        """Delete the oldest finished files beyond the retention limits (not the open one)."""
+        def over_limit() -> bool:
+            oldest = self._files[0]
+            if self._retain_duration_ns and oldest.end_ns is not None and \
+                    newest_ns - oldest.end_ns > self._retain_duration_ns:
+                return True
+            total = sum(self._finished_sizes.values()) + self._file.size
+            return bool(self._retain_bytes and total > self._retain_bytes)
+
+        deleted = False
+        while len(self._files) > 1 and over_limit():
+            oldest = self._files.pop(0)
+            try:
+                (self.path / oldest.path).unlink(missing_ok=True)
+            except OSError as error:
+                self._files.insert(0, oldest)
+                raise BagWriteError(error.errno, f'cannot delete {self.path / oldest.path} '
+                                    f'(retention): {error.strerror}') from error
+            self._finished_sizes.pop(oldest.path, None)
+            for topic, count in oldest.topic_counts.items():
+                self._topics[topic].message_count -= count
+            self.deleted_files += 1
+            self.deleted_messages += oldest.message_count
+            deleted = True
+        if deleted:
+            self._write_metadata()
 
     def _write_metadata(self) -> None:
         write_metadata_file(
