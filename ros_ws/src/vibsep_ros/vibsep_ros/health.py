@@ -6,8 +6,8 @@ the health level the node reports from a diagnosis.
 
 Sensors are the twin's ``corner_1`` .. ``corner_4`` at the spring points (a measured machine's
 sensors use the same names, axes and units). Each sensor's window is its last
-``round(window_s * rate)`` samples up to a common end (:func:`vibsep_ros.monitoring.last_samples`);
-the shaft angle of ``shafts/joint_states`` is interpolated at the samples when it covers them.
+``round(window_s * rate)`` samples up to a common end, the shaft angle of ``shafts/joint_states``
+interpolated at the samples when it covers them (:func:`vibsep_ros.monitoring.sensor_windows`).
 """
 
 import dataclasses
@@ -17,7 +17,7 @@ import numpy as np
 from vibsep_core import diagnosis
 from vibsep_core.sensors import corner_positions
 from vibsep_ros.interface import DEFAULT_SENSOR_NAMES
-from vibsep_ros.monitoring import RATE_AGREEMENT, SensorDataError, last_samples
+from vibsep_ros.monitoring import SensorDataError, WindowTooShortError, sensor_windows
 
 OK, WARN, ERROR = 0, 1, 2
 
@@ -101,34 +101,15 @@ def window_diagnosis(stamps, accelerations, params, *, shaft=None, window_s=diag
                               f'{", ".join(names)} at the spring points)')
     if end_ns is None:
         end_ns = min(int(stamps[name][-1]) for name in names)
-    windows, rates, window_stamps = [], [], []
-    for name in names:
-        series = np.asarray(stamps[name], dtype=np.int64)
-        try:
-            cut, rate = last_samples(name, series, window_s, end_ns)
-        except SensorDataError as error:
-            if 'too short' in str(error):
-                available = (series[series <= end_ns][-1] - series[0]) * 1e-9 if series.size else 0.0
-                raise SensorDataError(f'too short: {available:.3g} s of {name} samples, the diagnosis needs '
-                                      f'{window_s:g} s of steady running') from None
-            raise
-        windows.append(np.asarray(accelerations[name], dtype=float)[cut])
-        window_stamps.append(series[cut])
-        rates.append(rate)
-    rate = float(np.mean(rates))
-    if max(abs(r - rate) for r in rates) > RATE_AGREEMENT * rate:
-        raise SensorDataError('sensors at different rates: ' + ', '.join(
-            f'{name} {value:.6g} Hz' for name, value in zip(names, rates, strict=True)))
-    count = min(window.shape[0] for window in windows)
-    acceleration = np.stack([window[-count:] for window in windows], axis=1)
-    sample_stamps = window_stamps[0][-count:]
-    shaft_angle = None
-    if shaft is not None and len(shaft.stamps_ns) >= 2:
-        reference = np.asarray(shaft.stamps_ns, dtype=np.int64)
-        if reference[0] <= sample_stamps[0] and sample_stamps[-1] <= reference[-1]:
-            # Relative to the first joint state, so that float64 keeps the ns of long runs.
-            shaft_angle = np.interp((sample_stamps - reference[0]).astype(float),
-                                    (reference - reference[0]).astype(float), np.unwrap(shaft.angle))
+    try:
+        window = sensor_windows({name: stamps[name] for name in names}, accelerations, window_s, end_ns, shaft)
+    except WindowTooShortError:
+        available = min((np.asarray(stamps[name])[-1] - np.asarray(stamps[name])[0]) * 1e-9 for name in names)
+        raise SensorDataError(f'too short: {available:.3g} s of sensor samples, the diagnosis needs '
+                              f'{window_s:g} s of steady running') from None
+    acceleration = np.stack([window.accelerations[name] for name in names], axis=1)
+    shaft_angle = None if window.shaft_angles is None else window.shaft_angles[names[0]]
+    count, rate = window.samples, window.rate
     return diagnosis.diagnose(acceleration, rate, params, shaft_angle=shaft_angle, positions=corner_positions(params),
                               window_s=count / rate, min_window_s=0.999 * count / rate,
                               thresholds=thresholds or diagnosis.Thresholds())

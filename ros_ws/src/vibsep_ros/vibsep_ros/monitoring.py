@@ -30,6 +30,10 @@ class SensorDataError(ValueError):
     """Samples that do not give figures: missing, too short, or not uniformly sampled."""
 
 
+class WindowTooShortError(SensorDataError):
+    """Fewer samples than the window needs."""
+
+
 @dataclasses.dataclass(frozen=True)
 class ShaftSeries:
     """Shaft 1 of ``shafts/joint_states``: the phase reference of the figures.
@@ -137,7 +141,7 @@ def last_samples(name, stamps_ns, window_s, end_ns):
     rate = uniform_rate(stamps[max(0, stop - RATE_ESTIMATE_SAMPLES):stop], name)
     count = round(window_s * rate)
     if count < 8 or stop < count:
-        raise SensorDataError(
+        raise WindowTooShortError(
             f'{name}: too short for the window: window_s = {window_s:g} s needs {max(count, 8)} samples '
             f'at {rate:.6g} Hz, the data hold {stop} up to the window end')
     window = slice(stop - count, stop)
@@ -192,10 +196,77 @@ def window_figures(stamps, accelerations, *, window_s=figures.DEFAULT_WINDOW_S,
         if shaft is not None and len(shaft.stamps_ns) >= 2 and \
                 end_ns - window_s * 1e9 < shaft.stamps_ns[-1] < end_ns:
             end_ns = int(shaft.stamps_ns[-1])
+    window = sensor_windows(stamps, accelerations, window_s, end_ns, shaft)
+    result = figures.machine_figures(window.accelerations, window.rate, shaft_angles=window.shaft_angles,
+                                     window_s=window.samples / window.rate, harmonics=harmonics)
+    return WindowFigures(figures=result, end_ns=window.end_ns, samples=window.samples, rate=window.rate,
+                         speed_source='fundamental' if window.shaft_angles is None else 'shafts/joint_states')
+
+
+@dataclasses.dataclass(frozen=True)
+class SensorWindows:
+    """The same last window of several sensors, and the shaft angle at its samples.
+
+    Attributes
+    ----------
+    accelerations : dict of str to numpy.ndarray
+        Sensor name -> ``linear_acceleration`` (samples, 3), m/s^2, sensor axes.
+    stamps : dict of str to numpy.ndarray
+        Sensor name -> stamps (samples,), int64, ns.
+    rate : float
+        The sensors' common sample rate, Hz.
+    shaft_angles : dict of str to numpy.ndarray or None
+        Sensor name -> shaft 1 angle at its samples (samples,), rad; None when the joint states
+        do not cover the window.
+    """
+
+    accelerations: dict
+    stamps: dict
+    rate: float
+    shaft_angles: dict | None
+
+    @property
+    def samples(self):
+        """Samples per sensor."""
+        return next(iter(self.stamps.values())).size
+
+    @property
+    def end_ns(self):
+        """Stamp of the window's last sample (the earliest over the sensors), ns."""
+        return min(int(series[-1]) for series in self.stamps.values())
+
+
+def sensor_windows(stamps, accelerations, window_s, end_ns, shaft=None):
+    """Cut every sensor to its last ``window_s`` up to ``end_ns``, with the shaft angle.
+
+    Parameters
+    ----------
+    stamps : mapping of str to array_like of int
+        Sensor name -> sample stamps (n_i,), ns, increasing; the window's sensors.
+    accelerations : mapping of str to array_like
+        Sensor name -> ``linear_acceleration`` (n_i, 3), m/s^2 (at least the names of ``stamps``).
+    window_s : float
+        s.
+    end_ns : int
+        Each window holds the last samples stamped at or before it.
+    shaft : ShaftSeries, optional
+        Joint states; the shaft angle is interpolated at the samples when they cover the window.
+
+    Returns
+    -------
+    SensorWindows
+        Every sensor with the same number of samples.
+
+    Raises
+    ------
+    SensorDataError
+        Too few samples (:class:`WindowTooShortError`), non-uniform stamps, sensors at
+        different rates.
+    """
     windows, rates, cuts = {}, {}, {}
     for name, series in stamps.items():
         cuts[name], rates[name] = last_samples(name, series, window_s, end_ns)
-        windows[name] = np.asarray(accelerations[name])[cuts[name]]
+        windows[name] = np.asarray(accelerations[name], dtype=float)[cuts[name]]
     rate = float(np.mean(list(rates.values())))
     if max(abs(r - rate) for r in rates.values()) > RATE_AGREEMENT * rate:
         raise SensorDataError('sensors at different rates: ' + ', '.join(
@@ -213,8 +284,4 @@ def window_figures(stamps, accelerations, *, window_s=figures.DEFAULT_WINDOW_S,
             shaft_angles = {name: np.interp((series - reference[0]).astype(float),
                                             (reference - reference[0]).astype(float), shaft.angle)
                             for name, series in window_stamps.items()}
-    result = figures.machine_figures(windows, rate, shaft_angles=shaft_angles,
-                                     window_s=count / rate, harmonics=harmonics)
-    end_ns = min(int(series[-1]) for series in window_stamps.values())
-    return WindowFigures(figures=result, end_ns=end_ns, samples=count, rate=rate,
-                         speed_source='fundamental' if shaft_angles is None else 'shafts/joint_states')
+    return SensorWindows(accelerations=windows, stamps=window_stamps, rate=rate, shaft_angles=shaft_angles)
