@@ -5,6 +5,7 @@ import time
 
 import numpy as np
 import pytest
+import rerun as rr
 from geometry_msgs.msg import Pose, PoseArray, PoseStamped
 from numpy.testing import assert_allclose
 from rclpy.node import Node
@@ -12,10 +13,11 @@ from rclpy.parameter import Parameter
 from rerun.chunk import RrdReader
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64
-from vibsep_core.model import frame_rotation
 
+from vibsep_core.model import frame_rotation
 from vibsep_ros import interface
 from vibsep_ros.rerun.scene import FRAME_COORDINATES, TIMELINE
+from vibsep_ros.rerun.sink import RrdSegments
 from vibsep_ros.visualizer import Visualizer
 
 # Per process, so that parallel runs of the suite (other checkouts, CI) do not cross-talk.
@@ -44,7 +46,7 @@ def _scalars(path, entity):
         if chunk.entity_path == entity:
             batch = chunk.to_record_batch()
             for t, v in zip(batch.column(TIMELINE).cast('int64').to_pylist(),
-                            batch.column('Scalars:scalars').to_pylist()):
+                            batch.column('Scalars:scalars').to_pylist(), strict=True):
                 values[t] = v[0]
     return [values[t] for t in sorted(values)]
 
@@ -110,3 +112,61 @@ def test_parameter_changes(ros, tmp_path, name, value, accepted, reason):
     if accepted:
         assert visualizer.scene.spectrum_coordinate == value
     visualizer.destroy_node()
+
+
+def test_rrd_segments_beyond_the_retained_bytes_are_deleted(ros, tmp_path):
+    """Segments of 0.3 s with room for almost nothing: only the newest segments are left,
+    each a whole recording (static geometry and samples)."""
+    context, executor, add = ros
+    visualizer = Visualizer(context=context, parameter_overrides=[
+        Parameter('output', value=str(tmp_path / 'live.rrd')),
+        Parameter('record_namespace', value=NAMESPACE),
+        Parameter('segment_duration', value=0.3), Parameter('retain_bytes', value=1)])
+    executor.add_node(visualizer)
+    source = add(Node('source', namespace=NAMESPACE, context=context))
+    poses = source.create_publisher(PoseStamped, interface.FRAME_POSE, interface.STATE_QOS)
+    deadline = time.monotonic() + 20
+    k = 0
+    while not (tmp_path / 'live_0004.rrd').exists():
+        assert time.monotonic() < deadline, 'no fifth segment'
+        poses.publish(_pose(k, COORDINATES[k % len(COORDINATES)]))
+        k += 1
+        executor.spin_once(timeout_sec=0.01)
+    executor.remove_node(visualizer)
+    visualizer.destroy_node()
+    left = sorted(p.name for p in tmp_path.glob('*.rrd'))
+    # The newest one only (a rotation may have happened after the loop saw the fifth).
+    assert len(left) == 1 and left[0] >= 'live_0004.rrd'
+    entities = {chunk.entity_path for chunk in RrdReader(tmp_path / left[0]).stream()}
+    assert '/world/frame/box' in entities
+
+
+@pytest.mark.parametrize('retain, left', [
+    ({'retain_bytes': 1}, ['s_0003.rrd']),
+    ({}, ['s_0000.rrd', 's_0001.rrd', 's_0002.rrd', 's_0003.rrd']),
+])
+def test_rrd_segments_each_hold_their_samples(tmp_path, retain, left):
+    """Segments cut by hand: each is a recording of its own samples; the oldest go first."""
+    recording = rr.RecordingStream('vibsep', recording_id='segments')
+    segments = RrdSegments(recording, tmp_path / 's.rrd', segment_duration=1e6, **retain)
+    for index in range(4):
+        if index:
+            segments.next_segment()
+        recording.log('world/frame/box', rr.Boxes3D(half_sizes=[[1, 1, 1]]), static=True)
+        recording.send_columns('plots/coordinates/x', indexes=[rr.TimeColumn(
+            TIMELINE, duration=np.array([index, index + 1], dtype='timedelta64[s]'))],
+            columns=rr.Scalars.columns(scalars=[float(index), index + 0.5]))
+    recording.flush()
+    recording.disconnect()
+    assert sorted(p.name for p in tmp_path.glob('*.rrd')) == left
+    for name in left:
+        index = int(name[2:6])
+        assert _scalars(tmp_path / name, '/plots/coordinates/x') == [index, index + 0.5]
+
+
+def test_retention_without_segments_is_refused(ros, tmp_path):
+    context, _, _ = ros
+    with pytest.raises(ValueError, match='need the file sink and segment_duration > 0'):
+        Visualizer(context=context, parameter_overrides=[
+            Parameter('output', value=str(tmp_path / 'v.rrd')),
+            Parameter('retain_bytes', value=1000)])

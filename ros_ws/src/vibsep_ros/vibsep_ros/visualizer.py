@@ -22,14 +22,14 @@ from vibsep_core.params import ParameterError, load_params
 from vibsep_ros import interface
 from vibsep_ros.intake import Intake, drain
 from vibsep_ros.rerun.scene import FRAME_COORDINATES, SeparatorScene, log_message
-from vibsep_ros.rerun.sink import SINKS, open_sink
+from vibsep_ros.rerun.sink import SINKS, RrdSegments, open_sink
 from vibsep_ros.runtime import descriptor, run
 
 NODE_NAME = 'visualizer'
 # Parameters read once in __init__ (the on-set callback is added after they are declared).
 FIXED_AT_START = ('sink', 'output', 'connect_url', 'grpc_port', 'web_port', 'record_namespace',
                   'params_file', 'trail_length', 'spectrum_window', 'scene_period',
-                  'batch_period')
+                  'batch_period', 'segment_duration', 'retain_bytes', 'retain_duration')
 SHOWN_TOPICS = (interface.FRAME_POSE, interface.JOINT_STATES, interface.SETPOINT,
                 interface.SIFTING_POINTS)
 
@@ -66,6 +66,15 @@ class Visualizer(Node):
             constraints=str(FRAME_COORDINATES)))
         self.declare_parameter('spectrum_window', 2.0, descriptor(
             's of simulation time analysed by the spectrum', double, floating=(0.1, 60.0)))
+        self.declare_parameter('segment_duration', 0.0, descriptor(
+            'wall-clock s per .rrd segment of the file sink (<output stem>_0000.rrd ...; 0: one '
+            'file)', double, floating=(0.0, 1e6)))
+        self.declare_parameter('retain_bytes', 0, descriptor(
+            'bytes the .rrd segments may hold: the oldest are deleted beyond (0: no limit; '
+            'needs segment_duration)', integer, integer=(0, 2**62)))
+        self.declare_parameter('retain_duration', 0.0, descriptor(
+            's a closed .rrd segment is kept (0: no limit; needs segment_duration)', double,
+            floating=(0.0, 1e9)))
         self.declare_parameter('drain_period', 0.1, descriptor(
             'wall-clock s between two takes of the arrived messages', double,
             floating=(0.01, 1.0)))
@@ -84,10 +93,22 @@ class Visualizer(Node):
         namespace = value('record_namespace') or (
             self.get_namespace() if self.get_namespace() != '/' else interface.DEFAULT_NAMESPACE)
         self.recording = rr.RecordingStream('vibsep', recording_id=f'live:{namespace}')
-        self.sink_description = open_sink(
-            self.recording, value('sink'), output=value('output'),
-            connect_url=value('connect_url'), grpc_port=value('grpc_port'),
-            web_port=value('web_port'))
+        self._segments = None
+        if value('retain_bytes') or value('retain_duration') or value('segment_duration'):
+            if value('sink') != 'file' or not value('segment_duration'):
+                raise ValueError('segment_duration, retain_bytes, retain_duration: need the '
+                                 'file sink and '
+                                 'segment_duration > 0 (segments are deleted whole)')
+            self._segments = RrdSegments(
+                self.recording, value('output'), segment_duration=value('segment_duration'),
+                retain_bytes=value('retain_bytes'), retain_duration=value('retain_duration'))
+            self.sink_description = f'writing {self._segments.segments[0][0]} and on, ' \
+                f'{value("segment_duration"):g} s each'
+        else:
+            self.sink_description = open_sink(
+                self.recording, value('sink'), output=value('output'),
+                connect_url=value('connect_url'), grpc_port=value('grpc_port'),
+                web_port=value('web_port'))
         self.scene = SeparatorScene(
             self.recording, load_params(value('params_file') or None),
             motion_scale=value('motion_scale'), trail_length=value('trail_length'),
@@ -126,6 +147,10 @@ class Visualizer(Node):
                 log_message(self.scene, relative, message)
         if self.scene.shown == shown:
             self.scene.flush()
+        if self._segments is not None and self._segments.due():
+            self.scene.flush()
+            self._segments.next_segment()
+            self.scene.log_static()
 
     def _apply_parameters(self, parameters):
         for parameter in parameters:

@@ -179,6 +179,11 @@ class SeparatorScene:
         self._next_spectrum_ns = None
         self.recording.send_blueprint(blueprint(coordinate))
 
+    def log_static(self) -> None:
+        """Log the blueprint and the static geometry again (into a new ``.rrd`` segment)."""
+        self.recording.send_blueprint(blueprint(self.spectrum_coordinate))
+        self._log_static_geometry()
+
     def _set_time(self, nanoseconds: int) -> None:
         self.last_time_ns = nanoseconds
         self.recording.set_time(TIMELINE, duration=np.timedelta64(nanoseconds, 'ns'))

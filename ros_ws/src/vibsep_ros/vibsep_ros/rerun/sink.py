@@ -1,5 +1,8 @@
 """Where a live Rerun recording goes: a file, a viewer started or running, or a web viewer."""
 
+import time
+from pathlib import Path
+
 import rerun as rr
 
 SINKS = ('file', 'spawn', 'connect', 'serve')
@@ -48,3 +51,83 @@ def open_sink(recording: rr.RecordingStream, sink: str, *, output: str, connect_
     url = recording.serve_grpc(grpc_port=grpc_port)
     rr.serve_web_viewer(web_port=web_port, open_browser=False, connect_to=url)
     return f'web viewer on http://127.0.0.1:{web_port} (data {url})'
+
+
+class RrdSegments:
+    """The file sink cut into segments ``<stem>_0000.rrd``, ``<stem>_0001.rrd`` ...
+
+    A recording left running grows about 10 MB a minute; cut into segments, the oldest ones
+    are deleted once all of them hold more than ``retain_bytes`` or a segment was closed more
+    than ``retain_duration`` seconds ago. The segment being written is never deleted. Each
+    segment is a whole recording: the caller logs the static data (geometry, blueprint)
+    again after :meth:`next_segment`.
+
+    Parameters
+    ----------
+    recording : rerun.RecordingStream
+        The recording, not yet attached to a sink.
+    output : str or Path
+        ``.rrd`` path the segment names derive from.
+    segment_duration : float
+        Wall-clock seconds per segment (> 0).
+    retain_bytes : int
+        Bytes all segments may hold (0: no limit).
+    retain_duration : float
+        Seconds a closed segment is kept (0: no limit).
+
+    Raises
+    ------
+    ValueError
+        On a non-positive segment duration or a negative limit.
+    """
+
+    def __init__(self, recording: rr.RecordingStream, output, *, segment_duration: float,
+                 retain_bytes: int = 0, retain_duration: float = 0.0):
+        if not segment_duration > 0:
+            raise ValueError(f'segment_duration: must be > 0 s (got {segment_duration})')
+        if retain_bytes < 0 or not retain_duration >= 0:
+            raise ValueError(f'retain_bytes, retain_duration: must be >= 0 (got {retain_bytes} '
+                             f'bytes, {retain_duration} s)')
+        self.recording = recording
+        self._output = Path(output)
+        self._segment_s = float(segment_duration)
+        self._retain_bytes = int(retain_bytes)
+        self._retain_s = float(retain_duration)
+        # [path, monotonic time it was closed (None: open)], oldest first.
+        self.segments: list[list] = []
+        self._opened = 0
+        self._open()
+
+    def _open(self) -> None:
+        path = self._output.with_name(
+            f'{self._output.stem}_{self._opened:04d}{self._output.suffix}')
+        self.recording.save(path)
+        self.segments.append([path, None])
+        self._opened += 1
+        self._opened_at = time.monotonic()
+
+    def due(self) -> bool:
+        """Whether the open segment has lasted ``segment_duration``."""
+        return time.monotonic() - self._opened_at >= self._segment_s
+
+    def next_segment(self) -> Path:
+        """Close the open segment, start the next one and delete the oldest beyond the limits.
+
+        Returns
+        -------
+        Path
+            The new segment's file.
+        """
+        self.recording.flush()
+        self.segments[-1][1] = time.monotonic()
+        self._open()
+        now = time.monotonic()
+        while len(self.segments) > 1:
+            path, closed_at = self.segments[0]
+            total = sum(p.stat().st_size for p, _ in self.segments if p.exists())
+            if not ((self._retain_s and now - closed_at > self._retain_s) or
+                    (self._retain_bytes and total > self._retain_bytes)):
+                break
+            path.unlink(missing_ok=True)
+            self.segments.pop(0)
+        return self.segments[-1][0]
