@@ -30,12 +30,13 @@ def domain_for(offset):
 class Twin:
     """One ``twin.sh`` process group; ``stop()`` is Ctrl-C."""
 
-    def __init__(self, log_path, *args, domain_id, env=None, prefix=()):
+    def __init__(self, log_path, *args, domain_id, env=None, prefix=(), logger=False):
         self.log_path = Path(log_path)
         environment = dict(os.environ, ROS_DOMAIN_ID=str(domain_id), **(env or {}))
+        recorders = ['--no-rerun'] if logger else ['--no-log', '--no-rerun']
         with open(self.log_path, 'wb') as log:
             self.process = subprocess.Popen(
-                [*prefix, 'bash', str(TWIN_SH), '--no-log', '--no-rerun', *args],
+                [*prefix, 'bash', str(TWIN_SH), *recorders, *args],
                 env=environment, stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
                 start_new_session=True)
 
@@ -52,6 +53,17 @@ class Twin:
             assert self.process.poll() is None, f'twin exited early:\n{self.log()}'
             time.sleep(0.1)
         raise AssertionError(f'{name} not started within {START_TIMEOUT_S} s:\n{self.log()}')
+
+    def newest_pid(self, name, after=None):
+        """Pid of the newest start of node ``name`` (other than pid ``after``), waiting for it."""
+        deadline = time.monotonic() + START_TIMEOUT_S
+        while time.monotonic() < deadline:
+            pids = [int(p) for p in re.findall(rf'started {name} \(pid (\d+)\)', self.log())]
+            if pids and pids[-1] != after:
+                return pids[-1]
+            assert self.process.poll() is None, f'twin exited early:\n{self.log()}'
+            time.sleep(0.05)
+        raise AssertionError(f'{name} not (re)started within {START_TIMEOUT_S} s:\n{self.log()}')
 
     def wait(self, timeout):
         try:

@@ -26,6 +26,8 @@ DEFAULT_NAMESPACE = '/vibsep'
 SIMULATOR_NODE = 'simulator'
 MOTOR_NODE = 'motor'
 MONITOR_NODE = 'monitor'
+# twin.sh --respawn: the supervisor's own node in each twin's namespace (its /diagnostics).
+SUPERVISOR_NODE = 'supervisor'
 DIAGNOSIS_NODE = 'diagnosis'
 
 # Topics (relative names unless a leading slash says otherwise).
@@ -36,6 +38,8 @@ SIFTING_POINTS = 'sifting/points'
 SIFTING_MARKERS = 'sifting/markers'
 SPEED_CMD = 'motor/speed_cmd'
 SETPOINT = 'motor/setpoint'
+# The speed command the drive accepted last (latched): a restarted drive is given it back.
+SPEED_CMD_IN_FORCE = 'motor/speed_cmd_in_force'
 CLOCK = '/clock'
 DIAGNOSTICS = '/diagnostics'
 # Virtual IMUs: one topic per sensor name (see sensor_topic); the twin's default sensors.
@@ -93,6 +97,7 @@ TOPICS = {
     SIFTING_MARKERS: (MarkerArray, MARKER_QOS),
     SPEED_CMD: (Float64, COMMAND_QOS),
     SETPOINT: (Float64, SETPOINT_QOS),
+    SPEED_CMD_IN_FORCE: (Float64, SETPOINT_QOS),
     CLOCK: (Clock, CLOCK_QOS),
     DIAGNOSTICS: (DiagnosticArray, DIAGNOSTICS_QOS),
 }

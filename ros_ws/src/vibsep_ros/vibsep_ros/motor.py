@@ -26,6 +26,7 @@ from std_msgs.msg import Float64
 
 from vibsep_ros import interface
 from vibsep_ros.interface import ns_from_stamp, stamp_from_ns
+from vibsep_ros.ratelimit import LineBudget
 from vibsep_ros.runtime import descriptor, run
 
 
@@ -68,6 +69,10 @@ class MotorNode(Node):
             'Largest accepted speed command, rad/s.', 0.0, 1000.0))
         self.declare_parameter('initial_speed', 0.0, _double(
             'Speed command in force at start, rad/s (at most max_speed).', 0.0, 1000.0))
+        self.declare_parameter('initial_setpoint', 0.0, _double(
+            'No-load speed the drive applies at start and ramps on from, rad/s (at most '
+            'max_setpoint): a restarted drive takes over a turning machine without a dip.',
+            0.0, 1000.0))
         self.declare_parameter('acceleration', 50.0, _double(
             'Ramp limit of the speed reference, rad/s^2.', 0.01, 1e5))
         self.declare_parameter('pi_enabled', False, descriptor(
@@ -96,10 +101,18 @@ class MotorNode(Node):
         if error is not None:
             raise ValueError('initial_speed: ' + error)
         self._command = initial
-        self._reference = 0.0
+        initial_setpoint = self.get_parameter('initial_setpoint').value
+        if initial_setpoint > self.get_parameter('max_setpoint').value:
+            raise ValueError(f'initial_setpoint: must be <= max_setpoint '
+                             f'{self.get_parameter("max_setpoint").value:g} rad/s '
+                             f'(got {initial_setpoint:g})')
+        self._reference = initial_setpoint
         self._integral = 0.0
         self._measured = None
-        self._setpoint = 0.0
+        self._setpoint = initial_setpoint
+        self._command_in_force = None  # the command last published on speed_cmd_in_force
+        # A flood of commands (10 000 a second) would otherwise log 10 000 lines a second.
+        self._log_budget = LineBudget()
         self._last_stamp_ns = None  # stamp of the joint state of the last control step
         self._newest = None  # (stamp ns, measured speed) of the newest joint state
         self._followed = None  # newest shaft speed of the followed machine, rad/s
@@ -109,6 +122,9 @@ class MotorNode(Node):
 
         message_type, qos = interface.TOPICS[interface.SETPOINT]
         self._setpoint_pub = self.create_publisher(message_type, interface.SETPOINT, qos)
+        message_type, qos = interface.TOPICS[interface.SPEED_CMD_IN_FORCE]
+        self._command_in_force_pub = self.create_publisher(
+            message_type, interface.SPEED_CMD_IN_FORCE, qos)
         self._diag_pub = self.create_publisher(
             DiagnosticArray, interface.DIAGNOSTICS, interface.DIAGNOSTICS_QOS)
         self._command_sub = self.create_subscription(
@@ -131,6 +147,7 @@ class MotorNode(Node):
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self.add_post_set_parameters_callback(self._after_set_parameters)
         self._publish_setpoint()
+        self._publish_command_in_force()
         self.get_logger().info(f'drive ready, speed command {self._command:g} rad/s')
 
     def _on_set_parameters(self, parameters):
@@ -154,11 +171,15 @@ class MotorNode(Node):
         error = speed_command_error(message.data, self.get_parameter('max_speed').value)
         if error is not None:
             self._rejected += 1
-            self.get_logger().warn(f'{error}; keeping {self._command:g} rad/s')
+            if self._log_budget.allow():
+                self.get_logger().warn(f'{error}; keeping {self._command:g} rad/s'
+                                       + self._log_budget.suffix())
             return
         self._accepted += 1
         self._command = message.data
-        self.get_logger().info(f'speed command {self._command:g} rad/s')
+        if self._log_budget.allow():
+            self.get_logger().info(f'speed command {self._command:g} rad/s'
+                                   + self._log_budget.suffix())
 
     def _on_joint_states(self, message):
         if message.velocity:
@@ -204,10 +225,17 @@ class MotorNode(Node):
         if setpoint != self._setpoint:
             self._setpoint = setpoint
             self._publish_setpoint()
+        self._publish_command_in_force()
 
     def _publish_setpoint(self):
         self._setpoint_pub.publish(Float64(data=self._setpoint))
         self._published += 1
+
+    def _publish_command_in_force(self):
+        # Latched, and sent at most once a control step: a flood of commands is not echoed.
+        if self._command != self._command_in_force:
+            self._command_in_force = self._command
+            self._command_in_force_pub.publish(Float64(data=self._command))
 
     def _publish_diagnostics(self):
         values = {

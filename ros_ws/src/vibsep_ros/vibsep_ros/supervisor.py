@@ -2,7 +2,11 @@
 
 Ctrl-C, SIGTERM, SIGHUP or the end of ``--duration`` stops every node (SIGINT, then SIGTERM, then
 SIGKILL after a grace period each) and exits 0. A node that dies on its own is reported with
-its exit code, the others are stopped, and the supervisor exits with that code (1 if it was 0).
+its exit code, the others are stopped, and the supervisor exits with that code (1 if it was 0);
+with ``--respawn`` (or ``respawn: true`` in the parameter file's ``supervisor`` section) it is
+restarted instead, with exponential backoff (:mod:`vibsep_ros.respawn`), and reported on
+``/diagnostics`` (:mod:`vibsep_ros.supervision`); a node that exits 2 (bad configuration)
+still stops the twin, as a restart cannot fix it.
 Nodes run in their own sessions, so the terminal's Ctrl-C reaches only the supervisor, which
 stops them in order: the recorders last, so they see the end of the run.
 
@@ -18,6 +22,7 @@ nodes can equally be started by ``ros2 run vibsep_ros simulator`` and ``ros2 run
 
 import argparse
 import ctypes
+import dataclasses
 import datetime
 import os
 import signal
@@ -29,8 +34,11 @@ from pathlib import Path
 from ament_index_python.packages import get_package_prefix, get_package_share_directory
 
 from vibsep_ros import interface
+from vibsep_ros.respawn import settings_from_params_file
+from vibsep_ros.supervision import EXIT_BAD_CONFIGURATION, Respawner, SupervisorReporter, restart_arguments
 
 PACKAGE = 'vibsep_ros'
+REPORT_PERIOD_S = 1.0  # wall-clock s between the supervisor's /diagnostics with --respawn
 STOP_GRACE_S = 10.0
 POLL_S = 0.1
 PR_SET_PDEATHSIG = 1  # linux/prctl.h
@@ -83,6 +91,11 @@ def parse_args(argv=None):
     parser.add_argument('--network', action='store_true',
                         help='open DDS discovery to the network (ROS_AUTOMATIC_DISCOVERY_RANGE='
                         'SUBNET); by default it stays on this host')
+    parser.add_argument('--respawn', action='store_true',
+                        help='restart a node that dies, with exponential backoff, reported on '
+                        '/diagnostics (<namespace>/supervisor) and here; also "respawn: true" '
+                        'in the parameter file\'s supervisor section (without it a dying node '
+                        'stops the twin)')
     args = parser.parse_args(argv)
     if args.duration is not None and not args.duration > 0:
         parser.error(f'--duration: must be > 0 s (got {args.duration:g})')
@@ -130,9 +143,13 @@ def node_commands(args, executables_dir, out_dir):
     return nodes
 
 
-def _twin_commands(args, executables_dir, namespace, out_dir, clock):
-    params_file = args.params_file or str(
+def _params_file(args):
+    return args.params_file or str(
         Path(get_package_share_directory(PACKAGE)) / 'config' / 'twin.yaml')
+
+
+def _twin_commands(args, executables_dir, namespace, out_dir, clock):
+    params_file = _params_file(args)
     common = ['--ros-args', '-r', f'__ns:={namespace}', '--params-file', params_file]
     nodes = []
     # Recorders (the logger helper's executables), started when installed and not disabled.
@@ -164,14 +181,19 @@ def _twin_commands(args, executables_dir, namespace, out_dir, clock):
     return nodes
 
 
+# Resolved before any fork: with --respawn the supervisor has DDS threads, and a child
+# between fork and exec should not need the dynamic loader's lock.
+_LIBC = ctypes.CDLL(None, use_errno=True)
+_PRCTL = _LIBC.prctl
+
+
 def _stop_with_parent():
     """In the child before exec: get SIGINT if the supervisor dies (Linux prctl).
 
     The nodes run in their own sessions, so without this a killed supervisor would leave
     them running.
     """
-    libc = ctypes.CDLL(None, use_errno=True)
-    if libc.prctl(PR_SET_PDEATHSIG, signal.SIGINT, 0, 0, 0) != 0:
+    if _PRCTL(PR_SET_PDEATHSIG, signal.SIGINT, 0, 0, 0) != 0:
         raise OSError(ctypes.get_errno(), 'prctl(PR_SET_PDEATHSIG) failed')
 
 
@@ -190,6 +212,14 @@ class Group:
     def request_stop(self, reason):
         if self.stop_requested is None:
             self.stop_requested = reason
+
+    def remove(self, name):
+        """Forget the (exited) child ``name``."""
+        self.children = [child for child in self.children if child[0] != name]
+
+    def pid(self, name):
+        """Pid of the running child ``name``, None if it is not running."""
+        return next((p.pid for n, p in self.children if n == name and p.poll() is None), None)
 
     def first_exited(self):
         """``(name, returncode)`` of a child that has exited, else ``None``."""
@@ -231,6 +261,61 @@ class Group:
         return clean
 
 
+class _Respawning:
+    """``--respawn``: restart dead nodes (:mod:`vibsep_ros.supervision`), report them."""
+
+    def __init__(self, args, settings, commands, group, env):
+        self.args, self.commands, self.group, self.env = args, commands, group, env
+        self.respawner = Respawner(settings, commands)
+        now = time.monotonic()
+        for name in commands:
+            self.respawner.started(name, now)
+        self.reporter = SupervisorReporter([twin[1] for twin in fleet(args, Path())])
+        self.next_report = now
+        report(f'respawn on: a node that dies is restarted after {settings.initial_delay:g} s, '
+               f'doubling to at most {settings.max_delay:g} s while it keeps dying within '
+               f'{settings.stable_period:g} s of its start')
+
+    def twin_of(self, name):
+        """``(base name, namespace)`` of node ``name``."""
+        if self.args.fleet == 1:
+            return name, self.args.namespace
+        base, index = name.rsplit('_', 1)
+        return base, f'{self.args.namespace.rstrip("/")}_{index}'
+
+    def died(self, name, code):
+        self.group.remove(name)
+        delay = self.respawner.died(name, code, time.monotonic())
+        report(f'{name} exited with code {code}; restarting it in {delay:g} s '
+               f'(consecutive failures: {self.respawner.backoff[name].consecutive_failures})')
+        self.next_report = time.monotonic()
+
+    def step(self, seconds):
+        """Restart what is due, report each second, take the drive topics for ``seconds``."""
+        now = time.monotonic()
+        for name in self.respawner.ready(now):
+            base, namespace = self.twin_of(name)
+            extra = restart_arguments(base, self.reporter.twins[namespace].in_force)
+            self.group.start(name, self.commands[name] + extra, self.env)
+            self.respawner.started(name, now)
+            report(f'restarted {name} (restart {self.respawner.backoff[name].restarts}'
+                   + (f'; {" ".join(extra[1::2])}' if extra else '') + ')')
+            self.next_report = now
+        if now >= self.next_report:
+            self.next_report = now + REPORT_PERIOD_S
+            by_twin = {}
+            for name in self.commands:
+                _, namespace = self.twin_of(name)
+                by_twin.setdefault(namespace, {})[name] = self.respawner.values(
+                    name, now, self.group.pid(name))
+            for namespace, values in by_twin.items():
+                self.reporter.twins[namespace].publish(values)
+        self.reporter.spin(seconds)
+
+    def close(self):
+        self.reporter.close()
+
+
 def main(argv=None):
     """Run the twin; return the process exit code."""
     args = parse_args(argv)
@@ -241,6 +326,14 @@ def main(argv=None):
     env['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'SUBNET' if args.network else env.get(
         'ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
     nodes = node_commands(args, executables_dir, out_dir)
+    try:
+        respawn_settings = settings_from_params_file(_params_file(args))
+    except (OSError, ValueError) as error:
+        report(f'--params-file: {error}')
+        return EXIT_BAD_CONFIGURATION
+    if args.respawn:
+        respawn_settings = dataclasses.replace(respawn_settings, enabled=True)
+    respawning = None
     if any(name.rsplit('_', 1)[0] in RECORDERS or name in RECORDERS for name, _ in nodes):
         out_dir.mkdir(parents=True, exist_ok=True)
         report(f'recordings go to {out_dir}')
@@ -258,17 +351,26 @@ def main(argv=None):
         report(f'twin running in namespace{"s" if len(twins) > 1 else ""} {", ".join(t[1] for t in twins)} (discovery '
                f'{env["ROS_AUTOMATIC_DISCOVERY_RANGE"]}; /clock from '
                f'{next((t[1] for t in twins if t[3]), "none")}); Ctrl-C stops it')
+        respawning = respawn_settings.enabled and _Respawning(
+            args, respawn_settings, dict(nodes), group, env)
         while group.stop_requested is None:
             exited = group.first_exited()
             if exited is not None:
                 name, code = exited
-                report(f'{name} exited with code {code}; stopping the others')
-                exit_code = code if code > 0 else 1
-                break
+                if not respawning or code == EXIT_BAD_CONFIGURATION:
+                    report(f'{name} exited with code {code}; stopping the others')
+                    exit_code = code if code > 0 else 1
+                    break
+                respawning.died(name, code)
             if deadline is not None and time.monotonic() >= deadline:
                 group.request_stop(f'duration of {args.duration:g} s reached')
-            time.sleep(POLL_S)
+            if respawning:
+                respawning.step(POLL_S)
+            else:
+                time.sleep(POLL_S)
     finally:
+        if respawning:
+            respawning.close()
         if group.stop_requested is not None:
             report(f'{group.stop_requested}; stopping')
         if not group.stop() and exit_code == 0:

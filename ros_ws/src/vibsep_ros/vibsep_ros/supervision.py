@@ -1,0 +1,153 @@
+"""The supervisor's respawning (``twin.sh --respawn``): restarts and their ROS side.
+
+The supervisor itself stays a plain process manager; with ``--respawn`` it also runs
+:class:`SupervisorReporter`, one small ROS node per twin (``<namespace>/supervisor``) in the
+supervisor's process, because only a process that outlives the node can say on
+``/diagnostics`` that the node is down, when it comes back and how often it was restarted (a
+restarted node could report its own restart count, but not the gap). The same node keeps, from
+the drive's latched topics, the speed command in force and the setpoint applied, which the
+restarted drive is given back (``initial_speed``, ``initial_setpoint``): the command survives
+the drive, and the drive takes over the turning shafts without braking them.
+
+A restarted logger continues its bag (``append:=true``: a new split file of the same bag).
+A restarted simulator starts from rest at simulation time 0, as after ``simulator/reset``: the
+drive ramps up again from rest to the command in force (its ramp restarts when the stamps go
+back), the recorders see the stamps go back and the logger reports the silence.
+"""
+
+import math
+
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.signals import SignalHandlerOptions
+
+from vibsep_ros import interface
+from vibsep_ros.respawn import Backoff
+
+EXIT_BAD_CONFIGURATION = 2  # vibsep_ros.runtime's: a restart cannot fix a configuration
+
+
+class Respawner:
+    """Which dead nodes to restart when, and what each one's restart looks like.
+
+    Parameters
+    ----------
+    settings : vibsep_ros.respawn.RespawnSettings
+    names : iterable of str
+        Supervised node names (``simulator``, ``motor``, ... with ``_<n>`` in a fleet).
+    """
+
+    def __init__(self, settings, names):
+        self.backoff = {name: Backoff(settings) for name in names}
+        self.due = {}  # name -> wall time of its pending restart
+        self.last_exit = {}  # name -> exit code of its last death
+
+    def started(self, name, now):
+        self.due.pop(name, None)
+        self.backoff[name].started(now)
+
+    def died(self, name, code, now):
+        """Schedule the restart of ``name``; returns its delay, s."""
+        self.last_exit[name] = code
+        delay = self.backoff[name].died(now)
+        self.due[name] = now + delay
+        return delay
+
+    def ready(self, now):
+        """Names whose restart is due at ``now``."""
+        return [name for name, at in self.due.items() if at <= now]
+
+    def values(self, name, now, pid):
+        """Diagnostics key-values of node ``name`` (``pid`` None while it is down)."""
+        backoff = self.backoff[name]
+        values = {'state': 'running' if pid is not None else 'restarting',
+                  'pid': str(pid) if pid is not None else 'none',
+                  'restarts': str(backoff.restarts),
+                  'consecutive_failures': str(backoff.consecutive_failures),
+                  'last_exit_code': str(self.last_exit.get(name, 'none'))}
+        if name in self.due:
+            values['restart_in_s'] = f'{max(0.0, self.due[name] - now):.3g}'
+        return values
+
+
+def restart_arguments(base_name, in_force):
+    """Extra ``--ros-args`` of the restart of a node (its base name, no fleet suffix).
+
+    Parameters
+    ----------
+    base_name : str
+        ``logger``, ``motor``, ...
+    in_force : dict
+        The drive's last ``speed_cmd_in_force`` and ``setpoint`` (:attr:`TwinWatch.in_force`).
+    """
+    if base_name == 'logger':
+        return ['-p', 'append:=true']
+    if base_name == interface.MOTOR_NODE:
+        extra = []
+        for parameter, topic in (('initial_speed', interface.SPEED_CMD_IN_FORCE),
+                                 ('initial_setpoint', interface.SETPOINT)):
+            value = in_force.get(topic)
+            if value is not None and math.isfinite(value):
+                extra += ['-p', f'{parameter}:={value!r}']
+        return extra
+    return []
+
+
+class TwinWatch:
+    """The supervisor's node in one twin's namespace."""
+
+    def __init__(self, namespace, context):
+        self.namespace = namespace
+        self.node = Node(interface.SUPERVISOR_NODE, namespace=namespace, context=context,
+                         start_parameter_services=False)
+        self.in_force = {}  # topic -> newest value
+        self.diagnostics = self.node.create_publisher(
+            DiagnosticArray, interface.DIAGNOSTICS, interface.DIAGNOSTICS_QOS)
+        for topic in (interface.SPEED_CMD_IN_FORCE, interface.SETPOINT):
+            message_type, qos = interface.TOPICS[topic]
+            self.node.create_subscription(message_type, topic, self._keeper(topic), qos)
+
+    def _keeper(self, topic):
+        def keep(message):
+            self.in_force[topic] = message.data
+        return keep
+
+    def publish(self, nodes):
+        """Publish the status of this twin's supervised nodes: ``{name: key-values}``."""
+        down = sorted(name for name, values in nodes.items() if values['state'] != 'running')
+        restarts = {name: int(values['restarts']) for name, values in nodes.items()}
+        status = DiagnosticStatus(
+            name=self.node.get_fully_qualified_name(), hardware_id='vibsep',
+            level=DiagnosticStatus.WARN if down else DiagnosticStatus.OK,
+            message=(f'restarting {", ".join(down)}' if down else 'all nodes running') + (
+                '; restarts: ' + ', '.join(f'{n} {c}' for n, c in restarts.items() if c)
+                if any(restarts.values()) else ''))
+        status.values = [KeyValue(key=f'{name} {key}', value=value)
+                         for name, values in nodes.items() for key, value in values.items()]
+        self.diagnostics.publish(DiagnosticArray(status=[status]))
+
+
+class SupervisorReporter:
+    """The supervisor's ROS participant: one :class:`TwinWatch` per twin namespace."""
+
+    def __init__(self, namespaces):
+        self.context = rclpy.Context()
+        # The supervisor handles its signals itself.
+        rclpy.init(context=self.context, signal_handler_options=SignalHandlerOptions.NO)
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.twins = {namespace: TwinWatch(namespace, self.context) for namespace in namespaces}
+        for twin in self.twins.values():
+            self.executor.add_node(twin.node)
+
+    def spin(self, seconds):
+        """Take the drive topics' messages for up to ``seconds``."""
+        self.executor.spin_once(timeout_sec=seconds)
+
+    def close(self):
+        for twin in self.twins.values():
+            self.executor.remove_node(twin.node)
+            twin.node.destroy_node()
+        self.executor.shutdown()
+        rclpy.try_shutdown(context=self.context)
