@@ -1,7 +1,10 @@
 """Visualizer node in a private context: the .rrd holds the frame coordinates it was sent."""
 
+import ipaddress
 import os
+import socket
 import time
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -170,3 +173,39 @@ def test_retention_without_segments_is_refused(ros, tmp_path):
         Visualizer(context=context, parameter_overrides=[
             Parameter('output', value=str(tmp_path / 'v.rrd')),
             Parameter('retain_bytes', value=1000)])
+
+
+def _free_port():
+    with socket.socket() as probe:
+        probe.bind(('127.0.0.1', 0))
+        return probe.getsockname()[1]
+
+
+def _listening(ports):
+    """``{port: {local address}}`` of the TCP sockets listening on ``ports`` (/proc/net/tcp*)."""
+    found = {}
+    for table, width in (('/proc/net/tcp', 8), ('/proc/net/tcp6', 32)):
+        for line in Path(table).read_text().splitlines()[1:]:
+            local, _, state = line.split()[1:4]
+            address, port = local.split(':')
+            if state == '0A' and int(port, 16) in ports:  # TCP_LISTEN
+                assert len(address) == width
+                raw = bytes.fromhex(address)
+                # The kernel prints each 32-bit word in host (little-endian) order.
+                words = b''.join(raw[i:i + 4][::-1] for i in range(0, len(raw), 4))
+                found.setdefault(int(port, 16), set()).add(str(ipaddress.ip_address(words)))
+    return found
+
+
+def test_serve_sink_listens_on_localhost_only(ros, tmp_path):
+    context, _, _ = ros
+    grpc_port, web_port = _free_port(), _free_port()
+    visualizer = Visualizer(context=context, parameter_overrides=[
+        Parameter('sink', value='serve'), Parameter('grpc_port', value=grpc_port),
+        Parameter('web_port', value=web_port)])
+    try:
+        listening = _listening({grpc_port, web_port})
+    finally:
+        visualizer.destroy_node()
+    assert listening == {grpc_port: {'127.0.0.1'}, web_port: {'127.0.0.1'}}
+    assert _listening({grpc_port, web_port}) == {}

@@ -4,7 +4,7 @@ The views are those of :mod:`vibsep_ros.rerun.scene`, the same ones ``vibsep rer
 writes offline. Sinks (parameter ``sink``, :mod:`vibsep_ros.rerun.sink`): ``file`` (default,
 headless: the ``.rrd`` at ``output``), ``spawn`` (start a native viewer), ``connect`` (a
 running viewer at ``connect_url``), ``serve`` (gRPC server plus the web viewer on
-``web_port``, localhost).
+``web_port``, listening on ``bind``, 127.0.0.1 unless told otherwise).
 
 The subscriptions are an :class:`vibsep_ros.intake.Intake`: a timer takes what arrived every
 ``drain_period`` and the scene sends each ``batch_period`` of simulation time as columns,
@@ -22,12 +22,13 @@ from vibsep_core.params import ParameterError, load_params
 from vibsep_ros import interface
 from vibsep_ros.intake import Intake, drain
 from vibsep_ros.rerun.scene import FRAME_COORDINATES, SeparatorScene, log_message
-from vibsep_ros.rerun.sink import SINKS, RrdSegments, open_sink
+from vibsep_ros.rerun.sink import SINKS, RrdSegments, open_sink, stop_server
 from vibsep_ros.runtime import descriptor, run
 
 NODE_NAME = 'visualizer'
 # Parameters read once in __init__ (the on-set callback is added after they are declared).
-FIXED_AT_START = ('sink', 'output', 'connect_url', 'grpc_port', 'web_port', 'record_namespace',
+FIXED_AT_START = ('sink', 'output', 'connect_url', 'grpc_port', 'web_port', 'bind',
+                  'record_namespace',
                   'params_file', 'trail_length', 'spectrum_window', 'scene_period',
                   'batch_period', 'segment_duration', 'retain_bytes', 'retain_duration')
 SHOWN_TOPICS = (interface.FRAME_POSE, interface.JOINT_STATES, interface.SETPOINT,
@@ -52,6 +53,8 @@ class Visualizer(Node):
             'gRPC port of the serve sink', integer, integer=(1024, 65535)))
         self.declare_parameter('web_port', 9090, descriptor(
             'HTTP port of the web viewer (serve sink, localhost)', integer, integer=(1024, 65535)))
+        self.declare_parameter('bind', '127.0.0.1', descriptor(
+            'address the serve sink listens on (0.0.0.0: every network)', string))
         self.declare_parameter('record_namespace', '', descriptor(
             'twin namespace shown (empty: the node\'s own, or '
             f'{interface.DEFAULT_NAMESPACE} in the root namespace)', string))
@@ -93,7 +96,7 @@ class Visualizer(Node):
         namespace = value('record_namespace') or (
             self.get_namespace() if self.get_namespace() != '/' else interface.DEFAULT_NAMESPACE)
         self.recording = rr.RecordingStream('vibsep', recording_id=f'live:{namespace}')
-        self._segments = None
+        self._segments = self._server = None
         if value('retain_bytes') or value('retain_duration') or value('segment_duration'):
             if value('sink') != 'file' or not value('segment_duration'):
                 raise ValueError('segment_duration, retain_bytes, retain_duration: need the '
@@ -105,10 +108,10 @@ class Visualizer(Node):
             self.sink_description = f'writing {self._segments.segments[0][0]} and on, ' \
                 f'{value("segment_duration"):g} s each'
         else:
-            self.sink_description = open_sink(
+            self.sink_description, self._server = open_sink(
                 self.recording, value('sink'), output=value('output'),
                 connect_url=value('connect_url'), grpc_port=value('grpc_port'),
-                web_port=value('web_port'))
+                web_port=value('web_port'), bind=value('bind'))
         self.scene = SeparatorScene(
             self.recording, load_params(value('params_file') or None),
             motion_scale=value('motion_scale'), trail_length=value('trail_length'),
@@ -166,6 +169,7 @@ class Visualizer(Node):
         self._drain()
         self.recording.flush()
         self.recording.disconnect()
+        stop_server(self._server)
         self._intake.destroy()
         super().destroy_node()
 

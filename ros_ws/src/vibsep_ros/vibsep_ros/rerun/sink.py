@@ -1,15 +1,21 @@
 """Where a live Rerun recording goes: a file, a viewer started or running, or a web viewer."""
 
+import importlib.util
+import os
+import signal
+import socket
+import subprocess
 import time
 from pathlib import Path
 
 import rerun as rr
 
 SINKS = ('file', 'spawn', 'connect', 'serve')
+SERVER_START_S = 15.0  # s a started rerun server may take to accept connections
 
 
 def open_sink(recording: rr.RecordingStream, sink: str, *, output: str, connect_url: str,
-              grpc_port: int, web_port: int) -> str:
+              grpc_port: int, web_port: int, bind: str = '127.0.0.1'):
     """Send a recording to one of :data:`SINKS`.
 
     Parameters
@@ -19,38 +25,101 @@ def open_sink(recording: rr.RecordingStream, sink: str, *, output: str, connect_
     sink : str
         ``file`` (headless, the ``.rrd`` at ``output``), ``spawn`` (start a native viewer),
         ``connect`` (a running viewer at ``connect_url``) or ``serve`` (gRPC server on
-        ``grpc_port`` plus the web viewer on ``web_port``, localhost).
+        ``grpc_port`` plus the web viewer on ``web_port``, listening on ``bind``).
     output : str
         ``.rrd`` file of the ``file`` sink.
     connect_url : str
         gRPC URL of the viewer of the ``connect`` sink.
     grpc_port, web_port : int
         Ports of the ``serve`` sink.
+    bind : str
+        Address the ``serve`` sink listens on (default this host only).
 
     Returns
     -------
-    str
+    description : str
         Where the recording goes, for the log.
+    server : subprocess.Popen or None
+        The ``serve`` sink's server process, to stop with :func:`stop_server`.
 
     Raises
     ------
     ValueError
         If ``sink`` is not one of :data:`SINKS`.
+    OSError
+        If the server does not start (port taken, ``rerun`` missing).
     """
     if sink not in SINKS:
         raise ValueError(f'sink: must be one of {SINKS} (got {sink!r})')
     if sink == 'file':
         recording.save(output)
-        return f'writing {output}'
+        return f'writing {output}', None
     if sink == 'spawn':
         recording.spawn()
-        return 'spawned a viewer'
+        return 'spawned a viewer', None
     if sink == 'connect':
         recording.connect_grpc(connect_url)
-        return f'connected to {connect_url}'
-    url = recording.serve_grpc(grpc_port=grpc_port)
-    rr.serve_web_viewer(web_port=web_port, open_browser=False, connect_to=url)
-    return f'web viewer on http://127.0.0.1:{web_port} (data {url})'
+        return f'connected to {connect_url}', None
+    server = start_server(bind, grpc_port, web_port)
+    url = f'rerun+http://127.0.0.1:{grpc_port}/proxy' if bind in ('0.0.0.0', '::') else \
+        f'rerun+http://{bind}:{grpc_port}/proxy'
+    recording.connect_grpc(url)
+    return f'web viewer on http://{bind}:{web_port} (data {url})', server
+
+
+def start_server(bind: str, grpc_port: int, web_port: int,
+                 timeout: float = SERVER_START_S) -> subprocess.Popen:
+    """Start ``rerun --serve-web`` listening on ``bind``; returns once it accepts connections.
+
+    The SDK's ``serve_grpc`` and ``serve_web_viewer`` (rerun-sdk 0.41) listen on every
+    address and take no bind address; the ``rerun`` executable does (``--bind``).
+    """
+    command = [_rerun_executable(), '--serve-web',
+               '--bind', bind, '--port', str(grpc_port), '--web-viewer-port', str(web_port)]
+    # Its own process group: a ``rerun`` wrapper script runs the binary as a child, and both
+    # are stopped together.
+    server = subprocess.Popen(command, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
+                              stderr=subprocess.PIPE, start_new_session=True)
+    host = '127.0.0.1' if bind in ('0.0.0.0', '::') else bind
+    deadline = time.monotonic() + timeout
+    while True:
+        if server.poll() is not None:
+            reason = server.stderr.read().decode(errors='replace').strip().splitlines()
+            raise OSError(f'serve sink: rerun --serve-web on {bind}:{grpc_port} exited '
+                          f'({reason[-1] if reason else f"code {server.returncode}"})')
+        try:
+            with socket.create_connection((host, grpc_port), timeout=0.2):
+                return server
+        except OSError:
+            if time.monotonic() > deadline:
+                stop_server(server)
+                raise OSError(f'serve sink: rerun --serve-web on {bind}:{grpc_port} did not '
+                              f'accept connections within {timeout:g} s') from None
+            time.sleep(0.05)  # polling a port: nothing to wait on
+
+
+def _rerun_executable() -> str:
+    """The viewer binary the SDK ships (waited for directly), else ``rerun`` on the PATH."""
+    spec = importlib.util.find_spec('rerun_cli')
+    if spec is not None and spec.origin:
+        binary = Path(spec.origin).with_name('rerun')
+        if binary.is_file():
+            return str(binary)
+    return 'rerun'
+
+
+def stop_server(server: subprocess.Popen | None) -> None:
+    """Stop a server of :func:`start_server` and its children (SIGTERM, then SIGKILL)."""
+    if server is None:
+        return
+    try:
+        os.killpg(server.pid, signal.SIGTERM)
+        server.wait(timeout=5)
+    except subprocess.TimeoutExpired:
+        os.killpg(server.pid, signal.SIGKILL)
+        server.wait()
+    except ProcessLookupError:
+        server.wait()  # the group is gone already
 
 
 class RrdSegments:
