@@ -2,6 +2,7 @@
 
 import os
 import shutil
+import stat
 import struct
 import subprocess
 import sys
@@ -10,6 +11,7 @@ import zlib
 
 import pytest
 import yaml
+from geometry_msgs.msg import PoseStamped
 from mcap.reader import make_reader
 from mcap.records import Message
 from mcap.stream_reader import StreamReader
@@ -18,13 +20,19 @@ from numpy.testing import assert_allclose
 from rclpy.serialization import serialize_message
 from rosbags.highlevel import AnyReader
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
-
-from geometry_msgs.msg import PoseStamped
 from sensor_msgs.msg import JointState
+
 from vibsep_ros.bag.repair import repair_bag
-from vibsep_ros.bag.writer import (BagWriteError, BagWriter, QosProfile, message_definition,
-                                   parse_qos_profiles, qos_profiles_yaml, read_metadata_file,
-                                   type_description_hash)
+from vibsep_ros.bag.writer import (
+    BagWriteError,
+    BagWriter,
+    QosProfile,
+    message_definition,
+    parse_qos_profiles,
+    qos_profiles_yaml,
+    read_metadata_file,
+    type_description_hash,
+)
 
 T0 = 1_700_000_000_000_000_000
 LATCHED = QosProfile(history='unknown', depth=0, durability='transient_local')
@@ -287,3 +295,18 @@ def test_retention_keeps_the_newest_whole_files_and_metadata_matches(tmp_path, o
 def test_bad_retention_names_the_field(tmp_path, options, message):
     with pytest.raises(ValueError, match=message):
         BagWriter(tmp_path / 'b', **options)
+
+
+@pytest.fixture
+def permissive_umask():
+    """umask 0 for the test: modes are then the writer's own, not the umask's."""
+    previous = os.umask(0)
+    yield
+    os.umask(previous)
+
+
+def test_recordings_are_0644_in_a_0755_folder_whatever_the_umask(tmp_path, permissive_umask):
+    bag = _write_bag(tmp_path / 'modes', 10)
+    assert stat.S_IMODE(bag.stat().st_mode) == 0o755
+    modes = {p.name: stat.S_IMODE(p.stat().st_mode) for p in bag.iterdir()}
+    assert modes == {'metadata.yaml': 0o644, 'modes_0.mcap': 0o644}

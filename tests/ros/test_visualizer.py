@@ -3,6 +3,7 @@
 import ipaddress
 import os
 import socket
+import stat
 import time
 from pathlib import Path
 
@@ -209,3 +210,15 @@ def test_serve_sink_listens_on_localhost_only(ros, tmp_path):
         visualizer.destroy_node()
     assert listening == {grpc_port: {'127.0.0.1'}, web_port: {'127.0.0.1'}}
     assert _listening({grpc_port, web_port}) == {}
+
+
+def test_rrd_file_is_0644_whatever_the_umask(ros, tmp_path):
+    context, _, _ = ros
+    previous = os.umask(0)
+    try:
+        visualizer = Visualizer(context=context, parameter_overrides=[
+            Parameter('output', value=str(tmp_path / 'v.rrd'))])
+        visualizer.destroy_node()
+    finally:
+        os.umask(previous)
+    assert stat.S_IMODE((tmp_path / 'v.rrd').stat().st_mode) == 0o644

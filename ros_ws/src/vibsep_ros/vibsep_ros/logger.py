@@ -40,7 +40,7 @@ from rclpy.serialization import deserialize_message
 
 from vibsep_ros import interface
 from vibsep_ros.bag.qos import message_class, record_from_rclpy, subscription_qos
-from vibsep_ros.bag.writer import BagWriteError, BagWriter, MessageDefinitionError
+from vibsep_ros.bag.writer import BagWriteError, BagWriter, MessageDefinitionError, open_recording_file
 from vibsep_ros.intake import Intake, drain
 from vibsep_ros.runtime import run
 
@@ -542,7 +542,7 @@ class BagLogger(Node):
         self.get_logger().info('recording finished: ' + ', '.join(
             f'{t} {v["received"]} (lost {v["lost"]})' for t, v in summary['topics'].items()))
         try:
-            with open(self._summary_file, 'w', encoding='utf-8') as stream:
+            with open_recording_file(self._summary_file, 'w', encoding='utf-8') as stream:
                 yaml.safe_dump(summary, stream, sort_keys=False)
         except OSError as error:
             self.get_logger().error(f'cannot write summary {self._summary_file}: {error}')

@@ -19,8 +19,23 @@ import zstandard
 from mcap._chunk_builder import ChunkBuilder
 from mcap.data_stream import RecordBuilder
 from mcap.opcode import Opcode
-from mcap.records import (Channel, Chunk, ChunkIndex, DataEnd, Footer, Header, Message,
-                          Metadata, MetadataIndex, Schema, Statistics, SummaryOffset)
+from mcap.records import (
+    Channel,
+    Chunk,
+    ChunkIndex,
+    DataEnd,
+    Footer,
+    Header,
+    Message,
+    Metadata,
+    MetadataIndex,
+    Schema,
+    Statistics,
+    SummaryOffset,
+)
+
+# Recordings are readable by everyone and writable by their owner only, whatever the umask.
+FILE_MODE = 0o644
 
 MAGIC = struct.pack('<8B', 137, 77, 67, 65, 80, 48, 13, 10)
 
@@ -49,7 +64,8 @@ class McapFile:
     """
 
     def __init__(self, path, profile: str, library: str):
-        self._fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o644)
+        self._fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, FILE_MODE)
+        os.fchmod(self._fd, FILE_MODE)
         self._data_end = 0
         self._size = 0
         self._schemas: dict[int, Schema] = {}

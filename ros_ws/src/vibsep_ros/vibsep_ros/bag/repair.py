@@ -23,8 +23,7 @@ from mcap.records import Channel, Header, Message, Metadata, Schema
 from mcap.stream_reader import StreamReader
 from mcap.writer import CompressionType, Writer
 
-from vibsep_ros.bag.writer import (FileRecord, TopicRecord, bag_metadata, parse_qos_profiles,
-                                   write_metadata_file)
+from vibsep_ros.bag.writer import FileRecord, TopicRecord, bag_metadata, parse_qos_profiles, write_metadata_file
 
 CUT_SUFFIX = '.cut'
 # What a sequential read of a file cut at an arbitrary byte raises.
@@ -53,7 +52,7 @@ class RepairReport:
     def __str__(self) -> str:
         lines = [f'{f.path}: {"repaired" if f.repaired else "intact"}, {f.messages} messages'
                  for f in self.files]
-        return '\n'.join(lines + [f'total: {self.messages} messages'])
+        return '\n'.join([*lines, f'total: {self.messages} messages'])
 
 
 def _is_finished(path: Path) -> bool:

@@ -30,12 +30,12 @@ import json
 import os
 import re
 import time
+from collections.abc import Mapping, Sequence
 from pathlib import Path
-from typing import Mapping, Sequence
 
 import yaml
 
-from vibsep_ros.bag.mcap_file import McapFile
+from vibsep_ros.bag.mcap_file import FILE_MODE, McapFile
 
 METADATA_FILE_NAME = 'metadata.yaml'
 METADATA_VERSION = 9
@@ -91,7 +91,7 @@ def _interface_file(type_name: str, suffix: str) -> Path:
         f'share directories {[str(s) for s in _share_directories()]}')
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def message_definition(type_name: str) -> str:
     """Full ``ros2msg`` definition text of a message type, as rosbag2 stores it in MCAP.
 
@@ -136,7 +136,7 @@ def _dependencies(text: str, package: str) -> list[str]:
     return sorted(found)
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def type_description_hash(type_name: str) -> str:
     """RIHS01 type hash of an installed message type (from its generated ``.json``)."""
     description = json.loads(_interface_file(type_name, '.json').read_text(encoding='utf-8'))
@@ -181,7 +181,7 @@ class QosProfile:
         }
 
     @classmethod
-    def from_yaml_dict(cls, data: Mapping) -> 'QosProfile':
+    def from_yaml_dict(cls, data: Mapping) -> QosProfile:
         """Inverse of :meth:`as_yaml_dict` (also accepts rosbag2's older integer policies)."""
         def policy(key: str, names: Sequence[str]) -> str:
             value = data[key]
@@ -312,13 +312,23 @@ def bag_metadata(topics: Sequence[TopicRecord], files: Sequence[FileRecord],
     }
 
 
+DIRECTORY_MODE = 0o755  # with FILE_MODE: readable by everyone, writable by the owner
+
+
+def open_recording_file(path, mode: str = 'w', **kwargs):
+    """``open(path, mode)`` for a new recording file, created with :data:`FILE_MODE`."""
+    fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, FILE_MODE)
+    os.fchmod(fd, FILE_MODE)
+    return os.fdopen(fd, mode, **kwargs)
+
+
 def write_metadata_file(bag_dir: Path, metadata: Mapping) -> None:
     """Write ``metadata.yaml`` atomically (temporary file, fsync, rename)."""
     target = Path(bag_dir) / METADATA_FILE_NAME
     temporary = target.with_name(METADATA_FILE_NAME + '.tmp')
     text = _dump_yaml({'rosbag2_bagfile_information': dict(metadata)})
     try:
-        with open(temporary, 'w', encoding='utf-8') as stream:
+        with open_recording_file(temporary, 'w', encoding='utf-8') as stream:
             stream.write(text)
             stream.flush()
             os.fsync(stream.fileno())
@@ -416,7 +426,9 @@ class BagWriter:
         if self.path.exists() and (not self.path.is_dir() or any(self.path.iterdir())):
             raise ValueError(f'bag path {self.path}: exists and is not an empty directory')
         try:
-            self.path.mkdir(parents=True, exist_ok=True)
+            if not self.path.exists():
+                self.path.mkdir(parents=True)
+                self.path.chmod(DIRECTORY_MODE)
         except OSError as error:
             raise BagWriteError(
                 error.errno, f'cannot create bag directory {self.path}: {error.strerror}'
@@ -544,7 +556,7 @@ class BagWriter:
         self._finish_file()
         self._write_metadata()
 
-    def __enter__(self) -> 'BagWriter':
+    def __enter__(self) -> BagWriter:
         return self
 
     def __exit__(self, *exc_info) -> None:

@@ -10,6 +10,8 @@ from pathlib import Path
 
 import rerun as rr
 
+from vibsep_ros.bag.writer import open_recording_file
+
 SINKS = ('file', 'spawn', 'connect', 'serve')
 SERVER_START_S = 15.0  # s a started rerun server may take to accept connections
 
@@ -52,7 +54,7 @@ def open_sink(recording: rr.RecordingStream, sink: str, *, output: str, connect_
     if sink not in SINKS:
         raise ValueError(f'sink: must be one of {SINKS} (got {sink!r})')
     if sink == 'file':
-        recording.save(output)
+        _save(recording, output)
         return f'writing {output}', None
     if sink == 'spawn':
         recording.spawn()
@@ -96,6 +98,12 @@ def start_server(bind: str, grpc_port: int, web_port: int,
                 raise OSError(f'serve sink: rerun --serve-web on {bind}:{grpc_port} did not '
                               f'accept connections within {timeout:g} s') from None
             time.sleep(0.05)  # polling a port: nothing to wait on
+
+
+def _save(recording: rr.RecordingStream, path) -> None:
+    """``recording.save(path)`` into a file created 0644 (the SDK's would follow the umask)."""
+    open_recording_file(path, 'wb').close()
+    recording.save(path)
 
 
 def _rerun_executable() -> str:
@@ -170,7 +178,7 @@ class RrdSegments:
     def _open(self) -> None:
         path = self._output.with_name(
             f'{self._output.stem}_{self._opened:04d}{self._output.suffix}')
-        self.recording.save(path)
+        _save(self.recording, path)
         self.segments.append([path, None])
         self._opened += 1
         self._opened_at = time.monotonic()
