@@ -24,3 +24,13 @@
     respawn_initial_delay: 0.5  # s before the first restart
     respawn_max_delay: 30.0     # s; the delay doubles per death within the stable period
     respawn_stable_period: 60.0 # s a node must run for its next death to count as a first
+/**/logger:
+  ros__parameters:
+    max_bagfile_duration: 600.0 # s per .mcap split file (0: one file)
+    retain_bytes: 0             # bytes the bag may hold, oldest split files deleted (0: all kept)
+    retain_duration: 0.0        # s of receive time kept (0: all kept)
+/**/visualizer:
+  ros__parameters:
+    segment_duration: 0.0       # s per .rrd segment twin_0000.rrd ... (0: one twin.rrd)
+    retain_bytes: 0             # bytes the segments may hold, oldest deleted (0: all kept)
+    retain_duration: 0.0        # s a closed segment is kept (0: all kept)
