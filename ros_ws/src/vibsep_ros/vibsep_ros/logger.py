@@ -73,6 +73,9 @@ class PublisherSequences:
         # Last number of each stream, the most recently heard last.
         self._last: list[int] = []
         self.gaps = 0
+        # Numbers at or below every last one: a publisher that started again (a restarted
+        # node), whose silence meanwhile is no transport loss but is worth knowing.
+        self.restarts = 0
 
     @property
     def publishers(self) -> int:
@@ -92,6 +95,8 @@ class PublisherSequences:
                 previous = max(below)
                 self.gaps += sequence - previous - 1
                 last.remove(previous)
+            else:
+                self.restarts += 1
         last.append(sequence)
         while len(last) > max(publishers, 1):
             last.pop(0)  # a publisher gone (or restarted): the one heard least recently
@@ -114,6 +119,9 @@ class TopicStats:
     # Latest publisher's count not yet compared with what arrived.
     counter_pending: int | None = None
     counter_gap: int = 0
+    # The publisher's count went down: its node was restarted (the count starts again).
+    counter_restarts: int = 0
+    counter_last: int | None = None
 
     @property
     def sequence_gaps(self) -> int:
@@ -128,6 +136,11 @@ class TopicStats:
         got = self.received - self.counter_baseline[1]
         self.counter_gap = max(self.counter_gap, expected - got)
         self.counter_pending = None
+
+    @property
+    def publisher_restarts(self) -> int:
+        """Restarts of a publisher seen in its sequence numbers or in its published count."""
+        return max(self.sequences.restarts, self.counter_restarts)
 
     @property
     def lost(self) -> int:
@@ -155,6 +168,10 @@ class BagLogger(Node):
         self.declare_parameter(
             'extra_topics', [interface.CLOCK, interface.DIAGNOSTICS], ParameterDescriptor(
                 description='absolute topics recorded besides the namespace', read_only=True))
+        self.declare_parameter('append', False, ParameterDescriptor(
+            description='continue the bag already in output with a new split file (a '
+                        'restarted logger, twin.sh --respawn) instead of refusing it',
+            read_only=True))
         self.declare_parameter('summary_file', '', ParameterDescriptor(
             description='YAML file for the end-of-run summary (empty: <output>_summary.yaml)',
             read_only=True))
@@ -226,7 +243,8 @@ class BagLogger(Node):
                 max_bagfile_duration=self.get_parameter('max_bagfile_duration').value,
                 retain_bytes=self.get_parameter('retain_bytes').value,
                 retain_duration=self.get_parameter('retain_duration').value,
-                custom_data={'recorder': 'vibsep logger', 'namespace': self._namespace})
+                custom_data={'recorder': 'vibsep logger', 'namespace': self._namespace},
+                append=self.get_parameter('append').value)
         except (BagWriteError, ValueError) as error:
             self._fail(f'cannot record: {error}')
         else:
@@ -453,6 +471,11 @@ class BagLogger(Node):
             return
         if stats.received == 0:
             return
+        if stats.counter_last is not None and published < stats.counter_last:
+            stats.check_counter()
+            stats.counter_restarts += 1
+            stats.counter_baseline = None
+        stats.counter_last = published
         if stats.counter_baseline is None:
             stats.counter_baseline = (published, stats.received)
             return
@@ -482,6 +505,7 @@ class BagLogger(Node):
         topics = {
             name: {'type': s.type_name, 'received': s.received, 'lost': s.lost,
                    'sequence_gaps': s.sequence_gaps,
+                   'publisher_restarts': s.publisher_restarts,
                    'publisher_counter_gap': s.counter_gap,
                    'publishers': max(s.publishers, s.sequences.publishers),
                    **({'skipped': s.skipped} if s.skipped else {})}
@@ -515,6 +539,8 @@ class BagLogger(Node):
                           for t, s in sorted(self._stats.items())]
         status.values += [KeyValue(key=f'lost {t}', value=str(s.lost))
                           for t, s in sorted(self._stats.items()) if s.lost]
+        status.values += [KeyValue(key=f'publisher restarts {t}', value=str(s.publisher_restarts))
+                          for t, s in sorted(self._stats.items()) if s.publisher_restarts]
         message = DiagnosticArray(status=[status])
         message.header.stamp = self.get_clock().now().to_msg()
         self._diagnostics_pub.publish(message)

@@ -27,6 +27,11 @@ from vibsep_ros import interface
 from vibsep_ros.respawn import Backoff
 
 EXIT_BAD_CONFIGURATION = 2  # vibsep_ros.runtime's: a restart cannot fix a configuration
+# Nodes kept as a pre-imported standby process (vibsep_ros.standby): the simulator, whose
+# absence stops every stream of the twin; its restart then takes a fraction of a second of
+# node set-up instead of 1 to 4 s of imports on a loaded 2-core machine. The others restart
+# afresh (the simulator keeps the drive's last setpoint; a recorder's gap is its own).
+STANDBY_NODES = ('simulator',)
 
 
 class Respawner:

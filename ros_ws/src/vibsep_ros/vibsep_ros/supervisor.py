@@ -24,6 +24,7 @@ import argparse
 import ctypes
 import dataclasses
 import datetime
+import json
 import os
 import signal
 import subprocess
@@ -35,7 +36,13 @@ from ament_index_python.packages import get_package_prefix, get_package_share_di
 
 from vibsep_ros import interface
 from vibsep_ros.respawn import settings_from_params_file
-from vibsep_ros.supervision import EXIT_BAD_CONFIGURATION, Respawner, SupervisorReporter, restart_arguments
+from vibsep_ros.supervision import (
+    EXIT_BAD_CONFIGURATION,
+    STANDBY_NODES,
+    Respawner,
+    SupervisorReporter,
+    restart_arguments,
+)
 
 PACKAGE = 'vibsep_ros'
 REPORT_PERIOD_S = 1.0  # wall-clock s between the supervisor's /diagnostics with --respawn
@@ -213,6 +220,11 @@ class Group:
         if self.stop_requested is None:
             self.stop_requested = reason
 
+    def adopt(self, name, process):
+        """Supervise the already running ``process`` as child ``name`` (a standby taking over)."""
+        self.children.append((name, process))
+        report(f'started {name} (pid {process.pid}) from its standby')
+
     def remove(self, name):
         """Forget the (exited) child ``name``."""
         self.children = [child for child in self.children if child[0] != name]
@@ -271,6 +283,9 @@ class _Respawning:
         for name in commands:
             self.respawner.started(name, now)
         self.reporter = SupervisorReporter([twin[1] for twin in fleet(args, Path())])
+        self.standbys = {}  # name -> process waiting to become that node (vibsep_ros.standby)
+        for name in commands:
+            self.start_standby(name)
         self.next_report = now
         report(f'respawn on: a node that dies is restarted after {settings.initial_delay:g} s, '
                f'doubling to at most {settings.max_delay:g} s while it keeps dying within '
@@ -282,6 +297,29 @@ class _Respawning:
             return name, self.args.namespace
         base, index = name.rsplit('_', 1)
         return base, f'{self.args.namespace.rstrip("/")}_{index}'
+
+    def start_standby(self, name):
+        if self.twin_of(name)[0] in STANDBY_NODES:
+            self.standbys[name] = subprocess.Popen(
+                [sys.executable, '-m', 'vibsep_ros.standby', self.twin_of(name)[0]],
+                env=self.env, stdin=subprocess.PIPE, start_new_session=True,
+                preexec_fn=_stop_with_parent)
+
+    def restart(self, name, argv):
+        """Start node ``name`` again: its standby takes over if it is ready, else a new process."""
+        standby = self.standbys.pop(name, None)
+        if standby is not None and standby.poll() is None:
+            try:
+                standby.stdin.write((json.dumps(argv) + '\n').encode())
+                standby.stdin.close()
+            except OSError as error:
+                report(f'standby of {name} unusable ({error}); starting {name} afresh')
+            else:
+                self.group.adopt(name, standby)
+                self.start_standby(name)
+                return
+        self.group.start(name, argv, self.env)
+        self.start_standby(name)
 
     def died(self, name, code):
         self.group.remove(name)
@@ -296,7 +334,7 @@ class _Respawning:
         for name in self.respawner.ready(now):
             base, namespace = self.twin_of(name)
             extra = restart_arguments(base, self.reporter.twins[namespace].in_force)
-            self.group.start(name, self.commands[name] + extra, self.env)
+            self.restart(name, self.commands[name] + extra)
             self.respawner.started(name, now)
             report(f'restarted {name} (restart {self.respawner.backoff[name].restarts}'
                    + (f'; {" ".join(extra[1::2])}' if extra else '') + ')')
@@ -313,6 +351,14 @@ class _Respawning:
         self.reporter.spin(seconds)
 
     def close(self):
+        for standby in self.standbys.values():
+            standby.stdin.close()  # an empty line: not needed, it exits 0
+        for standby in self.standbys.values():
+            try:
+                standby.wait(timeout=STOP_GRACE_S)
+            except subprocess.TimeoutExpired:
+                standby.kill()
+                standby.wait()
         self.reporter.close()
 
 

@@ -374,6 +374,9 @@ class BagWriter:
         time before the newest message (0: keep everything). Needs a split limit.
     custom_data : mapping of str to str, optional
         Stored as rosbag2 ``custom_data`` in the metadata.
+    append : bool
+        If ``path`` holds a bag (``metadata.yaml``), continue it with a new split file
+        (:mod:`vibsep_ros.bag.resume`) instead of refusing the non-empty directory.
 
     Raises
     ------
@@ -386,7 +389,7 @@ class BagWriter:
     def __init__(self, path, *, max_bagfile_size: int = 0, max_bagfile_duration: float = 0.0,
                  chunk_size: int = 1024 * 1024, flush_interval: float = 0.5, fsync: bool = True,
                  retain_bytes: int = 0, retain_duration: float = 0.0,
-                 custom_data: Mapping[str, str] | None = None):
+                 custom_data: Mapping[str, str] | None = None, append: bool = False):
         if max_bagfile_size < 0:
             raise ValueError(f'max_bagfile_size: must be >= 0 bytes (got {max_bagfile_size})')
         if max_bagfile_duration < 0:
@@ -423,7 +426,14 @@ class BagWriter:
         self._file: McapFile | None = None
         self._last_flush_ns = time.monotonic_ns()
         self._closed = False
-        if self.path.exists() and (not self.path.is_dir() or any(self.path.iterdir())):
+        if append and (self.path / METADATA_FILE_NAME).is_file():
+            # Imported here: the resume module builds this module's records.
+            from vibsep_ros.bag.resume import resume_bag
+            resumed = resume_bag(self.path)
+            self._topics = resumed.topics
+            self._files, self._finished_sizes = resumed.files, resumed.sizes
+            self._files_opened = resumed.next_index
+        elif self.path.exists() and (not self.path.is_dir() or any(self.path.iterdir())):
             raise ValueError(f'bag path {self.path}: exists and is not an empty directory')
         try:
             if not self.path.exists():
