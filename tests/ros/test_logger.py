@@ -152,7 +152,7 @@ def test_unwritable_output_reports_error_and_keeps_running(ros, tmp_path):
     spin_until(executor, lambda: any(s.level == DiagnosticStatus.ERROR
                                      for r in reports for s in r.status),
                what='ERROR diagnostics')
-    status = [s for r in reports for s in r.status if s.level == DiagnosticStatus.ERROR][0]
+    status = next(s for r in reports for s in r.status if s.level == DiagnosticStatus.ERROR)
     assert 'cannot create bag directory' in status.message
     assert logger.finish()['status'] == 'error'
 
@@ -324,3 +324,31 @@ def test_retention_deletes_the_oldest_split_files_and_the_rest_reads_back(ros, t
                     rtol=0, atol=0)
     assert {t['topic_metadata']['name']: t['message_count'] for t in read_metadata_file(
         tmp_path / 'bag')['topics_with_message_count']}[NAMESPACE + '/frame/pose'] == kept
+
+
+def test_clock_is_recorded_again_without_false_loss_when_the_other_twin_leaves(ros, tmp_path):
+    context, executor, add = ros
+    own = add(Node('simulator', namespace=NAMESPACE, context=context))
+    other = add(Node('simulator', namespace='/other', context=context))
+    clock = own.create_publisher(Clock, interface.CLOCK, interface.CLOCK_QOS)
+    logger = add(make_logger(context, tmp_path / 'bag', extra_topics=[interface.CLOCK]))
+    stats = lambda: logger.summary()['topics'].get('/clock', {})  # noqa: E731
+
+    def publish_recorded(count):
+        start = stats().get('received', 0)
+        for i in range(count):
+            clock.publish(Clock())
+            spin_until(executor, lambda i=i: stats()['received'] == start + i + 1,
+                       what=f'clock {start + i}')
+
+    spin_until(executor, clock.get_subscription_count, what='clock subscription')
+    publish_recorded(50)
+    other_clock = other.create_publisher(Clock, interface.CLOCK, interface.CLOCK_QOS)
+    spin_until(executor, lambda: stats().get('skipped'), what='/clock skipped')
+    for _ in range(100):
+        clock.publish(Clock())  # not recorded: another twin publishes /clock too
+    other.destroy_publisher(other_clock)
+    spin_until(executor, lambda: not stats().get('skipped') and
+               clock.get_subscription_count(), what='/clock recorded again')
+    publish_recorded(50)
+    assert (stats()['received'], stats()['lost']) == (100, 0)

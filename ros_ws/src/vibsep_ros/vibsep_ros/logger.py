@@ -346,6 +346,10 @@ class BagLogger(Node):
             self._drain_topic(topic, self._recorded[topic], stats)
             self._unsubscribe(topic)
         reason = f'published outside {self._namespace} by {", ".join(foreign)}'
+        # What is sent while the topic is not recorded is not lost: count afresh if it is
+        # recorded again.
+        stats.sequences = PublisherSequences()
+        stats.counter_baseline = stats.counter_pending = None
         if stats.skipped != reason:
             self.get_logger().warning(f'not recording {topic}: {reason}')
             stats.skipped = reason
