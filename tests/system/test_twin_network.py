@@ -7,10 +7,13 @@ subnet. Fast DDS is limited to UDP so nothing can pass through shared memory bet
 import json
 import os
 import shutil
+import signal
 import subprocess
+import sys
+import time
+from pathlib import Path
 
 import pytest
-
 from twin_harness import Twin, domain_for
 
 DOMAIN_ID = domain_for(2)
@@ -37,7 +40,7 @@ def hosts():
             ip('netns', 'add', name)
             created.append(name)
         ip('link', 'add', links[0], 'type', 'veth', 'peer', 'name', links[1])
-        for index, (name, link) in enumerate(zip(names, links)):
+        for index, (name, link) in enumerate(zip(names, links, strict=True)):
             ip('link', 'set', link, 'netns', name)
             ip('-n', name, 'addr', 'add', f'{SUBNET_PREFIX}{index + 1}/24', 'dev', link)
             ip('-n', name, 'link', 'set', 'lo', 'up')
@@ -85,4 +88,85 @@ def test_twin_and_user_on_two_hosts(hosts, tmp_path):
         assert unreachable.returncode == 1
         assert twin.stop() == 0, twin.log()
     finally:
+        twin.kill()
+
+
+CUT_S = 10.0  # the issue's cut
+BACK_WITHIN_S = 5.0  # poses again within this after the link is back
+LISTENER = Path(__file__).with_name('remote_listener.py')
+
+
+def listened(path):
+    """``(pose lines, sim lines)`` the remote listener wrote so far, as float tuples."""
+    poses, reports = [], []
+    for line in path.read_text().splitlines():
+        kind, *fields = line.split()
+        if kind == 'pose' and len(fields) == 2:
+            poses.append((float(fields[0]), int(fields[1])))
+        elif kind == 'sim' and len(fields) == 4:
+            reports.append(tuple(float(f) for f in fields))
+    return poses, reports
+
+
+def wait_for(predicate, timeout, what):
+    deadline = time.monotonic() + timeout
+    while not predicate():
+        assert time.monotonic() < deadline, f'timed out after {timeout} s waiting for {what}'
+        time.sleep(0.05)
+
+
+def test_a_cut_link_heals_without_the_twin_noticing(hosts, tmp_path):
+    """Link down 10 s, up again: poses back within 5 s, no node exits, the pace is kept."""
+    (twin_host, user_host), (_, user_link) = hosts
+    network = {'FASTDDS_BUILTIN_TRANSPORTS': 'UDPv4'}
+    twin = Twin(tmp_path / 'twin.log', '--namespace', NAMESPACE, '--speed', '50', '--network',
+                '--no-monitor', domain_id=DOMAIN_ID, env=network,
+                prefix=('ip', 'netns', 'exec', twin_host))
+    user_env = dict(os.environ, ROS_DOMAIN_ID=str(DOMAIN_ID),
+                    ROS_AUTOMATIC_DISCOVERY_RANGE='SUBNET', **network)
+    output = tmp_path / 'listener.txt'
+    output.touch()
+    listener = subprocess.Popen(
+        ['ip', 'netns', 'exec', user_host, sys.executable, str(LISTENER), NAMESPACE, str(output)],
+        env=user_env, stderr=subprocess.PIPE, text=True, start_new_session=True)
+    try:
+        wait_for(lambda: len(listened(output)[1]) >= 3, 90.0, 'the twin over the link')
+        wait_for(lambda: len(listened(output)[1]) >= 5, 30.0, 'five simulator reports')
+        before = listened(output)[1][-1]
+        ip('-n', user_host, 'link', 'set', user_link, 'down')
+        cut_at = time.monotonic()
+        while time.monotonic() < cut_at + CUT_S:  # the cut lasts its 10 s: nothing arrives
+            time.sleep(0.1)
+        poses, _ = listened(output)
+        assert not [t for t, _ in poses if cut_at + 0.5 < t], 'poses arrived through a cut link'
+        ip('-n', user_host, 'link', 'set', user_link, 'up')
+        # An administratively downed link loses the routes through it; the host's network
+        # configuration puts them back when it comes up, as here.
+        ip('-n', user_host, 'route', 'replace', '224.0.0.0/4', 'dev', user_link)
+        back_at = time.monotonic()
+        wait_for(lambda: any(t > back_at for t, _ in listened(output)[0]), BACK_WITHIN_S,
+                 'poses after the link came back')
+        first = min(t for t, _ in listened(output)[0] if t > back_at)
+        print(f'poses back {first - back_at:.2f} s after the link')
+        # The twin's pace over the whole cut, from reports delivered promptly on both sides.
+        wait_for(lambda: listened(output)[1][-1][0] > back_at + 3.0, 30.0, 'fresh reports')
+        after = listened(output)[1][-1]
+        rtf = (after[1] - before[1]) / (after[0] - before[0])
+        print(f'RTF over the cut {rtf:.4f}, overruns {after[3]:g}')
+        # Tolerance: one 20 ms tick of simulation time and one report's delivery (10 ms) over
+        # the ~15 s window.
+        assert abs(rtf - 1.0) < 0.03 / (after[0] - before[0]) + 1e-3
+        assert after[3] == before[3] == 0
+        status = subprocess.run(['ip', 'netns', 'exec', user_host, 'vibsep-ros', '--namespace',
+                                 NAMESPACE, '--timeout', '30', 'status', '--window', '1'],
+                                env=user_env, capture_output=True, text=True, timeout=120)
+        assert status.returncode == 0, status.stderr
+        assert twin.process.poll() is None and 'exited' not in twin.log(), twin.log()
+        assert twin.stop() == 0, twin.log()
+    finally:
+        listener.send_signal(signal.SIGINT)
+        try:
+            listener.wait(timeout=20)
+        except subprocess.TimeoutExpired:
+            listener.kill()
         twin.kill()
