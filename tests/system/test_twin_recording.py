@@ -18,8 +18,8 @@ from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
 from rerun.chunk import RrdReader
 from rosbags.highlevel import AnyReader
-
 from twin_harness import domain_for
+
 from vibsep_ros import interface
 from vibsep_ros.bag.writer import read_metadata_file
 from vibsep_ros.rerun.scene import ENTITY_PATHS, TIMELINE
@@ -28,8 +28,9 @@ REPO = Path(__file__).resolve().parents[2]
 DOMAIN_ID = domain_for(14)
 DURATION_S = 6
 NS = interface.DEFAULT_NAMESPACE
-# Topics the twin publishes by itself (a speed command needs a user).
-PUBLISHED = sorted(interface.resolve(NS, t) for t in interface.TOPICS if t != interface.SPEED_CMD)
+# Topics the twin publishes by itself (a speed command needs a user), virtual IMUs included.
+PUBLISHED = sorted(interface.resolve(NS, t) for t in {**interface.TOPICS, **interface.SENSOR_TOPICS}
+                   if t != interface.SPEED_CMD)
 CHROMIUM = '/usr/bin/chromium'
 CHROMIUM_ARGS = ['--no-sandbox', '--disable-gpu', '--disable-quic', '--no-first-run',
                  '--disable-background-networking', '--disable-component-update',
@@ -74,15 +75,19 @@ def test_bag_holds_every_topic_and_matches_summary_and_metadata(run_dir):
             counts[connection.topic] = counts.get(connection.topic, 0) + 1
         reliable = {c.topic for c in reader.connections
                     if c.ext.offered_qos_profiles[0].reliability.name == 'RELIABLE'}
-    assert sorted(counts) == PUBLISHED
-    assert counts == {t: v['received'] for t, v in summary['topics'].items()}
+    # Every topic of the twin's own, and besides them the slow ones of later nodes (the
+    # monitor's), when they published within the run.
+    assert set(PUBLISHED) <= set(counts)
+    assert all(t.startswith(NS + '/') for t in set(counts) - set(PUBLISHED))
+    # Topics subscribed that sent nothing in the run (the monitor's slow ones) count 0.
+    assert counts == {t: v['received'] for t, v in summary['topics'].items() if v['received']}
     assert counts == {t['topic_metadata']['name']: t['message_count']
-                      for t in metadata['topics_with_message_count']}
+                      for t in metadata['topics_with_message_count'] if t['message_count']}
     # The simulator's real-time pace depends on the machine's load: just require a stream.
     assert counts[interface.resolve(NS, interface.FRAME_POSE)] > 20
     # Best-effort /clock may drop samples on a loaded machine (and the summary would say so);
     # reliable topics lose none.
-    assert interface.CLOCK not in reliable and len(reliable) == len(PUBLISHED) - 1
+    assert interface.CLOCK not in reliable and set(PUBLISHED) - {interface.CLOCK} <= reliable
     assert {t: v['lost'] for t, v in summary['topics'].items() if t in reliable} == \
         {t: 0 for t in reliable}
 
@@ -120,7 +125,7 @@ def test_offline_shaft_speed_equals_the_bag(run_dir, offline_rrd):
         if chunk.entity_path == '/plots/shaft/speed':
             batch = chunk.to_record_batch()
             for t, value in zip(batch.column(TIMELINE).cast('int64').to_pylist(),
-                                batch.column('Scalars:scalars').to_pylist()):
+                                batch.column('Scalars:scalars').to_pylist(), strict=True):
                 from_rrd[t] = value[0]
     from_bag = {}
     with AnyReader([run_dir / 'bag']) as reader:
