@@ -16,8 +16,8 @@ Ctrl-C, as a user stops it), samples every node's resident memory and CPU from `
   for runs of 5 min or more 200 x D within 0.5 % (shorter runs print it: the start detection
   alone is up to a second);
 - each node's RSS grows by less than 5 % from minute 2 to the end (runs shorter than 6 min
-  use the window from half the duration, said in the output: the nodes' analysis buffers
-  fill during the first 20-30 s).
+  use the window from two thirds of the duration, said in the output: the diagnosis node's
+  first analysis, some 30 s in, adds ~50 MiB once).
 
 Exit code 0 when every check passes, 1 otherwise (2 for bad arguments).
 """
@@ -69,8 +69,9 @@ def sample_process(pid: int) -> tuple[float, float] | None:
 
 
 def rss_window_start(duration_s: float) -> float:
-    """Start of the RSS growth window, s: minute 2, or half a run shorter than 6 min."""
-    return 120.0 if duration_s >= 360.0 else duration_s / 2.0
+    """Start of the RSS growth window, s of recording: minute 2, or two thirds of a run
+    shorter than 6 min (the diagnosis node's first analysis, ~30 s in, adds ~50 MiB once)."""
+    return 120.0 if duration_s >= 360.0 else duration_s * 2.0 / 3.0
 
 
 def rss_growth(samples: list[tuple[float, float, float]], window_start_s: float) -> float:
@@ -233,7 +234,9 @@ def run(duration_s: float, out: Path, domain_id: int) -> tuple[int, dict]:
                     cpu_percent = (100 * (cpu_s - previous[1]) / (now - previous[0])
                                    if previous else float('nan'))
                     last_cpu[name] = (now, cpu_s)
-                    samples.setdefault(name, []).append((now - started, rss, cpu_percent))
+                    # Sample times count from the start of recording (-1 before it).
+                    since = now - recording_since if recording_since is not None else -1.0
+                    samples.setdefault(name, []).append((since, rss, cpu_percent))
                     print(f'{now - started:6.0f} s  {name:<10} RSS {rss:7.1f} MiB  CPU '
                           f'{cpu_percent:5.1f} %', flush=True)
                 next_sample += SAMPLE_PERIOD_S

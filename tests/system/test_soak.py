@@ -28,7 +28,8 @@ def test_achieved_rtf_ignores_late_deliveries(rtf):
 
 def test_rss_growth_is_measured_over_the_window():
     samples = [(t, 100.0 + (50.0 if t < 30 else 0.1 * (t - 30)), 0.0) for t in range(0, 61, 10)]
-    assert soak.rss_growth(samples, soak.rss_window_start(60.0)) == pytest.approx(3.0 / 100.0)
+    assert soak.rss_window_start(60.0) == 40.0
+    assert soak.rss_growth(samples, 40.0) == pytest.approx(2.0 / 101.0)
     assert soak.rss_window_start(600.0) == 120.0
 
 
