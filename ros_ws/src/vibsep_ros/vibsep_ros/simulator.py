@@ -174,6 +174,7 @@ class SimulatorNode(Node):
 
         self._steady_clock = Clock(clock_type=ClockType.STEADY_TIME)
         self._tick_timer = None
+        self._tick_wall_period = None
         self._diag_timer = None
         self._apply_rates()
         self._restart_diagnostics_timer()
@@ -296,9 +297,14 @@ class SimulatorNode(Node):
         self._publish_clock = self.get_parameter('publish_clock').value
         self._steps_per_tick = self._steps_per_state * self.get_parameter('states_per_tick').value
         wall_period = 0.0 if self._rtf == 0.0 else self._steps_per_tick * self._sim.dt / self._rtf
+        if self._tick_timer is not None and wall_period == self._tick_wall_period:
+            # Unchanged pace: a new timer (first tick a period away) and a new anchor at every
+            # parameter set would stall the twin under sets faster than the tick (100/s).
+            return
         if self._tick_timer is not None:
             self.destroy_timer(self._tick_timer)
         self._tick_timer = self.create_timer(wall_period, self._on_tick, clock=self._steady_clock)
+        self._tick_wall_period = wall_period
         self._anchor()
 
     def _apply_sensors(self):
