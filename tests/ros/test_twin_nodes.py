@@ -30,6 +30,7 @@ from vibsep_ros.simulator import SimulatorNode
 DOMAIN_ID = 200 + os.getpid() % 30  # a run of its own: parallel runs must not cross-talk
 NAMESPACE = '/nodetest'
 STEP_NS = 5_000_000  # one state period at the default 200 Hz
+CATCH_UP_QUEUE_DEPTH = 1000
 
 
 spin_until = functools.partial(node_waits.spin_until, timeout=15.0)
@@ -44,6 +45,11 @@ class Probe:
         for name in (interface.FRAME_POSE, interface.JOINT_STATES, interface.CLOCK,
                      interface.SETPOINT, interface.DIAGNOSTICS):
             message_type, qos = interface.TOPICS[name]
+            if name in (interface.FRAME_POSE, interface.JOINT_STATES):
+                # Room for a whole catch-up burst (max_catch_up_steps, 1 s = 200 states) that
+                # one tick publishes after the process was starved, before the probe runs.
+                qos = QoSProfile(history=qos.history, depth=CATCH_UP_QUEUE_DEPTH,
+                                 reliability=qos.reliability, durability=qos.durability)
             self.received[name] = []
             self.node.create_subscription(message_type, name, self.received[name].append, qos)
         self.logs = []
@@ -383,7 +389,8 @@ def test_motor_restarts_its_ramp_when_simulation_time_goes_back(ros):
 @pytest.mark.parametrize('rtf', [0.5, 2.0])
 def test_real_time_factor_paces_simulation_time(ros, rtf):
     context, executor, add = ros
-    node = add(simulator(context, real_time_factor=rtf))
+    # No catch-up bound within reach: a starved process catches up instead of re-anchoring.
+    node = add(simulator(context, real_time_factor=rtf, max_catch_up_steps=1_000_000))
     spin_until(executor, lambda: node._sim.step_count > 20, what='the first ticks')
     anchor = node._anchor_wall, node._anchor_step
     lags = []
