@@ -8,7 +8,7 @@
 # Several twins in one DDS domain: one /clock per domain, so pass --no-clock to all but one
 # (--fleet N does that itself: only NS_1 publishes /clock). --follow NS: a twin beside machine NS
 # (drive follows NS's shaft speed, monitor/deviation compares the figures).
-# --respawn: a node that dies is restarted (backoff 0.5 s doubling to 30 s), not the end of the run.
+# --respawn: a node that dies is restarted (backoff 0.2 s doubling to 30 s), not the end of the run.
 set -euo pipefail
 REPO="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 bash "$REPO/launch_scripts/setup_env.sh"

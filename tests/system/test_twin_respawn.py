@@ -71,7 +71,7 @@ def test_killed_simulator_comes_back_from_rest_and_the_logger_notes_it(twin):
     first = min(stamp_ns(m.header.stamp) for m in probe.received[interface.FRAME_POSE])
     assert first < 1_000_000_000  # from rest at t = 0, not from the last state
     log = process.log()
-    assert f'simulator exited with code {-signal.SIGKILL}; restarting it in 0.5 s' in log
+    assert f'simulator exited with code {-signal.SIGKILL}; restarting it in 0.2 s' in log
     assert process.newest_pid('simulator') != pid
     # The supervisor said so on /diagnostics while the node was down, and counts the restart.
     arrays = probe.received[interface.DIAGNOSTICS]

@@ -21,7 +21,7 @@
 /**/supervisor:
   ros__parameters:
     respawn: false              # true: restart a dead node instead of stopping the twin
-    respawn_initial_delay: 0.5  # s before the first restart
+    respawn_initial_delay: 0.2  # s before the first restart
     respawn_max_delay: 30.0     # s; the delay doubles per death within the stable period
     respawn_stable_period: 60.0 # s a node must run for its next death to count as a first
 /**/logger:

@@ -11,7 +11,7 @@ parameter file the nodes get (:func:`settings_from_params_file`)::
     /**/supervisor:
       ros__parameters:
         respawn: true
-        respawn_initial_delay: 0.5   # s
+        respawn_initial_delay: 0.2   # s
         respawn_max_delay: 30.0      # s
         respawn_stable_period: 60.0  # s
 """
@@ -29,7 +29,7 @@ class RespawnSettings:
     """Whether and how fast dead nodes are restarted (times in wall-clock s)."""
 
     enabled: bool = False
-    initial_delay: float = 0.5
+    initial_delay: float = 0.2
     max_delay: float = 30.0
     stable_period: float = 60.0
 
