@@ -147,7 +147,7 @@ def simulate_mujoco(params: Params, duration: float, initial_state, *, timestep:
     data.qpos[3:7] = quat
     data.qpos[7], data.qpos[8] = state[6], -state[6]
     # Free-joint velocity: linear in the world frame, angular in the body frame.
-    psi, theta, phi = state[3:6]
+    _psi, theta, phi = state[3:6]
     rates = state[10:13]
     data.qvel[:3] = state[7:10]
     data.qvel[3:6] = [rates[0] * math.cos(theta) * math.cos(phi) + rates[1] * math.sin(phi),

@@ -107,7 +107,7 @@ def test_damping_ratios_match_single_mode_estimate(paper_params):
 def test_accelerations_solve_the_equations_of_motion(paper_runs, variant):
     """The structured solver (translations eliminated first) against a general dense solve."""
     run = paper_runs[variant]
-    for state, setpoint in zip(run.states[::500], run.setpoint[::500]):
+    for state, setpoint in zip(run.states[::500], run.setpoint[::500], strict=True):
         mass = model.mass_matrix(variant, state[:7], run.params)
         total = run.params.M + 2 * run.params.M_d
         assert_allclose(mass[:3, :3], total * np.eye(3), rtol=1e-14, atol=1e-12)

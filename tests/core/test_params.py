@@ -6,8 +6,7 @@ import re
 import pytest
 import yaml
 
-from vibsep_core.params import (DEFAULT_PARAMS_PATH, PARAM_KEYS, ParameterError, load_params,
-                                parse_assignment)
+from vibsep_core.params import DEFAULT_PARAMS_PATH, PARAM_KEYS, ParameterError, load_params, parse_assignment
 
 
 def test_default_file_is_the_paper_case():

@@ -86,7 +86,7 @@ def test_whole_revolution_resampling_removes_leakage():
 
 def test_whole_revolution_needs_a_revolution():
     t = _record(10)
-    with pytest.raises(ValueError, match="shaft_angle: .*less than one"):
+    with pytest.raises(ValueError, match=r"shaft_angle: .*less than one"):
         spectrum.whole_revolution_samples(t, 0.1 + t, np.zeros(10))
 
 

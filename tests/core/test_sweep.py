@@ -98,7 +98,7 @@ def test_rows_equal_single_simulate_runs(local_table, capsys):
 def test_existing_table_is_never_overwritten(local_table):
     out, _ = local_table
     before = out.read_bytes()
-    with pytest.raises(ValueError, match="out: .* exists; pass --resume"):
+    with pytest.raises(ValueError, match=r"out: .* exists; pass --resume"):
         _small_sweep(out, jobs=1)
     assert out.read_bytes() == before
 
@@ -110,7 +110,7 @@ def test_resuming_a_finished_table_computes_nothing(local_table):
 
 def test_resume_refuses_a_table_of_another_sweep(local_table):
     out, _ = local_table
-    with pytest.raises(ValueError, match="out: .* different sweep"):
+    with pytest.raises(ValueError, match=r"out: .* different sweep"):
         sweep.run_sweep([sweep.parse_vary("y_d=0.001:0.002:4")], out, duration=DURATION,
                         jobs=1, resume=True, progress=False)
 
@@ -157,7 +157,7 @@ def test_parquet_table_equals_csv_table(local_table, tmp_path):
     table = pyarrow.parquet.read_table(out).to_pylist()
     expected = sorted(_read_csv(local_table[0]), key=lambda row: row["case_id"])
     assert [row["case_id"] for row in table] == [0, 1, 2, 3]
-    for row, reference in zip(table, expected):
+    for row, reference in zip(table, expected, strict=True):
         assert_allclose([row[c] for c in RESULT_COLUMNS], [reference[c] for c in RESULT_COLUMNS],
                         rtol=1e-12)
     assert _small_sweep(out, jobs=1, resume=True) == []
@@ -173,7 +173,7 @@ def test_dask_cluster_gives_the_same_rows(local_table, tmp_path):
     assert sorted(computed) == [0, 1, 2, 3]
     rows = sorted(_read_csv(out), key=lambda row: row["case_id"])
     expected = sorted(_read_csv(local_table[0]), key=lambda row: row["case_id"])
-    for row, reference in zip(rows, expected):
+    for row, reference in zip(rows, expected, strict=True):
         assert_allclose([row[c] for c in RESULT_COLUMNS], [reference[c] for c in RESULT_COLUMNS],
                         rtol=1e-12)
 
@@ -191,7 +191,7 @@ def test_cli_bad_vary_is_one_line_and_exit_2(tmp_path):
 def test_unreachable_scheduler_is_a_clear_error(tmp_path, monkeypatch):
     monkeypatch.setattr(sweep, "SCHEDULER_TIMEOUT_S", 2)
     out = tmp_path / "t.csv"
-    with pytest.raises(ValueError, match="scheduler: cannot reach tcp://127.0.0.1:9 within 2 s"):
+    with pytest.raises(ValueError, match=r"scheduler: cannot reach tcp://127\.0\.0\.1:9 within 2 s"):
         _small_sweep(out, scheduler="tcp://127.0.0.1:9")
     assert not out.exists()
 

@@ -12,8 +12,8 @@ import yaml
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from rosbags.highlevel import AnyReader
 from std_msgs.msg import Float64
-
 from twin_harness import Probe, domain_for
+
 from vibsep_ros import interface
 from vibsep_ros.bag.writer import read_metadata_file
 

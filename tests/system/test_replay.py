@@ -11,8 +11,8 @@ from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.serialization import serialize_message
 from rosgraph_msgs.msg import Clock
 from std_msgs.msg import Float64
-
 from twin_harness import Probe, domain_for
+
 from vibsep_ros import interface
 from vibsep_ros.bag.writer import BagWriter, QosProfile
 
@@ -86,7 +86,7 @@ def receive_values(node, executor, bag, args, expected):
 
 @pytest.mark.parametrize('rate', [1.0, 2.0])
 def test_replay_keeps_every_message_and_the_timing(ros, recorded_bag, rate):
-    node, executor, probe = ros
+    node, executor, _probe = ros
     bag, recorded_s = recorded_bag
     received = receive(node, executor, TOPIC, ['--rate', str(rate)], bag)
     assert [v for v, _, _ in received] == [float(i) for i in range(N)]
@@ -106,7 +106,7 @@ def test_replay_keeps_every_message_and_the_timing(ros, recorded_bag, rate):
 
 
 def test_remapped_replay_runs_beside_the_namespace(ros, recorded_bag):
-    node, executor, probe = ros
+    node, executor, _probe = ros
     bag, _ = recorded_bag
     received = receive(node, executor, '/replayed/frame/x',
                        ['--remap-namespace', '/replayed', '--rate', '4'], bag)
@@ -115,7 +115,7 @@ def test_remapped_replay_runs_beside_the_namespace(ros, recorded_bag):
 
 def test_latched_topic_is_replayed_transient_local(ros, recorded_bag):
     """A subscriber that joins after the replay published the setpoint still gets it."""
-    node, executor, probe = ros
+    node, _executor, probe = ros
     playing, values = [], []
     node.create_subscription(Float64, TOPIC, playing.append, 10)
     bag, recorded_s = recorded_bag
@@ -148,7 +148,7 @@ def test_cut_bag_names_the_repair_command(tmp_path):
 
 
 def test_start_skips_the_first_seconds(ros, recorded_bag):
-    node, executor, probe = ros
+    node, executor, _probe = ros
     bag, recorded_s = recorded_bag
     received, _ = receive_values(node, executor, bag, ['--start', '0.5', '--rate', '4'],
                                  expected=int(np.sum(recorded_s >= 0.5)))
@@ -156,7 +156,7 @@ def test_start_skips_the_first_seconds(ros, recorded_bag):
 
 
 def test_clock_publishes_the_bag_time(ros, recorded_bag):
-    node, executor, probe = ros
+    node, executor, _probe = ros
     bag, recorded_s = recorded_bag
     ticks = []
     node.create_subscription(Clock, '/clock', lambda m: ticks.append(
@@ -183,6 +183,6 @@ def test_bag_from_another_writer_replays(ros, tmp_path):
         for i in range(N):
             writer.write(connection, T0 + i * 2_000_000,
                          store.serialize_cdr(float64(data=float(i)), float64.__msgtype__))
-    node, executor, probe = ros
+    node, executor, _probe = ros
     received, _ = receive_values(node, executor, tmp_path / 'other', [], expected=N)
     assert received == [float(i) for i in range(N)]

@@ -5,8 +5,8 @@ import signal
 import time
 
 import pytest
-
 from twin_harness import Probe, Twin, domain_for
+
 from vibsep_ros import interface
 
 DOMAIN_ID = domain_for(1)

@@ -10,8 +10,8 @@ import pytest
 from rcl_interfaces.srv import GetParameters, SetParameters
 from rclpy.parameter import Parameter
 from std_srvs.srv import SetBool, Trigger
-
 from twin_harness import Probe, Twin, domain_for, stamp_ns
+
 from vibsep_core.model import static_equilibrium
 from vibsep_core.params import load_params
 from vibsep_ros import interface
@@ -239,7 +239,7 @@ def test_vibsep_ros_cli_status_and_speed(twin):
 
 
 def test_ctrl_c_stops_every_node_cleanly(twin):
-    process, probe = twin
+    process, _probe = twin
     pids = [process.child_pid(name) for name in ('simulator', 'motor')]
     assert process.stop() == 0, process.log()
     assert 'stopping' in process.log() and 'twin: stopped' in process.log()

@@ -11,8 +11,16 @@ import dataclasses
 import numpy as np
 
 from .integrate import Trajectory
-from .model import (FRAME_COORDINATES, N_DOF, check_variant, damping_matrix, generalized_forces,
-                    mass_matrix, stiffness_matrix, static_equilibrium)
+from .model import (
+    FRAME_COORDINATES,
+    N_DOF,
+    check_variant,
+    damping_matrix,
+    generalized_forces,
+    mass_matrix,
+    static_equilibrium,
+    stiffness_matrix,
+)
 from .params import Params
 from .spectrum import amplitude_spectrum, dominant_frequency_hz as spectrum_peak_hz
 from .steady import steady_window
@@ -146,7 +154,7 @@ def modes(params: Params, variant: str = "exact") -> dict[str, object]:
     for column in shapes[:, order].T:
         largest = column[np.argmax(np.abs(column))]
         real = (column / largest).real
-        mode_shapes.append({name: float(value) for name, value in zip(FRAME_COORDINATES, real)})
+        mode_shapes.append({name: float(value) for name, value in zip(FRAME_COORDINATES, real, strict=True)})
     return {
         "natural_frequencies_hz": (natural / (2 * np.pi)).tolist(),
         "damping_ratios": (-eigenvalues[order].real / natural).tolist(),

@@ -269,7 +269,7 @@ def _function_source(name: str, arguments: list[str], unpack: list[str], outputs
     """Return the source of one njit function computing ``outputs`` with common subexpressions."""
     replacements, reduced = sp.cse(outputs, symbols=sp.numbered_symbols("t"), optimizations="basic")
     printer = PythonCodePrinter({"standard": "python3", "fully_qualified_modules": True})
-    lines = [f"\n\n@numba.njit(cache=True, fastmath=True)", f"def {name}({', '.join(arguments)}):"]
+    lines = ["\n\n@numba.njit(cache=True, fastmath=True)", f"def {name}({', '.join(arguments)}):"]
     lines += [f"    {line}" for line in unpack]
     for symbol, expression in replacements:
         lines.append(f"    {symbol} = {printer.doprint(expression)}")
@@ -289,7 +289,7 @@ def generate_source(derivations: list[Derivation]) -> str:
 
         def assign_dynamics(printer, reduced, upper=upper):
             lines = []
-            for (i, j), expression in zip(upper, reduced):
+            for (i, j), expression in zip(upper, reduced[:len(upper)], strict=True):
                 lines.append(f"mass[{i}, {j}] = {printer.doprint(expression)}")
                 if i != j:
                     lines.append(f"mass[{j}, {i}] = mass[{i}, {j}]")

@@ -231,7 +231,7 @@ def frame_rotation(variant: str, angles) -> np.ndarray:
     """
     angles = np.asarray(angles, dtype=float)
     psi, theta, phi = angles[..., 0], angles[..., 1], angles[..., 2]
-    rotation = np.empty(angles.shape[:-1] + (3, 3))
+    rotation = np.empty((*angles.shape[:-1], 3, 3))
     if check_variant(variant) == "paper":
         rotation[...] = np.eye(3)
         rotation[..., 0, 1], rotation[..., 0, 2] = -phi, theta

@@ -129,7 +129,7 @@ def _check_scalar(key: str, value: object) -> float:
         number = float(value)
     except OverflowError:  # an integer beyond any float: out of every range
         number = math.inf if value > 0 else -math.inf
-    unit, rule = _RULES[key]
+    _, rule = _RULES[key]
     ok = math.isfinite(number)
     if ok and rule == "positive":
         ok = number > 0
@@ -268,7 +268,7 @@ def validate_params(values: Mapping[str, object]) -> Params:
         for key in PARAM_KEYS
     }
     for triple in _INERTIA_TRIPLES:
-        for index, key in enumerate(triple):
+        for key in triple:
             others = [checked[other] for other in triple if other != key]
             if checked[key] > sum(others) * (1 + 1e-12):
                 raise ParameterError(

@@ -12,11 +12,11 @@ from pathlib import Path
 import matplotlib
 
 matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402  (the backend must be chosen first)
-import numpy as np  # noqa: E402
+import matplotlib.pyplot as plt
+import numpy as np
 
-from . import frf, model, sifting, spectrum, steady  # noqa: E402
-from .params import unit  # noqa: E402
+from . import frf, model, sifting, spectrum, steady
+from .params import unit
 
 DPI = 110
 #: (scale, unit) that makes each frame coordinate readable: translations in mm, angles in mrad.
@@ -44,7 +44,7 @@ def plot_time_history(trajectory, path: str | Path) -> Path:
         PNG to write.
     """
     figure, axes = plt.subplots(7, 1, figsize=(10, 12), sharex=True)
-    for axis, (index, name) in zip(axes, enumerate(model.FRAME_COORDINATES)):
+    for axis, (index, name) in zip(axes, enumerate(model.FRAME_COORDINATES), strict=False):
         scale, unit = DISPLAY_UNITS[name]
         axis.plot(trajectory.t, scale * trajectory.q[:, index], lw=0.6)
         axis.set_ylabel(f"{SYMBOLS[name]} ({unit})")
@@ -81,7 +81,7 @@ def plot_spectra(trajectory, path: str | Path, natural_frequencies_hz=None) -> P
     upper = min(result.frequency_hz[-1], 6.5 * shaft_hz)
     shown = (result.frequency_hz > 0) & (result.frequency_hz <= upper)
     figure, axes = plt.subplots(3, 2, figsize=(11, 9), sharex=True)
-    for axis, (index, name) in zip(axes.T.ravel(), enumerate(model.FRAME_COORDINATES)):
+    for axis, (index, name) in zip(axes.T.ravel(), enumerate(model.FRAME_COORDINATES), strict=True):
         scale, unit = DISPLAY_UNITS[name]
         amplitude = scale * result.amplitude[shown, index]
         axis.semilogy(result.frequency_hz[shown], np.maximum(amplitude, 1e-12), lw=0.8)
@@ -126,7 +126,7 @@ def plot_sifting(result, path: str | Path) -> Path:
     figure, axes = plt.subplots(rows, columns, figsize=(3.3 * columns, 3.1 * rows + 0.8),
                                 squeeze=False)
     limit = 1e3 * max(max(m.peak_to_peak_m for m in result.points) * 0.6, 1e-9)
-    for index, (position, metrics) in enumerate(zip(result.local_points, result.points)):
+    for index, (position, metrics) in enumerate(zip(result.local_points, result.points, strict=True)):
         if grid:
             row = len(ys) - 1 - int(np.argmin(np.abs(ys - position[1])))
             axis = axes[row, int(np.argmin(np.abs(zs - position[2])))]
@@ -256,14 +256,14 @@ def plot_sweep_map(table_path: str | Path, varied: list[str], path: str | Path) 
     figure, axes = plt.subplots(1, 2, figsize=(12, 4.8))
     if len(varied) == 1:
         order = np.argsort(table[varied[0]])
-        for axis, (column, scale, label) in zip(axes, quantities):
+        for axis, (column, scale, label) in zip(axes, quantities, strict=True):
             axis.plot(table[varied[0]][order], scale * table[column][order], "o-", ms=3)
             axis.set_xlabel(f"{varied[0]} ({unit(varied[0])})")
             axis.set_ylabel(label)
             axis.grid(alpha=0.3)
     elif len(varied) == 2:
         xs, ys = np.unique(table[varied[0]]), np.unique(table[varied[1]])
-        for axis, (column, scale, label) in zip(axes, quantities):
+        for axis, (column, scale, label) in zip(axes, quantities, strict=True):
             grid = np.full((len(ys), len(xs)), np.nan)
             grid[np.searchsorted(ys, table[varied[1]]), np.searchsorted(xs, table[varied[0]])] = (
                 scale * table[column])

@@ -244,7 +244,7 @@ def json_fields(result: SiftingAnalysis) -> dict[str, object]:
              "peak_to_peak_m": m.peak_to_peak_m,
              "direction_deg": _finite_or_none(m.direction_deg),
              "rectilinearity": _finite_or_none(m.rectilinearity)}
-            for position, m in zip(result.local_points, result.points)],
+            for position, m in zip(result.local_points, result.points, strict=True)],
         "sifting_uniformity": {key: _finite_or_none(value)
                                for key, value in result.uniformity.items()},
     }

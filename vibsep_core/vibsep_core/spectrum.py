@@ -50,7 +50,7 @@ class Spectrum:
         if not 0.0 <= frequency_hz <= self.frequency_hz[-1] + 0.5 * self.resolution_hz:
             raise ValueError(f"frequency_hz: must be in [0, {self.frequency_hz[-1]:.6g}] Hz "
                              f"(got {frequency_hz!r})")
-        return int(round(frequency_hz / self.resolution_hz))
+        return round(frequency_hz / self.resolution_hz)
 
 
 def amplitude_spectrum(t: np.ndarray, signal: np.ndarray) -> Spectrum:
@@ -161,7 +161,7 @@ def whole_revolution_samples(t: np.ndarray, shaft_angle: np.ndarray, signal: np.
         raise ValueError("shaft_angle: the record holds less than one whole revolution")
     start, stop = np.interp([first, last], turns, times)
     if samples_per_revolution is None:
-        count = max(4, int(round((stop - start) / np.mean(np.diff(times)))))
+        count = max(4, round((stop - start) / np.mean(np.diff(times))))
     elif samples_per_revolution >= 4:
         count = int(samples_per_revolution) * int(last - first)
     else:

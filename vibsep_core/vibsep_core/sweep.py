@@ -93,7 +93,7 @@ def sweep_cases(axes: Sequence[SweepAxis]) -> list[dict[str, float]]:
     if len(set(keys)) != len(keys):
         duplicate = next(key for key in keys if keys.count(key) > 1)
         raise ParameterError(duplicate, "varied twice; give each key one --vary")
-    return [dict(zip(keys, values)) for values in itertools.product(*(a.values for a in axes))]
+    return [dict(zip(keys, values, strict=True)) for values in itertools.product(*(a.values for a in axes))]
 
 
 def steady_case(params: Params, variant: str, duration: float) -> dict[str, float]:
