@@ -6,10 +6,12 @@ import socket
 import stat
 import time
 from pathlib import Path
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
 import rerun as rr
+from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import Pose, PoseArray, PoseStamped
 from numpy.testing import assert_allclose
 from rclpy.node import Node
@@ -18,9 +20,13 @@ from rerun.chunk import RrdReader
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64
 
+from vibsep_core.figures import MachineFigures, PointFigures
 from vibsep_core.model import frame_rotation
 from vibsep_ros import interface
-from vibsep_ros.rerun.scene import FRAME_COORDINATES, TIMELINE
+from vibsep_ros.diagnosis import health_array
+from vibsep_ros.monitor import metrics_array
+from vibsep_ros.monitoring import WindowFigures
+from vibsep_ros.rerun.scene import FIGURE_ENTITY_PATHS, FIGURES, FRAME_COORDINATES, SPRINGS, TIMELINE
 from vibsep_ros.rerun.sink import RrdSegments
 from vibsep_ros.visualizer import Visualizer
 
@@ -47,7 +53,7 @@ def _pose(k, q):
 def _scalars(path, entity):
     values = {}
     for chunk in RrdReader(path).stream():
-        if chunk.entity_path == entity:
+        if chunk.entity_path == entity and not chunk.is_static:  # static: the series' style
             batch = chunk.to_record_batch()
             for t, v in zip(batch.column(TIMELINE).cast('int64').to_pylist(),
                             batch.column('Scalars:scalars').to_pylist(), strict=True):
@@ -90,6 +96,98 @@ def test_rrd_holds_the_paper_coordinates_of_the_poses(ros, tmp_path):
                         rtol=0, atol=1e-12, err_msg=name)
     assert _scalars(output, '/plots/shaft/setpoint') == [80.0]
     assert _scalars(output, '/plots/shaft/speed') == [50.0] * len(COORDINATES)
+
+
+def _figures(k, end_ns):
+    """``monitor/metrics`` as the monitor builds it; each sensor's figures distinct per k."""
+    sensors = {name: PointFigures(
+        speed_rpm=1000.0 + k, stroke_mm=5.0 + 0.1 * i + k, acceleration_g=4.0 + 0.2 * i,
+        working_angle_deg=45.0 - i, lateral_mm=0.01 * i, rectilinearity=0.9 + 0.01 * i,
+        displacement_harmonics=np.zeros((1, 3), complex), revolutions=30)
+        for i, name in enumerate(interface.DEFAULT_SENSOR_NAMES)}
+    machine = MachineFigures(speed_rpm=1000.0 + k, sensors=sensors,
+                             spread=dict.fromkeys(FIGURES[:-1], 0.1),
+                             range=dict.fromkeys(FIGURES[:-1], 1.0))
+    return metrics_array(WindowFigures(figures=machine, end_ns=end_ns, samples=1000,
+                                       rate=500.0, speed_source='shafts/joint_states'), 'test')
+
+
+FACTORS = np.array([1.0, 0.9, 0.6, 1.05])
+STDS = np.array([0.01, 0.02, 0.03, 0.5])
+OBSERVABLE = np.array([True, True, True, False, True, True])
+
+
+def _rgb(packed):
+    """``(r, g, b)`` of Rerun's packed RGBA (0xRRGGBBAA)."""
+    return [(packed >> 24) & 0xFF, (packed >> 16) & 0xFF, (packed >> 8) & 0xFF]
+
+
+def _springs(path):
+    """``{time: (colours, labels)}`` of the springs' temporal rows in a recording."""
+    rows = {}
+    for chunk in RrdReader(path).stream():
+        if chunk.entity_path == '/' + SPRINGS and not chunk.is_static:
+            batch = chunk.to_record_batch()
+            for t, colors, labels in zip(batch.column(TIMELINE).cast('int64').to_pylist(),
+                                         batch.column('LineStrips3D:colors').to_pylist(),
+                                         batch.column('LineStrips3D:labels').to_pylist(),
+                                         strict=True):
+                rows[t] = ([_rgb(c) for c in colors], labels)
+    return rows
+
+
+def test_rrd_holds_the_sensor_figures_and_the_springs_coloured_by_factor(ros, tmp_path):
+    context, executor, add = ros
+    output = tmp_path / 'live.rrd'
+    visualizer = Visualizer(context=context, parameter_overrides=[
+        Parameter('output', value=str(output)), Parameter('record_namespace', value=NAMESPACE)])
+    executor.add_node(visualizer)
+    source = add(Node('source', namespace=NAMESPACE, context=context))
+    metrics = source.create_publisher(DiagnosticArray, interface.MONITOR_METRICS,
+                                      interface.METRICS_QOS)
+    health = source.create_publisher(DiagnosticArray, interface.MONITOR_HEALTH,
+                                     interface.METRICS_QOS)
+    deadline = time.monotonic() + 10
+    while not (metrics.get_subscription_count() and health.get_subscription_count()):
+        assert time.monotonic() < deadline, 'visualizer did not subscribe'
+        executor.spin_once(timeout_sec=0.02)
+    stamps = [1_000_000_000, 2_000_000_000]
+    sent = [_figures(k, t) for k, t in enumerate(stamps)]
+    for message in sent:
+        metrics.publish(message)
+    diagnosis = SimpleNamespace(
+        spring_stiffness_factors=FACTORS, spring_stiffness_factors_std=STDS,
+        unbalance_factors=np.array([1.0, 0.8]), unbalance_factors_std=np.array([0.01, 0.01]),
+        observable=OBSERVABLE, speed_rad_s=104.7, residual=0.01,
+        findings=('spring 3 (-y, +z) at 60 % of nominal stiffness (± 3 %)',))
+    health_stamp = 2_500_000_000
+    health.publish(health_array(diagnosis, health_stamp))
+    deadline = time.monotonic() + 10
+    while visualizer.scene.shown < len(sent) + 1:
+        assert time.monotonic() < deadline, 'visualizer did not show every message'
+        executor.spin_once(timeout_sec=0.02)
+    executor.remove_node(visualizer)
+    visualizer.destroy_node()
+
+    for key in FIGURES:
+        for index, name in enumerate(interface.DEFAULT_SENSOR_NAMES):
+            entity = f'plots/figures/{key}/{name}'
+            assert entity in FIGURE_ENTITY_PATHS
+            # One point per message, the value sent (repr of a float: exact).
+            expected = [float({i.key: i.value for i in m.status[index].values}[key])
+                        for m in sent]
+            assert _scalars(output, '/' + entity) == expected, entity
+    assert '/plots/figures/stroke_mm/spread' not in {
+        chunk.entity_path for chunk in RrdReader(output).stream()}
+    springs = _springs(output)
+    # Grey "no diagnosis yet" from the first sample, then the diagnosis at its window end.
+    assert sorted(springs) == [stamps[0], health_stamp]
+    assert springs[stamps[0]][0] == [[150, 150, 150]] * 4
+    assert springs[stamps[0]][1] == [f'spring {i}: no diagnosis yet' for i in range(1, 5)]
+    colors, labels = springs[health_stamp]
+    assert colors == [[40, 170, 60], [173, 170, 20], [210, 30, 30], [150, 150, 150]]
+    assert labels == ['spring 1: 1.00 ± 0.01', 'spring 2: 0.90 ± 0.02',
+                      'spring 3: 0.60 ± 0.03', 'spring 4: not observable']
 
 
 def test_an_unknown_sink_is_refused_at_start_by_name(ros, tmp_path):

@@ -1,4 +1,4 @@
-"""Visualizer node: the live twin in Rerun (3D scene, time series, spectrum).
+"""Visualizer node: the live twin in Rerun (3D scene, figures, time series, spectrum).
 
 The views are those of :mod:`vibsep_ros.rerun.scene`, the same ones ``vibsep rerun BAG``
 writes offline. Sinks (parameter ``sink``, :mod:`vibsep_ros.rerun.sink`): ``file`` (default,
@@ -9,19 +9,22 @@ running viewer at ``connect_url``), ``serve`` (gRPC server plus the web viewer o
 The subscriptions are an :class:`vibsep_ros.intake.Intake`: a timer takes what arrived every
 ``drain_period`` and the scene sends each ``batch_period`` of simulation time as columns,
 instead of one executor wake-up and a dozen ``log`` calls per message. The 3D scene is drawn
-every ``scene_period`` (50 Hz), the plots keep every sample.
+every ``scene_period`` (50 Hz), the plots keep every sample. Besides the twin's state it shows
+the monitor's ``monitor/metrics`` (each sensor's operating figures) and the diagnosis node's
+``monitor/health`` (the springs coloured by their stiffness factor), when those nodes run.
 """
 
 import sys
 
 import rerun as rr
+from diagnostic_msgs.msg import DiagnosticArray
 from rcl_interfaces.msg import ParameterType, SetParametersResult
 from rclpy.node import Node
 
 from vibsep_core.params import ParameterError, load_params
 from vibsep_ros import interface
 from vibsep_ros.intake import Intake, drain
-from vibsep_ros.rerun.scene import FRAME_COORDINATES, SeparatorScene, log_message
+from vibsep_ros.rerun.scene import SPECTRUM_COORDINATES, SeparatorScene, log_message
 from vibsep_ros.rerun.sink import SINKS, RrdSegments, open_sink, stop_server
 from vibsep_ros.runtime import descriptor, run
 
@@ -31,8 +34,14 @@ FIXED_AT_START = ('sink', 'output', 'connect_url', 'grpc_port', 'web_port', 'bin
                   'record_namespace',
                   'params_file', 'trail_length', 'spectrum_window', 'scene_period',
                   'batch_period', 'segment_duration', 'retain_bytes', 'retain_duration')
-SHOWN_TOPICS = (interface.FRAME_POSE, interface.JOINT_STATES, interface.SETPOINT,
-                interface.SIFTING_POINTS)
+# Relative topic -> (message type, QoS) of what the scene shows.
+SHOWN_TOPICS = {
+    **{name: interface.TOPICS[name] for name in (
+        interface.FRAME_POSE, interface.JOINT_STATES, interface.SETPOINT,
+        interface.SIFTING_POINTS)},
+    interface.MONITOR_METRICS: interface.MONITOR_TOPICS[interface.MONITOR_METRICS],
+    interface.MONITOR_HEALTH: (DiagnosticArray, interface.METRICS_QOS),
+}
 
 
 class Visualizer(Node):
@@ -64,9 +73,9 @@ class Visualizer(Node):
             'magnification of the frame motion in the 3D view', double, floating=(0.1, 1000.0)))
         self.declare_parameter('trail_length', 60, descriptor(
             'past positions shown per sifting point', integer, integer=(1, 1000)))
-        self.declare_parameter('spectrum_coordinate', 'x', descriptor(
-            'frame coordinate whose amplitude spectrum is shown', string,
-            constraints=str(FRAME_COORDINATES)))
+        self.declare_parameter('spectrum_coordinate', 'auto', descriptor(
+            'frame coordinate whose amplitude spectrum is shown (auto: the one that moves most '
+            'at the spring points)', string, constraints=str(SPECTRUM_COORDINATES)))
         self.declare_parameter('spectrum_window', 2.0, descriptor(
             's of simulation time analysed by the spectrum', double, floating=(0.1, 60.0)))
         self.declare_parameter('segment_duration', 0.0, descriptor(
@@ -120,8 +129,7 @@ class Visualizer(Node):
             batch_period=value('batch_period'))
         self._intake = Intake(self)
         self._shown_subscriptions = {}
-        for relative in SHOWN_TOPICS:
-            msg_type, qos = interface.TOPICS[relative]
+        for relative, (msg_type, qos) in SHOWN_TOPICS.items():
             self._shown_subscriptions[relative] = self._intake.subscribe(
                 msg_type, interface.resolve(namespace, relative), qos)
         self._drain_timer = self.create_timer(value('drain_period'), self._drain)
@@ -130,9 +138,9 @@ class Visualizer(Node):
     def _on_set_parameters(self, parameters):
         for parameter in parameters:
             if parameter.name == 'spectrum_coordinate' and \
-                    parameter.value not in FRAME_COORDINATES:
+                    parameter.value not in SPECTRUM_COORDINATES:
                 return SetParametersResult(successful=False, reason=(
-                    f'spectrum_coordinate: must be one of {FRAME_COORDINATES} '
+                    f'spectrum_coordinate: must be one of {SPECTRUM_COORDINATES} '
                     f'(got {parameter.value!r})'))
             if parameter.name == 'sink' and parameter.value not in SINKS:
                 return SetParametersResult(successful=False, reason=(
@@ -167,6 +175,8 @@ class Visualizer(Node):
     def destroy_node(self):
         """Show what is still queued, flush and close the recording, then destroy the nodes."""
         self._drain()
+        # _drain sends a partial batch only when nothing arrived: the last one is sent here.
+        self.scene.flush()
         self.recording.flush()
         self.recording.disconnect()
         stop_server(self._server)

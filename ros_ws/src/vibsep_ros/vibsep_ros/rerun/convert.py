@@ -9,7 +9,7 @@ from tqdm import tqdm
 
 from vibsep_core.params import ParameterError, load_params
 from vibsep_ros.bag.reader import BagReadError, bag_files, iter_decoded_messages, message_count, recorded_namespace
-from vibsep_ros.rerun.scene import FRAME_COORDINATES, SeparatorScene, log_message
+from vibsep_ros.rerun.scene import SPECTRUM_COORDINATES, SeparatorScene, log_message
 
 APPLICATION_ID = 'vibsep'
 
@@ -70,8 +70,9 @@ def main(argv=None) -> int:
     parser.add_argument('--config', metavar='FILE', help='parameter YAML for the geometry')
     parser.add_argument('--motion-scale', type=float, default=20.0,
                         help='magnification of the motion in the 3D view (default 20)')
-    parser.add_argument('--spectrum-coordinate', choices=FRAME_COORDINATES, default='x',
-                        help='coordinate whose amplitude spectrum is shown (default x)')
+    parser.add_argument('--spectrum-coordinate', choices=SPECTRUM_COORDINATES, default='auto',
+                        help='coordinate whose amplitude spectrum is shown (default auto: the '
+                             'one that moves most at the spring points)')
     parser.add_argument('--spectrum-window', type=float, default=2.0, metavar='S',
                         help='seconds analysed by the spectrum (default 2)')
     args = parser.parse_args(argv)

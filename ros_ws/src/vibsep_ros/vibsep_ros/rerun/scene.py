@@ -5,11 +5,18 @@ Messages are used by attribute only (``msg.pose.position.x`` ...), so rclpy mess
 :data:`TIMELINE`, the simulation time in integer nanoseconds from the message stamps.
 
 Entities (:data:`ENTITY_PATHS`): the 3D scene under ``world`` (frame box with its pose,
-both shafts with their eccentric masses, the resultant unbalance force, the sifting points and
-their fading trails), time series under ``plots`` (six frame coordinates, shaft speed,
-setpoint, motor torque), and the amplitude spectrum of one coordinate under ``spectrum``.
-Displacements in the 3D view are magnified by ``motion_scale`` (millimetre motion of a
-half-metre frame); the plots show true values in SI units.
+both shafts with their eccentric masses, the resultant unbalance force, the four leaf springs
+coloured by their diagnosed stiffness factor, the sifting points and their fading trails), time
+series under ``plots`` (six frame coordinates, shaft speed, setpoint, motor torque), and the
+amplitude spectrum of one coordinate under ``spectrum``. Displacements in the 3D view are
+magnified by ``motion_scale`` (millimetre motion of a half-metre frame); the plots show true
+values in SI units.
+
+The monitor's ``monitor/metrics`` add the operating figures, one time series per figure and
+sensor (:data:`FIGURE_ENTITY_PATHS` for the twin's sensors), beside the 3D view; the diagnosis
+node's ``monitor/health`` colours the springs (:func:`stiffness_color`) and labels them with
+their factor. The spectrum shows, by default (``auto``), the coordinate that moves most at the
+spring points (:func:`spectrum_choice`); the view's name says which.
 
 Samples are not logged one ``log`` call each: they are kept and sent per entity as columns
 (``send_columns``) once ``batch_period`` of simulation time has gathered, and at
@@ -28,22 +35,130 @@ import rerun.blueprint as rrb
 from vibsep_core.params import Params
 from vibsep_core.spectrum import amplitude_spectrum
 from vibsep_ros import interface
-from vibsep_ros.interface import PAPER_TO_ROS, vector_to_ros
+from vibsep_ros.interface import DEFAULT_SENSOR_NAMES, PAPER_TO_ROS, vector_to_ros
 
 TIMELINE = 'sim_time'
 FRAME_COORDINATES = ('x', 'y', 'z', 'psi', 'theta', 'phi')
+# ``auto``: the coordinate that moves most at the spring points (spectrum_choice).
+SPECTRUM_COORDINATES = ('auto', *FRAME_COORDINATES)
+SPRINGS = 'world/frame/springs'
 ENTITY_PATHS = (
     'world/frame', 'world/frame/box', 'world/frame/shaft_1', 'world/frame/shaft_1/mass',
-    'world/frame/shaft_2', 'world/frame/shaft_2/mass', 'world/frame/force',
+    'world/frame/shaft_2', 'world/frame/shaft_2/mass', 'world/frame/force', SPRINGS,
     'world/sifting/points', 'world/sifting/trails',
     *(f'plots/coordinates/{c}' for c in FRAME_COORDINATES),
     'plots/shaft/speed', 'plots/shaft/setpoint', 'plots/motor/torque', 'spectrum',
 )
+# Operating figures of monitor/metrics shown per sensor (vibsep_core.figures.FIGURE_KEYS and
+# speed_rpm, as a test checks: importing that module would cost the visualizer half a second of
+# start-up, scipy.optimize and numba), and the titles of their plots.
+FIGURES = ('stroke_mm', 'acceleration_g', 'working_angle_deg', 'lateral_mm', 'rectilinearity',
+           'speed_rpm')
+FIGURE_TITLES = {'stroke_mm': 'stroke (mm)', 'acceleration_g': 'acceleration (g)',
+                 'working_angle_deg': 'working angle (deg)', 'lateral_mm': 'lateral motion (mm)',
+                 'rectilinearity': 'rectilinearity', 'speed_rpm': 'speed (rpm)'}
+# The monitor's status of the spreads across sensors (not a sensor).
+SPREAD_STATUS = 'spread'
+
+
+def figure_entity(key: str, sensor: str) -> str:
+    """Entity of one operating figure of one sensor: ``plots/figures/<key>/<sensor>``."""
+    return f'plots/figures/{key}/{rr.escape_entity_path_part(sensor)}'
+
+
+# Present once the monitor has published (the twin's own sensors); the springs always are.
+FIGURE_ENTITY_PATHS = tuple(figure_entity(key, name)
+                            for key in FIGURES for name in DEFAULT_SENSOR_NAMES)
 # Shaft marker radius in the 3D view, m: the true eccentricity y_d (mm) would be invisible.
 MASS_MARKER_RADIUS = 0.06
 FRAME_HALF_HEIGHT = 0.04
 TRAIL_COLOR = np.array([230, 120, 0])
 TRAIL_BACKGROUND = np.array([235, 235, 235])
+# Leaf springs in the 3D view: from the spring point down (+x paper), m.
+SPRING_LENGTH = 0.2
+SPRING_RADIUS = 0.012
+# Stiffness factor colours: nominal and above, the diagnosis' WARN and ERROR limits.
+HEALTHY_COLOR = np.array([40, 170, 60])
+WARN_COLOR = np.array([240, 170, 0])
+ERROR_COLOR = np.array([210, 30, 30])
+UNKNOWN_COLOR = np.array([150, 150, 150])
+# The diagnosis node's default WARN and ERROR limits of a spring factor (HealthLimits, as a test
+# checks; vibsep_ros.health would bring the diagnosis' scipy into the visualizer's start-up).
+SPRING_WARN, SPRING_ERROR = 0.85, 0.7
+# auto spectrum: another coordinate is chosen once it moves this much more than the shown one
+# (two that move alike, as x and y at beta = 45 deg, would swap at every update otherwise).
+SPECTRUM_SWITCH_MARGIN = 0.1
+
+
+def stiffness_color(factor: float, warn: float = SPRING_WARN,
+                    error: float = SPRING_ERROR) -> np.ndarray:
+    """Colour of a spring with stiffness ``factor``: green 1.0, amber at WARN, red at ERROR.
+
+    Linear in RGB between green at 1.0, amber at ``warn`` (0.85) and red at ``error`` (0.7);
+    green above 1.0, red below ``error``, grey for NaN (unknown).
+
+    Returns
+    -------
+    numpy.ndarray, shape (3,), uint8
+    """
+    if not np.isfinite(factor):
+        return UNKNOWN_COLOR.astype(np.uint8)
+    anchors = (error, warn, 1.0)
+    color = [np.interp(factor, anchors, channel)
+             for channel in zip(ERROR_COLOR, WARN_COLOR, HEALTHY_COLOR, strict=True)]
+    return np.round(color).astype(np.uint8)
+
+
+def spring_points(params: Params) -> np.ndarray:
+    """The four leaf-spring points (4, 3), m, paper body frame, in corner order.
+
+    As :func:`vibsep_core.sensors.corner_positions` (a test checks), which would bring numba
+    and the model into the visualizer's start-up.
+    """
+    return np.array([[params.x_1, y * params.y_1, z * params.z_1]
+                     for y in (1.0, -1.0) for z in (1.0, -1.0)])
+
+
+def spring_lever_arms(params: Params) -> np.ndarray:
+    """Distance of the spring points from the paper x, y and z axes (3,), m.
+
+    A rotation ``psi``, ``theta`` or ``phi`` (rad) moves a spring point by about this times the
+    angle; the four points are symmetric, so one distance per axis.
+    """
+    point = np.abs(spring_points(params)[0])
+    return np.array([np.hypot(point[1], point[2]), np.hypot(point[0], point[2]),
+                     np.hypot(point[0], point[1])])
+
+
+def spectrum_choice(coordinates, lever_arms, current=None,
+                    margin: float = SPECTRUM_SWITCH_MARGIN) -> int:
+    """Index into :data:`FRAME_COORDINATES` of the coordinate that moves most.
+
+    Motion is the standard deviation over the window: translations in m directly, rotations
+    times their spring-point lever arm (:func:`spring_lever_arms`), so both compare as metres
+    of spring-point motion.
+
+    Parameters
+    ----------
+    coordinates : array_like, shape (n, 6)
+        Samples of ``(x, y, z, psi, theta, phi)``, m and rad.
+    lever_arms : array_like, shape (3,)
+        m, for ``psi``, ``theta``, ``phi``.
+    current : int, optional
+        The coordinate shown now: kept unless another moves ``margin`` more.
+    margin : float
+        Relative margin (>= 0).
+
+    Returns
+    -------
+    int
+    """
+    motion = np.std(np.asarray(coordinates, dtype=float), axis=0) * np.concatenate(
+        [np.ones(3), np.asarray(lever_arms, dtype=float)])
+    best = int(np.argmax(motion))
+    if current is not None and not motion[best] > (1.0 + margin) * motion[current]:
+        return current
+    return best
 
 
 def stamp_ns(header) -> int:
@@ -83,11 +198,22 @@ def _scaled_axis_angle(quaternion_xyzw, scale: float) -> rr.RotationAxisAngle:
     return rr.RotationAxisAngle(axis=xyz / norm, radians=scale * 2.0 * np.arctan2(norm, w))
 
 
-def blueprint(spectrum_coordinate: str) -> rrb.Blueprint:
-    """Layout on first open: 3D scene left; coordinates, drive and spectrum right."""
+def spectrum_view_name(coordinate: str | None, chosen: bool) -> str:
+    """Name of the spectrum view: which coordinate, and whether it was chosen as moving most."""
+    if coordinate is None:
+        return 'amplitude spectrum of the coordinate that moves most'
+    unit = 'm' if coordinate in 'xyz' else 'rad'
+    return f'amplitude spectrum of {coordinate} ({unit}{", moves most" if chosen else ""})'
+
+
+def blueprint(spectrum_name: str) -> rrb.Blueprint:
+    """Layout on first open: 3D scene, the sensors' figures beside it, then the twin's plots."""
     return rrb.Blueprint(
         rrb.Horizontal(
             rrb.Spatial3DView(origin='world', name='separator (motion magnified)'),
+            rrb.Vertical(*(rrb.TimeSeriesView(origin=f'plots/figures/{key}',
+                                              name=f'{FIGURE_TITLES[key]} per sensor')
+                           for key in FIGURES)),
             rrb.Vertical(
                 rrb.TimeSeriesView(origin='plots/coordinates', name='frame x, y, z (m)',
                                    contents=[f'plots/coordinates/{c}' for c in 'xyz']),
@@ -96,10 +222,9 @@ def blueprint(spectrum_coordinate: str) -> rrb.Blueprint:
                     contents=[f'plots/coordinates/{c}' for c in ('psi', 'theta', 'phi')]),
                 rrb.TimeSeriesView(origin='plots/shaft', name='shaft speed, setpoint (rad/s)'),
                 rrb.TimeSeriesView(origin='plots/motor', name='motor torque (N m)'),
-                rrb.BarChartView(origin='spectrum',
-                                 name=f'amplitude spectrum of {spectrum_coordinate}'),
+                rrb.BarChartView(origin='spectrum', name=spectrum_name),
             ),
-            column_shares=[3, 2],
+            column_shares=[3, 2, 2],
         ),
         collapse_panels=True,
     )
@@ -119,7 +244,8 @@ class SeparatorScene:
     trail_length : int
         Past positions kept per sifting point (>= 1).
     spectrum_coordinate : str
-        One of :data:`FRAME_COORDINATES`.
+        One of :data:`SPECTRUM_COORDINATES`: ``auto`` (the one that moves most) or a frame
+        coordinate.
     spectrum_window : float
         Seconds of the coordinate analysed (> 0).
     spectrum_period : float
@@ -132,7 +258,7 @@ class SeparatorScene:
     """
 
     def __init__(self, recording: rr.RecordingStream, params: Params, *, motion_scale=20.0,
-                 trail_length=60, spectrum_coordinate='x', spectrum_window=2.0,
+                 trail_length=60, spectrum_coordinate='auto', spectrum_window=2.0,
                  spectrum_period=0.5, batch_period=0.25, scene_period=0.02):
         if not motion_scale > 0:
             raise ValueError(f'motion_scale: must be > 0 (got {motion_scale})')
@@ -150,7 +276,14 @@ class SeparatorScene:
         self._spectrum_window_ns = int(spectrum_window * 1e9)
         self._spectrum_period_ns = int(spectrum_period * 1e9)
         self._next_spectrum_ns = None
+        # (ns, the six frame coordinates) of the last spectrum_window.
         self._history = deque()
+        self._lever_arms = spring_lever_arms(params)
+        # The coordinate the spectrum shows (index; None until auto has chosen one).
+        self.shown_index = None
+        # Latest spring colours and labels logged (None: none yet), and sensors seen.
+        self._springs = None
+        self._figure_series: dict[str, str] = {}  # entity -> sensor name
         self._trails = deque(maxlen=int(trail_length))
         self._rest_points = None
         self._batch_period_ns = int(batch_period * 1e9)
@@ -169,20 +302,35 @@ class SeparatorScene:
         self._log_static_geometry()
 
     def set_spectrum_coordinate(self, coordinate: str) -> None:
-        """Analyse another frame coordinate from now on (one of :data:`FRAME_COORDINATES`)."""
-        if coordinate not in FRAME_COORDINATES:
-            raise ValueError(f'spectrum_coordinate: must be one of {FRAME_COORDINATES} '
+        """Analyse another coordinate from now on (one of :data:`SPECTRUM_COORDINATES`)."""
+        if coordinate not in SPECTRUM_COORDINATES:
+            raise ValueError(f'spectrum_coordinate: must be one of {SPECTRUM_COORDINATES} '
                              f'(got {coordinate!r})')
         self.spectrum_coordinate = coordinate
-        self._spectrum_index = FRAME_COORDINATES.index(coordinate)
-        self._history.clear()
-        self._next_spectrum_ns = None
-        self.recording.send_blueprint(blueprint(coordinate))
+        self.shown_index = None if coordinate == 'auto' else FRAME_COORDINATES.index(coordinate)
+        self._send_blueprint()
+
+    @property
+    def shown_coordinate(self) -> str | None:
+        """The coordinate the spectrum shows (None until ``auto`` has chosen one)."""
+        return None if self.shown_index is None else FRAME_COORDINATES[self.shown_index]
+
+    def _send_blueprint(self) -> None:
+        self.recording.send_blueprint(blueprint(spectrum_view_name(
+            self.shown_coordinate, self.spectrum_coordinate == 'auto')))
 
     def log_static(self) -> None:
-        """Log the blueprint and the static geometry again (into a new ``.rrd`` segment)."""
-        self.recording.send_blueprint(blueprint(self.spectrum_coordinate))
+        """Log the blueprint and the static data again (into a new ``.rrd`` segment).
+
+        The springs' latest colours are logged again at the latest time, so the new segment
+        shows them before the next diagnosis.
+        """
+        self._send_blueprint()
         self._log_static_geometry()
+        for entity, sensor in self._figure_series.items():
+            self._log_series_name(entity, sensor)
+        if self._springs is not None:
+            self._add(SPRINGS, self.last_time_ns, self._springs)
 
     def _set_time(self, nanoseconds: int) -> None:
         self.last_time_ns = nanoseconds
@@ -203,6 +351,10 @@ class SeparatorScene:
                            static=True)
         self.recording.log('world/frame/box', rr.Boxes3D(
             half_sizes=[np.abs(half)], colors=[[90, 140, 200]], fill_mode='solid'), static=True)
+        springs = [vector_to_ros([point, np.add(point, [SPRING_LENGTH, 0.0, 0.0])])
+                   for point in spring_points(p)]
+        self.recording.log(SPRINGS, rr.LineStrips3D.from_fields(
+            strips=springs, radii=[SPRING_RADIUS], show_labels=True), static=True)
         for index, mount in enumerate((p.r_O21, p.r_O22), 1):
             # Each shaft turns about the frame's z axis (paper frame) at its mount.
             ends = vector_to_ros([np.add(mount, [0, 0, -p.z_1]), np.add(mount, [0, 0, p.z_1])])
@@ -225,6 +377,9 @@ class SeparatorScene:
         return True
 
     def _sample_done(self, nanoseconds: int) -> None:
+        if self._springs is None:
+            # Grey and labelled from the first sample on, until a diagnosis arrives.
+            self._set_springs(nanoseconds, [np.nan] * 4, [np.nan] * 4, [False] * 4)
         if self._batch_start_ns is None:
             self._batch_start_ns = nanoseconds
         elif abs(nanoseconds - self._batch_start_ns) >= self._batch_period_ns:
@@ -258,7 +413,7 @@ class SeparatorScene:
         coordinates = np.concatenate([PAPER_TO_ROS.T @ translation, paper_angles(quaternion)])
         for name, value in zip(FRAME_COORDINATES, coordinates.tolist(), strict=True):
             self._add(f'plots/coordinates/{name}', nanoseconds, value)
-        self._add_spectrum_sample(nanoseconds, coordinates[self._spectrum_index])
+        self._add_spectrum_sample(nanoseconds, coordinates)
         self._sample_done(nanoseconds)
 
     def on_joint_states(self, message) -> None:
@@ -311,14 +466,70 @@ class SeparatorScene:
             self._add('world/sifting/trails', nanoseconds, (trail, colors.astype(np.uint8)))
         self._sample_done(nanoseconds)
 
+    def on_metrics(self, message) -> None:
+        """``monitor/metrics`` (DiagnosticArray): each sensor's operating figures, one series each.
+
+        The spreads' status is not a sensor and not shown; a value that is not a number is left
+        out (``nan`` is kept: a gap in the plot).
+        """
+        nanoseconds = stamp_ns(message.header)
+        for status in message.status:
+            if status.name == SPREAD_STATUS:
+                continue
+            values = {item.key: item.value for item in status.values}
+            for key in FIGURES:
+                value = _number(values.get(key))
+                if value is not None:
+                    entity = figure_entity(key, status.name)
+                    if entity not in self._figure_series:
+                        self._figure_series[entity] = status.name
+                        self._log_series_name(entity, status.name)
+                    self._add(entity, nanoseconds, value)
+        self._sample_done(nanoseconds)
+
+    def _log_series_name(self, entity: str, sensor: str) -> None:
+        self.recording.log(entity, rr.SeriesLines(names=sensor), static=True)
+
+    def on_health(self, message) -> None:
+        """``monitor/health`` (DiagnosticArray): the springs coloured and labelled by factor."""
+        statuses = {status.name: {item.key: item.value for item in status.values}
+                    for status in message.status}
+        factors, stds, observable = [], [], []
+        for index in range(1, 5):
+            values = statuses.get(f'spring_{index}', {})
+            factor, std = _number(values.get('factor')), _number(values.get('std'))
+            factors.append(np.nan if factor is None else factor)
+            stds.append(np.nan if std is None else std)
+            observable.append(values.get('observable') == 'true')
+        nanoseconds = stamp_ns(message.header)
+        self._set_springs(nanoseconds, factors, stds, observable)
+        self._sample_done(nanoseconds)
+
+    def _set_springs(self, nanoseconds, factors, stds, observable) -> None:
+        colors, labels = [], []
+        for index, (factor, std, seen) in enumerate(zip(factors, stds, observable, strict=True),
+                                                    1):
+            if not np.isfinite(factor):
+                colors.append(UNKNOWN_COLOR.astype(np.uint8))
+                labels.append(f'spring {index}: no diagnosis yet')
+            elif not seen:
+                colors.append(UNKNOWN_COLOR.astype(np.uint8))
+                labels.append(f'spring {index}: not observable')
+            else:
+                colors.append(stiffness_color(factor))
+                labels.append(f'spring {index}: {factor:.2f} ± {std:.2f}' if np.isfinite(std)
+                              else f'spring {index}: {factor:.2f}')
+        self._springs = (np.array(colors, dtype=np.uint8), labels)
+        self._add(SPRINGS, nanoseconds, self._springs)
+
     # -- spectrum ------------------------------------------------------------------------------
 
-    def _add_spectrum_sample(self, nanoseconds: int, value: float) -> None:
+    def _add_spectrum_sample(self, nanoseconds: int, coordinates: np.ndarray) -> None:
         if self._history and nanoseconds <= self._history[-1][0]:
             # Time went back (reset, or a replay loop): start a new window.
             self._history.clear()
             self._next_spectrum_ns = None
-        self._history.append((nanoseconds, value))
+        self._history.append((nanoseconds, coordinates))
         while nanoseconds - self._history[0][0] > self._spectrum_window_ns:
             self._history.popleft()
         if self._next_spectrum_ns is None:
@@ -329,7 +540,13 @@ class SeparatorScene:
 
     def _log_spectrum(self) -> None:
         times = np.array([t for t, _ in self._history], dtype=float) * 1e-9
-        values = np.array([v for _, v in self._history])
+        coordinates = np.array([c for _, c in self._history])
+        if self.spectrum_coordinate == 'auto':
+            chosen = spectrum_choice(coordinates, self._lever_arms, self.shown_index)
+            if chosen != self.shown_index:
+                self.shown_index = chosen
+                self._send_blueprint()
+        values = coordinates[:, self.shown_index]
         # Stamps can skip (pause, a lost message): resample onto a uniform grid at the median
         # spacing, as the spectrum needs uniform samples.
         dt = float(np.median(np.diff(times)))
@@ -338,6 +555,14 @@ class SeparatorScene:
         self._set_time(self._history[-1][0])
         self.recording.log('spectrum', rr.BarChart(
             result.amplitude, abscissa=result.frequency_hz))
+
+
+def _number(text) -> float | None:
+    """A message's number (``repr`` of a float, or ``nan``); None when absent or not a number."""
+    try:
+        return float(text)
+    except (TypeError, ValueError):
+        return None
 
 
 def _columns(entity: str, rows: list):
@@ -354,6 +579,10 @@ def _columns(entity: str, rows: list):
         return rr.Points3D.columns(
             positions=np.concatenate([r[0] for r in rows]),
             colors=np.concatenate([r[1] for r in rows])).partition([len(r[0]) for r in rows])
+    if entity == SPRINGS:
+        return rr.LineStrips3D.columns(
+            colors=np.concatenate([r[0] for r in rows]),
+            labels=[label for r in rows for label in r[1]]).partition([len(r[1]) for r in rows])
     if entity.startswith('world/'):
         return rr.Points3D.columns(positions=np.array(rows))
     return rr.Scalars.columns(scalars=np.array(rows, dtype=float))
@@ -366,6 +595,8 @@ def log_message(scene: SeparatorScene, relative_topic: str, message) -> bool:
         interface.JOINT_STATES: scene.on_joint_states,
         interface.SETPOINT: scene.on_setpoint,
         interface.SIFTING_POINTS: scene.on_sifting_points,
+        interface.MONITOR_METRICS: scene.on_metrics,
+        interface.MONITOR_HEALTH: scene.on_health,
     }.get(relative_topic)
     if handler is None:
         return False
