@@ -11,6 +11,7 @@ from pathlib import Path
 import rerun as rr
 
 from vibsep_ros.bag.writer import open_recording_file
+from vibsep_ros.supervisor import _stop_with_parent as stop_with_parent
 
 SINKS = ('file', 'spawn', 'connect', 'serve')
 SERVER_START_S = 15.0  # s a started rerun server may take to accept connections
@@ -79,9 +80,12 @@ def start_server(bind: str, grpc_port: int, web_port: int,
     command = [_rerun_executable(), '--serve-web',
                '--bind', bind, '--port', str(grpc_port), '--web-viewer-port', str(web_port)]
     # Its own process group: a ``rerun`` wrapper script runs the binary as a child, and both
-    # are stopped together.
+    # are stopped together. It gets SIGINT when this process dies, even by SIGKILL (the
+    # supervisor's prctl helper; the signal follows the thread that started it, which is the
+    # node's main thread).
     server = subprocess.Popen(command, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
-                              stderr=subprocess.PIPE, start_new_session=True)
+                              stderr=subprocess.PIPE, start_new_session=True,
+                              preexec_fn=stop_with_parent)
     host = '127.0.0.1' if bind in ('0.0.0.0', '::') else bind
     deadline = time.monotonic() + timeout
     while True:
