@@ -6,7 +6,7 @@ import pytest
 from numpy.testing import assert_allclose
 
 from vibsep_core import analysis, model
-from vibsep_core.integrate import DEFAULT_DT, FixedStepSimulator, setpoint_schedule, simulate
+from vibsep_core.integrate import DEFAULT_DT, DivergenceError, FixedStepSimulator, setpoint_schedule, simulate
 from vibsep_core.steady import mean_speed
 
 
@@ -113,6 +113,23 @@ def test_bad_setpoint_is_refused(paper_params, setpoint, message):
 def test_bad_simulation_arguments(paper_params, kwargs, message):
     with pytest.raises(ValueError, match=message):
         simulate(paper_params, **kwargs)
+
+
+@pytest.mark.parametrize("k_x", [1e12, 1e15])
+def test_an_unstable_step_is_refused_and_leaves_the_state(paper_params, k_x):
+    # The frame's fastest mode sqrt(4 k_x / M) (2.6e5 rad/s at 1e12 N/m) times dt = 1 ms is far
+    # beyond RK4's stability limit (about 2.8): the step grows until it overflows.
+    simulator = FixedStepSimulator("exact", paper_params.replace(k_x=k_x), DEFAULT_DT)
+    with pytest.raises(DivergenceError, match="the step diverged at t = "):
+        for _ in range(1000):
+            state, t, steps = simulator.state.copy(), simulator.t, simulator.step_count
+            simulator.advance(1, 100.0)
+    assert_allclose(simulator.state, state, rtol=0, atol=0)
+    assert (simulator.t, simulator.step_count) == (t, steps)
+    simulator.set_params(paper_params)
+    simulator.continue_from(None)
+    simulator.advance(100, 100.0)
+    assert np.isfinite(simulator.state).all() and simulator.step_count == steps + 100
 
 
 def test_trajectory_round_trips_through_npz(tmp_path, paper_runs):

@@ -57,6 +57,10 @@ def _write(tmp_path, values):
         ({"unbalance_factors": 1.0}, "unbalance_factors", "must be a vector of 2 values"),
         ({"gear_phase_error": 3.5}, "gear_phase_error", "must be in [-3.14159, 3.14159] rad"),
         ({"gear_phase_error": math.inf}, "gear_phase_error", "must be in [-3.14159, 3.14159] rad"),
+        ({"y_d": 0.05}, "y_d", "below half the shaft spacing |r_O22 - r_O21| / 2 = 0.05 m"),
+        ({"y_d": 7.19e16}, "y_d", "or the eccentric masses collide"),
+        ({"unbalance_factors": [1.0, 9.0]}, "unbalance_factors", "(0.0513 m) must be below half"),
+        ({"r_O22": [-0.05, 0.0, 0.0]}, "y_d", "|r_O22 - r_O21| / 2 = 0 m"),
     ],
 )
 def test_bad_value_names_field_and_rule(tmp_path, paper_params, change, field, message):

@@ -9,11 +9,9 @@ import functools
 import os
 
 import node_waits
-import pytest
-from hypothesis import HealthCheck, given, settings
-from hypothesis import strategies as st
-from rcl_interfaces.msg import Parameter as ParameterMsg
-from rcl_interfaces.msg import ParameterType, ParameterValue
+import numpy as np
+from hypothesis import HealthCheck, given, settings, strategies as st
+from rcl_interfaces.msg import Parameter as ParameterMsg, ParameterType, ParameterValue
 from rcl_interfaces.srv import SetParameters
 from rclpy.node import Node
 from rclpy.parameter import Parameter
@@ -96,16 +94,33 @@ def test_simulator_refuses_parameters_of_a_wrong_type_and_keeps_stepping(ros):
     spin_until(executor, lambda: node._sim.step_count > steps, what='steps after the sets')
 
 
-@pytest.mark.xfail(strict=True, raises=ZeroDivisionError, reason=(
-    'issue 10 finding (found by a random same-type set): the core has no upper bound on y_d, '
-    'so model.y_d = 7.19e16 m is accepted and the next physics step raises ZeroDivisionError '
-    'in the tick callback, which ends the simulator node'))
-def test_simulator_keeps_stepping_after_an_absurd_eccentricity_or_refuses_it(ros):
+def test_simulator_refuses_an_absurd_eccentricity_and_keeps_stepping(ros):
+    # Found by a random same-type set: y_d = 7.19e16 m was accepted and the next step divided
+    # by zero, which ended the node. The eccentricity is now bounded by the shaft spacing.
     context, executor, add = ros
     node = add(_fast_simulator(context))
-    node.set_parameters([Parameter('model.y_d', value=7.19e16)])
+    result = node.set_parameters([Parameter('model.y_d', value=7.19e16)])[0]
+    assert not result.successful
+    assert 'half the shaft spacing' in result.reason
     steps = node._sim.step_count
     spin_until(executor, lambda: node._sim.step_count > steps + 100, what='steps after the set')
+
+
+def test_simulator_survives_parameters_that_make_the_step_diverge(ros):
+    # A valid but absurdly stiff spring: the frame's fastest mode (about 2.6e5 rad/s) is far
+    # beyond RK4's stability limit at dt = 1 ms (|lambda dt| < 2.8), so the step blows up.
+    context, executor, add = ros
+    node = add(_fast_simulator(context))
+    nominal = node.get_parameter('model.k_x').value
+    spin_until(executor, lambda: node._sim.step_count > 100, what='running')
+    assert node.set_parameters([Parameter('model.k_x', value=1e12)])[0].successful
+    spin_until(executor, lambda: node._divergences > 0, what='the divergence caught')
+    assert node.get_parameter('model.k_x').value == nominal
+    assert node._sim.params.k_x == nominal
+    assert np.isfinite(node._sim.state).all()
+    steps = node._sim.step_count
+    spin_until(executor, lambda: node._sim.step_count > steps + 1000, what='steps after the recovery')
+    assert node._divergences == 1
 
 
 def test_motor_refuses_garbage_parameters_and_keeps_running(ros):

@@ -277,6 +277,10 @@ def simulate(params: Params, duration: float, *, variant: str = "exact", method:
                       setpoint=setpoints, variant=variant, params=params)
 
 
+class DivergenceError(ArithmeticError):
+    """The fixed-step integration blew up: the parameters make the step unstable."""
+
+
 class FixedStepSimulator:
     """Stepwise RK4 integration for the live twin.
 
@@ -317,20 +321,41 @@ class FixedStepSimulator:
         self.setpoint = 0.0
         self.torque = 0.0
 
+    def continue_from(self, state=None) -> None:
+        """Go on from ``state`` (14,) at the current time; default: at rest at static equilibrium."""
+        self.state = (static_equilibrium(self.variant, self.params) if state is None
+                      else np.array(state, dtype=float))
+        self.torque = float(motor_torque(self.state[13], self.setpoint, self.params.T_s, self.params.omega))
+
     def set_params(self, params: Params) -> None:
         """Use ``params`` from the next step on (the state is kept)."""
         self.params = params
         self._p = params.as_vector()
 
     def advance(self, n_steps: int, setpoint: float) -> None:
-        """Integrate ``n_steps`` steps with the motor no-load speed ``setpoint`` (rad/s)."""
+        """Integrate ``n_steps`` steps with the motor no-load speed ``setpoint`` (rad/s).
+
+        Raises
+        ------
+        DivergenceError
+            The fixed step is unstable for these parameters (a non-finite state or a division
+            by zero); the state, time and step count are those before the call.
+        """
         if n_steps < 1:
             return
         if not (math.isfinite(setpoint) and setpoint >= 0):
             raise ValueError(f"setpoint must be a finite speed >= 0 rad/s, got {setpoint!r}")
         self.setpoint = float(setpoint)
-        rk4_run(VARIANT_CODE[self.variant], self.state, self.t, self.dt, n_steps, self._p, self._times,
-                np.array([self.setpoint]), n_steps, self._record)
+        before = self.state.copy()
+        try:
+            rk4_run(VARIANT_CODE[self.variant], self.state, self.t, self.dt, n_steps, self._p, self._times,
+                    np.array([self.setpoint]), n_steps, self._record)
+        except ArithmeticError as error:
+            self.state[:] = before
+            raise DivergenceError(f"the step diverged at t = {self.t:.6f} s ({error}); state kept") from None
+        if not math.isfinite(float(self.state.sum())):
+            self.state[:] = before
+            raise DivergenceError(f"the step diverged at t = {self.t:.6f} s (a non-finite state); state kept")
         self.step_count += n_steps
         self.t = self.step_count * self.dt
         self.torque = float(motor_torque(self.state[13], self.setpoint, self.params.T_s, self.params.omega))

@@ -276,7 +276,25 @@ def validate_params(values: Mapping[str, object]) -> Params:
                     f"must be <= {' + '.join(o for o in triple if o != key)} = {sum(others):.6g} kg m^2"
                     f" for a rigid body (got {checked[key]!r})",
                 )
+    _check_eccentricity(checked)
     return Params(**checked)
+
+
+def _check_eccentricity(checked: dict) -> None:
+    """Each eccentric mass must clear the other shaft: radius below half the shaft spacing.
+
+    The two unbalanced masses turn in one plane about axes ``|r_O22 - r_O21|`` apart; a larger
+    radius would make them pass through each other (and an absurd one makes the equations of
+    motion too stiff for any time step).
+    """
+    spacing = math.dist(checked["r_O21"], checked["r_O22"])
+    limit = 0.5 * spacing
+    largest = checked["y_d"] * max(checked["unbalance_factors"])
+    if largest >= limit and largest > 0:
+        field = "y_d" if max(checked["unbalance_factors"]) <= 1 else "unbalance_factors"
+        raise ParameterError(
+            field, f"the eccentricity y_d x unbalance factor ({largest:.6g} m) must be below half the "
+                   f"shaft spacing |r_O22 - r_O21| / 2 = {limit:.6g} m, or the eccentric masses collide")
 
 
 #: Largest parameter file read, bytes (the shipped one is about 2 kB).

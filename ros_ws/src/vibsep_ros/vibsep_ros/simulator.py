@@ -24,13 +24,14 @@ from rcl_interfaces.msg import ParameterType, SetParametersResult
 from rclpy.clock import Clock, ClockType
 from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
+from rclpy.parameter import Parameter
 from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import Imu, JointState
 from std_msgs.msg import ColorRGBA, Float64
 from std_srvs.srv import SetBool, Trigger
 from visualization_msgs.msg import Marker, MarkerArray
 
-from vibsep_core.integrate import FixedStepSimulator
+from vibsep_core.integrate import DivergenceError, FixedStepSimulator
 from vibsep_core.model import VARIANTS, body_points, default_sifting_grid
 from vibsep_core.params import PARAM_KEYS, VECTOR_KEYS, ParameterError, load_params, rule_text
 from vibsep_core.sensors import MAX_RATE_HZ, LiveSensors, SensorSet, corner_positions
@@ -150,6 +151,12 @@ class SimulatorNode(Node):
         self._sensor_pubs = {}  # sensor name -> (publisher, reused Imu message)
         self._late_ticks = 0
         self._overruns = 0
+        self._divergences = 0
+        self._divergence_report = ''
+        # (parameters, ROS values) before the last model change: what a diverged step goes back to.
+        self._rollback = None
+        self._pending_rollback = []
+        self._reverting = False
         self._step_wall_s = 0.0
         self._steps_timed = 0
         self._trails = deque()
@@ -264,6 +271,7 @@ class SimulatorNode(Node):
                              if p.name in SENSOR_FIELDS or p.name == 'sensors_enabled']
         try:
             self._pending_params = self._sim.params.replace(**self._model_changes(model))
+            self._pending_rollback = [Parameter(p.name, value=self.get_parameter(p.name).value) for p in model]
             if sensor_parameters:
                 self._pending_sensors = self._sensor_set_from(sensor_parameters)
         except ParameterError as error:
@@ -272,6 +280,8 @@ class SimulatorNode(Node):
 
     def _after_set_parameters(self, parameters):
         if any(p.name.startswith(MODEL_PREFIX) for p in parameters):
+            if not self._reverting:
+                self._rollback = (self._sim.params, self._pending_rollback, self._sim.state.copy())
             self._sim.set_params(self._pending_params)
             if self._live_sensors is not None:
                 self._live_sensors.set_params(self._pending_params)
@@ -378,7 +388,11 @@ class SimulatorNode(Node):
             if per_sample is not None:
                 n = min(n, per_sample - step % per_sample)
             started = time.perf_counter()
-            sim.advance(n, self._setpoint)
+            try:
+                sim.advance(n, self._setpoint)
+            except DivergenceError as error:
+                self._recover_from(error)
+                break
             self._step_wall_s += time.perf_counter() - started
             self._steps_timed += n
             if per_sample is not None and sim.step_count % per_sample == 0:
@@ -386,6 +400,34 @@ class SimulatorNode(Node):
             if sim.step_count % per_state == 0:
                 self._record_state()
         self._publish_states()
+
+    def _recover_from(self, error):
+        """Keep running after an unstable step: the model parameters before the last change back.
+
+        States of this tick already recorded were finite and are published; time goes on, so the
+        published stream keeps its grid.
+        """
+        self._divergences += 1
+        # The steps since the change that made the step unstable grew wild before they overflowed:
+        # go on (the clock running on) from the state at that change, or from rest.
+        if self._rollback is not None:
+            params, values, state = self._rollback
+            self._rollback = None
+            self._reverting = True
+            try:
+                self.set_parameters(values)
+            finally:
+                self._reverting = False
+            self._sim.set_params(params)
+            self._sim.continue_from(state)
+            action = ('reverted ' + ', '.join(f'{v.name}={v.value}' for v in values)
+                      + ', going on from the state at that change')
+        else:
+            self._sim.continue_from(None)
+            action = 'going on from rest'
+        self._divergence_report = f'physics diverged: {error}; {action}'
+        self.get_logger().error(self._divergence_report)
+        self._anchor()
 
     # -- publishing ------------------------------------------------------------------------
 
@@ -505,6 +547,9 @@ class SimulatorNode(Node):
         small_angles = bool(np.all(angles <= SMALL_ANGLE_LIMIT))
         if self._sim.variant == 'paper' and not small_angles:
             level, message = DiagnosticStatus.WARN, 'angles beyond +-5 deg: paper model invalid'
+        if self._divergence_report:
+            level, message = DiagnosticStatus.ERROR, self._divergence_report
+            self._divergence_report = ''
         values = {
             'sim_time_s': f'{self._sim.t:.6f}',
             'paused': str(self._paused),
@@ -514,6 +559,7 @@ class SimulatorNode(Node):
             'step_time_us': f'{step_time_us:.2f}',
             'late_ticks': str(self._late_ticks),
             'overruns': str(self._overruns),
+            'divergences': str(self._divergences),
             'setpoint_rad_s': f'{self._setpoint:.6g}',
             'shaft_speed_rad_s': f'{self._sim.state[13]:.6g}',
             'max_angle_deg': f'{math.degrees(float(angles.max())):.4g}',
