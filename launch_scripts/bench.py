@@ -23,6 +23,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+from machine import cpu_model
 
 from vibsep_core import analysis, integrate, model, params, sweep
 
@@ -58,16 +59,6 @@ def children_cpu_s() -> float:
 def factors(seconds: float, timing: tuple[float, float]) -> tuple[float, float]:
     """Real-time factors (simulated s per wall s, per CPU s)."""
     return seconds / timing[0], seconds / timing[1]
-
-
-def cpu_name() -> str:
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or "unknown CPU"
 
 
 def naive_simulation(p: params.Params, duration: float, start_state: np.ndarray):
@@ -117,7 +108,7 @@ def main() -> int:
     p = params.load_params()
     start_state = model.static_equilibrium("exact", p)
     cores = sweep.available_cores()
-    print(f"machine: {cpu_name()}, {cores} logical cores, Python {platform.python_version()}, "
+    print(f"machine: {cpu_model()} ({cores} usable), Python {platform.python_version()}, "
           f"numpy {np.__version__}")
     print(f"load average {os.getloadavg()[0]:.1f} (1 min) at the start")
     print(f"paper case, {PAPER_SECONDS:g} s from rest, exact kinematics; best of {repeats}\n")

@@ -8,25 +8,14 @@ sensors.read_trajectory, i.e. making the data. Figures depend on the machine and
 """
 
 import argparse
-import platform
 import statistics
 import time
 
 import numpy as np
+from machine import cpu_model
 
 from vibsep_core import diagnosis, integrate, sensors
 from vibsep_core.params import load_params
-
-
-def cpu_model():
-    try:
-        with open("/proc/cpuinfo", encoding="utf-8") as stream:
-            for line in stream:
-                if line.startswith("model name"):
-                    return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or "unknown CPU"
 
 
 def median_time(function, repeats):

@@ -26,6 +26,7 @@ import rclpy
 import yaml
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import Pose, PoseArray, PoseStamped, TwistStamped
+from machine import cpu_model
 from rclpy.node import Node
 from rclpy.serialization import deserialize_message, serialize_message
 from rosgraph_msgs.msg import Clock
@@ -255,13 +256,6 @@ def main(argv=None) -> int:
         if logger['lost']:
             print(f'    logger short of: {logger["lost_by_topic"]}')
     return 0
-
-
-def cpu_model() -> str:
-    """The CPU's model name (/proc/cpuinfo) and the number of cores."""
-    names = [line.split(':', 1)[1].strip() for line in
-             Path('/proc/cpuinfo').read_text().splitlines() if line.startswith('model name')]
-    return f'{names[0] if names else "unknown CPU"} x {os.cpu_count()}'
 
 
 if __name__ == '__main__':

@@ -38,6 +38,7 @@ from rclpy.parameter import Parameter
 from tqdm import tqdm
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / 'tests' / 'system'))
+from machine import cpu_model
 from twin_harness import TWIN_SH, Probe, Twin, stamp_ns
 
 from vibsep_core.integrate import FixedStepSimulator
@@ -212,10 +213,7 @@ def main_twin(args):
     bare = bare_core_cpu_s_per_sim_s(real_time['sim_seconds'])
     bare_percent = 100.0 * bare  # at RTF 1 one simulated second per wall second
 
-    cpu_model = next((line.split(':', 1)[1].strip() for line in
-                      Path('/proc/cpuinfo').read_text().splitlines()
-                      if line.startswith('model name')), 'unknown CPU')
-    print(f'vibsep live twin benchmark ({cpu_model}, {os.cpu_count()} cores; 1 kHz physics, '
+    print(f'vibsep live twin benchmark ({cpu_model()}; 1 kHz physics, '
           f'200 Hz state, 10 Hz markers, four 500 Hz IMUs; one subscriber to every topic)')
     print(f'  CPU from /proc over {window:.0f} s at RTF 1, against the bare physics '
           f'({bare_percent:.2f} % of one core, {bare * 1e3:.2f} ms per simulated second):')

@@ -23,6 +23,8 @@ import sys
 import time
 from pathlib import Path
 
+from machine import cpu_model
+
 #: Targets of issue 9 for the whole process, s (printed next to the figures, not asserted).
 TARGETS_S = {"vibsep --help": 0.3, "vibsep simulate --duration 8": 0.6}
 SIMULATE_ARGS = ["simulate", "--duration", "8"]
@@ -83,17 +85,6 @@ def import_breakdown(argv: list[str]) -> tuple[dict[str, float], float]:
         self_us, name = int(fields[0]), fields[2].strip()
         per_package[name.split(".")[0]] += self_us * 1e-6
     return dict(per_package), sum(per_package.values())
-
-
-def cpu_model() -> str:
-    """The CPU's model name (``/proc/cpuinfo``), else what :mod:`platform` knows."""
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or platform.machine()
 
 
 def main(argv: list[str] | None = None) -> int:

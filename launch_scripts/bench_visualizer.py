@@ -20,7 +20,8 @@ from pathlib import Path
 
 import rclpy
 import yaml
-from bench_logger import COUNTER, DOMAIN_ID, NAMESPACE, LoadPublisher, cpu_model, cpu_seconds
+from bench_logger import COUNTER, DOMAIN_ID, NAMESPACE, LoadPublisher, cpu_seconds
+from machine import cpu_model
 
 from vibsep_ros import interface
 

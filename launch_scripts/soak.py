@@ -36,6 +36,7 @@ import time
 from pathlib import Path
 
 import yaml
+from machine import cpu_model
 
 REPO = Path(__file__).resolve().parents[1]
 SAMPLE_PERIOD_S = 10.0
@@ -47,13 +48,6 @@ NAMESPACE = '/soak'
 START_TIMEOUT_S = 120.0
 CLOCK_TICKS = os.sysconf('SC_CLK_TCK')
 PAGE_KB = os.sysconf('SC_PAGE_SIZE') // 1024
-
-
-def cpu_model() -> str:
-    for line in Path('/proc/cpuinfo').read_text().splitlines():
-        if line.startswith('model name'):
-            return f"{line.split(':', 1)[1].strip()}, {os.cpu_count()} cores"
-    return f'unknown CPU, {os.cpu_count()} cores'
 
 
 def sample_process(pid: int) -> tuple[float, float] | None:
