@@ -8,8 +8,7 @@ import math
 
 import pytest
 import yaml
-from hypothesis import HealthCheck, given, settings
-from hypothesis import strategies as st
+from hypothesis import HealthCheck, given, settings, strategies as st
 
 from vibsep_core import cli, params
 from vibsep_core.params import PARAM_KEYS, ParameterError, load_params

@@ -6,11 +6,10 @@ import os
 import subprocess
 import time
 
+import node_waits
 import numpy as np
 import pytest
-import rclpy
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
-from geometry_msgs.msg import PoseStamped
+from diagnostic_msgs.msg import DiagnosticStatus
 from numpy.testing import assert_allclose
 from rcl_interfaces.msg import Log
 from rclpy.node import Node
@@ -22,7 +21,6 @@ from std_srvs.srv import SetBool, Trigger
 
 from vibsep_core.model import VARIANTS, static_equilibrium
 from vibsep_core.params import load_params
-import node_waits
 from vibsep_ros import interface
 from vibsep_ros.motor import MotorNode, ramp_toward, speed_command_error
 from vibsep_ros.simulator import SimulatorNode
@@ -99,7 +97,7 @@ def paced_twin(ros):
 
 
 def test_stamps_and_clock_are_simulation_time_at_the_state_period(paced_twin):
-    node, probe, executor = paced_twin
+    _node, probe, executor = paced_twin
     # Messages published before discovery matched the probe are lost (volatile QoS): skip them.
     spin_until(executor, lambda: len(probe.received[interface.CLOCK]) >= 5
                and len(probe.received[interface.FRAME_POSE]) >= 5, what='first poses')
@@ -149,7 +147,7 @@ def test_bad_parameter_is_refused_with_its_reason(fast_twin, name, value, reason
 
 
 def test_model_parameter_change_is_applied_at_next_step(fast_twin):
-    node, probe, executor = fast_twin
+    node, _probe, _executor = fast_twin
     result = node.set_parameters([Parameter('model.k_y', value=5000.0),
                                   Parameter('model.r_O21', value=[-0.06, 0.0, 0.0]),
                                   Parameter('model.spring_stiffness_factors', value=[1.0, 1.0, 0.6, 1.0]),
@@ -226,7 +224,7 @@ def test_diagnostics_report_counts_and_small_angle_check(ros):
 
 
 def test_setpoint_drives_the_shafts(fast_twin):
-    node, probe, executor = fast_twin
+    _node, probe, executor = fast_twin
     commander = probe.node.create_publisher(Float64, interface.SETPOINT, interface.SETPOINT_QOS)
     commander.publish(Float64(data=60.0))
     spin_until(executor, lambda: probe.received[interface.JOINT_STATES]
@@ -346,7 +344,7 @@ def test_motor_ramps_in_simulation_time_and_rejects_bad_commands(ros):
     spin_until(executor, lambda: sum('rejected' in log.msg for log in probe.logs) >= len(bad),
                what='four warnings')
     warnings = [log for log in probe.logs if 'rejected' in log.msg]
-    for value, log in zip(bad, warnings):
+    for value, log in zip(bad, warnings[:len(bad)], strict=True):
         assert log.level == Log.WARN
         assert f'speed command {value!r} rad/s rejected' in log.msg
         assert '[0, 160] rad/s' in log.msg and 'keeping 20 rad/s' in log.msg

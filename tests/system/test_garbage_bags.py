@@ -13,8 +13,7 @@ import subprocess
 import sys
 from pathlib import Path
 
-from hypothesis import HealthCheck, example, given, settings
-from hypothesis import strategies as st
+from hypothesis import HealthCheck, example, given, settings, strategies as st
 from rclpy.serialization import serialize_message
 from std_msgs.msg import Float64
 from twin_harness import domain_for

@@ -163,7 +163,7 @@ class TwinClient:
             'namespace': self.namespace,
             'sim_time_s': float(simulator['sim_time_s']) if simulator else
             poses[-1].header.stamp.sec + poses[-1].header.stamp.nanosec * 1e-9,
-            'pose_amplitude_mm': dict(zip('XYZ', amplitude_mm.round(4).tolist())),
+            'pose_amplitude_mm': dict(zip('XYZ', amplitude_mm.round(4).tolist(), strict=True)),
             'shaft_speed_rad_s': joints[-1].velocity[0] if joints else math.nan,
             'real_time_factor': (float(simulator['real_time_factor_achieved'])
                                  if simulator else math.nan),

@@ -1,0 +1,33 @@
+"""The repository's lint and architecture rules, as tests: ruff, and the import-linter contracts.
+
+The contracts (``.importlinter`` at the repository root) write the layers down: the physics core
+never imports ROS, computations never import the command line, and neither package has an import
+cycle. They are checked against the sources, not the colcon-installed copy of ``vibsep_ros``.
+"""
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[1]
+SOURCE_PATHS = (REPO / "vibsep_core", REPO / "ros_ws" / "src" / "vibsep_ros")
+TIMEOUT_S = 120
+
+
+def _run(command: list[str], env: dict[str, str] | None = None) -> subprocess.CompletedProcess:
+    return subprocess.run(command, cwd=REPO, env=env, capture_output=True, text=True, timeout=TIMEOUT_S)
+
+
+def test_ruff_finds_nothing_in_the_repository():
+    result = _run([sys.executable, "-m", "ruff", "check", "--no-cache", "."])
+    assert result.returncode == 0, result.stdout + result.stderr
+
+
+def test_import_contracts_are_kept():
+    env = dict(os.environ)
+    env["PYTHONPATH"] = os.pathsep.join([*map(str, SOURCE_PATHS), env.get("PYTHONPATH", "")])
+    lint_imports = Path(sys.executable).with_name("lint-imports")
+    result = _run([str(lint_imports), "--no-cache"], env=env)
+    assert result.returncode == 0, result.stdout + result.stderr
+    assert "0 broken" in result.stdout, result.stdout
