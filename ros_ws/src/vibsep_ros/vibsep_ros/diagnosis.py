@@ -7,8 +7,10 @@ spring stiffness and unbalance factors against the nominal machine (``params_fil
 ``nominal_overrides``) with :func:`vibsep_ros.health.window_diagnosis` — the code ``vibsep
 diagnose BAG`` runs offline.
 
-The estimate (up to about a second) runs on a worker thread, off the executor: the
-subscriptions keep receiving into the rings meanwhile. The worker publishes
+The subscriptions are an :class:`vibsep_ros.intake.Intake` drained into the rings by a timer
+every ``drain_period`` (as the monitor's). The estimate (up to about a second) runs on a worker
+thread, off the executor: the drain timer keeps taking samples into the rings meanwhile (the
+estimate works on copies taken at the tick). The worker publishes
 ``monitor/health`` (``diagnostic_msgs/DiagnosticArray``: one status per spring and shaft with
 ``factor``, ``std`` and ``observable``, one ``findings`` status) and the node's
 ``/diagnostics`` status: ERROR when an observable spring factor is below ``spring_error``,
@@ -30,7 +32,8 @@ from vibsep_core.diagnosis import MIN_WINDOW_S, DiagnosisError, Thresholds
 from vibsep_core.params import load_params, parse_assignment
 from vibsep_ros import interface
 from vibsep_ros.health import HealthLimits, health_level, window_diagnosis
-from vibsep_ros.monitor import JOINT_STATES_PER_SAMPLE, RING_MARGIN, Source
+from vibsep_ros.intake import Intake
+from vibsep_ros.monitor import DRAIN_PERIOD_S, JOINT_STATES_PER_SAMPLE, RING_MARGIN, Source
 from vibsep_ros.monitoring import SensorDataError, ShaftSeries
 from vibsep_ros.runtime import descriptor, run
 
@@ -99,14 +102,20 @@ class DiagnosisNode(Node):
         self.declare_parameter('stale_timeout', 2.0, descriptor(
             'Wall-clock s without a sample after which a stream is reported stale.', double,
             floating=(0.1, 600.0)))
+        self.declare_parameter('drain_period', DRAIN_PERIOD_S, descriptor(
+            'Wall-clock s between drains of the subscription queues into the rings.', double,
+            floating=(0.005, 0.5)))
         overrides = [text for text in self.get_parameter('nominal_overrides').value if text.strip()]
         self._params = load_params(self.get_parameter('params_file').value or None,
                                    dict(parse_assignment(text) for text in overrides))
         samples = self.get_parameter('window_s').value * self.get_parameter('max_sensor_rate').value
         capacity = math.ceil(RING_MARGIN * samples) + 16
-        self._source = Source(self, '', list(interface.DEFAULT_SENSOR_NAMES), capacity,
+        self._intake = Intake(self)
+        self._source = Source(self, self._intake, '', list(interface.DEFAULT_SENSOR_NAMES), capacity,
                               math.ceil(JOINT_STATES_PER_SAMPLE * capacity),
                               self.get_parameter('use_joint_states').value)
+        self._drain_timer = self.create_timer(self.get_parameter('drain_period').value, self._source.drain,
+                                              clock=Clock(clock_type=ClockType.STEADY_TIME))
         self._health_pub = self.create_publisher(DiagnosticArray, interface.MONITOR_HEALTH,
                                                  interface.METRICS_QOS)
         self._diag_pub = self.create_publisher(DiagnosticArray, interface.DIAGNOSTICS,
@@ -135,11 +144,15 @@ class DiagnosisNode(Node):
         return SetParametersResult(successful=True)
 
     def _after_set_parameters(self, parameters):
-        if 'period_s' in {p.name for p in parameters}:
+        names = {p.name for p in parameters}
+        if 'period_s' in names:
             self._timer.timer_period_ns = round(1e9 * self.get_parameter('period_s').value)
+        if 'drain_period' in names:
+            self._drain_timer.timer_period_ns = round(1e9 * self.get_parameter('drain_period').value)
 
     def _on_tick(self):
         """Snapshot the rings (fast, on the executor) and hand the estimate to the worker."""
+        self._source.drain()
         problem = self._source.problem(self, self.get_parameter('stale_timeout').value)
         if problem is not None:
             self._publish_status(DiagnosticStatus.WARN, problem, {})
@@ -186,6 +199,7 @@ class DiagnosisNode(Node):
 
     def destroy_node(self):
         self._worker.shutdown(wait=True)
+        self._intake.destroy()
         return super().destroy_node()
 
 

@@ -17,11 +17,16 @@ ERROR on ``/diagnostics`` once the stroke deviates by ``stroke_warn_fraction`` /
 ``stroke_error_fraction`` of the twin's or the working angle by ``angle_warn_deg`` /
 ``angle_error_deg``.
 
+The subscriptions are an :class:`vibsep_ros.intake.Intake`: a timer takes what arrived every
+``drain_period`` into the rings (the IMU samples read from their serialized form, a few
+microseconds each), so 2000 samples a second cost some twenty wake-ups, not 2000 callbacks.
+
 ``/diagnostics`` carries the node's state: OK while figures are computed, WARN when a stream
 has no samples, has been silent for ``stale_timeout`` s, or its samples give no figures.
 """
 
 import math
+import struct
 import time
 
 import numpy as np
@@ -31,6 +36,7 @@ from rclpy.clock import Clock, ClockType
 from rclpy.exceptions import InvalidNamespaceException
 from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
+from rclpy.serialization import deserialize_message
 from rclpy.validate_namespace import validate_namespace
 from sensor_msgs.msg import Imu, JointState
 
@@ -38,6 +44,7 @@ from vibsep_core.figures import DEFAULT_HARMONICS, DEFAULT_WINDOW_S, FIGURE_KEYS
 from vibsep_core.params import ParameterError
 from vibsep_core.sensors import SensorSet
 from vibsep_ros import interface
+from vibsep_ros.intake import Intake, drain
 from vibsep_ros.interface import ns_from_stamp, stamp_from_ns
 from vibsep_ros.monitoring import ShaftSeries, window_figures
 from vibsep_ros.runtime import descriptor, run
@@ -51,6 +58,45 @@ LEVEL_NAMES = {DiagnosticStatus.OK: 'OK', DiagnosticStatus.WARN: 'WARN',
                DiagnosticStatus.ERROR: 'ERROR'}
 # Parameters read once at start: they choose the subscriptions.
 FIXED_AT_START = ('source_namespace', 'sensor_names')
+#: Default s between drains of the subscription queues (20 Hz: 25 of the 250 queued IMU
+#: samples at 500 Hz, so a drain may come late by 0.4 s before one is lost).
+DRAIN_PERIOD_S = 0.05
+_STAMP = struct.Struct('<iI')
+_FRAME_ID_LENGTH = struct.Struct('<I')
+_VECTOR = struct.Struct('<3d')
+# Little-endian plain CDR (XCDR1), as every Jazzy rmw serializes by default.
+_CDR_LE = b'\x00\x01'
+# Bytes of an Imu after its header: orientation (4 doubles), its covariance (9), angular
+# velocity (3), its covariance (9), linear acceleration (3), its covariance (9).
+_IMU_BODY = 8 * (4 + 9 + 3 + 9 + 3 + 9)
+_ACCELERATION_IN_BODY = 8 * (4 + 9 + 3 + 9)
+
+
+def imu_acceleration(data):
+    """Stamp and linear acceleration of one serialized ``sensor_msgs/Imu``.
+
+    Parameters
+    ----------
+    data : bytes
+        The message as the rmw delivers it (CDR with its 4-byte encapsulation header).
+
+    Returns
+    -------
+    (int, tuple of 3 float)
+        ``header.stamp`` in ns and ``linear_acceleration`` (x, y, z), m/s^2. Read in place for
+        little-endian CDR (the header's frame_id is the only field of variable length); any
+        other encoding is deserialized by rclpy.
+    """
+    if data[:2] == _CDR_LE and len(data) >= 16:
+        (frame_id_length,) = _FRAME_ID_LENGTH.unpack_from(data, 12)
+        # Doubles are aligned to 8 bytes from the end of the 4-byte encapsulation header.
+        body = 4 + (12 + frame_id_length + 7) // 8 * 8
+        if len(data) == body + _IMU_BODY:
+            sec, nanosec = _STAMP.unpack_from(data, 4)
+            return sec * 1_000_000_000 + nanosec, _VECTOR.unpack_from(data, body + _ACCELERATION_IN_BODY)
+    message = deserialize_message(data, Imu)
+    a = message.linear_acceleration
+    return ns_from_stamp(message.header.stamp), (a.x, a.y, a.z)
 
 
 class Ring:
@@ -76,16 +122,27 @@ class Ring:
         self.size = 0  # samples held
         self.next = 0  # slot of the next sample
 
-    def add(self, stamp_ns, *values):
-        if self.size and stamp_ns < self.stamps[self.next - 1]:
-            # Simulation time went back (a reset): what was held belongs to another run.
-            self.size = 0
-        self.stamps[self.next] = stamp_ns
-        self.values[self.next] = values
-        self.next = (self.next + 1) % len(self.stamps)
-        self.size = min(self.size + 1, len(self.stamps))
-        self.received += 1
+    def extend(self, stamps_ns, values):
+        """Add samples in arrival order: stamps (n,) int64 ns and values (n, width)."""
+        count = len(stamps_ns)
+        if not count:
+            return
+        self.received += count
         self.last_receive = time.monotonic()
+        held = self.stamps[[self.next - 1]] if self.size else self.stamps[:0]  # the newest
+        back = np.flatnonzero(np.diff(np.concatenate((held, stamps_ns))) < 0)
+        if back.size:
+            # Simulation time went back (a reset): what came before belongs to another run.
+            self.size = 0
+            start = back[-1] + 1 - len(held)
+            stamps_ns, values = stamps_ns[start:], values[start:]
+        capacity = len(self.stamps)
+        stamps_ns, values = stamps_ns[-capacity:], values[-capacity:]
+        slots = (self.next + np.arange(len(stamps_ns))) % capacity
+        self.stamps[slots] = stamps_ns
+        self.values[slots] = values
+        self.next = (self.next + len(stamps_ns)) % capacity
+        self.size = min(self.size + len(stamps_ns), capacity)
 
     def ordered(self):
         """``(stamps, values)`` of the held samples, oldest first (copies)."""
@@ -95,20 +152,19 @@ class Ring:
 
 
 class Source:
-    """The IMU (and shaft) streams of one machine, subscribed by the monitor node."""
+    """The IMU (and shaft) streams of one machine, subscribed on ``intake`` and drained by
+    :meth:`drain` into the rings."""
 
-    def __init__(self, node, namespace, names, capacity, joint_capacity, use_joint_states):
+    def __init__(self, node, intake, namespace, names, capacity, joint_capacity, use_joint_states):
         self.namespace = namespace  # '' for the node's own (relative names, remappable)
         self.rings = {name: Ring(capacity, 3) for name in names}
         self.shaft = Ring(joint_capacity, 2)
         self.topics = {name: self.topic(node, interface.sensor_topic(name)) for name in names}
-        self.subscriptions = [node.create_subscription(
-            Imu, self.topics[name], self._imu_handler(ring), interface.SENSOR_QOS)
-            for name, ring in self.rings.items()]
-        if use_joint_states:
-            self.subscriptions.append(node.create_subscription(
-                JointState, self.topic(node, interface.JOINT_STATES), self._on_joint_states,
-                interface.STATE_QOS))
+        self._imu_subscriptions = {name: intake.subscribe(Imu, self.topics[name], interface.SENSOR_QOS,
+                                                          raw=True) for name in names}
+        self._joint_subscription = (intake.subscribe(JointState, self.topic(node, interface.JOINT_STATES),
+                                                     interface.STATE_QOS)
+                                    if use_joint_states else None)
 
     def topic(self, node, relative):
         """Name to subscribe to: relative in the node's own namespace, else absolute."""
@@ -117,17 +173,24 @@ class Source:
     def label(self, node):
         return self.namespace or node.get_namespace()
 
-    @staticmethod
-    def _imu_handler(ring):
-        def on_imu(message):
-            a = message.linear_acceleration
-            ring.add(ns_from_stamp(message.header.stamp), a.x, a.y, a.z)
-        return on_imu
-
-    def _on_joint_states(self, message):
-        if message.position and message.velocity:
-            self.shaft.add(ns_from_stamp(message.header.stamp), message.position[0],
-                           message.velocity[0])
+    def drain(self):
+        """Take every queued sample into the rings."""
+        for name, subscription in self._imu_subscriptions.items():
+            stamps, accelerations = [], []
+            for data, _ in drain(subscription):
+                stamp_ns, acceleration = imu_acceleration(data)
+                stamps.append(stamp_ns)
+                accelerations.append(acceleration)
+            if stamps:
+                self.rings[name].extend(np.array(stamps, dtype=np.int64), np.array(accelerations))
+        if self._joint_subscription is not None:
+            stamps, values = [], []
+            for message, _ in drain(self._joint_subscription):
+                if message.position and message.velocity:
+                    stamps.append(ns_from_stamp(message.header.stamp))
+                    values.append((message.position[0], message.velocity[0]))
+            if stamps:
+                self.shaft.extend(np.array(stamps, dtype=np.int64), np.array(values))
 
     def resize(self, capacity, joint_capacity):
         for ring in self.rings.values():
@@ -222,6 +285,9 @@ class MonitorNode(Node):
         self.declare_parameter('stale_timeout', 2.0, descriptor(
             'Wall-clock s without a sample after which a stream is reported stale.', double,
             floating=(0.1, 600.0)))
+        self.declare_parameter('drain_period', DRAIN_PERIOD_S, descriptor(
+            'Wall-clock s between drains of the subscription queues into the rings.', double,
+            floating=(0.005, 0.5)))
         for name, default, unit, high in (
                 ('stroke_warn_fraction', 0.10, 'of the twin\'s stroke', 10.0),
                 ('stroke_error_fraction', 0.20, 'of the twin\'s stroke', 10.0),
@@ -248,10 +314,13 @@ class MonitorNode(Node):
             self.get_namespace(), '')
         capacity, joint_capacity = self._capacities()
         use_joints = self.get_parameter('use_joint_states').value
-        self._measured = Source(self, source if self._follow else '', sensor_names, capacity,
-                                joint_capacity, use_joints)
-        self._twin = (Source(self, '', sensor_names, capacity, joint_capacity, use_joints)
+        self._intake = Intake(self)
+        self._measured = Source(self, self._intake, source if self._follow else '', sensor_names,
+                                capacity, joint_capacity, use_joints)
+        self._twin = (Source(self, self._intake, '', sensor_names, capacity, joint_capacity, use_joints)
                       if self._follow else None)
+        self._drain_timer = self.create_timer(self.get_parameter('drain_period').value, self._drain,
+                                              clock=Clock(clock_type=ClockType.STEADY_TIME))
         qos = interface.METRICS_QOS
         self._metrics_pub = self.create_publisher(DiagnosticArray, interface.MONITOR_METRICS, qos)
         self._twin_pub = (self.create_publisher(DiagnosticArray, interface.MONITOR_TWIN_METRICS, qos)
@@ -309,6 +378,13 @@ class MonitorNode(Node):
                     source.resize(*self._capacities())
         if 'rate' in names:
             self._timer.timer_period_ns = round(1e9 / self.get_parameter('rate').value)
+        if 'drain_period' in names:
+            self._drain_timer.timer_period_ns = round(1e9 * self.get_parameter('drain_period').value)
+
+    def _drain(self):
+        for source in (self._measured, self._twin):
+            if source is not None:
+                source.drain()
 
     def _compute(self, source):
         """``(WindowFigures or None, problem sentence or None)`` of one machine."""
@@ -322,6 +398,7 @@ class MonitorNode(Node):
             return None, f'no figures: {error}'
 
     def _on_tick(self):
+        self._drain()  # the figures' window ends at the newest sample
         statuses = []
         measured, problem = self._compute(self._measured)
         if measured is not None:
@@ -376,6 +453,10 @@ class MonitorNode(Node):
                           worst_reason, {'measured': self._measured.label(self),
                                          'twin': self._twin.label(self)})
         return array, summary
+
+    def destroy_node(self):
+        self._intake.destroy()
+        return super().destroy_node()
 
 
 def deviation_level(name, stroke_fraction, angle_deg, limits):
