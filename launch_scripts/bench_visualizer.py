@@ -5,9 +5,11 @@ default rates, stamps on each stream's grid) is received, one at a time, by two 
 plain subscriber that only counts the serialized messages (the peer), and the visualizer
 writing its ``.rrd`` file (file sink), once as configured by default and once drawing the 3D
 scene at every sample (``scene_period:=0``). Figures: CPU of one core (from /proc), the ratio
-to the counting subscriber, and the size of the recording per minute.
+to the counting subscriber, the size of the recording per minute, and each receiver's RSS growth
+over the window as the soak measures it (from minute 2, or two thirds of a window shorter than
+6 min; sampled every 10 s).
 
-    python launch_scripts/bench_visualizer.py [--window S]
+    python launch_scripts/bench_visualizer.py [--window S] [--only-default]
 """
 
 import argparse
@@ -22,6 +24,7 @@ import rclpy
 import yaml
 from bench_logger import COUNTER, DOMAIN_ID, NAMESPACE, LoadPublisher, cpu_seconds
 from machine import cpu_model
+from soak import SAMPLE_PERIOD_S, rss_growth, rss_window_start, sample_process
 
 from vibsep_ros import interface
 
@@ -43,20 +46,30 @@ def measure(load: LoadPublisher, label: str, argv, seconds: float, topics) -> di
     env = dict(os.environ, ROS_DOMAIN_ID=str(DOMAIN_ID))
     process = subprocess.Popen(argv, env=env, stdout=subprocess.DEVNULL,
                                stderr=subprocess.DEVNULL)
+    samples = []  # (s since the load started, RSS MiB, CPU s)
     try:
         wait_for_subscribers(load, topics)
         cpu_start = cpu_seconds(process.pid)
-        elapsed = load.run(seconds, 1.0, label)
+        elapsed = 0.0
+        while elapsed < seconds:
+            elapsed += load.run(min(SAMPLE_PERIOD_S, seconds - elapsed), 1.0, label)
+            samples.append((elapsed, *sample_process(process.pid)))
         cpu = cpu_seconds(process.pid) - cpu_start
     finally:
         process.send_signal(2)
         process.wait(timeout=60)
-    return {'cpu_percent': 100 * cpu / elapsed, 'elapsed': elapsed}
+    start = rss_window_start(seconds)
+    window = [rss for t, rss, _ in samples if t >= start]
+    return {'cpu_percent': 100 * cpu / elapsed, 'elapsed': elapsed,
+            'rss_growth': rss_growth(samples, start) if len(window) >= 2 else float('nan'),
+            'rss_from': start, 'rss_mib': (window[0], window[-1]) if window else (0.0, 0.0)}
 
 
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split('\n')[0])
     parser.add_argument('--window', type=float, default=15.0, help='s per receiver')
+    parser.add_argument('--only-default', action='store_true',
+                        help='leave out the run drawing the 3D scene at every sample')
     args = parser.parse_args(argv)
     rclpy.init(domain_id=DOMAIN_ID)
     load = LoadPublisher()
@@ -69,8 +82,10 @@ def main(argv=None) -> int:
                                               str(counts)], args.window, SHOWN)
             received = sum(yaml.safe_load(counts.read_text()).values())
             results['counter']['per_s'] = received / results['counter']['elapsed']
-            for label, extra in (('visualizer', []),
-                                 ('visualizer, 3D at every sample', ['scene_period:=0.0'])):
+            runs = [('visualizer', [])]
+            if not args.only_default:
+                runs.append(('visualizer, 3D at every sample', ['scene_period:=0.0']))
+            for label, extra in runs:
                 output = Path(workdir) / f'{len(results)}.rrd'
                 command = [sys.executable, '-m', 'vibsep_ros.visualizer', '--ros-args',
                            '-p', f'output:={output}', '-p', f'record_namespace:={NAMESPACE}']
@@ -88,9 +103,11 @@ def main(argv=None) -> int:
           f'subscriber, all topics)')
     print(f'  counting subscriber: CPU {counter["cpu_percent"]:.1f} %')
     for label, figures in results.items():
+        first, last = figures['rss_mib']
         print(f'  {label}: CPU {figures["cpu_percent"]:.1f} % (ratio to the counting '
               f'subscriber {figures["cpu_percent"] / max(counter["cpu_percent"], 1e-9):.2f}), '
-              f'.rrd {figures["mb_per_min"]:.1f} MB/min')
+              f'.rrd {figures["mb_per_min"]:.1f} MB/min, RSS {100 * figures["rss_growth"]:+.2f} % '
+              f'from {figures["rss_from"]:.0f} s to the end ({first:.1f} -> {last:.1f} MiB)')
     return 0
 
 
