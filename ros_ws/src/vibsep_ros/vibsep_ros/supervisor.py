@@ -7,6 +7,12 @@ with ``--respawn`` (or ``respawn: true`` in the parameter file's ``supervisor`` 
 restarted instead, with exponential backoff (:mod:`vibsep_ros.respawn`), and reported on
 ``/diagnostics`` (:mod:`vibsep_ros.supervision`); a node that exits 2 (bad configuration)
 still stops the twin, as a restart cannot fix it.
+The simulator, drive and logger start first; the visualizer, monitor and diagnosis once every
+twin's simulator has published its first pose (at most ``LATE_START_WAIT_S``): on two cores,
+all nodes importing at once delayed the first pose by seconds. The logger starts with the
+simulator so that the recording begins at its first pose; the Rerun recording begins about a
+second later, and the monitor and diagnosis, which need seconds of samples for a window, lose
+nothing that matters.
 Nodes run in their own sessions, so the terminal's Ctrl-C reaches only the supervisor, which
 stops them in order: the recorders last, so they see the end of the run.
 
@@ -32,7 +38,11 @@ import sys
 import time
 from pathlib import Path
 
+import rclpy
 from ament_index_python.packages import get_package_prefix, get_package_share_directory
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.signals import SignalHandlerOptions
 
 from vibsep_ros import interface
 from vibsep_ros.respawn import settings_from_params_file
@@ -123,6 +133,55 @@ def parse_args(argv=None):
 
 
 RECORDERS = ('logger', 'visualizer')
+#: Nodes started once the simulators publish (see the module docstring).
+LATE_NODES = ('visualizer', 'monitor', 'diagnosis')
+#: Wall-clock s the late nodes wait at most for the first poses (a numba compile on a fresh
+#: clone takes about ten).
+LATE_START_WAIT_S = 30.0
+
+
+def is_late(name):
+    """True for a node (``name`` or ``name_<twin number>``) started after the first poses."""
+    return name in LATE_NODES or name.rsplit('_', 1)[0] in LATE_NODES
+
+
+def wait_for_first_poses(namespaces, timeout_s, keep_waiting):
+    """Wait until each twin's ``frame/pose`` has carried a message.
+
+    Parameters
+    ----------
+    namespaces : sequence of str
+        The twins' namespaces.
+    timeout_s : float
+        Wall-clock s at most.
+    keep_waiting : callable
+        Returns False to end the wait early (a node exited, a stop was requested).
+
+    Returns
+    -------
+    set of str
+        The namespaces without a pose yet (empty when every simulator publishes).
+    """
+    waiting = set(namespaces)
+    context = rclpy.Context()
+    rclpy.init(context=context, signal_handler_options=SignalHandlerOptions.NO)
+    executor = SingleThreadedExecutor(context=context)
+    node = Node('supervisor_start', context=context, use_global_arguments=False,
+                start_parameter_services=False, enable_rosout=False)
+    try:
+        message_type, qos = interface.TOPICS[interface.FRAME_POSE]
+        for namespace in namespaces:
+            node.create_subscription(message_type, interface.resolve(namespace, interface.FRAME_POSE),
+                                     lambda _, namespace=namespace: waiting.discard(namespace), qos)
+        executor.add_node(node)
+        deadline = time.monotonic() + timeout_s
+        while waiting and keep_waiting() and time.monotonic() < deadline:
+            executor.spin_once(timeout_sec=POLL_S)
+        return waiting
+    finally:
+        executor.shutdown()
+        node.destroy_node()
+        rclpy.try_shutdown(context=context)
 
 
 def fleet(args, out_dir):
@@ -392,8 +451,25 @@ def main(argv=None):
     exit_code = 0
     try:
         for name, node_argv in nodes:
-            group.start(name, node_argv, env)
+            if not is_late(name):
+                group.start(name, node_argv, env)
         twins = fleet(args, out_dir)
+        late = [(name, node_argv) for name, node_argv in nodes if is_late(name)]
+        if late:
+            waited_from = time.monotonic()
+            silent = wait_for_first_poses(
+                [twin[1] for twin in twins], LATE_START_WAIT_S,
+                lambda: group.stop_requested is None and group.first_exited() is None)
+            if silent and group.stop_requested is None and group.first_exited() is None:
+                report(f'no pose from {", ".join(sorted(silent))} within {LATE_START_WAIT_S:g} s; '
+                       'starting the other nodes anyway')
+            elif not silent:
+                report(f'first pose{"s" if len(twins) > 1 else ""} after {time.monotonic() - waited_from:.1f} s; '
+                       f'starting {", ".join(name for name, _ in late)}')
+            # A node that exited ends the twin below, unless it is restarted.
+            if group.stop_requested is None and (respawn_settings.enabled or group.first_exited() is None):
+                for name, node_argv in late:
+                    group.start(name, node_argv, env)
         report(f'twin running in namespace{"s" if len(twins) > 1 else ""} {", ".join(t[1] for t in twins)} (discovery '
                f'{env["ROS_AUTOMATIC_DISCOVERY_RANGE"]}; /clock from '
                f'{next((t[1] for t in twins if t[3]), "none")}); Ctrl-C stops it')
