@@ -27,7 +27,6 @@ nodes can equally be started by ``ros2 run vibsep_ros simulator`` and ``ros2 run
 """
 
 import argparse
-import ctypes
 import dataclasses
 import datetime
 import json
@@ -45,6 +44,7 @@ from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 
 from vibsep_ros import interface
+from vibsep_ros.processes import stop_with_parent
 from vibsep_ros.respawn import settings_from_params_file
 from vibsep_ros.supervision import (
     EXIT_BAD_CONFIGURATION,
@@ -58,7 +58,6 @@ PACKAGE = 'vibsep_ros'
 REPORT_PERIOD_S = 1.0  # wall-clock s between the supervisor's /diagnostics with --respawn
 STOP_GRACE_S = 10.0
 POLL_S = 0.1
-PR_SET_PDEATHSIG = 1  # linux/prctl.h
 
 
 def report(text):
@@ -247,22 +246,6 @@ def _twin_commands(args, executables_dir, namespace, out_dir, clock):
     return nodes
 
 
-# Resolved before any fork: with --respawn the supervisor has DDS threads, and a child
-# between fork and exec should not need the dynamic loader's lock.
-_LIBC = ctypes.CDLL(None, use_errno=True)
-_PRCTL = _LIBC.prctl
-
-
-def _stop_with_parent():
-    """In the child before exec: get SIGINT if the supervisor dies (Linux prctl).
-
-    The nodes run in their own sessions, so without this a killed supervisor would leave
-    them running.
-    """
-    if _PRCTL(PR_SET_PDEATHSIG, signal.SIGINT, 0, 0, 0) != 0:
-        raise OSError(ctypes.get_errno(), 'prctl(PR_SET_PDEATHSIG) failed')
-
-
 class Group:
     """Child processes started, watched and stopped together."""
 
@@ -272,7 +255,7 @@ class Group:
 
     def start(self, name, argv, env):
         self.children.append((name, subprocess.Popen(
-            argv, env=env, start_new_session=True, preexec_fn=_stop_with_parent)))
+            argv, env=env, start_new_session=True, preexec_fn=stop_with_parent)))
         report(f'started {name} (pid {self.children[-1][1].pid})')
 
     def request_stop(self, reason):
@@ -362,7 +345,7 @@ class _Respawning:
             self.standbys[name] = subprocess.Popen(
                 [sys.executable, '-m', 'vibsep_ros.standby', self.twin_of(name)[0]],
                 env=self.env, stdin=subprocess.PIPE, start_new_session=True,
-                preexec_fn=_stop_with_parent)
+                preexec_fn=stop_with_parent)
 
     def restart(self, name, argv):
         """Start node ``name`` again: its standby takes over if it is ready, else a new process."""
