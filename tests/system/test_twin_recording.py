@@ -18,7 +18,7 @@ from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
 from rerun.chunk import RrdReader
 from rosbags.highlevel import AnyReader
-from twin_harness import domain_for
+from twin_harness import START_TIMEOUT_S, Probe, domain_for
 
 from vibsep_ros import interface
 from vibsep_ros.bag.writer import read_metadata_file
@@ -26,7 +26,8 @@ from vibsep_ros.rerun.scene import ENTITY_PATHS, TIMELINE
 
 REPO = Path(__file__).resolve().parents[2]
 DOMAIN_ID = domain_for(14)
-DURATION_S = 6
+RECORDED_S = 4  # s of simulation time both recorders see
+STATE_RATE_HZ = 200
 NS = interface.DEFAULT_NAMESPACE
 # Topics the twin publishes by itself (a speed command needs a user), virtual IMUs included.
 PUBLISHED = sorted(interface.resolve(NS, t) for t in {**interface.TOPICS, **interface.SENSOR_TOPICS}
@@ -44,14 +45,43 @@ def no_viewer_analytics():
     subprocess.run(['rerun', 'analytics', 'disable'], capture_output=True, timeout=60, check=True)
 
 
+def _subscribed(probe, node_name):
+    """Whether node ``node_name`` (or its batched intake) has subscribed to the twin's poses."""
+    infos = probe.node.get_subscriptions_info_by_topic(interface.resolve(NS, interface.FRAME_POSE))
+    return any(info.node_name in (node_name, f'{node_name}_intake') for info in infos)
+
+
 @pytest.fixture(scope='module')
 def run_dir(tmp_path_factory):
+    """A twin.sh run stopped by Ctrl-C once both recorders have had RECORDED_S of poses.
+
+    The recorders start when the twin is up (the visualizer after the first pose), so on a
+    loaded machine a fixed --duration could end before the visualizer subscribed: the run's
+    length follows what the recorders have seen instead.
+    """
     out = tmp_path_factory.mktemp('twin') / 'run'
-    result = subprocess.run(
-        ['bash', str(REPO / 'launch_scripts' / 'twin.sh'), '--duration', str(DURATION_S),
-         '--out', str(out)], env=dict(os.environ, ROS_DOMAIN_ID=str(DOMAIN_ID)),
-        capture_output=True, text=True, timeout=180)
-    assert result.returncode == 0, result.stdout + result.stderr
+    log_path = out.parent / 'twin.log'
+    with open(log_path, 'wb') as log:
+        process = subprocess.Popen(
+            ['bash', str(REPO / 'launch_scripts' / 'twin.sh'), '--out', str(out)],
+            env=dict(os.environ, ROS_DOMAIN_ID=str(DOMAIN_ID)), stdout=log, stderr=subprocess.STDOUT,
+            stdin=subprocess.DEVNULL, start_new_session=True)
+    probe = Probe(DOMAIN_ID, NS)
+    try:
+        probe.spin_until(lambda: _subscribed(probe, 'logger') and _subscribed(probe, 'visualizer'),
+                         START_TIMEOUT_S, 'the logger and the visualizer to subscribe')
+        poses = probe.received[interface.FRAME_POSE]
+        first = len(poses)
+        probe.spin_until(lambda: len(poses) - first >= RECORDED_S * STATE_RATE_HZ, START_TIMEOUT_S,
+                         f'{RECORDED_S} s of poses after the recorders subscribed')
+        os.killpg(process.pid, signal.SIGINT)
+        code = process.wait(timeout=180)
+    finally:
+        probe.close()
+        if process.poll() is None:
+            os.killpg(process.pid, signal.SIGKILL)
+            process.wait()
+    assert code == 0, log_path.read_text(errors='replace')
     return out
 
 
