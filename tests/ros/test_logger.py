@@ -132,9 +132,13 @@ def test_gap_against_publisher_counter_is_reported(ros, tmp_path):
     for i in range(10, 30):
         poses.publish(_pose(i))
     spin_until(executor, lambda: stats().get('received') == 30, what='more poses')
-    # A count is checked at the next report (messages sent just before it may be in flight).
+    # The report says 25 were sent after the first one, 20 of them arrived. It is checked once a
+    # later message shows the stream went on (until then the rest may still be in flight).
     diagnostics.publish(_published_counter(35))
-    diagnostics.publish(_published_counter(35))
+    spin_until(executor, lambda: logger.summary()['topics']['/diagnostics']['received'] >= 2,
+               what='second counter')
+    assert stats().get('lost') == 0
+    poses.publish(_pose(35))
     spin_until(executor, lambda: stats().get('lost') == 5, what='gap of 5')
     spin_until(executor, lambda: any(
         s.name == logger.get_fully_qualified_name() and s.level == DiagnosticStatus.WARN

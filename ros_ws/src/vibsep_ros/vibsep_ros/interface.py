@@ -73,18 +73,19 @@ def _keep_last(depth, reliability=ReliabilityPolicy.RELIABLE,
                       durability=durability)
 
 
-# QoS. State streams are reliable so recorders see every sample, with half a second of
-# history at 200 Hz to absorb the burst after a late wake-up; the setpoint is latched
-# (transient local) so a simulator started after the motor node still gets the current value.
-STATE_QOS = _keep_last(100)
+# QoS. State streams are reliable so recorders see every sample, with five seconds of history
+# at 200 Hz: a recorder starved for a moment (a flood of commands, a busy core) is sent again
+# what it missed instead of losing it (half a second lost poses in the flood test); the setpoint
+# is latched (transient local) so a simulator started after the motor node still gets it.
+STATE_QOS = _keep_last(1000)
 MARKER_QOS = _keep_last(2)
 COMMAND_QOS = _keep_last(10)
 SETPOINT_QOS = _keep_last(1, durability=DurabilityPolicy.TRANSIENT_LOCAL)
 # As rclcpp's ClockQoS and rclpy's TimeSource subscription: best effort, newest only.
 CLOCK_QOS = _keep_last(1, reliability=ReliabilityPolicy.BEST_EFFORT)
 DIAGNOSTICS_QOS = _keep_last(10)
-# Half a second of history at the default 500 Hz, as the state streams have at 200 Hz.
-SENSOR_QOS = _keep_last(250)
+# Five seconds of history at the default 500 Hz, as the state streams have at 200 Hz.
+SENSOR_QOS = _keep_last(2500)
 # Figures are a slow stream (1 Hz); ten of them cover a late subscriber's discovery.
 METRICS_QOS = _keep_last(10)
 

@@ -26,6 +26,7 @@ keeps what was flushed before, and the node (and so the rest of the twin) keeps 
 reports the failure in ``/diagnostics``.
 """
 
+import bisect
 import dataclasses
 import sys
 import time
@@ -45,6 +46,9 @@ from vibsep_ros.intake import Intake, drain
 from vibsep_ros.runtime import run
 
 NODE_NAME = 'logger'
+# Messages of a topic kept for the comparison with its publisher's count: 500 s at 200 Hz
+# without a report means the publisher stopped reporting.
+MAX_UNCOUNTED_ARRIVALS = 100_000
 # Parameters that may change while recording: name -> (default, min, max, description), s.
 RUNTIME_PERIODS = {
     'drain_period': (0.05, 0.005, 0.5, 's between drains of the subscription queues'),
@@ -114,10 +118,15 @@ class TopicStats:
     skipped: str = ''
     # Diagnostics status names that reported a published count of this topic.
     counter_reporters: set = dataclasses.field(default_factory=set)
-    # (publisher's count, logger's count) when the first publisher counter arrived.
-    counter_baseline: tuple[int, int] | None = None
-    # Latest publisher's count not yet compared with what arrived.
-    counter_pending: int | None = None
+    # The publisher's count and its report's source time (ns) that the counting starts from.
+    counter_base: tuple[int, int] | None = None
+    # Later reports (count, source ns) not yet compared with what arrived.
+    counter_reports: list = dataclasses.field(default_factory=list)
+    # Source times (ns) of the messages received since the base's report, in order.
+    arrivals: list = dataclasses.field(default_factory=list)
+    # Source time of the first message received (ns): a base report before it would count
+    # what was sent before this logger subscribed.
+    first_source_ns: int | None = None
     counter_gap: int = 0
     # The publisher's count went down: its node was restarted (the count starts again).
     counter_restarts: int = 0
@@ -128,14 +137,37 @@ class TopicStats:
         """Messages missing from the publishers' sequence numbers."""
         return self.sequences.gaps
 
-    def check_counter(self) -> None:
-        """Compare the pending publisher count with what arrived since the baseline."""
-        if self.counter_pending is None:
+    def reset_counter(self) -> None:
+        """Stop comparing with the publisher's count (until a new base report)."""
+        self.counter_base, self.counter_reports, self.arrivals = None, [], []
+
+    def count_arrival(self, source_ns: int) -> None:
+        """Note a received message for the comparison with the publisher's count."""
+        if self.first_source_ns is None:
+            self.first_source_ns = source_ns
+        if self.counter_base is None or source_ns < self.counter_base[1]:
             return
-        expected = self.counter_pending - self.counter_baseline[0]
-        got = self.received - self.counter_baseline[1]
-        self.counter_gap = max(self.counter_gap, expected - got)
-        self.counter_pending = None
+        self.arrivals.append(source_ns)
+        if len(self.arrivals) > MAX_UNCOUNTED_ARRIVALS:
+            self.reset_counter()  # the publisher stopped reporting: nothing to compare with
+
+    def check_counter(self, final: bool = False) -> None:
+        """Compare each report's count with the messages its publisher had sent before it.
+
+        A report counts the messages published before it, so it is compared with the
+        messages whose source time is earlier than its own; it waits (unless ``final``) until a
+        later message has arrived, because reliable delivery keeps each publisher's order: the
+        earlier ones that are still missing then are lost.
+        """
+        while self.counter_reports:
+            published, report_ns = self.counter_reports[0]
+            if not final and (not self.arrivals or self.arrivals[-1] < report_ns):
+                return
+            got = bisect.bisect_left(self.arrivals, report_ns)
+            self.counter_gap += max(0, published - self.counter_base[0] - got)
+            del self.arrivals[:got]
+            self.counter_base = (published, report_ns)
+            del self.counter_reports[0]
 
     @property
     def publisher_restarts(self) -> int:
@@ -349,7 +381,7 @@ class BagLogger(Node):
         # What is sent while the topic is not recorded is not lost: count afresh if it is
         # recorded again.
         stats.sequences = PublisherSequences()
-        stats.counter_baseline = stats.counter_pending = None
+        stats.reset_counter()
         if stats.skipped != reason:
             self.get_logger().warning(f'not recording {topic}: {reason}')
             stats.skipped = reason
@@ -401,12 +433,14 @@ class BagLogger(Node):
         diagnostics = topic == interface.DIAGNOSTICS
         publishers = subscription.get_publisher_count()
         for data, info in drain(subscription):
-            if diagnostics and not self._on_diagnostics(data):
+            if diagnostics and not self._on_diagnostics(data, info['source_timestamp']):
                 continue
             self._record(topic, stats, data, info, publishers)
 
     def _record(self, topic, stats, data, info, publishers) -> None:
         stats.received += 1
+        stats.count_arrival(info['source_timestamp'])
+        stats.check_counter()
         received_ns = info['received_timestamp']
         if not self._first_receive_ns:
             self._first_receive_ns = received_ns
@@ -422,7 +456,7 @@ class BagLogger(Node):
         except BagWriteError as error:
             self._fail(str(error))
 
-    def _on_diagnostics(self, data: bytes) -> bool:
+    def _on_diagnostics(self, data: bytes, source_ns: int) -> bool:
         """Take the publisher counters of a ``/diagnostics`` message; False if not this twin's.
 
         A status named by a fully qualified node name outside the namespace is another
@@ -443,7 +477,7 @@ class BagLogger(Node):
                     keys = self._stats_by_counter_key()
                 stats = keys.get(value.key)
                 if stats is not None:
-                    self._on_publisher_count(status.name, stats, value)
+                    self._on_publisher_count(status.name, stats, value, source_ns)
         return True
 
     def _stats_by_counter_key(self) -> dict:
@@ -460,7 +494,8 @@ class BagLogger(Node):
                 keys[interface.published_count_key(relative)] = stats
         return keys
 
-    def _on_publisher_count(self, status_name: str, stats: TopicStats, value: KeyValue) -> None:
+    def _on_publisher_count(self, status_name: str, stats: TopicStats, value: KeyValue,
+                            source_ns: int) -> None:
         try:
             published = int(value.value)
         except ValueError:
@@ -471,22 +506,18 @@ class BagLogger(Node):
         if len(stats.counter_reporters) > 1:
             # Several nodes publish the topic: their counts cannot be compared with the one
             # received count (the sequence numbers are counted per publisher instead).
-            stats.counter_baseline = stats.counter_pending = None
-            return
-        if stats.received == 0:
+            stats.reset_counter()
             return
         if stats.counter_last is not None and published < stats.counter_last:
-            stats.check_counter()
+            stats.check_counter(final=True)
             stats.counter_restarts += 1
-            stats.counter_baseline = None
+            stats.reset_counter()
         stats.counter_last = published
-        if stats.counter_baseline is None:
-            stats.counter_baseline = (published, stats.received)
+        if stats.counter_base is None:
+            if stats.first_source_ns is not None and source_ns > stats.first_source_ns:
+                stats.counter_base = (published, source_ns)
             return
-        # Messages sent just before this report may still be in flight on their own topic:
-        # the previous report's count is checked now, one report period later.
-        stats.check_counter()
-        stats.counter_pending = published
+        stats.counter_reports.append((published, source_ns))
 
     def _flush_if_due(self) -> None:
         if self.writer is None:
@@ -561,7 +592,7 @@ class BagLogger(Node):
             return self._final_summary
         self._drain()
         for stats in self._stats.values():
-            stats.check_counter()
+            stats.check_counter(final=True)
         if self.writer is not None:
             try:
                 self.writer.close()

@@ -58,8 +58,8 @@ LEVEL_NAMES = {DiagnosticStatus.OK: 'OK', DiagnosticStatus.WARN: 'WARN',
                DiagnosticStatus.ERROR: 'ERROR'}
 # Parameters read once at start: they choose the subscriptions.
 FIXED_AT_START = ('source_namespace', 'sensor_names')
-#: Default s between drains of the subscription queues (20 Hz: 25 of the 250 queued IMU
-#: samples at 500 Hz, so a drain may come late by 0.4 s before one is lost).
+#: Default s between drains of the subscription queues (20 Hz: 25 of the 2500 queued IMU
+#: samples at 500 Hz, so a drain may come late by almost 5 s before one is lost).
 DRAIN_PERIOD_S = 0.05
 _STAMP = struct.Struct('<iI')
 _FRAME_ID_LENGTH = struct.Struct('<I')
