@@ -145,8 +145,16 @@ class Probe:
         self.logs.clear()
 
     def wait_for_twin(self, timeout=START_TIMEOUT_S):
-        self.spin_until(lambda: self.received[interface.FRAME_POSE]
-                        and self.speed.get_subscription_count() > 0, timeout, 'the twin')
+        # The drive itself must have subscribed to speed commands: the logger records the topic
+        # too, and a command sent when only the logger listens never reaches the drive.
+        self.spin_until(lambda: self.received[interface.FRAME_POSE] and self.drive_listens(),
+                        timeout, 'the twin')
+
+    def drive_listens(self):
+        """Whether the drive (the ``motor`` node) has subscribed to ``motor/speed_cmd``."""
+        topic = interface.resolve(self.namespace, interface.SPEED_CMD)
+        return any(info.node_name == interface.MOTOR_NODE
+                   for info in self.node.get_subscriptions_info_by_topic(topic))
 
     def command_speed(self, value):
         self.speed.publish(interface.TOPICS[interface.SPEED_CMD][0](data=value))

@@ -592,7 +592,9 @@ class BagLogger(Node):
             return self._final_summary
         self._drain()
         for stats in self._stats.values():
-            stats.check_counter(final=True)
+            # Only reports a later message has confirmed: what was sent just before the last
+            # one may still have been on its way when the twin stopped.
+            stats.check_counter()
         if self.writer is not None:
             try:
                 self.writer.close()
