@@ -143,11 +143,16 @@ def checks(duration_s: float, out: Path, samples: dict, namespace: str = NAMESPA
         for q in t['topic_metadata'].get('offered_qos_profiles') or [])}
     lost = {t: v['lost'] for t, v in summary['topics'].items() if v['lost']}
     reliable_lost = sum(n for t, n in lost.items() if t not in best_effort)
-    counter_gaps = sum(v.get('publisher_counter_gap', 0) for v in summary['topics'].values())
+    gaps = {t: v['publisher_counter_gap'] for t, v in summary['topics'].items()
+            if v.get('publisher_counter_gap')}
+    counter_gaps = sum(gaps.values())
+    named = lambda counts: ', '.join(f'{t} {n}' for t, n in counts.items()) or 'none'  # noqa: E731
     results.append(('lost messages, reliable topics (bag_summary.yaml)',
-                    f"{reliable_lost} of {summary['messages']}, {counter_gaps} against the "
-                    f"publishers' counters, status {summary['status']}; best effort: "
-                    f"{', '.join(f'{t} {n}' for t, n in lost.items() if t in best_effort) or 'none lost'}",
+                    f"{reliable_lost} of {summary['messages']} "
+                    f"({named({t: n for t, n in lost.items() if t not in best_effort})}), "
+                    f"{counter_gaps} against the publishers' counters ({named(gaps)}), "
+                    f"status {summary['status']}; best effort lost: "
+                    f"{named({t: n for t, n in lost.items() if t in best_effort})}",
                     reliable_lost == 0 and counter_gaps == 0 and summary['status'] == 'ok'))
     poses, reports = read_bag(out / 'bag', namespace)
     if len(reports) < 2 or len(poses) < 2:

@@ -88,6 +88,23 @@ def test_rrd_holds_the_paper_coordinates_of_the_poses(ros, tmp_path):
     while visualizer.scene.shown < 3 * len(COORDINATES) + 1:
         assert time.monotonic() < deadline, 'visualizer did not show every message'
         executor.spin_once(timeout_sec=0.02)
+    # Its /diagnostics say what it has shown, per topic.
+    reports = []
+    source.create_subscription(DiagnosticArray, interface.DIAGNOSTICS, reports.append,
+                               interface.DIAGNOSTICS_QOS)
+    deadline = time.monotonic() + 10
+    while not reports:
+        assert time.monotonic() < deadline, 'visualizer published no diagnostics'
+        executor.spin_once(timeout_sec=0.02)
+    (status,) = reports[-1].status
+    assert status.name == visualizer.get_fully_qualified_name()
+    shown = {kv.key: kv.value for kv in status.values}
+    assert {key: shown[f'shown/{key}'] for key in (
+        interface.FRAME_POSE, interface.JOINT_STATES, interface.SIFTING_POINTS,
+        interface.SETPOINT, interface.MONITOR_METRICS)} == {
+        interface.FRAME_POSE: '5', interface.JOINT_STATES: '5', interface.SIFTING_POINTS: '5',
+        interface.SETPOINT: '1', interface.MONITOR_METRICS: '0'}
+    assert float(shown['sim_time_s']) == pytest.approx(0.025, abs=1e-9)
     # Destroying the visualizer closes the recording, so the file is complete.
     executor.remove_node(visualizer)
     visualizer.destroy_node()

@@ -51,13 +51,21 @@ def _subscribed(probe, node_name):
     return any(info.node_name in (node_name, f'{node_name}_intake') for info in infos)
 
 
+def _poses_shown(probe):
+    """Poses the visualizer says it has shown (its /diagnostics), 0 before its first report."""
+    status = probe.status('visualizer') or {}
+    return int(status.get(f'shown/{interface.FRAME_POSE}', 0))
+
+
 @pytest.fixture(scope='module')
 def run_dir(tmp_path_factory):
     """A twin.sh run stopped by Ctrl-C once both recorders have had RECORDED_S of poses.
 
     The recorders start when the twin is up (the visualizer after the first pose), so on a
     loaded machine a fixed --duration could end before the visualizer subscribed: the run's
-    length follows what the recorders have seen instead.
+    length follows what the recorders have seen instead. A subscription in the graph does not
+    say that the simulator's publisher has matched it yet (that discovery can lag by seconds on
+    a loaded machine): the visualizer's own count of shown poses does.
     """
     out = tmp_path_factory.mktemp('twin') / 'run'
     log_path = out.parent / 'twin.log'
@@ -68,12 +76,11 @@ def run_dir(tmp_path_factory):
             stdin=subprocess.DEVNULL, start_new_session=True)
     probe = Probe(DOMAIN_ID, NS)
     try:
-        probe.spin_until(lambda: _subscribed(probe, 'logger') and _subscribed(probe, 'visualizer'),
-                         START_TIMEOUT_S, 'the logger and the visualizer to subscribe')
-        poses = probe.received[interface.FRAME_POSE]
-        first = len(poses)
-        probe.spin_until(lambda: len(poses) - first >= RECORDED_S * STATE_RATE_HZ, START_TIMEOUT_S,
-                         f'{RECORDED_S} s of poses after the recorders subscribed')
+        probe.spin_until(lambda: _subscribed(probe, 'logger') and _poses_shown(probe) > 0,
+                         START_TIMEOUT_S, 'the logger to subscribe and the visualizer to show poses')
+        first = _poses_shown(probe)
+        probe.spin_until(lambda: _poses_shown(probe) - first >= RECORDED_S * STATE_RATE_HZ,
+                         START_TIMEOUT_S, f'the visualizer to show {RECORDED_S} s more of poses')
         os.killpg(process.pid, signal.SIGINT)
         code = process.wait(timeout=180)
     finally:

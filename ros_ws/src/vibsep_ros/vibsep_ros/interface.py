@@ -73,14 +73,18 @@ def _keep_last(depth, reliability=ReliabilityPolicy.RELIABLE,
                       durability=durability)
 
 
-# QoS. State streams are reliable so recorders see every sample, with five seconds of history
-# at 200 Hz: a recorder starved for a moment (a flood of commands, a busy core) is sent again
-# what it missed instead of losing it (half a second lost poses in the flood test); the setpoint
-# is latched (transient local) so a simulator started after the motor node still gets it.
+# QoS. Every reliable stream's writer keeps five seconds of its history: a recorder starved
+# for a moment (a flood of commands, a busy core) is sent again what it missed instead of
+# losing it. Half a second of history lost poses in the flood test; the 10 Hz markers with 2
+# and the 50 Hz ramp of the setpoint with 1 each lost a message in a soak with a core busy.
 STATE_QOS = _keep_last(1000)
-MARKER_QOS = _keep_last(2)
+MARKER_QOS = _keep_last(50)
 COMMAND_QOS = _keep_last(10)
-SETPOINT_QOS = _keep_last(1, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+# The setpoint is latched (transient local) so a simulator started after the motor node still
+# gets it; readers that want only the newest value subscribe with LATEST_SETPOINT_QOS (the
+# writer's history then reaches them as one message).
+SETPOINT_QOS = _keep_last(250, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+LATEST_SETPOINT_QOS = _keep_last(1, durability=DurabilityPolicy.TRANSIENT_LOCAL)
 # As rclcpp's ClockQoS and rclpy's TimeSource subscription: best effort, newest only.
 CLOCK_QOS = _keep_last(1, reliability=ReliabilityPolicy.BEST_EFFORT)
 DIAGNOSTICS_QOS = _keep_last(10)

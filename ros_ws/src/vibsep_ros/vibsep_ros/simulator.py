@@ -173,7 +173,7 @@ class SimulatorNode(Node):
         self._clock_pub = publisher(interface.CLOCK)
         self._diag_pub = publisher(interface.DIAGNOSTICS)
         self._setpoint_sub = self.create_subscription(
-            Float64, interface.SETPOINT, self._on_setpoint, interface.SETPOINT_QOS)
+            Float64, interface.SETPOINT, self._on_setpoint, interface.LATEST_SETPOINT_QOS)
         self._reset_srv = self.create_service(Trigger, interface.RESET_SERVICE, self._on_reset)
         self._pause_srv = self.create_service(SetBool, interface.PAUSE_SERVICE, self._on_pause)
         self._step_srv = self.create_service(Trigger, interface.STEP_SERVICE, self._on_step)

@@ -111,8 +111,8 @@ class TwinWatch:
         self.diagnostics = self.node.create_publisher(
             DiagnosticArray, interface.DIAGNOSTICS, interface.DIAGNOSTICS_QOS)
         for topic in (interface.SPEED_CMD_IN_FORCE, interface.SETPOINT):
-            message_type, qos = interface.TOPICS[topic]
-            self.node.create_subscription(message_type, topic, self._keeper(topic), qos)
+            self.node.create_subscription(interface.TOPICS[topic][0], topic, self._keeper(topic),
+                                          interface.LATEST_SETPOINT_QOS)
 
     def _keeper(self, topic):
         def keep(message):

@@ -12,18 +12,24 @@ instead of one executor wake-up and a dozen ``log`` calls per message. The 3D sc
 every ``scene_period`` (50 Hz), the plots keep every sample. Besides the twin's state it shows
 the monitor's ``monitor/metrics`` (each sensor's operating figures) and the diagnosis node's
 ``monitor/health`` (the springs coloured by their stiffness factor), when those nodes run.
+
+Every ``diagnostics_period`` it reports on ``/diagnostics`` how many messages of each topic it
+has shown (``shown/<topic>``) and the simulation time shown last: whether the viewer gets the
+twin's data, which a subscription alone does not tell (matching with each publisher can lag
+behind it).
 """
 
 import sys
 
 import rerun as rr
-from diagnostic_msgs.msg import DiagnosticArray
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import ParameterType, SetParametersResult
 from rclpy.node import Node
 
 from vibsep_core.params import ParameterError, load_params
 from vibsep_ros import interface
 from vibsep_ros.intake import Intake, drain
+from vibsep_ros.interface import stamp_from_ns
 from vibsep_ros.rerun.scene import SPECTRUM_COORDINATES, SeparatorScene, log_message
 from vibsep_ros.rerun.sink import SINKS, RrdSegments, open_sink, stop_server
 from vibsep_ros.runtime import descriptor, run
@@ -98,6 +104,8 @@ class Visualizer(Node):
         self.declare_parameter('scene_period', 0.02, descriptor(
             's of simulation time between two drawings of the 3D scene (the plots keep every '
             'sample)', double, floating=(0.0, 1.0)))
+        self.declare_parameter('diagnostics_period', 1.0, descriptor(
+            'wall-clock s between two /diagnostics reports', double, floating=(0.1, 60.0)))
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self.add_post_set_parameters_callback(self._apply_parameters)
 
@@ -132,7 +140,12 @@ class Visualizer(Node):
         for relative, (msg_type, qos) in SHOWN_TOPICS.items():
             self._shown_subscriptions[relative] = self._intake.subscribe(
                 msg_type, interface.resolve(namespace, relative), qos)
+        self._shown_counts = dict.fromkeys(SHOWN_TOPICS, 0)
         self._drain_timer = self.create_timer(value('drain_period'), self._drain)
+        self._diagnostics_pub = self.create_publisher(
+            DiagnosticArray, interface.DIAGNOSTICS, interface.DIAGNOSTICS_QOS)
+        self._diagnostics_timer = self.create_timer(value('diagnostics_period'),
+                                                    self._publish_diagnostics)
         self.get_logger().info(f'showing {namespace} in Rerun: {self.sink_description}')
 
     def _on_set_parameters(self, parameters):
@@ -156,6 +169,7 @@ class Visualizer(Node):
         for relative, subscription in self._shown_subscriptions.items():
             for message, _ in drain(subscription):
                 log_message(self.scene, relative, message)
+                self._shown_counts[relative] += 1
         if self.scene.shown == shown:
             self.scene.flush()
         if self._segments is not None and self._segments.due():
@@ -163,10 +177,22 @@ class Visualizer(Node):
             self._segments.next_segment()
             self.scene.log_static()
 
+    def _publish_diagnostics(self) -> None:
+        status = DiagnosticStatus(name=self.get_fully_qualified_name(), hardware_id='vibsep',
+                                  level=DiagnosticStatus.OK, message=self.sink_description)
+        status.values = [KeyValue(key='sim_time_s', value=f'{self.scene.last_time_ns * 1e-9:.3f}')]
+        status.values += [KeyValue(key=f'shown/{topic}', value=str(count))
+                          for topic, count in self._shown_counts.items()]
+        array = DiagnosticArray(status=[status])
+        array.header.stamp = stamp_from_ns(self.scene.last_time_ns)
+        self._diagnostics_pub.publish(array)
+
     def _apply_parameters(self, parameters):
         for parameter in parameters:
             if parameter.name == 'drain_period':
                 self._drain_timer.timer_period_ns = int(parameter.value * 1e9)
+            if parameter.name == 'diagnostics_period':
+                self._diagnostics_timer.timer_period_ns = int(parameter.value * 1e9)
             if parameter.name == 'spectrum_coordinate':
                 self.scene.set_spectrum_coordinate(parameter.value)
             elif parameter.name == 'motion_scale':
