@@ -7,7 +7,11 @@ supervisor's process, because only a process that outlives the node can say on
 restarted node could report its own restart count, but not the gap). The same node keeps, from
 the drive's latched topics, the speed command in force and the setpoint applied, which the
 restarted drive is given back (``initial_speed``, ``initial_setpoint``): the command survives
-the drive, and the drive takes over the turning shafts without braking them.
+the drive, and the drive takes over the turning shafts without braking them. It also keeps,
+from ``/parameter_events``, every parameter a user changed at run time on any node of the twin
+(a raised ``max_speed``, a fault factor of the simulator's model ...): the restarted node is
+started with them, so a restart does not undo them (nor refuse a command in force above a
+default limit).
 
 A restarted logger continues its bag (``append:=true``: a new split file of the same bag).
 A restarted simulator starts from rest at simulation time 0, as after ``simulator/reset``: the
@@ -18,9 +22,13 @@ back), the recorders see the stamps go back and the logger reports the silence.
 import math
 
 import rclpy
+import yaml
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from rcl_interfaces.msg import ParameterEvent
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
+from rclpy.parameter import parameter_value_to_python
+from rclpy.qos import qos_profile_parameter_events
 from rclpy.signals import SignalHandlerOptions
 
 from vibsep_ros import interface
@@ -77,7 +85,13 @@ class Respawner:
         return values
 
 
-def restart_arguments(base_name, in_force):
+def _argument_value(value) -> str:
+    """``value`` as a ``-p name:=value`` argument reads it back (YAML, one line)."""
+    return yaml.safe_dump(value, default_flow_style=True, width=math.inf).removesuffix(
+        '\n...\n').strip()
+
+
+def restart_arguments(base_name, in_force, changed=None):
     """Extra ``--ros-args`` of the restart of a node (its base name, no fleet suffix).
 
     Parameters
@@ -86,18 +100,21 @@ def restart_arguments(base_name, in_force):
         ``logger``, ``motor``, ...
     in_force : dict
         The drive's last ``speed_cmd_in_force`` and ``setpoint`` (:attr:`TwinWatch.in_force`).
+    changed : dict, optional
+        The node's parameters changed at run time, ``{name: Python value}``
+        (:attr:`TwinWatch.changed`); given back first, so the values restored after them win.
     """
+    extra = [argument for name, value in (changed or {}).items()
+             for argument in ('-p', f'{name}:={_argument_value(value)}')]
     if base_name == 'logger':
-        return ['-p', 'append:=true']
+        return [*extra, '-p', 'append:=true']
     if base_name == interface.MOTOR_NODE:
-        extra = []
         for parameter, topic in (('initial_speed', interface.SPEED_CMD_IN_FORCE),
                                  ('initial_setpoint', interface.SETPOINT)):
             value = in_force.get(topic)
             if value is not None and math.isfinite(value):
                 extra += ['-p', f'{parameter}:={value!r}']
-        return extra
-    return []
+    return extra
 
 
 class TwinWatch:
@@ -108,11 +125,22 @@ class TwinWatch:
         self.node = Node(interface.SUPERVISOR_NODE, namespace=namespace, context=context,
                          start_parameter_services=False)
         self.in_force = {}  # topic -> newest value
+        self.changed = {}  # node base name -> {parameter: value} set at run time
         self.diagnostics = self.node.create_publisher(
             DiagnosticArray, interface.DIAGNOSTICS, interface.DIAGNOSTICS_QOS)
         for topic in (interface.SPEED_CMD_IN_FORCE, interface.SETPOINT):
             self.node.create_subscription(interface.TOPICS[topic][0], topic, self._keeper(topic),
                                           interface.LATEST_SETPOINT_QOS)
+        self.node.create_subscription(ParameterEvent, '/parameter_events',
+                                      self._on_parameter_event, qos_profile_parameter_events)
+
+    def _on_parameter_event(self, event):
+        prefix = self.namespace.rstrip('/') + '/'
+        base_name = event.node.removeprefix(prefix)
+        if event.node.startswith(prefix) and '/' not in base_name and event.changed_parameters:
+            kept = self.changed.setdefault(base_name, {})
+            for parameter in event.changed_parameters:
+                kept[parameter.name] = parameter_value_to_python(parameter.value)
 
     def _keeper(self, topic):
         def keep(message):

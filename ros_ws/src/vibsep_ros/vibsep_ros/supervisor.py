@@ -375,7 +375,8 @@ class _Respawning:
         now = time.monotonic()
         for name in self.respawner.ready(now):
             base, namespace = self.twin_of(name)
-            extra = restart_arguments(base, self.reporter.twins[namespace].in_force)
+            watch = self.reporter.twins[namespace]
+            extra = restart_arguments(base, watch.in_force, watch.changed.get(base))
             self.restart(name, self.commands[name] + extra)
             self.respawner.started(name, now)
             report(f'restarted {name} (restart {self.respawner.backoff[name].restarts}'
