@@ -33,7 +33,7 @@ from vibsep_core.params import load_params, parse_assignment
 from vibsep_ros import interface
 from vibsep_ros.health import HealthLimits, health_level, window_diagnosis
 from vibsep_ros.intake import Intake
-from vibsep_ros.monitor import DRAIN_PERIOD_S, JOINT_STATES_PER_SAMPLE, RING_MARGIN, Source
+from vibsep_ros.monitor import JOINT_STATES_PER_SAMPLE, RING_MARGIN, Source, declare_source_parameters
 from vibsep_ros.monitoring import SensorDataError, ShaftSeries
 from vibsep_ros.runtime import descriptor, run
 
@@ -73,8 +73,7 @@ class DiagnosisNode(Node):
 
     def __init__(self, **kwargs):
         super().__init__(interface.DIAGNOSIS_NODE, **kwargs)
-        string, double, boolean = (ParameterType.PARAMETER_STRING, ParameterType.PARAMETER_DOUBLE,
-                                   ParameterType.PARAMETER_BOOL)
+        string, double = ParameterType.PARAMETER_STRING, ParameterType.PARAMETER_DOUBLE
         fixed = {
             'params_file': ('', descriptor('YAML parameter file of the nominal machine (empty: the shipped '
                                            'defaults).', string)),
@@ -95,16 +94,7 @@ class DiagnosisNode(Node):
         self.declare_parameter('unbalance_warn', 0.1, descriptor(
             'WARN when the unbalance factors differ by more than this fraction of their mean.', double,
             floating=(0.0, 10.0)))
-        self.declare_parameter('max_sensor_rate', 1000.0, descriptor(
-            'Highest sensor rate the ring buffers hold a window of, Hz.', double, floating=(1.0, 20000.0)))
-        self.declare_parameter('use_joint_states', True, descriptor(
-            'Take the shaft angle of shafts/joint_states as the phase reference.', boolean))
-        self.declare_parameter('stale_timeout', 2.0, descriptor(
-            'Wall-clock s without a sample after which a stream is reported stale.', double,
-            floating=(0.1, 600.0)))
-        self.declare_parameter('drain_period', DRAIN_PERIOD_S, descriptor(
-            'Wall-clock s between drains of the subscription queues into the rings.', double,
-            floating=(0.005, 0.5)))
+        declare_source_parameters(self)
         overrides = [text for text in self.get_parameter('nominal_overrides').value if text.strip()]
         self._params = load_params(self.get_parameter('params_file').value or None,
                                    dict(parse_assignment(text) for text in overrides))

@@ -151,6 +151,23 @@ class Ring:
         return self.stamps[order], self.values[order]
 
 
+def declare_source_parameters(node: Node) -> None:
+    """Declare the parameters of a node's :class:`Source` (the monitor's, the diagnosis')."""
+    double, boolean = ParameterType.PARAMETER_DOUBLE, ParameterType.PARAMETER_BOOL
+    node.declare_parameter('max_sensor_rate', 1000.0, descriptor(
+        'Highest sensor rate the ring buffers hold a window of, Hz.', double,
+        floating=(1.0, 20000.0)))
+    node.declare_parameter('use_joint_states', True, descriptor(
+        'Take the shaft angle of shafts/joint_states as the phase reference when present '
+        '(else the speed comes from the signals\' fundamental).', boolean))
+    node.declare_parameter('stale_timeout', 2.0, descriptor(
+        'Wall-clock s without a sample after which a stream is reported stale.', double,
+        floating=(0.1, 600.0)))
+    node.declare_parameter('drain_period', DRAIN_PERIOD_S, descriptor(
+        'Wall-clock s between drains of the subscription queues into the rings.', double,
+        floating=(0.005, 0.5)))
+
+
 class Source:
     """The IMU (and shaft) streams of one machine, subscribed on ``intake`` and drained by
     :meth:`drain` into the rings."""
@@ -257,9 +274,8 @@ class MonitorNode(Node):
 
     def __init__(self, **kwargs):
         super().__init__(interface.MONITOR_NODE, **kwargs)
-        string, double, integer, boolean = (
-            ParameterType.PARAMETER_STRING, ParameterType.PARAMETER_DOUBLE,
-            ParameterType.PARAMETER_INTEGER, ParameterType.PARAMETER_BOOL)
+        string, double, integer = (ParameterType.PARAMETER_STRING, ParameterType.PARAMETER_DOUBLE,
+                                   ParameterType.PARAMETER_INTEGER)
         fixed = descriptor('Namespace of the machine watched (empty: this twin\'s own). Another '
                            'namespace is follow mode: the own twin\'s figures are compared with it.',
                            string)
@@ -276,18 +292,7 @@ class MonitorNode(Node):
             'Publish rate of the figures, Hz (wall clock).', double, floating=(0.01, 10.0)))
         self.declare_parameter('harmonics', DEFAULT_HARMONICS, descriptor(
             'Shaft orders fitted and integrated.', integer, integer=(1, 10)))
-        self.declare_parameter('max_sensor_rate', 1000.0, descriptor(
-            'Highest sensor rate the ring buffers hold a window of, Hz.', double,
-            floating=(1.0, 20000.0)))
-        self.declare_parameter('use_joint_states', True, descriptor(
-            'Take the shaft angle of shafts/joint_states as the phase reference when present '
-            '(else the speed comes from the signals\' fundamental).', boolean))
-        self.declare_parameter('stale_timeout', 2.0, descriptor(
-            'Wall-clock s without a sample after which a stream is reported stale.', double,
-            floating=(0.1, 600.0)))
-        self.declare_parameter('drain_period', DRAIN_PERIOD_S, descriptor(
-            'Wall-clock s between drains of the subscription queues into the rings.', double,
-            floating=(0.005, 0.5)))
+        declare_source_parameters(self)
         for name, default, unit, high in (
                 ('stroke_warn_fraction', 0.10, 'of the twin\'s stroke', 10.0),
                 ('stroke_error_fraction', 0.20, 'of the twin\'s stroke', 10.0),
