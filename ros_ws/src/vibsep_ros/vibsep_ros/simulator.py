@@ -36,6 +36,7 @@ from vibsep_core.model import VARIANTS, body_points, default_sifting_grid
 from vibsep_core.params import PARAM_KEYS, VECTOR_KEYS, ParameterError, load_params, rule_text
 from vibsep_core.sensors import MAX_RATE_HZ, LiveSensors, SensorSet, corner_positions
 from vibsep_ros import interface
+from vibsep_ros.cdr import PatchedMessage
 from vibsep_ros.interface import frame_angular_velocity, frame_quaternions
 from vibsep_ros.runtime import descriptor, run
 
@@ -141,6 +142,18 @@ class SimulatorNode(Node):
         self._points_msg = PoseArray(poses=[Pose() for _ in self._sifting_local])
         self._points_msg.header.frame_id = interface.WORLD_FRAME
         self._clock_msg = ClockMsg()
+        # Published as CDR bytes rewritten in place (vibsep_ros.cdr), in the order filled below.
+        pose_fields = ['position.x', 'position.y', 'position.z', 'orientation.x',
+                       'orientation.y', 'orientation.z', 'orientation.w']
+        self._pose_bytes = PatchedMessage(self._pose_msg, [f'pose.{f}' for f in pose_fields])
+        self._twist_bytes = PatchedMessage(self._twist_msg, [
+            f'twist.{v}.{a}' for v in ('linear', 'angular') for a in 'xyz'])
+        self._joint_msg.position = self._joint_msg.velocity = self._joint_msg.effort = [0.0, 0.0]
+        self._joint_bytes = PatchedMessage(self._joint_msg, [
+            f'{v}.{i}' for v in ('position', 'velocity', 'effort') for i in (0, 1)])
+        self._points_bytes = PatchedMessage(self._points_msg, [
+            f'poses.{i}.{f}' for i in range(len(self._points_msg.poses)) for f in pose_fields])
+        self._clock_bytes = PatchedMessage(self._clock_msg, [], stamp='clock')
         self._state_batch = []  # (step, state copy, torque) of the instants passed this tick
 
         self._setpoint = 0.0
@@ -339,7 +352,9 @@ class SimulatorNode(Node):
                 message.angular_velocity_covariance[diagonal] = sensors.gyro_covariance
             topic = interface.sensor_topic(name)
             self._sensor_pubs[name] = (
-                self.create_publisher(Imu, topic, interface.SENSOR_QOS), message)
+                self.create_publisher(Imu, topic, interface.SENSOR_QOS),
+                PatchedMessage(message, [f'{v}.{a}' for v in ('linear_acceleration',
+                                                              'angular_velocity') for a in 'xyz']))
             self._published.setdefault(topic, 0)
 
     def _restart_diagnostics_timer(self):
@@ -450,36 +465,26 @@ class SimulatorNode(Node):
         velocities = interface.vector_to_ros(states[:, 7:10]).tolist()
         rates = interface.vector_to_ros(frame_angular_velocity(variant, states)).tolist()
         points = interface.vector_to_ros(body_points(variant, states[:, :7], self._sifting_local))
-        pose, twist, joints = self._pose_msg, self._twist_msg, self._joint_msg
-        point_poses = self._points_msg.poses
         for index, (step, state, torque) in enumerate(batch):
             stamp_ns = round(step * self._sim.dt * 1e9)
             sec, nanosec = divmod(stamp_ns, 1_000_000_000)
-            for header in (pose.header, twist.header, joints.header, self._points_msg.header):
-                header.stamp.sec, header.stamp.nanosec = sec, nanosec
-            position = pose.pose.position
-            position.x, position.y, position.z = positions[index]
-            orientation = pose.pose.orientation
-            orientation.x, orientation.y, orientation.z, orientation.w = quaternions[index]
-            self._publish(self._pose_pub, interface.FRAME_POSE, pose)
-
-            linear, angular = twist.twist.linear, twist.twist.angular
-            linear.x, linear.y, linear.z = velocities[index]
-            angular.x, angular.y, angular.z = rates[index]
-            self._publish(self._twist_pub, interface.FRAME_TWIST, twist)
-
-            joints.position, joints.velocity, joints.effort = interface.shaft_joint_values(
+            quaternion = quaternions[index]
+            self._publish(self._pose_pub, interface.FRAME_POSE, self._pose_bytes.fill(
+                sec, nanosec, positions[index] + quaternion))
+            self._publish(self._twist_pub, interface.FRAME_TWIST, self._twist_bytes.fill(
+                sec, nanosec, velocities[index] + rates[index]))
+            position, velocity, effort = interface.shaft_joint_values(
                 float(state[6]), float(state[13]), torque)
-            self._publish(self._joint_pub, interface.JOINT_STATES, joints)
-
-            for point_pose, (x, y, z) in zip(point_poses, points[index].tolist(), strict=True):
-                point_pose.position.x, point_pose.position.y, point_pose.position.z = x, y, z
-                point_pose.orientation = orientation
-            self._publish(self._points_pub, interface.SIFTING_POINTS, self._points_msg)
+            self._publish(self._joint_pub, interface.JOINT_STATES, self._joint_bytes.fill(
+                sec, nanosec, [*position, *velocity, *effort]))
+            # Every sifting point carries the frame's orientation.
+            self._publish(self._points_pub, interface.SIFTING_POINTS, self._points_bytes.fill(
+                sec, nanosec, [value for point in points[index].tolist()
+                               for value in (*point, *quaternion)]))
 
             if self._publish_clock:
-                self._clock_msg.clock.sec, self._clock_msg.clock.nanosec = sec, nanosec
-                self._publish(self._clock_pub, interface.CLOCK, self._clock_msg)
+                self._publish(self._clock_pub, interface.CLOCK,
+                              self._clock_bytes.fill(sec, nanosec))
 
             self._trails.append(points[index])
             while len(self._trails) > max(1, self._trail_samples):
@@ -491,13 +496,9 @@ class SimulatorNode(Node):
         """Publish every IMU's reading of the current state, sample number ``sample``."""
         accelerations, rates = self._live_sensors.read(self._sim.state, self._setpoint, sample)
         sec, nanosec = divmod(self._sim_time_ns(), 1_000_000_000)
-        for (name, (publisher, message)), (ax, ay, az), (wx, wy, wz) in zip(
+        for (name, (publisher, message)), acceleration, rate in zip(
                 self._sensor_pubs.items(), accelerations.tolist(), rates.tolist(), strict=True):
-            message.header.stamp.sec, message.header.stamp.nanosec = sec, nanosec
-            acceleration, rate = message.linear_acceleration, message.angular_velocity
-            acceleration.x, acceleration.y, acceleration.z = ax, ay, az
-            rate.x, rate.y, rate.z = wx, wy, wz
-            publisher.publish(message)
+            publisher.publish(message.fill(sec, nanosec, acceleration + rate))
             self._published[interface.sensor_topic(name)] += 1
 
     def _publish(self, publisher, name, message):

@@ -1,0 +1,101 @@
+"""Messages published as their CDR bytes, rewritten in place where they change.
+
+rclpy converts a message object to C and serializes it on every ``publish``; for the
+simulator's ``Imu`` that cost about 10 us of the 34 us a publish to one reading process took on
+this project's 2-core machine, at 3200 messages a second per twin. A message whose layout does
+not change between publishes (fixed strings and sequence lengths: a header with a fixed frame,
+fixed-size arrays) has its stamp and its float64 fields at fixed offsets of its serialization,
+so :class:`PatchedMessage` serializes it once and rewrites only those bytes; ``publish`` takes
+the bytes as they are (``Publisher.publish`` accepts serialized messages). They deserialize to
+the message ``serialize_message`` would have serialized (tested field by field); only the
+alignment padding may hold other bytes, which Fast CDR leaves unwritten anyway.
+"""
+
+import copy
+import struct
+from collections.abc import Sequence
+
+from rclpy.serialization import serialize_message
+
+_STAMP = struct.Struct('<iI')  # builtin_interfaces/Time: int32 sec, uint32 nanosec
+# Values whose bytes occur nowhere else in a serialization (each is checked to occur once).
+_SENTINEL_SEC, _SENTINEL_NANOSEC = 0x5EC0_5EC1, 987_654_321
+_SENTINEL_BASE = -1.234567890123e+300
+
+
+def _parent_and_key(message, path: str):
+    *parents, last = path.split('.')
+    for part in parents:
+        message = message[int(part)] if part.isdigit() else getattr(message, part)
+    return message, last
+
+
+def _set(message, path: str, value) -> None:
+    parent, key = _parent_and_key(message, path)
+    if key.isdigit():
+        parent[int(key)] = value
+    else:
+        setattr(parent, key, value)
+
+
+def _offset(data: bytes, pattern: bytes, what: str) -> int:
+    if data.count(pattern) != 1:
+        raise ValueError(f'{what}: must occur once in the serialized message '
+                         f'(found {data.count(pattern)} times)')
+    return data.index(pattern)
+
+
+class PatchedMessage:
+    """The CDR serialization of ``message`` with its stamp and float64 ``fields`` rewritten.
+
+    Parameters
+    ----------
+    message : ROS message
+        Every field as it is to be published except the stamp and ``fields``; strings and
+        sequence lengths must stay as they are.
+    fields : sequence of str
+        Dotted paths of float64 fields (``'linear_acceleration.x'``, ``'position.0'`` for an
+        element of a sequence, ``'poses.3.orientation.w'``), in the order :meth:`fill` takes
+        their values.
+    stamp : str
+        Dotted path of the ``builtin_interfaces/Time`` to rewrite (default ``'header.stamp'``).
+
+    Raises
+    ------
+    ValueError
+        If the serialization is not little-endian CDR, or a field or the stamp cannot be told
+        apart in it.
+    """
+
+    def __init__(self, message, fields: Sequence[str], stamp: str = 'header.stamp'):
+        probe = copy.deepcopy(message)
+        stamp_message = probe
+        for part in stamp.split('.'):
+            stamp_message = getattr(stamp_message, part)
+        stamp_message.sec, stamp_message.nanosec = _SENTINEL_SEC, _SENTINEL_NANOSEC
+        sentinels = [_SENTINEL_BASE * (1.0 + 1e-3 * index) for index in range(len(fields))]
+        for path, value in zip(fields, sentinels, strict=True):
+            _set(probe, path, value)
+        data = serialize_message(probe)
+        if data[:2] != b'\x00\x01':
+            raise ValueError(f'serialization: must be little-endian CDR (header {data[:4].hex()})')
+        self._stamp_offset = _offset(data, _STAMP.pack(_SENTINEL_SEC, _SENTINEL_NANOSEC), stamp)
+        offsets = [_offset(data, struct.pack('<d', value), path)
+                   for path, value in zip(fields, sentinels, strict=True)]
+        # Runs of fields next to each other in the bytes, each written by one pack_into.
+        self._runs = []  # (byte offset, Struct, first value index, end value index)
+        start = 0
+        for index in range(1, len(offsets) + 1):
+            if index == len(offsets) or offsets[index] != offsets[index - 1] + 8:
+                self._runs.append((offsets[start], struct.Struct(f'<{index - start}d'),
+                                   start, index))
+                start = index
+        self._buffer = bytearray(serialize_message(message))
+
+    def fill(self, sec: int, nanosec: int, values: Sequence[float] = ()) -> bytes:
+        """The message's bytes with stamp ``sec``, ``nanosec`` and ``values`` of the fields."""
+        buffer = self._buffer
+        _STAMP.pack_into(buffer, self._stamp_offset, sec, nanosec)
+        for offset, layout, start, end in self._runs:
+            layout.pack_into(buffer, offset, *values[start:end])
+        return bytes(buffer)
