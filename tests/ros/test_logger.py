@@ -224,6 +224,15 @@ def test_publisher_sequences_count_each_dropped_message(dropped):
     assert sequences.gaps == len(dropped)
 
 
+def test_publisher_sequences_jump_after_a_first_stray_message_not_counted_later_ones_are():
+    """One early message (477) before the stream proper (494 ...), as a reader sharing a
+    process with matched readers gets: no gap; a later skip of 3 numbers: 3."""
+    sequences = PublisherSequences()
+    for sequence in [477, *range(494, 600), *range(603, 700)]:
+        sequences.add(sequence, publishers=1)
+    assert (sequences.gaps, sequences.publishers) == (3, 1)
+
+
 def test_two_publishers_on_one_topic_no_false_gap_then_a_real_gap_counted(ros, tmp_path):
     """Two nodes publish one topic; later the logger's 5-message queue overflows."""
     context, executor, add = ros

@@ -15,6 +15,7 @@ console_scripts = [
     'visualizer = vibsep_ros.visualizer:main',
     'monitor = vibsep_ros.monitor:main',
     'diagnosis = vibsep_ros.diagnosis:main',
+    'host = vibsep_ros.host:main',
 ]
 
 setup(

@@ -71,11 +71,20 @@ class PublisherSequences:
     however the publishers' messages interleave; a publisher that skips ``k`` numbers adds at
     most ``k`` (exactly ``k`` unless another publisher's last number lies inside the skipped
     range).
+
+    The jump after a stream's first message is not counted: a reader in a process whose other
+    readers of the topic already match the publisher (``twin.sh --shared``) can be handed one
+    message sent to them before the publisher matched it (Fast DDS delivers to the process, then
+    to its readers), and its own stream then starts at the publisher's current number: 477, then
+    494 on a logger's joint states. Messages really lost there are still counted by the
+    comparison with the publisher's counter, whose base report follows the first message.
     """
 
     def __init__(self):
         # Last number of each stream, the most recently heard last.
         self._last: list[int] = []
+        # Last numbers of the streams heard once (see the class docstring).
+        self._first: set[int] = set()
         self.gaps = 0
         # Numbers at or below every last one: a publisher that started again (a restarted
         # node), whose silence meanwhile is no transport loss but is worth knowing.
@@ -91,19 +100,23 @@ class PublisherSequences:
         last = self._last
         if sequence - 1 in last:
             last.remove(sequence - 1)
+            self._first.discard(sequence - 1)
         elif len(last) < publishers:
-            pass
+            self._first.add(sequence)
         else:
             below = [previous for previous in last if previous < sequence]
             if below:
                 previous = max(below)
-                self.gaps += sequence - previous - 1
+                if previous not in self._first:
+                    self.gaps += sequence - previous - 1
                 last.remove(previous)
+                self._first.discard(previous)
             else:
                 self.restarts += 1
         last.append(sequence)
         while len(last) > max(publishers, 1):
-            last.pop(0)  # a publisher gone (or restarted): the one heard least recently
+            # A publisher gone (or restarted): the one heard least recently.
+            self._first.discard(last.pop(0))
 
 
 @dataclasses.dataclass

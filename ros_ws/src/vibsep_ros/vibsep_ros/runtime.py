@@ -70,26 +70,52 @@ def run(node_class, configuration_errors, args=None, *, logger_name=None,
     file writes in ``destroy_node`` would then find the context gone. Here the node is
     destroyed while the context is still valid, then the context is shut down.
     """
+    return run_nodes([(node_class, {}, logger_name or node_class.__name__)],
+                     configuration_errors, args, executor_class=executor_class)
+
+
+def run_nodes(nodes, configuration_errors, args=None, *, executor_class=SingleThreadedExecutor):
+    """Create several nodes in this process and spin them in one executor (see :func:`run`).
+
+    Parameters
+    ----------
+    nodes : list of (type, dict, str)
+        ``(node class, keyword arguments of its constructor, logger name)`` in creation order;
+        they are destroyed in the reverse order.
+    configuration_errors, args, executor_class
+        As for :func:`run`; a bad configuration of any node destroys those already created.
+
+    Returns
+    -------
+    int
+        Process exit code: 0 after a clean stop, 2 for a bad configuration.
+    """
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     stop = threading.Event()
     previous = {number: signal.signal(number, lambda *_: stop.set())
                 for number in (signal.SIGINT, signal.SIGTERM)}
+    created = []
     try:
-        try:
-            node = node_class()
-        except (ParameterException, *configuration_errors) as error:
-            rclpy.logging.get_logger(logger_name or node_class.__name__).fatal(f'cannot start: {error}')
-            return EXIT_BAD_CONFIGURATION
+        for node_class, kwargs, logger_name in nodes:
+            try:
+                created.append(node_class(**kwargs))
+            except (ParameterException, *configuration_errors) as error:
+                rclpy.logging.get_logger(logger_name).fatal(f'cannot start: {error}')
+                for node in reversed(created):
+                    node.destroy_node()
+                return EXIT_BAD_CONFIGURATION
         executor = executor_class()
-        executor.add_node(node)
+        for node in created:
+            executor.add_node(node)
         try:
             while not stop.is_set() and rclpy.ok():
                 executor.spin_once(timeout_sec=STOP_POLL_S)
         except (KeyboardInterrupt, ExternalShutdownException):
             pass
         finally:
-            executor.remove_node(node)
-            node.destroy_node()
+            for node in reversed(created):
+                executor.remove_node(node)
+                node.destroy_node()
             executor.shutdown()
         return 0
     finally:

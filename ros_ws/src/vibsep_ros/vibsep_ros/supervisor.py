@@ -22,6 +22,12 @@ every further one is started with ``--no-clock``; ``--fleet N`` starts N twins (
 ``NS_1`` .. ``NS_N``, each with its own recorders and recordings under ``DIR/<name>``) of
 which only the first publishes ``/clock``.
 
+``--shared`` runs each twin's logger, visualizer, monitor and diagnosis as nodes of one process
+(:mod:`vibsep_ros.host`, reported as ``host`` or ``host_<i>``): the simulator's messages are then
+delivered once to that process instead of once to each of them. The host starts with the
+simulator (its visualizer, monitor and diagnosis are not held back for the first pose) and is
+stopped last, with the recorders; a host that dies takes its four nodes with it.
+
 This is not a ROS node and needs neither ros2cli nor launch; with a full ROS 2 install the
 nodes can equally be started by ``ros2 run vibsep_ros simulator`` and ``ros2 run vibsep_ros motor``.
 """
@@ -44,6 +50,7 @@ from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 
 from vibsep_ros import interface
+from vibsep_ros.host import NODE_FLAG, NODES as HOSTED_NODES
 from vibsep_ros.processes import stop_with_parent
 from vibsep_ros.respawn import settings_from_params_file
 from vibsep_ros.supervision import (
@@ -104,6 +111,10 @@ def parse_args(argv=None):
     parser.add_argument('--fleet', type=int, default=1, metavar='N',
                         help='start N twins in namespaces NS_1 .. NS_N; only the first publishes '
                         '/clock (default %(default)s: one twin in NS)')
+    parser.add_argument('--shared', action='store_true',
+                        help='run each twin\'s logger, visualizer, monitor and diagnosis as '
+                        'nodes of one process (vibsep_ros.host; "host" or "host_<i>" here): a '
+                        'message is then delivered once to them, not once each')
     parser.add_argument('--network', action='store_true',
                         help='open DDS discovery to the network (ROS_AUTOMATIC_DISCOVERY_RANGE='
                         'SUBNET); by default it stays on this host')
@@ -131,7 +142,8 @@ def parse_args(argv=None):
     return args
 
 
-RECORDERS = ('logger', 'visualizer')
+#: A host (--shared) holds the recorders, so it is one too.
+RECORDERS = ('logger', 'visualizer', 'host')
 #: Nodes started once the simulators publish (see the module docstring).
 LATE_NODES = ('visualizer', 'monitor', 'diagnosis')
 #: Wall-clock s the late nodes wait at most for the first poses (a numba compile on a fresh
@@ -243,7 +255,18 @@ def _twin_commands(args, executables_dir, namespace, out_dir, clock):
         nodes.append(('monitor', [str(executables_dir / 'monitor'), *common, *source]))
     if not args.no_sensors and (executables_dir / 'diagnosis').exists():
         nodes.append(('diagnosis', [str(executables_dir / 'diagnosis'), *common]))
-    return nodes
+    return _hosted(executables_dir, nodes) if args.shared else nodes
+
+
+def _hosted(executables_dir, nodes):
+    """``nodes`` with those a host can hold merged into one ``host`` process, started first."""
+    hosted = [(name, argv) for name, argv in nodes if name in HOSTED_NODES]
+    if len(hosted) < 2:
+        return nodes
+    host = [str(executables_dir / 'host')]
+    for name, argv in hosted:
+        host += [NODE_FLAG, name, *argv[1:]]
+    return [('host', host), *[(name, argv) for name, argv in nodes if name not in HOSTED_NODES]]
 
 
 class Group:
