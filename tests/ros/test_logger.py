@@ -20,7 +20,7 @@ from std_msgs.msg import Float64
 
 from vibsep_ros import interface
 from vibsep_ros.bag.writer import read_metadata_file
-from vibsep_ros.logger import BagLogger, PublisherSequences
+from vibsep_ros.logger import BagLogger, PublisherSequences, TopicStats
 
 # Per process, so that parallel runs of the suite (other checkouts, CI) do not cross-talk.
 DOMAIN_ID = 100 + os.getpid() % 130
@@ -231,6 +231,32 @@ def test_publisher_sequences_jump_after_a_first_stray_message_not_counted_later_
     for sequence in [477, *range(494, 600), *range(603, 700)]:
         sequences.add(sequence, publishers=1)
     assert (sequences.gaps, sequences.publishers) == (3, 1)
+
+
+@pytest.mark.parametrize('dropped', [[], [7], [6, 11]])
+def test_counter_counts_messages_taken_before_the_base_report_was(dropped):
+    """Messages sent at 1 .. 12 ns, all taken before the base report (4 sent before 5 ns) is
+    seen, then a report of 12 sent before 12.5 ns: exactly the dropped ones are lost."""
+    stats = TopicStats('geometry_msgs/msg/PoseStamped')
+    for source_ns in range(1, 13):
+        if source_ns not in dropped:
+            stats.count_arrival(source_ns)
+    stats.offer_base(4, 5)
+    stats.count_arrival(13)  # a later message confirms the report below
+    stats.counter_reports.append((12, 12.5))
+    stats.check_counter()
+    assert stats.counter_gap == len(dropped)
+
+
+def test_counter_base_not_taken_before_the_first_message():
+    stats = TopicStats('geometry_msgs/msg/PoseStamped')
+    stats.offer_base(4, 5)  # nothing received yet: what it counts was sent before subscribing
+    assert stats.counter_base is None
+    stats.count_arrival(6)
+    stats.offer_base(5, 6)
+    assert stats.counter_base is None
+    stats.offer_base(6, 7)
+    assert (stats.counter_base, stats.arrivals) == ((6, 7), [])
 
 
 def test_two_publishers_on_one_topic_no_false_gap_then_a_real_gap_counted(ros, tmp_path):

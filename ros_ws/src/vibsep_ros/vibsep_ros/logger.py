@@ -155,14 +155,31 @@ class TopicStats:
         self.counter_base, self.counter_reports, self.arrivals = None, [], []
 
     def count_arrival(self, source_ns: int) -> None:
-        """Note a received message for the comparison with the publisher's count."""
+        """Note a received message for the comparison with the publisher's count.
+
+        Messages are kept before there is a base report too: one published just after the
+        base report is often taken before the report is (another topic, drained in another
+        order), and it belongs to the count the next report compares.
+        """
         if self.first_source_ns is None:
             self.first_source_ns = source_ns
-        if self.counter_base is None or source_ns < self.counter_base[1]:
+        if self.counter_base is not None and source_ns < self.counter_base[1]:
             return
         self.arrivals.append(source_ns)
         if len(self.arrivals) > MAX_UNCOUNTED_ARRIVALS:
             self.reset_counter()  # the publisher stopped reporting: nothing to compare with
+
+    def offer_base(self, published: int, report_ns: int) -> None:
+        """Start counting from a report of ``published`` messages sent before ``report_ns``.
+
+        Taken only once a message sent before it has been received (one before would count
+        what was sent before this logger subscribed); messages already received that were
+        sent after it are counted from it.
+        """
+        if self.first_source_ns is None or report_ns <= self.first_source_ns:
+            return
+        self.counter_base = (published, report_ns)
+        del self.arrivals[:bisect.bisect_left(self.arrivals, report_ns)]
 
     def check_counter(self, final: bool = False) -> None:
         """Compare each report's count with the messages its publisher had sent before it.
@@ -527,8 +544,7 @@ class BagLogger(Node):
             stats.reset_counter()
         stats.counter_last = published
         if stats.counter_base is None:
-            if stats.first_source_ns is not None and source_ns > stats.first_source_ns:
-                stats.counter_base = (published, source_ns)
+            stats.offer_base(published, source_ns)
             return
         stats.counter_reports.append((published, source_ns))
 
