@@ -126,7 +126,7 @@ def main() -> int:
     fixed_error = abs(steady_y(fixed_run.t, fixed_run.q) / steady_y(reference.t, reference.q) - 1)
 
     # One evaluation of the equations of motion and one RK4 step, compiled.
-    vector, out, work = p.as_vector(), np.empty(model.STATE_SIZE), model.new_work()
+    vector, out, work = model.kernel_parameters(p), np.empty(model.STATE_SIZE), model.new_work()
     variant_code = model.VARIANT_CODE["exact"]
     state = start_state.copy()
     state[13] = 0.5 * p.omega

@@ -29,3 +29,20 @@ def test_euler_form_equals_lagrange_general_form_for_exact_kinematics():
         q_dot = rng.uniform(-20, 20, 7)
         values = [*q, *q_dot, *p]
         assert_allclose(difference(*values), 0.0, atol=1e-9 * np.max(np.abs(scale(*values))))
+
+
+def test_dynamics_refuse_a_bare_parameter_vector():
+    """The kernels read parameter-only constants past the 47 parameters: a bare vector is refused."""
+    import numpy as np
+    import pytest
+
+    from vibsep_core import model
+    from vibsep_core.params import load_params
+
+    params = load_params()
+    for variant, code in model.VARIANT_CODE.items():
+        with pytest.raises(ValueError, match="kernel parameter vector"):
+            model.dynamics(code, np.zeros(7), np.zeros(7), params.as_vector(), np.empty((7, 7)), np.empty(7))
+        force = np.empty(7)
+        model.dynamics(code, np.zeros(7), np.zeros(7), model.kernel_parameters(params), np.empty((7, 7)), force)
+        assert np.all(np.isfinite(force)), variant

@@ -171,11 +171,13 @@ def derive(variant: str, euler_form: bool | None = None) -> Derivation:
     shaft_inertia = sp.diag(p["J_xd"], p["J_yd"], p["J_zd"])
     bodies = [(p["M"], r_o1, omega, sp.diag(p["J_x1"], p["J_y1"], p["J_z1"]))]
     gravity_potential = sp.Integer(0)
-    # Rz(beta) Rz(angle) rather than Rz(angle + beta): the code then needs the sines and cosines
-    # of the shaft angles and beta only (and one angle difference for the gear phase error).
-    shafts = ((p["r_O21"], 1, phi_d), (p["r_O22"], -1, p["gear_phase_error"] - phi_d))
-    for (mount, sign, shaft_angle), unbalance in zip(shafts, p["unbalance_factors"], strict=True):
-        shaft_rotation = _rot_z(beta) * _rot_z(shaft_angle)
+    # Rz(beta) Rz(phi_d) and Rz(beta + eps) Rz(-phi_d) rather than Rz(beta + phi_d) and
+    # Rz(beta + eps - phi_d): the code then needs the sine and cosine of phi_d only at each
+    # evaluation; those of beta and beta + eps are parameter constants, computed once.
+    shafts = ((p["r_O21"], 1, beta, phi_d), (p["r_O22"], -1, beta + p["gear_phase_error"], -phi_d))
+    for (mount, sign, mount_angle, shaft_angle), unbalance in zip(
+            shafts, p["unbalance_factors"], strict=True):
+        shaft_rotation = _rot_z(mount_angle) * _rot_z(shaft_angle)
         offset = rotation * shaft_rotation * sp.Matrix([0, unbalance * p["y_d"], 0])
         position = r_o1 + rotation * mount + offset
         shaft_omega = shaft_rotation.T * omega + sp.Matrix([0, 0, sign * q_dot[6]])
@@ -262,49 +264,134 @@ this file equals a fresh derivation.
 import math
 
 import numba
+import numpy as np
 '''
 
+_KERNEL = "\n\n@numba.njit(cache=True, fastmath=True)"
 
-def _function_source(name: str, arguments: list[str], unpack: list[str], outputs, assign) -> str:
-    """Return the source of one njit function computing ``outputs`` with common subexpressions."""
+
+def _hoist_constants(replacements, reduced, parameters, names):
+    """Move what depends on the parameters only out of the per-evaluation code.
+
+    Returns ``(constants, replacements, reduced)``: ``constants`` are ``(symbol, expression)``
+    pairs over the parameters and earlier constants (common subexpressions such as
+    ``sin(beta)``, and the parameter-only factors and terms of the other expressions, named
+    from ``names``); the rest refer to them by symbol. The constants are computed once per
+    parameter vector (:func:`constants_<variant>`), not at every evaluation.
+    """
+    known = set(parameters)
+    constants, remaining = [], []
+    for symbol, expression in replacements:
+        if expression.free_symbols <= known:
+            constants.append((symbol, expression))
+            known.add(symbol)
+        else:
+            remaining.append((symbol, expression))
+    named: dict = {}
+
+    def constant_symbol(expression):
+        if expression not in named:
+            named[expression] = next(names)
+            constants.append((named[expression], expression))
+            known.add(named[expression])
+        return named[expression]
+
+    def hoist(expression):
+        if expression.is_Atom:
+            return expression
+        if expression.free_symbols <= known:
+            return constant_symbol(expression)
+        if isinstance(expression, (sp.Add, sp.Mul)):
+            fixed = [a for a in expression.args if a.free_symbols <= known]
+            varying = [hoist(a) for a in expression.args if not a.free_symbols <= known]
+            # A lone symbol or number costs nothing to use: only groups and compound terms move.
+            if len(fixed) > 1 or (fixed and not fixed[0].is_Atom):
+                fixed = [constant_symbol(expression.func(*fixed))]
+            return expression.func(*fixed, *varying)
+        return expression.func(*(hoist(a) for a in expression.args))
+
+    remaining = [(symbol, hoist(expression)) for symbol, expression in remaining]
+    return constants, remaining, [hoist(expression) for expression in reduced]
+
+
+def _unpack_parameters(derivation: Derivation, expressions) -> list[str]:
+    """``name = p[i]`` for the parameters that ``expressions`` use."""
+    used = set().union(*(expression.free_symbols for expression in expressions))
+    return [f"{s} = p[{i}]" for i, s in enumerate(derivation.params) if s in used]
+
+
+def _dynamics_source(derivation: Derivation, offset: int) -> tuple[str, str, int]:
+    """Return the sources of ``constants_<variant>`` and ``dynamics_<variant>`` and the count.
+
+    The constants are stored at ``p[offset:offset + count]`` of the kernel parameter vector.
+    """
+    upper = [(i, j) for i in range(7) for j in range(i, 7)]
+    outputs = [derivation.mass[i, j] for i, j in upper] + list(derivation.force)
     replacements, reduced = sp.cse(outputs, symbols=sp.numbered_symbols("t"), optimizations="basic")
+    constants, replacements, reduced = _hoist_constants(
+        replacements, reduced, derivation.params, sp.numbered_symbols("c"))
     printer = PythonCodePrinter({"standard": "python3", "fully_qualified_modules": True})
-    lines = ["\n\n@numba.njit(cache=True, fastmath=True)", f"def {name}({', '.join(arguments)}):"]
-    lines += [f"    {line}" for line in unpack]
+    variant = derivation.variant
+    lines = [_KERNEL, f"def constants_{variant}(p):",
+             f'    """Parameter-only terms of ``dynamics_{variant}`` ({len(constants)},) for ``p`` (47,)."""',
+             f"    out = np.empty({len(constants)})"]
+    lines += [f"    {line}" for line in _unpack_parameters(derivation, [e for _, e in constants])]
+    for k, (symbol, expression) in enumerate(constants):
+        lines.append(f"    {symbol} = {printer.doprint(expression)}")
+        lines.append(f"    out[{k}] = {symbol}")
+    lines.append("    return out")
+    constants_source = "\n".join(lines) + "\n"
+
+    lines = [_KERNEL, f"def dynamics_{variant}(q, q_dot, p, mass, force):"]
+    lines += [f"    {s} = q[{i}]" for i, s in enumerate(derivation.q)]
+    lines += [f"    {s} = q_dot[{i}]" for i, s in enumerate(derivation.q_dot)]
+    lines += [f"    {line}" for line in _unpack_parameters(
+        derivation, [e for _, e in replacements] + list(reduced))]
+    lines += [f"    {symbol} = p[{offset + k}]" for k, (symbol, _) in enumerate(constants)]
     for symbol, expression in replacements:
         lines.append(f"    {symbol} = {printer.doprint(expression)}")
-    lines += [f"    {line}" for line in assign(printer, reduced)]
+    for (i, j), expression in zip(upper, reduced[:len(upper)], strict=True):
+        lines.append(f"    mass[{i}, {j}] = {printer.doprint(expression)}")
+        if i != j:
+            lines.append(f"    mass[{j}, {i}] = mass[{i}, {j}]")
+    for i, expression in enumerate(reduced[len(upper):]):
+        lines.append(f"    force[{i}] = {printer.doprint(expression)}")
+    return constants_source, "\n".join(lines) + "\n", len(constants)
+
+
+def _energy_source(derivation: Derivation) -> str:
+    """Return the source of ``energy_<variant>`` (it reads the first 47 entries of ``p`` only)."""
+    replacements, reduced = sp.cse([derivation.energy], symbols=sp.numbered_symbols("t"),
+                                   optimizations="basic")
+    printer = PythonCodePrinter({"standard": "python3", "fully_qualified_modules": True})
+    lines = [_KERNEL, f"def energy_{derivation.variant}(q, q_dot, p):"]
+    lines += [f"    {s} = q[{i}]" for i, s in enumerate(derivation.q)]
+    lines += [f"    {s} = q_dot[{i}]" for i, s in enumerate(derivation.q_dot)]
+    lines += [f"    {s} = p[{i}]" for i, s in enumerate(derivation.params)]
+    for symbol, expression in replacements:
+        lines.append(f"    {symbol} = {printer.doprint(expression)}")
+    lines.append(f"    return {printer.doprint(reduced[0])}")
     return "\n".join(lines) + "\n"
 
 
 def generate_source(derivations: list[Derivation]) -> str:
-    """Return the text of ``_generated.py`` for the given derivations."""
+    """Return the text of ``_generated.py`` for the given derivations.
+
+    The dynamics kernels read a kernel parameter vector: the 47 parameters, then each
+    variant's parameter-only constants at ``CONSTANT_OFFSET[variant]``
+    (:func:`vibsep_core.model.kernel_parameters` builds it).
+    """
     chunks = [_HEADER]
+    offset = len(derivations[0].params)
+    offsets = {}
     for derivation in derivations:
-        unpack = [f"{s} = q[{i}]" for i, s in enumerate(derivation.q)]
-        unpack += [f"{s} = q_dot[{i}]" for i, s in enumerate(derivation.q_dot)]
-        unpack += [f"{s} = p[{i}]" for i, s in enumerate(derivation.params)]
-        upper = [(i, j) for i in range(7) for j in range(i, 7)]
-        outputs = [derivation.mass[i, j] for i, j in upper] + list(derivation.force)
-
-        def assign_dynamics(printer, reduced, upper=upper):
-            lines = []
-            for (i, j), expression in zip(upper, reduced[:len(upper)], strict=True):
-                lines.append(f"mass[{i}, {j}] = {printer.doprint(expression)}")
-                if i != j:
-                    lines.append(f"mass[{j}, {i}] = mass[{i}, {j}]")
-            for i, expression in enumerate(reduced[len(upper):]):
-                lines.append(f"force[{i}] = {printer.doprint(expression)}")
-            return lines
-
-        chunks.append(_function_source(
-            f"dynamics_{derivation.variant}", ["q", "q_dot", "p", "mass", "force"],
-            unpack, outputs, assign_dynamics,
-        ))
-        chunks.append(_function_source(
-            f"energy_{derivation.variant}", ["q", "q_dot", "p"], unpack, [derivation.energy],
-            lambda printer, reduced: [f"return {printer.doprint(reduced[0])}"],
-        ))
+        constants_source, dynamics_source, count = _dynamics_source(derivation, offset)
+        offsets[derivation.variant] = offset
+        offset += count
+        chunks += [constants_source, dynamics_source, _energy_source(derivation)]
+    chunks.append(f"\n\n#: Where each variant's constants start in the kernel parameter vector.\n"
+                  f"CONSTANT_OFFSET = {offsets!r}\n"
+                  f"#: Length of the kernel parameter vector.\nKERNEL_PARAMETER_COUNT = {offset}\n")
     return "".join(chunks)
 
 

@@ -14,7 +14,15 @@ from pathlib import Path
 import numba
 import numpy as np
 
-from .model import STATE_SIZE, VARIANT_CODE, check_variant, new_work, state_derivative, static_equilibrium
+from .model import (
+    STATE_SIZE,
+    VARIANT_CODE,
+    check_variant,
+    kernel_parameters,
+    new_work,
+    state_derivative,
+    static_equilibrium,
+)
 from .motor import motor_torque
 from .params import PARAM_INDEX, Params, load_params, validate_params
 
@@ -248,7 +256,7 @@ def simulate(params: Params, duration: float, *, variant: str = "exact", method:
     records = np.empty((n_samples + 1, STATE_SIZE))
     records[0] = state
     variant_code = VARIANT_CODE[variant]
-    p = params.as_vector()
+    p = kernel_parameters(params)
     chunk = max(1, round(1.0 / sample_dt)) if progress else n_samples
     # No bar object at all without progress: making a disabled one costs milliseconds, which
     # a sweep of short cases would pay per case.
@@ -308,7 +316,7 @@ class FixedStepSimulator:
         self.variant = check_variant(variant)
         self.params = params if params is not None else load_params()
         self.dt = float(dt)
-        self._p = self.params.as_vector()
+        self._p = kernel_parameters(self.params)
         self._times = np.array([0.0])
         self._record = np.empty((1, STATE_SIZE))
         self.reset()
@@ -330,7 +338,7 @@ class FixedStepSimulator:
     def set_params(self, params: Params) -> None:
         """Use ``params`` from the next step on (the state is kept)."""
         self.params = params
-        self._p = params.as_vector()
+        self._p = kernel_parameters(params)
 
     def advance(self, n_steps: int, setpoint: float) -> None:
         """Integrate ``n_steps`` steps with the motor no-load speed ``setpoint`` (rad/s).

@@ -34,9 +34,40 @@ ENERGY = {variant: getattr(_generated, f"energy_{variant}") for variant in VARIA
 _PAPER = VARIANT_CODE["paper"]
 
 
-@numba.njit(cache=True)
+#: Length of the parameter vector the compiled kernels read (:func:`kernel_parameters`).
+KERNEL_PARAMETER_COUNT = _generated.KERNEL_PARAMETER_COUNT
+_CONSTANTS = {variant: getattr(_generated, f"constants_{variant}") for variant in VARIANTS}
+
+
+def kernel_parameters(params: Params) -> np.ndarray:
+    """Parameter vector of the compiled kernels, shape (:data:`KERNEL_PARAMETER_COUNT`,).
+
+    The 47 entries of :meth:`Params.as_vector`, then the terms of each variant's equations
+    that depend on the parameters only (``sin(beta)``, products of stiffnesses and fault
+    factors, ...): computed here once per parameter set instead of at every evaluation.
+    """
+    p = params.as_vector()
+    vector = np.empty(KERNEL_PARAMETER_COUNT)
+    vector[:p.size] = p
+    for variant, constants in _CONSTANTS.items():
+        values = constants(p)
+        offset = _generated.CONSTANT_OFFSET[variant]
+        vector[offset:offset + values.size] = values
+    return vector
+
+
+# Inlined into their callers (numba IR): a call level passes every array as seven machine words
+# and takes references to the slices; the two levels cost ~1000 of ~12700 instructions per
+# RK4 step (callgrind). The generated kernels stay calls: inlining four copies is code bloat.
+@numba.njit(cache=True, inline="always")
 def dynamics(variant_code, q, q_dot, p, mass, force):
-    """Fill ``mass`` (7, 7) and ``force`` (7,) from the generated code of one variant."""
+    """Fill ``mass`` (7, 7) and ``force`` (7,) from the generated code of one variant.
+
+    ``p`` is the vector of :func:`kernel_parameters`; another length raises ``ValueError``
+    (the generated code would read past the end of a bare :meth:`Params.as_vector`).
+    """
+    if p.shape[0] != KERNEL_PARAMETER_COUNT:
+        raise ValueError("p must be the kernel parameter vector of model.kernel_parameters")
     if variant_code == _PAPER:
         _generated.dynamics_paper(q, q_dot, p, mass, force)
     else:
@@ -99,7 +130,7 @@ def solve_mass_matrix(mass, rhs, out, work):
         out[k] = value * inverse_mass
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, inline="always")  # see dynamics
 def state_derivative(variant_code, state, p, setpoint, work, out):
     """Write ``d(state)/dt`` into ``out`` (14,); return the motor torque in N m.
 
@@ -134,7 +165,7 @@ def accelerations(variant: str, state, params: Params, setpoint: float) -> np.nd
     """
     out = np.empty(STATE_SIZE)
     state_derivative(VARIANT_CODE[check_variant(variant)], np.asarray(state, dtype=float),
-                     params.as_vector(), float(setpoint), new_work(), out)
+                     kernel_parameters(params), float(setpoint), new_work(), out)
     return out[7:]
 
 
@@ -142,14 +173,14 @@ def mass_matrix(variant: str, q, params: Params) -> np.ndarray:
     """Mass matrix ``M(q)`` of shape (7, 7) in kg, kg m and kg m^2."""
     mass = np.empty((7, 7))
     dynamics(VARIANT_CODE[check_variant(variant)], np.asarray(q, dtype=float), np.zeros(7),
-             params.as_vector(), mass, np.empty(7))
+             kernel_parameters(params), mass, np.empty(7))
     return mass
 
 
 def generalized_forces(variant: str, state, params: Params) -> np.ndarray:
     """Forces ``-h - dPi/dq - dPhi/dq_dot`` (7,) without the motor torque, N and N m."""
     return _forces(VARIANT_CODE[check_variant(variant)], np.asarray(state, dtype=float),
-                   params.as_vector())
+                   kernel_parameters(params))
 
 
 def _forces(variant_code: int, state: np.ndarray, p: np.ndarray) -> np.ndarray:
@@ -171,7 +202,7 @@ def static_equilibrium(variant: str, params: Params, phi_d: float = 0.0) -> np.n
     The shafts are held at angle ``phi_d`` (rad); the six frame coordinates are solved for.
     """
     variant_code = VARIANT_CODE[check_variant(variant)]
-    p = params.as_vector()
+    p = kernel_parameters(params)
     state = np.zeros(STATE_SIZE)
     state[6] = phi_d
     # Newton's method on the frame's static forces; the spring forces are nearly linear, so a
@@ -204,13 +235,13 @@ def _force_jacobian(variant_code: int, state, p: np.ndarray, offset: int, step: 
 
 def stiffness_matrix(variant: str, state, params: Params) -> np.ndarray:
     """Tangent stiffness ``-d(force)/dq`` (7, 7) at ``state``, N/m, N and N m/rad."""
-    return _force_jacobian(VARIANT_CODE[check_variant(variant)], state, params.as_vector(), 0,
+    return _force_jacobian(VARIANT_CODE[check_variant(variant)], state, kernel_parameters(params), 0,
                            _STIFFNESS_STEP)
 
 
 def damping_matrix(variant: str, state, params: Params) -> np.ndarray:
     """Tangent damping ``-d(force)/dq_dot`` (7, 7) at ``state``, N s/m, N s and N m s."""
-    return _force_jacobian(VARIANT_CODE[check_variant(variant)], state, params.as_vector(), N_DOF,
+    return _force_jacobian(VARIANT_CODE[check_variant(variant)], state, kernel_parameters(params), N_DOF,
                            _DAMPING_STEP)
 
 

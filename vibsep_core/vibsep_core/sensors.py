@@ -406,7 +406,8 @@ def read_trajectory(sensors: SensorSet, trajectory, *, noise: bool = True) -> Se
     code = model.VARIANT_CODE[model.check_variant(trajectory.variant)]
     q, q_dot = trajectory.q[on_tick], trajectory.qd[on_tick]
     q_ddot = np.empty_like(q)
-    _trajectory_accelerations(code, np.ascontiguousarray(np.hstack([q, q_dot])), trajectory.params.as_vector(),
+    _trajectory_accelerations(code, np.ascontiguousarray(np.hstack([q, q_dot])),
+                              model.kernel_parameters(trajectory.params),
                               np.ascontiguousarray(trajectory.setpoint[on_tick], dtype=float), q_ddot)
     force, rate = ideal_readings(trajectory.variant, q, q_dot, q_ddot, sensors.positions, trajectory.params.g)
     if noise:
@@ -451,7 +452,7 @@ class LiveSensors:
     def set_params(self, params: Params) -> None:
         """Use ``params`` (e.g. a fault injected live) from the next reading on."""
         self.params = params
-        self._p = params.as_vector()
+        self._p = model.kernel_parameters(params)
         self._gravity = float(params.g)
 
     def read(self, state, setpoint: float, index: int | None = None) -> tuple[np.ndarray, np.ndarray]:
