@@ -223,6 +223,29 @@ def test_ctrl_c_keeps_finished_rows_and_says_how_to_resume(tmp_path):
     assert len({row["case_id"] for row in rows}) == len(rows)
 
 
+def _interrupting_case(params, variant, duration):
+    """A case that stands for a user's Ctrl-C arriving while the case with y_d 3 mm runs."""
+    if params.y_d == pytest.approx(0.003):
+        signal.raise_signal(signal.SIGINT)
+    return {"y_d": params.y_d}
+
+
+def test_ctrl_c_in_a_chunk_finishes_that_chunk_and_stops_before_the_next(tmp_path):
+    out = tmp_path / "stopped.csv"
+    # 40 cases in one process: chunks of 5 (8 per worker), the Ctrl-C in the first chunk.
+    with pytest.raises(KeyboardInterrupt):
+        sweep.run_sweep([sweep.parse_vary("y_d=0.001:0.040:40")], out, duration=DURATION,
+                        jobs=1, progress=False, case_function=_interrupting_case)
+    ids = sorted(int(row["case_id"]) for row in _read_csv(out))
+    assert ids == list(range(5))
+    # The default handler is back: a later Ctrl-C interrupts as usual.
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+    resumed = sweep.run_sweep([sweep.parse_vary("y_d=0.001:0.040:40")], out, duration=DURATION,
+                              jobs=1, progress=False, resume=True,
+                              case_function=lambda p, v, d: {"y_d": p.y_d})
+    assert sorted(resumed) == list(range(5, 40))
+
+
 def test_a_case_the_model_refuses_is_named_and_earlier_rows_stay(tmp_path):
     out = tmp_path / "t.csv"
     # At 0.5 rad/s the shafts turn less than once in the steady window.

@@ -21,6 +21,7 @@ import itertools
 import math
 import os
 import signal
+import threading
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -38,6 +39,8 @@ MAX_CHUNK = 16
 TABLE_SUFFIXES = (".csv", ".parquet")
 #: How long to wait for a Dask scheduler to answer, s.
 SCHEDULER_TIMEOUT_S = 30
+#: Longest a Ctrl-C waits before the local pool stops handing out chunks, s.
+INTERRUPT_POLL_S = 0.1
 
 CaseFunction = Callable[[Params, str, float], dict[str, float]]
 
@@ -307,15 +310,42 @@ def run_sweep(axes: Sequence[SweepAxis], out: str | Path, *, base: Params | None
                desc="sweep", dynamic_ncols=True)
     complete = False
     try:
-        for rows in _execute(pending, case_function, base, variant, duration, jobs, scheduler):
-            table.append(rows)
-            computed.extend(row["case_id"] for row in rows)
-            bar.update(len(rows))
+        with _CtrlC() as interrupted:
+            for rows in _execute(pending, case_function, base, variant, duration, jobs, scheduler,
+                                 interrupted):
+                table.append(rows)
+                computed.extend(row["case_id"] for row in rows)
+                bar.update(len(rows))
+        if interrupted.is_set() and len(computed) < len(pending):
+            raise KeyboardInterrupt
         complete = True
     finally:
         bar.close()
         table.close(complete)
     return computed
+
+
+class _CtrlC:
+    """SIGINT as a flag (a :class:`threading.Event`) while the sweep runs in the main thread.
+
+    A ``KeyboardInterrupt`` raised wherever the main thread happens to be can land inside
+    ``concurrent.futures``' own locking (``as_completed``, the pool's shutdown); a Ctrl-C'd
+    sweep once did not exit within 120 s on a loaded machine. The flag is checked between
+    chunks instead, where stopping is safe: chunks not started are dropped, running ones are
+    finished and kept, then ``KeyboardInterrupt`` is raised. Off the main thread (a library
+    caller's worker thread) no handler can be installed and the flag stays clear.
+    """
+
+    def __enter__(self) -> threading.Event:
+        self.event = threading.Event()
+        self.previous = None
+        if threading.current_thread() is threading.main_thread():
+            self.previous = signal.signal(signal.SIGINT, lambda *_: self.event.set())
+        return self.event
+
+    def __exit__(self, *_) -> None:
+        if self.previous is not None:
+            signal.signal(signal.SIGINT, self.previous)
 
 
 def _ignore_interrupts() -> None:
@@ -324,8 +354,8 @@ def _ignore_interrupts() -> None:
     signal.signal(signal.SIGINT, signal.SIG_IGN)
 
 
-def _execute(pending, case_function, base, variant, duration, jobs, scheduler):
-    """Yield the rows of each finished chunk, wherever the chunks run."""
+def _execute(pending, case_function, base, variant, duration, jobs, scheduler, interrupted):
+    """Yield the rows of each finished chunk, wherever the chunks run, until ``interrupted``."""
     if not pending:
         return
     if scheduler is not None:
@@ -342,20 +372,31 @@ def _execute(pending, case_function, base, variant, duration, jobs, scheduler):
                                      pure=False) for chunk in _chunks(pending, workers)]
             for future in as_completed(futures):
                 yield future.result()
+                if interrupted.is_set():
+                    client.cancel(futures)
+                    return
         return
     workers = jobs or available_cores()
     if workers == 1:
         for chunk in _chunks(pending, 1):
             yield _run_chunk(case_function, base, variant, duration, chunk)
+            if interrupted.is_set():
+                return
         return
-    from concurrent.futures import ProcessPoolExecutor, as_completed
+    from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 
     with ProcessPoolExecutor(max_workers=workers, initializer=_ignore_interrupts) as pool:
-        futures = [pool.submit(_run_chunk, case_function, base, variant, duration, chunk)
-                   for chunk in _chunks(pending, workers)]
+        running = {pool.submit(_run_chunk, case_function, base, variant, duration, chunk)
+                   for chunk in _chunks(pending, workers)}
         try:
-            for future in as_completed(futures):
-                yield future.result()
+            while running:
+                if interrupted.is_set():  # the chunks not started are dropped, the others kept
+                    running = {future for future in running if not future.cancel()}
+                finished, running = wait(running, timeout=INTERRUPT_POLL_S,
+                                         return_when=FIRST_COMPLETED)
+                for future in finished:
+                    if not future.cancelled():
+                        yield future.result()
         finally:
-            for future in futures:
+            for future in running:
                 future.cancel()
