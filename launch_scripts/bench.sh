@@ -7,8 +7,10 @@
 #      real-time factor (launch_scripts/bench_ros.py, picture in out/bench_ros.png);
 #   3. the logger: throughput and CPU at the twin's rates, loss under a 10x burst
 #      (launch_scripts/bench_logger.py);
-#   4. the fleet: the largest number of full twins holding real time with 0 overruns and 0 lost
-#      messages (launch_scripts/bench_fleet.sh).
+#      and a full twin.sh (logger, visualizer, monitor, diagnosis) per process;
+#   4. the fleet: the largest number of full twins (twin.sh --fleet N --shared) holding real time
+#      with 0 overruns and 0 lost messages, and the CPU per twin at each N
+#      (launch_scripts/bench_fleet.sh).
 #
 #   bash launch_scripts/bench.sh [--quick]
 set -euo pipefail
@@ -35,4 +37,4 @@ echo "== logger =="
 python launch_scripts/bench_logger.py "${logger_args[@]}"
 echo
 echo "== fleet =="
-python launch_scripts/bench_ros.py --fleet "${fleet_args[@]}"
+python launch_scripts/bench_ros.py --fleet --shared "${fleet_args[@]}"

@@ -10,16 +10,23 @@
    simulator's subscription receives), as seen by a subscriber on the same host.
 4. Fastest sustained real-time factor: the achieved factor with ``real_time_factor = 0``
    (as fast as possible), with overruns.
-5. ``--fleet``: the largest number N of full twins (``twin.sh --fleet N``: each with its own
-   namespace, logger and Rerun recorder) that hold RTF 1 with 0 overruns and 0 lost messages
-   over the window (default 60 s), trying N = 1, 2, ... (launch_scripts/bench_fleet.sh).
+5. The whole twin: a full ``twin.sh`` at default rates (logger, visualizer, monitor, diagnosis,
+   four IMUs), each process's CPU % of one core from /proc over the window, its ratio to the
+   bare physics of item 1, and the total.
+6. ``--fleet``: the largest number N of full twins (``twin.sh --fleet N``: each with its own
+   namespace, logger, Rerun recorder, monitor and diagnosis; ``--shared``: those four in one
+   process per twin) that hold RTF 1 with 0 overruns and 0 lost messages on the reliable
+   topics (best-effort ``/clock`` losses are printed) over the window (default 60 s), trying
+   N = 1, 2, ...; N = 1 to 3 are always run, and the CPU per twin of each N is printed with
+   its ratio to N = 1 (launch_scripts/bench_fleet.sh).
 
     bash launch_scripts/bench_ros.sh [--window S] [--quick] [--png FILE]
-    bash launch_scripts/bench_ros.sh --fleet [--window S] [--max-twins N]
+    bash launch_scripts/bench_ros.sh --fleet [--shared] [--window S] [--max-twins N]
 """
 
 import argparse
 import os
+import re
 import signal
 import statistics
 import subprocess
@@ -189,6 +196,31 @@ def percent_line(name, percent, bare_percent, target):
             f'physics; target <= {target:g} %)')
 
 
+#: Issue 9's per-node targets, % of one core (the simulator's with the IMUs: issue 11).
+WHOLE_TWIN_TARGETS = {'simulator': 20.0, 'visualizer': 12.0, 'logger': 10.0, 'motor': 3.0}
+ISSUE_9_TOTAL_TARGET = 40.0
+
+
+def print_whole_twin(whole, window, bare_percent, log_dir):
+    """Print each process of a full ``twin.sh`` (``run_full_twins(1, ...)``) against the bare physics."""
+    if whole is None:
+        print(f'  full twin.sh: did not reach steady running (log {log_dir}/fleet_1.log)')
+        return
+    rows, cpu = whole
+    print(f'  full twin.sh (default config: logger, visualizer, monitor, diagnosis, four IMUs), '
+          f'per process over {window:.0f} s; {row_line(rows)}:')
+    for name, percent in sorted(cpu.items(), key=lambda item: -item[1]):
+        target = WHOLE_TWIN_TARGETS.get(name)
+        print(f'    {name:<12} {percent:5.1f} % of one core  ({percent / bare_percent:5.0f} x the '
+              f'bare physics' + (f'; target <= {target:g} %)' if target else ')'))
+    issue_9 = sum(cpu.get(name, 0.0) for name in WHOLE_TWIN_TARGETS)
+    print(f'    {"issue 9 four":<12} {issue_9:5.1f} %  ({issue_9 / bare_percent:5.0f} x; simulator, '
+          f'visualizer, logger, motor; target <= {ISSUE_9_TOTAL_TARGET:g} %)')
+    total = sum(cpu.values())
+    print(f'    {"whole twin":<12} {total:5.1f} %  ({total / bare_percent:5.0f} x; every process '
+          f'above, the supervisor included)')
+
+
 def main_twin(args):
     window = 10.0 if args.quick else args.window
     log_dir = tempfile.mkdtemp(prefix='vibsep_bench_')
@@ -210,6 +242,7 @@ def main_twin(args):
     finally:
         probe.close()
         twin.kill()
+    whole = run_full_twins(1, window, log_dir)
     bare = bare_core_cpu_s_per_sim_s(real_time['sim_seconds'])
     bare_percent = 100.0 * bare  # at RTF 1 one simulated second per wall second
 
@@ -225,6 +258,7 @@ def main_twin(args):
     for label, run in (('four IMUs', real_time), ('no IMUs', no_sensors)):
         print(f"  {label}: achieved RTF {run['achieved_rtf']:.4f}, overruns {run['overruns']}, "
               f"late ticks {run['late_ticks']}")
+    print_whole_twin(whole, window, bare_percent, log_dir)
     print(f'  first pose on the topic {first_pose_s:.2f} s after starting twin.sh (target <= 3 s)')
     print(f'  speed command -> setpoint: median {statistics.median(latencies) * 1e3:.1f} ms, '
           f'max {max(latencies) * 1e3:.1f} ms over {len(latencies)} commands '
@@ -235,6 +269,9 @@ def main_twin(args):
     plot(real_time, latencies, args.png)
     print(f'  picture: {args.png}')
     return 0
+
+
+RECEIVED_KEY = '_received_monotonic_s'  # added to each kept status: when it arrived
 
 
 class DiagnosticsWatch:
@@ -251,9 +288,10 @@ class DiagnosticsWatch:
                                       interface.DIAGNOSTICS_QOS)
 
     def _keep(self, array):
+        received = time.monotonic()
         for status in array.status:
             self.history.setdefault(status.name, []).append(
-                {kv.key: kv.value for kv in status.values})
+                {kv.key: kv.value for kv in status.values} | {RECEIVED_KEY: received})
 
     def spin_for(self, seconds):
         deadline = time.monotonic() + seconds
@@ -267,13 +305,54 @@ class DiagnosticsWatch:
         rclpy.try_shutdown(context=self.context)
 
 
-def run_fleet(count, window, out_dir):
-    """Run ``twin.sh --fleet count`` for ``window`` s; per twin: RTF, overruns, lost."""
+def node_pids(log_path):
+    """``{node name: pid}`` of every node the supervisor reported starting in ``log_path``."""
+    return {name: int(pid) for name, pid in
+            re.findall(r'started (\w+) \(pid (\d+)\)', Path(log_path).read_text(errors='replace'))}
+
+
+def process_tree_cpu_s(pid, exclude=()):
+    """CPU s (user + system, /proc) used so far by ``pid`` and its descendants other than the
+    pids in ``exclude`` (and theirs), None once ``pid`` is gone."""
+    try:
+        root = psutil.Process(pid)
+        tree = [root, *root.children(recursive=True)]
+    except psutil.NoSuchProcess:
+        return None
+    excluded = set(exclude)
+    total = 0.0
+    for process in tree:
+        try:
+            if process.pid in excluded or excluded & {p.pid for p in process.parents()}:
+                continue
+            total += cpu_seconds(process)
+        except psutil.NoSuchProcess:  # a child that ended in between used nothing more
+            continue
+    return total
+
+
+def run_full_twins(count, window, out_dir, shared=False):
+    """Run ``twin.sh --fleet count`` (``count`` 1: a plain ``twin.sh``) at default rates.
+
+    Once every simulator is up to speed and every logger reports, measures over ``window`` s:
+    per twin the smallest achieved real-time factor of the simulator's reports, its overruns
+    and the logger's lost messages; per process (the supervisor and every node, with their
+    children) its CPU % of one core from /proc. ``shared``: ``twin.sh --shared`` (each twin's
+    logger, visualizer, monitor and diagnosis as nodes of one process).
+
+    Returns
+    -------
+    (list of dict, dict) or None
+        Rows ``namespace, min_rtf, overruns, lost`` and ``{process name: CPU %}``; None when
+        the twins did not reach steady running within 120 s.
+    """
     env = dict(os.environ, ROS_DOMAIN_ID=str(DOMAIN_ID))
-    log = open(Path(out_dir) / f'fleet_{count}.log', 'wb')
+    run_name = f'fleet_{count}' + ('_shared' if shared else '')
+    log_path = Path(out_dir) / f'{run_name}.log'
+    log = open(log_path, 'wb')
     process = subprocess.Popen(
         ['bash', str(TWIN_SH), '--namespace', NAMESPACE, '--fleet', str(count),
-         '--out', str(Path(out_dir) / f'fleet_{count}')], env=env, stdout=log,
+         *(['--shared'] if shared else []), '--out', str(Path(out_dir) / run_name)], env=env, stdout=log,
         stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, start_new_session=True)
     watch = DiagnosticsWatch(DOMAIN_ID)
     names = [f'{NAMESPACE}_{i}' if count > 1 else NAMESPACE for i in range(1, count + 1)]
@@ -289,8 +368,19 @@ def run_fleet(count, window, out_dir):
         watch.spin_for(3.0)
         start = {ns: (watch.history[f'{ns}/simulator'][-1], len(watch.history[f'{ns}/simulator']))
                  for ns in names}
-        for _ in tqdm(range(round(window)), desc=f'{count} twins', unit='s', file=sys.stderr):
+        nodes = node_pids(log_path)
+        # The supervisor on its own: its children are the nodes, each measured with theirs.
+        pids = {'supervisor': (process.pid, tuple(nodes.values())),
+                **{name: (pid, ()) for name, pid in nodes.items()}}
+        cpu_start = {name: process_tree_cpu_s(*pid) for name, pid in pids.items()}
+        wall_start = time.monotonic()
+        for _ in tqdm(range(round(window)), desc=f'{count} twin{"s" if count > 1 else ""}',
+                      unit='s', file=sys.stderr):
             watch.spin_for(1.0)
+        wall = time.monotonic() - wall_start
+        cpu_end = {name: process_tree_cpu_s(*pid) for name, pid in pids.items()}
+        cpu = {name: 100.0 * (cpu_end[name] - cpu_start[name]) / wall for name in pids
+               if cpu_start[name] is not None and cpu_end[name] is not None}
         rows = []
         for ns in names:
             first, index = start[ns]
@@ -299,9 +389,15 @@ def run_fleet(count, window, out_dir):
             logger = watch.history[f'{ns}/logger'][-1]
             rows.append({'namespace': ns,
                          'min_rtf': min(float(s['real_time_factor_achieved']) for s in statuses),
+                         # Simulation time over wall time across the window (report arrivals).
+                         'mean_rtf': (float(last['sim_time_s']) - float(first['sim_time_s']))
+                         / (last[RECEIVED_KEY] - first[RECEIVED_KEY]),
                          'overruns': int(last['overruns']) - int(first['overruns']),
-                         'lost': int(logger.get('lost', '-1'))})
-        return rows
+                         # /clock is best effort (ROS convention): printed, not failed.
+                         'clock_lost': int(logger.get(f'lost {interface.CLOCK}', '0')),
+                         'lost': int(logger.get('lost', '-1'))
+                         - int(logger.get(f'lost {interface.CLOCK}', '0'))})
+        return rows, cpu
     finally:
         watch.close()
         if process.poll() is None:
@@ -313,27 +409,71 @@ def run_fleet(count, window, out_dir):
         log.close()
 
 
+def holds(rows):
+    """Whether every twin held RTF 1 (>= 0.99 each report), 0 overruns and 0 lost on the
+    reliable topics."""
+    return all(r['min_rtf'] >= 0.99 and r['overruns'] == 0 and r['lost'] == 0 for r in rows)
+
+
+def holds_on_average(rows):
+    """:func:`holds` with the window's mean RTF within 0.1 % of 1 instead of every report's."""
+    return all(abs(r['mean_rtf'] - 1.0) < 1e-3 and r['overruns'] == 0 and r['lost'] == 0
+               for r in rows)
+
+
+def row_line(rows):
+    return '; '.join(f"{r['namespace']} RTF min {r['min_rtf']:.3f} mean {r['mean_rtf']:.4f}, "
+                     f"overruns {r['overruns']}, "
+                     f"lost {r['lost']}" + (f" (/clock {r['clock_lost']})" if r['clock_lost'] else '')
+                     for r in rows)
+
+
+def cpu_by_node(cpu):
+    """``{node kind: CPU %}`` summed over the twins (``logger_1`` + ``logger_2`` ... -> logger)."""
+    kinds = {}
+    for name, percent in cpu.items():
+        kind = name.rsplit('_', 1)[0] if name.rsplit('_', 1)[-1].isdigit() else name
+        kinds[kind] = kinds.get(kind, 0.0) + percent
+    return kinds
+
+
 def main_fleet(args):
     out_dir = Path(tempfile.mkdtemp(prefix='vibsep_fleet_'))
     window = 10.0 if args.quick else args.window
-    print(f'vibsep fleet benchmark ({os.cpu_count()} cores): twin.sh --fleet N, every twin with '
-          f'its logger and Rerun recorder, {window:.0f} s per N; holds = RTF 1 (>= 0.99 every '
-          f'second), 0 overruns, 0 lost')
-    largest = 0
+    print(f'vibsep fleet benchmark ({cpu_model()}): twin.sh --fleet N'
+          f'{" --shared" if args.shared else ""}, every twin with its logger, Rerun recorder, '
+          f'monitor and diagnosis, {window:.0f} s per N; holds = RTF 1 (>= 0.99 every report), '
+          f'0 overruns, 0 lost on the reliable topics; CPU from /proc per twin (all processes / N)')
+    largest, largest_on_average, per_twin_1, failed = 0, 0, None, False
+    # N = 1 .. 3 are always run: their CPU per twin is the ratio that a loaded machine keeps;
+    # beyond, while either criterion still holds.
     for count in range(1, args.max_twins + 1):
-        rows = run_fleet(count, window, out_dir)
-        if rows is None:
+        if count > 3 and failed and largest_on_average < count - 1:
+            break
+        load = os.getloadavg()[0]
+        measured = run_full_twins(count, window, out_dir, shared=args.shared)
+        if measured is None:
             print(f'  N = {count}: did not reach steady running (log {out_dir}/fleet_{count}.log)')
             break
-        holds = all(r['min_rtf'] >= 0.99 and r['overruns'] == 0 and r['lost'] == 0 for r in rows)
-        print(f'  N = {count}: ' + '; '.join(
-            f"{r['namespace']} min RTF {r['min_rtf']:.3f}, overruns {r['overruns']}, "
-            f"lost {r['lost']}" for r in rows) + ('  -> holds' if holds else '  -> fails'))
-        if not holds:
-            break
-        largest = count
+        rows, cpu = measured
+        per_twin = sum(cpu.values()) / count
+        per_twin_1 = per_twin_1 or per_twin
+        by_node = cpu_by_node(cpu)
+        print(f'  N = {count} (load average {load:.1f} at the start): {row_line(rows)}'
+              f'  -> {"holds" if holds(rows) else "fails"}')
+        print(f'         CPU per twin {per_twin:.1f} % of one core ({per_twin / per_twin_1:.2f} x '
+              f'N = 1); all {count}: {sum(cpu.values()):.1f} % (' + ', '.join(
+                  f'{kind} {percent:.1f}' for kind, percent in
+                  sorted(by_node.items(), key=lambda item: -item[1])) + ')')
+        if holds(rows) and not failed:
+            largest = count
+        if holds_on_average(rows) and largest_on_average == count - 1:
+            largest_on_average = count
+        failed = failed or not holds(rows)
     print(f'  largest fleet holding RTF 1, 0 overruns, 0 lost for {window:.0f} s: N = {largest} '
           f'(target >= 5)')
+    print(f'  largest fleet with its mean RTF within 0.1 % of 1 (single late reports allowed, as '
+          f'on a machine loaded by other work), 0 overruns, 0 lost: N = {largest_on_average}')
     return 0
 
 
@@ -348,6 +488,9 @@ def main():
                         help='find the largest fleet of full twins that holds real time')
     parser.add_argument('--max-twins', type=int, default=8,
                         help='largest fleet tried with --fleet (default %(default)s)')
+    parser.add_argument('--shared', action='store_true',
+                        help='with --fleet: twin.sh --shared (each twin\'s logger, visualizer, '
+                        'monitor and diagnosis in one process)')
     args = parser.parse_args()
     if args.window is None:
         args.window = 60.0 if args.fleet else 30.0
