@@ -4,10 +4,10 @@
 #      per evaluation and per step, sweep throughput (launch_scripts/bench.py);
 #   2. the live twin: simulator (with and without the IMUs) and motor CPU at real time as ratios
 #      against the bare physics, overruns, first pose after start, command latency, fastest
-#      real-time factor (launch_scripts/bench_ros.py, picture in out/bench_ros.png);
+#      real-time factor, and a full twin.sh (logger, visualizer, monitor, diagnosis) per
+#      process (launch_scripts/bench_ros.py, picture in out/bench_ros.png);
 #   3. the logger: throughput and CPU at the twin's rates, loss under a 10x burst
 #      (launch_scripts/bench_logger.py);
-#      and a full twin.sh (logger, visualizer, monitor, diagnosis) per process;
 #   4. the fleet: the largest number of full twins (twin.sh --fleet N --shared) holding real time
 #      with 0 overruns and 0 lost messages, and the CPU per twin at each N
 #      (launch_scripts/bench_fleet.sh).
