@@ -205,11 +205,13 @@ def static_equilibrium(variant: str, params: Params, phi_d: float = 0.0) -> np.n
     p = kernel_parameters(params)
     state = np.zeros(STATE_SIZE)
     state[6] = phi_d
-    # Newton's method on the frame's static forces; the spring forces are nearly linear, so a
-    # few iterations reach round-off.
-    for _ in range(20):
+    # Newton's method on the frame's static forces with the stiffness of the start kept (chord
+    # method): the spring forces are nearly linear, so each iteration still gains digits, and
+    # one finite-difference stiffness (14 force evaluations) instead of one per iteration
+    # halves the cost of a short run's start.
+    stiffness = _force_jacobian(variant_code, state, p, 0, _STIFFNESS_STEP)[:6, :6]
+    for _ in range(50):
         residual = _forces(variant_code, state, p)[:6]
-        stiffness = _force_jacobian(variant_code, state, p, 0, _STIFFNESS_STEP)[:6, :6]
         correction = np.linalg.solve(stiffness, residual)
         state[:6] += correction
         if np.max(np.abs(correction)) < 1e-15:
