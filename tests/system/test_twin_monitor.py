@@ -45,11 +45,16 @@ def test_recorded_figures_equal_the_live_metrics_of_the_same_window(recorded_run
         topics = {connection.topic for connection in reader.connections}
         metrics_connections = [c for c in reader.connections
                                if c.topic == interface.resolve(NS, interface.MONITOR_METRICS)]
-        live = [reader.deserialize(raw, connection.msgtype)
-                for connection, _, raw in reader.messages(connections=metrics_connections)]
+        received = [(log_time, reader.deserialize(raw, connection.msgtype))
+                    for connection, log_time, raw in reader.messages(connections=metrics_connections)]
     assert {interface.resolve(NS, topic) for topic in interface.SENSOR_TOPICS} <= topics
-    # A figure a second once the first 2 s window is full.
-    assert len(live) >= DURATION_S // 2, len(live)
+    # A figure a second (wall clock) once the first 2 s window is full. The monitor starts after
+    # the twin's first pose, later on a loaded machine, so the rate is checked over the span
+    # it published in (receive times), with one report of slack at each end.
+    assert len(received) >= 3, len(received)
+    span_s = (received[-1][0] - received[0][0]) * 1e-9
+    assert len(received) >= span_s - 1, (len(received), span_s)
+    live = [message for _, message in received]
     newest = live[-1]
     table = {status.name: {item.key: item.value for item in status.values} for status in newest.status}
     end_ns = int(table['corner_1']['window_end_ns'])

@@ -16,6 +16,9 @@ from pathlib import Path
 import pytest
 from twin_harness import Twin, domain_for
 
+sys.path.insert(0, str(Path(__file__).resolve().parents[2] / 'launch_scripts'))
+import soak
+
 DOMAIN_ID = domain_for(2)
 NAMESPACE = '/nettest'
 SUBNET_PREFIX = '10.213.7.'  # addresses inside the test's own network namespaces only
@@ -148,14 +151,20 @@ def test_a_cut_link_heals_without_the_twin_noticing(hosts, tmp_path):
                  'poses after the link came back')
         first = min(t for t, _ in listened(output)[0] if t > back_at)
         print(f'poses back {first - back_at:.2f} s after the link')
-        # The twin's pace over the whole cut, from reports delivered promptly on both sides.
+        # The twin's pace over the whole cut, between the most promptly delivered poses of the
+        # last second before it and of a second 3 s after it (a report or pose delivered late
+        # on a loaded machine moved the old estimate from reports by 2 %).
+        wait_for(lambda: listened(output)[0][-1][0] > back_at + 3.0, 30.0, 'poses after the cut')
         wait_for(lambda: listened(output)[1][-1][0] > back_at + 3.0, 30.0, 'fresh reports')
+        around = [(stamp, round(t * 1e9)) for t, stamp in listened(output)[0]
+                  if cut_at - 1.0 <= t <= back_at + 4.0]
+        rtf = soak.achieved_rtf(around, window_ns=1_000_000_000)
+        span_s = (around[-1][0] - around[0][0]) * 1e-9
         after = listened(output)[1][-1]
-        rtf = (after[1] - before[1]) / (after[0] - before[0])
-        print(f'RTF over the cut {rtf:.4f}, overruns {after[3]:g}')
-        # Tolerance: one 20 ms tick of simulation time and one report's delivery (10 ms) over
-        # the ~15 s window.
-        assert abs(rtf - 1.0) < 0.03 / (after[0] - before[0]) + 1e-3
+        print(f'RTF over the cut {rtf:.5f} ({span_s:.1f} s of poses), overruns {after[3]:g}')
+        # Tolerance: the smallest delivery lag in each 1 s window is within a few ms of the
+        # other's (a 20 ms tick publishes 4 states at once: the newest is the prompt one).
+        assert abs(rtf - 1.0) < 0.02 / span_s
         assert after[3] == before[3] == 0
         status = subprocess.run(['ip', 'netns', 'exec', user_host, 'vibsep-ros', '--namespace',
                                  NAMESPACE, '--timeout', '30', 'status', '--window', '1'],

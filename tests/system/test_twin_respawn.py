@@ -68,8 +68,11 @@ def test_killed_simulator_comes_back_from_rest_and_the_logger_notes_it(twin):
                         if stamp_ns(m.header.stamp) < before) - killed
     print(f'poses back {resumed_after:.2f} s after the SIGKILL')
     assert resumed_after < POSES_BACK_S
+    # From rest at t = 0, not from the last state: the stamps went back (the wait above), and
+    # the first one received is no later than the wall time since the kill (real time from 0).
+    # The probe may match the new publisher a second or two after its first poses.
     first = min(stamp_ns(m.header.stamp) for m in probe.received[interface.FRAME_POSE])
-    assert first < 1_000_000_000  # from rest at t = 0, not from the last state
+    assert first <= resumed_after * 1e9, (first, resumed_after)
     log = process.log()
     assert f'simulator exited with code {-signal.SIGKILL}; restarting it in 0.2 s' in log
     assert process.newest_pid('simulator') != pid

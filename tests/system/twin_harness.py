@@ -109,6 +109,11 @@ class Probe:
             if name in (interface.SPEED_CMD,):
                 continue
             self.received[name], self.receive_times[name] = [], []
+            if name == interface.DIAGNOSTICS:
+                # Every node of a twin reports each second, and this probe takes one message
+                # per spin: behind by a second on a loaded machine, a queue of the writers'
+                # depth (10) dropped the one report a test waited for.
+                qos = QoSProfile(depth=1000, reliability=qos.reliability)
             self.node.create_subscription(message_type, name, self._keeper(name), qos)
         self.logs = []
         self.node.create_subscription(Log, '/rosout', self.logs.append, QoSProfile(depth=200))
