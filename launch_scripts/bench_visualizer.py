@@ -3,11 +3,12 @@
 The load of ``bench_logger.py`` (the twin's topics with messages of the twin's sizes at the
 default rates, stamps on each stream's grid) is received, one at a time, by two processes: a
 plain subscriber that only counts the serialized messages (the peer), and the visualizer
-writing its ``.rrd`` file (file sink), once as configured by default and once drawing the 3D
-scene at every sample (``scene_period:=0``). Figures: CPU of one core (from /proc), the ratio
-to the counting subscriber, the size of the recording per minute, and each receiver's RSS growth
-over the window as the soak measures it (from minute 2, or two thirds of a window shorter than
-6 min; sampled every 10 s).
+writing its ``.rrd`` (file sink): with the node's defaults (one file, 0.25 s batches), with
+the twin's ``config/twin.yaml`` (larger batches, ``.rrd`` segments) and, unless
+``--only-default``, drawing the 3D scene at every sample (``scene_period:=0``). Figures: CPU of
+one core (from /proc), the ratio to the counting subscriber, the size of the recording per
+minute, and each receiver's RSS growth over the window as the soak measures it (from minute 2,
+or two thirds of a window shorter than 6 min; sampled every 10 s).
 
     python launch_scripts/bench_visualizer.py [--window S] [--only-default]
 """
@@ -28,6 +29,8 @@ from soak import SAMPLE_PERIOD_S, rss_growth, rss_window_start, sample_process
 
 from vibsep_ros import interface
 
+# The twin's parameter file (twin.sh passes it to every node).
+TWIN_YAML = Path(__file__).resolve().parents[1] / 'ros_ws/src/vibsep_ros/config/twin.yaml'
 SHOWN = {interface.resolve(NAMESPACE, t)
          for t in (interface.FRAME_POSE, interface.JOINT_STATES, interface.SIFTING_POINTS)}
 
@@ -82,18 +85,23 @@ def main(argv=None) -> int:
                                               str(counts)], args.window, SHOWN)
             received = sum(yaml.safe_load(counts.read_text()).values())
             results['counter']['per_s'] = received / results['counter']['elapsed']
-            runs = [('visualizer', [])]
+            twin = yaml.safe_load(TWIN_YAML.read_text())['/**/visualizer']['ros__parameters']
+            runs = [('visualizer', []),
+                    (f'visualizer as twin.yaml sets it ({twin["batch_period"]:g} s batches, '
+                     f'{twin["segment_duration"]:g} s .rrd segments)',
+                     ['--params-file', str(TWIN_YAML)])]
             if not args.only_default:
-                runs.append(('visualizer, 3D at every sample', ['scene_period:=0.0']))
+                runs.append(('visualizer, 3D at every sample', ['-p', 'scene_period:=0.0']))
             for label, extra in runs:
                 output = Path(workdir) / f'{len(results)}.rrd'
-                command = [sys.executable, '-m', 'vibsep_ros.visualizer', '--ros-args',
+                command = [sys.executable, '-m', 'vibsep_ros.visualizer', '--ros-args', *extra,
                            '-p', f'output:={output}', '-p', f'record_namespace:={NAMESPACE}']
-                for item in extra:
-                    command += ['-p', item]
                 results[label] = measure(load, label, command, args.window, SHOWN)
+                # One file, or the segments <stem>_0000.rrd ... (none deleted in a window).
+                written = [output] if output.exists() else \
+                    list(output.parent.glob(f'{output.stem}_*.rrd'))
                 results[label]['mb_per_min'] = \
-                    output.stat().st_size / 1e6 / results[label]['elapsed'] * 60
+                    sum(f.stat().st_size for f in written) / 1e6 / results[label]['elapsed'] * 60
     finally:
         load.destroy_node()
         rclpy.try_shutdown()

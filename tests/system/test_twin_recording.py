@@ -139,18 +139,26 @@ def test_mcap_decoder_reads_the_same_messages(run_dir):
     assert decoded == metadata['message_count']
 
 
-def _rrd_chunks(path):
-    chunks = [c for c in RrdReader(path).stream() if not c.is_static]
-    return chunks, {c.entity_path for c in RrdReader(path).stream()}
+def _live_segments(run_dir):
+    """The visualizer's .rrd segments (twin.yaml cuts the recording: twin_0000.rrd ...)."""
+    segments = sorted(run_dir.glob('twin_*.rrd'))
+    assert segments and not (run_dir / 'twin.rrd').exists(), sorted(run_dir.iterdir())
+    return segments
+
+
+def _rrd_chunks(paths):
+    chunks = [c for path in paths for c in RrdReader(path).stream()]
+    return [c for c in chunks if not c.is_static], {c.entity_path for c in chunks}
 
 
 @pytest.mark.parametrize('which', ['live', 'offline'])
 def test_rrd_verifies_and_has_the_views_on_one_timeline(run_dir, offline_rrd, which):
-    path = run_dir / 'twin.rrd' if which == 'live' else offline_rrd
-    result = subprocess.run(['rerun', 'rrd', 'verify', str(path)], capture_output=True,
-                            text=True, timeout=120)
-    assert result.returncode == 0, result.stdout + result.stderr
-    chunks, paths = _rrd_chunks(path)
+    paths = _live_segments(run_dir) if which == 'live' else [offline_rrd]
+    for path in paths:
+        result = subprocess.run(['rerun', 'rrd', 'verify', str(path)], capture_output=True,
+                                text=True, timeout=120)
+        assert result.returncode == 0, f'{path}: {result.stdout}{result.stderr}'
+    chunks, paths = _rrd_chunks(paths)
     assert {'/' + p for p in ENTITY_PATHS} <= paths
     assert {name for c in chunks for name in c.timeline_names} == {TIMELINE}
 
@@ -199,7 +207,7 @@ def test_web_viewer_screenshot_shows_the_recording(run_dir, tmp_path):
     # Own session: the rerun command is a wrapper that runs the viewer binary as a child.
     server = subprocess.Popen(
         ['rerun', '--serve-web', '--bind', '127.0.0.1', '--web-viewer-port', str(web_port),
-         '--port', str(grpc_port), str(run_dir / 'twin.rrd')],
+         '--port', str(grpc_port), *map(str, _live_segments(run_dir))],
         stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, start_new_session=True)
     try:
         url = None

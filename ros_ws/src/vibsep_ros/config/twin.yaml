@@ -29,8 +29,15 @@
     max_bagfile_duration: 600.0 # s per .mcap split file (0: one file)
     retain_bytes: 0             # bytes the bag may hold, oldest split files deleted (0: all kept)
     retain_duration: 0.0        # s of receive time kept (0: all kept)
+# rerun-sdk 0.41's file sink keeps an index entry of every chunk in memory until the file is
+# closed (the footer `rerun rrd verify` needs; ~0.9 kB of RSS a chunk, one chunk per entity and
+# batch): one file grows the visualizer without bound (+14.6 % in a 10 min soak). Segments drop
+# the index every segment_duration; retain_bytes bounds the disk; larger batches send fewer
+# chunks. One file: segment_duration and retain_* 0.
 /**/visualizer:
   ros__parameters:
-    segment_duration: 0.0       # s per .rrd segment twin_0000.rrd ... (0: one twin.rrd)
-    retain_bytes: 0             # bytes the segments may hold, oldest deleted (0: all kept)
+    batch_period: 2.0           # s of sim time per batch (node default 0.25 s, for a live
+                                # viewer: sink spawn, connect, serve); a quarter of the chunks
+    segment_duration: 60.0      # s per .rrd segment twin_0000.rrd ... (0: one twin.rrd)
+    retain_bytes: 1000000000    # bytes the segments may hold, oldest deleted (0: all kept)
     retain_duration: 0.0        # s a closed segment is kept (0: all kept)

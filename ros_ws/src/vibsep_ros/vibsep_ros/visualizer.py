@@ -21,7 +21,6 @@ behind it).
 
 import sys
 
-import rerun as rr
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import ParameterType, SetParametersResult
 from rclpy.node import Node
@@ -31,7 +30,7 @@ from vibsep_ros import interface
 from vibsep_ros.intake import Intake, drain
 from vibsep_ros.interface import stamp_from_ns
 from vibsep_ros.rerun.scene import SPECTRUM_COORDINATES, SeparatorScene, log_message
-from vibsep_ros.rerun.sink import SINKS, RrdSegments, open_sink, stop_server
+from vibsep_ros.rerun.sink import SINKS, RrdSegments, live_recording, open_sink, stop_server
 from vibsep_ros.runtime import descriptor, run
 
 NODE_NAME = 'visualizer'
@@ -112,7 +111,7 @@ class Visualizer(Node):
         value = lambda name: self.get_parameter(name).value  # noqa: E731
         namespace = value('record_namespace') or (
             self.get_namespace() if self.get_namespace() != '/' else interface.DEFAULT_NAMESPACE)
-        self.recording = rr.RecordingStream('vibsep', recording_id=f'live:{namespace}')
+        self.recording = live_recording(namespace)
         self._segments = self._server = None
         if value('retain_bytes') or value('retain_duration') or value('segment_duration'):
             if value('sink') != 'file' or not value('segment_duration'):

@@ -17,6 +17,15 @@ SINKS = ('file', 'spawn', 'connect', 'serve')
 SERVER_START_S = 15.0  # s a started rerun server may take to accept connections
 
 
+def live_recording(namespace: str) -> rr.RecordingStream:
+    """The live recording of the twin in ``namespace`` (application ``vibsep``), no sink yet.
+
+    The visualizer creates it here rather than importing the SDK itself: this package's
+    ``__init__`` sets the SDK's allocator option before the SDK loads.
+    """
+    return rr.RecordingStream('vibsep', recording_id=f'live:{namespace}')
+
+
 def open_sink(recording: rr.RecordingStream, sink: str, *, output: str, connect_url: str,
               grpc_port: int, web_port: int, bind: str = '127.0.0.1'):
     """Send a recording to one of :data:`SINKS`.
