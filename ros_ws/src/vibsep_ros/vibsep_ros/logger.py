@@ -49,6 +49,9 @@ NODE_NAME = 'logger'
 # Messages of a topic kept for the comparison with its publisher's count: 500 s at 200 Hz
 # without a report means the publisher stopped reporting.
 MAX_UNCOUNTED_ARRIVALS = 100_000
+#: Messages the twin's deepest writer history keeps (the IMUs' 5 s).
+WRITER_HISTORY_DEPTH = max(interface.SENSOR_QOS.depth,
+                           *(qos.depth for _, qos in interface.TOPICS.values()))
 # Parameters that may change while recording: name -> (default, min, max, description), s.
 RUNTIME_PERIODS = {
     'drain_period': (0.05, 0.005, 0.5, 's between drains of the subscription queues'),
@@ -264,8 +267,12 @@ class BagLogger(Node):
             description='s of receive time kept: older split files are deleted (0: keep '
                         'everything)', read_only=True,
             floating_point_range=[FloatingPointRange(from_value=0.0, to_value=1e9, step=0.0)]))
-        self.declare_parameter('queue_depth', 1000, ParameterDescriptor(
-            description='subscription queue depth, messages', read_only=True,
+        # As deep as the deepest writer history (5 s of the 500 Hz IMUs): a reader queue
+        # holds what a starved logger has not taken yet, and at 1000 it dropped the IMU samples
+        # after 2 s that their writers would still have sent again for 3 s more.
+        self.declare_parameter('queue_depth', WRITER_HISTORY_DEPTH, ParameterDescriptor(
+            description='subscription queue depth, messages (default: the deepest writer '
+                        'history of the twin, 5 s of IMU samples)', read_only=True,
             integer_range=[IntegerRange(from_value=1, to_value=100000, step=1)]))
         for name, (default, low, high, description) in RUNTIME_PERIODS.items():
             # Range checked by _on_set_parameters, which also refuses NaN.
