@@ -27,7 +27,9 @@
 /**/logger:
   ros__parameters:
     max_bagfile_duration: 600.0 # s per .mcap split file (0: one file)
-    retain_bytes: 0             # bytes the bag may hold, oldest split files deleted (0: all kept)
+    # The bag grows about 1.2 GB an hour: a twin left running would fill the disk in days.
+    # 10 GB keep the last 8 h or so (whole split files deleted, oldest first).
+    retain_bytes: 10000000000   # bytes the bag may hold, oldest split files deleted (0: all kept)
     retain_duration: 0.0        # s of receive time kept (0: all kept)
 # rerun-sdk 0.41's file sink keeps an index entry of every chunk in memory until the file is
 # closed (the footer `rerun rrd verify` needs; ~0.9 kB of RSS a chunk, one chunk per entity and
