@@ -4,6 +4,7 @@ import ipaddress
 import os
 import socket
 import stat
+import subprocess
 import time
 from pathlib import Path
 from types import SimpleNamespace
@@ -11,6 +12,7 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 import rerun as rr
+import rerun.blueprint as rrb
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import Pose, PoseArray, PoseStamped
 from numpy.testing import assert_allclose
@@ -22,12 +24,21 @@ from std_msgs.msg import Float64
 
 from vibsep_core.figures import MachineFigures, PointFigures
 from vibsep_core.model import frame_rotation
+from vibsep_core.params import load_params
 from vibsep_ros import interface
 from vibsep_ros.diagnosis import health_array
 from vibsep_ros.monitor import metrics_array
 from vibsep_ros.monitoring import WindowFigures
-from vibsep_ros.rerun.scene import FIGURE_ENTITY_PATHS, FIGURES, FRAME_COORDINATES, SPRINGS, TIMELINE
-from vibsep_ros.rerun.sink import RrdSegments
+from vibsep_ros.rerun.scene import (
+    FIGURE_ENTITY_PATHS,
+    FIGURES,
+    FRAME_COORDINATES,
+    SPRINGS,
+    TIMELINE,
+    SeparatorScene,
+    spectrum_view_name,
+)
+from vibsep_ros.rerun.sink import RrdSegments, _rerun_executable
 from vibsep_ros.visualizer import Visualizer
 
 # Per process, so that parallel runs of the suite (other checkouts, CI) do not cross-talk.
@@ -258,6 +269,9 @@ def test_rrd_segments_beyond_the_retained_bytes_are_deleted(ros, tmp_path):
     assert len(left) == 1 and left[0] >= 'live_0004.rrd'
     entities = {chunk.entity_path for chunk in RrdReader(tmp_path / left[0]).stream()}
     assert '/world/frame/box' in entities
+    # The layout: in live.rbl, as the first segment that held it too is deleted.
+    assert _view_names(tmp_path / left[0]) == []
+    assert len(_view_names(tmp_path / 'live.rbl')) == 1
 
 
 @pytest.mark.parametrize('retain, left', [
@@ -281,6 +295,75 @@ def test_rrd_segments_each_hold_their_samples(tmp_path, retain, left):
     for name in left:
         index = int(name[2:6])
         assert _scalars(tmp_path / name, '/plots/coordinates/x') == [index, index + 0.5]
+
+
+def _view_names(path):
+    """Names of the views of each blueprint store in an .rrd or .rbl file, one set a store."""
+    reader = RrdReader(path)
+    names = []
+    for store in reader.blueprints():
+        assert store.application_id == 'vibsep'
+        names.append({name for chunk in reader.stream(store=store)
+                      if 'ViewBlueprint:display_name' in chunk.to_record_batch().schema.names
+                      for rows in chunk.to_record_batch().column(
+                          'ViewBlueprint:display_name').to_pylist() for name in rows})
+    return names
+
+
+def test_segments_after_the_first_hold_no_blueprint_and_the_rbl_follows_the_layout(
+        tmp_path, monkeypatch):
+    """The blueprint is built once per layout, whatever the segments: into the first segment
+    and s.rbl; later segments hold their static geometry and samples, and s.rbl the layout
+    of the spectrum coordinate chosen last."""
+    builds = []
+    save = rrb.Blueprint.save
+    monkeypatch.setattr(rrb.Blueprint, 'save',
+                        lambda self, *args: builds.append('save') or save(self, *args))
+    recording = rr.RecordingStream('vibsep', recording_id='layout')
+    send = recording.send_blueprint
+    recording.send_blueprint = lambda *args: builds.append('send') or send(*args)
+    segments = RrdSegments(recording, tmp_path / 's.rrd', segment_duration=1e6)
+    assert segments.blueprint_path == tmp_path / 's.rbl'
+    scene = SeparatorScene(recording, load_params(), spectrum_coordinate='x', batch_period=0.0,
+                           blueprint_file=segments.blueprint_path)
+    shown = []
+    for index in range(8):
+        if index:
+            scene.flush()
+            segments.next_segment()
+            scene.log_static()
+        scene.on_pose(_pose(index, COORDINATES[index % len(COORDINATES)]))
+        scene.set_spectrum_coordinate('xy'[index % 2 if index < 6 else 0])
+        shown.append(_view_names(tmp_path / 's.rbl'))
+    scene.flush()
+    recording.flush()
+    recording.disconnect()
+    x_name, y_name = spectrum_view_name('x', False), spectrum_view_name('y', False)
+    # Six changes of layout, two layouts: two built for the .rbl, one sent, none per segment.
+    assert sorted(builds) == ['save', 'save', 'send']
+    assert [x_name in views[0] and y_name not in views[0] for views in shown] == \
+        [True, False, True, False, True, False, True, True]
+    assert [y_name in views[0] for views in shown] == \
+        [False, True, False, True, False, True, False, False]
+    rbl = tmp_path / 's.rbl'
+    assert RrdReader(rbl).recordings() == [] and len(_view_names(rbl)) == 1
+    assert stat.S_IMODE(rbl.stat().st_mode) == 0o644
+    assert sorted(p.name for p in tmp_path.iterdir()) == [
+        's.rbl', *(f's_{index:04d}.rrd' for index in range(8))]
+    first = _view_names(tmp_path / 's_0000.rrd')
+    # Every view: the 3D scene, the six figures, the five plots.
+    assert len(first) == 1 and x_name in first[0] and len(first[0]) == 12
+    for index in range(8):
+        path = tmp_path / f's_{index:04d}.rrd'
+        if index:
+            assert _view_names(path) == []
+        entities = {chunk.entity_path for chunk in RrdReader(path).stream() if chunk.is_static}
+        assert {'/world/frame/box', '/' + SPRINGS} <= entities
+        assert len(_scalars(path, '/plots/coordinates/x')) == 1
+    for path in sorted(tmp_path.iterdir()):
+        result = subprocess.run([_rerun_executable(), 'rrd', 'verify', str(path)],
+                                capture_output=True, text=True, timeout=120)
+        assert result.returncode == 0, f'{path}: {result.stdout}{result.stderr}'
 
 
 def test_retention_without_segments_is_refused(ros, tmp_path):

@@ -158,6 +158,16 @@ def test_rrd_verifies_and_has_the_views_on_one_timeline(run_dir, offline_rrd, wh
         result = subprocess.run(['rerun', 'rrd', 'verify', str(path)], capture_output=True,
                                 text=True, timeout=120)
         assert result.returncode == 0, f'{path}: {result.stdout}{result.stderr}'
+    if which == 'live':
+        # The layout: in the first segment and in twin.rbl, not in later segments.
+        layout = run_dir / 'twin.rbl'
+        result = subprocess.run(['rerun', 'rrd', 'verify', str(layout)], capture_output=True,
+                                text=True, timeout=120)
+        assert result.returncode == 0, f'{layout}: {result.stdout}{result.stderr}'
+        assert (len(RrdReader(layout).blueprints()), len(RrdReader(layout).recordings())) == \
+            (1, 0)
+        assert [len(RrdReader(path).blueprints()) for path in paths] == \
+            [1] + [0] * (len(paths) - 1)
     chunks, paths = _rrd_chunks(paths)
     assert {'/' + p for p in ENTITY_PATHS} <= paths
     assert {name for c in chunks for name in c.timeline_names} == {TIMELINE}

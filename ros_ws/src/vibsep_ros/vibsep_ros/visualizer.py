@@ -133,7 +133,8 @@ class Visualizer(Node):
             motion_scale=value('motion_scale'), trail_length=value('trail_length'),
             spectrum_coordinate=value('spectrum_coordinate'),
             spectrum_window=value('spectrum_window'), scene_period=value('scene_period'),
-            batch_period=value('batch_period'))
+            batch_period=value('batch_period'),
+            blueprint_file=None if self._segments is None else self._segments.blueprint_path)
         self._intake = Intake(self)
         self._shown_subscriptions = {}
         for relative, (msg_type, qos) in SHOWN_TOPICS.items():

@@ -26,7 +26,9 @@ transform, masses, force, sifting points and trails) is drawn at most once per
 trails still collect every sample.
 """
 
+import os
 from collections import deque
+from pathlib import Path
 
 import numpy as np
 import rerun as rr
@@ -35,6 +37,7 @@ import rerun.blueprint as rrb
 from vibsep_core.params import Params
 from vibsep_core.spectrum import amplitude_spectrum
 from vibsep_ros import interface
+from vibsep_ros.bag.writer import open_recording_file
 from vibsep_ros.interface import DEFAULT_SENSOR_NAMES, PAPER_TO_ROS, vector_to_ros
 
 TIMELINE = 'sim_time'
@@ -255,11 +258,25 @@ class SeparatorScene:
     scene_period : float
         Seconds of simulation time between two drawings of the 3D scene (>= 0; 0 draws
         every sample).
+    blueprint_file : str or Path, optional
+        Blueprint file (``.rbl``) kept up to date with the layout, for a recording cut into
+        segments: the recording then gets the blueprint once, at the start, and
+        :meth:`log_static` does not send it again. None (default): every change of the
+        layout is sent to the recording.
+
+    Notes
+    -----
+    rerun-sdk 0.41 keeps about 600 KiB and two threads of every blueprint it builds
+    (``send_blueprint``, ``Blueprint.save``: each a new blueprint stream that is never
+    freed). The scene builds one only when the layout changes (the spectrum view's name);
+    with ``blueprint_file``, one per distinct layout (at most one per name of
+    :func:`spectrum_view_name`, 13), however long it runs.
     """
 
     def __init__(self, recording: rr.RecordingStream, params: Params, *, motion_scale=20.0,
                  trail_length=60, spectrum_coordinate='auto', spectrum_window=2.0,
-                 spectrum_period=0.5, batch_period=0.25, scene_period=0.02):
+                 spectrum_period=0.5, batch_period=0.25, scene_period=0.02,
+                 blueprint_file=None):
         if not motion_scale > 0:
             raise ValueError(f'motion_scale: must be > 0 (got {motion_scale})')
         if not trail_length >= 1:
@@ -296,6 +313,11 @@ class SeparatorScene:
         # Simulation time of the latest message shown, ns, and how many were shown.
         self.last_time_ns = 0
         self.shown = 0
+        self.blueprint_file = None if blueprint_file is None else Path(blueprint_file)
+        # Name of the spectrum view in the layout sent last (None: none sent yet), and the
+        # .rbl contents of each layout built (spectrum view name -> bytes).
+        self._layout_name = None
+        self._saved_layouts: dict[str, bytes] = {}
         recording.set_log_time_enabled(False)
         recording.set_log_tick_enabled(False)
         self.set_spectrum_coordinate(spectrum_coordinate)
@@ -316,16 +338,38 @@ class SeparatorScene:
         return None if self.shown_index is None else FRAME_COORDINATES[self.shown_index]
 
     def _send_blueprint(self) -> None:
-        self.recording.send_blueprint(blueprint(spectrum_view_name(
-            self.shown_coordinate, self.spectrum_coordinate == 'auto')))
+        """Lay the views out again if the spectrum view's name changed (see the Notes)."""
+        name = spectrum_view_name(self.shown_coordinate, self.spectrum_coordinate == 'auto')
+        if name == self._layout_name:
+            return
+        first = self._layout_name is None
+        self._layout_name = name
+        if first or self.blueprint_file is None:
+            self.recording.send_blueprint(blueprint(name))
+        if self.blueprint_file is not None:
+            self._save_blueprint(name)
+
+    def _save_blueprint(self, name: str) -> None:
+        """Replace :attr:`blueprint_file` with the layout of spectrum view ``name``."""
+        partial = self.blueprint_file.with_name(self.blueprint_file.name + '.partial')
+        contents = self._saved_layouts.get(name)
+        if contents is None:
+            open_recording_file(partial, 'wb').close()  # 0644, as the .rrd files
+            blueprint(name).save(rr.get_application_id(recording=self.recording), partial)
+            self._saved_layouts[name] = partial.read_bytes()
+        else:
+            with open_recording_file(partial, 'wb') as stream:
+                stream.write(contents)
+        # Renamed into place: a viewer opening the .rbl never reads half of it.
+        os.replace(partial, self.blueprint_file)
 
     def log_static(self) -> None:
-        """Log the blueprint and the static data again (into a new ``.rrd`` segment).
+        """Log the static data again (into a new ``.rrd`` segment), not the blueprint.
 
+        The blueprint is in the first segment and, up to date, in :attr:`blueprint_file`.
         The springs' latest colours are logged again at the latest time, so the new segment
         shows them before the next diagnosis.
         """
-        self._send_blueprint()
         self._log_static_geometry()
         for entity, sensor in self._figure_series.items():
             self._log_series_name(entity, sensor)

@@ -149,8 +149,11 @@ class RrdSegments:
     A recording left running grows about 10 MB a minute; cut into segments, the oldest ones
     are deleted once all of them hold more than ``retain_bytes`` or a segment was closed more
     than ``retain_duration`` seconds ago. The segment being written is never deleted. Each
-    segment is a whole recording: the caller logs the static data (geometry, blueprint)
-    again after :meth:`next_segment`.
+    segment is a whole recording of its samples: the caller logs the static data (geometry)
+    again after :meth:`next_segment`. The blueprint goes into the first segment only and
+    into :attr:`blueprint_path` (``<stem>.rbl``, never deleted): rerun-sdk 0.41 keeps about
+    600 KiB of every blueprint it builds, so one per segment would grow the process without
+    bound (:class:`vibsep_ros.rerun.scene.SeparatorScene`, ``blueprint_file``).
 
     Parameters
     ----------
@@ -180,6 +183,7 @@ class RrdSegments:
                              f'bytes, {retain_duration} s)')
         self.recording = recording
         self._output = Path(output)
+        self.blueprint_path = self._output.with_suffix('.rbl')
         self._segment_s = float(segment_duration)
         self._retain_bytes = int(retain_bytes)
         self._retain_s = float(retain_duration)
