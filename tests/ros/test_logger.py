@@ -233,6 +233,18 @@ def test_publisher_sequences_jump_after_a_first_stray_message_not_counted_later_
     assert (sequences.gaps, sequences.publishers) == (3, 1)
 
 
+def test_publisher_sequences_messages_of_publishers_gone_meanwhile_are_no_gap():
+    """Three publishers; two stop, and their last messages are taken once the graph says one
+    publisher is left (the twin's nodes stop before its logger): no gap, no restart."""
+    sequences = PublisherSequences()
+    for sequence in range(1, 51):
+        for offset in (0, 100, 1000):
+            sequences.add(offset + sequence, publishers=3)
+    for sequence in (51, 151, 1051, 52, 152, 53):
+        sequences.add(sequence, publishers=1)
+    assert (sequences.gaps, sequences.restarts) == (0, 0)
+
+
 @pytest.mark.parametrize('dropped', [[], [7], [6, 11]])
 def test_counter_counts_messages_taken_before_the_base_report_was(dropped):
     """Messages sent at 1 .. 12 ns, all taken before the base report (4 sent before 5 ns) is

@@ -88,6 +88,9 @@ class PublisherSequences:
         self._last: list[int] = []
         # Last numbers of the streams heard once (see the class docstring).
         self._first: set[int] = set()
+        # Most publishers matched at once: streams are kept up to that many, as a publisher
+        # that has gone (a node stopped before the logger) may still have messages queued.
+        self._most_publishers = 1
         self.gaps = 0
         # Numbers at or below every last one: a publisher that started again (a restarted
         # node), whose silence meanwhile is no transport loss but is worth knowing.
@@ -117,7 +120,8 @@ class PublisherSequences:
             else:
                 self.restarts += 1
         last.append(sequence)
-        while len(last) > max(publishers, 1):
+        self._most_publishers = max(self._most_publishers, publishers)
+        while len(last) > self._most_publishers:
             # A publisher gone (or restarted): the one heard least recently.
             self._first.discard(last.pop(0))
 
