@@ -472,8 +472,13 @@ class BagLogger(Node):
 
     def _drain_topic(self, topic: str, subscription, stats: TopicStats) -> None:
         diagnostics = topic == interface.DIAGNOSTICS
+        taken = list(drain(subscription))
+        # Counted after the take, so it includes every publisher whose message was taken (a
+        # message arrives only once its publisher matched): counted before, a publisher
+        # matched meanwhile looked like a known one skipping numbers (8 /diagnostics 'lost'
+        # when the visualizer started, staged, in a fresh-clone run).
         publishers = subscription.get_publisher_count()
-        for data, info in drain(subscription):
+        for data, info in taken:
             if diagnostics and not self._on_diagnostics(data, info['source_timestamp']):
                 continue
             self._record(topic, stats, data, info, publishers)
