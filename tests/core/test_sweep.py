@@ -232,14 +232,16 @@ def _interrupting_case(params, variant, duration):
 
 def test_ctrl_c_in_a_chunk_finishes_that_chunk_and_stops_before_the_next(tmp_path):
     out = tmp_path / "stopped.csv"
+    # Whatever the suite was started with (a shell's background job ignores SIGINT).
+    before = signal.getsignal(signal.SIGINT)
     # 40 cases in one process: chunks of 5 (8 per worker), the Ctrl-C in the first chunk.
     with pytest.raises(KeyboardInterrupt):
         sweep.run_sweep([sweep.parse_vary("y_d=0.001:0.040:40")], out, duration=DURATION,
                         jobs=1, progress=False, case_function=_interrupting_case)
     ids = sorted(int(row["case_id"]) for row in _read_csv(out))
     assert ids == list(range(5))
-    # The default handler is back: a later Ctrl-C interrupts as usual.
-    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+    # The handler the sweep found is back.
+    assert signal.getsignal(signal.SIGINT) is before
     resumed = sweep.run_sweep([sweep.parse_vary("y_d=0.001:0.040:40")], out, duration=DURATION,
                               jobs=1, progress=False, resume=True,
                               case_function=lambda p, v, d: {"y_d": p.y_d})

@@ -332,8 +332,10 @@ class _CtrlC:
     ``concurrent.futures``' own locking (``as_completed``, the pool's shutdown); a Ctrl-C'd
     sweep once did not exit within 120 s on a loaded machine. The flag is checked between
     chunks instead, where stopping is safe: chunks not started are dropped, running ones are
-    finished and kept, then ``KeyboardInterrupt`` is raised. Off the main thread (a library
-    caller's worker thread) no handler can be installed and the flag stays clear.
+    finished and kept, then ``KeyboardInterrupt`` is raised. The handler is installed even
+    where SIGINT was ignored (a shell's background job), as the twin's nodes handle their stop
+    signals: ``kill -INT`` stops a sweep. Off the main thread (a library caller's worker
+    thread) no handler can be installed and the flag stays clear.
     """
 
     def __enter__(self) -> threading.Event:

@@ -80,8 +80,13 @@ class TwinClient:
             raise CommandError(response.message)
         return response.message
 
-    def collect(self, topics, duration):
-        """Messages received on ``{name: type}`` (relative names) during ``duration`` s."""
+    def collect(self, topics, duration, started=None):
+        """Messages received on ``{name: type}`` (relative names) during ``duration`` s.
+
+        The window starts once every subscription has matched a publisher and, if given,
+        ``started(received)`` is true (within the timeout): a reader that has matched a writer
+        receives nothing until that writer has matched it too, which can take a second more.
+        """
         received = {name: [] for name in topics}
         subscriptions = [
             self.node.create_subscription(
@@ -90,7 +95,7 @@ class TwinClient:
         # Discovery of a new participant can take a few seconds: start the window once matched.
         end = time.monotonic() + self.timeout
         while (any(s.get_publisher_count() == 0 for s in subscriptions)
-               and time.monotonic() < end):
+               or (started is not None and not started(received))) and time.monotonic() < end:
             rclpy.spin_once(self.node, timeout_sec=0.05)
         end = time.monotonic() + duration
         while time.monotonic() < end:
@@ -143,11 +148,18 @@ class TwinClient:
                 'commands_rejected': int(status['commands_rejected']),
                 'speed_command_rad_s': status['speed_command_rad_s']}
 
+    def _twin_data_arrives(self, received):
+        """Whether the simulator's reports arrive, and its state streams unless it is paused."""
+        simulator = self.latest_status(interface.SIMULATOR_NODE, received[interface.DIAGNOSTICS])
+        return simulator is not None and (simulator['paused'] == 'True' or (
+            bool(received[interface.FRAME_POSE]) and bool(received[interface.JOINT_STATES])))
+
     def status(self, window):
         """Amplitude, speed and real-time factor over ``window`` s of wall time."""
         received = self.collect({interface.FRAME_POSE: PoseStamped,
                                  interface.JOINT_STATES: JointState,
-                                 interface.DIAGNOSTICS: DiagnosticArray}, window)
+                                 interface.DIAGNOSTICS: DiagnosticArray}, window,
+                                started=self._twin_data_arrives)
         poses = received[interface.FRAME_POSE]
         simulator = self.latest_status(interface.SIMULATOR_NODE, received[interface.DIAGNOSTICS])
         if not poses and simulator is None:
