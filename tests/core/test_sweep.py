@@ -196,6 +196,30 @@ def test_unreachable_scheduler_is_a_clear_error(tmp_path, monkeypatch):
     assert not out.exists()
 
 
+def test_killed_sweep_takes_its_workers_with_it(tmp_path):
+    import psutil
+
+    out = tmp_path / "orphans.csv"
+    process = subprocess.Popen(
+        [sys.executable, "-m", "vibsep_core.cli", "sweep", "--duration", str(DURATION), "--jobs",
+         "2", "--no-progress", "--out", str(out), "--vary", "y_d=0.002:0.018:100",
+         "--vary", "beta=0:1.2:100"], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        deadline = time.monotonic() + 120
+        while not (out.exists() and out.read_text().count("\n") >= 3):
+            assert time.monotonic() < deadline and process.poll() is None
+            time.sleep(0.02)  # polling a file another process writes; the wait is bounded
+        workers = psutil.Process(process.pid).children()
+        assert len(workers) >= 2
+        process.kill()
+        process.wait(timeout=30)
+        _, alive = psutil.wait_procs(workers, timeout=30)
+        assert not alive, f"workers outlived their killed sweep: {[w.pid for w in alive]}"
+    finally:
+        process.kill()
+        process.wait(timeout=30)
+
+
 def test_ctrl_c_keeps_finished_rows_and_says_how_to_resume(tmp_path):
     out = tmp_path / "interrupted.csv"
     # 10 000 cases: when the first rows are in (after two chunks of 16), hundreds of chunks

@@ -30,6 +30,7 @@ import numpy as np
 
 from . import analysis, integrate, sifting, steady
 from .params import VECTOR_KEYS, ParameterError, Params, load_params, parse_assignment
+from .processes import stop_with_parent
 
 #: Chunks handed to each worker on average: enough for an even load and a smooth progress bar,
 #: few enough that per-task overhead stays small against the cases' run time.
@@ -352,8 +353,10 @@ class _CtrlC:
 
 def _ignore_interrupts() -> None:
     """Worker initialiser: Ctrl-C is the parent's to handle (it stops handing out chunks and
-    waits for the running ones), so a worker finishes its chunk instead of dying mid-case."""
+    waits for the running ones), so a worker finishes its chunk instead of dying mid-case; a
+    killed parent takes its workers with it (they were left waiting on the task queue)."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    stop_with_parent(signal.SIGTERM)
 
 
 def _execute(pending, case_function, base, variant, duration, jobs, scheduler, interrupted):

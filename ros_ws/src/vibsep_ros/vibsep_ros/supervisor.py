@@ -49,9 +49,9 @@ from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 
+from vibsep_core.processes import stop_with_parent
 from vibsep_ros import interface
 from vibsep_ros.host import NODE_FLAG, NODES as HOSTED_NODES
-from vibsep_ros.processes import stop_with_parent
 from vibsep_ros.respawn import settings_from_params_file
 from vibsep_ros.supervision import (
     EXIT_BAD_CONFIGURATION,

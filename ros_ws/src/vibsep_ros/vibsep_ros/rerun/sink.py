@@ -10,8 +10,8 @@ from pathlib import Path
 
 import rerun as rr
 
+from vibsep_core.processes import stop_with_parent
 from vibsep_ros.bag.writer import open_recording_file
-from vibsep_ros.processes import stop_with_parent
 
 SINKS = ('file', 'spawn', 'connect', 'serve')
 SERVER_START_S = 15.0  # s a started rerun server may take to accept connections

@@ -9,11 +9,13 @@ PR_SET_PDEATHSIG = 1  # linux/prctl.h
 _PRCTL = ctypes.CDLL(None, use_errno=True).prctl
 
 
-def stop_with_parent():
-    """In the child before exec: get SIGINT when the parent dies (``preexec_fn`` of Popen).
+def stop_with_parent(signal_number: int = signal.SIGINT) -> None:
+    """In a child: get ``signal_number`` when the parent dies (``preexec_fn`` of Popen).
 
     Children started in their own sessions (the supervisor's nodes, the visualizer's Rerun
-    server) would otherwise keep running after their parent was killed.
+    server) would otherwise keep running after their parent was killed, and a sweep's pool
+    workers (which ignore SIGINT: pass SIGTERM) would wait forever on a queue whose other
+    end their siblings keep open.
     """
-    if _PRCTL(PR_SET_PDEATHSIG, signal.SIGINT, 0, 0, 0) != 0:
+    if _PRCTL(PR_SET_PDEATHSIG, signal_number, 0, 0, 0) != 0:
         raise OSError(ctypes.get_errno(), 'prctl(PR_SET_PDEATHSIG) failed')
