@@ -56,6 +56,9 @@ def test_killed_simulator_comes_back_from_rest_and_the_logger_notes_it(twin):
     pid = process.newest_pid('simulator')
     # The restart is fast once the simulator's standby has done its imports.
     probe.spin_until(lambda: 'standby: simulator ready' in process.log(), 60.0, 'the standby')
+    # The supervisor's node starts after the twin is up; its reports reach this probe only once
+    # its writer has matched the probe (a report sent before is not delivered: volatile).
+    probe.spin_until(lambda: supervisor_status(probe), 30.0, "the supervisor's reports")
     os.kill(pid, signal.SIGKILL)
     killed = time.monotonic()
     probe.clear()
@@ -76,14 +79,16 @@ def test_killed_simulator_comes_back_from_rest_and_the_logger_notes_it(twin):
     log = process.log()
     assert f'simulator exited with code {-signal.SIGKILL}; restarting it in 0.2 s' in log
     assert process.newest_pid('simulator') != pid
-    # The supervisor said so on /diagnostics while the node was down, and counts the restart.
+    # The supervisor counts the restart on /diagnostics, and said so while the node was down:
+    # its reports arrive in order, so once the count is seen the earlier one is in too (the
+    # probe may still be taking messages a moment after the first new pose).
+    probe.spin_until(lambda: supervisor_status(probe).get('simulator restarts') == '1', 10.0,
+                     'the restart on /diagnostics')
     arrays = probe.received[interface.DIAGNOSTICS]
     wanted = interface.resolve(NAMESPACE, interface.SUPERVISOR_NODE)
     states = [{kv.key: kv.value for kv in s.values} for a in arrays for s in a.status
               if s.name == wanted]
     assert any(s.get('simulator state') == 'restarting' for s in states), states
-    probe.spin_until(lambda: supervisor_status(probe).get('simulator restarts') == '1', 10.0,
-                     'the restart on /diagnostics')
     # The drive kept its command and ramps the new simulator's shafts up to it.
     probe.spin_until(lambda: probe.shaft_speed() > 0.9 * SPEED, 30.0, 'shafts at speed again')
     # The logger noticed the restarted publisher (its numbering and its count started again).
