@@ -10,7 +10,9 @@
 #      (launch_scripts/bench_logger.py);
 #   4. the fleet: the largest number of full twins (twin.sh --fleet N --shared) holding real time
 #      with 0 overruns and 0 lost messages, and the CPU per twin at each N
-#      (launch_scripts/bench_fleet.sh).
+#      (launch_scripts/bench_fleet.sh);
+#   5. start-up: whole processes of `vibsep --help` and `vibsep simulate --duration 8` against
+#      the bare interpreter and the numba floor (launch_scripts/bench_startup.py).
 #
 #   bash launch_scripts/bench.sh [--quick]
 set -euo pipefail
@@ -38,3 +40,6 @@ python launch_scripts/bench_logger.py "${logger_args[@]}"
 echo
 echo "== fleet =="
 python launch_scripts/bench_ros.py --fleet --shared "${fleet_args[@]}"
+echo
+echo "== start-up =="
+python launch_scripts/bench_startup.py "${quick[@]}"
