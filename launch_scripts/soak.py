@@ -130,6 +130,29 @@ def achieved_rtf(poses: list[tuple[int, int]], window_ns: int = 10_000_000_000) 
     return (end[0] - start[0]) / (end[1] - start[1])
 
 
+def loss_check(summary: dict, best_effort: set) -> tuple[str, bool]:
+    """``(figure text, passed)`` of the losses in a ``bag_summary.yaml``.
+
+    Reliable topics must lose nothing, by sequence gaps or against their publishers' counters;
+    a best-effort topic's losses (``/clock``, by ROS convention) are printed, not failed, by
+    either count.
+    """
+    def named(counts):
+        return ', '.join(f'{t} {n}' for t, n in counts.items()) or 'none'
+
+    topics = summary['topics']
+    lost = {t: v['lost'] for t, v in topics.items() if v['lost'] and t not in best_effort}
+    gaps = {t: v['publisher_counter_gap'] for t, v in topics.items()
+            if v.get('publisher_counter_gap') and t not in best_effort}
+    best_effort_lost = {t: max(v['lost'], v.get('publisher_counter_gap', 0))
+                        for t, v in topics.items() if t in best_effort
+                        and (v['lost'] or v.get('publisher_counter_gap'))}
+    text = (f"{sum(lost.values())} of {summary['messages']} ({named(lost)}), "
+            f"{sum(gaps.values())} against the publishers' counters ({named(gaps)}), status "
+            f"{summary['status']}; best effort lost: {named(best_effort_lost)}")
+    return text, not lost and not gaps and summary['status'] == 'ok'
+
+
 def checks(duration_s: float, out: Path, samples: dict, namespace: str = NAMESPACE):
     """``[(name, figure text, passed)]`` of a finished soak run in ``out``."""
     from vibsep_ros import interface
@@ -141,19 +164,8 @@ def checks(duration_s: float, out: Path, samples: dict, namespace: str = NAMESPA
         out / 'bag')['topics_with_message_count'] if any(
         q.get('reliability') == 'best_effort'
         for q in t['topic_metadata'].get('offered_qos_profiles') or [])}
-    lost = {t: v['lost'] for t, v in summary['topics'].items() if v['lost']}
-    reliable_lost = sum(n for t, n in lost.items() if t not in best_effort)
-    gaps = {t: v['publisher_counter_gap'] for t, v in summary['topics'].items()
-            if v.get('publisher_counter_gap')}
-    counter_gaps = sum(gaps.values())
-    named = lambda counts: ', '.join(f'{t} {n}' for t, n in counts.items()) or 'none'  # noqa: E731
     results.append(('lost messages, reliable topics (bag_summary.yaml)',
-                    f"{reliable_lost} of {summary['messages']} "
-                    f"({named({t: n for t, n in lost.items() if t not in best_effort})}), "
-                    f"{counter_gaps} against the publishers' counters ({named(gaps)}), "
-                    f"status {summary['status']}; best effort lost: "
-                    f"{named({t: n for t, n in lost.items() if t in best_effort})}",
-                    reliable_lost == 0 and counter_gaps == 0 and summary['status'] == 'ok'))
+                    *loss_check(summary, best_effort)))
     poses, reports = read_bag(out / 'bag', namespace)
     if len(reports) < 2 or len(poses) < 2:
         return [*results, ('simulator reports and poses in the bag', 'too few', False)]

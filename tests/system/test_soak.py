@@ -33,6 +33,19 @@ def test_rss_growth_is_measured_over_the_window():
     assert soak.rss_window_start(600.0) == 120.0
 
 
+@pytest.mark.parametrize('clock, pose, passed', [
+    ({'lost': 44, 'publisher_counter_gap': 44}, {'lost': 0, 'publisher_counter_gap': 0}, True),
+    ({'lost': 0}, {'lost': 0, 'publisher_counter_gap': 1}, False),
+    ({'lost': 0}, {'lost': 2, 'publisher_counter_gap': 0}, False),
+])
+def test_losses_fail_on_reliable_topics_only(clock, pose, passed):
+    summary = {'messages': 1000, 'status': 'ok',
+               'topics': {'/clock': clock, '/soak/frame/pose': pose}}
+    text, ok = soak.loss_check(summary, {'/clock'})
+    assert ok is passed, text
+    assert ('/clock 44' in text) is (clock['lost'] == 44)
+
+
 def test_soak_of_60_s_passes_every_check(tmp_path):
     result = subprocess.run(['bash', str(REPO / 'launch_scripts' / 'soak.sh'), '--duration', '60',
                              '--out', str(tmp_path / 'soak')], capture_output=True, text=True,
