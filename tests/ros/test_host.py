@@ -7,6 +7,7 @@ from ament_index_python.packages import get_package_prefix
 
 from vibsep_ros import supervisor
 from vibsep_ros.host import NODES, parse
+from vibsep_ros.supervision import restart_arguments, restart_command
 
 EXECUTABLES = Path(get_package_prefix('vibsep_ros')) / 'lib' / 'vibsep_ros'
 
@@ -62,3 +63,27 @@ def test_shared_leaves_out_disabled_nodes_and_needs_two_to_host():
 def test_a_host_is_stopped_with_the_recorders_last():
     assert 'host' in supervisor.RECORDERS
     assert not supervisor.is_late('host_3')
+
+
+def test_a_restarted_host_gives_each_node_it_holds_its_own_restart_arguments():
+    """As the same nodes restarted in processes of their own: the logger continues its bag,
+    and each node gets back the parameters changed on it (the drive's are not the host's)."""
+    (_, host), *_ = commands('--shared')
+    changed = {'logger': {'drain_period': 0.04}, 'visualizer': {'motion_scale': 30.0},
+               'motor': {'kp': 0.25}}
+    argv, extra = restart_command('host', host, {}, changed)
+    assert argv[0] == host[0]
+    before, after = dict(parse(host[1:])), dict(parse(argv[1:]))
+    assert list(after) == list(before)
+    for name, arguments in after.items():
+        added = restart_arguments(name, {}, changed.get(name))
+        assert arguments == before[name] + added
+    assert after['logger'][-4:] == ['-p', 'drain_period:=0.04', '-p', 'append:=true']
+    assert after['visualizer'][-2:] == ['-p', 'motion_scale:=30.0']
+    assert after['monitor'] == before['monitor']
+    assert extra == ['-p', 'drain_period:=0.04', '-p', 'append:=true',
+                     '-p', 'motion_scale:=30.0']
+    # Any other node: its command and its own arguments, as before hosts.
+    drive = dict(commands('--shared'))['motor']
+    assert restart_command('motor', drive, {}, changed) == (
+        [*drive, '-p', 'kp:=0.25'], ['-p', 'kp:=0.25'])

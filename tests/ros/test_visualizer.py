@@ -285,16 +285,55 @@ def test_rrd_segments_each_hold_their_samples(tmp_path, retain, left):
     for index in range(4):
         if index:
             segments.next_segment()
-        recording.log('world/frame/box', rr.Boxes3D(half_sizes=[[1, 1, 1]]), static=True)
-        recording.send_columns('plots/coordinates/x', indexes=[rr.TimeColumn(
-            TIMELINE, duration=np.array([index, index + 1], dtype='timedelta64[s]'))],
-            columns=rr.Scalars.columns(scalars=[float(index), index + 0.5]))
+        _log_segment_samples(recording, index)
     recording.flush()
     recording.disconnect()
-    assert sorted(p.name for p in tmp_path.glob('*.rrd')) == left
-    for name in left:
+    _assert_segments_hold_their_samples(tmp_path, left)
+
+
+def _log_segment_samples(recording, index):
+    """The static geometry and two samples of segment ``index``: ``index`` and ``index + 0.5``."""
+    recording.log('world/frame/box', rr.Boxes3D(half_sizes=[[1, 1, 1]]), static=True)
+    recording.send_columns('plots/coordinates/x', indexes=[rr.TimeColumn(
+        TIMELINE, duration=np.array([index, index + 1], dtype='timedelta64[s]'))],
+        columns=rr.Scalars.columns(scalars=[float(index), index + 0.5]))
+
+
+def _assert_segments_hold_their_samples(folder, names):
+    assert sorted(p.name for p in folder.glob('*.rrd')) == names
+    for name in names:
         index = int(name[2:6])
-        assert _scalars(tmp_path / name, '/plots/coordinates/x') == [index, index + 0.5]
+        assert _scalars(folder / name, '/plots/coordinates/x') == [index, index + 0.5]
+
+
+@pytest.mark.parametrize('retain, aged_s, left', [
+    ({}, 0.0, ['s_0000.rrd', 's_0001.rrd', 's_0002.rrd']),
+    ({'retain_bytes': 1}, 0.0, ['s_0002.rrd']),
+    # The first segment was last written two hours ago, the second just now.
+    ({'retain_duration': 3600.0}, 7200.0, ['s_0001.rrd', 's_0002.rrd']),
+])
+def test_segments_already_there_are_kept_numbered_after_and_counted(tmp_path, retain, aged_s,
+                                                                     left):
+    """A restarted visualizer (same output) continues the numbering instead of overwriting
+    ``s_0000.rrd``; the segments it finds count toward the limits, aged by their file times."""
+    before = rr.RecordingStream('vibsep', recording_id='before')
+    segments = RrdSegments(before, tmp_path / 's.rrd', segment_duration=1e6)
+    _log_segment_samples(before, 0)
+    segments.next_segment()
+    _log_segment_samples(before, 1)
+    before.flush()
+    before.disconnect()
+    if aged_s:
+        written = (tmp_path / 's_0000.rrd').stat().st_mtime - aged_s
+        os.utime(tmp_path / 's_0000.rrd', (written, written))
+
+    after = rr.RecordingStream('vibsep', recording_id='after')
+    again = RrdSegments(after, tmp_path / 's.rrd', segment_duration=1e6, **retain)
+    assert again.segments[-1][0].name == 's_0002.rrd'
+    _log_segment_samples(after, 2)
+    after.flush()
+    after.disconnect()
+    _assert_segments_hold_their_samples(tmp_path, left)
 
 
 def _view_names(path):
@@ -408,6 +447,21 @@ def test_serve_sink_listens_on_localhost_only(ros, tmp_path):
         visualizer.destroy_node()
     assert listening == {grpc_port: {'127.0.0.1'}, web_port: {'127.0.0.1'}}
     assert _listening({grpc_port, web_port}) == {}
+
+
+def test_a_recording_already_there_is_kept_and_the_next_goes_beside_it(ros, tmp_path):
+    """A visualizer started again with the same output (restarted by ``--respawn``) writes
+    ``v.1.rrd``, then ``v.2.rrd``, and leaves the earlier recordings as they were."""
+    context, _, _ = ros
+    contents = []
+    for _ in range(3):
+        visualizer = Visualizer(context=context, parameter_overrides=[
+            Parameter('output', value=str(tmp_path / 'v.rrd'))])
+        visualizer.destroy_node()
+        contents.append({p.name: p.read_bytes() for p in tmp_path.glob('*.rrd')})
+    assert sorted(contents[-1]) == ['v.1.rrd', 'v.2.rrd', 'v.rrd']
+    assert contents[-1]['v.rrd'] == contents[0]['v.rrd'] != b''
+    assert contents[-1]['v.1.rrd'] == contents[1]['v.1.rrd'] != b''
 
 
 def test_rrd_file_is_0644_whatever_the_umask(ros, tmp_path):

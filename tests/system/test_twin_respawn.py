@@ -10,23 +10,17 @@ import os
 import signal
 import time
 
-import numpy as np
 import pytest
-from rosbags.highlevel import AnyReader
-from twin_harness import Probe, Twin, domain_for, stamp_ns
+from twin_harness import Probe, Twin, assert_bag_continued_losing_at_most, domain_for, stamp_ns
 
 from vibsep_ros import interface
 
 DOMAIN_ID = domain_for(21)
 NAMESPACE = '/respawn'
 POSE_TOPIC = interface.resolve(NAMESPACE, interface.FRAME_POSE)
-STATE_PERIOD_NS = 5_000_000  # the simulator's default 200 Hz state grid
-# The issue's bounds: poses back within 3 s of a simulator's SIGKILL; a killed logger loses
-# at most the last second before the kill.
+# The issue's bounds: poses back within 3 s of a simulator's SIGKILL (at a subscriber that
+# was running all along); a killed logger loses at most the last second before the kill.
 POSES_BACK_S = 3.0
-# Longest delay seen between a new publisher's first message and a running subscriber's
-# discovery of it (Fast DDS, this machine: 0.25-2.2 s in 2 of 6 trials), with margin.
-DISCOVERY_LAG_S = 3.0
 LOGGER_LOSS_S = 1.0
 SPEED = 60.0
 
@@ -75,14 +69,14 @@ def test_killed_simulator_comes_back_from_rest_and_the_logger_notes_it(twin):
          if stamp_ns(m.header.stamp) < before), key=lambda pair: pair[0])
     resumed_after = received_at - killed
     # The restarted simulator runs from rest at t = 0 in real time, so the first pose received
-    # was published its stamp after the simulator's start: that start is when the twin's poses
-    # resumed. This probe sees them later by its discovery of the new publisher, which lags by
-    # up to ~2.2 s beside a running subscriber (measured; a DDS matter, not the respawn's).
+    # was published its stamp after the simulator's start. The two agree when this probe takes
+    # the new simulator's messages at once: its standby's participant was discovered before
+    # the kill (vibsep_ros.runtime.prepare; a participant created at the restart was seen by a
+    # running subscriber up to ~3 s late, 3.4 s and over 8 s in two runs of this test).
     published_after = resumed_after - stamp_ns(message.header.stamp) * 1e-9
     print(f'poses back {resumed_after:.2f} s after the SIGKILL at this probe; the restarted '
           f'simulator published from {published_after:.2f} s')
-    assert published_after < POSES_BACK_S
-    assert resumed_after < POSES_BACK_S + DISCOVERY_LAG_S
+    assert resumed_after < POSES_BACK_S
     # From rest at t = 0, not from the last state: the stamps went back (the wait above), and
     # the first one received is no later than the wall time since the kill (real time from 0).
     # The probe may match the new publisher a second or two after its first poses.
@@ -144,21 +138,4 @@ def test_killed_logger_continues_the_bag_losing_at_most_the_last_second(twin):
         f'received {POSE_TOPIC}', '0')) > 200, 30.0, 'the restarted logger recording')
     assert process.stop() == 0, process.log()
 
-    with AnyReader([bag]) as reader:
-        connections = [c for c in reader.connections if c.topic == POSE_TOPIC]
-        stamps = np.array([stamp_ns(reader.deserialize(raw, c.msgtype).header.stamp)
-                           for c, _, raw in reader.messages(connections=connections)])
-        counted = sum(1 for _ in reader.messages())
-        assert counted == reader.message_count
-    files = sorted(p.name for p in bag.glob('*.mcap'))
-    assert files == ['bag_0.mcap', 'bag_1.mcap'], files
-    # The simulator restarted once in this module (stamps went back once): look at the run
-    # the logger was killed in, from the restart on.
-    back = np.flatnonzero(np.diff(stamps) < 0)
-    run = stamps[back[0] + 1:] if len(back) else stamps
-    kept = run[run <= killed_stamp - int(LOGGER_LOSS_S * 1e9)]
-    grid = np.arange(kept[0], kept[-1] + 1, STATE_PERIOD_NS)
-    missing = np.setdiff1d(grid, kept)
-    assert missing.size == 0, f'{missing.size} poses missing before the kill'
-    assert kept[-1] >= killed_stamp - int(LOGGER_LOSS_S * 1e9) - STATE_PERIOD_NS
-    assert run[-1] > killed_stamp + 1_000_000_000  # and the new split file goes on after it
+    assert_bag_continued_losing_at_most(bag, POSE_TOPIC, killed_stamp, LOGGER_LOSS_S)

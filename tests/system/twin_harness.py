@@ -8,18 +8,21 @@ import subprocess
 import time
 from pathlib import Path
 
+import numpy as np
 import rclpy
 from rcl_interfaces.msg import Log
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import QoSProfile
+from rosbags.highlevel import AnyReader
 
 from vibsep_ros import interface
-from vibsep_ros.interface import ns_from_stamp as stamp_ns  # noqa: F401  (for the tests)
+from vibsep_ros.interface import ns_from_stamp as stamp_ns
 
 REPO = Path(__file__).resolve().parents[2]
 TWIN_SH = REPO / 'launch_scripts' / 'twin.sh'
 START_TIMEOUT_S = 90.0
+STATE_PERIOD_NS = 5_000_000  # the simulator's default 200 Hz state grid
 
 
 def domain_for(offset):
@@ -30,10 +33,11 @@ def domain_for(offset):
 class Twin:
     """One ``twin.sh`` process group; ``stop()`` is Ctrl-C."""
 
-    def __init__(self, log_path, *args, domain_id, env=None, prefix=(), logger=False):
+    def __init__(self, log_path, *args, domain_id, env=None, prefix=(), logger=False,
+                 rerun=False):
         self.log_path = Path(log_path)
         environment = dict(os.environ, ROS_DOMAIN_ID=str(domain_id), **(env or {}))
-        recorders = ['--no-rerun'] if logger else ['--no-log', '--no-rerun']
+        recorders = [*([] if logger else ['--no-log']), *([] if rerun else ['--no-rerun'])]
         with open(self.log_path, 'wb') as log:
             self.process = subprocess.Popen(
                 [*prefix, 'bash', str(TWIN_SH), *recorders, *args],
@@ -91,6 +95,29 @@ class Twin:
                 os.killpg(int(match.group(1)), signal.SIGKILL)
             except ProcessLookupError:
                 pass
+
+
+def assert_bag_continued_losing_at_most(bag, topic, killed_stamp, loss_s):
+    """A bag whose logger was killed (at pose stamp ``killed_stamp``, ns) and restarted:
+    readable whole, two split files, every pose of ``topic`` on the state grid up to
+    ``loss_s`` before the kill, and poses after it in the new file."""
+    with AnyReader([bag]) as reader:
+        connections = [c for c in reader.connections if c.topic == topic]
+        stamps = np.array([stamp_ns(reader.deserialize(raw, c.msgtype).header.stamp)
+                           for c, _, raw in reader.messages(connections=connections)])
+        counted = sum(1 for _ in reader.messages())
+        assert counted == reader.message_count
+    files = sorted(p.name for p in bag.glob('*.mcap'))
+    assert files == ['bag_0.mcap', 'bag_1.mcap'], files
+    # A simulator restarted before (the stamps went back): the run the logger was killed in.
+    back = np.flatnonzero(np.diff(stamps) < 0)
+    run = stamps[back[-1] + 1:] if len(back) else stamps
+    kept = run[run <= killed_stamp - int(loss_s * 1e9)]
+    grid = np.arange(kept[0], kept[-1] + 1, STATE_PERIOD_NS)
+    missing = np.setdiff1d(grid, kept)
+    assert missing.size == 0, f'{missing.size} poses missing before the kill'
+    assert kept[-1] >= killed_stamp - int(loss_s * 1e9) - STATE_PERIOD_NS
+    assert run[-1] > killed_stamp + 1_000_000_000  # and the new split file goes on after it
 
 
 class Probe:

@@ -57,6 +57,16 @@ def parse(argv):
     return nodes
 
 
+def with_node_arguments(argv, extra):
+    """A host's command ``argv`` (its executable first) with ``extra[name]`` added to node
+    ``name``'s ROS arguments (a restarted host's ``-p`` for each node it holds)."""
+    executable, *rest = argv
+    command = [executable]
+    for name, node_args in parse(rest):
+        command += [NODE_FLAG, name, *node_args, *extra.get(name, ())]
+    return command
+
+
 def main(args=None):
     # Imported here: the supervisor imports NODES, and its start-up is on the first pose's path.
     from rclpy.experimental import EventsExecutor

@@ -1,16 +1,47 @@
 """What every vibsep node shares: parameter descriptors and the jazzy-demo main loop."""
 
 import signal
+import sys
 import threading
 
 import rclpy
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 
 EXIT_BAD_CONFIGURATION = 2
 STOP_POLL_S = 0.1  # s; longest a stop signal waits for the spin loop to see it
+
+# The placeholder node of a participant started before its node was known (:func:`prepare`).
+_prepared: Node | None = None
+
+
+def prepare(name: str) -> None:
+    """Start this process's DDS participant now, for a node whose command line comes later.
+
+    A new participant is found by the others only after an exchange that often waits for a
+    reliable discovery writer's heartbeat: on this project's 2-core machine a running
+    subscriber received a new process's first message 0.3 to 2.8 s after its publisher was
+    created (half of 15 trials over 2 s), against 0.06 s at most for a new publisher of a
+    participant already discovered. A standby (:mod:`vibsep_ros.standby`) calls this while it
+    waits: its participant, held by a hidden placeholder node ``_standby_<name>``, is known to
+    every other one by the time it takes over, and the next :func:`run_nodes` creates its nodes
+    in it.
+    """
+    global _prepared
+    rclpy.init(args=[], signal_handler_options=SignalHandlerOptions.NO)
+    _prepared = Node(f'_standby_{name}', start_parameter_services=False, enable_rosout=False)
+
+
+def release_prepared() -> None:
+    """Shut down the participant of :func:`prepare` if no node took it (a standby not needed)."""
+    global _prepared
+    if _prepared is not None:
+        _prepared.destroy_node()
+        _prepared = None
+        rclpy.try_shutdown()
 
 
 def descriptor(description, type_, *, floating=None, integer=None, constraints=''):
@@ -90,20 +121,35 @@ def run_nodes(nodes, configuration_errors, args=None, *, executor_class=SingleTh
     int
         Process exit code: 0 after a clean stop, 2 for a bad configuration.
     """
-    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    global _prepared
+    placeholder, _prepared = _prepared, None
+    if placeholder is None:
+        rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    else:
+        # The context was made before the command line was known: the command line's ROS
+        # arguments become each node's own, as a host gives them (vibsep_ros.host).
+        ros_arguments = list(sys.argv[1:] if args is None else args)
+        nodes = [(node_class, {'cli_args': ros_arguments, 'use_global_arguments': False,
+                               **kwargs}, logger_name)
+                 for node_class, kwargs, logger_name in nodes]
     stop = threading.Event()
     previous = {number: signal.signal(number, lambda *_: stop.set())
                 for number in (signal.SIGINT, signal.SIGTERM)}
     created = []
     try:
-        for node_class, kwargs, logger_name in nodes:
-            try:
-                created.append(node_class(**kwargs))
-            except (ParameterException, *configuration_errors) as error:
-                rclpy.logging.get_logger(logger_name).fatal(f'cannot start: {error}')
-                for node in reversed(created):
-                    node.destroy_node()
-                return EXIT_BAD_CONFIGURATION
+        try:
+            for node_class, kwargs, logger_name in nodes:
+                try:
+                    created.append(node_class(**kwargs))
+                except (ParameterException, *configuration_errors) as error:
+                    rclpy.logging.get_logger(logger_name).fatal(f'cannot start: {error}')
+                    for node in reversed(created):
+                        node.destroy_node()
+                    return EXIT_BAD_CONFIGURATION
+        finally:
+            # Once the nodes hold the participant (or none will), the placeholder goes.
+            if placeholder is not None:
+                placeholder.destroy_node()
         executor = executor_class()
         for node in created:
             executor.add_node(node)

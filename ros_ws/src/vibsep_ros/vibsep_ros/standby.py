@@ -9,7 +9,9 @@ would. An empty standard input (the supervisor closed it: not needed) or SIGINT/
 waiting ends it with exit code 0.
 
 Starting a Python node here costs 1 to 4 s of the 2-core machine's time, most of it imports;
-a standby has paid them before the node died. ``twin.sh --respawn`` keeps one for the simulator
+a standby has paid them before the node died. It has also started its DDS participant
+(:func:`vibsep_ros.runtime.prepare`), so the other processes have discovered it already and
+take the new node's messages at once instead of up to about 3 s later. ``twin.sh --respawn`` keeps one for the simulator
 (:data:`vibsep_ros.supervision.STANDBY_NODES`), the node whose absence stops the twin's output.
 """
 
@@ -18,6 +20,8 @@ import os
 import signal
 import sys
 from importlib.metadata import distribution
+
+from vibsep_ros.runtime import prepare, release_prepared
 
 PACKAGE = 'vibsep_ros'
 
@@ -39,8 +43,14 @@ def main(argv=None):
         print(f'standby: no console script {argv[0]!r} in {PACKAGE}', file=sys.stderr)
         return 2
     node_main = entries[0].load()
-    print(f'standby: {argv[0]} ready (pid {os.getpid()})', file=sys.stderr, flush=True)
-    line = sys.stdin.readline()
+    prepare(argv[0])
+    line = ''
+    try:
+        print(f'standby: {argv[0]} ready (pid {os.getpid()})', file=sys.stderr, flush=True)
+        line = sys.stdin.readline()
+    finally:
+        if not line.strip():
+            release_prepared()
     if not line.strip():
         return 0
     command = json.loads(line)

@@ -32,6 +32,7 @@ from rclpy.qos import qos_profile_parameter_events
 from rclpy.signals import SignalHandlerOptions
 
 from vibsep_ros import interface
+from vibsep_ros.host import NODES as HOSTED_NODES, with_node_arguments
 from vibsep_ros.respawn import Backoff
 
 EXIT_BAD_CONFIGURATION = 2  # vibsep_ros.runtime's: a restart cannot fix a configuration
@@ -115,6 +116,37 @@ def restart_arguments(base_name, in_force, changed=None):
             if value is not None and math.isfinite(value):
                 extra += ['-p', f'{parameter}:={value!r}']
     return extra
+
+
+def restart_command(base_name, command, in_force, changed):
+    """The command that restarts node ``base_name`` (``host`` for a ``--shared`` host).
+
+    Parameters
+    ----------
+    base_name : str
+        Node base name, no fleet suffix.
+    command : list of str
+        The command it was first started with.
+    in_force : dict
+        As for :func:`restart_arguments`.
+    changed : dict
+        ``{node base name: {parameter: value}}`` changed at run time (:attr:`TwinWatch.changed`).
+
+    Returns
+    -------
+    argv : list of str
+        The command with the restart's ``-p`` arguments; a host's go to each node it holds
+        (its logger continues its bag like a logger of its own process).
+    extra : list of str
+        Those arguments, for the report.
+    """
+    if base_name != 'host':
+        extra = restart_arguments(base_name, in_force, changed.get(base_name))
+        return [*command, *extra], extra
+    extra_by_node = {name: restart_arguments(name, in_force, changed.get(name))
+                     for name in HOSTED_NODES}
+    return (with_node_arguments(command, extra_by_node),
+            [argument for arguments in extra_by_node.values() for argument in arguments])
 
 
 class TwinWatch:

@@ -58,7 +58,7 @@ from vibsep_ros.supervision import (
     STANDBY_NODES,
     Respawner,
     SupervisorReporter,
-    restart_arguments,
+    restart_command,
 )
 
 PACKAGE = 'vibsep_ros'
@@ -399,8 +399,8 @@ class _Respawning:
         for name in self.respawner.ready(now):
             base, namespace = self.twin_of(name)
             watch = self.reporter.twins[namespace]
-            extra = restart_arguments(base, watch.in_force, watch.changed.get(base))
-            self.restart(name, self.commands[name] + extra)
+            argv, extra = restart_command(base, self.commands[name], watch.in_force, watch.changed)
+            self.restart(name, argv)
             self.respawner.started(name, now)
             report(f'restarted {name} (restart {self.respawner.backoff[name].restarts}'
                    + (f'; {" ".join(extra[1::2])}' if extra else '') + ')')

@@ -30,7 +30,14 @@ from vibsep_ros import interface
 from vibsep_ros.intake import Intake, drain
 from vibsep_ros.interface import stamp_from_ns
 from vibsep_ros.rerun.scene import SPECTRUM_COORDINATES, SeparatorScene, log_message
-from vibsep_ros.rerun.sink import SINKS, RrdSegments, live_recording, open_sink, stop_server
+from vibsep_ros.rerun.sink import (
+    SINKS,
+    RrdSegments,
+    live_recording,
+    open_sink,
+    stop_server,
+    unused_path,
+)
 from vibsep_ros.runtime import descriptor, run
 
 NODE_NAME = 'visualizer'
@@ -60,7 +67,8 @@ class Visualizer(Node):
         self.declare_parameter('sink', 'file', descriptor(
             'where the recording goes: ' + ', '.join(SINKS), string, constraints=str(SINKS)))
         self.declare_parameter('output', 'vibsep.rrd', descriptor(
-            '.rrd file written by the file sink', string))
+            '.rrd file written by the file sink (one already there is kept: the recording goes '
+            'to <stem>.1.rrd ..., or its segments continue the numbering)', string))
         self.declare_parameter('connect_url', 'rerun+http://127.0.0.1:9876/proxy', descriptor(
             'gRPC URL of a running viewer (connect sink)', string))
         self.declare_parameter('grpc_port', 9876, descriptor(
@@ -121,11 +129,11 @@ class Visualizer(Node):
             self._segments = RrdSegments(
                 self.recording, value('output'), segment_duration=value('segment_duration'),
                 retain_bytes=value('retain_bytes'), retain_duration=value('retain_duration'))
-            self.sink_description = f'writing {self._segments.segments[0][0]} and on, ' \
+            self.sink_description = f'writing {self._segments.segments[-1][0]} and on, ' \
                 f'{value("segment_duration"):g} s each'
         else:
             self.sink_description, self._server = open_sink(
-                self.recording, value('sink'), output=value('output'),
+                self.recording, value('sink'), output=str(unused_path(value('output'))),
                 connect_url=value('connect_url'), grpc_port=value('grpc_port'),
                 web_port=value('web_port'), bind=value('bind'))
         self.scene = SeparatorScene(

@@ -2,6 +2,7 @@
 
 import importlib.util
 import os
+import re
 import signal
 import socket
 import subprocess
@@ -113,6 +114,20 @@ def start_server(bind: str, grpc_port: int, web_port: int,
             time.sleep(0.05)  # polling a port: nothing to wait on
 
 
+def unused_path(path) -> Path:
+    """``path``, or if a non-empty file is there, the first free ``<stem>.<n><suffix>`` beside it.
+
+    A live recording started again with the same output (a restarted visualizer) must not
+    truncate the one before it.
+    """
+    path = Path(path)
+    candidate, number = path, 0
+    while candidate.exists() and candidate.stat().st_size > 0:
+        number += 1
+        candidate = path.with_name(f'{path.stem}.{number}{path.suffix}')
+    return candidate
+
+
 def _save(recording: rr.RecordingStream, path) -> None:
     """``recording.save(path)`` into a file created 0644 (the SDK's would follow the umask)."""
     open_recording_file(path, 'wb').close()
@@ -155,6 +170,10 @@ class RrdSegments:
     600 KiB of every blueprint it builds, so one per segment would grow the process without
     bound (:class:`vibsep_ros.rerun.scene.SeparatorScene`, ``blueprint_file``).
 
+    Segments already in the folder (a visualizer restarted by ``twin.sh --respawn``, or a twin
+    run again into the same ``--out``) are kept: numbering continues after the highest one, and
+    they count toward the limits, oldest first, as closed when their file was last written.
+
     Parameters
     ----------
     recording : rerun.RecordingStream
@@ -189,16 +208,38 @@ class RrdSegments:
         self._retain_s = float(retain_duration)
         # [path, monotonic time it was closed (None: open)], oldest first.
         self.segments: list[list] = []
-        self._opened = 0
+        pattern = re.compile(rf'{re.escape(self._output.stem)}_(\d{{4,}})'
+                             rf'{re.escape(self._output.suffix)}')
+        earlier = sorted((int(match.group(1)), path) for path in self._output.parent.glob('*')
+                         if (match := pattern.fullmatch(path.name)))
+        now, wall_now = time.monotonic(), time.time()
+        for _, path in earlier:
+            self.segments.append([path, now - max(0.0, wall_now - path.stat().st_mtime)])
+        self._opened = earlier[-1][0] + 1 if earlier else 0
         self._open()
+        self._drop_oldest()
+
+    def _path(self, number: int) -> Path:
+        return self._output.with_name(f'{self._output.stem}_{number:04d}{self._output.suffix}')
 
     def _open(self) -> None:
-        path = self._output.with_name(
-            f'{self._output.stem}_{self._opened:04d}{self._output.suffix}')
+        path = self._path(self._opened)
         _save(self.recording, path)
         self.segments.append([path, None])
         self._opened += 1
         self._opened_at = time.monotonic()
+
+    def _drop_oldest(self) -> None:
+        """Delete the oldest closed segments while the kept ones exceed a limit."""
+        now = time.monotonic()
+        while len(self.segments) > 1:
+            path, closed_at = self.segments[0]
+            total = sum(p.stat().st_size for p, _ in self.segments if p.exists())
+            if not ((self._retain_s and now - closed_at > self._retain_s) or
+                    (self._retain_bytes and total > self._retain_bytes)):
+                break
+            path.unlink(missing_ok=True)
+            self.segments.pop(0)
 
     def due(self) -> bool:
         """Whether the open segment has lasted ``segment_duration``."""
@@ -215,13 +256,5 @@ class RrdSegments:
         self.recording.flush()
         self.segments[-1][1] = time.monotonic()
         self._open()
-        now = time.monotonic()
-        while len(self.segments) > 1:
-            path, closed_at = self.segments[0]
-            total = sum(p.stat().st_size for p, _ in self.segments if p.exists())
-            if not ((self._retain_s and now - closed_at > self._retain_s) or
-                    (self._retain_bytes and total > self._retain_bytes)):
-                break
-            path.unlink(missing_ok=True)
-            self.segments.pop(0)
+        self._drop_oldest()
         return self.segments[-1][0]

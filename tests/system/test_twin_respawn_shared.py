@@ -1,0 +1,71 @@
+"""twin.sh --shared --respawn: SIGKILL of the host that holds a twin's readers.
+
+The host (logger, visualizer, monitor) is restarted as one process. Its logger continues the
+same bag with a new split file, losing at most the last second before the kill, as a logger of
+its own process does; its visualizer continues the ``.rrd`` segments with the next number and
+leaves the killed one's segment as it was.
+"""
+
+import os
+import signal
+import subprocess
+
+import pytest
+from rerun.chunk import RrdReader
+from twin_harness import Probe, Twin, assert_bag_continued_losing_at_most, domain_for, stamp_ns
+
+from vibsep_ros import interface
+from vibsep_ros.rerun.scene import FRAME_COORDINATES
+
+DOMAIN_ID = domain_for(23)
+NAMESPACE = '/respawn_shared'
+POSE_TOPIC = interface.resolve(NAMESPACE, interface.FRAME_POSE)
+LOGGER_LOSS_S = 1.0  # the issue's bound for a killed logger
+SHOWN_BEFORE_KILL = 400  # poses (2 s) the visualizer has shown before the kill
+
+
+def _count(probe, node, key):
+    return int((probe.status(node) or {}).get(key, '0'))
+
+
+# The killed visualizer never wrote its segment's footer: the reader says so, and scans it.
+@pytest.mark.filterwarnings('ignore:RRD file has no footer')
+def test_killed_host_continues_the_bag_and_the_rrd_segments(tmp_path):
+    out = tmp_path / 'rec'
+    process = Twin(tmp_path / 'twin.log', '--namespace', NAMESPACE, '--shared', '--respawn',
+                   '--no-sensors', '--speed', '60', '--out', str(out), domain_id=DOMAIN_ID,
+                   logger=True, rerun=True)
+    probe = Probe(DOMAIN_ID, NAMESPACE)
+    try:
+        probe.wait_for_twin()
+        shown = f'shown/{interface.FRAME_POSE}'
+        probe.spin_until(lambda: _count(probe, 'visualizer', shown) > SHOWN_BEFORE_KILL, 60.0,
+                         'the hosted visualizer showing poses')
+        pid = process.newest_pid('host')
+        os.kill(pid, signal.SIGKILL)
+        killed_stamp = stamp_ns(probe.received[interface.FRAME_POSE][-1].header.stamp)
+        process.newest_pid('host', after=pid)
+        assert f'host exited with code {-signal.SIGKILL}' in process.log()
+        probe.clear()
+        probe.spin_until(lambda: _count(probe, 'logger', f'received {POSE_TOPIC}') > 200
+                         and _count(probe, 'visualizer', shown) > 200, 60.0,
+                         'the restarted host recording and showing')
+        assert process.stop() == 0, process.log()
+    finally:
+        probe.close()
+        process.kill()
+    assert 'append:=true' in process.log()
+
+    assert_bag_continued_losing_at_most(out / 'bag', POSE_TOPIC, killed_stamp, LOGGER_LOSS_S)
+
+    segments = sorted(p.name for p in out.glob('*.rrd'))
+    assert segments == ['twin_0000.rrd', 'twin_0001.rrd'], segments
+    # The killed visualizer's segment is its own, as it left it: the frame's coordinates up to
+    # the kill (the last chunks it had not flushed are gone with it).
+    plotted = f'/plots/coordinates/{FRAME_COORDINATES[0]}'
+    killed = [chunk for chunk in RrdReader(out / 'twin_0000.rrd').stream()
+              if chunk.entity_path == plotted and not chunk.is_static]
+    assert killed, 'no frame coordinates in the killed segment'
+    verified = subprocess.run(['rerun', 'rrd', 'verify', str(out / 'twin_0001.rrd')],
+                              capture_output=True, text=True, timeout=120)
+    assert verified.returncode == 0, verified.stderr
