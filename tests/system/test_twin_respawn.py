@@ -22,6 +22,9 @@ POSE_TOPIC = interface.resolve(NAMESPACE, interface.FRAME_POSE)
 # was running all along); a killed logger loses at most the last second before the kill.
 POSES_BACK_S = 3.0
 LOGGER_LOSS_S = 1.0
+# Poses (5 s) the logger has counted before it is killed: more than the restarted logger has
+# counted by its first report, which tells its reports from the killed one's.
+RECORDED_BEFORE_KILL = 1000
 SPEED = 60.0
 
 
@@ -128,14 +131,18 @@ def test_killed_logger_continues_the_bag_losing_at_most_the_last_second(twin):
     process, probe, bag = twin
     probe.clear()
     probe.spin_until(lambda: len(probe.received[interface.FRAME_POSE]) > 10, 10.0, 'poses')
+    recorded = f'received {POSE_TOPIC}'
+    probe.spin_until(lambda: probe.count('logger', recorded) > RECORDED_BEFORE_KILL, 30.0,
+                     'the logger recording')
     pid = process.newest_pid('logger')
     # The newest pose this probe has is no later than the newest the logger has.
     os.kill(pid, signal.SIGKILL)
     killed_stamp = stamp_ns(probe.received[interface.FRAME_POSE][-1].header.stamp)
     process.newest_pid('logger', after=pid)
     probe.clear()
-    probe.spin_until(lambda: int((probe.status('logger') or {}).get(
-        f'received {POSE_TOPIC}', '0')) > 200, 30.0, 'the restarted logger recording')
+    probe.spin_until(
+        lambda: probe.count_since_restart('logger', recorded, RECORDED_BEFORE_KILL) > 200, 30.0,
+        'the restarted logger recording')
     assert process.stop() == 0, process.log()
 
     assert_bag_continued_losing_at_most(bag, POSE_TOPIC, killed_stamp, LOGGER_LOSS_S)

@@ -21,11 +21,9 @@ DOMAIN_ID = domain_for(23)
 NAMESPACE = '/respawn_shared'
 POSE_TOPIC = interface.resolve(NAMESPACE, interface.FRAME_POSE)
 LOGGER_LOSS_S = 1.0  # the issue's bound for a killed logger
-SHOWN_BEFORE_KILL = 400  # poses (2 s) the visualizer has shown before the kill
-
-
-def _count(probe, node, key):
-    return int((probe.status(node) or {}).get(key, '0'))
+# Poses (5 s) shown and recorded before the kill: more than a restarted node has counted by
+# its first report, which tells its reports from the killed one's.
+SHOWN_BEFORE_KILL = 1000
 
 
 # The killed visualizer never wrote its segment's footer: the reader says so, and scans it.
@@ -38,18 +36,20 @@ def test_killed_host_continues_the_bag_and_the_rrd_segments(tmp_path):
     probe = Probe(DOMAIN_ID, NAMESPACE)
     try:
         probe.wait_for_twin()
-        shown = f'shown/{interface.FRAME_POSE}'
-        probe.spin_until(lambda: _count(probe, 'visualizer', shown) > SHOWN_BEFORE_KILL, 60.0,
-                         'the hosted visualizer showing poses')
+        shown, recorded = f'shown/{interface.FRAME_POSE}', f'received {POSE_TOPIC}'
+        probe.spin_until(lambda: probe.count('visualizer', shown) > SHOWN_BEFORE_KILL
+                         and probe.count('logger', recorded) > SHOWN_BEFORE_KILL, 60.0,
+                         'the hosted visualizer showing and the logger recording poses')
         pid = process.newest_pid('host')
         os.kill(pid, signal.SIGKILL)
         killed_stamp = stamp_ns(probe.received[interface.FRAME_POSE][-1].header.stamp)
         process.newest_pid('host', after=pid)
         assert f'host exited with code {-signal.SIGKILL}' in process.log()
         probe.clear()
-        probe.spin_until(lambda: _count(probe, 'logger', f'received {POSE_TOPIC}') > 200
-                         and _count(probe, 'visualizer', shown) > 200, 60.0,
-                         'the restarted host recording and showing')
+        probe.spin_until(
+            lambda: probe.count_since_restart('logger', recorded, SHOWN_BEFORE_KILL) > 200
+            and probe.count_since_restart('visualizer', shown, SHOWN_BEFORE_KILL) > 200, 60.0,
+            'the restarted host recording and showing')
         assert process.stop() == 0, process.log()
     finally:
         probe.close()

@@ -210,6 +210,24 @@ class Probe:
                     return {kv.key: kv.value for kv in status.values}
         return None
 
+    def count(self, node_name, key):
+        """Newest integer value ``key`` of the diagnostics of ``node_name`` (0 before any)."""
+        return int((self.status(node_name) or {}).get(key, '0'))
+
+    def count_since_restart(self, node_name, key, before):
+        """Newest count ``key`` of ``node_name`` once a report has counted from below ``before``.
+
+        0 until a restarted node has reported. A report of the killed node still queued here
+        carries its old count (at least ``before``) and is passed over: it would otherwise
+        look like the restarted node's progress.
+        """
+        wanted = interface.resolve(self.namespace, node_name)
+        counts = [int(value.value) for array in self.received[interface.DIAGNOSTICS]
+                  for status in array.status if status.name == wanted
+                  for value in status.values if value.key == key]
+        restarted = next((index for index, count in enumerate(counts) if count < before), None)
+        return 0 if restarted is None else counts[-1]
+
     def fresh_status(self, node_name, timeout=10.0):
         """Diagnostics of ``node_name`` published after this call."""
         self.received[interface.DIAGNOSTICS].clear()

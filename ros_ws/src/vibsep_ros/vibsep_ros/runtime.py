@@ -1,5 +1,6 @@
 """What every vibsep node shares: parameter descriptors and the jazzy-demo main loop."""
 
+import os
 import signal
 import sys
 import threading
@@ -21,18 +22,21 @@ _prepared: Node | None = None
 def prepare(name: str) -> None:
     """Start this process's DDS participant now, for a node whose command line comes later.
 
-    A new participant is found by the others only after an exchange that often waits for a
-    reliable discovery writer's heartbeat: on this project's 2-core machine a running
-    subscriber received a new process's first message 0.3 to 2.8 s after its publisher was
-    created (half of 15 trials over 2 s), against 0.06 s at most for a new publisher of a
-    participant already discovered. A standby (:mod:`vibsep_ros.standby`) calls this while it
-    waits: its participant, held by a hidden placeholder node ``_standby_<name>``, is known to
-    every other one by the time it takes over, and the next :func:`run_nodes` creates its nodes
-    in it.
+    A new participant's endpoints are often found late by the others: on this project's 2-core
+    machine a running subscriber received a new process's first message a median 0.75 s and up
+    to 4.8 s after its publisher was created (over 1 s in 5 of 12 trials), against 0.06 s at
+    most for a new publisher of a participant already discovered
+    (``launch_scripts/bench_discovery.py``). Most delays fall just under Fast DDS's 3 s
+    announcement period, as if a first exchange were lost and repeated a period later. A
+    standby (:mod:`vibsep_ros.standby`) calls this while it waits: its participant, held by a
+    hidden placeholder node ``_standby_<name>_<pid>``, is known to every other one by the time
+    it takes over, and the next :func:`run_nodes` creates its nodes in it.
     """
     global _prepared
     rclpy.init(args=[], signal_handler_options=SignalHandlerOptions.NO)
-    _prepared = Node(f'_standby_{name}', start_parameter_services=False, enable_rosout=False)
+    # Hidden (leading underscore) and unique: a fleet has one standby per twin.
+    _prepared = Node(f'_standby_{name}_{os.getpid()}', start_parameter_services=False,
+                     enable_rosout=False)
 
 
 def release_prepared() -> None:
