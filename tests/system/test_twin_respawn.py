@@ -22,6 +22,7 @@ POSE_TOPIC = interface.resolve(NAMESPACE, interface.FRAME_POSE)
 # was running all along); a killed logger loses at most the last second before the kill.
 POSES_BACK_S = 3.0
 LOGGER_LOSS_S = 1.0
+LOGGER_HOLE_S = 2.5  # s of poses the bag may miss around a logger's kill (see the test)
 # Poses (5 s) the logger has counted before it is killed: more than the restarted logger has
 # counted by its first report, which tells its reports from the killed one's.
 RECORDED_BEFORE_KILL = 1000
@@ -134,6 +135,7 @@ def test_killed_logger_continues_the_bag_losing_at_most_the_last_second(twin):
     recorded = f'received {POSE_TOPIC}'
     probe.spin_until(lambda: probe.count('logger', recorded) > RECORDED_BEFORE_KILL, 30.0,
                      'the logger recording')
+    probe.spin_until(lambda: 'standby: logger ready' in process.log(), 60.0, 'the standby')
     pid = process.newest_pid('logger')
     # The newest pose this probe has is no later than the newest the logger has.
     os.kill(pid, signal.SIGKILL)
@@ -145,4 +147,7 @@ def test_killed_logger_continues_the_bag_losing_at_most_the_last_second(twin):
         'the restarted logger recording')
     assert process.stop() == 0, process.log()
 
-    assert_bag_continued_losing_at_most(bag, POSE_TOPIC, killed_stamp, LOGGER_LOSS_S)
+    hole_s = assert_bag_continued_losing_at_most(bag, POSE_TOPIC, killed_stamp, LOGGER_LOSS_S)
+    # The logger's standby takes over with its participant discovered already: 0.83-0.89 s
+    # of poses missed here, against 3.2 s for a logger process started afresh.
+    assert hole_s < LOGGER_HOLE_S

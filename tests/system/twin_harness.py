@@ -100,7 +100,8 @@ class Twin:
 def assert_bag_continued_losing_at_most(bag, topic, killed_stamp, loss_s):
     """A bag whose logger was killed (at pose stamp ``killed_stamp``, ns) and restarted:
     readable whole, two split files, every pose of ``topic`` on the state grid up to
-    ``loss_s`` before the kill, and poses after it in the new file."""
+    ``loss_s`` before the kill, and poses after it in the new file. Returns the longest
+    stretch of missing poses, s."""
     with AnyReader([bag]) as reader:
         connections = [c for c in reader.connections if c.topic == topic]
         stamps = np.array([stamp_ns(reader.deserialize(raw, c.msgtype).header.stamp)
@@ -118,6 +119,11 @@ def assert_bag_continued_losing_at_most(bag, topic, killed_stamp, loss_s):
     assert missing.size == 0, f'{missing.size} poses missing before the kill'
     assert kept[-1] >= killed_stamp - int(loss_s * 1e9) - STATE_PERIOD_NS
     assert run[-1] > killed_stamp + 1_000_000_000  # and the new split file goes on after it
+    # The hole: what the killed logger had not flushed, and what was sent until the restarted
+    # one's subscriptions matched.
+    hole_ns = int(np.diff(run).max())
+    print(f'the bag misses {hole_ns * 1e-9:.2f} s of poses around the kill')
+    return hole_ns * 1e-9
 
 
 class Probe:

@@ -36,11 +36,13 @@ from vibsep_ros.host import NODES as HOSTED_NODES, with_node_arguments
 from vibsep_ros.respawn import Backoff
 
 EXIT_BAD_CONFIGURATION = 2  # vibsep_ros.runtime's: a restart cannot fix a configuration
-# Nodes kept as a pre-imported standby process (vibsep_ros.standby): the simulator, whose
-# absence stops every stream of the twin; its restart then takes a fraction of a second of
-# node set-up instead of 1 to 4 s of imports on a loaded 2-core machine. The others restart
-# afresh (the simulator keeps the drive's last setpoint; a recorder's gap is its own).
-STANDBY_NODES = ('simulator',)
+# Nodes kept as a pre-imported standby process with its DDS participant discovered already
+# (vibsep_ros.standby): the simulator, whose absence stops every stream of the twin, and the
+# logger, whose absence is a hole in the bag. Their restart then takes a fraction of a second
+# of node set-up instead of 1 to 4 s of imports on a loaded 2-core machine and up to ~5 s of
+# discovery. The others restart afresh (the simulator keeps the drive's last setpoint; the
+# visualizer's gap is in a view, the monitor's and diagnosis' in figures a window long).
+STANDBY_NODES = ('simulator', 'logger')
 
 
 class Respawner:
