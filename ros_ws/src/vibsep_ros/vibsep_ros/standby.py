@@ -11,8 +11,9 @@ waiting ends it with exit code 0.
 Starting a Python node here costs 1 to 4 s of the 2-core machine's time, most of it imports;
 a standby has paid them before the node died. It has also started its DDS participant
 (:func:`vibsep_ros.runtime.prepare`), so the other processes have discovered it already and
-take the new node's messages at once instead of up to about 3 s later. ``twin.sh --respawn`` keeps one for the simulator
-(:data:`vibsep_ros.supervision.STANDBY_NODES`), the node whose absence stops the twin's output.
+take the new node's messages at once instead of up to about 5 s later. ``twin.sh --respawn``
+keeps one for the simulator, the node whose absence stops the twin's output, and one for the
+logger, whose absence is a hole in the bag (:data:`vibsep_ros.supervision.STANDBY_NODES`).
 """
 
 import json
