@@ -123,7 +123,13 @@ def achieved_rtf(poses: list[tuple[int, int]], window_ns: int = 10_000_000_000) 
     pose of smallest lag in the first and in the last 10 s is a prompt delivery, so simulation
     time over receive time between those two is the real-time factor -- unmoved by single
     late deliveries on a loaded machine.
+
+    A pose stamped 0 is left out: it is the simulator's initial state, published as it starts,
+    while its schedule begins at its first tick, some 20-50 ms later. Taken as the prompt pose
+    of the first window it made a 60 s run with a core kept busy read 0.9994 (0.999998
+    without it; a constant lag of 31 ms against it throughout, no overrun).
     """
+    poses = [pose for pose in poses if pose[0] != 0]
     first_stamp, last_stamp = poses[0][0], poses[-1][0]
     start = min((p for p in poses if p[0] < first_stamp + window_ns), key=lambda p: p[1] - p[0])
     end = min((p for p in poses if p[0] > last_stamp - window_ns), key=lambda p: p[1] - p[0])

@@ -24,6 +24,11 @@ def test_achieved_rtf_ignores_late_deliveries(rtf):
     poses = list(zip(stamps.tolist(), received.astype(np.int64).tolist(), strict=True))
     # One delivery latency (ms, exponential) at each end of 60 s: 1e-4 at most.
     assert soak.achieved_rtf(poses) == pytest.approx(rtf, abs=1e-4)
+    # The initial state, published 50 ms before the simulator's schedule begins, is left out:
+    # taken as the first window's prompt pose it would add 50 ms of wall time (below 0.9995).
+    early = [(0, poses[0][1] - 50_000_000), *poses[1:]]
+    assert soak.achieved_rtf(early) == pytest.approx(rtf, abs=1e-4)
+    assert (poses[-1][0] - early[0][0]) / (poses[-1][1] - early[0][1]) < rtf - 5e-4
 
 
 def test_rss_growth_is_measured_over_the_window():
