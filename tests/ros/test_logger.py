@@ -14,6 +14,7 @@ from numpy.testing import assert_allclose
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
+from rclpy.serialization import serialize_message
 from rosbags.highlevel import AnyReader
 from rosgraph_msgs.msg import Clock
 from std_msgs.msg import Float64
@@ -231,6 +232,38 @@ def test_publisher_sequences_jump_after_a_first_stray_message_not_counted_later_
     for sequence in [477, *range(494, 600), *range(603, 700)]:
         sequences.add(sequence, publishers=1)
     assert (sequences.gaps, sequences.publishers) == (3, 1)
+
+
+def test_messages_sent_before_the_subscription_are_recorded_and_their_gaps_are_no_loss(
+        ros, tmp_path):
+    """A volatile reader in a process whose other readers repair their history (twin.sh
+    --shared) is handed some of those repairs: messages sent before it subscribed, with holes
+    (a fresh-clone run counted 279 'lost' on three IMUs so). They are recorded; their missing
+    numbers and the jump to the first message sent after the subscription are not counted; a
+    gap after it is."""
+    context, executor, add = ros
+    source = add(Node('source', namespace=NAMESPACE, context=context))
+    source.create_publisher(PoseStamped, interface.FRAME_POSE, interface.STATE_QOS)
+    logger = add(make_logger(context, tmp_path / 'bag'))
+    topic = interface.resolve(NAMESPACE, interface.FRAME_POSE)
+    spin_until(executor, lambda: logger._recorded.get(topic) is not None,
+               what='the logger subscribing')
+    stats = logger._stats[topic]
+    assert stats.owed_from_ns > 0
+
+    def record(sequence, sent_ns):
+        info = {'source_timestamp': sent_ns, 'received_timestamp': time.time_ns(),
+                'publication_sequence_number': sequence}
+        logger._record(topic, stats, serialize_message(_pose(sequence)), info, 1)
+
+    before = [*range(100, 140), 162, 193, *range(252, 260)]
+    for sequence in before:
+        record(sequence, stats.owed_from_ns - 1_000_000_000 + sequence * 1000)
+    for sequence in range(400, 420):
+        record(sequence, stats.owed_from_ns + sequence * 1000)
+    assert (stats.received, stats.lost) == (len(before) + 20, 0)
+    record(425, stats.owed_from_ns + 425 * 1000)
+    assert (stats.sequence_gaps, stats.lost) == (5, 5)
 
 
 def test_publisher_sequences_messages_of_publishers_gone_meanwhile_are_no_gap():

@@ -37,6 +37,7 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, SetParametersResult
 from rclpy.node import Node
 from rclpy.parameter import Parameter
+from rclpy.qos import DurabilityPolicy
 from rclpy.serialization import deserialize_message
 
 from vibsep_ros import interface
@@ -147,6 +148,9 @@ class TopicStats:
     # Source time of the first message received (ns): a base report before it would count
     # what was sent before this logger subscribed.
     first_source_ns: int | None = None
+    # Wall time (ns) the volatile subscription was created: messages sent before it are not owed
+    # to it, and their numbers and the jump after them are not counted (0: all are owed).
+    owed_from_ns: int = 0
     counter_gap: int = 0
     # The publisher's count went down: its node was restarted (the count starts again).
     counter_restarts: int = 0
@@ -446,6 +450,12 @@ class BagLogger(Node):
     def _create_subscription(self, topic: str, type_name: str, stats: TopicStats,
                              publishers) -> None:
         qos = subscription_qos([p.qos_profile for p in publishers], self._queue_depth)
+        # A volatile reader can still be handed messages sent before it existed: in a process
+        # whose other readers of the topic repair their history (twin.sh --shared), the repairs
+        # reach every reader of the process. A logger of a shared host took 230 IMU samples
+        # published 0.37-0.81 s before it subscribed, with 279 numbers missing among them, and
+        # then the stream whole from the first sample sent after it subscribed.
+        stats.owed_from_ns = time.time_ns() if qos.durability == DurabilityPolicy.VOLATILE else 0
         subscription = self._intake.subscribe(message_class(type_name), topic, qos, raw=True)
         self._recorded[topic] = subscription
         self.get_logger().info(
@@ -485,14 +495,16 @@ class BagLogger(Node):
 
     def _record(self, topic, stats, data, info, publishers) -> None:
         stats.received += 1
-        stats.count_arrival(info['source_timestamp'])
-        stats.check_counter()
+        owed = info['source_timestamp'] >= stats.owed_from_ns
+        if owed:
+            stats.count_arrival(info['source_timestamp'])
+            stats.check_counter()
         received_ns = info['received_timestamp']
         if not self._first_receive_ns:
             self._first_receive_ns = received_ns
         self._last_receive_ns = received_ns
         sequence = info['publication_sequence_number']
-        if sequence:
+        if sequence and owed:
             stats.sequences.add(sequence, publishers)
         if self.writer is None:
             return
