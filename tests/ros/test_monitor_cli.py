@@ -78,9 +78,17 @@ def write_rosbags_bag(path, data, namespace):
     return path
 
 
-def assert_json_figures(printed, expected, tolerance=1e-6):
+def assert_json_figures(printed, expected, tolerance=1e-6, *, data=None, end=None, with_shaft=False):
+    """The printed figures equal ``expected``; with ``data``, the window is the one of samples
+    ``[:end]`` with the speed from the joint states or the fundamental as ``with_shaft`` says."""
     result = json.loads(printed)
-    assert set(result) == {'speed_rpm', 'sensors', 'spread'}
+    assert set(result) == {'speed_rpm', 'sensors', 'spread', 'window'}
+    if data is not None:
+        stop = len(data.stamps_ns) if end is None else end
+        assert result['window'] == {
+            'end_ns': int(data.stamps_ns[stop - 1]), 'samples': round(imu_signals.WINDOW_S * data.rate),
+            'rate_hz': pytest.approx(data.rate, rel=1e-9),
+            'speed_source': 'shafts/joint_states' if with_shaft else 'fundamental'}
     assert list(result['sensors']) == list(expected.sensors)
     assert_allclose(result['speed_rpm'], expected.speed_rpm, rtol=tolerance)
     for name, point in expected.sensors.items():
@@ -104,7 +112,7 @@ def test_json_figures_equal_the_core_figures_of_the_last_window(tmp_path, data, 
     bag = writer(tmp_path / 'bag', data, namespace)
     result = run_vibsep('monitor', str(bag), '--json')
     assert result.returncode == 0, result.stderr
-    assert_json_figures(result.stdout, imu_signals.expected_figures(data))
+    assert_json_figures(result.stdout, imu_signals.expected_figures(data), data=data)
     # One .mcap file of the bag reads the same.
     single = run_vibsep('monitor', str(next(Path(bag).glob('*.mcap'))), '--json')
     assert single.returncode == 0, single.stderr
@@ -134,7 +142,16 @@ def test_the_newest_window_ends_at_the_newest_joint_state(tmp_path, data):
     result = run_vibsep('monitor', str(bag), '--json')
     assert result.returncode == 0, result.stderr
     assert_json_figures(result.stdout, imu_signals.expected_figures(data, end=len(data.stamps_ns) - 2,
-                                                                   with_shaft=True))
+                                                                   with_shaft=True),
+                        data=data, end=len(data.stamps_ns) - 2, with_shaft=True)
+
+
+def test_without_joint_states_the_speed_comes_from_the_fundamental(tmp_path, data):
+    """--no-joint-states computes what the monitor node does with use_joint_states false."""
+    bag = write_project_bag(tmp_path / 'bag', data, '/vibsep', joints=True)
+    result = run_vibsep('monitor', str(bag), '--json', '--no-joint-states')
+    assert result.returncode == 0, result.stderr
+    assert_json_figures(result.stdout, imu_signals.expected_figures(data), data=data)
 
 
 def _bag_without_imu(path, data):

@@ -1,6 +1,7 @@
 """Simulator and motor nodes over real DDS in a private context and executor."""
 
 import functools
+import itertools
 import math
 import os
 import subprocess
@@ -390,19 +391,35 @@ def test_real_time_factor_paces_simulation_time(ros, rtf):
     # No catch-up bound within reach: a starved process catches up instead of re-anchoring.
     node = add(simulator(context, real_time_factor=rtf, max_catch_up_steps=1_000_000))
     spin_until(executor, lambda: node._sim.step_count > 20, what='the first ticks')
-    anchor = node._anchor_wall, node._anchor_step
+    anchor_wall, anchor_step = node._anchor_wall, node._anchor_step
+    dt = node._sim.dt
+    ticks = []  # (target step, wall at entry, step reached, wall at exit) of each tick
+    advance = node._advance_to
+
+    def recorded(target_step):
+        entered = time.monotonic()
+        advance(target_step)
+        ticks.append((target_step, entered, node._sim.step_count, time.monotonic()))
+
+    node._advance_to = recorded
     lags = []
     start_wall = time.monotonic()
     while time.monotonic() - start_wall < 1.5:
         executor.spin_once(timeout_sec=0.01)
-        sim_s = (node._sim.step_count - anchor[1]) * node._sim.dt
-        lags.append((time.monotonic() - anchor[0]) * rtf - sim_s)  # wall read last: lag >= 0
+        sim_s = (node._sim.step_count - anchor_step) * dt
+        lags.append((time.monotonic() - anchor_wall) * rtf - sim_s)  # wall read last: lag >= 0
     # Paced, never re-anchored: simulation time is rtf x wall time since the anchor, never
-    # ahead of it, and right after a prompt tick less than one state period behind (the
-    # smallest lag is a prompt tick's, whatever else the machine is doing).
-    assert (node._anchor_wall, node._anchor_step) == anchor and node._overruns == 0
+    # ahead of it. Each tick reads the wall clock between the end of the tick before and its
+    # own start, and integrates to that instant: its end state lies between rtf x those two
+    # walls, however long the ticks take on this CPU (less one step of flooring; 1 ns is the
+    # resolution of the clock readings).
+    assert (node._anchor_wall, node._anchor_step) == (anchor_wall, anchor_step) and node._overruns == 0
     assert min(lags) >= 0.0
-    assert min(lags[len(lags) // 2:]) < STEP_NS * 1e-9
+    assert len(ticks) >= 2
+    for (_, _, _, previous_exit), (target, entered, reached, _) in itertools.pairwise(ticks):
+        assert reached == target
+        assert (reached - anchor_step) * dt <= (entered - anchor_wall) * rtf + 1e-9
+        assert (reached - anchor_step + 1) * dt > (previous_exit - anchor_wall) * rtf - 1e-9
 
 
 def test_late_wake_up_is_caught_up_within_the_bound_and_counted(ros):

@@ -28,6 +28,8 @@ FLOOD_S = float(os.environ.get('VIBSEP_FLOOD_S', '2'))
 COMMAND_RATE_HZ = 10_000.0
 PARAMETER_RATE_HZ = 100.0
 LAST_COMMAND = 66.5  # rad/s, valid and unlike any other command sent
+#: Every fifth parameter set asks for this trail_duration, out of its range and refused.
+OUT_OF_RANGE_TRAIL = -1.0
 # Every tenth command is invalid (refused, the previous valid one stays).
 INVALID = (math.nan, -1.0, 1e9, math.inf)
 STATE_TOPICS = [interface.resolve(NAMESPACE, t) for t in (
@@ -46,7 +48,8 @@ def flood(probe, duration):
     Returns
     -------
     tuple
-        (commands sent, parameter sets sent, parameter answers (successful flags))
+        (commands sent, ``[(trail_duration requested, successful), ...]`` of the parameter
+        sets in the order sent)
     """
     rng = np.random.default_rng(7)
     # The parameter services' own QoS (depth 1000): with the services default (10) a client
@@ -55,8 +58,8 @@ def flood(probe, duration):
         NAMESPACE, f'{interface.SIMULATOR_NODE}/set_parameters'), qos_profile=qos_profile_parameters)
     assert client.wait_for_service(timeout_sec=30.0)
     message = interface.TOPICS[interface.SPEED_CMD][0]()
-    sent = sets = 0
-    futures = []
+    sent = 0
+    requested, futures = [], []
     started = time.monotonic()
     while (elapsed := time.monotonic() - started) < duration:
         while sent < elapsed * COMMAND_RATE_HZ:
@@ -64,17 +67,19 @@ def flood(probe, duration):
                             else float(rng.uniform(30.0, 90.0)))
             probe.speed.publish(message)
             sent += 1
-        while sets < elapsed * PARAMETER_RATE_HZ:
+        while len(requested) < elapsed * PARAMETER_RATE_HZ:
             # Every fifth set is out of range and refused; the others change the trails.
-            value = -1.0 if sets % 5 == 4 else 0.4 + 0.1 * (sets % 2)
+            index = len(requested)
+            value = OUT_OF_RANGE_TRAIL if index % 5 == 4 else 0.4 + 0.1 * (index % 2)
             request = SetParameters.Request(parameters=[parameter('trail_duration', value)])
+            requested.append(value)
             futures.append(client.call_async(request))
-            sets += 1
         probe.executor.spin_once(timeout_sec=0)
     probe.command_speed(LAST_COMMAND)
     probe.spin_until(lambda: all(f.done() for f in futures), 30.0, 'parameter answers')
     probe.node.destroy_client(client)
-    return sent + 1, sets, [f.result().results[0].successful for f in futures]
+    return sent + 1, [(value, f.result().results[0].successful)
+                      for value, f in zip(requested, futures, strict=True)]
 
 
 @pytest.fixture
@@ -104,7 +109,8 @@ def test_flood_of_commands_and_parameter_sets(twin):
                      'the logger recording')
     before = probe.fresh_status(interface.SIMULATOR_NODE)
     probe.clear()
-    sent, sets, answers = flood(probe, FLOOD_S)
+    sent, answers = flood(probe, FLOOD_S)
+    sets = len(answers)
     during = [float(r['real_time_factor_achieved']) for r in simulator_reports(probe)]
 
     # The drive ends on the last (valid) command and counted what it took.
@@ -113,7 +119,11 @@ def test_flood_of_commands_and_parameter_sets(twin):
     motor = probe.fresh_status(interface.MOTOR_NODE)
     taken = int(motor['commands_accepted']) + int(motor['commands_rejected'])
     assert 0 < taken <= sent
-    assert answers.count(False) == (sets + 1) // 5  # the out-of-range ones only
+    # Each set answered as its value deserves: the out-of-range ones refused, all others taken.
+    wrong = [(index, value, successful) for index, (value, successful) in enumerate(answers)
+             if successful != (value != OUT_OF_RANGE_TRAIL)]
+    assert not wrong, f'{len(wrong)} of {sets} parameter sets answered wrongly (index, value, successful): {wrong[:5]}'
+    assert any(value == OUT_OF_RANGE_TRAIL for value, _ in answers)
     # The simulator is back at RTF 1 after (whatever it went through during the flood): one
     # 20 ms tick in a 1 s report is the resolution of the achieved RTF.
     def recovered():

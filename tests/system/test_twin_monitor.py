@@ -57,23 +57,33 @@ def test_recorded_figures_equal_the_live_metrics_of_the_same_window(recorded_run
     live = [message for _, message in received]
     newest = live[-1]
     table = {status.name: {item.key: item.value for item in status.values} for status in newest.status}
-    end_ns = int(table['corner_1']['window_end_ns'])
+    window = table['spread']
+    end_ns = int(window['window_end_ns'])
     assert end_ns == newest.header.stamp.sec * 10**9 + newest.header.stamp.nanosec
-    result = subprocess.run([VIBSEP, 'monitor', str(bag), '--json', '--at', f'{end_ns * 1e-9:.9f}'],
-                            capture_output=True, text=True, timeout=120)
+    # The same window means the same samples and the same phase reference: a monitor whose
+    # joint-state ring did not cover the window (its reader matched after the IMUs' on a busy
+    # machine) took the speed from the fundamental, and so does the offline run then.
+    same_reference = [] if window['speed_source'] == 'shafts/joint_states' else ['--no-joint-states']
+    result = subprocess.run([VIBSEP, 'monitor', str(bag), '--json', '--at', f'{end_ns * 1e-9:.9f}',
+                             *same_reference], capture_output=True, text=True, timeout=120)
     assert result.returncode == 0, result.stderr
     offline = json.loads(result.stdout)
+    assert offline['window'] == {'end_ns': end_ns, 'samples': int(window['samples']),
+                                 'rate_hz': float(window['rate_hz']), 'speed_source': window['speed_source']}
     assert list(offline['sensors']) == list(interface.DEFAULT_SENSOR_NAMES)
+    # The same samples through the same code (window_figures): equal but for the rounding of a
+    # float's repr in the message (17 digits) and summation order.
+    rtol = 1e-12
     worst = 0.0
     for name, figures in offline['sensors'].items():
         for key in FIGURE_KEYS:
-            assert_allclose(figures[key], float(table[name][key]), rtol=0.01, err_msg=f'{name} {key}')
+            assert_allclose(figures[key], float(table[name][key]), rtol=rtol, err_msg=f'{name} {key}')
             worst = max(worst, abs(figures[key] / float(table[name][key]) - 1))
-    assert_allclose(offline['speed_rpm'], float(table['spread']['speed_rpm']), rtol=0.01)
+    assert_allclose(offline['speed_rpm'], float(window['speed_rpm']), rtol=rtol)
     for key in FIGURE_KEYS:
-        assert_allclose(offline['spread'][key], float(table['spread'][key]), rtol=0.01, err_msg=f'spread {key}')
-    print(f'live vs offline figures of the window ending at {end_ns * 1e-9:.3f} s: '
-          f'largest relative difference {worst:.2e}')
+        assert_allclose(offline['spread'][key], float(window[key]), rtol=rtol, err_msg=f'spread {key}')
+    print(f'live vs offline figures of the window ending at {end_ns * 1e-9:.3f} s '
+          f'(speed from {window["speed_source"]}): largest relative difference {worst:.2e}')
 
 
 def _deviation(probe):

@@ -34,6 +34,9 @@ def build_parser():
                         help='whose sensors, when the bag holds several machines')
     parser.add_argument('--harmonics', type=int, default=DEFAULT_HARMONICS, metavar='N',
                         help='shaft orders fitted (default %(default)s)')
+    parser.add_argument('--no-joint-states', dest='use_joint_states', action='store_false',
+                        help="ignore shafts/joint_states: speed and phase from the signals' fundamental "
+                             '(as the monitor node with use_joint_states false)')
     return parser
 
 
@@ -47,8 +50,11 @@ def _check(args):
 
 
 def bag_figures(bag, *, window_s=DEFAULT_WINDOW_S, at_s=None, namespace=None,
-                harmonics=DEFAULT_HARMONICS):
+                harmonics=DEFAULT_HARMONICS, use_joint_states=True):
     """Figures of the last window of a bag, and the recording they came from.
+
+    With ``use_joint_states`` false the recorded joint states are ignored and the speed comes
+    from the signals' fundamental.
 
     Returns
     -------
@@ -58,7 +64,17 @@ def bag_figures(bag, *, window_s=DEFAULT_WINDOW_S, at_s=None, namespace=None,
     end_ns = None if at_s is None else round(at_s * 1e9)
     recording = read_sensor_recording(bag, namespace=namespace)
     return recording, window_figures(recording.stamps, recording.accelerations, window_s=window_s,
-                                     harmonics=harmonics, shaft=recording.shaft, end_ns=end_ns)
+                                     harmonics=harmonics, end_ns=end_ns,
+                                     shaft=recording.shaft if use_joint_states else None)
+
+
+def as_json(result):
+    """The JSON form: the figures, and under ``window`` where the window lies and its phase
+    reference (the ``monitor/metrics`` keys ``window_end_ns``, ``samples``, ``rate_hz``,
+    ``speed_source``)."""
+    return {**result.figures.as_dict(),
+            'window': {'end_ns': result.end_ns, 'samples': result.samples, 'rate_hz': result.rate,
+                       'speed_source': result.speed_source}}
 
 
 def _cell(value):
@@ -86,11 +102,12 @@ def main(argv=None):
     try:
         _check(args)
         recording, result = bag_figures(args.bag, window_s=args.window, at_s=args.at,
-                                        namespace=args.namespace, harmonics=args.harmonics)
+                                        namespace=args.namespace, harmonics=args.harmonics,
+                                        use_joint_states=args.use_joint_states)
     except (BagReadError, ValueError, OSError, yaml.YAMLError) as error:
         print(f'vibsep monitor: {error}'.replace('\n', ' '), file=sys.stderr)
         return EXIT_USAGE
-    print(json.dumps(result.figures.as_dict()) if args.json else format_table(recording, result))
+    print(json.dumps(as_json(result)) if args.json else format_table(recording, result))
     return 0
 
 
