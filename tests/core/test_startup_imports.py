@@ -1,6 +1,6 @@
 """What the ``vibsep`` command imports: heavy packages only on the paths that use them.
 
-Start-up time is measured in launch_scripts/bench_startup.py; here each path runs in a fresh
+Start-up time is measured in launch_scripts/bench/bench_startup.py; here each path runs in a fresh
 interpreter and the test checks ``sys.modules`` afterwards, which no machine load can change.
 """
 

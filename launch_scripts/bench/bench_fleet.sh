@@ -3,10 +3,10 @@
 # own namespace, logger and Rerun recorder) holding RTF 1, 0 overruns and 0 lost messages;
 # --shared: twin.sh --shared (each twin's logger, visualizer, monitor, diagnosis in one process).
 #
-#   bash launch_scripts/bench_fleet.sh [--shared] [--window S] [--max-twins N] [--quick]
+#   bash launch_scripts/bench/bench_fleet.sh [--shared] [--window S] [--max-twins N] [--quick]
 set -euo pipefail
-REPO="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
+REPO="$(cd "$(dirname "${BASH_SOURCE[0]}")/../.." && pwd)"
 bash "$REPO/launch_scripts/setup_env.sh"
 # shellcheck source=/dev/null
 source "$REPO/launch_scripts/env.sh"
-exec python "$REPO/launch_scripts/bench_ros.py" --fleet "$@"
+exec python "$REPO/launch_scripts/bench/bench_ros.py" --fleet "$@"

@@ -14,7 +14,7 @@ same). Rerun's allocator is mimalloc; ``MIMALLOC_PURGE_DELAY`` is set as the pac
 either sent again into every segment (as the visualizer did up to this change: rerun-sdk 0.41 keeps
 ~600 KiB of each blueprint built) or sent once and kept in ``bench.rbl`` (as it does now).
 
-    python launch_scripts/bench_rrd_memory.py [--duration 600] [--runs 3 4 5]
+    python launch_scripts/bench/bench_rrd_memory.py [--duration 600] [--runs 3 4 5]
 """
 
 import argparse
@@ -26,6 +26,7 @@ import tempfile
 from pathlib import Path
 from types import SimpleNamespace as Message
 
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # launch_scripts/: machine.py, soak.py
 from machine import cpu_model
 from soak import PAGE_KB, rss_window_start
 

@@ -1,22 +1,22 @@
 #!/usr/bin/env bash
 # All benchmarks, printed as figures and ratios measured in this one run on this machine:
 #   1. the core: real-time factors (fixed-step, adaptive, naive sympy+solve_ivp, MuJoCo), cost
-#      per evaluation and per step, sweep throughput (launch_scripts/bench.py);
+#      per evaluation and per step, sweep throughput (launch_scripts/bench/bench.py);
 #   2. the live twin: simulator (with and without the IMUs) and motor CPU at real time as ratios
 #      against the bare physics, overruns, first pose after start, command latency, fastest
 #      real-time factor, and a full twin.sh (logger, visualizer, monitor, diagnosis) per
-#      process (launch_scripts/bench_ros.py, picture in out/bench_ros.png);
+#      process (launch_scripts/bench/bench_ros.py, picture in out/bench_ros.png);
 #   3. the logger: throughput and CPU at the twin's rates, loss under a 10x burst
-#      (launch_scripts/bench_logger.py);
+#      (launch_scripts/bench/bench_logger.py);
 #   4. the fleet: the largest number of full twins (twin.sh --fleet N --shared) holding real time
 #      with 0 overruns and 0 lost messages, and the CPU per twin at each N
-#      (launch_scripts/bench_fleet.sh);
+#      (launch_scripts/bench/bench_fleet.sh);
 #   5. start-up: whole processes of `vibsep --help` and `vibsep simulate --duration 8` against
-#      the bare interpreter and the numba floor (launch_scripts/bench_startup.py).
+#      the bare interpreter and the numba floor (launch_scripts/bench/bench_startup.py).
 #
-#   bash launch_scripts/bench.sh [--quick]
+#   bash launch_scripts/bench/bench.sh [--quick]
 set -euo pipefail
-repo="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
+repo="$(cd "$(dirname "${BASH_SOURCE[0]}")/../.." && pwd)"
 bash "$repo/launch_scripts/setup_env.sh"
 # shellcheck source=/dev/null
 source "$repo/launch_scripts/env.sh"
@@ -30,16 +30,16 @@ if [ "${1:-}" = "--quick" ]; then
 fi
 cd "$repo"
 echo "== core =="
-python launch_scripts/bench.py "${quick[@]}"
+python launch_scripts/bench/bench.py "${quick[@]}"
 echo
 echo "== live twin =="
-python launch_scripts/bench_ros.py "${quick[@]}"
+python launch_scripts/bench/bench_ros.py "${quick[@]}"
 echo
 echo "== logger =="
-python launch_scripts/bench_logger.py "${logger_args[@]}"
+python launch_scripts/bench/bench_logger.py "${logger_args[@]}"
 echo
 echo "== fleet =="
-python launch_scripts/bench_ros.py --fleet --shared "${fleet_args[@]}"
+python launch_scripts/bench/bench_ros.py --fleet --shared "${fleet_args[@]}"
 echo
 echo "== start-up =="
-python launch_scripts/bench_startup.py "${quick[@]}"
+python launch_scripts/bench/bench_startup.py "${quick[@]}"

@@ -8,7 +8,7 @@ load of a shared machine falls on all of them alike; the shortest wall time and 
 CPU time (user + system) of each are reported. Then the import breakdown of one
 ``simulate`` (``python -X importtime``) by top-level package.
 
-Usage: ``python launch_scripts/bench_startup.py [--quick]`` (in the environment of
+Usage: ``python launch_scripts/bench/bench_startup.py [--quick]`` (in the environment of
 ``launch_scripts/env.sh``).
 """
 
@@ -23,6 +23,7 @@ import sys
 import time
 from pathlib import Path
 
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # launch_scripts/: machine.py
 from machine import cpu_model
 
 #: Targets of issue 9 for the whole process, s (printed next to the figures, not asserted).

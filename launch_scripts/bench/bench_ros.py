@@ -18,10 +18,10 @@
    process per twin) that hold RTF 1 with 0 overruns and 0 lost messages on the reliable
    topics (best-effort ``/clock`` losses are printed) over the window (default 60 s), trying
    N = 1, 2, ...; N = 1 to 3 are always run, and the CPU per twin of each N is printed with
-   its ratio to N = 1 (launch_scripts/bench_fleet.sh).
+   its ratio to N = 1 (launch_scripts/bench/bench_fleet.sh).
 
-    bash launch_scripts/bench_ros.sh [--window S] [--quick] [--png FILE]
-    bash launch_scripts/bench_ros.sh --fleet [--shared] [--window S] [--max-twins N]
+    bash launch_scripts/bench/bench_ros.sh [--window S] [--quick] [--png FILE]
+    bash launch_scripts/bench/bench_ros.sh --fleet [--shared] [--window S] [--max-twins N]
 """
 
 import argparse
@@ -44,7 +44,8 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 from tqdm import tqdm
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / 'tests' / 'system'))
+sys.path.insert(0, str(Path(__file__).resolve().parents[2] / 'tests' / 'system'))
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # launch_scripts/: machine.py
 from machine import cpu_model
 from twin_harness import TWIN_SH, Probe, Twin, stamp_ns
 

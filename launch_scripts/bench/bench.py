@@ -8,7 +8,7 @@ baseline 1 s) for
 the cost of one evaluation of the equations of motion and of one RK4 step, the sweep
 throughput in cases (8 s each) per second on one and on all cores, and the ratios.
 
-Usage: ``launch_scripts/bench.sh [--quick]``.
+Usage: ``launch_scripts/bench/bench.sh [--quick]``.
 """
 
 from __future__ import annotations
@@ -23,12 +23,14 @@ import time
 from pathlib import Path
 
 import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # launch_scripts/: machine.py
 from machine import cpu_model
 
 from vibsep_core import analysis, integrate, model, params, sweep
 
 #: The MuJoCo model of the same machine is a test oracle: it lives with the tests, not in the product.
-TEST_ORACLES = Path(__file__).resolve().parents[1] / "tests" / "core"
+TEST_ORACLES = Path(__file__).resolve().parents[2] / "tests" / "core"
 PAPER_SECONDS = 10.0
 #: The naive baseline runs at about 0.1x real time: 1 s of the run-up (its step size is set by
 #: the same fast frame dynamics throughout) gives its rate without a two-minute wait.

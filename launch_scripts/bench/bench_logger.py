@@ -9,7 +9,7 @@ rclpy's ``SingleThreadedExecutor``), and the logger that records them. Figures: 
 MB/s written, CPU of one core (from /proc), the ratio to the counting subscriber, and messages
 lost (per topic when any).
 
-    python launch_scripts/bench_logger.py [--window S] [--burst S]
+    python launch_scripts/bench/bench_logger.py [--window S] [--burst S]
 """
 
 import argparse
@@ -26,13 +26,15 @@ import rclpy
 import yaml
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import Pose, PoseArray, PoseStamped, TwistStamped
-from machine import cpu_model
 from rclpy.node import Node
 from rclpy.serialization import deserialize_message, serialize_message
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import Imu, JointState
 from tqdm import tqdm
 from visualization_msgs.msg import Marker, MarkerArray
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # launch_scripts/: machine.py
+from machine import cpu_model
 
 from vibsep_ros import interface
 

@@ -1,6 +1,6 @@
 """Time of one diagnosis of 20 s of data (4 sensors x 500 Hz), against simulating those 20 s.
 
-    python launch_scripts/bench_diagnosis.py [--repeats 5]
+    python launch_scripts/bench/bench_diagnosis.py [--repeats 5]
 
 Prints the median wall time of vibsep_core.diagnosis.diagnose with and without the shaft angle
 and its ratio to the peer in the same run: integrate.simulate of the same 28 s (RK4, 1 ms) and
@@ -9,9 +9,13 @@ sensors.read_trajectory, i.e. making the data. Figures depend on the machine and
 
 import argparse
 import statistics
+import sys
 import time
+from pathlib import Path
 
 import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # launch_scripts/: machine.py
 from machine import cpu_model
 
 from vibsep_core import diagnosis, integrate, sensors

@@ -10,7 +10,7 @@ one core (from /proc), the ratio to the counting subscriber, the size of the rec
 minute, and each receiver's RSS growth over the window as the soak measures it (from minute 2,
 or two thirds of a window shorter than 6 min; sampled every 10 s).
 
-    python launch_scripts/bench_visualizer.py [--window S] [--only-default]
+    python launch_scripts/bench/bench_visualizer.py [--window S] [--only-default]
 """
 
 import argparse
@@ -24,13 +24,15 @@ from pathlib import Path
 import rclpy
 import yaml
 from bench_logger import COUNTER, DOMAIN_ID, NAMESPACE, LoadPublisher, cpu_seconds
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # launch_scripts/: machine.py, soak.py
 from machine import cpu_model
 from soak import SAMPLE_PERIOD_S, rss_growth, rss_window_start, sample_process
 
 from vibsep_ros import interface
 
 # The twin's parameter file (twin.sh passes it to every node).
-TWIN_YAML = Path(__file__).resolve().parents[1] / 'ros_ws/src/vibsep_ros/config/twin.yaml'
+TWIN_YAML = Path(__file__).resolve().parents[2] / 'ros_ws/src/vibsep_ros/config/twin.yaml'
 SHOWN = {interface.resolve(NAMESPACE, t)
          for t in (interface.FRAME_POSE, interface.JOINT_STATES, interface.SIFTING_POINTS)}
 

@@ -7,7 +7,7 @@ differs). A loss counts as found in one seed when the weakened corner has the lo
 factor and its loss exceeds two of its standard deviations. Prints a table (markdown) and
 writes a PNG of the detection rate against loss.
 
-    python launch_scripts/identifiability.py [--seeds 20] [--out out/identifiability.png]
+    python launch_scripts/bench/identifiability.py [--seeds 20] [--out out/identifiability.png]
 """
 
 import argparse

@@ -14,7 +14,7 @@ The two kinds alternate, so that a change in the other load of the machine falls
 alike. The publishers stay alive until the end (a killed one leaves nothing that changes the
 figures: tried by hand). Prints each trial and the median and maximum of each kind.
 
-Usage: ``python launch_scripts/bench_discovery.py [--trials 15] [--settle 4]`` (in the
+Usage: ``python launch_scripts/bench/bench_discovery.py [--trials 15] [--settle 4]`` (in the
 environment of ``launch_scripts/env.sh``; its own ``ROS_DOMAIN_ID`` unless one is set).
 """
 
@@ -26,7 +26,9 @@ import statistics
 import subprocess
 import sys
 import time
+from pathlib import Path
 
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # launch_scripts/: machine.py
 from machine import cpu_model
 
 BACKGROUND_PARTICIPANTS = 5
