@@ -50,7 +50,7 @@ from pathlib import Path
 import sympy as sp
 from sympy.printing.pycode import PythonCodePrinter
 
-from .coordinates import COORDINATE_NAMES, VARIANTS
+from .names import COORDINATE_NAMES, CORNER_SIGNS, VARIANTS
 from .params import PARAM_KEYS, VECTOR_KEYS, VECTOR_LENGTHS
 
 GENERATED_PATH = Path(__file__).parent / "_generated.py"
@@ -214,9 +214,8 @@ def derive(variant: str, euler_form: bool | None = None) -> Derivation:
     rotation_beta = _rot_z(beta)
     leaf_stiffness = rotation_beta * sp.diag(p["k_x"], p["k_y"], p["k_z"]) * rotation_beta.T
     leaf_damping = rotation_beta * sp.diag(p["b_x"], p["b_y"], p["b_z"]) * rotation_beta.T
-    corners = [(sy, sz) for sy in (1, -1) for sz in (1, -1)]  # corner order 1-4
     for (sy, sz), stiffness_factor, damping_factor in zip(
-            corners, p["spring_stiffness_factors"], p["spring_damping_factors"], strict=True):
+            CORNER_SIGNS, p["spring_stiffness_factors"], p["spring_damping_factors"], strict=True):
         point = sp.Matrix([p["x_1"], sy * p["y_1"], sz * p["z_1"]])
         springs.append((point, leaf_stiffness, leaf_damping, stiffness_factor, damping_factor))
     coupling_point = sp.Matrix([-p["r_c"] * sp.cos(beta), p["r_c"] * sp.sin(beta), p["z_5"]])

@@ -51,6 +51,7 @@ from scipy.optimize import least_squares
 from . import analysis, frf, sensors
 from .axes import PAPER_TO_ROS
 from .figures import shaft_speed
+from .names import CORNER_LABELS
 from .params import Params
 
 #: Shortest steady window a diagnosis accepts, s.
@@ -67,8 +68,6 @@ _PHASE_SEGMENTS = 16
 #: Factor change of the central differences that build the affine basis (exact for affine terms).
 _BASIS_STEP = 0.1
 _FACTOR_BOUNDS = (0.0, 3.0)
-#: Corner signs (y, z) in corner order, for the findings.
-CORNER_LABELS = ("+y, +z", "+y, \u2212z", "\u2212y, +z", "\u2212y, \u2212z")
 NO_FAULT = "no fault found"
 
 

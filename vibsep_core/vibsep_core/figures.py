@@ -48,6 +48,7 @@ from scipy.optimize import minimize_scalar
 from . import sifting
 from .analysis import harmonic_amplitude
 from .axes import PAPER_TO_ROS
+from .names import FIGURE_KEYS as FIGURE_KEYS  # re-exported: the monitors import it from here
 from .spectrum import amplitude_spectrum
 
 #: Acceleration of one g in the figures, m/s^2 (the paper's g; vendors quote g-levels with it).
@@ -58,8 +59,6 @@ DEFAULT_HARMONICS = 3
 #: Samples of the synthesised revolution: PCA exact for every fitted order, and the sampled
 #: peak of a harmonic within 1 - cos(pi / 3600) = 4e-7 of the true one.
 _CURVE_SAMPLES = 3600
-#: The keys of one sensor's figures in ``vibsep monitor --json`` and ``monitor/metrics``.
-FIGURE_KEYS = ("stroke_mm", "acceleration_g", "working_angle_deg", "lateral_mm", "rectilinearity")
 
 
 @dataclasses.dataclass(frozen=True)

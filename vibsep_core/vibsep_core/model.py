@@ -14,8 +14,8 @@ import numba
 import numpy as np
 
 from . import _generated
-from .coordinates import COORDINATE_NAMES, VARIANTS
 from .motor import motor_torque
+from .names import COORDINATE_NAMES, VARIANTS as VARIANTS  # re-exported: the nodes import it from here
 from .params import PARAM_INDEX, Params
 
 COORDINATES = COORDINATE_NAMES

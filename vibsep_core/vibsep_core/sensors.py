@@ -43,6 +43,7 @@ import numpy as np
 
 from . import model
 from .axes import PAPER_TO_ROS
+from .names import CORNER_SIGNS, DEFAULT_SENSOR_NAMES
 from .params import ParameterError, Params
 
 #: Highest sensor rate, Hz.
@@ -63,8 +64,7 @@ def corner_positions(params: Params) -> np.ndarray:
     1 = ``(x_1, +y_1, +z_1)``, 2 = ``(x_1, +y_1, -z_1)``, 3 = ``(x_1, -y_1, +z_1)``,
     4 = ``(x_1, -y_1, -z_1)`` (the order of ``spring_stiffness_factors``).
     """
-    return np.array([[params.x_1, y * params.y_1, z * params.z_1]
-                     for y in (1.0, -1.0) for z in (1.0, -1.0)])
+    return np.array([[params.x_1, y * params.y_1, z * params.z_1] for y, z in CORNER_SIGNS])
 
 
 def _nonnegative(field: str, value: object, unit: str) -> float:
@@ -150,9 +150,8 @@ class SensorSet:
 
     @classmethod
     def corners(cls, params: Params, **fields) -> SensorSet:
-        """Sensors ``corner_1`` .. ``corner_4`` at the spring points (:func:`corner_positions`)."""
-        return cls(names=tuple(f"corner_{i}" for i in range(1, 5)), positions=corner_positions(params),
-                   **fields)
+        """Sensors :data:`~vibsep_core.names.DEFAULT_SENSOR_NAMES` at the spring points (:func:`corner_positions`)."""
+        return cls(names=DEFAULT_SENSOR_NAMES, positions=corner_positions(params), **fields)
 
     def replace(self, **changes) -> SensorSet:
         """A validated copy with ``changes`` applied."""

@@ -16,15 +16,11 @@ import argparse
 import os
 import sys
 
+from ..exit_codes import EXIT_BROKEN_PIPE
 from . import frf, modes, plot, ros, runup, simulate, sweep
 from .arguments import run_handler
 
 __all__ = ["EXIT_BROKEN_PIPE", "build_parser", "main"]
-
-#: Exit status when the reader of standard output went away (``vibsep simulate --json | head``):
-#: 128 + SIGPIPE, what the shell reports for ``cat`` or any program killed by SIGPIPE, so that a
-#: ``set -o pipefail`` script sees the same truncation from vibsep as from the other tools.
-EXIT_BROKEN_PIPE = 141
 
 
 def build_parser() -> argparse.ArgumentParser:

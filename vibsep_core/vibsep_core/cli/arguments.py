@@ -6,13 +6,11 @@ import argparse
 import sys
 from typing import TYPE_CHECKING
 
-from ..coordinates import VARIANTS
+from ..exit_codes import EXIT_USAGE
+from ..names import VARIANTS
 
 if TYPE_CHECKING:
     from ..params import Params
-
-#: Exit status of a bad file or value (as argparse's own usage errors).
-EXIT_USAGE = 2
 
 
 def add_parameter_arguments(parser: argparse.ArgumentParser) -> None:

@@ -6,10 +6,8 @@ import argparse
 import sys
 import time
 
+from ..exit_codes import EXIT_INTERRUPTED as EXIT_INTERRUPTED  # re-exported: the tests import it from here
 from .arguments import add_parameter_arguments, params_from_args
-
-#: Exit status of a sweep stopped by Ctrl-C (128 + SIGINT, as a shell reports it).
-EXIT_INTERRUPTED = 130
 
 
 def add_parser(subparsers: argparse._SubParsersAction) -> None:
