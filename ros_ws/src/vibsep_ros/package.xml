@@ -3,7 +3,7 @@
 <package format="3">
   <name>vibsep_ros</name>
   <version>0.1.0</version>
-  <description>Live digital twin of a vibrating separator: simulator and motor nodes over the vibsep_core model</description>
+  <description>Live digital twin of a vibrating separator: the simulator, the motor drive, the MCAP logger, the Rerun visualizer, the monitor of the operating figures, the spring diagnosis, replay and the supervisor, as ROS 2 nodes over the vibsep_core model</description>
   <maintainer email="vibsep@example.com">vibsep developers</maintainer>
   <license>Apache-2.0</license>
 
