@@ -16,4 +16,4 @@ REPO="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 bash "$REPO/launch_scripts/setup_env.sh"
 # shellcheck source=/dev/null
 source "$REPO/launch_scripts/env.sh"
-exec python -m vibsep_ros.supervisor "$@"
+exec python -m vibsep_ros.supervisor.main "$@"

@@ -6,7 +6,7 @@ publisher's creation to its first message received:
 
 - ``fresh``: the process creates its participant and then its publisher at once, as a node
   started afresh does (a respawned node without a standby);
-- ``prepared``: the process creates its participant first (``vibsep_ros.runtime.prepare``, as
+- ``prepared``: the process creates its participant first (``vibsep_ros.common.runtime.prepare``, as
   the simulator's standby does while it waits), waits ``--settle`` s, and creates the publisher
   then, as the standby does when it takes over.
 
@@ -41,7 +41,7 @@ import sys, time
 import rclpy
 from rclpy.node import Node
 from std_msgs.msg import Float64
-from vibsep_ros.runtime import prepare
+from vibsep_ros.common.runtime import prepare
 trial, kind, settle = int(sys.argv[1]), sys.argv[2], float(sys.argv[3])
 if kind == 'prepared':
     prepare(f'bench_{trial}')

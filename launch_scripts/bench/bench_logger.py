@@ -37,6 +37,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # launch_scripts/:
 from machine import cpu_model
 
 from vibsep_ros import interface
+from vibsep_ros.interface import profiles
 
 DOMAIN_ID = 29
 NAMESPACE = '/benchlog'
@@ -145,7 +146,7 @@ class LoadPublisher(Node):
         super().__init__('load', namespace=NAMESPACE)
         self.streams = []
         rng = np.random.default_rng(0)
-        topics = {**interface.TOPICS, **interface.SENSOR_TOPICS}
+        topics = {**profiles.TOPICS, **profiles.SENSOR_TOPICS}
         for name, message, rate in twin_messages() + imu_messages():
             _, qos = topics[name]
             variants = [_randomized(message, rng) for _ in range(VARIANTS)]
@@ -192,7 +193,7 @@ def measure(load: LoadPublisher, receiver: str, seconds: float, factor: float, w
     env = dict(os.environ, ROS_DOMAIN_ID=str(DOMAIN_ID))
     output = workdir / f'{receiver}_{factor:g}x_{"imu" if load.imu else "twin"}'
     if receiver == 'logger':
-        argv = [sys.executable, '-m', 'vibsep_ros.logger', '--ros-args',
+        argv = [sys.executable, '-m', 'vibsep_ros.nodes.logger', '--ros-args',
                 '-p', f'output:={output}', '-p', f'record_namespace:={NAMESPACE}',
                 '-p', 'discovery_period:=0.1']
     else:

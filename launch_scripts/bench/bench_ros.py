@@ -51,6 +51,7 @@ from twin_harness import TWIN_SH, Probe, Twin, stamp_ns
 
 from vibsep_core.integrate import FixedStepSimulator
 from vibsep_ros import interface
+from vibsep_ros.interface import profiles
 
 DOMAIN_ID = 19
 NAMESPACE = '/bench'
@@ -286,7 +287,7 @@ class DiagnosticsWatch:
         self.executor.add_node(self.node)
         self.history = {}  # status name -> list of value dicts
         self.node.create_subscription(DiagnosticArray, interface.DIAGNOSTICS, self._keep,
-                                      interface.DIAGNOSTICS_QOS)
+                                      profiles.DIAGNOSTICS_QOS)
 
     def _keep(self, array):
         received = time.monotonic()

@@ -1,6 +1,6 @@
 """Resident memory of the Rerun scene's file sink: what grows, per chunk, with and without segments.
 
-The visualizer's scene (:class:`vibsep_ros.rerun.scene.SeparatorScene`) is fed the twin's
+The visualizer's scene (:class:`vibsep_ros.viz.scene.SeparatorScene`) is fed the twin's
 messages in this one process, without ROS and as fast as it takes them: pose, joint states and
 sifting points at 200 Hz of simulation time, the monitor's figures of four sensors at 1 Hz and
 the springs' diagnosis every 10 s. Each configuration runs in a fresh process (allocator state
@@ -10,7 +10,7 @@ chunk, and, with segments, the lowest and highest RSS after minute 2 (the sawtoo
 process's threads (each blueprint the SDK builds keeps two).
 Segments are cut by simulation time here (the node cuts by wall-clock time; at real time the
 same). Rerun's allocator is mimalloc; ``MIMALLOC_PURGE_DELAY`` is set as the package sets it
-(``vibsep_ros.rerun``) unless the configuration says otherwise. With segments, the blueprint is
+(``vibsep_ros.viz``) unless the configuration says otherwise. With segments, the blueprint is
 either sent again into every segment (as the visualizer did up to this change: rerun-sdk 0.41 keeps
 ~600 KiB of each blueprint built) or sent once and kept in ``bench.rbl`` (as it does now).
 
@@ -59,13 +59,13 @@ def _header(nanoseconds: int) -> Message:
 def feed(footer: bool, batch_period: float, segment_s: float, resend_blueprint: bool,
          duration_s: float) -> dict:
     """Run the scene over ``duration_s`` of simulation time; RSS samples and chunks sent."""
-    # Not the SDK directly: vibsep_ros.rerun sets the allocator option before it loads it.
+    # Not the SDK directly: vibsep_ros.viz sets the allocator option before it loads it.
     import numpy as np
 
     from vibsep_core.params import load_params
     from vibsep_ros.interface import DEFAULT_SENSOR_NAMES
-    from vibsep_ros.rerun.scene import FIGURES, SeparatorScene, blueprint, spectrum_view_name
-    from vibsep_ros.rerun.sink import live_recording
+    from vibsep_ros.viz.scene import FIGURES, SeparatorScene, blueprint, spectrum_view_name
+    from vibsep_ros.viz.sink import live_recording
 
     rng = np.random.default_rng(1)
     omega = 104.72  # rad/s, the twin's default speed

@@ -96,7 +96,7 @@ def main(argv=None) -> int:
                 runs.append(('visualizer, 3D at every sample', ['-p', 'scene_period:=0.0']))
             for label, extra in runs:
                 output = Path(workdir) / f'{len(results)}.rrd'
-                command = [sys.executable, '-m', 'vibsep_ros.visualizer', '--ros-args', *extra,
+                command = [sys.executable, '-m', 'vibsep_ros.nodes.visualizer', '--ros-args', *extra,
                            '-p', f'output:={output}', '-p', f'record_namespace:={NAMESPACE}']
                 results[label] = measure(load, label, command, args.window, SHOWN)
                 # One file, or the segments <stem>_0000.rrd ... (none deleted in a window).

@@ -1,7 +1,7 @@
 """Synthetic IMU streams for the monitor tests: vibsep_core's virtual sensors over a simulated run.
 
 The expected figures are :func:`vibsep_core.figures.machine_figures` of the last window of the
-same samples, called directly (not through vibsep_ros.monitoring).
+same samples, called directly (not through vibsep_ros.analysis.figures).
 """
 
 import dataclasses
@@ -13,6 +13,7 @@ from sensor_msgs.msg import Imu, JointState
 from vibsep_core import figures, integrate, sensors
 from vibsep_core.params import load_params
 from vibsep_ros import interface
+from vibsep_ros.interface import conversions
 
 RUN_S = 5.0
 WINDOW_S = 2.0
@@ -45,7 +46,7 @@ def signals(**changes):
 
 def imu_message(data, sample, sensor):
     message = Imu()
-    message.header.stamp = interface.stamp_from_ns(int(data.stamps_ns[sample]))
+    message.header.stamp = conversions.stamp_from_ns(int(data.stamps_ns[sample]))
     message.header.frame_id = interface.sensor_frame(data.names[sensor])
     a, w = data.linear_acceleration[sample, sensor], data.angular_velocity[sample, sensor]
     message.linear_acceleration.x, message.linear_acceleration.y, message.linear_acceleration.z = map(float, a)
@@ -57,8 +58,8 @@ def imu_message(data, sample, sensor):
 def joint_message(data, sample):
     angle, speed = float(data.shaft_angle[sample]), float(data.shaft_speed[sample])
     message = JointState(name=list(interface.SHAFT_JOINTS))
-    message.header.stamp = interface.stamp_from_ns(int(data.stamps_ns[sample]))
-    message.position, message.velocity, message.effort = interface.shaft_joint_values(angle, speed, 0.0)
+    message.header.stamp = conversions.stamp_from_ns(int(data.stamps_ns[sample]))
+    message.position, message.velocity, message.effort = conversions.shaft_joint_values(angle, speed, 0.0)
     return message
 
 

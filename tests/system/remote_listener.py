@@ -20,6 +20,7 @@ from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 
 from vibsep_ros import interface
+from vibsep_ros.interface import conversions, profiles
 
 
 def main(namespace, output):
@@ -31,7 +32,7 @@ def main(namespace, output):
     simulator = interface.resolve(namespace, interface.SIMULATOR_NODE)
     with open(output, 'w', buffering=1, encoding='utf-8') as stream:
         def on_pose(message):
-            stream.write(f'pose {time.monotonic():.6f} {interface.ns_from_stamp(message.header.stamp)}\n')
+            stream.write(f'pose {time.monotonic():.6f} {conversions.ns_from_stamp(message.header.stamp)}\n')
 
         def on_diagnostics(array):
             for status in array.status:
@@ -40,9 +41,9 @@ def main(namespace, output):
                     stream.write(f'sim {time.monotonic():.6f} {values["sim_time_s"]} '
                                  f'{values["real_time_factor_achieved"]} {values["overruns"]}\n')
 
-        node.create_subscription(PoseStamped, interface.FRAME_POSE, on_pose, interface.STATE_QOS)
+        node.create_subscription(PoseStamped, interface.FRAME_POSE, on_pose, profiles.STATE_QOS)
         node.create_subscription(DiagnosticArray, interface.DIAGNOSTICS, on_diagnostics,
-                                 interface.DIAGNOSTICS_QOS)
+                                 profiles.DIAGNOSTICS_QOS)
         executor = SingleThreadedExecutor()
         executor.add_node(node)
         while not stop.is_set():

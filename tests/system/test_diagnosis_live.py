@@ -8,6 +8,7 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from twin_harness import Probe, Twin, domain_for
 
 from vibsep_ros import interface
+from vibsep_ros.interface import profiles
 
 NAMESPACE = '/diag_live'
 #: The first estimate needs the start-up, 20 s of samples and one 10 s period.
@@ -23,7 +24,7 @@ def live(tmp_path_factory):
     probe = Probe(domain, NAMESPACE)
     health = []
     probe.node.create_subscription(DiagnosticArray, interface.MONITOR_HEALTH, health.append,
-                                   interface.METRICS_QOS)
+                                   profiles.METRICS_QOS)
     try:
         probe.wait_for_twin()
         yield twin, probe, health, domain

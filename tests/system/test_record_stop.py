@@ -16,6 +16,7 @@ from twin_harness import Probe, domain_for
 
 from vibsep_ros import interface
 from vibsep_ros.bag.writer import read_metadata_file
+from vibsep_ros.interface import profiles
 
 DOMAIN_ID = domain_for(12)
 NAMESPACE = '/stoptest'
@@ -42,7 +43,7 @@ def start_logger(tmp_path):
             # Writes beyond the limit fail with EFBIG, as they fail with ENOSPC on a full disk.
             resource.setrlimit(resource.RLIMIT_FSIZE, (file_size_limit, file_size_limit))
         process = subprocess.Popen(
-            [sys.executable, '-m', 'vibsep_ros.logger', '--ros-args',
+            [sys.executable, '-m', 'vibsep_ros.nodes.logger', '--ros-args',
              '-p', f'output:={bag}', '-p', f'record_namespace:={NAMESPACE}',
              '-p', f'summary_file:={tmp_path / "summary.yaml"}', '-p', f'chunk_size:={chunk_size}',
              '-p', 'discovery_period:=0.1', '-p', 'diagnostics_period:=0.2'],
@@ -87,7 +88,7 @@ def recorded_count(bag):
 @pytest.mark.parametrize('stop_signal', [signal.SIGINT, signal.SIGTERM])
 def test_clean_stop_finishes_bag_with_every_message(ros, start_logger, tmp_path, stop_signal):
     node, executor, probe = ros
-    publisher = node.create_publisher(Float64, 'frame/x', interface.STATE_QOS)
+    publisher = node.create_publisher(Float64, 'frame/x', profiles.STATE_QOS)
     reports = {}
 
     def on_diagnostics(message):
@@ -113,7 +114,7 @@ def test_clean_stop_finishes_bag_with_every_message(ros, start_logger, tmp_path,
 
 def test_sigkill_keeps_all_but_the_last_second(ros, start_logger, tmp_path):
     node, executor, probe = ros
-    publisher = node.create_publisher(Float64, 'frame/x', interface.STATE_QOS)
+    publisher = node.create_publisher(Float64, 'frame/x', profiles.STATE_QOS)
     logger = start_logger(tmp_path / 'bag')
     probe.spin_until(publisher.get_subscription_count, 20, 'logger subscription')
     sent = publish_for(node, executor, publisher, 3.0)
@@ -139,7 +140,7 @@ def test_sigkill_keeps_all_but_the_last_second(ros, start_logger, tmp_path):
 
 def test_full_disk_stops_recording_keeps_the_bag_and_the_node(ros, start_logger, tmp_path):
     node, executor, probe = ros
-    publisher = node.create_publisher(Float64, 'frame/x', interface.STATE_QOS)
+    publisher = node.create_publisher(Float64, 'frame/x', profiles.STATE_QOS)
     errors = []
 
     def on_diagnostics(message):

@@ -13,8 +13,8 @@ from rosgraph_msgs.msg import Clock
 from std_msgs.msg import Float64
 from twin_harness import Probe, domain_for
 
-from vibsep_ros import interface
 from vibsep_ros.bag.writer import BagWriter, QosProfile
+from vibsep_ros.interface import profiles
 
 DOMAIN_ID = domain_for(13)
 TOPIC = '/vibsep/frame/x'
@@ -160,7 +160,7 @@ def test_clock_publishes_the_bag_time(ros, recorded_bag):
     bag, recorded_s = recorded_bag
     ticks = []
     node.create_subscription(Clock, '/clock', lambda m: ticks.append(
-        m.clock.sec * 1_000_000_000 + m.clock.nanosec), interface.CLOCK_QOS)
+        m.clock.sec * 1_000_000_000 + m.clock.nanosec), profiles.CLOCK_QOS)
     received, _ = receive_values(node, executor, bag, ['--clock', '50', '--rate', '2'],
                                  expected=N)
     assert len(received) == N

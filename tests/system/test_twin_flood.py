@@ -21,6 +21,7 @@ from rclpy.qos import qos_profile_parameters
 from twin_harness import Probe, Twin, domain_for
 
 from vibsep_ros import interface
+from vibsep_ros.interface import profiles
 
 DOMAIN_ID = domain_for(22)
 NAMESPACE = '/flood'
@@ -34,7 +35,7 @@ OUT_OF_RANGE_TRAIL = -1.0
 INVALID = (math.nan, -1.0, 1e9, math.inf)
 STATE_TOPICS = [interface.resolve(NAMESPACE, t) for t in (
     interface.FRAME_POSE, interface.FRAME_TWIST, interface.JOINT_STATES,
-    interface.SIFTING_POINTS)] + [interface.resolve(NAMESPACE, t) for t in interface.SENSOR_TOPICS]
+    interface.SIFTING_POINTS)] + [interface.resolve(NAMESPACE, t) for t in profiles.SENSOR_TOPICS]
 
 
 def parameter(name, value):
@@ -57,7 +58,7 @@ def flood(probe, duration):
     client = probe.node.create_client(SetParameters, interface.resolve(
         NAMESPACE, f'{interface.SIMULATOR_NODE}/set_parameters'), qos_profile=qos_profile_parameters)
     assert client.wait_for_service(timeout_sec=30.0)
-    message = interface.TOPICS[interface.SPEED_CMD][0]()
+    message = profiles.TOPICS[interface.SPEED_CMD][0]()
     sent = 0
     requested, futures = [], []
     started = time.monotonic()

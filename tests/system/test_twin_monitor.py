@@ -16,6 +16,7 @@ from twin_harness import Probe, Twin, domain_for
 
 from vibsep_core.figures import FIGURE_KEYS
 from vibsep_ros import interface
+from vibsep_ros.interface import profiles
 
 REPO = Path(__file__).resolve().parents[2]
 NS = interface.DEFAULT_NAMESPACE
@@ -47,7 +48,7 @@ def test_recorded_figures_equal_the_live_metrics_of_the_same_window(recorded_run
                                if c.topic == interface.resolve(NS, interface.MONITOR_METRICS)]
         received = [(log_time, reader.deserialize(raw, connection.msgtype))
                     for connection, log_time, raw in reader.messages(connections=metrics_connections)]
-    assert {interface.resolve(NS, topic) for topic in interface.SENSOR_TOPICS} <= topics
+    assert {interface.resolve(NS, topic) for topic in profiles.SENSOR_TOPICS} <= topics
     # A figure a second (wall clock) once the first 2 s window is full. The monitor starts after
     # the twin's first pose, later on a loaded machine, so the rate is checked over the span
     # it published in (receive times), with one report of slack at each end.
@@ -109,7 +110,7 @@ def test_a_twin_following_a_machine_reports_its_weaker_exciters(tmp_path):
     probe = Probe(domain, NS)
     probe.received['deviation'] = []
     probe.node.create_subscription(DiagnosticArray, interface.MONITOR_DEVIATION,
-                                   probe.received['deviation'].append, interface.METRICS_QOS)
+                                   probe.received['deviation'].append, profiles.METRICS_QOS)
     try:
         probe.wait_for_twin()
         # Healthy machine: the twin runs at its speed and its figures agree with it.

@@ -22,7 +22,8 @@ from twin_harness import START_TIMEOUT_S, Probe, domain_for
 
 from vibsep_ros import interface
 from vibsep_ros.bag.writer import read_metadata_file
-from vibsep_ros.rerun.scene import ENTITY_PATHS, TIMELINE
+from vibsep_ros.interface import profiles
+from vibsep_ros.viz.scene import ENTITY_PATHS, TIMELINE
 
 REPO = Path(__file__).resolve().parents[2]
 DOMAIN_ID = domain_for(14)
@@ -30,7 +31,7 @@ RECORDED_S = 4  # s of simulation time both recorders see
 STATE_RATE_HZ = 200
 NS = interface.DEFAULT_NAMESPACE
 # Topics the twin publishes by itself (a speed command needs a user), virtual IMUs included.
-PUBLISHED = sorted(interface.resolve(NS, t) for t in {**interface.TOPICS, **interface.SENSOR_TOPICS}
+PUBLISHED = sorted(interface.resolve(NS, t) for t in {**profiles.TOPICS, **profiles.SENSOR_TOPICS}
                    if t != interface.SPEED_CMD)
 CHROMIUM = '/usr/bin/chromium'
 CHROMIUM_ARGS = ['--no-sandbox', '--disable-gpu', '--disable-quic', '--no-first-run',

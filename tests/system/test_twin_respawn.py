@@ -75,7 +75,7 @@ def test_killed_simulator_comes_back_from_rest_and_the_logger_notes_it(twin):
     # The restarted simulator runs from rest at t = 0 in real time, so the first pose received
     # was published its stamp after the simulator's start. The two agree when this probe takes
     # the new simulator's messages at once: its standby's participant was discovered before
-    # the kill (vibsep_ros.runtime.prepare; a participant created at the restart was seen by a
+    # the kill (vibsep_ros.common.runtime.prepare; a participant created at the restart was seen by a
     # running subscriber up to ~3 s late, 3.4 s and over 8 s in two runs of this test).
     published_after = resumed_after - stamp_ns(message.header.stamp) * 1e-9
     print(f'poses back {resumed_after:.2f} s after the SIGKILL at this probe; the restarted '

@@ -15,7 +15,7 @@ from rerun.chunk import RrdReader
 from twin_harness import Probe, Twin, assert_bag_continued_losing_at_most, domain_for, stamp_ns
 
 from vibsep_ros import interface
-from vibsep_ros.rerun.scene import FRAME_COORDINATES
+from vibsep_ros.viz.scene import FRAME_COORDINATES
 
 DOMAIN_ID = domain_for(23)
 NAMESPACE = '/respawn_shared'

@@ -7,6 +7,7 @@ from twin_harness import Probe, Twin, domain_for, stamp_ns
 
 from vibsep_core.params import load_params
 from vibsep_ros import interface
+from vibsep_ros.interface import profiles
 
 NAMESPACE = '/imutest'
 DOMAIN_ID = domain_for(5)
@@ -20,7 +21,7 @@ def test_twin_publishes_the_four_imu_topics(tmp_path):
     received = {name: [] for name in interface.DEFAULT_SENSOR_NAMES}
     for name, messages in received.items():
         probe.node.create_subscription(Imu, interface.sensor_topic(name), messages.append,
-                                       interface.SENSOR_QOS)
+                                       profiles.SENSOR_QOS)
     try:
         probe.wait_for_twin()
         probe.spin_until(lambda: all(len(m) >= 5 for m in received.values()), 30.0,

@@ -12,6 +12,7 @@ from rosbags.highlevel import AnyReader
 from twin_harness import TWIN_SH, domain_for
 
 from vibsep_ros import interface
+from vibsep_ros.interface import profiles
 
 DURATION_S = 25
 NAMESPACES = ('/shared_1', '/shared_2')
@@ -55,7 +56,7 @@ def test_each_twin_records_shows_and_reports_only_its_own(shared_run, index):
         metrics = [c for c in reader.connections
                    if c.topic == interface.resolve(namespace, interface.MONITOR_METRICS)]
         metrics_count = sum(1 for _ in reader.messages(connections=metrics))
-    assert {interface.resolve(namespace, t) for t in interface.SENSOR_TOPICS} <= topics
+    assert {interface.resolve(namespace, t) for t in profiles.SENSOR_TOPICS} <= topics
     assert not [t for t in topics if t.startswith(other + '/')]
     # The hosted nodes run under their own names, in their twin's namespace.
     for node in ('logger', 'visualizer', 'monitor', 'diagnosis'):

@@ -15,6 +15,7 @@ from twin_harness import Probe, Twin, domain_for, stamp_ns
 from vibsep_core.model import static_equilibrium
 from vibsep_core.params import load_params
 from vibsep_ros import interface
+from vibsep_ros.interface import profiles
 
 NAMESPACE = '/systest'
 DOMAIN_ID = domain_for(0)
@@ -46,7 +47,7 @@ def test_every_topic_exists_with_its_type(twin):
         return f'{module}/msg/{message_type.__name__}'
 
     expected = {interface.resolve(NAMESPACE, name): type_name(message_type)
-                for name, (message_type, _) in interface.TOPICS.items()}
+                for name, (message_type, _) in profiles.TOPICS.items()}
     probe.spin_until(lambda: all(name in graph() for name in expected), 20.0, 'all topics')
     topics = graph()
     for name, type_ in expected.items():
@@ -58,9 +59,9 @@ def test_state_arrives_at_the_configured_rate(twin):
     # DDS arrival times (system clock), not the moment the Python probe got to the callback.
     arrivals = []
     subscription = probe.node.create_subscription(
-        interface.TOPICS[interface.FRAME_POSE][0], interface.FRAME_POSE,
+        profiles.TOPICS[interface.FRAME_POSE][0], interface.FRAME_POSE,
         lambda m, info: arrivals.append((stamp_ns(m.header.stamp), info['received_timestamp'])),
-        interface.STATE_QOS)
+        profiles.STATE_QOS)
     probe.spin_until(lambda: subscription.get_publisher_count() > 0, 20.0, 'pose publisher')
     # Samples sent before this reader knew the writer come as late repairs: not arrival times.
     first = probe.fresh_status(interface.SIMULATOR_NODE)

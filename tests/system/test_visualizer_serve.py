@@ -47,7 +47,7 @@ def _running(pid):
 def test_serve_sink_server_exits_when_the_visualizer_is_killed():
     grpc_port, web_port = _free_port(), _free_port()
     visualizer = subprocess.Popen(
-        [sys.executable, '-m', 'vibsep_ros.visualizer', '--ros-args', '-p', 'sink:=serve',
+        [sys.executable, '-m', 'vibsep_ros.nodes.visualizer', '--ros-args', '-p', 'sink:=serve',
          '-p', f'grpc_port:={grpc_port}', '-p', f'web_port:={web_port}'],
         env=dict(os.environ, ROS_DOMAIN_ID=str(DOMAIN_ID)), stdout=subprocess.DEVNULL,
         stderr=subprocess.PIPE, text=True)

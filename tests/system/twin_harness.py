@@ -17,7 +17,8 @@ from rclpy.qos import QoSProfile
 from rosbags.highlevel import AnyReader
 
 from vibsep_ros import interface
-from vibsep_ros.interface import ns_from_stamp as stamp_ns
+from vibsep_ros.interface import profiles
+from vibsep_ros.interface.conversions import ns_from_stamp as stamp_ns
 
 REPO = Path(__file__).resolve().parents[2]
 TWIN_SH = REPO / 'launch_scripts' / 'twin.sh'
@@ -138,7 +139,7 @@ class Probe:
         self.executor.add_node(self.node)
         self.received = {}
         self.receive_times = {}
-        for name, (message_type, qos) in interface.TOPICS.items():
+        for name, (message_type, qos) in profiles.TOPICS.items():
             if name in (interface.SPEED_CMD,):
                 continue
             self.received[name], self.receive_times[name] = [], []
@@ -151,7 +152,7 @@ class Probe:
         self.logs = []
         self.node.create_subscription(Log, '/rosout', self.logs.append, QoSProfile(depth=200))
         self.speed = self.node.create_publisher(
-            interface.TOPICS[interface.SPEED_CMD][0], interface.SPEED_CMD, interface.COMMAND_QOS)
+            profiles.TOPICS[interface.SPEED_CMD][0], interface.SPEED_CMD, profiles.COMMAND_QOS)
 
     def _keeper(self, name):
         def keep(message):
@@ -195,7 +196,7 @@ class Probe:
                    for info in self.node.get_subscriptions_info_by_topic(topic))
 
     def command_speed(self, value):
-        self.speed.publish(interface.TOPICS[interface.SPEED_CMD][0](data=value))
+        self.speed.publish(profiles.TOPICS[interface.SPEED_CMD][0](data=value))
 
     def call(self, service_type, name, request, timeout=15.0):
         client = self.node.create_client(service_type, name)

@@ -6,16 +6,16 @@ package_name = 'vibsep_ros'
 
 # One executable per line, "name = module:function"; other nodes append here.
 console_scripts = [
-    'simulator = vibsep_ros.simulator:main',
-    'motor = vibsep_ros.motor:main',
-    'supervisor = vibsep_ros.supervisor:main',
-    'vibsep-ros = vibsep_ros.cli:main',
-    'logger = vibsep_ros.logger:main',
-    'replay = vibsep_ros.replay:main',
-    'visualizer = vibsep_ros.visualizer:main',
-    'monitor = vibsep_ros.monitor:main',
-    'diagnosis = vibsep_ros.diagnosis:main',
-    'host = vibsep_ros.host:main',
+    'simulator = vibsep_ros.nodes.simulator:main',
+    'motor = vibsep_ros.nodes.motor:main',
+    'supervisor = vibsep_ros.supervisor.main:main',
+    'vibsep-ros = vibsep_ros.cli.ros:main',
+    'logger = vibsep_ros.nodes.logger:main',
+    'replay = vibsep_ros.nodes.replay:main',
+    'visualizer = vibsep_ros.nodes.visualizer:main',
+    'monitor = vibsep_ros.nodes.monitor:main',
+    'diagnosis = vibsep_ros.nodes.diagnosis:main',
+    'host = vibsep_ros.supervisor.host:main',
 ]
 
 setup(

@@ -11,12 +11,12 @@ import importlib
 
 #: Subcommand -> (module with ``main(argv)``, help).
 ROS_SUBCOMMANDS = {
-    "bag": ("vibsep_ros.bag.cli", "bag tools: 'vibsep bag repair BAG' recovers a cut recording"),
-    "replay": ("vibsep_ros.replay", "publish a recorded bag back on its topics (ROS 2)"),
-    "rerun": ("vibsep_ros.rerun.convert", "convert a recorded bag to a Rerun .rrd recording"),
-    "monitor": ("vibsep_ros.monitor_cli", "operating figures (stroke, g, working angle, ...) of the "
+    "bag": ("vibsep_ros.cli.bag", "bag tools: 'vibsep bag repair BAG' recovers a cut recording"),
+    "replay": ("vibsep_ros.nodes.replay", "publish a recorded bag back on its topics (ROS 2)"),
+    "rerun": ("vibsep_ros.viz.convert", "convert a recorded bag to a Rerun .rrd recording"),
+    "monitor": ("vibsep_ros.cli.monitor", "operating figures (stroke, g, working angle, ...) of the "
                 "sensors/<name>/imu in a recorded bag"),
-    "diagnose": ("vibsep_ros.diagnose_cli", "which spring is weakening, which exciter is off: fault "
+    "diagnose": ("vibsep_ros.cli.diagnose", "which spring is weakening, which exciter is off: fault "
                  "factors of the model from the sensors/<name>/imu in a recorded bag"),
 }
 

@@ -14,9 +14,9 @@ import numpy as np
 from mcap.exceptions import McapError
 from mcap_ros2.decoder import McapROS2DecodeError
 
+from vibsep_ros.analysis.figures import SensorDataError, ShaftSeries, last_samples
 from vibsep_ros.bag.reader import BagReadError, bag_files, iter_decoded_messages, read_topics
 from vibsep_ros.interface import SHAFT_JOINTS
-from vibsep_ros.monitoring import SensorDataError, ShaftSeries, last_samples
 
 IMU_TYPE = 'sensor_msgs/msg/Imu'
 JOINT_STATE_TYPE = 'sensor_msgs/msg/JointState'
@@ -58,7 +58,7 @@ class SensorRecording:
         The machine's namespace (``''`` for the root).
     sensors : dict of str to SensorSeries
         By sensor name, in name order.
-    shaft : vibsep_ros.monitoring.ShaftSeries or None
+    shaft : vibsep_ros.analysis.figures.ShaftSeries or None
         ``shaft_1`` of ``<namespace>/shafts/joint_states`` when recorded.
     """
 
@@ -68,7 +68,7 @@ class SensorRecording:
 
     @property
     def stamps(self):
-        """Sensor name -> stamps (n,), ns (for :func:`vibsep_ros.monitoring.window_figures`)."""
+        """Sensor name -> stamps (n,), ns (for :func:`vibsep_ros.analysis.figures.window_figures`)."""
         return {name: series.stamps_ns for name, series in self.sensors.items()}
 
     @property

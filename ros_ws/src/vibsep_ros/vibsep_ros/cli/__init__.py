@@ -1,0 +1,1 @@
+"""Command lines: ``vibsep-ros`` and the ``vibsep monitor``/``diagnose``/``bag`` subcommands."""

@@ -1,0 +1,1 @@
+"""What the nodes share: node start-up, /diagnostics statuses, batched intake, sources, CDR, rate limits."""

@@ -1,0 +1,174 @@
+"""What every vibsep node shares: parameter descriptors and the jazzy-demo main loop."""
+
+import os
+import signal
+import sys
+import threading
+
+import rclpy
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
+from rclpy.exceptions import ParameterException
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.signals import SignalHandlerOptions
+
+EXIT_BAD_CONFIGURATION = 2
+STOP_POLL_S = 0.1  # s; longest a stop signal waits for the spin loop to see it
+
+# The placeholder node of a participant started before its node was known (:func:`prepare`).
+_prepared: Node | None = None
+
+
+def prepare(name: str) -> None:
+    """Start this process's DDS participant now, for a node whose command line comes later.
+
+    A new participant's endpoints are often found late by the others: on this project's 2-core
+    machine a running subscriber received a new process's first message a median 0.75 s and up
+    to 4.8 s after its publisher was created (over 1 s in 5 of 12 trials), against 0.06 s at
+    most for a new publisher of a participant already discovered
+    (``launch_scripts/bench_discovery.py``). Most delays fall just under Fast DDS's 3 s
+    announcement period, as if a first exchange were lost and repeated a period later. A
+    standby (:mod:`vibsep_ros.supervisor.standby`) calls this while it waits: its participant, held by a
+    hidden placeholder node ``_standby_<name>_<pid>``, is known to every other one by the time
+    it takes over, and the next :func:`run_nodes` creates its nodes in it.
+    """
+    global _prepared
+    rclpy.init(args=[], signal_handler_options=SignalHandlerOptions.NO)
+    # Hidden (leading underscore) and unique: a fleet has one standby per twin.
+    _prepared = Node(f'_standby_{name}_{os.getpid()}', start_parameter_services=False,
+                     enable_rosout=False)
+
+
+def release_prepared() -> None:
+    """Shut down the participant of :func:`prepare` if no node took it (a standby not needed)."""
+    global _prepared
+    if _prepared is not None:
+        _prepared.destroy_node()
+        _prepared = None
+        rclpy.try_shutdown()
+
+
+def descriptor(description, type_, *, floating=None, integer=None, constraints=''):
+    """A ``ParameterDescriptor`` with an optional closed range.
+
+    Parameters
+    ----------
+    description : str
+        What the parameter means, with its unit.
+    type_ : int
+        ``rcl_interfaces.msg.ParameterType`` constant.
+    floating, integer : tuple of two numbers, optional
+        Inclusive ``(low, high)`` range for a double or integer parameter.
+    constraints : str
+        Further rules in words (``additional_constraints``).
+    """
+    result = ParameterDescriptor(description=description, type=type_,
+                                 additional_constraints=constraints)
+    if floating is not None:
+        result.floating_point_range = [
+            FloatingPointRange(from_value=float(floating[0]), to_value=float(floating[1]), step=0.0)]
+    if integer is not None:
+        result.integer_range = [IntegerRange(from_value=integer[0], to_value=integer[1], step=1)]
+    return result
+
+
+def run(node_class, configuration_errors, args=None, *, logger_name=None,
+        executor_class=SingleThreadedExecutor):
+    """Create ``node_class()`` and spin it until SIGINT, SIGTERM or shutdown.
+
+    Parameters
+    ----------
+    node_class : type
+        A ``rclpy.node.Node`` subclass taking no positional arguments.
+    configuration_errors : tuple of exception types
+        Raised by the constructor for a bad configuration: logged as one line, exit code 2.
+    args : list of str, optional
+        Command-line arguments for ``rclpy.init``.
+    logger_name : str, optional
+        Logger that reports a bad configuration (default: the class name); the node's name.
+    executor_class : type
+        The executor to spin in. ``rclpy.experimental.EventsExecutor`` dispatches ready
+        timers and messages from a C++ event queue instead of rebuilding a wait set per
+        wake-up: a third of the CPU for a node woken hundreds of times a second.
+
+    Returns
+    -------
+    int
+        Process exit code: 0 after a clean stop, 2 for a bad configuration.
+
+    Notes
+    -----
+    The stop signals only set a flag that the spin loop checks at least every
+    :data:`STOP_POLL_S`. rclpy's own handlers would instead shut the context down and raise
+    ``KeyboardInterrupt`` wherever the main thread happens to be — inside a callback, even
+    inside a C call, where it surfaces as another exception — and the node's last log lines and
+    file writes in ``destroy_node`` would then find the context gone. Here the node is
+    destroyed while the context is still valid, then the context is shut down.
+    """
+    return run_nodes([(node_class, {}, logger_name or node_class.__name__)],
+                     configuration_errors, args, executor_class=executor_class)
+
+
+def run_nodes(nodes, configuration_errors, args=None, *, executor_class=SingleThreadedExecutor):
+    """Create several nodes in this process and spin them in one executor (see :func:`run`).
+
+    Parameters
+    ----------
+    nodes : list of (type, dict, str)
+        ``(node class, keyword arguments of its constructor, logger name)`` in creation order;
+        they are destroyed in the reverse order.
+    configuration_errors, args, executor_class
+        As for :func:`run`; a bad configuration of any node destroys those already created.
+
+    Returns
+    -------
+    int
+        Process exit code: 0 after a clean stop, 2 for a bad configuration.
+    """
+    global _prepared
+    placeholder, _prepared = _prepared, None
+    if placeholder is None:
+        rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    else:
+        # The context was made before the command line was known: the command line's ROS
+        # arguments become each node's own, as a host gives them (vibsep_ros.supervisor.host).
+        ros_arguments = list(sys.argv[1:] if args is None else args)
+        nodes = [(node_class, {'cli_args': ros_arguments, 'use_global_arguments': False,
+                               **kwargs}, logger_name)
+                 for node_class, kwargs, logger_name in nodes]
+    stop = threading.Event()
+    previous = {number: signal.signal(number, lambda *_: stop.set())
+                for number in (signal.SIGINT, signal.SIGTERM)}
+    created = []
+    try:
+        try:
+            for node_class, kwargs, logger_name in nodes:
+                try:
+                    created.append(node_class(**kwargs))
+                except (ParameterException, *configuration_errors) as error:
+                    rclpy.logging.get_logger(logger_name).fatal(f'cannot start: {error}')
+                    for node in reversed(created):
+                        node.destroy_node()
+                    return EXIT_BAD_CONFIGURATION
+        finally:
+            # Once the nodes hold the participant (or none will), the placeholder goes.
+            if placeholder is not None:
+                placeholder.destroy_node()
+        executor = executor_class()
+        for node in created:
+            executor.add_node(node)
+        try:
+            while not stop.is_set() and rclpy.ok():
+                executor.spin_once(timeout_sec=STOP_POLL_S)
+        except (KeyboardInterrupt, ExternalShutdownException):
+            pass
+        finally:
+            for node in reversed(created):
+                executor.remove_node(node)
+                node.destroy_node()
+            executor.shutdown()
+        return 0
+    finally:
+        rclpy.try_shutdown()
+        for number, handler in previous.items():
+            signal.signal(number, handler)

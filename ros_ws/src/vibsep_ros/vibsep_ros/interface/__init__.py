@@ -1,0 +1,94 @@
+"""The names of the vibsep twin's ROS 2 interface, in one place (no rclpy, no numerics).
+
+Topic and service names are relative, so they resolve under the node namespace
+(``/vibsep`` by default; several twins run side by side in different namespaces).
+``/clock`` and ``/diagnostics`` are absolute, as ROS tools expect them. The QoS profile and
+message type of every topic are in :mod:`vibsep_ros.interface.profiles`, the mapping of the
+paper frame to the REP-103 world frame in :mod:`vibsep_ros.interface.conversions`: the
+offline tools (bags, figures, Rerun) import these names without loading rclpy.
+"""
+
+from vibsep_core.names import DEFAULT_SENSOR_NAMES as DEFAULT_SENSOR_NAMES  # the corners of the core
+
+DEFAULT_NAMESPACE = '/vibsep'
+
+SIMULATOR_NODE = 'simulator'
+MOTOR_NODE = 'motor'
+MONITOR_NODE = 'monitor'
+# twin.sh --respawn: the supervisor's own node in each twin's namespace (its /diagnostics).
+SUPERVISOR_NODE = 'supervisor'
+DIAGNOSIS_NODE = 'diagnosis'
+
+# Topics (relative names unless a leading slash says otherwise).
+FRAME_POSE = 'frame/pose'
+FRAME_TWIST = 'frame/twist'
+JOINT_STATES = 'shafts/joint_states'
+SIFTING_POINTS = 'sifting/points'
+SIFTING_MARKERS = 'sifting/markers'
+SPEED_CMD = 'motor/speed_cmd'
+SETPOINT = 'motor/setpoint'
+# The speed command the drive accepted last (latched): a restarted drive is given it back.
+SPEED_CMD_IN_FORCE = 'motor/speed_cmd_in_force'
+CLOCK = '/clock'
+DIAGNOSTICS = '/diagnostics'
+# Virtual IMUs: one topic per sensor name (see sensor_topic); the twin's default sensors.
+SENSOR_TOPIC = 'sensors/{name}/imu'
+# Operating figures of the monitor node (diagnostic_msgs/DiagnosticArray at 1 Hz, one status
+# per sensor plus one of the spreads): of the machine it watches, of its own twin when it
+# watches another one (follow mode), and their difference (measured minus twin).
+MONITOR_METRICS = 'monitor/metrics'
+MONITOR_TWIN_METRICS = 'monitor/twin_metrics'
+MONITOR_DEVIATION = 'monitor/deviation'
+# Fault factors of the diagnosis node (diagnostic_msgs/DiagnosticArray every 10 s: one status per
+# spring and shaft with factor, std, observable, and one of the findings).
+MONITOR_HEALTH = 'monitor/health'
+
+# Services (relative names; std_srvs/Trigger for reset and step, std_srvs/SetBool for pause).
+RESET_SERVICE = 'simulator/reset'
+PAUSE_SERVICE = 'simulator/pause'
+STEP_SERVICE = 'simulator/step'
+
+# Frames.
+WORLD_FRAME = 'vibsep/world'
+FRAME_LINK = 'vibsep/frame'
+SENSOR_FRAME = 'vibsep/{name}'
+SHAFT_JOINTS = ('shaft_1', 'shaft_2')
+
+
+def resolve(namespace, name):
+    """Return the absolute name of a relative topic or service in ``namespace``.
+
+    Parameters
+    ----------
+    namespace : str
+        Node namespace, e.g. ``'/vibsep'`` (``''`` or ``'/'`` for the root).
+    name : str
+        Relative or absolute name from this module.
+
+    Returns
+    -------
+    str
+        Absolute name; absolute ``name`` is returned unchanged.
+    """
+    if name.startswith('/'):
+        return name
+    prefix = '/' + namespace.strip('/')
+    return (prefix.rstrip('/') + '/' + name) if prefix != '/' else '/' + name
+
+
+def sensor_topic(name):
+    """Relative topic of the ``sensor_msgs/Imu`` stream of sensor ``name``."""
+    return SENSOR_TOPIC.format(name=name)
+
+
+def sensor_frame(name):
+    """``header.frame_id`` of sensor ``name``'s readings."""
+    return SENSOR_FRAME.format(name=name)
+
+
+def published_count_key(name):
+    """Diagnostics key of the count of messages a node published on topic ``name``.
+
+    Recorders compare it with what they received to detect gaps.
+    """
+    return 'published/' + name.lstrip('/')

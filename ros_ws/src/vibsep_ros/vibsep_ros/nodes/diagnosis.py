@@ -1,0 +1,200 @@
+"""Diagnosis node: which spring is weakening, which exciter is off, re-estimated live.
+
+Subscribes to the four ``sensors/corner_<i>/imu`` of the machine it watches (its own twin's, or
+a measured machine's by remapping) and ``shafts/joint_states`` (the phase reference), keeps the
+last ``window_s`` of samples in ring buffers and, every ``period_s`` (wall clock), estimates the
+spring stiffness and unbalance factors against the nominal machine (``params_file`` and
+``nominal_overrides``) with :func:`vibsep_ros.analysis.health.window_diagnosis` — the code ``vibsep
+diagnose BAG`` runs offline.
+
+The subscriptions are an :class:`vibsep_ros.common.intake.Intake` drained into the rings by a timer
+every ``drain_period`` (as the monitor's). The estimate (up to about a second) runs on a worker
+thread, off the executor: the drain timer keeps taking samples into the rings meanwhile (the
+estimate works on copies taken at the tick). The worker publishes
+``monitor/health`` (``diagnostic_msgs/DiagnosticArray``: one status per spring and shaft with
+``factor``, ``std`` and ``observable``, one ``findings`` status) and the node's
+``/diagnostics`` status: ERROR when an observable spring factor is below ``spring_error``,
+WARN below ``spring_warn`` or when the unbalance factors differ by more than ``unbalance_warn``
+of their mean, otherwise OK; WARN while a stream is missing or stale.
+"""
+
+import concurrent.futures
+import math
+import threading
+
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from rcl_interfaces.msg import ParameterType, SetParametersResult
+from rclpy.clock import Clock, ClockType
+from rclpy.experimental import EventsExecutor
+from rclpy.node import Node
+
+from vibsep_core.diagnosis import MIN_WINDOW_S, DiagnosisError, Thresholds
+from vibsep_core.params import load_params, parse_assignment
+from vibsep_ros import interface
+from vibsep_ros.analysis.figures import SensorDataError, ShaftSeries
+from vibsep_ros.analysis.health import HealthLimits, health_level, window_diagnosis
+from vibsep_ros.common.intake import Intake
+from vibsep_ros.common.runtime import descriptor, run
+from vibsep_ros.common.sources import JOINT_STATES_PER_SAMPLE, RING_MARGIN, Source, declare_source_parameters
+from vibsep_ros.interface import conversions, profiles
+
+LEVELS = {0: DiagnosticStatus.OK, 1: DiagnosticStatus.WARN, 2: DiagnosticStatus.ERROR}
+FIXED_AT_START = ('params_file', 'nominal_overrides', 'window_s', 'max_sensor_rate', 'use_joint_states')
+
+
+def _status(name, level, message, values):
+    status = DiagnosticStatus(name=name, hardware_id='vibsep', level=level, message=message)
+    status.values = [KeyValue(key=key, value=value) for key, value in values.items()]
+    return status
+
+
+def health_array(result, end_ns):
+    """``monitor/health`` of a :class:`vibsep_core.diagnosis.Diagnosis`."""
+    statuses = []
+    for i, (value, std) in enumerate(zip(result.spring_stiffness_factors, result.spring_stiffness_factors_std,
+                                         strict=True)):
+        statuses.append(_status(f'spring_{i + 1}', DiagnosticStatus.OK, 'stiffness factor',
+                                {'factor': repr(float(value)), 'std': repr(float(std)),
+                                 'observable': str(bool(result.observable[i])).lower()}))
+    for j, (value, std) in enumerate(zip(result.unbalance_factors, result.unbalance_factors_std, strict=True)):
+        statuses.append(_status(f'shaft_{j + 1}', DiagnosticStatus.OK, 'unbalance factor',
+                                {'factor': repr(float(value)), 'std': repr(float(std)),
+                                 'observable': str(bool(result.observable[4 + j])).lower()}))
+    statuses.append(_status('findings', DiagnosticStatus.OK, '; '.join(result.findings),
+                            {'speed_rad_s': repr(result.speed_rad_s), 'residual': repr(result.residual),
+                             'window_end_ns': str(end_ns),
+                             **{f'finding_{k + 1}': text for k, text in enumerate(result.findings)}}))
+    array = DiagnosticArray(status=statuses)
+    array.header.stamp = conversions.stamp_from_ns(end_ns)
+    return array
+
+
+class DiagnosisNode(Node):
+    """Spring and unbalance factors of a machine every ``period_s``, with health on /diagnostics."""
+
+    def __init__(self, **kwargs):
+        super().__init__(interface.DIAGNOSIS_NODE, **kwargs)
+        string, double = ParameterType.PARAMETER_STRING, ParameterType.PARAMETER_DOUBLE
+        fixed = {
+            'params_file': ('', descriptor('YAML parameter file of the nominal machine (empty: the shipped '
+                                           'defaults).', string)),
+            'nominal_overrides': ([''], descriptor('KEY=VALUE overrides of the nominal machine (SI; vectors as '
+                                                   'a,b,c).', ParameterType.PARAMETER_STRING_ARRAY)),
+            'window_s': (MIN_WINDOW_S, descriptor('Window of each estimate, s of samples (steady running).',
+                                                  double, floating=(MIN_WINDOW_S, 120.0))),
+        }
+        for name, (default, fixed_descriptor) in fixed.items():
+            fixed_descriptor.read_only = True
+            self.declare_parameter(name, default, fixed_descriptor)
+        self.declare_parameter('period_s', 10.0, descriptor(
+            'Wall-clock s between estimates.', double, floating=(1.0, 3600.0)))
+        self.declare_parameter('spring_warn', 0.85, descriptor(
+            'WARN when a spring stiffness factor is below this.', double, floating=(0.0, 1.0)))
+        self.declare_parameter('spring_error', 0.7, descriptor(
+            'ERROR when a spring stiffness factor is below this (<= spring_warn).', double, floating=(0.0, 1.0)))
+        self.declare_parameter('unbalance_warn', 0.1, descriptor(
+            'WARN when the unbalance factors differ by more than this fraction of their mean.', double,
+            floating=(0.0, 10.0)))
+        declare_source_parameters(self)
+        overrides = [text for text in self.get_parameter('nominal_overrides').value if text.strip()]
+        self._params = load_params(self.get_parameter('params_file').value or None,
+                                   dict(parse_assignment(text) for text in overrides))
+        samples = self.get_parameter('window_s').value * self.get_parameter('max_sensor_rate').value
+        capacity = math.ceil(RING_MARGIN * samples) + 16
+        self._intake = Intake(self)
+        self._source = Source(self, self._intake, '', list(interface.DEFAULT_SENSOR_NAMES), capacity,
+                              math.ceil(JOINT_STATES_PER_SAMPLE * capacity),
+                              self.get_parameter('use_joint_states').value)
+        self._drain_timer = self.create_timer(self.get_parameter('drain_period').value, self._source.drain,
+                                              clock=Clock(clock_type=ClockType.STEADY_TIME))
+        self._health_pub = self.create_publisher(DiagnosticArray, interface.MONITOR_HEALTH,
+                                                 profiles.METRICS_QOS)
+        self._diag_pub = self.create_publisher(DiagnosticArray, interface.DIAGNOSTICS,
+                                               profiles.DIAGNOSTICS_QOS)
+        self._worker = concurrent.futures.ThreadPoolExecutor(max_workers=1, thread_name_prefix='diagnosis')
+        self._busy = threading.Lock()
+        self.estimates = 0  # diagnoses published on monitor/health
+        self._timer = self.create_timer(self.get_parameter('period_s').value, self._on_tick,
+                                        clock=Clock(clock_type=ClockType.STEADY_TIME))
+        self.add_on_set_parameters_callback(self._on_set_parameters)
+        self.add_post_set_parameters_callback(self._after_set_parameters)
+        self.get_logger().info(f'diagnosing {", ".join(interface.DEFAULT_SENSOR_NAMES)} every '
+                               f'{self.get_parameter("period_s").value:g} s over '
+                               f'{self.get_parameter("window_s").value:g} s')
+
+    def _on_set_parameters(self, parameters):
+        values = {p.name: p.value for p in parameters}
+        for name in FIXED_AT_START:
+            if name in values:
+                return SetParametersResult(successful=False, reason=f'{name}: fixed at start')
+        warn = values.get('spring_warn', self.get_parameter('spring_warn').value)
+        error = values.get('spring_error', self.get_parameter('spring_error').value)
+        if error > warn:
+            return SetParametersResult(successful=False,
+                                       reason=f'spring_error: must be <= spring_warn ({error:g} > {warn:g})')
+        return SetParametersResult(successful=True)
+
+    def _after_set_parameters(self, parameters):
+        names = {p.name for p in parameters}
+        if 'period_s' in names:
+            self._timer.timer_period_ns = round(1e9 * self.get_parameter('period_s').value)
+        if 'drain_period' in names:
+            self._drain_timer.timer_period_ns = round(1e9 * self.get_parameter('drain_period').value)
+
+    def _on_tick(self):
+        """Snapshot the rings (fast, on the executor) and hand the estimate to the worker."""
+        self._source.drain()
+        problem = self._source.problem(self, self.get_parameter('stale_timeout').value)
+        if problem is not None:
+            self._publish_status(DiagnosticStatus.WARN, problem, {})
+            return
+        if not self._busy.acquire(blocking=False):
+            self.get_logger().warning('the previous estimate is still running; skipping this one')
+            return
+        stamps, accelerations = {}, {}
+        for name, ring in self._source.rings.items():
+            stamps[name], accelerations[name] = ring.ordered()
+        shaft = None
+        if self._source.shaft.size >= 2:
+            shaft_stamps, values = self._source.shaft.ordered()
+            shaft = ShaftSeries(stamps_ns=shaft_stamps, angle=values[:, 0], speed=values[:, 1])
+        limits = HealthLimits(*(self.get_parameter(name).value
+                                for name in ('spring_warn', 'spring_error', 'unbalance_warn')))
+        future = self._worker.submit(self._estimate, stamps, accelerations, shaft,
+                                     self.get_parameter('window_s').value, limits)
+        future.add_done_callback(lambda _: self._busy.release())
+
+    def _estimate(self, stamps, accelerations, shaft, window_s, limits):
+        """On the worker thread: diagnose and publish (rclpy publishers are thread-safe)."""
+        try:
+            result = window_diagnosis(stamps, accelerations, self._params, shaft=shaft, window_s=window_s,
+                                      thresholds=Thresholds())
+        except (SensorDataError, DiagnosisError) as error:
+            self._publish_status(DiagnosticStatus.OK, f'no diagnosis: {error}', {})
+            return
+        end_ns = min(int(series[-1]) for series in stamps.values())
+        self._health_pub.publish(health_array(result, end_ns))
+        self.estimates += 1
+        level, reason = health_level(result, limits)
+        values = {f'spring_{i + 1}': f'{v:.4f} +- {s:.4f}' for i, (v, s) in enumerate(
+            zip(result.spring_stiffness_factors, result.spring_stiffness_factors_std, strict=True))}
+        values.update({f'shaft_{j + 1}': f'{v:.4f} +- {s:.4f}' for j, (v, s) in enumerate(
+            zip(result.unbalance_factors, result.unbalance_factors_std, strict=True))})
+        values['findings'] = '; '.join(result.findings)
+        values[interface.published_count_key(interface.MONITOR_HEALTH)] = str(self.estimates)
+        self._publish_status(LEVELS[level], reason, values)
+
+    def _publish_status(self, level, message, values):
+        self._diag_pub.publish(DiagnosticArray(status=[
+            _status(self.get_fully_qualified_name(), level, message, values)]))
+
+    def destroy_node(self):
+        self._worker.shutdown(wait=True)
+        self._intake.destroy()
+        return super().destroy_node()
+
+
+def main(args=None):
+    """Run the diagnosis node until interrupted; exit code 2 for a bad configuration."""
+    return run(DiagnosisNode, (ValueError,), args, logger_name=interface.DIAGNOSIS_NODE,
+               executor_class=EventsExecutor)

@@ -1,0 +1,618 @@
+"""Simulator node: the separator model integrated in real time, its state published over ROS 2.
+
+A steady-clock timer fires once per ``states_per_tick`` state periods (in wall time: the
+simulated period divided by the real-time factor; 4 x 5 ms by default). Each tick advances the
+physics to where the wall clock says simulation time should be, publishing the state at every
+state instant it passes (stamps stay on the state period's grid) and the virtual IMUs at every
+sensor instant, so a late wake-up is caught up without gaps in the published streams. The
+catch-up is bounded (``max_catch_up_steps``); beyond it the lag is dropped and counted as an
+overrun.
+
+Executor wake-ups, not the physics, set the node's CPU cost: several states per wake-up, the
+messages filled in place, and the per-state geometry computed for the states of a tick at once
+(closed-form quaternions, no matrix decomposition per sample).
+"""
+
+import math
+import time
+from collections import deque
+
+import numpy as np
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from geometry_msgs.msg import Point, Pose, PoseArray, PoseStamped, TwistStamped
+from rcl_interfaces.msg import ParameterType, SetParametersResult
+from rclpy.clock import Clock, ClockType
+from rclpy.experimental import EventsExecutor
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rosgraph_msgs.msg import Clock as ClockMsg
+from sensor_msgs.msg import Imu, JointState
+from std_msgs.msg import ColorRGBA, Float64
+from std_srvs.srv import SetBool, Trigger
+from visualization_msgs.msg import Marker, MarkerArray
+
+from vibsep_core.integrate import DivergenceError, FixedStepSimulator
+from vibsep_core.model import VARIANTS, body_points, default_sifting_grid
+from vibsep_core.params import PARAM_KEYS, VECTOR_KEYS, ParameterError, load_params, rule_text
+from vibsep_core.sensors import MAX_RATE_HZ, LiveSensors, SensorSet, corner_positions
+from vibsep_ros import interface
+from vibsep_ros.common.cdr import PatchedMessage
+from vibsep_ros.common.runtime import descriptor, run
+from vibsep_ros.interface import conversions, profiles
+from vibsep_ros.interface.conversions import frame_angular_velocity, frame_quaternions
+
+SMALL_ANGLE_LIMIT = math.radians(5.0)  # rad; the paper model's small-angle assumption
+TRAIL_MAGNIFICATION = 20.0  # trails magnify the sub-millimetre motion to be visible in RViz
+TRAIL_MAX_SAMPLES = 50  # samples per trail marker: bounds the marker size and its cost
+MODEL_PREFIX = 'model.'
+# Parameters read once at start; changing them at run time is refused with this reason.
+RESTART_PARAMETERS = ('variant', 'physics_dt', 'params_file', 'sifting_x')
+RESTART_REASON = 'needs a restart: set it when starting the simulator (--ros-args -p {name}:=...)'
+# ROS parameter -> vibsep_core.sensors.SensorSet field.
+SENSOR_FIELDS = {'sensor_names': 'names', 'sensor_positions': 'positions',
+                 'sensor_rate': 'rate', 'accel_noise_density': 'accel_noise_density',
+                 'accel_bias': 'accel_bias', 'gyro_noise_density': 'gyro_noise_density',
+                 'sensor_seed': 'seed'}
+
+
+
+class SimulatorNode(Node):
+    """Integrates the separator model paced by the wall clock and publishes its state."""
+
+    def __init__(self, **kwargs):
+        super().__init__(interface.SIMULATOR_NODE, **kwargs)
+        restart = ' Needs a restart.'
+        self.declare_parameter('variant', 'exact', descriptor(
+            'Model variant: exact (full rotations) or paper (small-angle kinematics).' + restart,
+            ParameterType.PARAMETER_STRING, constraints='one of: ' + ', '.join(VARIANTS)))
+        self.declare_parameter('physics_dt', 1e-3, descriptor(
+            'Fixed physics step, s.' + restart, ParameterType.PARAMETER_DOUBLE,
+            floating=(1e-5, 1e-2)))
+        self.declare_parameter('params_file', '', descriptor(
+            'vibsep_core parameter YAML file; empty for the shipped defaults.' + restart,
+            ParameterType.PARAMETER_STRING))
+        self.declare_parameter('sifting_x', float('nan'), descriptor(
+            'Paper-frame x of the sifting surface points, m (NaN: the springs\' plane x_1).'
+            + restart, ParameterType.PARAMETER_DOUBLE))
+        self.declare_parameter('real_time_factor', 1.0, descriptor(
+            'Simulated seconds per wall-clock second; 0 runs as fast as possible.',
+            ParameterType.PARAMETER_DOUBLE, floating=(0.0, 1000.0)))
+        self.declare_parameter('state_rate', 200.0, descriptor(
+            'Publish rate of pose, twist, joint states, sifting points and /clock, '
+            'per simulated second, Hz (rounded to a whole number of physics steps).',
+            ParameterType.PARAMETER_DOUBLE, floating=(1.0, 1000.0)))
+        self.declare_parameter('marker_rate', 10.0, descriptor(
+            'Publish rate of the RViz markers per simulated second, Hz.',
+            ParameterType.PARAMETER_DOUBLE, floating=(0.1, 100.0)))
+        self.declare_parameter('trail_duration', 0.5, descriptor(
+            'Length of the sifting-point trails in the markers, simulated s.',
+            ParameterType.PARAMETER_DOUBLE, floating=(0.0, 60.0)))
+        self.declare_parameter('diagnostics_period', 1.0, descriptor(
+            'Period of /diagnostics, wall-clock s.', ParameterType.PARAMETER_DOUBLE,
+            floating=(0.1, 60.0)))
+        # 1 s of physics: a process starved for a moment by its neighbours (another node
+        # starting on the same two cores) catches up rather than losing simulation time.
+        self.declare_parameter('max_catch_up_steps', 1000, descriptor(
+            'Most physics steps one late tick may integrate to catch up; beyond it the lag '
+            'is dropped and counted as an overrun.', ParameterType.PARAMETER_INTEGER,
+            integer=(1, 1_000_000)))
+        self.declare_parameter('states_per_tick', 4, descriptor(
+            'State instants per timer wake-up: the tick timer runs at state_rate / this '
+            '(fewer wake-ups cost less CPU; states are published up to this many periods late).',
+            ParameterType.PARAMETER_INTEGER, integer=(1, 100)))
+        self.declare_parameter('publish_clock', True, descriptor(
+            'Publish /clock from simulation time (for use_sim_time nodes). One /clock per DDS '
+            'domain: with several twins in a domain only one should publish it.',
+            ParameterType.PARAMETER_BOOL))
+
+        params_file = self.get_parameter('params_file').value
+        base = load_params(params_file or None)
+        for key in PARAM_KEYS:
+            value = getattr(base, key)
+            is_vector = key in VECTOR_KEYS
+            self.declare_parameter(MODEL_PREFIX + key, list(value) if is_vector else value,
+                                   descriptor(
+                f'Model parameter {key} (the paper\'s symbol), SI units.',
+                ParameterType.PARAMETER_DOUBLE_ARRAY if is_vector
+                else ParameterType.PARAMETER_DOUBLE, constraints=rule_text(key)))
+        # Overrides from the command line or a ROS parameter file are validated like changes.
+        model_params = base.replace(**self._model_changes(
+            [self.get_parameter(MODEL_PREFIX + key) for key in PARAM_KEYS]))
+
+        variant = self.get_parameter('variant').value
+        if variant not in VARIANTS:
+            raise ParameterError('variant', f'must be one of {", ".join(VARIANTS)} (got {variant!r})')
+        self._sim = FixedStepSimulator(variant, model_params, self.get_parameter('physics_dt').value)
+        self._pending_params = model_params  # validated by the on-set callback, applied after
+        self._declare_sensor_parameters(model_params)
+        self._sensor_set = self._pending_sensors = self._sensor_set_from([])
+        # The first step compiles the integrator; do it now rather than in the first tick.
+        self._sim.advance(1, 0.0)
+        self._sim.reset()
+        sifting_x = self.get_parameter('sifting_x').value
+        self._sifting_local = default_sifting_grid(
+            model_params, None if math.isnan(sifting_x) else sifting_x)
+        self._sifting_local_ros = conversions.vector_to_ros(self._sifting_local)
+        # Messages are filled in place and reused for every publish: building them (nine Pose
+        # objects per PoseArray) cost more than the physics.
+        self._pose_msg = PoseStamped()
+        self._pose_msg.header.frame_id = interface.WORLD_FRAME
+        self._twist_msg = TwistStamped()
+        self._twist_msg.header.frame_id = interface.WORLD_FRAME
+        self._joint_msg = JointState(name=list(interface.SHAFT_JOINTS))
+        self._points_msg = PoseArray(poses=[Pose() for _ in self._sifting_local])
+        self._points_msg.header.frame_id = interface.WORLD_FRAME
+        self._clock_msg = ClockMsg()
+        # Published as CDR bytes rewritten in place (vibsep_ros.common.cdr), in the order filled below.
+        pose_fields = ['position.x', 'position.y', 'position.z', 'orientation.x',
+                       'orientation.y', 'orientation.z', 'orientation.w']
+        self._pose_bytes = PatchedMessage(self._pose_msg, [f'pose.{f}' for f in pose_fields])
+        self._twist_bytes = PatchedMessage(self._twist_msg, [
+            f'twist.{v}.{a}' for v in ('linear', 'angular') for a in 'xyz'])
+        self._joint_msg.position = self._joint_msg.velocity = self._joint_msg.effort = [0.0, 0.0]
+        self._joint_bytes = PatchedMessage(self._joint_msg, [
+            f'{v}.{i}' for v in ('position', 'velocity', 'effort') for i in (0, 1)])
+        self._points_bytes = PatchedMessage(self._points_msg, [
+            f'poses.{i}.{f}' for i in range(len(self._points_msg.poses)) for f in pose_fields])
+        self._clock_bytes = PatchedMessage(self._clock_msg, [], stamp='clock')
+        self._state_batch = []  # (step, state copy, torque) of the instants passed this tick
+
+        self._setpoint = 0.0
+        self._paused = False
+        self._published = {name: 0 for name in (
+            interface.FRAME_POSE, interface.FRAME_TWIST, interface.JOINT_STATES,
+            interface.SIFTING_POINTS, interface.SIFTING_MARKERS, interface.CLOCK)}
+        self._sensor_pubs = {}  # sensor name -> (publisher, reused Imu message)
+        self._late_ticks = 0
+        self._overruns = 0
+        self._divergences = 0
+        self._divergence_report = ''
+        # (parameters, ROS values) before the last model change: what a diverged step goes back to.
+        self._rollback = None
+        self._pending_rollback = []
+        self._reverting = False
+        self._step_wall_s = 0.0
+        self._steps_timed = 0
+        self._trails = deque()
+
+        def publisher(name):
+            message_type, qos = profiles.TOPICS[name]
+            return self.create_publisher(message_type, name, qos)
+
+        self._pose_pub = publisher(interface.FRAME_POSE)
+        self._twist_pub = publisher(interface.FRAME_TWIST)
+        self._joint_pub = publisher(interface.JOINT_STATES)
+        self._points_pub = publisher(interface.SIFTING_POINTS)
+        self._marker_pub = publisher(interface.SIFTING_MARKERS)
+        self._clock_pub = publisher(interface.CLOCK)
+        self._diag_pub = publisher(interface.DIAGNOSTICS)
+        self._setpoint_sub = self.create_subscription(
+            Float64, interface.SETPOINT, self._on_setpoint, profiles.LATEST_SETPOINT_QOS)
+        self._reset_srv = self.create_service(Trigger, interface.RESET_SERVICE, self._on_reset)
+        self._pause_srv = self.create_service(SetBool, interface.PAUSE_SERVICE, self._on_pause)
+        self._step_srv = self.create_service(Trigger, interface.STEP_SERVICE, self._on_step)
+        self._apply_sensors()
+
+        self._steady_clock = Clock(clock_type=ClockType.STEADY_TIME)
+        self._tick_timer = None
+        self._tick_wall_period = None
+        self._diag_timer = None
+        self._apply_rates()
+        self._restart_diagnostics_timer()
+        self._diag_anchor = (time.monotonic(), self._sim.step_count)
+        self.add_on_set_parameters_callback(self._on_set_parameters)
+        self.add_post_set_parameters_callback(self._after_set_parameters)
+        self._record_state()
+        self._publish_states()
+        # Pace from the first tick: the time until spinning starts is not lag to catch up.
+        self._anchor_wall = None
+        self.get_logger().info(
+            f'simulating the {variant} model, dt {self._sim.dt:g} s, '
+            f'real-time factor {self._rtf:g}, state at {1.0 / self._publish_period_s():g} Hz, '
+            + (f'{len(self._sensor_set.names)} IMUs at {self._sensor_set.rate:g} Hz'
+               if self._sensor_set else 'no IMUs'))
+
+    def _declare_sensor_parameters(self, model_params):
+        corners = SensorSet.corners(model_params)
+        self.declare_parameter('sensors_enabled', True, descriptor(
+            'Publish the virtual IMUs (sensors/<name>/imu).', ParameterType.PARAMETER_BOOL))
+        self.declare_parameter('sensor_names', list(corners.names), descriptor(
+            'Names of the virtual IMUs rigidly on the frame (topics sensors/<name>/imu, frames '
+            'vibsep/<name>).', ParameterType.PARAMETER_STRING_ARRAY,
+            constraints='unique; a letter, then letters, digits or _'))
+        self.declare_parameter('sensor_positions', corner_positions(model_params).ravel().tolist(),
+                               descriptor(
+            'Positions of the IMUs on the frame, flattened (x, y, z) triples, paper body frame, '
+            'm (default: the four spring points).', ParameterType.PARAMETER_DOUBLE_ARRAY,
+            constraints='three numbers per sensor name'))
+        self.declare_parameter('sensor_rate', corners.rate, descriptor(
+            'IMU sample rate per simulated second, Hz.', ParameterType.PARAMETER_DOUBLE,
+            floating=(1.0, MAX_RATE_HZ), constraints='a whole number of physics steps per sample'))
+        self.declare_parameter('accel_noise_density', corners.accel_noise_density, descriptor(
+            'Accelerometer white-noise density, m/s^2/sqrt(Hz).', ParameterType.PARAMETER_DOUBLE,
+            floating=(0.0, 10.0)))
+        self.declare_parameter('accel_bias', corners.accel_bias, descriptor(
+            'Each accelerometer axis draws a constant bias in +-this, m/s^2.',
+            ParameterType.PARAMETER_DOUBLE, floating=(0.0, 100.0)))
+        self.declare_parameter('gyro_noise_density', corners.gyro_noise_density, descriptor(
+            'Gyroscope white-noise density, rad/s/sqrt(Hz).', ParameterType.PARAMETER_DOUBLE,
+            floating=(0.0, 10.0)))
+        self.declare_parameter('sensor_seed', corners.seed, descriptor(
+            'Seed of the IMU noise and biases: same seed, same numbers.',
+            ParameterType.PARAMETER_INTEGER, integer=(0, 2**31 - 1)))
+
+    def _sensor_set_from(self, parameters):
+        """The validated SensorSet of the sensor parameters with ``parameters`` applied.
+
+        Returns None when ``sensors_enabled`` is false (the other values are still checked).
+
+        Raises
+        ------
+        ParameterError
+            Naming the ROS parameter and its rule.
+        """
+        values = {name: self.get_parameter(name).value
+                  for name in ('sensors_enabled', *SENSOR_FIELDS)}
+        values.update({p.name: p.value for p in parameters if p.name in values})
+        fields = {field: (values[name] if isinstance(values[name], (int, float, str))
+                          else list(values[name])) for name, field in SENSOR_FIELDS.items()}
+        try:
+            sensors = SensorSet(**fields)
+            sensors.steps_per_sample(self._sim.dt)
+        except ParameterError as error:
+            ros_name = {field: name for name, field in SENSOR_FIELDS.items()}[error.field]
+            raise ParameterError(ros_name, str(error)[len(error.field) + 2:]) from None
+        return sensors if values['sensors_enabled'] else None
+
+    # -- parameters ------------------------------------------------------------------------
+
+    @staticmethod
+    def _model_changes(parameters):
+        changes = {}
+        for parameter in parameters:
+            key = parameter.name[len(MODEL_PREFIX):]
+            changes[key] = list(parameter.value) if key in VECTOR_KEYS else parameter.value
+        return changes
+
+    def _on_set_parameters(self, parameters):
+        model = [p for p in parameters if p.name.startswith(MODEL_PREFIX)]
+        for parameter in parameters:
+            if parameter.name in RESTART_PARAMETERS:
+                return SetParametersResult(
+                    successful=False,
+                    reason=f'{parameter.name}: ' + RESTART_REASON.format(name=parameter.name))
+        sensor_parameters = [p for p in parameters
+                             if p.name in SENSOR_FIELDS or p.name == 'sensors_enabled']
+        try:
+            self._pending_params = self._sim.params.replace(**self._model_changes(model))
+            self._pending_rollback = [Parameter(p.name, value=self.get_parameter(p.name).value) for p in model]
+            if sensor_parameters:
+                self._pending_sensors = self._sensor_set_from(sensor_parameters)
+        except ParameterError as error:
+            return SetParametersResult(successful=False, reason=str(error))
+        return SetParametersResult(successful=True)
+
+    def _after_set_parameters(self, parameters):
+        if any(p.name.startswith(MODEL_PREFIX) for p in parameters):
+            if not self._reverting:
+                self._rollback = (self._sim.params, self._pending_rollback, self._sim.state.copy())
+            self._sim.set_params(self._pending_params)
+            if self._live_sensors is not None:
+                self._live_sensors.set_params(self._pending_params)
+        if any(p.name in SENSOR_FIELDS or p.name == 'sensors_enabled' for p in parameters):
+            self._sensor_set = self._pending_sensors
+            self._apply_sensors()
+        self._apply_rates()
+        if any(p.name == 'diagnostics_period' for p in parameters):
+            self._restart_diagnostics_timer()
+        self.get_logger().info('parameters set: ' + ', '.join(
+            f'{p.name}={p.value}' for p in parameters))
+
+    def _apply_rates(self):
+        """Read the rate parameters and (re)start the tick timer with its wall period."""
+        dt = self._sim.dt
+        self._rtf = self.get_parameter('real_time_factor').value
+        self._steps_per_state = max(1, round(1.0 / (self.get_parameter('state_rate').value * dt)))
+        self._steps_per_marker = self._steps_per_state * max(1, round(
+            1.0 / (self.get_parameter('marker_rate').value * self._steps_per_state * dt)))
+        self._trail_samples = round(self.get_parameter('trail_duration').value
+                                    / self._publish_period_s())
+        self._max_catch_up = self.get_parameter('max_catch_up_steps').value
+        self._publish_clock = self.get_parameter('publish_clock').value
+        self._steps_per_tick = self._steps_per_state * self.get_parameter('states_per_tick').value
+        wall_period = 0.0 if self._rtf == 0.0 else self._steps_per_tick * self._sim.dt / self._rtf
+        if self._tick_timer is not None and wall_period == self._tick_wall_period:
+            # Unchanged pace: a new timer (first tick a period away) and a new anchor at every
+            # parameter set would stall the twin under sets faster than the tick (100/s).
+            return
+        if self._tick_timer is not None:
+            self.destroy_timer(self._tick_timer)
+        self._tick_timer = self.create_timer(wall_period, self._on_tick, clock=self._steady_clock)
+        self._tick_wall_period = wall_period
+        self._anchor()
+
+    def _apply_sensors(self):
+        """(Re)create the IMU publishers and the live reader for the current SensorSet."""
+        for publisher, _ in self._sensor_pubs.values():
+            self.destroy_publisher(publisher)
+        self._sensor_pubs = {}
+        self._live_sensors = None
+        sensors = self._sensor_set
+        if sensors is None:
+            return
+        self._live_sensors = LiveSensors(sensors, self._sim.variant, self._sim.params)
+        # The first reading loads the compiled kernels: now, rather than stalling a tick.
+        self._live_sensors.read(self._sim.state, self._setpoint)
+        self._steps_per_sample = sensors.steps_per_sample(self._sim.dt)
+        for name in sensors.names:
+            message = Imu()
+            message.header.frame_id = interface.sensor_frame(name)
+            message.orientation_covariance[0] = -1.0  # no orientation estimate
+            for diagonal in (0, 4, 8):
+                message.linear_acceleration_covariance[diagonal] = sensors.accel_covariance
+                message.angular_velocity_covariance[diagonal] = sensors.gyro_covariance
+            topic = interface.sensor_topic(name)
+            self._sensor_pubs[name] = (
+                self.create_publisher(Imu, topic, profiles.SENSOR_QOS),
+                PatchedMessage(message, [f'{v}.{a}' for v in ('linear_acceleration',
+                                                              'angular_velocity') for a in 'xyz']))
+            self._published.setdefault(topic, 0)
+
+    def _restart_diagnostics_timer(self):
+        if self._diag_timer is not None:
+            self.destroy_timer(self._diag_timer)
+        self._diag_timer = self.create_timer(self.get_parameter('diagnostics_period').value,
+                                             self._publish_diagnostics, clock=self._steady_clock)
+
+    def _publish_period_s(self):
+        return self._steps_per_state * self._sim.dt
+
+    # -- pacing ----------------------------------------------------------------------------
+
+    def _anchor(self):
+        """Restart the wall-clock schedule from the current simulation state."""
+        self._anchor_wall = time.monotonic()
+        self._anchor_step = self._sim.step_count
+
+    def _on_tick(self):
+        if self._paused:
+            return
+        if self._anchor_wall is None:
+            self._anchor()
+        if self._rtf == 0.0:
+            target = self._sim.step_count + self._steps_per_tick
+        else:
+            elapsed = time.monotonic() - self._anchor_wall
+            target = self._anchor_step + int(elapsed * self._rtf / self._sim.dt)
+        behind = target - self._sim.step_count
+        if behind > self._steps_per_tick:
+            self._late_ticks += 1
+        if behind > self._max_catch_up:
+            self._overruns += 1
+            target = self._sim.step_count + self._max_catch_up
+        self._advance_to(target)
+        if behind > self._max_catch_up:
+            self._anchor()
+
+    def _advance_to(self, target_step):
+        """Integrate up to ``target_step``, publishing at every state and sensor instant passed."""
+        sim, per_state = self._sim, self._steps_per_state
+        per_sample = self._steps_per_sample if self._live_sensors is not None else None
+        while sim.step_count < target_step:
+            step = sim.step_count
+            n = min(per_state - step % per_state, target_step - step)
+            if per_sample is not None:
+                n = min(n, per_sample - step % per_sample)
+            started = time.perf_counter()
+            try:
+                sim.advance(n, self._setpoint)
+            except DivergenceError as error:
+                self._recover_from(error)
+                break
+            self._step_wall_s += time.perf_counter() - started
+            self._steps_timed += n
+            if per_sample is not None and sim.step_count % per_sample == 0:
+                self._publish_sensors(sim.step_count // per_sample)
+            if sim.step_count % per_state == 0:
+                self._record_state()
+        self._publish_states()
+
+    def _recover_from(self, error):
+        """Keep running after an unstable step: the model parameters before the last change back.
+
+        States of this tick already recorded were finite and are published; time goes on, so the
+        published stream keeps its grid.
+        """
+        self._divergences += 1
+        # The steps since the change that made the step unstable grew wild before they overflowed:
+        # go on (the clock running on) from the state at that change, or from rest.
+        if self._rollback is not None:
+            params, values, state = self._rollback
+            self._rollback = None
+            self._reverting = True
+            try:
+                self.set_parameters(values)
+            finally:
+                self._reverting = False
+            self._sim.set_params(params)
+            self._sim.continue_from(state)
+            action = ('reverted ' + ', '.join(f'{v.name}={v.value}' for v in values)
+                      + ', going on from the state at that change')
+        else:
+            self._sim.continue_from(None)
+            action = 'going on from rest'
+        self._divergence_report = f'physics diverged: {error}; {action}'
+        self.get_logger().error(self._divergence_report)
+        self._anchor()
+
+    # -- publishing ------------------------------------------------------------------------
+
+    def _sim_time_ns(self):
+        return round(self._sim.t * 1e9)
+
+    def _record_state(self):
+        """Keep the state at this state instant for the batch published at the end of the tick."""
+        self._state_batch.append((self._sim.step_count, self._sim.state.copy(), self._sim.torque))
+
+    def _publish_states(self):
+        """Publish the recorded state instants in order, their geometry computed at once."""
+        batch, self._state_batch = self._state_batch, []
+        if not batch:
+            return
+        variant = self._sim.variant
+        states = np.array([state for _, state, _ in batch])  # (n, 14)
+        positions = conversions.vector_to_ros(states[:, 0:3]).tolist()
+        quaternions = frame_quaternions(variant, states[:, 3:6]).tolist()
+        velocities = conversions.vector_to_ros(states[:, 7:10]).tolist()
+        rates = conversions.vector_to_ros(frame_angular_velocity(variant, states)).tolist()
+        points = conversions.vector_to_ros(body_points(variant, states[:, :7], self._sifting_local))
+        for index, (step, state, torque) in enumerate(batch):
+            stamp_ns = round(step * self._sim.dt * 1e9)
+            sec, nanosec = divmod(stamp_ns, 1_000_000_000)
+            quaternion = quaternions[index]
+            self._publish(self._pose_pub, interface.FRAME_POSE, self._pose_bytes.fill(
+                sec, nanosec, positions[index] + quaternion))
+            self._publish(self._twist_pub, interface.FRAME_TWIST, self._twist_bytes.fill(
+                sec, nanosec, velocities[index] + rates[index]))
+            position, velocity, effort = conversions.shaft_joint_values(
+                float(state[6]), float(state[13]), torque)
+            self._publish(self._joint_pub, interface.JOINT_STATES, self._joint_bytes.fill(
+                sec, nanosec, [*position, *velocity, *effort]))
+            # Every sifting point carries the frame's orientation.
+            self._publish(self._points_pub, interface.SIFTING_POINTS, self._points_bytes.fill(
+                sec, nanosec, [value for point in points[index].tolist()
+                               for value in (*point, *quaternion)]))
+
+            if self._publish_clock:
+                self._publish(self._clock_pub, interface.CLOCK,
+                              self._clock_bytes.fill(sec, nanosec))
+
+            self._trails.append(points[index])
+            while len(self._trails) > max(1, self._trail_samples):
+                self._trails.popleft()
+            if step % self._steps_per_marker == 0:
+                self._publish_markers(conversions.stamp_from_ns(stamp_ns))
+
+    def _publish_sensors(self, sample):
+        """Publish every IMU's reading of the current state, sample number ``sample``."""
+        accelerations, rates = self._live_sensors.read(self._sim.state, self._setpoint, sample)
+        sec, nanosec = divmod(self._sim_time_ns(), 1_000_000_000)
+        for (name, (publisher, message)), acceleration, rate in zip(
+                self._sensor_pubs.items(), accelerations.tolist(), rates.tolist(), strict=True):
+            publisher.publish(message.fill(sec, nanosec, acceleration + rate))
+            self._published[interface.sensor_topic(name)] += 1
+
+    def _publish(self, publisher, name, message):
+        publisher.publish(message)
+        self._published[name] += 1
+
+    def _publish_markers(self, stamp):
+        history = np.array(self._trails)  # (samples, points, 3)
+        stride = math.ceil(len(history) / TRAIL_MAX_SAMPLES)
+        history = history[::-stride][::-1]  # evenly thinned, newest sample kept
+        current = history[-1]
+        markers = MarkerArray()
+        surface = Marker(type=Marker.SPHERE_LIST, action=Marker.ADD, ns='sifting_points', id=0)
+        surface.scale.x = surface.scale.y = surface.scale.z = 0.02
+        surface.color = ColorRGBA(r=0.9, g=0.6, b=0.1, a=1.0)
+        surface.points = [Point(x=x, y=y, z=z) for x, y, z in current]
+        markers.markers.append(surface)
+        # Trails show the motion about each point's mean position, magnified to be visible.
+        mean = history.mean(axis=0)
+        for index in range(current.shape[0]):
+            trail = Marker(type=Marker.LINE_STRIP, action=Marker.ADD, ns='sifting_trails',
+                           id=index)
+            trail.scale.x = 0.003
+            trail.color = ColorRGBA(r=0.1, g=0.5, b=0.9, a=1.0)
+            magnified = mean[index] + TRAIL_MAGNIFICATION * (history[:, index] - mean[index])
+            trail.points = [Point(x=x, y=y, z=z) for x, y, z in magnified]
+            markers.markers.append(trail)
+        for marker in markers.markers:
+            marker.header.stamp = stamp
+            marker.header.frame_id = interface.WORLD_FRAME
+        self._publish(self._marker_pub, interface.SIFTING_MARKERS, markers)
+
+    def _publish_diagnostics(self):
+        now = time.monotonic()
+        wall_elapsed = now - self._diag_anchor[0]
+        sim_elapsed = (self._sim.step_count - self._diag_anchor[1]) * self._sim.dt
+        achieved_rtf = sim_elapsed / wall_elapsed if wall_elapsed > 0 else 0.0
+        step_time_us = 1e6 * self._step_wall_s / self._steps_timed if self._steps_timed else 0.0
+        self._diag_anchor = (now, self._sim.step_count)
+        self._step_wall_s, self._steps_timed = 0.0, 0
+
+        status = DiagnosticStatus(name=self.get_fully_qualified_name(), hardware_id='vibsep')
+        level, message = DiagnosticStatus.OK, 'running'
+        if self._paused:
+            message = 'paused'
+        angles = np.abs(self._sim.state[3:6])
+        small_angles = bool(np.all(angles <= SMALL_ANGLE_LIMIT))
+        if self._sim.variant == 'paper' and not small_angles:
+            level, message = DiagnosticStatus.WARN, 'angles beyond +-5 deg: paper model invalid'
+        if self._divergence_report:
+            level, message = DiagnosticStatus.ERROR, self._divergence_report
+            self._divergence_report = ''
+        values = {
+            'sim_time_s': f'{self._sim.t:.6f}',
+            'paused': str(self._paused),
+            'variant': self._sim.variant,
+            'real_time_factor_target': f'{self._rtf:g}',
+            'real_time_factor_achieved': f'{achieved_rtf:.4f}',
+            'step_time_us': f'{step_time_us:.2f}',
+            'late_ticks': str(self._late_ticks),
+            'overruns': str(self._overruns),
+            'divergences': str(self._divergences),
+            'setpoint_rad_s': f'{self._setpoint:.6g}',
+            'shaft_speed_rad_s': f'{self._sim.state[13]:.6g}',
+            'max_angle_deg': f'{math.degrees(float(angles.max())):.4g}',
+            'small_angle_ok': str(small_angles),
+        }
+        values.update({interface.published_count_key(name): str(count)
+                       for name, count in self._published.items()})
+        status.level, status.message = level, message
+        status.values = [KeyValue(key=k, value=v) for k, v in values.items()]
+        array = DiagnosticArray(status=[status])
+        array.header.stamp = conversions.stamp_from_ns(self._sim_time_ns())
+        self._diag_pub.publish(array)
+
+    # -- subscriptions and services ----------------------------------------------------------
+
+    def _on_setpoint(self, message):
+        if math.isfinite(message.data) and message.data >= 0.0:
+            self._setpoint = message.data
+        else:
+            self.get_logger().warn(
+                f'setpoint {message.data!r} rad/s ignored: must be a finite speed >= 0 rad/s')
+
+    def _on_reset(self, request, response):
+        self._sim.reset()
+        self._trails.clear()
+        self._anchor()
+        self._record_state()
+        self._publish_states()
+        response.success, response.message = True, 'reset to rest at static equilibrium, t = 0'
+        return response
+
+    def _on_pause(self, request, response):
+        self._paused = bool(request.data)
+        self._anchor()
+        response.success = True
+        response.message = (f'paused at t = {self._sim.t:.6f} s' if self._paused
+                            else f'running from t = {self._sim.t:.6f} s')
+        return response
+
+    def _on_step(self, request, response):
+        if not self._paused:
+            response.success, response.message = False, 'step only while paused'
+            return response
+        # To the next state instant, so each step publishes exactly one state.
+        self._advance_to((self._sim.step_count // self._steps_per_state + 1)
+                         * self._steps_per_state)
+        response.success, response.message = True, f't = {self._sim.t:.6f} s'
+        return response
+
+
+def main(args=None):
+    """Run the simulator node until interrupted; exit code 2 for a bad configuration."""
+    return run(SimulatorNode, (ParameterError, OSError), args,
+               logger_name=interface.SIMULATOR_NODE, executor_class=EventsExecutor)

@@ -1,0 +1,228 @@
+"""Visualizer node: the live twin in Rerun (3D scene, figures, time series, spectrum).
+
+The views are those of :mod:`vibsep_ros.viz.scene`, the same ones ``vibsep rerun BAG``
+writes offline. Sinks (parameter ``sink``, :mod:`vibsep_ros.viz.sink`): ``file`` (default,
+headless: the ``.rrd`` at ``output``), ``spawn`` (start a native viewer), ``connect`` (a
+running viewer at ``connect_url``), ``serve`` (gRPC server plus the web viewer on
+``web_port``, listening on ``bind``, 127.0.0.1 unless told otherwise).
+
+The subscriptions are an :class:`vibsep_ros.common.intake.Intake`: a timer takes what arrived every
+``drain_period`` and the scene sends each ``batch_period`` of simulation time as columns,
+instead of one executor wake-up and a dozen ``log`` calls per message. The 3D scene is drawn
+every ``scene_period`` (50 Hz), the plots keep every sample. Besides the twin's state it shows
+the monitor's ``monitor/metrics`` (each sensor's operating figures) and the diagnosis node's
+``monitor/health`` (the springs coloured by their stiffness factor), when those nodes run.
+
+Every ``diagnostics_period`` it reports on ``/diagnostics`` how many messages of each topic it
+has shown (``shown/<topic>``) and the simulation time shown last: whether the viewer gets the
+twin's data, which a subscription alone does not tell (matching with each publisher can lag
+behind it).
+"""
+
+import sys
+
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from rcl_interfaces.msg import ParameterType, SetParametersResult
+from rclpy.node import Node
+
+from vibsep_core.params import ParameterError, load_params
+from vibsep_ros import interface
+from vibsep_ros.common.intake import Intake, drain
+from vibsep_ros.common.runtime import descriptor, run
+from vibsep_ros.interface import profiles
+from vibsep_ros.interface.conversions import stamp_from_ns
+from vibsep_ros.viz.scene import SPECTRUM_COORDINATES, SeparatorScene, log_message
+from vibsep_ros.viz.sink import (
+    SINKS,
+    RrdSegments,
+    live_recording,
+    open_sink,
+    stop_server,
+    unused_path,
+)
+
+NODE_NAME = 'visualizer'
+# Parameters read once in __init__ (the on-set callback is added after they are declared).
+FIXED_AT_START = ('sink', 'output', 'connect_url', 'grpc_port', 'web_port', 'bind',
+                  'record_namespace',
+                  'params_file', 'trail_length', 'spectrum_window', 'scene_period',
+                  'batch_period', 'segment_duration', 'retain_bytes', 'retain_duration')
+# Relative topic -> (message type, QoS) of what the scene shows.
+SHOWN_TOPICS = {
+    **{name: profiles.TOPICS[name] for name in (
+        interface.FRAME_POSE, interface.JOINT_STATES, interface.SETPOINT,
+        interface.SIFTING_POINTS)},
+    interface.MONITOR_METRICS: profiles.MONITOR_TOPICS[interface.MONITOR_METRICS],
+    interface.MONITOR_HEALTH: (DiagnosticArray, profiles.METRICS_QOS),
+}
+
+
+class Visualizer(Node):
+    """Log the twin's state topics to a Rerun recording."""
+
+    def __init__(self, **kwargs):
+        super().__init__(NODE_NAME, **kwargs)
+        string, integer, double = (ParameterType.PARAMETER_STRING,
+                                   ParameterType.PARAMETER_INTEGER,
+                                   ParameterType.PARAMETER_DOUBLE)
+        self.declare_parameter('sink', 'file', descriptor(
+            'where the recording goes: ' + ', '.join(SINKS), string, constraints=str(SINKS)))
+        self.declare_parameter('output', 'vibsep.rrd', descriptor(
+            '.rrd file written by the file sink (one already there is kept: the recording goes '
+            'to <stem>.1.rrd ..., or its segments continue the numbering)', string))
+        self.declare_parameter('connect_url', 'rerun+http://127.0.0.1:9876/proxy', descriptor(
+            'gRPC URL of a running viewer (connect sink)', string))
+        self.declare_parameter('grpc_port', 9876, descriptor(
+            'gRPC port of the serve sink', integer, integer=(1024, 65535)))
+        self.declare_parameter('web_port', 9090, descriptor(
+            'HTTP port of the web viewer (serve sink, localhost)', integer, integer=(1024, 65535)))
+        self.declare_parameter('bind', '127.0.0.1', descriptor(
+            'address the serve sink listens on (0.0.0.0: every network)', string))
+        self.declare_parameter('record_namespace', '', descriptor(
+            'twin namespace shown (empty: the node\'s own, or '
+            f'{interface.DEFAULT_NAMESPACE} in the root namespace)', string))
+        self.declare_parameter('params_file', '', descriptor(
+            'model parameter YAML for the geometry (empty: shipped defaults)', string))
+        self.declare_parameter('motion_scale', 20.0, descriptor(
+            'magnification of the frame motion in the 3D view', double, floating=(0.1, 1000.0)))
+        self.declare_parameter('trail_length', 60, descriptor(
+            'past positions shown per sifting point', integer, integer=(1, 1000)))
+        self.declare_parameter('spectrum_coordinate', 'auto', descriptor(
+            'frame coordinate whose amplitude spectrum is shown (auto: the one that moves most '
+            'at the spring points)', string, constraints=str(SPECTRUM_COORDINATES)))
+        self.declare_parameter('spectrum_window', 2.0, descriptor(
+            's of simulation time analysed by the spectrum', double, floating=(0.1, 60.0)))
+        self.declare_parameter('segment_duration', 0.0, descriptor(
+            'wall-clock s per .rrd segment of the file sink (<output stem>_0000.rrd ...; 0: one '
+            'file)', double, floating=(0.0, 1e6)))
+        self.declare_parameter('retain_bytes', 0, descriptor(
+            'bytes the .rrd segments may hold: the oldest are deleted beyond (0: no limit; '
+            'needs segment_duration)', integer, integer=(0, 2**62)))
+        self.declare_parameter('retain_duration', 0.0, descriptor(
+            's a closed .rrd segment is kept (0: no limit; needs segment_duration)', double,
+            floating=(0.0, 1e9)))
+        self.declare_parameter('drain_period', 0.1, descriptor(
+            'wall-clock s between two takes of the arrived messages', double,
+            floating=(0.01, 1.0)))
+        # Each batch is one chunk per entity in the .rrd: 0.1 s batches made the file 2.5
+        # times the size of 0.5 s ones (chunk overhead), 0.25 s is 1.4 times.
+        self.declare_parameter('batch_period', 0.25, descriptor(
+            's of simulation time sent to Rerun in one batch (the delay of the live view)',
+            double, floating=(0.0, 5.0)))
+        self.declare_parameter('scene_period', 0.02, descriptor(
+            's of simulation time between two drawings of the 3D scene (the plots keep every '
+            'sample)', double, floating=(0.0, 1.0)))
+        self.declare_parameter('diagnostics_period', 1.0, descriptor(
+            'wall-clock s between two /diagnostics reports', double, floating=(0.1, 60.0)))
+        self.add_on_set_parameters_callback(self._on_set_parameters)
+        self.add_post_set_parameters_callback(self._apply_parameters)
+
+        value = lambda name: self.get_parameter(name).value  # noqa: E731
+        namespace = value('record_namespace') or (
+            self.get_namespace() if self.get_namespace() != '/' else interface.DEFAULT_NAMESPACE)
+        self.recording = live_recording(namespace)
+        self._segments = self._server = None
+        if value('retain_bytes') or value('retain_duration') or value('segment_duration'):
+            if value('sink') != 'file' or not value('segment_duration'):
+                raise ValueError('segment_duration, retain_bytes, retain_duration: need the '
+                                 'file sink and '
+                                 'segment_duration > 0 (segments are deleted whole)')
+            self._segments = RrdSegments(
+                self.recording, value('output'), segment_duration=value('segment_duration'),
+                retain_bytes=value('retain_bytes'), retain_duration=value('retain_duration'))
+            self.sink_description = f'writing {self._segments.segments[-1][0]} and on, ' \
+                f'{value("segment_duration"):g} s each'
+        else:
+            self.sink_description, self._server = open_sink(
+                self.recording, value('sink'), output=str(unused_path(value('output'))),
+                connect_url=value('connect_url'), grpc_port=value('grpc_port'),
+                web_port=value('web_port'), bind=value('bind'))
+        self.scene = SeparatorScene(
+            self.recording, load_params(value('params_file') or None),
+            motion_scale=value('motion_scale'), trail_length=value('trail_length'),
+            spectrum_coordinate=value('spectrum_coordinate'),
+            spectrum_window=value('spectrum_window'), scene_period=value('scene_period'),
+            batch_period=value('batch_period'),
+            blueprint_file=None if self._segments is None else self._segments.blueprint_path)
+        self._intake = Intake(self)
+        self._shown_subscriptions = {}
+        for relative, (msg_type, qos) in SHOWN_TOPICS.items():
+            self._shown_subscriptions[relative] = self._intake.subscribe(
+                msg_type, interface.resolve(namespace, relative), qos)
+        self._shown_counts = dict.fromkeys(SHOWN_TOPICS, 0)
+        self._drain_timer = self.create_timer(value('drain_period'), self._drain)
+        self._diagnostics_pub = self.create_publisher(
+            DiagnosticArray, interface.DIAGNOSTICS, profiles.DIAGNOSTICS_QOS)
+        self._diagnostics_timer = self.create_timer(value('diagnostics_period'),
+                                                    self._publish_diagnostics)
+        self.get_logger().info(f'showing {namespace} in Rerun: {self.sink_description}')
+
+    def _on_set_parameters(self, parameters):
+        for parameter in parameters:
+            if parameter.name == 'spectrum_coordinate' and \
+                    parameter.value not in SPECTRUM_COORDINATES:
+                return SetParametersResult(successful=False, reason=(
+                    f'spectrum_coordinate: must be one of {SPECTRUM_COORDINATES} '
+                    f'(got {parameter.value!r})'))
+            if parameter.name == 'sink' and parameter.value not in SINKS:
+                return SetParametersResult(successful=False, reason=(
+                    f'sink: must be one of {SINKS} (got {parameter.value!r})'))
+            if parameter.name in FIXED_AT_START:
+                return SetParametersResult(successful=False, reason=(
+                    f'{parameter.name}: fixed at start; restart the visualizer to change it'))
+        return SetParametersResult(successful=True)
+
+    def _drain(self) -> None:
+        """Show what arrived; send a batch that waits for no more (a paused twin) now."""
+        shown = self.scene.shown
+        for relative, subscription in self._shown_subscriptions.items():
+            for message, _ in drain(subscription):
+                log_message(self.scene, relative, message)
+                self._shown_counts[relative] += 1
+        if self.scene.shown == shown:
+            self.scene.flush()
+        if self._segments is not None and self._segments.due():
+            self.scene.flush()
+            self._segments.next_segment()
+            self.scene.log_static()
+
+    def _publish_diagnostics(self) -> None:
+        status = DiagnosticStatus(name=self.get_fully_qualified_name(), hardware_id='vibsep',
+                                  level=DiagnosticStatus.OK, message=self.sink_description)
+        status.values = [KeyValue(key='sim_time_s', value=f'{self.scene.last_time_ns * 1e-9:.3f}')]
+        status.values += [KeyValue(key=f'shown/{topic}', value=str(count))
+                          for topic, count in self._shown_counts.items()]
+        array = DiagnosticArray(status=[status])
+        array.header.stamp = stamp_from_ns(self.scene.last_time_ns)
+        self._diagnostics_pub.publish(array)
+
+    def _apply_parameters(self, parameters):
+        for parameter in parameters:
+            if parameter.name == 'drain_period':
+                self._drain_timer.timer_period_ns = int(parameter.value * 1e9)
+            if parameter.name == 'diagnostics_period':
+                self._diagnostics_timer.timer_period_ns = int(parameter.value * 1e9)
+            if parameter.name == 'spectrum_coordinate':
+                self.scene.set_spectrum_coordinate(parameter.value)
+            elif parameter.name == 'motion_scale':
+                self.scene.motion_scale = parameter.value
+
+    def destroy_node(self):
+        """Show what is still queued, flush and close the recording, then destroy the nodes."""
+        self._drain()
+        # _drain sends a partial batch only when nothing arrived: the last one is sent here.
+        self.scene.flush()
+        self.recording.flush()
+        self.recording.disconnect()
+        stop_server(self._server)
+        self._intake.destroy()
+        super().destroy_node()
+
+
+def main(args=None):
+    """Run the visualizer until interrupted; exit code 2 for a bad configuration."""
+    return run(Visualizer, (ParameterError, ValueError, OSError), args)
+
+
+if __name__ == '__main__':
+    sys.exit(main())

@@ -1,0 +1,1 @@
+"""twin.sh's supervisor: its command line, process group, respawn, standbys and hosts."""

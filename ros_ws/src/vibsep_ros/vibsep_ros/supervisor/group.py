@@ -1,0 +1,221 @@
+"""The supervisor's respawning (``twin.sh --respawn``): restarts and their ROS side.
+
+The supervisor itself stays a plain process manager; with ``--respawn`` it also runs
+:class:`SupervisorReporter`, one small ROS node per twin (``<namespace>/supervisor``) in the
+supervisor's process, because only a process that outlives the node can say on
+``/diagnostics`` that the node is down, when it comes back and how often it was restarted (a
+restarted node could report its own restart count, but not the gap). The same node keeps, from
+the drive's latched topics, the speed command in force and the setpoint applied, which the
+restarted drive is given back (``initial_speed``, ``initial_setpoint``): the command survives
+the drive, and the drive takes over the turning shafts without braking them. It also keeps,
+from ``/parameter_events``, every parameter a user changed at run time on any node of the twin
+(a raised ``max_speed``, a fault factor of the simulator's model ...): the restarted node is
+started with them, so a restart does not undo them (nor refuse a command in force above a
+default limit).
+
+A restarted logger continues its bag (``append:=true``: a new split file of the same bag).
+A restarted simulator starts from rest at simulation time 0, as after ``simulator/reset``: the
+drive ramps up again from rest to the command in force (its ramp restarts when the stamps go
+back), the recorders see the stamps go back and the logger reports the silence.
+"""
+
+import math
+
+import rclpy
+import yaml
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from rcl_interfaces.msg import ParameterEvent
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.parameter import parameter_value_to_python
+from rclpy.qos import qos_profile_parameter_events
+from rclpy.signals import SignalHandlerOptions
+
+from vibsep_ros import interface
+from vibsep_ros.interface import profiles
+from vibsep_ros.supervisor.host import NODES as HOSTED_NODES, with_node_arguments
+from vibsep_ros.supervisor.respawn import Backoff
+
+EXIT_BAD_CONFIGURATION = 2  # vibsep_ros.common.runtime's: a restart cannot fix a configuration
+# Nodes kept as a pre-imported standby process with its DDS participant discovered already
+# (vibsep_ros.supervisor.standby): the simulator, whose absence stops every stream of the twin, and the
+# logger, whose absence is a hole in the bag. Their restart then takes a fraction of a second
+# of node set-up instead of 1 to 4 s of imports on a loaded 2-core machine and up to ~5 s of
+# discovery. The others restart afresh (the simulator keeps the drive's last setpoint; the
+# visualizer's gap is in a view, the monitor's and diagnosis' in figures a window long).
+STANDBY_NODES = ('simulator', 'logger')
+
+
+class Respawner:
+    """Which dead nodes to restart when, and what each one's restart looks like.
+
+    Parameters
+    ----------
+    settings : vibsep_ros.supervisor.respawn.RespawnSettings
+    names : iterable of str
+        Supervised node names (``simulator``, ``motor``, ... with ``_<n>`` in a fleet).
+    """
+
+    def __init__(self, settings, names):
+        self.backoff = {name: Backoff(settings) for name in names}
+        self.due = {}  # name -> wall time of its pending restart
+        self.last_exit = {}  # name -> exit code of its last death
+
+    def started(self, name, now):
+        self.due.pop(name, None)
+        self.backoff[name].started(now)
+
+    def died(self, name, code, now):
+        """Schedule the restart of ``name``; returns its delay, s."""
+        self.last_exit[name] = code
+        delay = self.backoff[name].died(now)
+        self.due[name] = now + delay
+        return delay
+
+    def ready(self, now):
+        """Names whose restart is due at ``now``."""
+        return [name for name, at in self.due.items() if at <= now]
+
+    def values(self, name, now, pid):
+        """Diagnostics key-values of node ``name`` (``pid`` None while it is down)."""
+        backoff = self.backoff[name]
+        values = {'state': 'running' if pid is not None else 'restarting',
+                  'pid': str(pid) if pid is not None else 'none',
+                  'restarts': str(backoff.restarts),
+                  'consecutive_failures': str(backoff.consecutive_failures),
+                  'last_exit_code': str(self.last_exit.get(name, 'none'))}
+        if name in self.due:
+            values['restart_in_s'] = f'{max(0.0, self.due[name] - now):.3g}'
+        return values
+
+
+def _argument_value(value) -> str:
+    """``value`` as a ``-p name:=value`` argument reads it back (YAML, one line)."""
+    return yaml.safe_dump(value, default_flow_style=True, width=math.inf).removesuffix(
+        '\n...\n').strip()
+
+
+def restart_arguments(base_name, in_force, changed=None):
+    """Extra ``--ros-args`` of the restart of a node (its base name, no fleet suffix).
+
+    Parameters
+    ----------
+    base_name : str
+        ``logger``, ``motor``, ...
+    in_force : dict
+        The drive's last ``speed_cmd_in_force`` and ``setpoint`` (:attr:`TwinWatch.in_force`).
+    changed : dict, optional
+        The node's parameters changed at run time, ``{name: Python value}``
+        (:attr:`TwinWatch.changed`); given back first, so the values restored after them win.
+    """
+    extra = [argument for name, value in (changed or {}).items()
+             for argument in ('-p', f'{name}:={_argument_value(value)}')]
+    if base_name == 'logger':
+        return [*extra, '-p', 'append:=true']
+    if base_name == interface.MOTOR_NODE:
+        for parameter, topic in (('initial_speed', interface.SPEED_CMD_IN_FORCE),
+                                 ('initial_setpoint', interface.SETPOINT)):
+            value = in_force.get(topic)
+            if value is not None and math.isfinite(value):
+                extra += ['-p', f'{parameter}:={value!r}']
+    return extra
+
+
+def restart_command(base_name, command, in_force, changed):
+    """The command that restarts node ``base_name`` (``host`` for a ``--shared`` host).
+
+    Parameters
+    ----------
+    base_name : str
+        Node base name, no fleet suffix.
+    command : list of str
+        The command it was first started with.
+    in_force : dict
+        As for :func:`restart_arguments`.
+    changed : dict
+        ``{node base name: {parameter: value}}`` changed at run time (:attr:`TwinWatch.changed`).
+
+    Returns
+    -------
+    argv : list of str
+        The command with the restart's ``-p`` arguments; a host's go to each node it holds
+        (its logger continues its bag like a logger of its own process).
+    extra : list of str
+        Those arguments, for the report.
+    """
+    if base_name != 'host':
+        extra = restart_arguments(base_name, in_force, changed.get(base_name))
+        return [*command, *extra], extra
+    extra_by_node = {name: restart_arguments(name, in_force, changed.get(name))
+                     for name in HOSTED_NODES}
+    return (with_node_arguments(command, extra_by_node),
+            [argument for arguments in extra_by_node.values() for argument in arguments])
+
+
+class TwinWatch:
+    """The supervisor's node in one twin's namespace."""
+
+    def __init__(self, namespace, context):
+        self.namespace = namespace
+        self.node = Node(interface.SUPERVISOR_NODE, namespace=namespace, context=context,
+                         start_parameter_services=False)
+        self.in_force = {}  # topic -> newest value
+        self.changed = {}  # node base name -> {parameter: value} set at run time
+        self.diagnostics = self.node.create_publisher(
+            DiagnosticArray, interface.DIAGNOSTICS, profiles.DIAGNOSTICS_QOS)
+        for topic in (interface.SPEED_CMD_IN_FORCE, interface.SETPOINT):
+            self.node.create_subscription(profiles.TOPICS[topic][0], topic, self._keeper(topic),
+                                          profiles.LATEST_SETPOINT_QOS)
+        self.node.create_subscription(ParameterEvent, '/parameter_events',
+                                      self._on_parameter_event, qos_profile_parameter_events)
+
+    def _on_parameter_event(self, event):
+        prefix = self.namespace.rstrip('/') + '/'
+        base_name = event.node.removeprefix(prefix)
+        if event.node.startswith(prefix) and '/' not in base_name and event.changed_parameters:
+            kept = self.changed.setdefault(base_name, {})
+            for parameter in event.changed_parameters:
+                kept[parameter.name] = parameter_value_to_python(parameter.value)
+
+    def _keeper(self, topic):
+        def keep(message):
+            self.in_force[topic] = message.data
+        return keep
+
+    def publish(self, nodes):
+        """Publish the status of this twin's supervised nodes: ``{name: key-values}``."""
+        down = sorted(name for name, values in nodes.items() if values['state'] != 'running')
+        restarts = {name: int(values['restarts']) for name, values in nodes.items()}
+        status = DiagnosticStatus(
+            name=self.node.get_fully_qualified_name(), hardware_id='vibsep',
+            level=DiagnosticStatus.WARN if down else DiagnosticStatus.OK,
+            message=(f'restarting {", ".join(down)}' if down else 'all nodes running') + (
+                '; restarts: ' + ', '.join(f'{n} {c}' for n, c in restarts.items() if c)
+                if any(restarts.values()) else ''))
+        status.values = [KeyValue(key=f'{name} {key}', value=value)
+                         for name, values in nodes.items() for key, value in values.items()]
+        self.diagnostics.publish(DiagnosticArray(status=[status]))
+
+
+class SupervisorReporter:
+    """The supervisor's ROS participant: one :class:`TwinWatch` per twin namespace."""
+
+    def __init__(self, namespaces):
+        self.context = rclpy.Context()
+        # The supervisor handles its signals itself.
+        rclpy.init(context=self.context, signal_handler_options=SignalHandlerOptions.NO)
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.twins = {namespace: TwinWatch(namespace, self.context) for namespace in namespaces}
+        for twin in self.twins.values():
+            self.executor.add_node(twin.node)
+
+    def spin(self, seconds):
+        """Take the drive topics' messages for up to ``seconds``."""
+        self.executor.spin_once(timeout_sec=seconds)
+
+    def close(self):
+        for twin in self.twins.values():
+            self.executor.remove_node(twin.node)
+            twin.node.destroy_node()
+        self.executor.shutdown()
+        rclpy.try_shutdown(context=self.context)

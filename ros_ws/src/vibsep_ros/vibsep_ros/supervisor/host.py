@@ -1,0 +1,94 @@
+"""Several of a twin's nodes in one process (``twin.sh --shared``): the readers of its topics.
+
+Fast DDS sends a message once per receiving participant (a process, in rclpy), not once per
+reader: on this project's 2-core machine one ``Imu`` publish to three readers cost the
+simulator about 55 us of CPU with the readers in three processes and about 34 us with them in
+one (a pre-serialized message: 45 against 22 us), and the receiving side wakes one transport
+thread instead of three. So the twin's logger, visualizer, monitor and diagnosis, which all read
+the simulator's streams, can run as nodes of one process and one executor, each with its own
+name, namespace and parameters exactly as it has in a process of its own; topics, rates,
+recordings and ``/diagnostics`` are unchanged.
+
+    host --node logger --ros-args -r __ns:=/vibsep --params-file twin.yaml -p output:=... \\
+         --node visualizer --ros-args ...
+
+The nodes are created in the order given and destroyed in the reverse one (so list the
+recorders first: they see the end of the run). A stop signal stops them all; a bad
+configuration of any exits 2, as its own process would.
+"""
+
+import importlib
+import sys
+
+import rclpy.logging
+
+#: Node name -> (module, class) of the nodes a host may hold.
+NODES = {
+    'logger': ('vibsep_ros.nodes.logger', 'BagLogger'),
+    'visualizer': ('vibsep_ros.nodes.visualizer', 'Visualizer'),
+    'monitor': ('vibsep_ros.nodes.monitor', 'MonitorNode'),
+    'diagnosis': ('vibsep_ros.nodes.diagnosis', 'DiagnosisNode'),
+}
+NODE_FLAG = '--node'
+
+
+def parse(argv):
+    """``[(node name, its ROS arguments)]`` from ``--node NAME ARGS... --node NAME ARGS...``.
+
+    Raises
+    ------
+    ValueError
+        For arguments before the first ``--node``, no node, or an unknown node name.
+    """
+    if not argv or argv[0] != NODE_FLAG:
+        raise ValueError(f'arguments: must start with {NODE_FLAG} NAME (got {argv[:1]})')
+    specs = []
+    for token in argv:
+        if token == NODE_FLAG:
+            specs.append([])
+        else:
+            specs[-1].append(token)
+    nodes = []
+    for spec in specs:
+        if not spec or spec[0] not in NODES:
+            raise ValueError(f'{NODE_FLAG}: must be one of {sorted(NODES)} '
+                             f'(got {spec[0] if spec else "nothing"!r})')
+        nodes.append((spec[0], spec[1:]))
+    return nodes
+
+
+def with_node_arguments(argv, extra):
+    """A host's command ``argv`` (its executable first) with ``extra[name]`` added to node
+    ``name``'s ROS arguments (a restarted host's ``-p`` for each node it holds)."""
+    executable, *rest = argv
+    command = [executable]
+    for name, node_args in parse(rest):
+        command += [NODE_FLAG, name, *node_args, *extra.get(name, ())]
+    return command
+
+
+def main(args=None):
+    # Imported here: the supervisor imports NODES, and its start-up is on the first pose's path.
+    from rclpy.experimental import EventsExecutor
+
+    from vibsep_core.params import ParameterError
+    from vibsep_ros.common.runtime import EXIT_BAD_CONFIGURATION, run_nodes
+
+    argv = sys.argv[1:] if args is None else args
+    try:
+        specs = parse(argv)
+    except ValueError as error:
+        rclpy.logging.get_logger('host').fatal(f'cannot start: {error}')
+        return EXIT_BAD_CONFIGURATION
+    nodes = []
+    for name, node_args in specs:
+        module, class_name = NODES[name]
+        node_class = getattr(importlib.import_module(module), class_name)
+        # Each node gets only its own arguments: the global ones would apply to all of them.
+        nodes.append((node_class, {'cli_args': node_args, 'use_global_arguments': False}, name))
+    return run_nodes(nodes, (ParameterError, ValueError, OSError), args=[],
+                     executor_class=EventsExecutor)
+
+
+if __name__ == '__main__':
+    sys.exit(main())

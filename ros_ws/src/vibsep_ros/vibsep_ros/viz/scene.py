@@ -1,0 +1,650 @@
+"""The twin's Rerun views, fed with the twin's messages, live or from a bag.
+
+Messages are used by attribute only (``msg.pose.position.x`` ...), so rclpy messages and
+``mcap_ros2``-decoded bag messages both work. Everything is logged on one timeline,
+:data:`TIMELINE`, the simulation time in integer nanoseconds from the message stamps.
+
+Entities (:data:`ENTITY_PATHS`): the 3D scene under ``world`` (frame box with its pose,
+both shafts with their eccentric masses, the resultant unbalance force, the four leaf springs
+coloured by their diagnosed stiffness factor, the sifting points and their fading trails), time
+series under ``plots`` (six frame coordinates, shaft speed, setpoint, motor torque), and the
+amplitude spectrum of one coordinate under ``spectrum``. Displacements in the 3D view are
+magnified by ``motion_scale`` (millimetre motion of a half-metre frame); the plots show true
+values in SI units.
+
+The monitor's ``monitor/metrics`` add the operating figures, one time series per figure and
+sensor (:data:`FIGURE_ENTITY_PATHS` for the twin's sensors), beside the 3D view; the diagnosis
+node's ``monitor/health`` colours the springs (:func:`stiffness_color`) and labels them with
+their factor. The spectrum shows, by default (``auto``), the coordinate that moves most at the
+spring points (:func:`spectrum_choice`); the view's name says which.
+
+Samples are not logged one ``log`` call each: they are kept and sent per entity as columns
+(``send_columns``) once ``batch_period`` of simulation time has gathered, and at
+:meth:`SeparatorScene.flush`. The plots keep every sample (200 Hz); the 3D scene (frame
+transform, masses, force, sifting points and trails) is drawn at most once per
+``scene_period`` (default 20 ms, 50 Hz: more than a screen shows at real time), while the
+trails still collect every sample.
+"""
+
+import os
+from collections import deque
+from pathlib import Path
+
+import numpy as np
+import rerun as rr
+import rerun.blueprint as rrb
+
+from vibsep_core.params import Params
+from vibsep_core.spectrum import amplitude_spectrum
+from vibsep_ros import interface
+from vibsep_ros.bag.writer import open_recording_file
+from vibsep_ros.interface import DEFAULT_SENSOR_NAMES
+from vibsep_ros.interface.conversions import PAPER_TO_ROS, vector_to_ros
+
+TIMELINE = 'sim_time'
+FRAME_COORDINATES = ('x', 'y', 'z', 'psi', 'theta', 'phi')
+# ``auto``: the coordinate that moves most at the spring points (spectrum_choice).
+SPECTRUM_COORDINATES = ('auto', *FRAME_COORDINATES)
+SPRINGS = 'world/frame/springs'
+ENTITY_PATHS = (
+    'world/frame', 'world/frame/box', 'world/frame/shaft_1', 'world/frame/shaft_1/mass',
+    'world/frame/shaft_2', 'world/frame/shaft_2/mass', 'world/frame/force', SPRINGS,
+    'world/sifting/points', 'world/sifting/trails',
+    *(f'plots/coordinates/{c}' for c in FRAME_COORDINATES),
+    'plots/shaft/speed', 'plots/shaft/setpoint', 'plots/motor/torque', 'spectrum',
+)
+# Operating figures of monitor/metrics shown per sensor (vibsep_core.figures.FIGURE_KEYS and
+# speed_rpm, as a test checks: importing that module would cost the visualizer half a second of
+# start-up, scipy.optimize and numba), and the titles of their plots.
+FIGURES = ('stroke_mm', 'acceleration_g', 'working_angle_deg', 'lateral_mm', 'rectilinearity',
+           'speed_rpm')
+FIGURE_TITLES = {'stroke_mm': 'stroke (mm)', 'acceleration_g': 'acceleration (g)',
+                 'working_angle_deg': 'working angle (deg)', 'lateral_mm': 'lateral motion (mm)',
+                 'rectilinearity': 'rectilinearity', 'speed_rpm': 'speed (rpm)'}
+# The monitor's status of the spreads across sensors (not a sensor).
+SPREAD_STATUS = 'spread'
+
+
+def figure_entity(key: str, sensor: str) -> str:
+    """Entity of one operating figure of one sensor: ``plots/figures/<key>/<sensor>``."""
+    return f'plots/figures/{key}/{rr.escape_entity_path_part(sensor)}'
+
+
+# Present once the monitor has published (the twin's own sensors); the springs always are.
+FIGURE_ENTITY_PATHS = tuple(figure_entity(key, name)
+                            for key in FIGURES for name in DEFAULT_SENSOR_NAMES)
+# Shaft marker radius in the 3D view, m: the true eccentricity y_d (mm) would be invisible.
+MASS_MARKER_RADIUS = 0.06
+FRAME_HALF_HEIGHT = 0.04
+TRAIL_COLOR = np.array([230, 120, 0])
+TRAIL_BACKGROUND = np.array([235, 235, 235])
+# Leaf springs in the 3D view: from the spring point down (+x paper), m.
+SPRING_LENGTH = 0.2
+SPRING_RADIUS = 0.012
+# Stiffness factor colours: nominal and above, the diagnosis' WARN and ERROR limits.
+HEALTHY_COLOR = np.array([40, 170, 60])
+WARN_COLOR = np.array([240, 170, 0])
+ERROR_COLOR = np.array([210, 30, 30])
+UNKNOWN_COLOR = np.array([150, 150, 150])
+# The diagnosis node's default WARN and ERROR limits of a spring factor (HealthLimits, as a test
+# checks; vibsep_ros.analysis.health would bring the diagnosis' scipy into the visualizer's start-up).
+SPRING_WARN, SPRING_ERROR = 0.85, 0.7
+# auto spectrum: another coordinate is chosen once it moves this much more than the shown one
+# (two that move alike, as x and y at beta = 45 deg, would swap at every update otherwise).
+SPECTRUM_SWITCH_MARGIN = 0.1
+
+
+def stiffness_color(factor: float, warn: float = SPRING_WARN,
+                    error: float = SPRING_ERROR) -> np.ndarray:
+    """Colour of a spring with stiffness ``factor``: green 1.0, amber at WARN, red at ERROR.
+
+    Linear in RGB between green at 1.0, amber at ``warn`` (0.85) and red at ``error`` (0.7);
+    green above 1.0, red below ``error``, grey for NaN (unknown).
+
+    Returns
+    -------
+    numpy.ndarray, shape (3,), uint8
+    """
+    if not np.isfinite(factor):
+        return UNKNOWN_COLOR.astype(np.uint8)
+    anchors = (error, warn, 1.0)
+    color = [np.interp(factor, anchors, channel)
+             for channel in zip(ERROR_COLOR, WARN_COLOR, HEALTHY_COLOR, strict=True)]
+    return np.round(color).astype(np.uint8)
+
+
+def spring_points(params: Params) -> np.ndarray:
+    """The four leaf-spring points (4, 3), m, paper body frame, in corner order.
+
+    As :func:`vibsep_core.sensors.corner_positions` (a test checks), which would bring numba
+    and the model into the visualizer's start-up.
+    """
+    return np.array([[params.x_1, y * params.y_1, z * params.z_1]
+                     for y in (1.0, -1.0) for z in (1.0, -1.0)])
+
+
+def spring_lever_arms(params: Params) -> np.ndarray:
+    """Distance of the spring points from the paper x, y and z axes (3,), m.
+
+    A rotation ``psi``, ``theta`` or ``phi`` (rad) moves a spring point by about this times the
+    angle; the four points are symmetric, so one distance per axis.
+    """
+    point = np.abs(spring_points(params)[0])
+    return np.array([np.hypot(point[1], point[2]), np.hypot(point[0], point[2]),
+                     np.hypot(point[0], point[1])])
+
+
+def spectrum_choice(coordinates, lever_arms, current=None,
+                    margin: float = SPECTRUM_SWITCH_MARGIN) -> int:
+    """Index into :data:`FRAME_COORDINATES` of the coordinate that moves most.
+
+    Motion is the standard deviation over the window: translations in m directly, rotations
+    times their spring-point lever arm (:func:`spring_lever_arms`), so both compare as metres
+    of spring-point motion.
+
+    Parameters
+    ----------
+    coordinates : array_like, shape (n, 6)
+        Samples of ``(x, y, z, psi, theta, phi)``, m and rad.
+    lever_arms : array_like, shape (3,)
+        m, for ``psi``, ``theta``, ``phi``.
+    current : int, optional
+        The coordinate shown now: kept unless another moves ``margin`` more.
+    margin : float
+        Relative margin (>= 0).
+
+    Returns
+    -------
+    int
+    """
+    motion = np.std(np.asarray(coordinates, dtype=float), axis=0) * np.concatenate(
+        [np.ones(3), np.asarray(lever_arms, dtype=float)])
+    best = int(np.argmax(motion))
+    if current is not None and not motion[best] > (1.0 + margin) * motion[current]:
+        return current
+    return best
+
+
+def stamp_ns(header) -> int:
+    """Integer nanoseconds of a ``std_msgs/Header`` stamp."""
+    return int(header.stamp.sec) * 1_000_000_000 + int(header.stamp.nanosec)
+
+
+def paper_angles(quaternion_xyzw) -> np.ndarray:
+    """``(psi, theta, phi)`` of a world-frame orientation, ``R = Rx(psi) Ry(theta) Rz(phi)``.
+
+    Parameters
+    ----------
+    quaternion_xyzw : array_like, shape (4,)
+        Orientation of the frame in ``vibsep/world``.
+
+    Returns
+    -------
+    numpy.ndarray, shape (3,)
+        Angles in rad about the paper frame's axes.
+    """
+    x, y, z, w = quaternion_xyzw
+    ros = np.array([
+        [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+        [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+        [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]])
+    r = PAPER_TO_ROS.T @ ros @ PAPER_TO_ROS
+    return np.array([np.arctan2(-r[1, 2], r[2, 2]), np.arcsin(np.clip(r[0, 2], -1.0, 1.0)),
+                     np.arctan2(-r[0, 1], r[0, 0])])
+
+
+def _scaled_axis_angle(quaternion_xyzw, scale: float) -> rr.RotationAxisAngle:
+    xyz = np.asarray(quaternion_xyzw[:3], dtype=float)
+    w = float(quaternion_xyzw[3])
+    norm = np.linalg.norm(xyz)
+    if norm < 1e-15:
+        return rr.RotationAxisAngle(axis=[0.0, 0.0, 1.0], radians=0.0)
+    return rr.RotationAxisAngle(axis=xyz / norm, radians=scale * 2.0 * np.arctan2(norm, w))
+
+
+def spectrum_view_name(coordinate: str | None, chosen: bool) -> str:
+    """Name of the spectrum view: which coordinate, and whether it was chosen as moving most."""
+    if coordinate is None:
+        return 'amplitude spectrum of the coordinate that moves most'
+    unit = 'm' if coordinate in 'xyz' else 'rad'
+    return f'amplitude spectrum of {coordinate} ({unit}{", moves most" if chosen else ""})'
+
+
+def blueprint(spectrum_name: str) -> rrb.Blueprint:
+    """Layout on first open: 3D scene, the sensors' figures beside it, then the twin's plots."""
+    return rrb.Blueprint(
+        rrb.Horizontal(
+            rrb.Spatial3DView(origin='world', name='separator (motion magnified)'),
+            rrb.Vertical(*(rrb.TimeSeriesView(origin=f'plots/figures/{key}',
+                                              name=f'{FIGURE_TITLES[key]} per sensor')
+                           for key in FIGURES)),
+            rrb.Vertical(
+                rrb.TimeSeriesView(origin='plots/coordinates', name='frame x, y, z (m)',
+                                   contents=[f'plots/coordinates/{c}' for c in 'xyz']),
+                rrb.TimeSeriesView(
+                    origin='plots/coordinates', name='frame psi, theta, phi (rad)',
+                    contents=[f'plots/coordinates/{c}' for c in ('psi', 'theta', 'phi')]),
+                rrb.TimeSeriesView(origin='plots/shaft', name='shaft speed, setpoint (rad/s)'),
+                rrb.TimeSeriesView(origin='plots/motor', name='motor torque (N m)'),
+                rrb.BarChartView(origin='spectrum', name=spectrum_name),
+            ),
+            column_shares=[3, 2, 2],
+        ),
+        collapse_panels=True,
+    )
+
+
+class SeparatorScene:
+    """Log the twin's messages to a Rerun recording.
+
+    Parameters
+    ----------
+    recording : rerun.RecordingStream
+        Where to log (already connected to its sink).
+    params : vibsep_core.params.Params
+        Machine geometry: spring points (box size), shaft mounts, force angle.
+    motion_scale : float
+        Magnification of frame displacement and rotation in the 3D view (> 0).
+    trail_length : int
+        Past positions kept per sifting point (>= 1).
+    spectrum_coordinate : str
+        One of :data:`SPECTRUM_COORDINATES`: ``auto`` (the one that moves most) or a frame
+        coordinate.
+    spectrum_window : float
+        Seconds of the coordinate analysed (> 0).
+    spectrum_period : float
+        Seconds of simulation time between spectrum updates (> 0).
+    batch_period : float
+        Seconds of simulation time gathered before the samples are sent (>= 0).
+    scene_period : float
+        Seconds of simulation time between two drawings of the 3D scene (>= 0; 0 draws
+        every sample).
+    blueprint_file : str or Path, optional
+        Blueprint file (``.rbl``) kept up to date with the layout, for a recording cut into
+        segments: the recording then gets the blueprint once, at the start, and
+        :meth:`log_static` does not send it again. None (default): every change of the
+        layout is sent to the recording.
+
+    Notes
+    -----
+    rerun-sdk 0.41 keeps about 600 KiB and two threads of every blueprint it builds
+    (``send_blueprint``, ``Blueprint.save``: each a new blueprint stream that is never
+    freed). The scene builds one only when the layout changes (the spectrum view's name);
+    with ``blueprint_file``, one per distinct layout (at most one per name of
+    :func:`spectrum_view_name`, 13), however long it runs.
+    """
+
+    def __init__(self, recording: rr.RecordingStream, params: Params, *, motion_scale=20.0,
+                 trail_length=60, spectrum_coordinate='auto', spectrum_window=2.0,
+                 spectrum_period=0.5, batch_period=0.25, scene_period=0.02,
+                 blueprint_file=None):
+        if not motion_scale > 0:
+            raise ValueError(f'motion_scale: must be > 0 (got {motion_scale})')
+        if not trail_length >= 1:
+            raise ValueError(f'trail_length: must be >= 1 (got {trail_length})')
+        if not (spectrum_window > 0 and spectrum_period > 0):
+            raise ValueError('spectrum_window, spectrum_period: must be > 0 s '
+                             f'(got {spectrum_window}, {spectrum_period})')
+        if not (batch_period >= 0 and scene_period >= 0):
+            raise ValueError('batch_period, scene_period: must be >= 0 s '
+                             f'(got {batch_period}, {scene_period})')
+        self.recording = recording
+        self.params = params
+        self.motion_scale = float(motion_scale)
+        self._spectrum_window_ns = int(spectrum_window * 1e9)
+        self._spectrum_period_ns = int(spectrum_period * 1e9)
+        self._next_spectrum_ns = None
+        # (ns, the six frame coordinates) of the last spectrum_window.
+        self._history = deque()
+        self._lever_arms = spring_lever_arms(params)
+        # The coordinate the spectrum shows (index; None until auto has chosen one).
+        self.shown_index = None
+        # Latest spring colours and labels logged (None: none yet), and sensors seen.
+        self._springs = None
+        self._figure_series: dict[str, str] = {}  # entity -> sensor name
+        self._trails = deque(maxlen=int(trail_length))
+        self._rest_points = None
+        self._batch_period_ns = int(batch_period * 1e9)
+        self._scene_period_ns = int(scene_period * 1e9)
+        # Entity -> (times in ns, rows) not sent yet; the oldest time buffered (None: empty).
+        self._pending: dict[str, tuple[list[int], list]] = {}
+        self._batch_start_ns = None
+        # Next simulation time the 3D scene is drawn, per message kind.
+        self._next_draw_ns = {}
+        # Simulation time of the latest message shown, ns, and how many were shown.
+        self.last_time_ns = 0
+        self.shown = 0
+        self.blueprint_file = None if blueprint_file is None else Path(blueprint_file)
+        # Name of the spectrum view in the layout sent last (None: none sent yet), and the
+        # .rbl contents of each layout built (spectrum view name -> bytes).
+        self._layout_name = None
+        self._saved_layouts: dict[str, bytes] = {}
+        recording.set_log_time_enabled(False)
+        recording.set_log_tick_enabled(False)
+        self.set_spectrum_coordinate(spectrum_coordinate)
+        self._log_static_geometry()
+
+    def set_spectrum_coordinate(self, coordinate: str) -> None:
+        """Analyse another coordinate from now on (one of :data:`SPECTRUM_COORDINATES`)."""
+        if coordinate not in SPECTRUM_COORDINATES:
+            raise ValueError(f'spectrum_coordinate: must be one of {SPECTRUM_COORDINATES} '
+                             f'(got {coordinate!r})')
+        self.spectrum_coordinate = coordinate
+        self.shown_index = None if coordinate == 'auto' else FRAME_COORDINATES.index(coordinate)
+        self._send_blueprint()
+
+    @property
+    def shown_coordinate(self) -> str | None:
+        """The coordinate the spectrum shows (None until ``auto`` has chosen one)."""
+        return None if self.shown_index is None else FRAME_COORDINATES[self.shown_index]
+
+    def _send_blueprint(self) -> None:
+        """Lay the views out again if the spectrum view's name changed (see the Notes)."""
+        name = spectrum_view_name(self.shown_coordinate, self.spectrum_coordinate == 'auto')
+        if name == self._layout_name:
+            return
+        first = self._layout_name is None
+        self._layout_name = name
+        if first or self.blueprint_file is None:
+            self.recording.send_blueprint(blueprint(name))
+        if self.blueprint_file is not None:
+            self._save_blueprint(name)
+
+    def _save_blueprint(self, name: str) -> None:
+        """Replace :attr:`blueprint_file` with the layout of spectrum view ``name``."""
+        partial = self.blueprint_file.with_name(self.blueprint_file.name + '.partial')
+        contents = self._saved_layouts.get(name)
+        if contents is None:
+            open_recording_file(partial, 'wb').close()  # 0644, as the .rrd files
+            blueprint(name).save(rr.get_application_id(recording=self.recording), partial)
+            self._saved_layouts[name] = partial.read_bytes()
+        else:
+            with open_recording_file(partial, 'wb') as stream:
+                stream.write(contents)
+        # Renamed into place: a viewer opening the .rbl never reads half of it.
+        os.replace(partial, self.blueprint_file)
+
+    def log_static(self) -> None:
+        """Log the static data again (into a new ``.rrd`` segment), not the blueprint.
+
+        The blueprint is in the first segment and, up to date, in :attr:`blueprint_file`.
+        The springs' latest colours are logged again at the latest time, so the new segment
+        shows them before the next diagnosis.
+        """
+        self._log_static_geometry()
+        for entity, sensor in self._figure_series.items():
+            self._log_series_name(entity, sensor)
+        if self._springs is not None:
+            self._add(SPRINGS, self.last_time_ns, self._springs)
+
+    def _set_time(self, nanoseconds: int) -> None:
+        self.last_time_ns = nanoseconds
+        self.recording.set_time(TIMELINE, duration=np.timedelta64(nanoseconds, 'ns'))
+
+    def _log_static_geometry(self) -> None:
+        p = self.params
+        half = vector_to_ros([FRAME_HALF_HEIGHT, p.y_1, p.z_1])
+        # Styles, static, so each sample carries only its positions.
+        for index in (1, 2):
+            self.recording.log(f'world/frame/shaft_{index}/mass', rr.Points3D.from_fields(
+                radii=[0.025], colors=[[200, 40, 40]]), static=True)
+        self.recording.log('world/frame/force', rr.Arrows3D.from_fields(
+            origins=[[0.0, 0.0, 0.0]], colors=[[220, 30, 160]]), static=True)
+        self.recording.log('world/sifting/points', rr.Points3D.from_fields(
+            radii=[0.012], colors=[[250, 220, 40]]), static=True)
+        self.recording.log('world/sifting/trails', rr.Points3D.from_fields(radii=[0.004]),
+                           static=True)
+        self.recording.log('world/frame/box', rr.Boxes3D(
+            half_sizes=[np.abs(half)], colors=[[90, 140, 200]], fill_mode='solid'), static=True)
+        springs = [vector_to_ros([point, np.add(point, [SPRING_LENGTH, 0.0, 0.0])])
+                   for point in spring_points(p)]
+        self.recording.log(SPRINGS, rr.LineStrips3D.from_fields(
+            strips=springs, radii=[SPRING_RADIUS], show_labels=True), static=True)
+        for index, mount in enumerate((p.r_O21, p.r_O22), 1):
+            # Each shaft turns about the frame's z axis (paper frame) at its mount.
+            ends = vector_to_ros([np.add(mount, [0, 0, -p.z_1]), np.add(mount, [0, 0, p.z_1])])
+            self.recording.log(f'world/frame/shaft_{index}', rr.LineStrips3D(
+                [ends], colors=[[60, 60, 60]], radii=[0.008]), static=True)
+
+    # -- batching ----------------------------------------------------------------------------
+
+    def _add(self, entity: str, nanoseconds: int, row) -> None:
+        times, rows = self._pending.setdefault(entity, ([], []))
+        times.append(nanoseconds)
+        rows.append(row)
+
+    def _draw_due(self, kind: str, nanoseconds: int) -> bool:
+        """Whether the 3D scene of ``kind`` is drawn at this sample (every ``scene_period``)."""
+        due = self._next_draw_ns.get(kind)
+        if due is not None and due - self._scene_period_ns <= nanoseconds < due:
+            return False
+        self._next_draw_ns[kind] = nanoseconds + self._scene_period_ns
+        return True
+
+    def _sample_done(self, nanoseconds: int) -> None:
+        if self._springs is None:
+            # Grey and labelled from the first sample on, until a diagnosis arrives.
+            self._set_springs(nanoseconds, [np.nan] * 4, [np.nan] * 4, [False] * 4)
+        if self._batch_start_ns is None:
+            self._batch_start_ns = nanoseconds
+        elif abs(nanoseconds - self._batch_start_ns) >= self._batch_period_ns:
+            self.flush()
+
+    def flush(self) -> None:
+        """Send every buffered sample to the recording, one ``send_columns`` per entity."""
+        for entity, (times, rows) in self._pending.items():
+            if times:
+                self.recording.send_columns(
+                    entity, indexes=[rr.TimeColumn(
+                        TIMELINE, duration=np.array(times, dtype='timedelta64[ns]'))],
+                    columns=_columns(entity, rows))
+        self._pending.clear()
+        self._batch_start_ns = None
+
+    # -- message handlers (one per topic) ----------------------------------------------------
+
+    def on_pose(self, message) -> None:
+        """``frame/pose`` (geometry_msgs/PoseStamped): frame transform and six coordinates."""
+        nanoseconds = stamp_ns(message.header)
+        self.last_time_ns = nanoseconds
+        position = message.pose.position
+        orientation = message.pose.orientation
+        quaternion = (orientation.x, orientation.y, orientation.z, orientation.w)
+        translation = np.array([position.x, position.y, position.z])
+        if self._draw_due('pose', nanoseconds):
+            self._add('world/frame', nanoseconds, (
+                self.motion_scale * translation,
+                _scaled_axis_angle(quaternion, self.motion_scale)))
+        coordinates = np.concatenate([PAPER_TO_ROS.T @ translation, paper_angles(quaternion)])
+        for name, value in zip(FRAME_COORDINATES, coordinates.tolist(), strict=True):
+            self._add(f'plots/coordinates/{name}', nanoseconds, value)
+        self._add_spectrum_sample(nanoseconds, coordinates)
+        self._sample_done(nanoseconds)
+
+    def on_joint_states(self, message) -> None:
+        """``shafts/joint_states``: eccentric masses, force direction, speed and torque."""
+        nanoseconds = stamp_ns(message.header)
+        self.last_time_ns = nanoseconds
+        angle, speed = float(message.position[0]), float(message.velocity[0])
+        if self._draw_due('joints', nanoseconds):
+            p = self.params
+            force = np.zeros(3)
+            for index, (mount, sign) in enumerate(((p.r_O21, 1.0), (p.r_O22, -1.0)), 1):
+                phase = p.beta + sign * angle
+                # Rz(beta) Rz(+-phi_d) (0, y_d, 0): the mass direction in the frame (paper axes).
+                direction = np.array([-np.sin(phase), np.cos(phase), 0.0])
+                force += p.M_d * p.y_d * speed ** 2 * direction
+                self._add(f'world/frame/shaft_{index}/mass', nanoseconds, vector_to_ros(
+                    np.asarray(mount) + MASS_MARKER_RADIUS * direction))
+            peak = 2.0 * p.M_d * p.y_d * max(speed ** 2, 1e-12)
+            self._add('world/frame/force', nanoseconds, 0.3 * vector_to_ros(force) / peak)
+        self._add('plots/shaft/speed', nanoseconds, speed)
+        if len(message.effort):
+            self._add('plots/motor/torque', nanoseconds, float(message.effort[0]))
+        self._sample_done(nanoseconds)
+
+    def on_setpoint(self, message) -> None:
+        """``motor/setpoint`` (std_msgs/Float64, no stamp): logged at the latest sim time."""
+        self._add('plots/shaft/setpoint', self.last_time_ns, float(message.data))
+        self._sample_done(self.last_time_ns)
+
+    def on_sifting_points(self, message) -> None:
+        """``sifting/points`` (geometry_msgs/PoseArray): points and fading trails, magnified."""
+        nanoseconds = stamp_ns(message.header)
+        self.last_time_ns = nanoseconds
+        points = np.array([[p.position.x, p.position.y, p.position.z] for p in message.poses])
+        if points.size == 0:
+            return
+        if self._rest_points is None or self._rest_points.shape != points.shape:
+            self._rest_points = points.copy()
+        # Slow running mean as the rest position, so a recording that starts mid-motion
+        # settles; the magnified display is rest + scale * (point - rest).
+        self._rest_points += 0.01 * (points - self._rest_points)
+        shown = self._rest_points + self.motion_scale * (points - self._rest_points)
+        self._trails.append(shown)
+        if self._draw_due('points', nanoseconds):
+            trail = np.concatenate(list(self._trails))
+            # Older positions fade into the viewer's light background (1 = newest).
+            freshness = np.repeat(np.linspace(0.0, 1.0, len(self._trails)), len(points))[:, None]
+            colors = TRAIL_BACKGROUND + freshness * (TRAIL_COLOR - TRAIL_BACKGROUND)
+            self._add('world/sifting/points', nanoseconds, shown)
+            self._add('world/sifting/trails', nanoseconds, (trail, colors.astype(np.uint8)))
+        self._sample_done(nanoseconds)
+
+    def on_metrics(self, message) -> None:
+        """``monitor/metrics`` (DiagnosticArray): each sensor's operating figures, one series each.
+
+        The spreads' status is not a sensor and not shown; a value that is not a number is left
+        out (``nan`` is kept: a gap in the plot).
+        """
+        nanoseconds = stamp_ns(message.header)
+        for status in message.status:
+            if status.name == SPREAD_STATUS:
+                continue
+            values = {item.key: item.value for item in status.values}
+            for key in FIGURES:
+                value = _number(values.get(key))
+                if value is not None:
+                    entity = figure_entity(key, status.name)
+                    if entity not in self._figure_series:
+                        self._figure_series[entity] = status.name
+                        self._log_series_name(entity, status.name)
+                    self._add(entity, nanoseconds, value)
+        self._sample_done(nanoseconds)
+
+    def _log_series_name(self, entity: str, sensor: str) -> None:
+        self.recording.log(entity, rr.SeriesLines(names=sensor), static=True)
+
+    def on_health(self, message) -> None:
+        """``monitor/health`` (DiagnosticArray): the springs coloured and labelled by factor."""
+        statuses = {status.name: {item.key: item.value for item in status.values}
+                    for status in message.status}
+        factors, stds, observable = [], [], []
+        for index in range(1, 5):
+            values = statuses.get(f'spring_{index}', {})
+            factor, std = _number(values.get('factor')), _number(values.get('std'))
+            factors.append(np.nan if factor is None else factor)
+            stds.append(np.nan if std is None else std)
+            observable.append(values.get('observable') == 'true')
+        nanoseconds = stamp_ns(message.header)
+        self._set_springs(nanoseconds, factors, stds, observable)
+        self._sample_done(nanoseconds)
+
+    def _set_springs(self, nanoseconds, factors, stds, observable) -> None:
+        colors, labels = [], []
+        for index, (factor, std, seen) in enumerate(zip(factors, stds, observable, strict=True),
+                                                    1):
+            if not np.isfinite(factor):
+                colors.append(UNKNOWN_COLOR.astype(np.uint8))
+                labels.append(f'spring {index}: no diagnosis yet')
+            elif not seen:
+                colors.append(UNKNOWN_COLOR.astype(np.uint8))
+                labels.append(f'spring {index}: not observable')
+            else:
+                colors.append(stiffness_color(factor))
+                labels.append(f'spring {index}: {factor:.2f} ± {std:.2f}' if np.isfinite(std)
+                              else f'spring {index}: {factor:.2f}')
+        self._springs = (np.array(colors, dtype=np.uint8), labels)
+        self._add(SPRINGS, nanoseconds, self._springs)
+
+    # -- spectrum ------------------------------------------------------------------------------
+
+    def _add_spectrum_sample(self, nanoseconds: int, coordinates: np.ndarray) -> None:
+        if self._history and nanoseconds <= self._history[-1][0]:
+            # Time went back (reset, or a replay loop): start a new window.
+            self._history.clear()
+            self._next_spectrum_ns = None
+        self._history.append((nanoseconds, coordinates))
+        while nanoseconds - self._history[0][0] > self._spectrum_window_ns:
+            self._history.popleft()
+        if self._next_spectrum_ns is None:
+            self._next_spectrum_ns = nanoseconds + self._spectrum_period_ns
+        if nanoseconds >= self._next_spectrum_ns and len(self._history) >= 16:
+            self._next_spectrum_ns = nanoseconds + self._spectrum_period_ns
+            self._log_spectrum()
+
+    def _log_spectrum(self) -> None:
+        times = np.array([t for t, _ in self._history], dtype=float) * 1e-9
+        coordinates = np.array([c for _, c in self._history])
+        if self.spectrum_coordinate == 'auto':
+            chosen = spectrum_choice(coordinates, self._lever_arms, self.shown_index)
+            if chosen != self.shown_index:
+                self.shown_index = chosen
+                self._send_blueprint()
+        values = coordinates[:, self.shown_index]
+        # Stamps can skip (pause, a lost message): resample onto a uniform grid at the median
+        # spacing, as the spectrum needs uniform samples.
+        dt = float(np.median(np.diff(times)))
+        grid = np.arange(times[0], times[-1] + 0.5 * dt, dt)
+        result = amplitude_spectrum(grid, np.interp(grid, times, values - values.mean()))
+        self._set_time(self._history[-1][0])
+        self.recording.log('spectrum', rr.BarChart(
+            result.amplitude, abscissa=result.frequency_hz))
+
+
+def _number(text) -> float | None:
+    """A message's number (``repr`` of a float, or ``nan``); None when absent or not a number."""
+    try:
+        return float(text)
+    except (TypeError, ValueError):
+        return None
+
+
+def _columns(entity: str, rows: list):
+    """The component columns of one entity's buffered rows (see the handlers)."""
+    if entity == 'world/frame':
+        return rr.Transform3D.columns(translation=np.array([r[0] for r in rows]),
+                                      rotation_axis_angle=[r[1] for r in rows])
+    if entity == 'world/frame/force':
+        return rr.Arrows3D.columns(vectors=np.array(rows))
+    if entity == 'world/sifting/points':
+        return rr.Points3D.columns(positions=np.concatenate(rows)).partition(
+            [len(r) for r in rows])
+    if entity == 'world/sifting/trails':
+        return rr.Points3D.columns(
+            positions=np.concatenate([r[0] for r in rows]),
+            colors=np.concatenate([r[1] for r in rows])).partition([len(r[0]) for r in rows])
+    if entity == SPRINGS:
+        return rr.LineStrips3D.columns(
+            colors=np.concatenate([r[0] for r in rows]),
+            labels=[label for r in rows for label in r[1]]).partition([len(r[1]) for r in rows])
+    if entity.startswith('world/'):
+        return rr.Points3D.columns(positions=np.array(rows))
+    return rr.Scalars.columns(scalars=np.array(rows, dtype=float))
+
+
+def log_message(scene: SeparatorScene, relative_topic: str, message) -> bool:
+    """Dispatch a message by its topic relative to the twin's namespace; False if not shown."""
+    handler = {
+        interface.FRAME_POSE: scene.on_pose,
+        interface.JOINT_STATES: scene.on_joint_states,
+        interface.SETPOINT: scene.on_setpoint,
+        interface.SIFTING_POINTS: scene.on_sifting_points,
+        interface.MONITOR_METRICS: scene.on_metrics,
+        interface.MONITOR_HEALTH: scene.on_health,
+    }.get(relative_topic)
+    if handler is None:
+        return False
+    handler(message)
+    scene.shown += 1
+    return True

@@ -1,0 +1,80 @@
+"""PatchedMessage: the bytes it fills carry what rclpy's serialization of the same message does."""
+
+import random
+
+import pytest
+from geometry_msgs.msg import Pose, PoseArray, PoseStamped, TwistStamped
+from rclpy.serialization import deserialize_message, serialize_message
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import Imu, JointState
+
+from vibsep_ros.common.cdr import PatchedMessage, _set
+
+POSE = ['position.x', 'position.y', 'position.z',
+        'orientation.x', 'orientation.y', 'orientation.z', 'orientation.w']
+
+
+def imu():
+    message = Imu()
+    message.header.frame_id = 'vibsep/corner_1'
+    message.orientation_covariance[0] = -1.0
+    message.linear_acceleration_covariance[4] = 4.5e-6
+    return message, [f'{v}.{a}' for v in ('linear_acceleration', 'angular_velocity') for a in 'xyz']
+
+
+def pose():
+    message = PoseStamped()
+    message.header.frame_id = 'vibsep/world'
+    return message, [f'pose.{f}' for f in POSE]
+
+
+def twist():
+    message = TwistStamped()
+    message.header.frame_id = 'v'  # a frame of odd length: the doubles' padding moves
+    return message, [f'twist.{v}.{a}' for v in ('linear', 'angular') for a in 'xyz']
+
+
+def joints():
+    message = JointState(name=['shaft_1', 'shaft_2'], position=[0.0, 0.0],
+                         velocity=[0.0, 0.0], effort=[0.0, 0.0])
+    return message, [f'{v}.{i}' for v in ('position', 'velocity', 'effort') for i in (0, 1)]
+
+
+def points():
+    message = PoseArray(poses=[Pose() for _ in range(9)])
+    message.header.frame_id = 'vibsep/world'
+    return message, [f'poses.{i}.{f}' for i in range(9) for f in POSE]
+
+
+@pytest.mark.parametrize('make', [imu, pose, twist, joints, points])
+def test_filled_bytes_are_the_serialization_of_the_same_message(make):
+    message, fields = make()
+    patched = PatchedMessage(message, fields)
+    generator = random.Random(7)
+    for _ in range(20):
+        # Extreme and ordinary values, negative stamps' seconds included.
+        values = [generator.choice([generator.gauss(0.0, 10.0), 1e-300, -1e300, 0.0, -0.0])
+                  for _ in fields]
+        sec, nanosec = generator.randint(-2**31, 2**31 - 1), generator.randint(0, 999_999_999)
+        data = patched.fill(sec, nanosec, values)
+        expected = make()[0]
+        expected.header.stamp.sec, expected.header.stamp.nanosec = sec, nanosec
+        for path, value in zip(fields, values, strict=True):
+            _set(expected, path, value)
+        # Same length and same message; the alignment padding is not compared: Fast CDR leaves
+        # it unwritten, so two serializations of one message may differ there.
+        assert len(data) == len(serialize_message(expected))
+        assert deserialize_message(data, type(message)) == expected
+
+
+def test_clock_stamp_only():
+    patched = PatchedMessage(Clock(), [], stamp='clock')
+    message = deserialize_message(patched.fill(12, 345_000_000), Clock)
+    assert (message.clock.sec, message.clock.nanosec) == (12, 345_000_000)
+
+
+def test_a_field_that_cannot_be_told_apart_is_refused():
+    message, fields = pose()
+    # The same field twice: the first sentinel is overwritten, so it is nowhere in the bytes.
+    with pytest.raises(ValueError, match=r'pose\.position\.x: must occur once .*found 0 times'):
+        PatchedMessage(message, [fields[0], fields[0]])
