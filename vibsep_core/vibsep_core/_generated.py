@@ -10,10 +10,14 @@ import math
 
 import numba
 import numpy as np
+from numpy.typing import NDArray
+
+#: The kernels take and give float64 arrays.
+Array = NDArray[np.float64]
 
 
 @numba.njit(cache=True, fastmath=True)
-def constants_paper(p):
+def constants_paper(p: Array) -> Array:
     """Parameter-only terms of ``dynamics_paper`` (64,) for ``p`` (47,)."""
     out = np.empty(64)
     M = p[0]
@@ -178,7 +182,7 @@ def constants_paper(p):
 
 
 @numba.njit(cache=True, fastmath=True)
-def dynamics_paper(q, q_dot, p, mass, force):
+def dynamics_paper(q: Array, q_dot: Array, p: Array, mass: Array, force: Array) -> None:
     x = q[0]
     y = q[1]
     z = q[2]
@@ -476,7 +480,7 @@ def dynamics_paper(q, q_dot, p, mass, force):
 
 
 @numba.njit(cache=True, fastmath=True)
-def energy_paper(q, q_dot, p):
+def energy_paper(q: Array, q_dot: Array, p: Array) -> float:
     x = q[0]
     y = q[1]
     z = q[2]
@@ -595,7 +599,7 @@ def energy_paper(q, q_dot, p):
 
 
 @numba.njit(cache=True, fastmath=True)
-def constants_exact(p):
+def constants_exact(p: Array) -> Array:
     """Parameter-only terms of ``dynamics_exact`` (62,) for ``p`` (47,)."""
     out = np.empty(62)
     M = p[0]
@@ -761,7 +765,7 @@ def constants_exact(p):
 
 
 @numba.njit(cache=True, fastmath=True)
-def dynamics_exact(q, q_dot, p, mass, force):
+def dynamics_exact(q: Array, q_dot: Array, p: Array, mass: Array, force: Array) -> None:
     x = q[0]
     y = q[1]
     z = q[2]
@@ -1248,7 +1252,7 @@ def dynamics_exact(q, q_dot, p, mass, force):
 
 
 @numba.njit(cache=True, fastmath=True)
-def energy_exact(q, q_dot, p):
+def energy_exact(q: Array, q_dot: Array, p: Array) -> float:
     x = q[0]
     y = q[1]
     z = q[2]

@@ -7,8 +7,10 @@ Amplitudes and phases are single-sided and referred to the shaft angle: a coordi
 from __future__ import annotations
 
 import dataclasses
+from typing import TypedDict
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from .integrate import Trajectory
 from .model import (
@@ -28,7 +30,7 @@ from .steady import steady_window
 _AVERAGING_ANGLES = 24  # shaft angles over which the linear model is averaged per revolution
 
 
-def harmonic_amplitude(shaft_angle, signal, order: int = 1) -> tuple[float, float]:
+def harmonic_amplitude(shaft_angle: ArrayLike, signal: ArrayLike, order: int = 1) -> tuple[float, float]:
     """Amplitude and phase of the ``order``-th shaft harmonic of ``signal`` by least squares.
 
     Parameters
@@ -72,7 +74,7 @@ def dominant_frequency_hz(traj: Trajectory) -> float:
     translations = traj.q[window, :3]
     spectrum = amplitude_spectrum(traj.t[window], translations - translations.mean(axis=0))
     largest = int(np.argmax(np.ptp(translations, axis=0)))
-    return float(spectrum_peak_hz(spectrum)[largest])
+    return float(np.atleast_1d(spectrum_peak_hz(spectrum))[largest])
 
 
 @dataclasses.dataclass(frozen=True)
@@ -127,7 +129,18 @@ def linearize(params: Params, speed: float | None = None, variant: str = "exact"
                        force=2 * force / count, speed=speed)
 
 
-def modes(params: Params, variant: str = "exact") -> dict[str, object]:
+class Modes(TypedDict):
+    """What :func:`modes` returns (a plain dict, as ``vibsep modes --json`` prints it)."""
+
+    #: Natural frequencies, Hz, ascending (6).
+    natural_frequencies_hz: list[float]
+    #: Damping ratio of each mode (6), dimensionless.
+    damping_ratios: list[float]
+    #: One ``{coordinate: component}`` per mode, real, largest component 1.
+    mode_shapes: list[dict[str, float]]
+
+
+def modes(params: Params, variant: str = "exact") -> Modes:
     """Natural frequencies, damping ratios and mode shapes of the linearised frame.
 
     The frame (with the shafts at rest) about static equilibrium; from the complex eigenvalues
@@ -135,7 +148,7 @@ def modes(params: Params, variant: str = "exact") -> dict[str, object]:
 
     Returns
     -------
-    dict
+    Modes
         ``natural_frequencies_hz`` (6,) ascending, ``damping_ratios`` (6,), ``mode_shapes``:
         one ``{coordinate: component}`` per mode, real, largest component 1.
     """

@@ -44,6 +44,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+from collections.abc import Iterable, Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -82,22 +83,22 @@ def flat_parameter_symbols(symbols: dict[str, sp.Symbol | sp.Matrix]) -> list[sp
     return flat
 
 
-def _rot_x(angle):
+def _rot_x(angle: sp.Expr) -> sp.Matrix:
     c, s = sp.cos(angle), sp.sin(angle)
     return sp.Matrix([[1, 0, 0], [0, c, -s], [0, s, c]])
 
 
-def _rot_y(angle):
+def _rot_y(angle: sp.Expr) -> sp.Matrix:
     c, s = sp.cos(angle), sp.sin(angle)
     return sp.Matrix([[c, 0, s], [0, 1, 0], [-s, 0, c]])
 
 
-def _rot_z(angle):
+def _rot_z(angle: sp.Expr) -> sp.Matrix:
     c, s = sp.cos(angle), sp.sin(angle)
     return sp.Matrix([[c, -s, 0], [s, c, 0], [0, 0, 1]])
 
 
-def frame_kinematics(variant: str, angles, rates):
+def frame_kinematics(variant: str, angles: Sequence[sp.Expr], rates: Sequence[sp.Expr]) -> tuple[sp.Matrix, sp.Matrix]:
     """Return ``(R, w)``: the frame's rotation matrix and body-frame angular velocity.
 
     ``paper``: Eq. 9 (with the sign of the (3,1) entry that makes it a rotation to first
@@ -139,9 +140,9 @@ class Derivation:
     """
 
     variant: str
-    q: list
-    q_dot: list
-    params: list
+    q: list[sp.Symbol]
+    q_dot: list[sp.Symbol]
+    params: list[sp.Symbol]
     mass: sp.Matrix
     force: sp.Matrix
     energy: sp.Expr
@@ -264,12 +265,20 @@ import math
 
 import numba
 import numpy as np
+from numpy.typing import NDArray
+
+#: The kernels take and give float64 arrays.
+Array = NDArray[np.float64]
 '''
 
 _KERNEL = "\n\n@numba.njit(cache=True, fastmath=True)"
+#: Common subexpressions: ``(symbol, expression)`` pairs, each over the parameters, the state and
+#: the symbols before it.
+Pairs = list[tuple[sp.Symbol, sp.Expr]]
 
 
-def _hoist_constants(replacements, reduced, parameters, names):
+def _hoist_constants(replacements: Pairs, reduced: list[sp.Expr], parameters: list[sp.Symbol],
+                     names: Iterator[sp.Symbol]) -> tuple[Pairs, Pairs, list[sp.Expr]]:
     """Move what depends on the parameters only out of the per-evaluation code.
 
     Returns ``(constants, replacements, reduced)``: ``constants`` are ``(symbol, expression)``
@@ -279,23 +288,24 @@ def _hoist_constants(replacements, reduced, parameters, names):
     parameter vector (:func:`constants_<variant>`), not at every evaluation.
     """
     known = set(parameters)
-    constants, remaining = [], []
+    constants: Pairs = []
+    remaining: Pairs = []
     for symbol, expression in replacements:
         if expression.free_symbols <= known:
             constants.append((symbol, expression))
             known.add(symbol)
         else:
             remaining.append((symbol, expression))
-    named: dict = {}
+    named: dict[sp.Expr, sp.Symbol] = {}
 
-    def constant_symbol(expression):
+    def constant_symbol(expression: sp.Expr) -> sp.Symbol:
         if expression not in named:
             named[expression] = next(names)
             constants.append((named[expression], expression))
             known.add(named[expression])
         return named[expression]
 
-    def hoist(expression):
+    def hoist(expression: sp.Expr) -> sp.Expr:
         if expression.is_Atom:
             return expression
         if expression.free_symbols <= known:
@@ -313,7 +323,7 @@ def _hoist_constants(replacements, reduced, parameters, names):
     return constants, remaining, [hoist(expression) for expression in reduced]
 
 
-def _unpack_parameters(derivation: Derivation, expressions) -> list[str]:
+def _unpack_parameters(derivation: Derivation, expressions: Iterable[sp.Expr]) -> list[str]:
     """``name = p[i]`` for the parameters that ``expressions`` use."""
     used = set().union(*(expression.free_symbols for expression in expressions))
     return [f"{s} = p[{i}]" for i, s in enumerate(derivation.params) if s in used]
@@ -331,7 +341,7 @@ def _dynamics_source(derivation: Derivation, offset: int) -> tuple[str, str, int
         replacements, reduced, derivation.params, sp.numbered_symbols("c"))
     printer = PythonCodePrinter({"standard": "python3", "fully_qualified_modules": True})
     variant = derivation.variant
-    lines = [_KERNEL, f"def constants_{variant}(p):",
+    lines = [_KERNEL, f"def constants_{variant}(p: Array) -> Array:",
              f'    """Parameter-only terms of ``dynamics_{variant}`` ({len(constants)},) for ``p`` (47,)."""',
              f"    out = np.empty({len(constants)})"]
     lines += [f"    {line}" for line in _unpack_parameters(derivation, [e for _, e in constants])]
@@ -341,7 +351,7 @@ def _dynamics_source(derivation: Derivation, offset: int) -> tuple[str, str, int
     lines.append("    return out")
     constants_source = "\n".join(lines) + "\n"
 
-    lines = [_KERNEL, f"def dynamics_{variant}(q, q_dot, p, mass, force):"]
+    lines = [_KERNEL, f"def dynamics_{variant}(q: Array, q_dot: Array, p: Array, mass: Array, force: Array) -> None:"]
     lines += [f"    {s} = q[{i}]" for i, s in enumerate(derivation.q)]
     lines += [f"    {s} = q_dot[{i}]" for i, s in enumerate(derivation.q_dot)]
     lines += [f"    {line}" for line in _unpack_parameters(
@@ -363,7 +373,7 @@ def _energy_source(derivation: Derivation) -> str:
     replacements, reduced = sp.cse([derivation.energy], symbols=sp.numbered_symbols("t"),
                                    optimizations="basic")
     printer = PythonCodePrinter({"standard": "python3", "fully_qualified_modules": True})
-    lines = [_KERNEL, f"def energy_{derivation.variant}(q, q_dot, p):"]
+    lines = [_KERNEL, f"def energy_{derivation.variant}(q: Array, q_dot: Array, p: Array) -> float:"]
     lines += [f"    {s} = q[{i}]" for i, s in enumerate(derivation.q)]
     lines += [f"    {s} = q_dot[{i}]" for i, s in enumerate(derivation.q_dot)]
     lines += [f"    {s} = p[{i}]" for i, s in enumerate(derivation.params)]
@@ -382,7 +392,7 @@ def generate_source(derivations: list[Derivation]) -> str:
     """
     chunks = [_HEADER]
     offset = len(derivations[0].params)
-    offsets = {}
+    offsets: dict[str, int] = {}
     for derivation in derivations:
         constants_source, dynamics_source, count = _dynamics_source(derivation, offset)
         offsets[derivation.variant] = offset

@@ -46,9 +46,11 @@ import dataclasses
 import math
 
 import numpy as np
-from scipy.optimize import least_squares
+from numpy.typing import ArrayLike
+from scipy.optimize import OptimizeResult, least_squares
 
 from . import analysis, frf, sensors
+from .arrays import FloatArray
 from .axes import PAPER_TO_ROS
 from .figures import shaft_speed
 from .names import CORNER_LABELS
@@ -164,7 +166,8 @@ class Diagnosis:
         }
 
 
-def _check_inputs(acceleration, rate, shaft_angle):
+def _check_inputs(acceleration: ArrayLike, rate: float,
+                  shaft_angle: ArrayLike | None) -> tuple[FloatArray, float, FloatArray | None]:
     samples = np.asarray(acceleration, dtype=float)
     if samples.ndim != 3 or samples.shape[2] != 3 or samples.shape[1] < 1:
         raise DiagnosisError(f"acceleration: must have shape (n, n_sensors, 3), m/s^2 (got {samples.shape})")
@@ -207,13 +210,13 @@ def _speed_from_signals(samples: np.ndarray, rate: float) -> tuple[float, float,
     segments = np.array_split(np.arange(flat.shape[0]), _PHASE_SEGMENTS)
     centres = np.array([times[s].mean() for s in segments])
     for _ in range(2):
-        phasors = []
+        segment_phasors = []
         for segment in segments:
             angle = speed * times[segment]
             design = np.column_stack([np.ones_like(angle), np.cos(angle), np.sin(angle)])
             coefficients, *_ = np.linalg.lstsq(design, flat[segment], rcond=None)
-            phasors.append(coefficients[1] - 1j * coefficients[2])
-        phasors = np.array(phasors)
+            segment_phasors.append(coefficients[1] - 1j * coefficients[2])
+        phasors = np.array(segment_phasors)
         # Each segment's phase against the mean phasor, weighted by the axes' amplitudes.
         phases = np.unwrap(np.angle(phasors @ np.conj(phasors.mean(axis=0))))
         drift, offset = np.polyfit(centres, phases, 1)
@@ -225,8 +228,9 @@ def _speed_from_signals(samples: np.ndarray, rate: float) -> tuple[float, float,
     return float(speed), speed_std, quarter_speeds
 
 
-def first_harmonics(acceleration, rate: float, *, shaft_angle=None, window_s: float = MIN_WINDOW_S,
-                    min_window_s: float = MIN_WINDOW_S, max_speed_change: float = 0.01) -> Harmonics:
+def first_harmonics(acceleration: ArrayLike, rate: float, *, shaft_angle: ArrayLike | None = None,
+                    window_s: float = MIN_WINDOW_S, min_window_s: float = MIN_WINDOW_S,
+                    max_speed_change: float = 0.01) -> Harmonics:
     """First shaft harmonic of each accelerometer axis over the last ``window_s`` of data.
 
     Parameters
@@ -276,7 +280,7 @@ def first_harmonics(acceleration, rate: float, *, shaft_angle=None, window_s: fl
     else:
         speed, speed_std, segment_speeds = _speed_from_signals(samples, rate)
         _check_steady(segment_speeds, max_speed_change)
-        angle = speed * np.arange(count) / rate
+        angle = speed * np.arange(count, dtype=np.float64) / rate
     if FITTED_ORDERS * speed >= math.pi * rate:
         raise DiagnosisError(f"rate: {rate:g} Hz is too low for order {FITTED_ORDERS} at {speed:.4g} rad/s")
     turns = abs(angle - angle[-1]) / (2 * math.pi)
@@ -328,11 +332,12 @@ class FaultModel:
                    + self.dynamic_rest)
         return np.linalg.solve(dynamic, factors[4:] @ self.shaft_forces), dynamic
 
-    def amplitudes(self, factors) -> np.ndarray:
+    def amplitudes(self, factors: ArrayLike) -> np.ndarray:
         """Sensor-axis amplitudes (n_sensors * 3,) complex, m/s^2, at ``factors`` (f_1..f_4, u_1, u_2)."""
-        return self.readout @ self.response(np.asarray(factors, dtype=float))[0]
+        amplitudes: np.ndarray = self.readout @ self.response(np.asarray(factors, dtype=float))[0]
+        return amplitudes
 
-    def jacobian(self, factors) -> tuple[np.ndarray, np.ndarray]:
+    def jacobian(self, factors: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
         """Amplitudes (m,) and their derivatives (m, 6) by the six factors."""
         factors = np.asarray(factors, dtype=float)
         response, dynamic = self.response(factors)
@@ -341,12 +346,13 @@ class FaultModel:
         return self.readout @ response, self.readout @ np.linalg.solve(dynamic, right)
 
 
-def _with_factors(params: Params, factors) -> Params:
+def _with_factors(params: Params, factors: FloatArray) -> Params:
     return params.replace(spring_stiffness_factors=[float(v) for v in factors[:4]],
                           unbalance_factors=[float(v) for v in factors[4:]])
 
 
-def fault_model(params: Params, speed: float, positions=None, factors=None, variant: str = "exact") -> FaultModel:
+def fault_model(params: Params, speed: float, positions: ArrayLike | None = None, factors: ArrayLike | None = None,
+                variant: str = "exact") -> FaultModel:
     """Build the :class:`FaultModel` of ``params`` at shaft speed ``speed`` (rad/s).
 
     Parameters
@@ -395,18 +401,19 @@ def fault_model(params: Params, speed: float, positions=None, factors=None, vari
                       shaft_forces=shaft_forces, readout=readout)
 
 
-def _fit(model: FaultModel, measured: np.ndarray, sigma: np.ndarray, start: np.ndarray, with_phase: bool):
+def _fit(model: FaultModel, measured: np.ndarray, sigma: np.ndarray, start: np.ndarray,
+         with_phase: bool) -> OptimizeResult:
     weights = 1.0 / sigma
 
-    def split(x):
+    def split(x: FloatArray) -> tuple[FloatArray, complex]:
         return x[:6], (np.exp(1j * x[6]) if with_phase else 1.0)
 
-    def residuals(x):
+    def residuals(x: FloatArray) -> FloatArray:
         factors, turn = split(x)
         difference = (measured - turn * model.amplitudes(factors)) * weights
         return np.concatenate([difference.real, difference.imag])
 
-    def jacobian(x):
+    def jacobian(x: FloatArray) -> FloatArray:
         factors, turn = split(x)
         predicted, derivative = model.jacobian(factors)
         columns = [-turn * derivative * weights[:, None]]
@@ -449,7 +456,8 @@ def describe(factors: np.ndarray, stds: np.ndarray, observable: np.ndarray, thre
     return tuple(findings) or (NO_FAULT,)
 
 
-def diagnose(acceleration, rate: float, params: Params, *, shaft_angle=None, positions=None,
+def diagnose(acceleration: ArrayLike, rate: float, params: Params, *, shaft_angle: ArrayLike | None = None,
+             positions: ArrayLike | None = None,
              window_s: float = MIN_WINDOW_S, min_window_s: float = MIN_WINDOW_S, max_speed_change: float = 0.01,
              thresholds: Thresholds = Thresholds(), variant: str = "exact") -> Diagnosis:
     """Estimate the spring and unbalance factors of a running machine from its accelerometers.

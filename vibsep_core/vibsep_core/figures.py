@@ -43,6 +43,7 @@ import math
 from collections.abc import Mapping, Sequence
 
 import numpy as np
+from numpy.typing import ArrayLike
 from scipy.optimize import minimize_scalar
 
 from . import sifting
@@ -132,7 +133,7 @@ def _check_rate(rate: float) -> float:
     return float(rate)
 
 
-def _last_window(acceleration, rate: float, window_s: float, name: str) -> np.ndarray:
+def _last_window(acceleration: ArrayLike, rate: float, window_s: float, name: str) -> np.ndarray:
     samples = np.asarray(acceleration, dtype=float)
     if samples.ndim != 2 or samples.shape[1] != 3:
         raise ValueError(f"{name}: must have shape (n, 3), m/s^2 in sensor axes (got {samples.shape})")
@@ -189,7 +190,7 @@ def shaft_speed(accelerations: Sequence[np.ndarray] | np.ndarray, rate: float, *
     if not arrays:
         raise ValueError("accelerations: need at least one sensor")
     windows = [_last_window(a, rate, window_s, "accelerations") for a in arrays]
-    power = 0.0
+    power = np.zeros(())  # takes the spectra's shape at the first sum
     for window in windows:
         spectrum = amplitude_spectrum(np.arange(window.shape[0]) / rate, window - window.mean(axis=0))
         power = power + np.sum(spectrum.amplitude ** 2, axis=1)
@@ -203,7 +204,8 @@ def shaft_speed(accelerations: Sequence[np.ndarray] | np.ndarray, rate: float, *
     return float(2 * np.pi * result.x)
 
 
-def point_figures(acceleration, rate: float, *, speed: float | None = None, shaft_angle=None,
+def point_figures(acceleration: ArrayLike, rate: float, *, speed: float | None = None,
+                  shaft_angle: ArrayLike | None = None,
                   window_s: float = DEFAULT_WINDOW_S, harmonics: int = DEFAULT_HARMONICS,
                   name: str = "acceleration") -> PointFigures:
     """Operating figures of one tri-axial accelerometer.
@@ -281,7 +283,7 @@ def point_figures(acceleration, rate: float, *, speed: float | None = None, shaf
     )
 
 
-def relative_spread(values) -> float:
+def relative_spread(values: ArrayLike) -> float:
     """``(max - min) / mean`` of values (NaN if the mean is 0 or a value is NaN)."""
     values = np.asarray(values, dtype=float)
     mean = values.mean()

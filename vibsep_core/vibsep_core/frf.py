@@ -13,12 +13,15 @@ from __future__ import annotations
 
 import csv
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from . import analysis, model, sifting
+from .arrays import FloatArray
 from .params import Params
 
 #: Samples of the synthesised trajectory over one revolution (whole period: PCA exact).
@@ -75,7 +78,8 @@ def point_jacobian(params: Params, local_points: np.ndarray, variant: str = "exa
     return jacobian
 
 
-def default_speeds(params: Params, natural_frequencies_hz, count: int = 400) -> np.ndarray:
+def default_speeds(params: Params, natural_frequencies_hz: Sequence[float] | FloatArray,
+                   count: int = 400) -> np.ndarray:
     """Speeds (rad/s) from 0.2 of the lowest to 1.5 times the larger of the highest natural
     frequency and ``omega``, evenly spaced, with each natural frequency and ``omega`` included."""
     low = 0.2 * 2 * math.pi * min(natural_frequencies_hz)
@@ -84,7 +88,7 @@ def default_speeds(params: Params, natural_frequencies_hz, count: int = 400) -> 
     return np.unique(np.concatenate([np.linspace(low, high, count), marks]))
 
 
-def frequency_response(params: Params, speeds_rad_s=None, *, variant: str = "exact",
+def frequency_response(params: Params, speeds_rad_s: ArrayLike | None = None, *, variant: str = "exact",
                        local_points: np.ndarray | None = None) -> FrequencyResponse:
     """Steady amplitudes of the frame and the sifting points against shaft speed.
 

@@ -13,10 +13,13 @@ from pathlib import Path
 
 import numba
 import numpy as np
+from numpy.typing import ArrayLike
 
+from .arrays import FloatArray
 from .model import (
     STATE_SIZE,
     VARIANT_CODE,
+    Work,
     check_variant,
     kernel_parameters,
     new_work,
@@ -29,18 +32,22 @@ from .params import PARAM_INDEX, Params, load_params, validate_params
 DEFAULT_DT = 1e-3  # s; steady amplitudes within 1e-4 of a tight adaptive solution (tests)
 _T_S = PARAM_INDEX["T_s"]
 _OMEGA = PARAM_INDEX["omega"]
+#: A motor setpoint, rad/s: None (the rated no-load speed), a constant, or a piecewise-linear
+#: schedule ``(times, values)`` in s and rad/s.
+Setpoint = float | tuple[ArrayLike, ArrayLike] | None
 
 
 @numba.njit(cache=True)
-def setpoint_at(t, times, values):
+def setpoint_at(t: float, times: FloatArray, values: FloatArray) -> float:
     """Setpoint (rad/s) at time ``t`` of a piecewise-linear schedule; constant if one knot."""
     if times.shape[0] == 1:
-        return values[0]
+        return values[0]  # type: ignore[no-any-return]  # numpy types an array's element as Any
     return np.interp(t, times, values)
 
 
 @numba.njit(cache=True)
-def _rk4_step(variant_code, state, t, dt, p, sp_times, sp_values, work, slopes, stage):
+def _rk4_step(variant_code: int, state: FloatArray, t: float, dt: float, p: FloatArray, sp_times: FloatArray,
+              sp_values: FloatArray, work: Work, slopes: FloatArray, stage: FloatArray) -> None:
     """Advance ``state`` (14,) in place by one classical RK4 step of ``dt`` seconds.
 
     ``slopes`` (4, 14) and ``stage`` (14,) are scratch; loops instead of array expressions
@@ -62,7 +69,8 @@ def _rk4_step(variant_code, state, t, dt, p, sp_times, sp_values, work, slopes, 
 
 
 @numba.njit(cache=True)
-def rk4_run(variant_code, state, t0, dt, n_steps, p, sp_times, sp_values, record_every, records):
+def rk4_run(variant_code: int, state: FloatArray, t0: float, dt: float, n_steps: int, p: FloatArray,
+            sp_times: FloatArray, sp_values: FloatArray, record_every: int, records: FloatArray) -> None:
     """Integrate ``n_steps`` RK4 steps from ``t0``; store every ``record_every``-th state.
 
     ``records`` has shape (n_steps // record_every, 14); ``state`` ends as the final state.
@@ -91,8 +99,9 @@ _DP_E = np.array([71 / 57600, 0, -71 / 16695, 71 / 1920, -17253 / 339200, 22 / 5
 
 
 @numba.njit(cache=True)
-def dopri5_run(variant_code, state, t0, sample_dt, n_samples, p, sp_times, sp_values, rtol, atol,
-               records, c, a, e):
+def dopri5_run(variant_code: int, state: FloatArray, t0: float, sample_dt: float, n_samples: int, p: FloatArray,
+               sp_times: FloatArray, sp_values: FloatArray, rtol: float, atol: float, records: FloatArray,
+               c: FloatArray, a: FloatArray, e: FloatArray) -> int:
     """Adaptive Dormand-Prince 5(4) from ``t0``, landing exactly on each sample time.
 
     Stores the state at ``t0 + (i + 1) * sample_dt`` in ``records[i]``; returns the number of
@@ -155,16 +164,16 @@ class Trajectory:
     params : Params
     """
 
-    t: np.ndarray
-    q: np.ndarray
-    qd: np.ndarray
-    torque: np.ndarray
-    setpoint: np.ndarray
+    t: FloatArray
+    q: FloatArray
+    qd: FloatArray
+    torque: FloatArray
+    setpoint: FloatArray
     variant: str
     params: Params
 
     @property
-    def states(self) -> np.ndarray:
+    def states(self) -> FloatArray:
         """States (n, 14)."""
         return np.hstack([self.q, self.qd])
 
@@ -187,14 +196,14 @@ class Trajectory:
                        setpoint=data["setpoint"], variant=str(data["variant"]), params=params)
 
 
-def setpoint_schedule(setpoint, params: Params) -> tuple[np.ndarray, np.ndarray]:
+def setpoint_schedule(setpoint: Setpoint, params: Params) -> tuple[FloatArray, FloatArray]:
     """Return ``(times, values)`` of a piecewise-linear setpoint in s and rad/s.
 
     ``None`` means the rated no-load speed ``params.omega``; a number is constant.
     """
     if setpoint is None:
         setpoint = params.omega
-    if np.isscalar(setpoint):
+    if isinstance(setpoint, (int, float, np.floating, np.integer)):
         value = float(setpoint)
         if not math.isfinite(value) or value < 0:
             raise ValueError(f"setpoint must be a finite speed >= 0 rad/s, got {value!r}")
@@ -210,8 +219,9 @@ def setpoint_schedule(setpoint, params: Params) -> tuple[np.ndarray, np.ndarray]
 
 
 def simulate(params: Params, duration: float, *, variant: str = "exact", method: str = "fixed",
-             dt: float = DEFAULT_DT, sample_dt: float = 1e-3, setpoint=None, initial_state=None,
-             rtol: float = 1e-10, atol: float = 1e-12, progress: bool = False) -> Trajectory:
+             dt: float = DEFAULT_DT, sample_dt: float = 1e-3, setpoint: Setpoint = None,
+             initial_state: ArrayLike | None = None, rtol: float = 1e-10, atol: float = 1e-12,
+             progress: bool = False) -> Trajectory:
     """Simulate the separator from ``initial_state`` (default: rest at static equilibrium).
 
     Parameters
@@ -278,7 +288,7 @@ def simulate(params: Params, duration: float, *, variant: str = "exact", method:
                            rtol, atol, block, _DP_C, _DP_A, _DP_E)
             if bar is not None:
                 bar.update(count * sample_dt)
-    t = np.arange(n_samples + 1) * sample_dt
+    t = np.arange(n_samples + 1, dtype=np.float64) * sample_dt
     setpoints = np.interp(t, sp_times, sp_values)
     torque = motor_torque(records[:, 13], setpoints, params.T_s, params.omega)
     return Trajectory(t=t, q=records[:, :7].copy(), qd=records[:, 7:].copy(), torque=torque,
@@ -310,7 +320,7 @@ class FixedStepSimulator:
     step_count : int
     """
 
-    def __init__(self, variant: str = "exact", params: Params | None = None, dt: float = DEFAULT_DT):
+    def __init__(self, variant: str = "exact", params: Params | None = None, dt: float = DEFAULT_DT) -> None:
         if not (math.isfinite(dt) and dt > 0):
             raise ValueError(f"dt must be > 0 s, got {dt!r}")
         self.variant = check_variant(variant)
@@ -329,7 +339,7 @@ class FixedStepSimulator:
         self.setpoint = 0.0
         self.torque = 0.0
 
-    def continue_from(self, state=None) -> None:
+    def continue_from(self, state: ArrayLike | None = None) -> None:
         """Go on from ``state`` (14,) at the current time; default: at rest at static equilibrium."""
         self.state = (static_equilibrium(self.variant, self.params) if state is None
                       else np.array(state, dtype=float))

@@ -12,8 +12,10 @@ import math
 
 import numba
 import numpy as np
+from numpy.typing import ArrayLike
 
 from . import _generated
+from .arrays import FloatArray
 from .motor import motor_torque
 from .names import COORDINATE_NAMES, VARIANTS as VARIANTS  # re-exported: the nodes import it from here
 from .params import PARAM_INDEX, Params
@@ -39,7 +41,7 @@ KERNEL_PARAMETER_COUNT = _generated.KERNEL_PARAMETER_COUNT
 _CONSTANTS = {variant: getattr(_generated, f"constants_{variant}") for variant in VARIANTS}
 
 
-def kernel_parameters(params: Params) -> np.ndarray:
+def kernel_parameters(params: Params) -> FloatArray:
     """Parameter vector of the compiled kernels, shape (:data:`KERNEL_PARAMETER_COUNT`,).
 
     The 47 entries of :meth:`Params.as_vector`, then the terms of each variant's equations
@@ -60,7 +62,8 @@ def kernel_parameters(params: Params) -> np.ndarray:
 # and takes references to the slices; the two levels cost ~1000 of ~12700 instructions per
 # RK4 step (callgrind). The generated kernels stay calls: inlining four copies is code bloat.
 @numba.njit(cache=True, inline="always")
-def dynamics(variant_code, q, q_dot, p, mass, force):
+def dynamics(variant_code: int, q: FloatArray, q_dot: FloatArray, p: FloatArray, mass: FloatArray,
+             force: FloatArray) -> None:
     """Fill ``mass`` (7, 7) and ``force`` (7,) from the generated code of one variant.
 
     ``p`` is the vector of :func:`kernel_parameters`; another length raises ``ValueError``
@@ -82,7 +85,7 @@ def check_variant(variant: str) -> str:
 
 
 @numba.njit(cache=True, fastmath=True)
-def solve_mass_matrix(mass, rhs, out, work):
+def solve_mass_matrix(mass: FloatArray, rhs: FloatArray, out: FloatArray, work: FloatArray) -> None:
     """Solve ``mass @ out = rhs`` for the separator's mass matrix (7, 7).
 
     The translational block of the mass matrix is ``m I`` with ``m = M + 2 M_d`` (every
@@ -131,7 +134,8 @@ def solve_mass_matrix(mass, rhs, out, work):
 
 
 @numba.njit(cache=True, inline="always")  # see dynamics
-def state_derivative(variant_code, state, p, setpoint, work, out):
+def state_derivative(variant_code: int, state: FloatArray, p: FloatArray, setpoint: float, work: Work,
+                     out: FloatArray) -> float:
     """Write ``d(state)/dt`` into ``out`` (14,); return the motor torque in N m.
 
     ``work`` is the scratch space of :func:`new_work`.
@@ -143,16 +147,20 @@ def state_derivative(variant_code, state, p, setpoint, work, out):
     for i in range(7):
         out[i] = state[7 + i]
     solve_mass_matrix(mass, force, out[7:], scratch)
-    return torque
+    return torque  # type: ignore[no-any-return]  # numpy types an array's element as Any
+
+
+#: Scratch space of :func:`state_derivative`: mass (7, 7), force (7,) and solver (4, 5) arrays.
+Work = tuple[FloatArray, FloatArray, FloatArray]
 
 
 @numba.njit(cache=True)
-def new_work():
+def new_work() -> Work:
     """Scratch arrays for :func:`state_derivative`: mass (7, 7), force (7,), solver (4, 5)."""
     return np.empty((7, 7)), np.empty(7), np.empty((4, 5))
 
 
-def accelerations(variant: str, state, params: Params, setpoint: float) -> np.ndarray:
+def accelerations(variant: str, state: ArrayLike, params: Params, setpoint: float) -> FloatArray:
     """Generalised accelerations ``q_ddot`` (7,) in m/s^2 and rad/s^2.
 
     Parameters
@@ -169,7 +177,7 @@ def accelerations(variant: str, state, params: Params, setpoint: float) -> np.nd
     return out[7:]
 
 
-def mass_matrix(variant: str, q, params: Params) -> np.ndarray:
+def mass_matrix(variant: str, q: ArrayLike, params: Params) -> FloatArray:
     """Mass matrix ``M(q)`` of shape (7, 7) in kg, kg m and kg m^2."""
     mass = np.empty((7, 7))
     dynamics(VARIANT_CODE[check_variant(variant)], np.asarray(q, dtype=float), np.zeros(7),
@@ -177,26 +185,26 @@ def mass_matrix(variant: str, q, params: Params) -> np.ndarray:
     return mass
 
 
-def generalized_forces(variant: str, state, params: Params) -> np.ndarray:
+def generalized_forces(variant: str, state: ArrayLike, params: Params) -> FloatArray:
     """Forces ``-h - dPi/dq - dPhi/dq_dot`` (7,) without the motor torque, N and N m."""
     return _forces(VARIANT_CODE[check_variant(variant)], np.asarray(state, dtype=float),
                    kernel_parameters(params))
 
 
-def _forces(variant_code: int, state: np.ndarray, p: np.ndarray) -> np.ndarray:
+def _forces(variant_code: int, state: FloatArray, p: FloatArray) -> FloatArray:
     """:func:`generalized_forces` for a parameter vector ``p`` (built once by the callers)."""
     force = np.empty(7)
     dynamics(variant_code, state[:7], state[7:], p, np.empty((7, 7)), force)
     return force
 
 
-def total_energy(variant: str, state, params: Params) -> float:
+def total_energy(variant: str, state: ArrayLike, params: Params) -> float:
     """Kinetic energy plus spring and unbalance-gravity potential, J."""
     state = np.asarray(state, dtype=float)
     return float(ENERGY[check_variant(variant)](state[:7], state[7:], params.as_vector()))
 
 
-def static_equilibrium(variant: str, params: Params, phi_d: float = 0.0) -> np.ndarray:
+def static_equilibrium(variant: str, params: Params, phi_d: float = 0.0) -> FloatArray:
     """State (14,) at rest where the springs balance the unbalances' weight.
 
     The shafts are held at angle ``phi_d`` (rad); the six frame coordinates are solved for.
@@ -223,7 +231,7 @@ _STIFFNESS_STEP = 1e-7  # m and rad
 _DAMPING_STEP = 1e-6  # m/s and rad/s
 
 
-def _force_jacobian(variant_code: int, state, p: np.ndarray, offset: int, step: float) -> np.ndarray:
+def _force_jacobian(variant_code: int, state: ArrayLike, p: FloatArray, offset: int, step: float) -> FloatArray:
     """``-d(force)/d(state[offset:offset + 7])`` (7, 7) by central differences."""
     state = np.asarray(state, dtype=float)
     columns = []
@@ -235,19 +243,19 @@ def _force_jacobian(variant_code: int, state, p: np.ndarray, offset: int, step: 
     return np.column_stack(columns)
 
 
-def stiffness_matrix(variant: str, state, params: Params) -> np.ndarray:
+def stiffness_matrix(variant: str, state: ArrayLike, params: Params) -> FloatArray:
     """Tangent stiffness ``-d(force)/dq`` (7, 7) at ``state``, N/m, N and N m/rad."""
     return _force_jacobian(VARIANT_CODE[check_variant(variant)], state, kernel_parameters(params), 0,
                            _STIFFNESS_STEP)
 
 
-def damping_matrix(variant: str, state, params: Params) -> np.ndarray:
+def damping_matrix(variant: str, state: ArrayLike, params: Params) -> FloatArray:
     """Tangent damping ``-d(force)/dq_dot`` (7, 7) at ``state``, N s/m, N s and N m s."""
     return _force_jacobian(VARIANT_CODE[check_variant(variant)], state, kernel_parameters(params), N_DOF,
                            _DAMPING_STEP)
 
 
-def frame_rotation(variant: str, angles) -> np.ndarray:
+def frame_rotation(variant: str, angles: ArrayLike) -> FloatArray:
     """Rotation matrices of the frame, local to fixed, for ``angles = (psi, theta, phi)``.
 
     Parameters
@@ -283,7 +291,7 @@ def frame_rotation(variant: str, angles) -> np.ndarray:
     return rotation
 
 
-def body_points(variant: str, q, local_points) -> np.ndarray:
+def body_points(variant: str, q: ArrayLike, local_points: ArrayLike) -> FloatArray:
     """Positions in the fixed paper frame, m, of frame-fixed points.
 
     A point's position at rest is its local position: the frame's centre of mass is the
@@ -303,10 +311,11 @@ def body_points(variant: str, q, local_points) -> np.ndarray:
     q = np.asarray(q, dtype=float)
     rotation = frame_rotation(variant, q[..., 3:6])
     local = np.asarray(local_points, dtype=float)
-    return q[..., None, :3] + np.einsum("...ij,nj->...ni", rotation, local)
+    positions: FloatArray = q[..., None, :3] + np.einsum("...ij,nj->...ni", rotation, local)
+    return positions
 
 
-def body_point_velocities(variant: str, state, local_points) -> np.ndarray:
+def body_point_velocities(variant: str, state: ArrayLike, local_points: ArrayLike) -> FloatArray:
     """Velocities (n, 3) in m/s of frame-fixed points, by differentiating :func:`body_points`.
 
     The rotation rate is a central difference of the rotation along ``q_dot``: exact for the
@@ -321,7 +330,7 @@ def body_point_velocities(variant: str, state, local_points) -> np.ndarray:
     return q_dot[:3] + np.asarray(local_points, dtype=float) @ rotation_rate.T
 
 
-def default_sifting_grid(params: Params, x_s: float | None = None) -> np.ndarray:
+def default_sifting_grid(params: Params, x_s: float | None = None) -> FloatArray:
     """The default sifting-surface points (9, 3) in frame coordinates, m.
 
     A 3 x 3 grid over the spring footprint, ``y`` in ``(-y_1, 0, y_1)`` and ``z`` in

@@ -9,18 +9,25 @@ At ``setpoint == omega`` the law is Eq. 23 exactly; a setpoint of 0 brakes the s
 
 from __future__ import annotations
 
+from typing import TypeVar
+
 import numba
+import numpy as np
+from numpy.typing import NDArray
+
+#: One speed, rad/s, or an array of them (the law is applied elementwise).
+Speed = TypeVar("Speed", float, NDArray[np.float64])
 
 
 @numba.njit(cache=True)
-def motor_torque(speed, setpoint, stall_torque, rated_no_load_speed):
+def motor_torque(speed: Speed, setpoint: Speed | float, stall_torque: float, rated_no_load_speed: float) -> Speed:
     """Motor torque on ``phi_d``.
 
     Parameters
     ----------
-    speed : float
+    speed : float or ndarray
         Shaft speed ``phi_d_dot`` in rad/s.
-    setpoint : float
+    setpoint : float or ndarray
         No-load speed the drive applies, rad/s.
     stall_torque : float
         ``T_s`` in N m, the stall torque at the rated no-load speed.
@@ -29,7 +36,7 @@ def motor_torque(speed, setpoint, stall_torque, rated_no_load_speed):
 
     Returns
     -------
-    float
+    float or ndarray
         ``T_s / omega * (setpoint - speed)`` in N m.
     """
     return stall_torque / rated_no_load_speed * (setpoint - speed)

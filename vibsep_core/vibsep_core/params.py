@@ -10,8 +10,9 @@ import dataclasses
 import difflib
 import math
 import os
-from collections.abc import Mapping
+from collections.abc import Hashable, Iterable, Mapping, Sized
 from pathlib import Path
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import yaml
@@ -33,7 +34,7 @@ VECTOR_KEYS = tuple(VECTOR_LENGTHS)
 # key -> (unit, rule). Rules: "positive" (> 0), "nonnegative" (>= 0), "finite", or a closed
 # interval (low, high); unit "" is dimensionless. Order is the order of the numeric parameter
 # vector of the model (the faults come last, so the older indices stay as they were).
-_RULES: dict[str, tuple[str, object]] = {
+_RULES: dict[str, tuple[str, str | tuple[float, float]]] = {
     "M": ("kg", "positive"),
     "M_d": ("kg", "positive"),
     "J_x1": ("kg m^2", "positive"),
@@ -97,7 +98,7 @@ _INERTIA_TRIPLES = (("J_x1", "J_y1", "J_z1"), ("J_xd", "J_yd", "J_zd"))
 class ParameterError(ValueError):
     """A parameter value or file that breaks a rule; ``field`` names the parameter."""
 
-    def __init__(self, field: str, message: str):
+    def __init__(self, field: str, message: str) -> None:
         # A field from user text (an unknown key) may hold line breaks: the message stays one line.
         super().__init__(f"{field if field.isprintable() else repr(field)}: {message}")
         self.field = field
@@ -112,14 +113,14 @@ def unit(key: str) -> str:
 def rule_text(key: str) -> str:
     """Return the allowed range of parameter ``key`` in words, e.g. ``'must be > 0 kg'``."""
     unit, rule = _RULES[key]
+    if isinstance(rule, tuple):
+        low, high = rule
+        return f"must be in [{low:.6g}, {high:.6g}] {unit}".rstrip()
     if rule == "positive":
         return f"must be > 0 {unit}".rstrip()
     if rule == "nonnegative":
         return f"must be >= 0 {unit}".rstrip()
-    if rule == "finite":
-        return f"must be a finite number of {unit}" if unit else "must be a finite number"
-    low, high = rule
-    return f"must be in [{low:.6g}, {high:.6g}] {unit}".rstrip()
+    return f"must be a finite number of {unit}" if unit else "must be a finite number"
 
 
 def _check_scalar(key: str, value: object) -> float:
@@ -145,11 +146,11 @@ def _check_scalar(key: str, value: object) -> float:
 def _check_vector(key: str, value: object) -> tuple[float, ...]:
     length, unit = VECTOR_LENGTHS[key], _RULES[key][0]
     kind = f"{length} lengths in m" if unit == "m" else f"{length} values"
-    if isinstance(value, (str, bytes, Mapping)) or not hasattr(value, "__len__"):
+    if isinstance(value, (str, bytes, Mapping)) or not isinstance(value, Sized) or not isinstance(value, Iterable):
         raise ParameterError(key, f"must be a vector of {kind}, got {value!r}")
     if len(value) != length:
         raise ParameterError(key, f"must be a vector of {kind}, got {len(value)} values")
-    items = []
+    items: list[float] = []
     for index, item in enumerate(value):
         try:
             items.append(_check_scalar(key, item))
@@ -210,7 +211,7 @@ class Params:
         ParameterError
             If a key is unknown or a value breaks its rule.
         """
-        values = self.as_dict()
+        values: dict[str, object] = dict(self.as_dict())
         for key, value in changes.items():
             _check_known(key)
             values[key] = value
@@ -263,7 +264,8 @@ def validate_params(values: Mapping[str, object]) -> Params:
     missing = [key for key in PARAM_KEYS if key not in values]
     if missing:
         raise ParameterError(missing[0], "missing (every parameter must be given)")
-    checked = {
+    # Any: each value is a float or a tuple of its field's length, as its rule was just checked.
+    checked: dict[str, Any] = {
         key: _check_vector(key, values[key]) if key in VECTOR_KEYS else _check_scalar(key, values[key])
         for key in PARAM_KEYS
     }
@@ -280,7 +282,7 @@ def validate_params(values: Mapping[str, object]) -> Params:
     return Params(**checked)
 
 
-def _check_eccentricity(checked: dict) -> None:
+def _check_eccentricity(checked: Mapping[str, Any]) -> None:
     """Each eccentric mass must clear the other shaft: radius below half the shaft spacing.
 
     The two unbalanced masses turn in one plane about axes ``|r_O22 - r_O21|`` apart; a larger
@@ -301,11 +303,17 @@ def _check_eccentricity(checked: dict) -> None:
 MAX_FILE_BYTES = 1_000_000
 
 
-# libyaml's loader where PyYAML has it: a tenth of the pure-Python loader's time.
-class _UniqueKeyLoader(getattr(yaml, "CSafeLoader", yaml.SafeLoader)):
+if TYPE_CHECKING:
+    _SafeLoader = yaml.SafeLoader  # the C loader has the same constructor methods
+else:
+    # libyaml's loader where PyYAML has it: a tenth of the pure-Python loader's time.
+    _SafeLoader = getattr(yaml, "CSafeLoader", yaml.SafeLoader)
+
+
+class _UniqueKeyLoader(_SafeLoader):
     """Safe loader refusing a mapping that gives a key twice (PyYAML keeps the last silently)."""
 
-    def construct_mapping(self, node, deep=False):
+    def construct_mapping(self, node: yaml.MappingNode, deep: bool = False) -> dict[Hashable, Any]:
         seen = set()
         for key_node, _ in node.value:
             if not isinstance(key_node, yaml.ScalarNode):

@@ -7,7 +7,9 @@ in mm and rotations in mrad, shaft speed in rad/s, frequencies in Hz.
 from __future__ import annotations
 
 import math
+from collections.abc import Iterable
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import matplotlib
 
@@ -18,6 +20,11 @@ import numpy as np
 from . import frf, model, sifting, spectrum, steady
 from .params import unit
 
+if TYPE_CHECKING:
+    from matplotlib.figure import Figure
+
+    from .integrate import Trajectory
+
 DPI = 110
 #: (scale, unit) that makes each frame coordinate readable: translations in mm, angles in mrad.
 DISPLAY_UNITS = {"x": (1e3, "mm"), "y": (1e3, "mm"), "z": (1e3, "mm"),
@@ -26,7 +33,7 @@ SYMBOLS = {"x": "x", "y": "y", "z": "z", "psi": r"$\psi$", "theta": r"$\theta$",
            "phi": r"$\varphi$"}
 
 
-def _save(figure, path: Path) -> Path:
+def _save(figure: Figure, path: str | Path) -> Path:
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     figure.savefig(path, dpi=DPI)
@@ -34,7 +41,7 @@ def _save(figure, path: Path) -> Path:
     return path
 
 
-def plot_time_history(trajectory, path: str | Path) -> Path:
+def plot_time_history(trajectory: Trajectory, path: str | Path) -> Path:
     """Six frame coordinates and the shaft speed against time (the paper's Fig. 4).
 
     Parameters
@@ -60,7 +67,8 @@ def plot_time_history(trajectory, path: str | Path) -> Path:
     return _save(figure, path)
 
 
-def plot_spectra(trajectory, path: str | Path, natural_frequencies_hz=None) -> Path:
+def plot_spectra(trajectory: Trajectory, path: str | Path,
+                 natural_frequencies_hz: Iterable[float] | None = None) -> Path:
     """Single-sided amplitude spectra of the six frame coordinates (the paper's Fig. 5).
 
     Over the whole shaft revolutions of the steady window
@@ -103,7 +111,7 @@ def plot_spectra(trajectory, path: str | Path, natural_frequencies_hz=None) -> P
     return _save(figure, path)
 
 
-def plot_sifting(result, path: str | Path) -> Path:
+def plot_sifting(result: sifting.SiftingAnalysis, path: str | Path) -> Path:
     """Sifting-point trajectories in their plane of motion, true shape and scale.
 
     One panel per point, laid out as the points lie on the surface (rows: local ``y``,
@@ -167,7 +175,7 @@ def plot_sifting(result, path: str | Path) -> Path:
     return _save(figure, path)
 
 
-def plot_frf(response, path: str | Path, operating_speed_rad_s: float | None = None) -> Path:
+def plot_frf(response: frf.FrequencyResponse, path: str | Path, operating_speed_rad_s: float | None = None) -> Path:
     """Steady amplitudes, sifting direction and rectilinearity against shaft speed, with the
     natural frequencies marked.
 
@@ -278,7 +286,7 @@ def plot_sweep_map(table_path: str | Path, varied: list[str], path: str | Path) 
     return _save(figure, path)
 
 
-def plot_run(trajectory, directory: str | Path, sifting_x: float | None = None) -> list[Path]:
+def plot_run(trajectory: Trajectory, directory: str | Path, sifting_x: float | None = None) -> list[Path]:
     """All pictures of one run: time history, spectra, sifting trajectories, FRF.
 
     Parameters

@@ -23,6 +23,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from . import analysis, integrate, model, steady
 from .params import Params
@@ -82,7 +83,7 @@ class RunUp:
         }
 
 
-def analyse_runup(trajectory, natural_frequencies_hz) -> RunUp:
+def analyse_runup(trajectory: integrate.Trajectory, natural_frequencies_hz: ArrayLike) -> RunUp:
     """Summarise a start from rest.
 
     Parameters
@@ -126,7 +127,7 @@ def analyse_runup(trajectory, natural_frequencies_hz) -> RunUp:
     )
 
 
-def simulate_runup(params: Params, duration: float, variant: str = "exact"):
+def simulate_runup(params: Params, duration: float, variant: str = "exact") -> tuple[integrate.Trajectory, RunUp]:
     """Simulate a start from rest and summarise it.
 
     Returns

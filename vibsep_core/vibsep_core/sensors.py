@@ -37,14 +37,20 @@ from __future__ import annotations
 import dataclasses
 import math
 import re
+from typing import TYPE_CHECKING, Any
 
 import numba
 import numpy as np
+from numpy.typing import ArrayLike, NDArray
 
 from . import model
+from .arrays import FloatArray
 from .axes import PAPER_TO_ROS
 from .names import CORNER_SIGNS, DEFAULT_SENSOR_NAMES
 from .params import ParameterError, Params
+
+if TYPE_CHECKING:
+    from .integrate import Trajectory
 
 #: Highest sensor rate, Hz.
 MAX_RATE_HZ = 1000.0
@@ -58,7 +64,7 @@ _BIAS_STREAM, _NOISE_STREAM = 0, 1
 _EXACT = model.VARIANT_CODE["exact"]
 
 
-def corner_positions(params: Params) -> np.ndarray:
+def corner_positions(params: Params) -> FloatArray:
     """The four leaf-spring points (4, 3), m, paper body frame, in corner order.
 
     1 = ``(x_1, +y_1, +z_1)``, 2 = ``(x_1, +y_1, -z_1)``, 3 = ``(x_1, -y_1, +z_1)``,
@@ -104,14 +110,14 @@ class SensorSet:
     """
 
     names: tuple[str, ...]
-    positions: np.ndarray
+    positions: FloatArray
     rate: float = 500.0
     accel_noise_density: float = 1.5e-3
     accel_bias: float = 0.05
     gyro_noise_density: float = 5e-5
     seed: int = 0
 
-    def __post_init__(self):
+    def __post_init__(self) -> None:
         names = self.names
         if isinstance(names, str) or not hasattr(names, "__len__") or len(names) == 0:
             raise ParameterError("names", f"must be a non-empty list of sensor names, got {names!r}")
@@ -149,11 +155,11 @@ class SensorSet:
             object.__setattr__(self, field, _nonnegative(field, getattr(self, field), unit))
 
     @classmethod
-    def corners(cls, params: Params, **fields) -> SensorSet:
+    def corners(cls, params: Params, **fields: Any) -> SensorSet:
         """Sensors :data:`~vibsep_core.names.DEFAULT_SENSOR_NAMES` at the spring points (:func:`corner_positions`)."""
         return cls(names=DEFAULT_SENSOR_NAMES, positions=corner_positions(params), **fields)
 
-    def replace(self, **changes) -> SensorSet:
+    def replace(self, **changes: Any) -> SensorSet:
         """A validated copy with ``changes`` applied."""
         return dataclasses.replace(self, **changes)
 
@@ -202,18 +208,18 @@ class SensorSet:
                                          f" with rate = {self.rate:g} Hz and dt = {dt:g} s")
         return whole
 
-    def accel_biases(self) -> np.ndarray:
+    def accel_biases(self) -> FloatArray:
         """Constant accelerometer biases (n_sensors, 3), m/s^2, sensor axes, from the seed."""
         generator = np.random.default_rng(np.random.SeedSequence(self.seed, spawn_key=(_BIAS_STREAM,)))
         return generator.uniform(-self.accel_bias, self.accel_bias, size=(len(self.names), 3))
 
-    def noise_block(self, block: int) -> np.ndarray:
+    def noise_block(self, block: int) -> FloatArray:
         """Standard-normal draws (NOISE_BLOCK_SAMPLES, n_sensors, 6) of samples
         ``block * NOISE_BLOCK_SAMPLES ...``: accelerometer X, Y, Z then gyroscope X, Y, Z."""
         generator = np.random.default_rng(np.random.SeedSequence(self.seed, spawn_key=(_NOISE_STREAM, block)))
         return generator.standard_normal((NOISE_BLOCK_SAMPLES, len(self.names), 6))
 
-    def noise(self, indices) -> np.ndarray:
+    def noise(self, indices: ArrayLike) -> FloatArray:
         """Noise and bias (n, n_sensors, 6) to add to the ideal readings of samples ``indices``.
 
         Units: m/s^2 for the three accelerometer axes, rad/s for the three gyroscope axes.
@@ -231,7 +237,8 @@ class SensorSet:
 
 
 @numba.njit(cache=True)
-def _body_rates(variant_code, angles, rates, angle_accelerations, omega, alpha):
+def _body_rates(variant_code: int, angles: FloatArray, rates: FloatArray, angle_accelerations: FloatArray,
+                omega: FloatArray, alpha: FloatArray) -> None:
     """Body angular velocity ``omega`` (3,) and its derivative ``alpha`` (3,) of the frame."""
     if variant_code != _EXACT:
         for i in range(3):
@@ -254,14 +261,15 @@ def _body_rates(variant_code, angles, rates, angle_accelerations, omega, alpha):
 
 
 @numba.njit(cache=True)
-def _cross(a, b, out):
+def _cross(a: FloatArray, b: FloatArray, out: FloatArray) -> None:
     out[0] = a[1] * b[2] - a[2] * b[1]
     out[1] = a[2] * b[0] - a[0] * b[2]
     out[2] = a[0] * b[1] - a[1] * b[0]
 
 
 @numba.njit(cache=True)
-def _read_sample(variant_code, rotation, q, q_dot, q_ddot, positions, gravity, axes, out):
+def _read_sample(variant_code: int, rotation: FloatArray, q: FloatArray, q_dot: FloatArray, q_ddot: FloatArray,
+                 positions: FloatArray, gravity: float, axes: FloatArray, out: FloatArray) -> None:
     """Ideal readings of one state into ``out`` (n_sensors, 6): specific force (m/s^2), then
     body rate (rad/s), sensor axes. ``rotation`` (3, 3) is the frame's R at ``q``."""
     omega, alpha = np.empty(3), np.empty(3)
@@ -289,19 +297,23 @@ def _read_sample(variant_code, rotation, q, q_dot, q_ddot, positions, gravity, a
 
 
 @numba.njit(cache=True)
-def _read_states(variant_code, rotations, q, q_dot, q_ddot, positions, gravity, axes, out):
+def _read_states(variant_code: int, rotations: FloatArray, q: FloatArray, q_dot: FloatArray, q_ddot: FloatArray,
+                 positions: FloatArray, gravity: float, axes: FloatArray, out: FloatArray) -> None:
     for k in range(q.shape[0]):
         _read_sample(variant_code, rotations[k], q[k], q_dot[k], q_ddot[k], positions, gravity, axes, out[k])
 
 
 @numba.njit(cache=True)
-def _live_sample(variant_code, state, p, setpoint, rotation, positions, gravity, axes, work, derivative, out):
+def _live_sample(variant_code: int, state: FloatArray, p: FloatArray, setpoint: float, rotation: FloatArray,
+                 positions: FloatArray, gravity: float, axes: FloatArray, work: model.Work, derivative: FloatArray,
+                 out: FloatArray) -> None:
     model.state_derivative(variant_code, state, p, setpoint, work, derivative)
     _read_sample(variant_code, rotation, state[:7], state[7:], derivative[7:], positions, gravity, axes, out)
 
 
 @numba.njit(cache=True)
-def _trajectory_accelerations(variant_code, states, p, setpoints, out):
+def _trajectory_accelerations(variant_code: int, states: FloatArray, p: FloatArray, setpoints: FloatArray,
+                              out: FloatArray) -> None:
     """Generalised accelerations (n, 7) of the states (n, 14) of a run."""
     work = model.new_work()
     derivative = np.empty(model.STATE_SIZE)
@@ -310,7 +322,8 @@ def _trajectory_accelerations(variant_code, states, p, setpoints, out):
         out[k, :] = derivative[7:]
 
 
-def ideal_readings(variant: str, q, q_dot, q_ddot, positions, gravity: float) -> tuple[np.ndarray, np.ndarray]:
+def ideal_readings(variant: str, q: ArrayLike, q_dot: ArrayLike, q_ddot: ArrayLike, positions: ArrayLike,
+                   gravity: float) -> tuple[FloatArray, FloatArray]:
     """Noise-free IMU readings of frame-fixed points, sensor axes.
 
     Parameters
@@ -367,14 +380,14 @@ class SensorSamples:
     """
 
     names: tuple[str, ...]
-    t: np.ndarray
-    index: np.ndarray
-    linear_acceleration: np.ndarray
-    angular_velocity: np.ndarray
+    t: FloatArray
+    index: NDArray[np.int64]
+    linear_acceleration: FloatArray
+    angular_velocity: FloatArray
     rate: float
 
 
-def read_trajectory(sensors: SensorSet, trajectory, *, noise: bool = True) -> SensorSamples:
+def read_trajectory(sensors: SensorSet, trajectory: Trajectory, *, noise: bool = True) -> SensorSamples:
     """The sensors' readings over a simulated run, at the sensor rate.
 
     Parameters
@@ -434,7 +447,7 @@ class LiveSensors:
         accel, gyro = live.read(simulator.state, simulator.setpoint, k)
     """
 
-    def __init__(self, sensors: SensorSet, variant: str, params: Params):
+    def __init__(self, sensors: SensorSet, variant: str, params: Params) -> None:
         self.sensors = sensors
         self._code = model.VARIANT_CODE[model.check_variant(variant)]
         self.variant = variant
@@ -454,7 +467,7 @@ class LiveSensors:
         self._p = model.kernel_parameters(params)
         self._gravity = float(params.g)
 
-    def read(self, state, setpoint: float, index: int | None = None) -> tuple[np.ndarray, np.ndarray]:
+    def read(self, state: ArrayLike, setpoint: float, index: int | None = None) -> tuple[FloatArray, FloatArray]:
         """Readings at one state.
 
         Parameters

@@ -43,6 +43,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from . import model, spectrum, steady
+from .integrate import Trajectory
 
 #: Samples per shaft revolution at which the trajectories are analysed. Resampled onto exactly
 #: the whole revolutions of the steady window, the PCA covariance is exact for every shaft
@@ -195,7 +196,7 @@ class SiftingAnalysis:
     uniformity: dict[str, float]
 
 
-def analyse(trajectory, local_points: np.ndarray | None = None,
+def analyse(trajectory: Trajectory, local_points: np.ndarray | None = None,
             x_s: float | None = None) -> SiftingAnalysis:
     """Measure the sifting-surface trajectories of a simulated run.
 

@@ -18,6 +18,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .integrate import Trajectory
 from .model import FRAME_COORDINATES
 from .steady import mean_speed, steady_window
 
@@ -170,7 +171,7 @@ def whole_revolution_samples(t: np.ndarray, shaft_angle: np.ndarray, signal: np.
     return uniform, make_interp_spline(times, np.asarray(signal, dtype=float), k=5)(uniform)
 
 
-def frame_spectrum(trajectory) -> Spectrum:
+def frame_spectrum(trajectory: Trajectory) -> Spectrum:
     """Spectrum of the six frame coordinates over the whole revolutions of the steady window.
 
     Parameters
@@ -187,7 +188,7 @@ def frame_spectrum(trajectory) -> Spectrum:
         trajectory.t[window], trajectory.q[window, 6], trajectory.q[window, :6]))
 
 
-def frame_harmonics(trajectory, count: int = 5) -> dict[str, list[float]]:
+def frame_harmonics(trajectory: Trajectory, count: int = 5) -> dict[str, list[float]]:
     """Amplitudes of the first ``count`` shaft harmonics of each frame coordinate.
 
     Returns

@@ -22,9 +22,10 @@ import math
 import os
 import signal
 import threading
-from collections.abc import Callable, Iterable, Sequence
+from collections.abc import Callable, Iterable, Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TextIO
 
 import numpy as np
 
@@ -44,6 +45,8 @@ SCHEDULER_TIMEOUT_S = 30
 INTERRUPT_POLL_S = 0.1
 
 CaseFunction = Callable[[Params, str, float], dict[str, float]]
+#: ``(case_id, overrides)`` of the cases one worker task runs.
+Chunk = list[tuple[int, dict[str, float]]]
 
 
 @dataclass(frozen=True)
@@ -132,7 +135,7 @@ def steady_case(params: Params, variant: str, duration: float) -> dict[str, floa
 
 
 def _run_chunk(case_function: CaseFunction, base: Params, variant: str, duration: float,
-               chunk: list[tuple[int, dict[str, float]]]) -> list[dict[str, float]]:
+               chunk: Chunk) -> list[dict[str, float]]:
     """Worker task: run a chunk of ``(case_id, overrides)`` and return their rows.
 
     A case the model refuses (``ValueError``, e.g. shafts too slow for a steady window) stops
@@ -162,7 +165,7 @@ class SweepTable:
         overwritten).
     """
 
-    def __init__(self, path: str | Path, resume: bool):
+    def __init__(self, path: str | Path, resume: bool) -> None:
         self.path = Path(path)
         if self.path.suffix not in TABLE_SUFFIXES:
             raise ValueError(f"out: must end in .csv or .parquet (got {str(self.path)!r})")
@@ -176,7 +179,7 @@ class SweepTable:
             self._journal_from_parquet()
         self.rows = self._read_journal()
         self._fieldnames = list(self.rows[0]) if self.rows else None
-        self._stream = None
+        self._stream: TextIO | None = None
 
     def _journal_from_parquet(self) -> None:
         import pyarrow.csv
@@ -203,7 +206,7 @@ class SweepTable:
                 new_file = not self.journal.exists() or self.journal.stat().st_size == 0
                 self._fieldnames = self._fieldnames or list(row)
                 self._stream = self.journal.open("a", encoding="utf-8", newline="")
-                self._writer = csv.DictWriter(self._stream, fieldnames=self._fieldnames,
+                self._writer: csv.DictWriter[str] = csv.DictWriter(self._stream, fieldnames=self._fieldnames,
                                               lineterminator="\n")
                 if new_file:
                     self._writer.writeheader()
@@ -233,7 +236,7 @@ class SweepTable:
 
 def _check_resumed(rows: list[dict[str, float]], cases: list[dict[str, float]], path: Path) -> None:
     for row in rows:
-        case_id = row["case_id"]
+        case_id = int(row["case_id"])
         case = cases[case_id] if 0 <= case_id < len(cases) else None
         if case is None or any(key not in row or not math.isclose(row[key], value, rel_tol=1e-12,
                                                                     abs_tol=1e-300)
@@ -250,7 +253,7 @@ def available_cores() -> int:
         return os.cpu_count() or 1
 
 
-def _chunks(pending: list[tuple[int, dict[str, float]]], workers: int) -> list[list]:
+def _chunks(pending: Chunk, workers: int) -> list[Chunk]:
     size = max(1, min(MAX_CHUNK, math.ceil(len(pending) / (workers * CHUNKS_PER_WORKER))))
     return [pending[i:i + size] for i in range(0, len(pending), size)]
 
@@ -305,7 +308,7 @@ def run_sweep(axes: Sequence[SweepAxis], out: str | Path, *, base: Params | None
     table = SweepTable(out, resume)
     _check_resumed(table.rows, cases, table.path)
     done = {row["case_id"] for row in table.rows}
-    pending = [(case_id, case) for case_id, case in enumerate(cases) if case_id not in done]
+    pending: Chunk = [(case_id, case) for case_id, case in enumerate(cases) if case_id not in done]
     computed: list[int] = []
     bar = tqdm(total=len(cases), initial=len(done), unit="case", disable=not progress,
                desc="sweep", dynamic_ncols=True)
@@ -315,7 +318,7 @@ def run_sweep(axes: Sequence[SweepAxis], out: str | Path, *, base: Params | None
             for rows in _execute(pending, case_function, base, variant, duration, jobs, scheduler,
                                  interrupted):
                 table.append(rows)
-                computed.extend(row["case_id"] for row in rows)
+                computed.extend(int(row["case_id"]) for row in rows)
                 bar.update(len(rows))
         if interrupted.is_set() and len(computed) < len(pending):
             raise KeyboardInterrupt
@@ -346,7 +349,7 @@ class _CtrlC:
             self.previous = signal.signal(signal.SIGINT, lambda *_: self.event.set())
         return self.event
 
-    def __exit__(self, *_) -> None:
+    def __exit__(self, *_: object) -> None:
         if self.previous is not None:
             signal.signal(signal.SIGINT, self.previous)
 
@@ -359,7 +362,9 @@ def _ignore_interrupts() -> None:
     stop_with_parent(signal.SIGTERM)
 
 
-def _execute(pending, case_function, base, variant, duration, jobs, scheduler, interrupted):
+def _execute(pending: Chunk, case_function: CaseFunction, base: Params, variant: str, duration: float,
+             jobs: int | None, scheduler: str | None,
+             interrupted: threading.Event) -> Iterator[list[dict[str, float]]]:
     """Yield the rows of each finished chunk, wherever the chunks run, until ``interrupted``."""
     if not pending:
         return

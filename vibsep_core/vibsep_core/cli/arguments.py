@@ -33,7 +33,8 @@ def params_from_args(args: argparse.Namespace) -> Params:
 def run_handler(args: argparse.Namespace) -> int:
     """Run the subcommand chosen in ``args``; a bad input ends with one line and :data:`EXIT_USAGE`."""
     try:
-        return args.handler(args)
+        status: int = args.handler(args)
+        return status
     except ValueError as error:  # ParameterError is one
         print(f"vibsep: error: {error}", file=sys.stderr)
         return EXIT_USAGE

@@ -9,7 +9,7 @@ import math
 from .arguments import add_parameter_arguments, params_from_args
 
 
-def add_parser(subparsers: argparse._SubParsersAction) -> None:
+def add_parser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     """Add the ``frf`` subcommand to the ``vibsep`` command line."""
     parser = subparsers.add_parser(
         "frf", help="steady amplitudes against shaft speed from the linearised model",

@@ -9,7 +9,7 @@ from pathlib import Path
 from .arguments import add_parameter_arguments, params_from_args
 
 
-def add_parser(subparsers: argparse._SubParsersAction) -> None:
+def add_parser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     """Add the ``plot`` subcommand to the ``vibsep`` command line."""
     parser = subparsers.add_parser(
         "plot", help="write PNG pictures of a run (or of a sweep table)",

@@ -8,7 +8,7 @@ import json
 from .arguments import add_parameter_arguments, params_from_args
 
 
-def add_parser(subparsers: argparse._SubParsersAction) -> None:
+def add_parser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     """Add the ``runup`` subcommand to the ``vibsep`` command line."""
     parser = subparsers.add_parser(
         "runup", help="start from rest: run-up time, resonance passage, Sommerfeld capture",

@@ -7,7 +7,7 @@ import json
 import math
 import sys
 import time
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 from .arguments import add_parameter_arguments, params_from_args
 
@@ -15,7 +15,7 @@ if TYPE_CHECKING:
     from ..integrate import Trajectory
 
 
-def add_parser(subparsers: argparse._SubParsersAction) -> None:
+def add_parser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     """Add the ``simulate`` subcommand to the ``vibsep`` command line."""
     parser = subparsers.add_parser("simulate", help="run the separator from rest and report the steady state")
     add_parameter_arguments(parser)
@@ -34,7 +34,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     parser.set_defaults(handler=run)
 
 
-def simulation_report(traj: Trajectory, wall_time: float, sifting_x: float | None = None) -> dict[str, object]:
+def simulation_report(traj: Trajectory, wall_time: float, sifting_x: float | None = None) -> dict[str, Any]:
     """The ``simulate --json`` object for a finished run (sifting plane ``x = sifting_x``, m)."""
     from .. import analysis, sifting, spectrum, steady
 
@@ -70,6 +70,7 @@ def run(args: argparse.Namespace) -> int:
                     progress=progress)
     wall_time = time.perf_counter() - start
     report = simulation_report(traj, wall_time, args.sifting_x)
+    steady_state: dict[str, dict[str, float]] = report["steady_state"]
     if args.out:
         traj.save(args.out)
     if args.plot:
@@ -84,7 +85,7 @@ def run(args: argparse.Namespace) -> int:
     print(f"mean shaft speed {report['mean_speed_rad_s']:.3f} rad/s, "
           f"dominant frequency {report['dominant_frequency_hz']:.3f} Hz")
     print("steady state at the shaft frequency (last quarter of the run):")
-    for name, value in report["steady_state"].items():
+    for name, value in steady_state.items():
         unit = "m" if name in ("x", "y", "z") else "rad"
         print(f"  {name:>6}  amplitude {value['amplitude']:.4e} {unit:<3}  phase {value['phase_rad']:+.4f} rad")
     return 0

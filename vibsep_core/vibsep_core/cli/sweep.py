@@ -10,7 +10,7 @@ from ..exit_codes import EXIT_INTERRUPTED as EXIT_INTERRUPTED  # re-exported: th
 from .arguments import add_parameter_arguments, params_from_args
 
 
-def add_parser(subparsers: argparse._SubParsersAction) -> None:
+def add_parser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     """Add the ``sweep`` subcommand to the ``vibsep`` command line."""
     parser = subparsers.add_parser(
         "sweep", help="simulate the cartesian product of varied parameters to steady state",
