@@ -1,4 +1,4 @@
-"""The repository's lint and architecture rules, as tests: ruff, and the import-linter contracts.
+"""The repository's lint and architecture rules, as tests: ruff, mypy, and the import-linter contracts.
 
 The contracts (``.importlinter`` at the repository root) write the layers down: the physics core
 never imports ROS, computations never import the command line, and neither package has an import
@@ -21,6 +21,14 @@ def _run(command: list[str], env: dict[str, str] | None = None) -> subprocess.Co
 
 def test_ruff_finds_nothing_in_the_repository():
     result = _run([sys.executable, "-m", "ruff", "check", "--no-cache", "."])
+    assert result.returncode == 0, result.stdout + result.stderr
+
+
+def test_mypy_finds_nothing_in_the_core():
+    """Strict on vibsep_core, with the root ``mypy.ini`` (which says what strict means there)."""
+    # No cache, as ruff above: the run leaves nothing behind in the tree.
+    result = _run([sys.executable, "-m", "mypy", "--config-file", "mypy.ini", "--cache-dir", os.devnull,
+                   "-p", "vibsep_core"])
     assert result.returncode == 0, result.stdout + result.stderr
 
 
