@@ -1,12 +1,14 @@
 """What every vibsep node shares: parameter descriptors and the jazzy-demo main loop."""
 
+import dataclasses
 import os
 import signal
 import sys
 import threading
+from collections.abc import Sequence
 
 import rclpy
-from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, ParameterType
 from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
@@ -70,6 +72,63 @@ def descriptor(description, type_, *, floating=None, integer=None, constraints='
     if integer is not None:
         result.integer_range = [IntegerRange(from_value=integer[0], to_value=integer[1], step=1)]
     return result
+
+
+@dataclasses.dataclass(frozen=True)
+class ParameterSpec:
+    """One row of a node's parameter table (:func:`declare_parameters`).
+
+    Attributes
+    ----------
+    name : str
+    default : bool, int, float, str or list
+        The value when the configuration gives none; its Python type sets the parameter type
+        unless ``type_`` does (an empty list needs it).
+    description : str
+        What the parameter means, with its unit.
+    floating, integer : tuple of two numbers, optional
+        Inclusive ``(low, high)`` range of a double or integer parameter.
+    constraints : str
+        Further rules in words.
+    type_ : int, optional
+        ``rcl_interfaces.msg.ParameterType`` constant.
+    """
+
+    name: str
+    default: object
+    description: str
+    floating: tuple[float, float] | None = None
+    integer: tuple[int, int] | None = None
+    constraints: str = ''
+    type_: int | None = None
+
+
+_TYPES = ((bool, ParameterType.PARAMETER_BOOL), (int, ParameterType.PARAMETER_INTEGER),
+          (float, ParameterType.PARAMETER_DOUBLE), (str, ParameterType.PARAMETER_STRING))
+_ARRAY_TYPES = {ParameterType.PARAMETER_BOOL: ParameterType.PARAMETER_BOOL_ARRAY,
+                ParameterType.PARAMETER_INTEGER: ParameterType.PARAMETER_INTEGER_ARRAY,
+                ParameterType.PARAMETER_DOUBLE: ParameterType.PARAMETER_DOUBLE_ARRAY,
+                ParameterType.PARAMETER_STRING: ParameterType.PARAMETER_STRING_ARRAY}
+
+
+def _parameter_type(value: object) -> int:
+    if isinstance(value, (list, tuple)):
+        if not value:
+            raise TypeError('default: an empty list needs type_ (its element type is unknown)')
+        return _ARRAY_TYPES[_parameter_type(value[0])]
+    for python_type, parameter_type in _TYPES:  # bool before int: a bool is an int
+        if isinstance(value, python_type):
+            return parameter_type
+    raise TypeError(f'default: must be a bool, int, float, str or list of them (got {value!r})')
+
+
+def declare_parameters(node: Node, table: Sequence[ParameterSpec]) -> None:
+    """Declare every parameter of ``table`` on ``node``, typed and with its range."""
+    for spec in table:
+        type_ = spec.type_ if spec.type_ is not None else _parameter_type(spec.default)
+        node.declare_parameter(spec.name, spec.default, descriptor(
+            spec.description, type_, floating=spec.floating, integer=spec.integer,
+            constraints=spec.constraints))
 
 
 def run(node_class, configuration_errors, args=None, *, logger_name=None,
