@@ -12,6 +12,7 @@ from typing import TypedDict
 import numpy as np
 from numpy.typing import ArrayLike
 
+from .arrays import ComplexArray, FloatArray
 from .integrate import Trajectory
 from .model import (
     FRAME_COORDINATES,
@@ -87,13 +88,13 @@ class LinearModel:
     Shaft-angle dependent terms are averaged over one revolution.
     """
 
-    mass: np.ndarray
-    damping: np.ndarray
-    stiffness: np.ndarray
-    force: np.ndarray
+    mass: FloatArray
+    damping: FloatArray
+    stiffness: FloatArray
+    force: ComplexArray
     speed: float
 
-    def response(self) -> np.ndarray:
+    def response(self) -> ComplexArray:
         """Complex amplitudes (6,) of the frame coordinates, m and rad."""
         dynamic = self.stiffness - self.speed**2 * self.mass + 1j * self.speed * self.damping
         return np.linalg.solve(dynamic, self.force)
@@ -113,7 +114,7 @@ def linearize(params: Params, speed: float | None = None, variant: str = "exact"
     mass = np.zeros((6, 6))
     damping = np.zeros((6, 6))
     stiffness = np.zeros((6, 6))
-    force = np.zeros(6, dtype=complex)
+    force = np.zeros(6, dtype=np.complex128)
     for angle in angles:
         at_rest = equilibrium.copy()
         at_rest[6] = angle

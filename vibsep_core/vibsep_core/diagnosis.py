@@ -50,7 +50,7 @@ from numpy.typing import ArrayLike
 from scipy.optimize import OptimizeResult, least_squares
 
 from . import analysis, frf, sensors
-from .arrays import FloatArray
+from .arrays import BoolArray, ComplexArray, FloatArray
 from .axes import PAPER_TO_ROS
 from .figures import shaft_speed
 from .names import CORNER_LABELS
@@ -114,8 +114,8 @@ class Harmonics:
         True if the phases refer to the shaft angle, False if to the window's first sample.
     """
 
-    amplitudes: np.ndarray
-    amplitude_std: np.ndarray
+    amplitudes: ComplexArray
+    amplitude_std: FloatArray
     speed_rad_s: float
     speed_std: float
     samples: int
@@ -143,14 +143,14 @@ class Diagnosis:
         One sentence per finding, or :data:`NO_FAULT`.
     """
 
-    spring_stiffness_factors: np.ndarray
-    spring_stiffness_factors_std: np.ndarray
-    unbalance_factors: np.ndarray
-    unbalance_factors_std: np.ndarray
+    spring_stiffness_factors: FloatArray
+    spring_stiffness_factors_std: FloatArray
+    unbalance_factors: FloatArray
+    unbalance_factors_std: FloatArray
     speed_rad_s: float
     speed_std: float
     residual: float
-    observable: np.ndarray
+    observable: BoolArray
     findings: tuple[str, ...]
 
     def as_dict(self) -> dict[str, object]:
@@ -184,7 +184,7 @@ def _check_inputs(acceleration: ArrayLike, rate: float,
     return samples, float(rate), angle
 
 
-def _check_steady(segment_speeds: np.ndarray, max_change: float) -> None:
+def _check_steady(segment_speeds: FloatArray, max_change: float) -> None:
     mean = float(np.mean(segment_speeds))
     if not mean > 0:
         raise DiagnosisError(f"not at steady speed: the shafts do not turn (mean speed {mean:.4g} rad/s)")
@@ -195,7 +195,7 @@ def _check_steady(segment_speeds: np.ndarray, max_change: float) -> None:
                              f" {100 * max_change:.2g} %)")
 
 
-def _speed_from_signals(samples: np.ndarray, rate: float) -> tuple[float, float, np.ndarray]:
+def _speed_from_signals(samples: FloatArray, rate: float) -> tuple[float, float, FloatArray]:
     """Shaft speed (rad/s), its std and the quarters' speeds from the signals alone.
 
     A coarse speed from the fundamental of the last 2 s (:func:`vibsep_core.figures.shaft_speed`),
@@ -320,24 +320,24 @@ class FaultModel:
         ``B`` (n_sensors * 3, 6) complex: sensor-axis accelerations per frame amplitude.
     """
 
-    constant_stiffness: np.ndarray
-    spring_stiffness: np.ndarray
-    dynamic_rest: np.ndarray
-    shaft_forces: np.ndarray
-    readout: np.ndarray
+    constant_stiffness: FloatArray
+    spring_stiffness: FloatArray
+    dynamic_rest: ComplexArray
+    shaft_forces: ComplexArray
+    readout: ComplexArray
 
-    def response(self, factors: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def response(self, factors: FloatArray) -> tuple[ComplexArray, ComplexArray]:
         """Frame amplitudes ``X`` (6,) and the dynamic stiffness (6, 6) at ``factors`` (6,)."""
         dynamic = (self.constant_stiffness + np.tensordot(factors[:4], self.spring_stiffness, axes=1)
                    + self.dynamic_rest)
         return np.linalg.solve(dynamic, factors[4:] @ self.shaft_forces), dynamic
 
-    def amplitudes(self, factors: ArrayLike) -> np.ndarray:
+    def amplitudes(self, factors: ArrayLike) -> ComplexArray:
         """Sensor-axis amplitudes (n_sensors * 3,) complex, m/s^2, at ``factors`` (f_1..f_4, u_1, u_2)."""
-        amplitudes: np.ndarray = self.readout @ self.response(np.asarray(factors, dtype=float))[0]
+        amplitudes: ComplexArray = self.readout @ self.response(np.asarray(factors, dtype=float))[0]
         return amplitudes
 
-    def jacobian(self, factors: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
+    def jacobian(self, factors: ArrayLike) -> tuple[ComplexArray, ComplexArray]:
         """Amplitudes (m,) and their derivatives (m, 6) by the six factors."""
         factors = np.asarray(factors, dtype=float)
         response, dynamic = self.response(factors)
@@ -401,7 +401,7 @@ def fault_model(params: Params, speed: float, positions: ArrayLike | None = None
                       shaft_forces=shaft_forces, readout=readout)
 
 
-def _fit(model: FaultModel, measured: np.ndarray, sigma: np.ndarray, start: np.ndarray,
+def _fit(model: FaultModel, measured: ComplexArray, sigma: FloatArray, start: FloatArray,
          with_phase: bool) -> OptimizeResult:
     weights = 1.0 / sigma
 
@@ -436,7 +436,7 @@ def _percent(value: float) -> str:
     return f"{100 * value:.0f} %" if abs(value) >= 0.01 else f"{100 * value:.1f} %"
 
 
-def describe(factors: np.ndarray, stds: np.ndarray, observable: np.ndarray, thresholds: Thresholds) -> tuple[str, ...]:
+def describe(factors: FloatArray, stds: FloatArray, observable: BoolArray, thresholds: Thresholds) -> tuple[str, ...]:
     """Findings in words from the six factors (f_1..f_4, u_1, u_2), their stds and observability."""
     findings = []
     for i in range(4):

@@ -48,6 +48,7 @@ from scipy.optimize import minimize_scalar
 
 from . import sifting
 from .analysis import harmonic_amplitude
+from .arrays import ComplexArray, FloatArray
 from .axes import PAPER_TO_ROS
 from .names import FIGURE_KEYS as FIGURE_KEYS  # re-exported: the monitors import it from here
 from .spectrum import amplitude_spectrum
@@ -87,7 +88,7 @@ class PointFigures:
     working_angle_deg: float
     lateral_mm: float
     rectilinearity: float
-    displacement_harmonics: np.ndarray
+    displacement_harmonics: ComplexArray
     revolutions: int
 
     def as_dict(self) -> dict[str, float | None]:
@@ -133,7 +134,7 @@ def _check_rate(rate: float) -> float:
     return float(rate)
 
 
-def _last_window(acceleration: ArrayLike, rate: float, window_s: float, name: str) -> np.ndarray:
+def _last_window(acceleration: ArrayLike, rate: float, window_s: float, name: str) -> FloatArray:
     samples = np.asarray(acceleration, dtype=float)
     if samples.ndim != 2 or samples.shape[1] != 3:
         raise ValueError(f"{name}: must have shape (n, 3), m/s^2 in sensor axes (got {samples.shape})")
@@ -148,7 +149,7 @@ def _last_window(acceleration: ArrayLike, rate: float, window_s: float, name: st
     return samples[-count:]
 
 
-def _residual(frequency_hz: float, windows: Sequence[np.ndarray], rate: float, harmonics: int) -> float:
+def _residual(frequency_hz: float, windows: Sequence[FloatArray], rate: float, harmonics: int) -> float:
     """Squared residual of the least-squares fit of a constant and the first shaft orders at a
     frequency, summed over the axes of all windows: its minimum is the maximum-likelihood
     frequency in white noise (a periodogram peak is not, next to a large constant term)."""
@@ -162,7 +163,7 @@ def _residual(frequency_hz: float, windows: Sequence[np.ndarray], rate: float, h
     return total
 
 
-def shaft_speed(accelerations: Sequence[np.ndarray] | np.ndarray, rate: float, *,
+def shaft_speed(accelerations: Sequence[FloatArray] | FloatArray, rate: float, *,
                 window_s: float = DEFAULT_WINDOW_S, harmonics: int = DEFAULT_HARMONICS) -> float:
     """Shaft speed from the fundamental of accelerometer signals.
 
@@ -290,8 +291,8 @@ def relative_spread(values: ArrayLike) -> float:
     return float((values.max() - values.min()) / mean) if mean != 0 else float("nan")
 
 
-def machine_figures(accelerations: Mapping[str, np.ndarray], rate: float, *, speed: float | None = None,
-                    shaft_angles: Mapping[str, np.ndarray] | None = None,
+def machine_figures(accelerations: Mapping[str, FloatArray], rate: float, *, speed: float | None = None,
+                    shaft_angles: Mapping[str, FloatArray] | None = None,
                     window_s: float = DEFAULT_WINDOW_S, harmonics: int = DEFAULT_HARMONICS) -> MachineFigures:
     """Operating figures of every sensor of a machine and their spread.
 

@@ -21,7 +21,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from . import analysis, model, sifting
-from .arrays import FloatArray
+from .arrays import ComplexArray, FloatArray
 from .params import Params
 
 #: Samples of the synthesised trajectory over one revolution (whole period: PCA exact).
@@ -50,16 +50,16 @@ class FrequencyResponse:
         and minor/major ratio of the trajectory ellipse (see :mod:`vibsep_core.sifting`).
     """
 
-    speed_rad_s: np.ndarray
-    amplitudes: np.ndarray
-    natural_frequencies_hz: np.ndarray
-    local_points: np.ndarray
-    sifting_amplitude_m: np.ndarray
-    sifting_direction_deg: np.ndarray
-    sifting_rectilinearity: np.ndarray
+    speed_rad_s: FloatArray
+    amplitudes: ComplexArray
+    natural_frequencies_hz: FloatArray
+    local_points: FloatArray
+    sifting_amplitude_m: FloatArray
+    sifting_direction_deg: FloatArray
+    sifting_rectilinearity: FloatArray
 
 
-def point_jacobian(params: Params, local_points: np.ndarray, variant: str = "exact") -> np.ndarray:
+def point_jacobian(params: Params, local_points: FloatArray, variant: str = "exact") -> FloatArray:
     """Jacobian of frame-fixed points' positions by the six frame coordinates at equilibrium.
 
     Returns
@@ -79,7 +79,7 @@ def point_jacobian(params: Params, local_points: np.ndarray, variant: str = "exa
 
 
 def default_speeds(params: Params, natural_frequencies_hz: Sequence[float] | FloatArray,
-                   count: int = 400) -> np.ndarray:
+                   count: int = 400) -> FloatArray:
     """Speeds (rad/s) from 0.2 of the lowest to 1.5 times the larger of the highest natural
     frequency and ``omega``, evenly spaced, with each natural frequency and ``omega`` included."""
     low = 0.2 * 2 * math.pi * min(natural_frequencies_hz)
@@ -89,7 +89,7 @@ def default_speeds(params: Params, natural_frequencies_hz: Sequence[float] | Flo
 
 
 def frequency_response(params: Params, speeds_rad_s: ArrayLike | None = None, *, variant: str = "exact",
-                       local_points: np.ndarray | None = None) -> FrequencyResponse:
+                       local_points: FloatArray | None = None) -> FrequencyResponse:
     """Steady amplitudes of the frame and the sifting points against shaft speed.
 
     Parameters

@@ -17,6 +17,8 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 import yaml
 
+from .arrays import FloatArray
+
 DEFAULT_PARAMS_PATH = Path(__file__).parent / "data" / "default_params.yaml"
 
 #: Length of each vector parameter. Leaf springs are numbered by corner (paper frame):
@@ -224,7 +226,7 @@ class Params:
             for key, value in dataclasses.asdict(self).items()
         }
 
-    def as_vector(self) -> np.ndarray:
+    def as_vector(self) -> FloatArray:
         """Return the flat float64 parameter vector of the generated model code.
 
         Returns

@@ -18,6 +18,7 @@ import matplotlib.pyplot as plt
 import numpy as np
 
 from . import frf, model, sifting, spectrum, steady
+from .arrays import FloatArray
 from .params import unit
 
 if TYPE_CHECKING:
@@ -227,7 +228,7 @@ def plot_frf(response: frf.FrequencyResponse, path: str | Path, operating_speed_
     return _save(figure, path)
 
 
-def _read_table(path: str | Path) -> dict[str, np.ndarray]:
+def _read_table(path: str | Path) -> dict[str, FloatArray]:
     path = Path(path)
     if path.suffix == ".parquet":
         import pyarrow.parquet

@@ -43,6 +43,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from . import model, spectrum, steady
+from .arrays import FloatArray
 from .integrate import Trajectory
 
 #: Samples per shaft revolution at which the trajectories are analysed. Resampled onto exactly
@@ -83,11 +84,11 @@ class TrajectoryMetrics:
     peak_to_peak_m: float
     minor_amplitude_m: float
     rectilinearity: float
-    direction: np.ndarray
+    direction: FloatArray
     direction_deg: float
 
 
-def _oriented(direction: np.ndarray) -> np.ndarray:
+def _oriented(direction: FloatArray) -> FloatArray:
     """Flip a principal axis so that it points up (-x), else +y, else +z."""
     for component, sign in ((0, -1.0), (1, 1.0), (2, 1.0)):
         if abs(direction[component]) > 1e-12:
@@ -95,7 +96,7 @@ def _oriented(direction: np.ndarray) -> np.ndarray:
     return direction
 
 
-def trajectory_metrics(displacement: np.ndarray) -> TrajectoryMetrics:
+def trajectory_metrics(displacement: FloatArray) -> TrajectoryMetrics:
     """Principal-component description of one point's trajectory.
 
     Parameters
@@ -189,14 +190,14 @@ class SiftingAnalysis:
         :func:`uniformity` of ``points``.
     """
 
-    local_points: np.ndarray
-    t: np.ndarray
-    positions: np.ndarray
+    local_points: FloatArray
+    t: FloatArray
+    positions: FloatArray
     points: list[TrajectoryMetrics]
     uniformity: dict[str, float]
 
 
-def analyse(trajectory: Trajectory, local_points: np.ndarray | None = None,
+def analyse(trajectory: Trajectory, local_points: FloatArray | None = None,
             x_s: float | None = None) -> SiftingAnalysis:
     """Measure the sifting-surface trajectories of a simulated run.
 

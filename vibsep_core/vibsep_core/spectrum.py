@@ -18,6 +18,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .arrays import FloatArray
 from .integrate import Trajectory
 from .model import FRAME_COORDINATES
 from .steady import mean_speed, steady_window
@@ -38,8 +39,8 @@ class Spectrum:
         Amplitudes, shape (n_bins,) or (n_bins, n_signals), in the signal's unit.
     """
 
-    frequency_hz: np.ndarray
-    amplitude: np.ndarray
+    frequency_hz: FloatArray
+    amplitude: FloatArray
 
     @property
     def resolution_hz(self) -> float:
@@ -54,7 +55,7 @@ class Spectrum:
         return round(frequency_hz / self.resolution_hz)
 
 
-def amplitude_spectrum(t: np.ndarray, signal: np.ndarray) -> Spectrum:
+def amplitude_spectrum(t: FloatArray, signal: FloatArray) -> Spectrum:
     """Single-sided amplitude spectrum of uniformly sampled signals, rectangular window.
 
     Parameters
@@ -87,13 +88,13 @@ def amplitude_spectrum(t: np.ndarray, signal: np.ndarray) -> Spectrum:
     return Spectrum(frequency_hz=np.fft.rfftfreq(n, dt), amplitude=amplitude)
 
 
-def dominant_frequency_hz(spectrum: Spectrum) -> float | np.ndarray:
+def dominant_frequency_hz(spectrum: Spectrum) -> float | FloatArray:
     """Frequency of the largest non-zero-frequency bin, Hz (one per signal)."""
     index = np.argmax(spectrum.amplitude[1:], axis=0) + 1
     return spectrum.frequency_hz[index] if np.ndim(index) else float(spectrum.frequency_hz[index])
 
 
-def harmonics(spectrum: Spectrum, fundamental_hz: float, count: int) -> np.ndarray:
+def harmonics(spectrum: Spectrum, fundamental_hz: float, count: int) -> FloatArray:
     """Amplitudes at the first harmonics of a fundamental frequency.
 
     Parameters
@@ -120,9 +121,9 @@ def harmonics(spectrum: Spectrum, fundamental_hz: float, count: int) -> np.ndarr
     return spectrum.amplitude[[spectrum.bin_of(k * fundamental_hz) for k in orders]]
 
 
-def whole_revolution_samples(t: np.ndarray, shaft_angle: np.ndarray, signal: np.ndarray,
+def whole_revolution_samples(t: FloatArray, shaft_angle: FloatArray, signal: FloatArray,
                              samples_per_revolution: int | None = None
-                             ) -> tuple[np.ndarray, np.ndarray]:
+                             ) -> tuple[FloatArray, FloatArray]:
     """Resample a record onto exactly the whole shaft revolutions it contains.
 
     A record sampled at a fixed rate rarely holds an integer number of revolutions (the shaft
