@@ -9,8 +9,8 @@
 # 4. builds ros_ws with colcon when its sources changed since the last build,
 # 5. compiles the core's numba kernels into their on-disk cache when the core's sources (or the
 #    lock) changed since the last warm-up, so that no process compiles at start,
-# 6. writes .venv/vibsep_env.sh, the environment that launch_scripts/env.sh sources, and the
-#    .venv/bin/vibsep-ros wrapper.
+# 6. writes .venv/vibsep_env.sh, the environment that launch_scripts/env.sh sources, the
+#    .venv/bin/vibsep-ros wrapper, and a .pth that lets .venv/bin/vibsep find vibsep_ros unsourced.
 # Re-running it with nothing changed takes a few seconds.
 set -euo pipefail
 
@@ -60,6 +60,10 @@ ld_path="$VENV/lib"
 for libs in "$SITE"/ros_*.libs; do
     [ -d "$libs" ] && ld_path="$ld_path:$libs"
 done
+
+# The offline tools (vibsep monitor, diagnose, bag, rerun) need no ROS environment: the venv
+# finds the built vibsep_ros package by itself, as it finds the editable vibsep_core.
+echo "$ROS_INSTALL/vibsep_ros/lib/python$PYVER/site-packages" > "$SITE/vibsep_ros.pth"
 
 ENV_FILE="$VENV/vibsep_env.sh"
 cat > "$ENV_FILE.tmp" <<EOF
