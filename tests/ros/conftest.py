@@ -6,14 +6,14 @@ from rclpy.executors import SingleThreadedExecutor
 
 
 @pytest.fixture
-def ros(request):
-    """A private context and executor on the test module's ``DOMAIN_ID``.
+def ros(domain_id):
+    """A private context and executor on the test module's DDS domain.
 
     Yields ``(context, executor, add)``; ``add(node)`` spins ``node`` in the executor, and
     every added node is destroyed afterwards.
     """
     context = rclpy.Context()
-    rclpy.init(context=context, domain_id=request.module.DOMAIN_ID)
+    rclpy.init(context=context, domain_id=domain_id)
     executor = SingleThreadedExecutor(context=context)
     nodes = []
 

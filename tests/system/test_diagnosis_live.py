@@ -5,10 +5,12 @@ import subprocess
 
 import pytest
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
-from twin_harness import Probe, Twin, domain_for
+from twin_harness import Probe, Twin
 
 from vibsep_ros import interface
 from vibsep_ros.interface import profiles
+
+pytestmark = pytest.mark.twin  # every test here starts whole twins (twin.sh)
 
 NAMESPACE = '/diag_live'
 #: The first estimate needs the start-up, 20 s of samples and one 10 s period.
@@ -18,8 +20,8 @@ FAULT_TIMEOUT_S = 30.0
 
 
 @pytest.fixture(scope='module')
-def live(tmp_path_factory):
-    domain = domain_for(12)
+def live(domain_id, tmp_path_factory):
+    domain = domain_id
     twin = Twin(tmp_path_factory.mktemp('diagnosis') / 'twin.log', '--namespace', NAMESPACE, domain_id=domain)
     probe = Probe(domain, NAMESPACE)
     health = []

@@ -16,11 +16,9 @@ from pathlib import Path
 from hypothesis import HealthCheck, example, given, settings, strategies as st
 from rclpy.serialization import serialize_message
 from std_msgs.msg import Float64
-from twin_harness import domain_for
 
 from vibsep_ros.bag.writer import BagWriter
 
-DOMAIN_ID = domain_for(15)
 TOPIC = '/vibsep/frame/x'
 T0 = 1_700_000_000_000_000_000
 TOOL_TIMEOUT_S = 60
@@ -72,7 +70,7 @@ def _digests(directory):
             for p in sorted(Path(directory).iterdir()) if p.is_file()}
 
 
-def _run_all(bag, out):
+def _run_all(domain_id, bag, out):
     """Start every tool on its own copy of ``bag`` at once (two cores); their results."""
     processes = {}
     for name, arguments in TOOLS.items():
@@ -81,7 +79,7 @@ def _run_all(bag, out):
         processes[name] = subprocess.Popen(
             [sys.executable, '-m', 'vibsep_core.cli', *arguments, str(bag[name])],
             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-            env=dict(os.environ, ROS_DOMAIN_ID=str(DOMAIN_ID)))
+            env=dict(os.environ, ROS_DOMAIN_ID=str(domain_id)))
     results = {}
     for name, process in processes.items():
         try:
@@ -99,14 +97,14 @@ def _run_all(bag, out):
 @given(damage=damages())
 @example(damage=('cut', 0.5, 0.0, bytes(64)))  # a killed recorder: repaired, original kept
 @example(damage=('zeros', 0.515625, 0.0, bytes(64)))  # a bad chunk: rerun stopped midway
-def test_damaged_bag_is_refused_in_one_line_or_read_and_never_changed(tmp_path_factory, damage):
+def test_damaged_bag_is_refused_in_one_line_or_read_and_never_changed(domain_id, tmp_path_factory, damage):
     root = tmp_path_factory.mktemp('garbage')
     bags = {}
     for name in TOOLS:
         bags[name] = root / f'{name}_bag'
         _damage(_write_bag(bags[name]), *damage)
     before = {name: _digests(bag) for name, bag in bags.items()}
-    results = _run_all(bags, root)
+    results = _run_all(domain_id, bags, root)
     for name, (code, _, stderr) in results.items():
         assert 'Traceback' not in stderr, (name, damage, stderr)
         assert code in (0, 2), (name, damage, code, stderr)

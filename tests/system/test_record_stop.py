@@ -12,32 +12,31 @@ import yaml
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from rosbags.highlevel import AnyReader
 from std_msgs.msg import Float64
-from twin_harness import Probe, domain_for
+from twin_harness import Probe
 
 from vibsep_ros import interface
 from vibsep_ros.bag.writer import read_metadata_file
 from vibsep_ros.interface import profiles
 
-DOMAIN_ID = domain_for(12)
 NAMESPACE = '/stoptest'
 TOPIC = NAMESPACE + '/frame/x'
 RATE_HZ = 200.0
 
 
 @pytest.fixture
-def ros():
+def ros(domain_id):
     """A DDS participant of the test: ``(node, executor, probe)``."""
-    probe = Probe(DOMAIN_ID, NAMESPACE)
+    probe = Probe(domain_id, NAMESPACE)
     yield probe.node, probe.executor, probe
     probe.close()
 
 
 @pytest.fixture
-def start_logger(tmp_path):
+def start_logger(domain_id, tmp_path):
     processes = []
 
     def start(bag, file_size_limit=None, chunk_size=1024 * 1024):
-        env = dict(os.environ, ROS_DOMAIN_ID=str(DOMAIN_ID))
+        env = dict(os.environ, ROS_DOMAIN_ID=str(domain_id))
 
         def limit_file_size():
             # Writes beyond the limit fail with EFBIG, as they fail with ENOSPC on a full disk.

@@ -11,12 +11,11 @@ from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.serialization import serialize_message
 from rosgraph_msgs.msg import Clock
 from std_msgs.msg import Float64
-from twin_harness import Probe, domain_for
+from twin_harness import Probe
 
 from vibsep_ros.bag.writer import BagWriter, QosProfile
 from vibsep_ros.interface import profiles
 
-DOMAIN_ID = domain_for(13)
 TOPIC = '/vibsep/frame/x'
 LATCHED_TOPIC = '/vibsep/motor/setpoint'
 N = 150
@@ -45,18 +44,19 @@ def recorded_bag(tmp_path_factory):
 
 
 @pytest.fixture
-def ros():
+def ros(domain_id):
     """A DDS participant of the test: ``(node, executor, probe)``."""
-    probe = Probe(DOMAIN_ID, '/')
+    probe = Probe(domain_id, '/')
     yield probe.node, probe.executor, probe
     probe.close()
 
 
-def replay(bag, *args, wait=True):
+def replay(bag, *args, domain_id, wait=True):
+    """Start ``vibsep replay BAG ARGS`` on DDS domain ``domain_id`` (the probe's)."""
     return subprocess.Popen(
         [sys.executable, '-m', 'vibsep_core.cli', 'replay', str(bag), *args]
         + (['--wait-for-subscribers'] if wait else []),
-        env=dict(os.environ, ROS_DOMAIN_ID=str(DOMAIN_ID)),
+        env=dict(os.environ, ROS_DOMAIN_ID=str(domain_id)),
         stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
 
 
@@ -66,7 +66,7 @@ def receive(node, executor, topic, args, bag, qos=1000, expected=N):
     node.create_subscription(
         Float64, topic, lambda m, info: received.append(
             (m.data, info['source_timestamp'] * 1e-9, info['received_timestamp'] * 1e-9)), qos)
-    process = replay(bag, '--topics', TOPIC, *args)
+    process = replay(bag, '--topics', TOPIC, *args, domain_id=node.context.get_domain_id())
     deadline = time.monotonic() + 30
     while process.poll() is None or len(received) < expected:
         assert time.monotonic() < deadline, f'received {len(received)} of {expected}'
@@ -121,7 +121,8 @@ def test_latched_topic_is_replayed_transient_local(ros, recorded_bag):
     bag, recorded_s = recorded_bag
     # Slow enough that the replay is still playing (and holding the latched value) a minute on.
     rate = recorded_s[-1] / 60.0
-    process = replay(bag, '--topics', LATCHED_TOPIC, TOPIC, '--rate', str(rate), wait=False)
+    process = replay(bag, '--topics', LATCHED_TOPIC, TOPIC, '--rate', str(rate),
+                     domain_id=node.context.get_domain_id(), wait=False)
     probe.spin_until(lambda: playing, 20, 'replay to start')
     latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
                          durability=DurabilityPolicy.TRANSIENT_LOCAL)
@@ -132,7 +133,7 @@ def test_latched_topic_is_replayed_transient_local(ros, recorded_bag):
     assert values == [80.0]
 
 
-def test_cut_bag_names_the_repair_command(tmp_path):
+def test_cut_bag_names_the_repair_command(domain_id, tmp_path):
     """A file cut short (power loss during a write) is refused with the repair command."""
     bag = tmp_path / 'cut'
     with BagWriter(bag) as writer:
@@ -142,7 +143,7 @@ def test_cut_bag_names_the_repair_command(tmp_path):
     os.truncate(path, path.stat().st_size - 20)
     result = subprocess.run([sys.executable, '-m', 'vibsep_core.cli', 'replay', str(bag)],
                             capture_output=True, text=True, timeout=30,
-                            env=dict(os.environ, ROS_DOMAIN_ID=str(DOMAIN_ID)))
+                            env=dict(os.environ, ROS_DOMAIN_ID=str(domain_id)))
     assert result.returncode == 2
     assert f'vibsep bag repair {bag}' in result.stderr
 

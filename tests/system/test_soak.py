@@ -51,6 +51,7 @@ def test_losses_fail_on_reliable_topics_only(clock, pose, passed):
     assert ('/clock 44' in text) is (clock['lost'] == 44)
 
 
+@pytest.mark.twin
 def test_soak_of_60_s_passes_every_check(tmp_path):
     result = subprocess.run(['bash', str(REPO / 'launch_scripts' / 'soak.sh'), '--duration', '60',
                              '--out', str(tmp_path / 'soak')], capture_output=True, text=True,

@@ -18,12 +18,13 @@ import yaml
 from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
 from rcl_interfaces.srv import SetParameters
 from rclpy.qos import qos_profile_parameters
-from twin_harness import Probe, Twin, domain_for
+from twin_harness import Probe, Twin
 
 from vibsep_ros import interface
 from vibsep_ros.interface import profiles
 
-DOMAIN_ID = domain_for(22)
+pytestmark = pytest.mark.twin  # every test here starts whole twins (twin.sh)
+
 NAMESPACE = '/flood'
 FLOOD_S = float(os.environ.get('VIBSEP_FLOOD_S', '2'))
 COMMAND_RATE_HZ = 10_000.0
@@ -84,11 +85,11 @@ def flood(probe, duration):
 
 
 @pytest.fixture
-def twin(tmp_path):
+def twin(domain_id, tmp_path):
     process = Twin(tmp_path / 'twin.log', '--namespace', NAMESPACE, '--no-monitor',
-                   '--speed', '50', '--out', str(tmp_path / 'rec'), domain_id=DOMAIN_ID,
+                   '--speed', '50', '--out', str(tmp_path / 'rec'), domain_id=domain_id,
                    logger=True)
-    probe = Probe(DOMAIN_ID, NAMESPACE)
+    probe = Probe(domain_id, NAMESPACE)
     try:
         yield process, probe, tmp_path / 'rec'
     finally:

@@ -12,11 +12,13 @@ import pytest
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from numpy.testing import assert_allclose
 from rosbags.highlevel import AnyReader
-from twin_harness import Probe, Twin, domain_for
+from twin_harness import Probe, Twin
 
 from vibsep_core.figures import FIGURE_KEYS
 from vibsep_ros import interface
 from vibsep_ros.interface import profiles
+
+pytestmark = pytest.mark.twin  # every test here starts whole twins (twin.sh)
 
 REPO = Path(__file__).resolve().parents[2]
 NS = interface.DEFAULT_NAMESPACE
@@ -30,11 +32,11 @@ WEAK_UNBALANCE = 0.85
 
 
 @pytest.fixture(scope='module')
-def recorded_run(tmp_path_factory):
+def recorded_run(domain_id, tmp_path_factory):
     out = tmp_path_factory.mktemp('monitor') / 'run'
     result = subprocess.run(
         ['bash', str(REPO / 'launch_scripts' / 'twin.sh'), '--duration', str(DURATION_S), '--out', str(out),
-         '--no-rerun'], env=dict(os.environ, ROS_DOMAIN_ID=str(domain_for(21))),
+         '--no-rerun'], env=dict(os.environ, ROS_DOMAIN_ID=str(domain_id)),
         capture_output=True, text=True, timeout=DURATION_S + 150)
     assert result.returncode == 0, result.stdout + result.stderr
     return out
@@ -103,8 +105,8 @@ def _deviation_status(probe):
     return None
 
 
-def test_a_twin_following_a_machine_reports_its_weaker_exciters(tmp_path):
-    domain = domain_for(22)
+def test_a_twin_following_a_machine_reports_its_weaker_exciters(domain_id, tmp_path):
+    domain = domain_id
     machine = Twin(tmp_path / 'machine.log', '--namespace', MACHINE, '--no-monitor', domain_id=domain)
     follower = Twin(tmp_path / 'follower.log', '--namespace', NS, '--follow', MACHINE, domain_id=domain)
     probe = Probe(domain, NS)

@@ -14,12 +14,13 @@ import time
 from pathlib import Path
 
 import pytest
-from twin_harness import Twin, domain_for
+from twin_harness import Twin
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[2] / 'launch_scripts'))
 import soak
 
-DOMAIN_ID = domain_for(2)
+pytestmark = pytest.mark.twin  # every test here starts whole twins (twin.sh)
+
 NAMESPACE = '/nettest'
 SUBNET_PREFIX = '10.213.7.'  # addresses inside the test's own network namespaces only
 
@@ -61,12 +62,12 @@ def received_packets(namespace, link):
     return json.loads(done.stdout)[0]['stats64']['rx']['packets']
 
 
-def test_twin_and_user_on_two_hosts(hosts, tmp_path):
+def test_twin_and_user_on_two_hosts(domain_id, hosts, tmp_path):
     (twin_host, user_host), (_, user_link) = hosts
     network = {'FASTDDS_BUILTIN_TRANSPORTS': 'UDPv4'}
     twin = Twin(tmp_path / 'twin.log', '--namespace', NAMESPACE, '--speed', '0', '--network',
-                domain_id=DOMAIN_ID, env=network, prefix=('ip', 'netns', 'exec', twin_host))
-    user_env = dict(os.environ, ROS_DOMAIN_ID=str(DOMAIN_ID),
+                domain_id=domain_id, env=network, prefix=('ip', 'netns', 'exec', twin_host))
+    user_env = dict(os.environ, ROS_DOMAIN_ID=str(domain_id),
                     ROS_AUTOMATIC_DISCOVERY_RANGE='SUBNET', **network)
 
     def vibsep_ros(*args, host=user_host):
@@ -118,14 +119,14 @@ def wait_for(predicate, timeout, what):
         time.sleep(0.05)
 
 
-def test_a_cut_link_heals_without_the_twin_noticing(hosts, tmp_path):
+def test_a_cut_link_heals_without_the_twin_noticing(domain_id, hosts, tmp_path):
     """Link down 10 s, up again: poses back within 5 s, no node exits, the pace is kept."""
     (twin_host, user_host), (_, user_link) = hosts
     network = {'FASTDDS_BUILTIN_TRANSPORTS': 'UDPv4'}
     twin = Twin(tmp_path / 'twin.log', '--namespace', NAMESPACE, '--speed', '50', '--network',
-                '--no-monitor', domain_id=DOMAIN_ID, env=network,
+                '--no-monitor', domain_id=domain_id, env=network,
                 prefix=('ip', 'netns', 'exec', twin_host))
-    user_env = dict(os.environ, ROS_DOMAIN_ID=str(DOMAIN_ID),
+    user_env = dict(os.environ, ROS_DOMAIN_ID=str(domain_id),
                     ROS_AUTOMATIC_DISCOVERY_RANGE='SUBNET', **network)
     output = tmp_path / 'listener.txt'
     output.touch()

@@ -18,15 +18,16 @@ from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
 from rerun.chunk import RrdReader
 from rosbags.highlevel import AnyReader
-from twin_harness import START_TIMEOUT_S, Probe, domain_for
+from twin_harness import START_TIMEOUT_S, Probe
 
 from vibsep_ros import interface
 from vibsep_ros.bag.writer import read_metadata_file
 from vibsep_ros.interface import profiles
 from vibsep_ros.viz.scene import ENTITY_PATHS, TIMELINE
 
+pytestmark = pytest.mark.twin  # every test here starts whole twins (twin.sh)
+
 REPO = Path(__file__).resolve().parents[2]
-DOMAIN_ID = domain_for(14)
 RECORDED_S = 4  # s of simulation time both recorders see
 STATE_RATE_HZ = 200
 NS = interface.DEFAULT_NAMESPACE
@@ -59,7 +60,7 @@ def _poses_shown(probe):
 
 
 @pytest.fixture(scope='module')
-def run_dir(tmp_path_factory):
+def run_dir(domain_id, tmp_path_factory):
     """A twin.sh run stopped by Ctrl-C once both recorders have had RECORDED_S of poses.
 
     The recorders start when the twin is up (the visualizer after the first pose), so on a
@@ -73,9 +74,9 @@ def run_dir(tmp_path_factory):
     with open(log_path, 'wb') as log:
         process = subprocess.Popen(
             ['bash', str(REPO / 'launch_scripts' / 'twin.sh'), '--out', str(out)],
-            env=dict(os.environ, ROS_DOMAIN_ID=str(DOMAIN_ID)), stdout=log, stderr=subprocess.STDOUT,
+            env=dict(os.environ, ROS_DOMAIN_ID=str(domain_id)), stdout=log, stderr=subprocess.STDOUT,
             stdin=subprocess.DEVNULL, start_new_session=True)
-    probe = Probe(DOMAIN_ID, NS)
+    probe = Probe(domain_id, NS)
     try:
         probe.spin_until(lambda: _subscribed(probe, 'logger') and _poses_shown(probe) > 0,
                          START_TIMEOUT_S, 'the logger to subscribe and the visualizer to show poses')

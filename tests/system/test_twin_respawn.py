@@ -11,11 +11,12 @@ import signal
 import time
 
 import pytest
-from twin_harness import Probe, Twin, assert_bag_continued_losing_at_most, domain_for, stamp_ns
+from twin_harness import Probe, Twin, assert_bag_continued_losing_at_most, stamp_ns
 
 from vibsep_ros import interface
 
-DOMAIN_ID = domain_for(21)
+pytestmark = pytest.mark.twin  # every test here starts whole twins (twin.sh)
+
 NAMESPACE = '/respawn'
 POSE_TOPIC = interface.resolve(NAMESPACE, interface.FRAME_POSE)
 # The bounds: poses back within 3 s of a simulator's SIGKILL (at a subscriber that
@@ -30,11 +31,11 @@ SPEED = 60.0
 
 
 @pytest.fixture(scope='module')
-def twin(tmp_path_factory):
+def twin(domain_id, tmp_path_factory):
     out = tmp_path_factory.mktemp('respawn')
     process = Twin(out / 'twin.log', '--namespace', NAMESPACE, '--respawn', '--no-monitor',
-                   '--speed', '0', '--out', str(out / 'rec'), domain_id=DOMAIN_ID, logger=True)
-    probe = Probe(DOMAIN_ID, NAMESPACE)
+                   '--speed', '0', '--out', str(out / 'rec'), domain_id=domain_id, logger=True)
+    probe = Probe(domain_id, NAMESPACE)
     try:
         probe.wait_for_twin()
         probe.command_speed(SPEED)

@@ -12,12 +12,13 @@ import subprocess
 
 import pytest
 from rerun.chunk import RrdReader
-from twin_harness import Probe, Twin, assert_bag_continued_losing_at_most, domain_for, stamp_ns
+from twin_harness import Probe, Twin, assert_bag_continued_losing_at_most, stamp_ns
 
 from vibsep_ros import interface
 from vibsep_ros.viz.scene import FRAME_COORDINATES
 
-DOMAIN_ID = domain_for(23)
+pytestmark = pytest.mark.twin  # every test here starts whole twins (twin.sh)
+
 NAMESPACE = '/respawn_shared'
 POSE_TOPIC = interface.resolve(NAMESPACE, interface.FRAME_POSE)
 LOGGER_LOSS_S = 1.0  # the bound for a killed logger
@@ -28,12 +29,12 @@ SHOWN_BEFORE_KILL = 1000
 
 # The killed visualizer never wrote its segment's footer: the reader says so, and scans it.
 @pytest.mark.filterwarnings('ignore:RRD file has no footer')
-def test_killed_host_continues_the_bag_and_the_rrd_segments(tmp_path):
+def test_killed_host_continues_the_bag_and_the_rrd_segments(domain_id, tmp_path):
     out = tmp_path / 'rec'
     process = Twin(tmp_path / 'twin.log', '--namespace', NAMESPACE, '--shared', '--respawn',
-                   '--no-sensors', '--speed', '60', '--out', str(out), domain_id=DOMAIN_ID,
+                   '--no-sensors', '--speed', '60', '--out', str(out), domain_id=domain_id,
                    logger=True, rerun=True)
-    probe = Probe(DOMAIN_ID, NAMESPACE)
+    probe = Probe(domain_id, NAMESPACE)
     try:
         probe.wait_for_twin()
         shown, recorded = f'shown/{interface.FRAME_POSE}', f'received {POSE_TOPIC}'

@@ -1,23 +1,25 @@
-"""A twin started by twin.sh publishes the four virtual IMUs (issue 11 s.2)."""
+"""A twin started by twin.sh publishes the four virtual IMUs."""
 
 import numpy as np
+import pytest
 from numpy.testing import assert_allclose
 from sensor_msgs.msg import Imu
-from twin_harness import Probe, Twin, domain_for, stamp_ns
+from twin_harness import Probe, Twin, stamp_ns
 
 from vibsep_core.params import load_params
 from vibsep_ros import interface
 from vibsep_ros.interface import profiles
 
+pytestmark = pytest.mark.twin  # every test here starts whole twins (twin.sh)
+
 NAMESPACE = '/imutest'
-DOMAIN_ID = domain_for(5)
 SAMPLE_NS = 2_000_000  # the default 500 Hz
 
 
-def test_twin_publishes_the_four_imu_topics(tmp_path):
+def test_twin_publishes_the_four_imu_topics(domain_id, tmp_path):
     twin = Twin(tmp_path / 'twin.log', '--namespace', NAMESPACE, '--speed', '0',
-                domain_id=DOMAIN_ID)
-    probe = Probe(DOMAIN_ID, NAMESPACE)
+                domain_id=domain_id)
+    probe = Probe(domain_id, NAMESPACE)
     received = {name: [] for name in interface.DEFAULT_SENSOR_NAMES}
     for name, messages in received.items():
         probe.node.create_subscription(Imu, interface.sensor_topic(name), messages.append,

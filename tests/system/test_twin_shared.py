@@ -9,22 +9,24 @@ from pathlib import Path
 import pytest
 import yaml
 from rosbags.highlevel import AnyReader
-from twin_harness import TWIN_SH, domain_for
+from twin_harness import TWIN_SH
 
 from vibsep_ros import interface
 from vibsep_ros.interface import profiles
+
+pytestmark = pytest.mark.twin  # every test here starts whole twins (twin.sh)
 
 DURATION_S = 25
 NAMESPACES = ('/shared_1', '/shared_2')
 
 
 @pytest.fixture(scope='module')
-def shared_run(tmp_path_factory):
+def shared_run(domain_id, tmp_path_factory):
     out = tmp_path_factory.mktemp('shared') / 'run'
     result = subprocess.run(
         ['bash', str(TWIN_SH), '--namespace', '/shared', '--fleet', '2', '--shared',
          '--duration', str(DURATION_S), '--out', str(out)],
-        env=dict(os.environ, ROS_DOMAIN_ID=str(domain_for(41))),
+        env=dict(os.environ, ROS_DOMAIN_ID=str(domain_id)),
         capture_output=True, text=True, timeout=DURATION_S + 150)
     assert result.returncode == 0, result.stdout + result.stderr
     return out, result.stderr

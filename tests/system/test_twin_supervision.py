@@ -5,25 +5,25 @@ import signal
 import time
 
 import pytest
-from twin_harness import Probe, Twin, domain_for
+from twin_harness import Probe, Twin
 
 from vibsep_ros import interface
 
-DOMAIN_ID = domain_for(1)
+pytestmark = pytest.mark.twin  # every test here starts whole twins (twin.sh)
 
 
 @pytest.fixture
-def twins(tmp_path):
+def twins(domain_id, tmp_path):
     started = []
 
-    def start(name, *args, domain_id=DOMAIN_ID):
+    def start(name, *args, domain_id=domain_id):
         twin = Twin(tmp_path / f'{name}.log', *args, domain_id=domain_id)
         started.append(twin)
         return twin
 
     probes = []
 
-    def probe(namespace, domain_id=DOMAIN_ID):
+    def probe(namespace, domain_id=domain_id):
         probes.append(Probe(domain_id, namespace))
         return probes[-1]
 

@@ -10,24 +10,25 @@ import pytest
 from rcl_interfaces.srv import GetParameters, SetParameters
 from rclpy.parameter import Parameter
 from std_srvs.srv import SetBool, Trigger
-from twin_harness import Probe, Twin, domain_for, stamp_ns
+from twin_harness import Probe, Twin, stamp_ns
 
 from vibsep_core.model import static_equilibrium
 from vibsep_core.params import load_params
 from vibsep_ros import interface
 from vibsep_ros.interface import profiles
 
+pytestmark = pytest.mark.twin  # every test here starts whole twins (twin.sh)
+
 NAMESPACE = '/systest'
-DOMAIN_ID = domain_for(0)
 STATE_RATE_HZ = 200.0
 STEP_NS = 5_000_000
 
 
 @pytest.fixture(scope='module')
-def twin(tmp_path_factory):
+def twin(domain_id, tmp_path_factory):
     process = Twin(tmp_path_factory.mktemp('twin') / 'twin.log', '--namespace', NAMESPACE,
-                   '--speed', '0', domain_id=DOMAIN_ID)
-    probe = Probe(DOMAIN_ID, NAMESPACE)
+                   '--speed', '0', domain_id=domain_id)
+    probe = Probe(domain_id, NAMESPACE)
     try:
         probe.wait_for_twin()
         yield process, probe
@@ -220,8 +221,8 @@ def test_reset_returns_to_rest(twin):
     assert probe.call(SetBool, interface.PAUSE_SERVICE, SetBool.Request(data=False)).success
 
 
-def test_vibsep_ros_cli_status_and_speed(twin):
-    env = dict(os.environ, ROS_DOMAIN_ID=str(DOMAIN_ID))
+def test_vibsep_ros_cli_status_and_speed(domain_id, twin):
+    env = dict(os.environ, ROS_DOMAIN_ID=str(domain_id))
     command = ['vibsep-ros', '--namespace', NAMESPACE]
     sent = subprocess.run([*command, 'speed', '70'], env=env, capture_output=True, text=True,
                           timeout=60)

@@ -8,9 +8,6 @@ import sys
 import time
 from pathlib import Path
 
-from twin_harness import domain_for
-
-DOMAIN_ID = domain_for(31)
 START_TIMEOUT_S = 60.0
 EXIT_TIMEOUT_S = 15.0
 
@@ -44,12 +41,12 @@ def _running(pid):
     return text[text.rindex(')') + 2] != 'Z'
 
 
-def test_serve_sink_server_exits_when_the_visualizer_is_killed():
+def test_serve_sink_server_exits_when_the_visualizer_is_killed(domain_id):
     grpc_port, web_port = _free_port(), _free_port()
     visualizer = subprocess.Popen(
         [sys.executable, '-m', 'vibsep_ros.nodes.visualizer', '--ros-args', '-p', 'sink:=serve',
          '-p', f'grpc_port:={grpc_port}', '-p', f'web_port:={web_port}'],
-        env=dict(os.environ, ROS_DOMAIN_ID=str(DOMAIN_ID)), stdout=subprocess.DEVNULL,
+        env=dict(os.environ, ROS_DOMAIN_ID=str(domain_id)), stdout=subprocess.DEVNULL,
         stderr=subprocess.PIPE, text=True)
     server = None
     try:

@@ -26,11 +26,6 @@ START_TIMEOUT_S = 90.0
 STATE_PERIOD_NS = 5_000_000  # the simulator's default 200 Hz state grid
 
 
-def domain_for(offset):
-    """A DDS domain for one test module: distinct per module and per concurrent pytest run."""
-    return 100 + (os.getpid() * 7 + offset) % 100
-
-
 class Twin:
     """One ``twin.sh`` process group; ``stop()`` is Ctrl-C."""
 

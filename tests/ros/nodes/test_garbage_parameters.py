@@ -6,7 +6,6 @@ Property-based (hypothesis), derandomized so that every run tries the same examp
 """
 
 import functools
-import os
 
 import node_waits
 import numpy as np
@@ -19,7 +18,6 @@ from rclpy.parameter import Parameter
 from vibsep_ros.nodes.motor import MotorNode
 from vibsep_ros.nodes.simulator import SimulatorNode
 
-DOMAIN_ID = 1 + os.getpid() % 29  # a run of its own (30-229 are the other modules')
 NAMESPACE = '/garbage'
 INT64 = st.integers(-(2 ** 63), 2 ** 63 - 1)
 FLOATS = st.floats(allow_nan=True, allow_infinity=True)

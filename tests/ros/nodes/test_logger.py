@@ -1,7 +1,6 @@
 """Logger node over real DDS in a private context: counts, values, QoS, losses, errors."""
 
 import functools
-import os
 import time
 
 import node_waits
@@ -25,7 +24,6 @@ from vibsep_ros.interface import profiles
 from vibsep_ros.nodes.logger import BagLogger, PublisherSequences, TopicStats
 
 # Per process, so that parallel runs of the suite (other checkouts, CI) do not cross-talk.
-DOMAIN_ID = 100 + os.getpid() % 130
 NAMESPACE = '/logtest'
 N_POSES = 300
 

@@ -2,7 +2,6 @@
 
 import functools
 import math
-import os
 
 import imu_signals
 import node_waits
@@ -17,7 +16,6 @@ from vibsep_ros import interface
 from vibsep_ros.interface import conversions, profiles
 from vibsep_ros.nodes.monitor import MonitorNode, deviation_level
 
-DOMAIN_ID = 30 + os.getpid() % 30  # a run of its own: parallel runs must not cross-talk
 TWIN = '/monitortest'
 MACHINE = '/measured'
 BATCH = 100  # samples per sensor published before waiting for the node to have them

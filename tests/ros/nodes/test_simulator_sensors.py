@@ -2,7 +2,6 @@
 
 import functools
 import math
-import os
 
 import node_waits
 import numpy as np
@@ -20,7 +19,6 @@ from vibsep_ros import interface
 from vibsep_ros.interface import conversions, profiles
 from vibsep_ros.nodes.simulator import SimulatorNode
 
-DOMAIN_ID = 60 + os.getpid() % 30  # a run of its own: parallel runs must not cross-talk
 NAMESPACE = '/sensortest'
 NAMES = interface.DEFAULT_SENSOR_NAMES
 DEFAULT_RATE_HZ = 500.0

@@ -27,7 +27,6 @@ from vibsep_ros.interface import conversions, profiles
 from vibsep_ros.nodes.motor import MotorNode, ramp_toward, speed_command_error
 from vibsep_ros.nodes.simulator import SimulatorNode
 
-DOMAIN_ID = 200 + os.getpid() % 30  # a run of its own: parallel runs must not cross-talk
 NAMESPACE = '/nodetest'
 STEP_NS = 5_000_000  # one state period at the default 200 Hz
 CATCH_UP_QUEUE_DEPTH = 1000
@@ -241,10 +240,10 @@ def test_setpoint_drives_the_shafts(fast_twin):
     (['-p', 'model.k_x:=-1.0'], 'k_x: must be >= 0 N/m (got -1.0)'),
     (['-p', 'variant:=fancy'], f"variant: must be one of {', '.join(VARIANTS)} (got 'fancy')"),
 ])
-def test_bad_start_configuration_stops_with_one_line(overrides, message):
+def test_bad_start_configuration_stops_with_one_line(domain_id, overrides, message):
     from ament_index_python.packages import get_package_prefix
     executable = os.path.join(get_package_prefix('vibsep_ros'), 'lib', 'vibsep_ros', 'simulator')
-    env = dict(os.environ, ROS_DOMAIN_ID=str(DOMAIN_ID))
+    env = dict(os.environ, ROS_DOMAIN_ID=str(domain_id))
     done = subprocess.run([executable, '--ros-args', *overrides], env=env, capture_output=True,
                           text=True, timeout=60)
     assert done.returncode == 2
@@ -252,14 +251,14 @@ def test_bad_start_configuration_stops_with_one_line(overrides, message):
     assert len(lines) == 1 and message in lines[0], done.stderr
 
 
-def test_bad_params_file_stops_with_one_line(tmp_path):
+def test_bad_params_file_stops_with_one_line(domain_id, tmp_path):
     from ament_index_python.packages import get_package_prefix
     bad = tmp_path / 'machine.yaml'
     bad.write_text(load_params().as_dict().__repr__().replace("'k_y'", "'k_yy'")
                    .replace('{', '').replace('}', '').replace(', ', '\n').replace("'", ''))
     executable = os.path.join(get_package_prefix('vibsep_ros'), 'lib', 'vibsep_ros', 'simulator')
     done = subprocess.run([executable, '--ros-args', '-p', f'params_file:={bad}'],
-                          env=dict(os.environ, ROS_DOMAIN_ID=str(DOMAIN_ID)),
+                          env=dict(os.environ, ROS_DOMAIN_ID=str(domain_id)),
                           capture_output=True, text=True, timeout=60)
     assert done.returncode == 2
     lines = [line for line in done.stderr.splitlines() if line.strip()]

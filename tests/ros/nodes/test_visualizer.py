@@ -43,7 +43,6 @@ from vibsep_ros.viz.scene import (
 from vibsep_ros.viz.sink import RrdSegments, _rerun_executable
 
 # Per process, so that parallel runs of the suite (other checkouts, CI) do not cross-talk.
-DOMAIN_ID = 100 + (os.getpid() + 1) % 130
 NAMESPACE = '/vistest'
 # Paper-frame coordinates (m, rad) of the frame in the published poses, one row per sample.
 COORDINATES = np.array([[1e-3 * k, -2e-3, 0.5e-3 * k, 0.01, -0.02 * k, 0.03] for k in range(5)])

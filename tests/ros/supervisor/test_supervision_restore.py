@@ -5,7 +5,6 @@ The supervisor's :class:`TwinWatch` keeps them from ``/parameter_events``;
 restarted node's command line is parsed.
 """
 
-import os
 import time
 
 import pytest
@@ -15,7 +14,6 @@ from vibsep_ros import interface
 from vibsep_ros.nodes.motor import MotorNode
 from vibsep_ros.supervisor.group import TwinWatch, restart_arguments
 
-DOMAIN_ID = 230 + os.getpid() % 2  # beside the other node tests' 1-229
 NAMESPACE = '/restore'
 
 
