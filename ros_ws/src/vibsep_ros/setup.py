@@ -31,7 +31,8 @@ setup(
     zip_safe=True,
     maintainer='vibsep developers',
     maintainer_email='vibsep@example.com',
-    description='Live digital twin of a vibrating separator: simulator and motor nodes',
+    description=('Live digital twin of a vibrating separator: simulator, drive, MCAP logger, Rerun '
+                 'visualizer, monitor, diagnosis, replay and supervisor as ROS 2 nodes over vibsep_core'),
     license='Apache-2.0',
     entry_points={'console_scripts': console_scripts},
 )
