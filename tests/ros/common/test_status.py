@@ -5,7 +5,7 @@ from diagnostic_msgs.msg import DiagnosticStatus
 from rcl_interfaces.msg import ParameterType
 
 from vibsep_ros.common import status
-from vibsep_ros.common.runtime import ParameterSpec, _parameter_type
+from vibsep_ros.common.runtime import ParameterSpec, _parameter_type, descriptor
 
 
 def test_a_status_keeps_its_values_in_order_and_names_its_level():
@@ -41,3 +41,12 @@ def test_a_parameter_type_follows_its_default(default, expected):
 def test_a_default_without_a_type_is_refused(default):
     with pytest.raises(TypeError, match='default'):
         _parameter_type(default)
+
+
+def test_a_descriptor_carries_range_constraints_and_read_only():
+    built = descriptor('Fixed step, s.', ParameterType.PARAMETER_DOUBLE, floating=(1e-5, 1e-2),
+                       constraints='a whole number of steps', read_only=True)
+    assert (built.description, built.type, built.additional_constraints, built.read_only) == (
+        'Fixed step, s.', ParameterType.PARAMETER_DOUBLE, 'a whole number of steps', True)
+    assert [(r.from_value, r.to_value) for r in built.floating_point_range] == [(1e-5, 1e-2)]
+    assert not descriptor('d', ParameterType.PARAMETER_BOOL).read_only

@@ -9,13 +9,15 @@ keeps rmw's message info (receive time, publication sequence number), which rclp
 """
 
 from collections.abc import Iterator
+from typing import Any
 
 from rclpy.event_handler import SubscriptionEventCallbacks
 from rclpy.node import Node
+from rclpy.qos import QoSProfile
 from rclpy.subscription import Subscription
 
 
-def _never_called(_message) -> None:
+def _never_called(_message: object) -> None:
     """Callback of the intake subscriptions, whose node no executor spins."""
 
 
@@ -29,13 +31,13 @@ class Intake:
         ``_intake`` appended, its namespace and its context.
     """
 
-    def __init__(self, owner: Node):
+    def __init__(self, owner: Node) -> None:
         # No global arguments: a command-line node-name remap would give both the same name.
         self.node = Node(f'{owner.get_name()}_intake', namespace=owner.get_namespace(),
                          context=owner.context, use_global_arguments=False,
                          start_parameter_services=False, enable_rosout=False)
 
-    def subscribe(self, msg_type, topic: str, qos, *, raw: bool = False) -> Subscription:
+    def subscribe(self, msg_type: type, topic: str, qos: QoSProfile, *, raw: bool = False) -> Subscription:
         """A subscription whose messages wait in its queue until :func:`drain`."""
         # No event handlers: they are waitables, which would need an executor.
         return self.node.create_subscription(
@@ -51,8 +53,12 @@ class Intake:
         self.node.destroy_node()
 
 
-def drain(subscription: Subscription) -> Iterator[tuple[object, dict]]:
-    """Take every queued message: ``(message or serialized bytes, message info)`` each."""
+def drain(subscription: Subscription) -> Iterator[tuple[Any, dict[str, int]]]:
+    """Take every queued message: ``(message or serialized bytes, message info)`` each.
+
+    The message info holds rmw's ``source_timestamp`` and ``received_timestamp`` (ns of wall
+    time) and ``publication_sequence_number``.
+    """
     take = subscription.handle.take_message
     message_type, raw = subscription.msg_type, subscription.raw
     while (taken := take(message_type, raw)) is not None:

@@ -5,16 +5,27 @@ import os
 import signal
 import sys
 import threading
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
+from typing import Any
 
 import rclpy
-from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, ParameterType
+import rclpy.logging
+from rcl_interfaces.msg import (  # type: ignore[import-untyped]  # rosidl-generated: no py.typed
+    FloatingPointRange,
+    IntegerRange,
+    ParameterDescriptor,
+    ParameterType,
+)
 from rclpy.exceptions import ParameterException
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.executors import Executor, ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 
-EXIT_BAD_CONFIGURATION = 2
+from vibsep_core.exit_codes import EXIT_USAGE
+
+#: A node's bad configuration ends its process with the usage status: a restart cannot fix it.
+#: (The supervisor's name for :data:`vibsep_core.exit_codes.EXIT_USAGE`.)
+EXIT_BAD_CONFIGURATION = EXIT_USAGE
 STOP_POLL_S = 0.1  # s; longest a stop signal waits for the spin loop to see it
 
 # The placeholder node of a participant started before its node was known (:func:`prepare`).
@@ -50,7 +61,9 @@ def release_prepared() -> None:
         rclpy.try_shutdown()
 
 
-def descriptor(description, type_, *, floating=None, integer=None, constraints=''):
+def descriptor(description: str, type_: int, *, floating: tuple[float, float] | None = None,
+               integer: tuple[int, int] | None = None, constraints: str = '',
+               read_only: bool = False) -> ParameterDescriptor:
     """A ``ParameterDescriptor`` with an optional closed range.
 
     Parameters
@@ -63,9 +76,11 @@ def descriptor(description, type_, *, floating=None, integer=None, constraints='
         Inclusive ``(low, high)`` range for a double or integer parameter.
     constraints : str
         Further rules in words (``additional_constraints``).
+    read_only : bool
+        Whether the value is fixed once the node has started (set it on the command line).
     """
     result = ParameterDescriptor(description=description, type=type_,
-                                 additional_constraints=constraints)
+                                 additional_constraints=constraints, read_only=read_only)
     if floating is not None:
         result.floating_point_range = [
             FloatingPointRange(from_value=float(floating[0]), to_value=float(floating[1]), step=0.0)]
@@ -92,6 +107,8 @@ class ParameterSpec:
         Further rules in words.
     type_ : int, optional
         ``rcl_interfaces.msg.ParameterType`` constant.
+    read_only : bool
+        Fixed once the node has started.
     """
 
     name: str
@@ -101,6 +118,7 @@ class ParameterSpec:
     integer: tuple[int, int] | None = None
     constraints: str = ''
     type_: int | None = None
+    read_only: bool = False
 
 
 _TYPES = ((bool, ParameterType.PARAMETER_BOOL), (int, ParameterType.PARAMETER_INTEGER),
@@ -128,11 +146,16 @@ def declare_parameters(node: Node, table: Sequence[ParameterSpec]) -> None:
         type_ = spec.type_ if spec.type_ is not None else _parameter_type(spec.default)
         node.declare_parameter(spec.name, spec.default, descriptor(
             spec.description, type_, floating=spec.floating, integer=spec.integer,
-            constraints=spec.constraints))
+            constraints=spec.constraints, read_only=spec.read_only))
 
 
-def run(node_class, configuration_errors, args=None, *, logger_name=None,
-        executor_class=SingleThreadedExecutor):
+#: A node to create: ``(node class, keyword arguments of its constructor, logger name)``.
+NodeEntry = tuple[type[Node], dict[str, Any], str]
+
+
+def run(node_class: type[Node], configuration_errors: tuple[type[Exception], ...],
+        args: list[str] | None = None, *, logger_name: str | None = None,
+        executor_class: Callable[[], Executor] = SingleThreadedExecutor) -> int:
     """Create ``node_class()`` and spin it until SIGINT, SIGTERM or shutdown.
 
     Parameters
@@ -140,20 +163,22 @@ def run(node_class, configuration_errors, args=None, *, logger_name=None,
     node_class : type
         A ``rclpy.node.Node`` subclass taking no positional arguments.
     configuration_errors : tuple of exception types
-        Raised by the constructor for a bad configuration: logged as one line, exit code 2.
+        Raised by the constructor for a bad configuration: logged as one line, exit code
+        :data:`EXIT_BAD_CONFIGURATION`.
     args : list of str, optional
         Command-line arguments for ``rclpy.init``.
     logger_name : str, optional
         Logger that reports a bad configuration (default: the class name); the node's name.
-    executor_class : type
-        The executor to spin in. ``rclpy.experimental.EventsExecutor`` dispatches ready
+    executor_class : callable
+        Makes the executor to spin in (an ``Executor`` class). ``rclpy.experimental.EventsExecutor`` dispatches ready
         timers and messages from a C++ event queue instead of rebuilding a wait set per
         wake-up: a third of the CPU for a node woken hundreds of times a second.
 
     Returns
     -------
     int
-        Process exit code: 0 after a clean stop, 2 for a bad configuration.
+        Process exit code: 0 after a clean stop, :data:`EXIT_BAD_CONFIGURATION` for a bad
+        configuration.
 
     Notes
     -----
@@ -168,7 +193,9 @@ def run(node_class, configuration_errors, args=None, *, logger_name=None,
                      configuration_errors, args, executor_class=executor_class)
 
 
-def run_nodes(nodes, configuration_errors, args=None, *, executor_class=SingleThreadedExecutor):
+def run_nodes(nodes: Sequence[NodeEntry], configuration_errors: tuple[type[Exception], ...],
+              args: list[str] | None = None, *,
+              executor_class: Callable[[], Executor] = SingleThreadedExecutor) -> int:
     """Create several nodes in this process and spin them in one executor (see :func:`run`).
 
     Parameters
@@ -182,7 +209,8 @@ def run_nodes(nodes, configuration_errors, args=None, *, executor_class=SingleTh
     Returns
     -------
     int
-        Process exit code: 0 after a clean stop, 2 for a bad configuration.
+        Process exit code: 0 after a clean stop, :data:`EXIT_BAD_CONFIGURATION` for a bad
+        configuration.
     """
     global _prepared
     placeholder, _prepared = _prepared, None
@@ -198,13 +226,14 @@ def run_nodes(nodes, configuration_errors, args=None, *, executor_class=SingleTh
     stop = threading.Event()
     previous = {number: signal.signal(number, lambda *_: stop.set())
                 for number in (signal.SIGINT, signal.SIGTERM)}
-    created = []
+    created: list[Node] = []
+    refused: tuple[type[Exception], ...] = (ParameterException, *configuration_errors)
     try:
         try:
             for node_class, kwargs, logger_name in nodes:
                 try:
                     created.append(node_class(**kwargs))
-                except (ParameterException, *configuration_errors) as error:
+                except refused as error:
                     rclpy.logging.get_logger(logger_name).fatal(f'cannot start: {error}')
                     for node in reversed(created):
                         node.destroy_node()

@@ -7,7 +7,11 @@ device of its own (the logger: its bag), values as strings (``diagnostic_msgs/Ke
 
 from collections.abc import Iterable, Mapping
 
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from diagnostic_msgs.msg import (  # type: ignore[import-untyped]  # rosidl-generated: no py.typed
+    DiagnosticArray,
+    DiagnosticStatus,
+    KeyValue,
+)
 
 from vibsep_ros.interface.conversions import stamp_from_ns
 
