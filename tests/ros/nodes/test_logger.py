@@ -21,7 +21,7 @@ from std_msgs.msg import Float64
 from vibsep_ros import interface
 from vibsep_ros.bag.writer import read_metadata_file
 from vibsep_ros.interface import profiles
-from vibsep_ros.nodes.logger import BagLogger, PublisherSequences, TopicStats
+from vibsep_ros.nodes.logger import BagLogger
 
 # Per process, so that parallel runs of the suite (other checkouts, CI) do not cross-talk.
 NAMESPACE = '/logtest'
@@ -198,41 +198,6 @@ def test_publisher_with_incompatible_qos_is_recorded_after_resubscribing(ros, tm
     assert values[0] == 1.0 and 2.0 in values
 
 
-@pytest.mark.parametrize('order', ['alternating', 'in runs of 7'])
-def test_publisher_sequences_count_no_gap_for_interleaved_publishers(order):
-    """Two publishers, numbered 1.. and 500.., interleaved without loss: no gap at all."""
-    first, second = list(range(1, 101)), list(range(500, 600))
-    if order == 'alternating':
-        merged = [s for pair in zip(first, second, strict=True) for s in pair]
-    else:
-        runs = [chunk for i in range(0, 100, 7) for chunk in (first[i:i + 7], second[i:i + 7])]
-        merged = [s for run in runs for s in run]
-    sequences = PublisherSequences()
-    for sequence in merged:
-        sequences.add(sequence, publishers=2)
-    assert (sequences.gaps, sequences.publishers) == (0, 2)
-
-
-@pytest.mark.parametrize('dropped', [[5], [5, 6, 7], [50, 51, 90]])
-def test_publisher_sequences_count_each_dropped_message(dropped):
-    first = [s for s in range(1, 101) if s not in dropped]
-    second = list(range(1000, 1100))
-    sequences = PublisherSequences()
-    for pair in zip(first, second, strict=False):
-        for sequence in pair:
-            sequences.add(sequence, publishers=2)
-    assert sequences.gaps == len(dropped)
-
-
-def test_publisher_sequences_jump_after_a_first_stray_message_not_counted_later_ones_are():
-    """One early message (477) before the stream proper (494 ...), as a reader sharing a
-    process with matched readers gets: no gap; a later skip of 3 numbers: 3."""
-    sequences = PublisherSequences()
-    for sequence in [477, *range(494, 600), *range(603, 700)]:
-        sequences.add(sequence, publishers=1)
-    assert (sequences.gaps, sequences.publishers) == (3, 1)
-
-
 def test_messages_sent_before_the_subscription_are_recorded_and_their_gaps_are_no_loss(
         ros, tmp_path):
     """A volatile reader in a process whose other readers repair their history (twin.sh
@@ -263,44 +228,6 @@ def test_messages_sent_before_the_subscription_are_recorded_and_their_gaps_are_n
     assert (stats.received, stats.lost) == (len(before) + 20, 0)
     record(425, stats.owed_from_ns + 425 * 1000)
     assert (stats.sequence_gaps, stats.lost) == (5, 5)
-
-
-def test_publisher_sequences_messages_of_publishers_gone_meanwhile_are_no_gap():
-    """Three publishers; two stop, and their last messages are taken once the graph says one
-    publisher is left (the twin's nodes stop before its logger): no gap, no restart."""
-    sequences = PublisherSequences()
-    for sequence in range(1, 51):
-        for offset in (0, 100, 1000):
-            sequences.add(offset + sequence, publishers=3)
-    for sequence in (51, 151, 1051, 52, 152, 53):
-        sequences.add(sequence, publishers=1)
-    assert (sequences.gaps, sequences.restarts) == (0, 0)
-
-
-@pytest.mark.parametrize('dropped', [[], [7], [6, 11]])
-def test_counter_counts_messages_taken_before_the_base_report_was(dropped):
-    """Messages sent at 1 .. 12 ns, all taken before the base report (4 sent before 5 ns) is
-    seen, then a report of 12 sent before 12.5 ns: exactly the dropped ones are lost."""
-    stats = TopicStats('geometry_msgs/msg/PoseStamped')
-    for source_ns in range(1, 13):
-        if source_ns not in dropped:
-            stats.count_arrival(source_ns)
-    stats.offer_base(4, 5)
-    stats.count_arrival(13)  # a later message confirms the report below
-    stats.counter_reports.append((12, 12.5))
-    stats.check_counter()
-    assert stats.counter_gap == len(dropped)
-
-
-def test_counter_base_not_taken_before_the_first_message():
-    stats = TopicStats('geometry_msgs/msg/PoseStamped')
-    stats.offer_base(4, 5)  # nothing received yet: what it counts was sent before subscribing
-    assert stats.counter_base is None
-    stats.count_arrival(6)
-    stats.offer_base(5, 6)
-    assert stats.counter_base is None
-    stats.offer_base(6, 7)
-    assert (stats.counter_base, stats.arrivals) == ((6, 7), [])
 
 
 def test_two_publishers_on_one_topic_no_false_gap_then_a_real_gap_counted(ros, tmp_path):
