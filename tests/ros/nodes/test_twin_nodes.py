@@ -391,7 +391,7 @@ def test_real_time_factor_paces_simulation_time(ros, rtf):
     # No catch-up bound within reach: a starved process catches up instead of re-anchoring.
     node = add(simulator(context, real_time_factor=rtf, max_catch_up_steps=1_000_000))
     spin_until(executor, lambda: node._sim.step_count > 20, what='the first ticks')
-    anchor_wall, anchor_step = node._anchor_wall, node._anchor_step
+    anchor_wall, anchor_step = node._pacer.anchor_wall, node._pacer.anchor_step
     dt = node._sim.dt
     ticks = []  # (target step, wall at entry, step reached, wall at exit) of each tick
     advance = node._advance_to
@@ -413,7 +413,8 @@ def test_real_time_factor_paces_simulation_time(ros, rtf):
     # own start, and integrates to that instant: its end state lies between rtf x those two
     # walls, however long the ticks take on this CPU (less one step of flooring; 1 ns is the
     # resolution of the clock readings).
-    assert (node._anchor_wall, node._anchor_step) == (anchor_wall, anchor_step) and node._overruns == 0
+    assert (node._pacer.anchor_wall, node._pacer.anchor_step) == (anchor_wall, anchor_step)
+    assert node._pacer.overruns == 0
     assert min(lags) >= 0.0
     assert len(ticks) >= 2
     for (_, _, _, previous_exit), (target, entered, reached, _) in itertools.pairwise(ticks):
@@ -434,21 +435,21 @@ def test_late_wake_up_is_caught_up_within_the_bound_and_counted(ros):
     before, wall = node._sim.step_count, time.monotonic()
     time.sleep(0.05)  # the stimulus: a 50 ms late wake-up, within the bound
     spin_until(executor, lambda: node._sim.step_count >= before + 50, what='catch-up')
-    assert node._overruns == 0
+    assert node._pacer.overruns == 0
     time.sleep(1.3)  # 1.3 s late: more than the bound, so bound steps, then the lag is dropped
     behind = round((time.monotonic() - wall) / node._sim.dt) - (node._sim.step_count - before)
     assert behind > bound_steps
     executor.spin_once(timeout_sec=0.01)
-    spin_until(executor, lambda: node._overruns == 1, what='the overrun')
+    spin_until(executor, lambda: node._pacer.overruns == 1, what='the overrun')
     probe.received[interface.DIAGNOSTICS].clear()
     spin_until(executor, lambda: probe.status_values('simulator')[0] is not None,
                what='diagnostics')
     assert probe.status_values('simulator')[1]['overruns'] == '1'
     # After dropping the lag the simulator paces from a new anchor instead of racing to catch
     # up: from then on it is never ahead of the wall clock.
-    assert node._anchor_wall > wall
+    assert node._pacer.anchor_wall > wall
     started = time.monotonic()
     while time.monotonic() - started < 0.5:
         executor.spin_once(timeout_sec=0.01)
-        sim_s = (node._sim.step_count - node._anchor_step) * node._sim.dt
-        assert sim_s <= time.monotonic() - node._anchor_wall
+        sim_s = (node._sim.step_count - node._pacer.anchor_step) * node._sim.dt
+        assert sim_s <= time.monotonic() - node._pacer.anchor_wall

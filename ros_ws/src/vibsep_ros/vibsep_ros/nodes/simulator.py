@@ -16,28 +16,41 @@ messages filled in place, and the per-state geometry computed for the states of 
 import math
 import time
 from collections import deque
+from typing import Any
 
 import numpy as np
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from geometry_msgs.msg import Point, Pose, PoseArray, PoseStamped, TwistStamped
-from rcl_interfaces.msg import ParameterType, SetParametersResult
+from geometry_msgs.msg import (  # type: ignore[import-untyped]  # rosidl-generated: no py.typed
+    Point,
+    Pose,
+    PoseArray,
+    PoseStamped,
+    TwistStamped,
+)
+from rcl_interfaces.msg import (  # type: ignore[import-untyped]  # rosidl-generated: no py.typed
+    ParameterType,
+    SetParametersResult,
+)
 from rclpy.clock import Clock, ClockType
 from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
-from rosgraph_msgs.msg import Clock as ClockMsg
-from sensor_msgs.msg import Imu, JointState
-from std_msgs.msg import ColorRGBA, Float64
-from std_srvs.srv import SetBool, Trigger
-from visualization_msgs.msg import Marker, MarkerArray
+from rclpy.publisher import Publisher
+from rclpy.timer import Timer
+from rosgraph_msgs.msg import Clock as ClockMsg  # type: ignore[import-untyped]  # rosidl-generated
+from sensor_msgs.msg import Imu, JointState  # type: ignore[import-untyped]  # rosidl-generated
+from std_msgs.msg import ColorRGBA, Float64  # type: ignore[import-untyped]  # rosidl-generated
+from std_srvs.srv import SetBool, Trigger  # type: ignore[import-untyped]  # rosidl-generated
+from visualization_msgs.msg import Marker, MarkerArray  # type: ignore[import-untyped]  # rosidl-generated
 
 from vibsep_core.integrate import DivergenceError, FixedStepSimulator
 from vibsep_core.model import VARIANTS, body_points, default_sifting_grid
-from vibsep_core.params import PARAM_KEYS, VECTOR_KEYS, ParameterError, load_params, rule_text
+from vibsep_core.params import PARAM_KEYS, VECTOR_KEYS, ParameterError, Params, load_params, rule_text
 from vibsep_core.sensors import MAX_RATE_HZ, LiveSensors, SensorSet, corner_positions
 from vibsep_ros import interface
 from vibsep_ros.common.cdr import PatchedMessage
-from vibsep_ros.common.runtime import descriptor, run
+from vibsep_ros.common.pacing import Pacer
+from vibsep_ros.common.runtime import ParameterSpec, declare_parameters, run
+from vibsep_ros.common.status import ERROR, OK, WARN, status, status_array
 from vibsep_ros.interface import conversions, profiles
 from vibsep_ros.interface.conversions import frame_angular_velocity, frame_quaternions
 
@@ -53,88 +66,134 @@ SENSOR_FIELDS = {'sensor_names': 'names', 'sensor_positions': 'positions',
                  'sensor_rate': 'rate', 'accel_noise_density': 'accel_noise_density',
                  'accel_bias': 'accel_bias', 'gyro_noise_density': 'gyro_noise_density',
                  'sensor_seed': 'seed'}
+_RESTART = ' Needs a restart.'
+#: The simulator's own parameters; those of the model and of the IMUs take their defaults from
+#: the machine (:func:`model_parameters`, :func:`sensor_parameters`).
+PARAMETERS = (
+    ParameterSpec('variant', 'exact', 'Model variant: exact (full rotations) or paper '
+                  '(small-angle kinematics).' + _RESTART, constraints='one of: ' + ', '.join(VARIANTS)),
+    ParameterSpec('physics_dt', 1e-3, 'Fixed physics step, s.' + _RESTART, floating=(1e-5, 1e-2)),
+    ParameterSpec('params_file', '', 'vibsep_core parameter YAML file; empty for the shipped '
+                  'defaults.' + _RESTART),
+    ParameterSpec('sifting_x', float('nan'), 'Paper-frame x of the sifting surface points, m '
+                  '(NaN: the springs\' plane x_1).' + _RESTART),
+    ParameterSpec('real_time_factor', 1.0, 'Simulated seconds per wall-clock second; 0 runs as '
+                  'fast as possible.', floating=(0.0, 1000.0)),
+    ParameterSpec('state_rate', 200.0, 'Publish rate of pose, twist, joint states, sifting points '
+                  'and /clock, per simulated second, Hz (rounded to a whole number of physics '
+                  'steps).', floating=(1.0, 1000.0)),
+    ParameterSpec('marker_rate', 10.0, 'Publish rate of the RViz markers per simulated second, '
+                  'Hz.', floating=(0.1, 100.0)),
+    ParameterSpec('trail_duration', 0.5, 'Length of the sifting-point trails in the markers, '
+                  'simulated s.', floating=(0.0, 60.0)),
+    ParameterSpec('diagnostics_period', 1.0, 'Period of /diagnostics, wall-clock s.',
+                  floating=(0.1, 60.0)),
+    # 1 s of physics: a process starved for a moment by its neighbours (another node starting
+    # on the same two cores) catches up rather than losing simulation time.
+    ParameterSpec('max_catch_up_steps', 1000, 'Most physics steps one late tick may integrate to '
+                  'catch up; beyond it the lag is dropped and counted as an overrun.',
+                  integer=(1, 1_000_000)),
+    ParameterSpec('states_per_tick', 4, 'State instants per timer wake-up: the tick timer runs at '
+                  'state_rate / this (fewer wake-ups cost less CPU; states are published up to '
+                  'this many periods late).', integer=(1, 100)),
+    ParameterSpec('publish_clock', True, 'Publish /clock from simulation time (for use_sim_time '
+                  'nodes). One /clock per DDS domain: with several twins in a domain only one '
+                  'should publish it.'),
+)
 
+
+def model_parameters(base: Params) -> tuple[ParameterSpec, ...]:
+    """One ``model.<key>`` parameter per model parameter, its default from ``base``."""
+    return tuple(
+        ParameterSpec(MODEL_PREFIX + key,
+                      list(getattr(base, key)) if key in VECTOR_KEYS else getattr(base, key),
+                      f'Model parameter {key} (the paper\'s symbol), SI units.',
+                      constraints=rule_text(key),
+                      type_=ParameterType.PARAMETER_DOUBLE_ARRAY if key in VECTOR_KEYS
+                      else ParameterType.PARAMETER_DOUBLE)
+        for key in PARAM_KEYS)
+
+
+def sensor_parameters(model_params: Params) -> tuple[ParameterSpec, ...]:
+    """The virtual IMUs' parameters, their defaults the four corner sensors of ``model_params``."""
+    corners = SensorSet.corners(model_params)
+    return (
+        ParameterSpec('sensors_enabled', True, 'Publish the virtual IMUs (sensors/<name>/imu).'),
+        ParameterSpec('sensor_names', list(corners.names), 'Names of the virtual IMUs rigidly on '
+                      'the frame (topics sensors/<name>/imu, frames vibsep/<name>).',
+                      constraints='unique; a letter, then letters, digits or _'),
+        ParameterSpec('sensor_positions', corner_positions(model_params).ravel().tolist(),
+                      'Positions of the IMUs on the frame, flattened (x, y, z) triples, paper '
+                      'body frame, m (default: the four spring points).',
+                      constraints='three numbers per sensor name'),
+        ParameterSpec('sensor_rate', corners.rate, 'IMU sample rate per simulated second, Hz.',
+                      floating=(1.0, MAX_RATE_HZ),
+                      constraints='a whole number of physics steps per sample'),
+        ParameterSpec('accel_noise_density', corners.accel_noise_density, 'Accelerometer '
+                      'white-noise density, m/s^2/sqrt(Hz).', floating=(0.0, 10.0)),
+        ParameterSpec('accel_bias', corners.accel_bias, 'Each accelerometer axis draws a constant '
+                      'bias in +-this, m/s^2.', floating=(0.0, 100.0)),
+        ParameterSpec('gyro_noise_density', corners.gyro_noise_density, 'Gyroscope white-noise '
+                      'density, rad/s/sqrt(Hz).', floating=(0.0, 10.0)),
+        ParameterSpec('sensor_seed', corners.seed, 'Seed of the IMU noise and biases: same seed, '
+                      'same numbers.', integer=(0, 2**31 - 1)),
+    )
 
 
 class SimulatorNode(Node):
     """Integrates the separator model paced by the wall clock and publishes its state."""
 
-    def __init__(self, **kwargs):
+    def __init__(self, **kwargs: Any) -> None:
         super().__init__(interface.SIMULATOR_NODE, **kwargs)
-        restart = ' Needs a restart.'
-        self.declare_parameter('variant', 'exact', descriptor(
-            'Model variant: exact (full rotations) or paper (small-angle kinematics).' + restart,
-            ParameterType.PARAMETER_STRING, constraints='one of: ' + ', '.join(VARIANTS)))
-        self.declare_parameter('physics_dt', 1e-3, descriptor(
-            'Fixed physics step, s.' + restart, ParameterType.PARAMETER_DOUBLE,
-            floating=(1e-5, 1e-2)))
-        self.declare_parameter('params_file', '', descriptor(
-            'vibsep_core parameter YAML file; empty for the shipped defaults.' + restart,
-            ParameterType.PARAMETER_STRING))
-        self.declare_parameter('sifting_x', float('nan'), descriptor(
-            'Paper-frame x of the sifting surface points, m (NaN: the springs\' plane x_1).'
-            + restart, ParameterType.PARAMETER_DOUBLE))
-        self.declare_parameter('real_time_factor', 1.0, descriptor(
-            'Simulated seconds per wall-clock second; 0 runs as fast as possible.',
-            ParameterType.PARAMETER_DOUBLE, floating=(0.0, 1000.0)))
-        self.declare_parameter('state_rate', 200.0, descriptor(
-            'Publish rate of pose, twist, joint states, sifting points and /clock, '
-            'per simulated second, Hz (rounded to a whole number of physics steps).',
-            ParameterType.PARAMETER_DOUBLE, floating=(1.0, 1000.0)))
-        self.declare_parameter('marker_rate', 10.0, descriptor(
-            'Publish rate of the RViz markers per simulated second, Hz.',
-            ParameterType.PARAMETER_DOUBLE, floating=(0.1, 100.0)))
-        self.declare_parameter('trail_duration', 0.5, descriptor(
-            'Length of the sifting-point trails in the markers, simulated s.',
-            ParameterType.PARAMETER_DOUBLE, floating=(0.0, 60.0)))
-        self.declare_parameter('diagnostics_period', 1.0, descriptor(
-            'Period of /diagnostics, wall-clock s.', ParameterType.PARAMETER_DOUBLE,
-            floating=(0.1, 60.0)))
-        # 1 s of physics: a process starved for a moment by its neighbours (another node
-        # starting on the same two cores) catches up rather than losing simulation time.
-        self.declare_parameter('max_catch_up_steps', 1000, descriptor(
-            'Most physics steps one late tick may integrate to catch up; beyond it the lag '
-            'is dropped and counted as an overrun.', ParameterType.PARAMETER_INTEGER,
-            integer=(1, 1_000_000)))
-        self.declare_parameter('states_per_tick', 4, descriptor(
-            'State instants per timer wake-up: the tick timer runs at state_rate / this '
-            '(fewer wake-ups cost less CPU; states are published up to this many periods late).',
-            ParameterType.PARAMETER_INTEGER, integer=(1, 100)))
-        self.declare_parameter('publish_clock', True, descriptor(
-            'Publish /clock from simulation time (for use_sim_time nodes). One /clock per DDS '
-            'domain: with several twins in a domain only one should publish it.',
-            ParameterType.PARAMETER_BOOL))
-
-        params_file = self.get_parameter('params_file').value
-        base = load_params(params_file or None)
-        for key in PARAM_KEYS:
-            value = getattr(base, key)
-            is_vector = key in VECTOR_KEYS
-            self.declare_parameter(MODEL_PREFIX + key, list(value) if is_vector else value,
-                                   descriptor(
-                f'Model parameter {key} (the paper\'s symbol), SI units.',
-                ParameterType.PARAMETER_DOUBLE_ARRAY if is_vector
-                else ParameterType.PARAMETER_DOUBLE, constraints=rule_text(key)))
-        # Overrides from the command line or a ROS parameter file are validated like changes.
-        model_params = base.replace(**self._model_changes(
-            [self.get_parameter(MODEL_PREFIX + key) for key in PARAM_KEYS]))
-
-        variant = self.get_parameter('variant').value
-        if variant not in VARIANTS:
-            raise ParameterError('variant', f'must be one of {", ".join(VARIANTS)} (got {variant!r})')
-        self._sim = FixedStepSimulator(variant, model_params, self.get_parameter('physics_dt').value)
-        self._pending_params = model_params  # validated by the on-set callback, applied after
-        self._declare_sensor_parameters(model_params)
+        declare_parameters(self, PARAMETERS)
+        self._sim = self._create_model()
+        self._pending_params = self._sim.params  # validated by the on-set callback, applied after
+        declare_parameters(self, sensor_parameters(self._sim.params))
         self._sensor_set = self._pending_sensors = self._sensor_set_from([])
         # The first step compiles the integrator; do it now rather than in the first tick.
         self._sim.advance(1, 0.0)
         self._sim.reset()
         sifting_x = self.get_parameter('sifting_x').value
         self._sifting_local = default_sifting_grid(
-            model_params, None if math.isnan(sifting_x) else sifting_x)
+            self._sim.params, None if math.isnan(sifting_x) else sifting_x)
         self._sifting_local_ros = conversions.vector_to_ros(self._sifting_local)
-        # Messages are filled in place and reused for every publish: building them (nine Pose
-        # objects per PoseArray) cost more than the physics.
+        self._build_messages()
+        self._init_run_state()
+        self._create_endpoints()
+        self._apply_sensors()
+        self._start_timers()
+        self.add_on_set_parameters_callback(self._on_set_parameters)
+        self.add_post_set_parameters_callback(self._after_set_parameters)
+        self._record_state()
+        self._publish_states()
+        # Pace from the first tick: the time until spinning starts is not lag to catch up.
+        self._pacer.unanchor()
+        self.get_logger().info(
+            f'simulating the {self._sim.variant} model, dt {self._sim.dt:g} s, '
+            f'real-time factor {self._pacer.real_time_factor:g}, '
+            f'state at {1.0 / self._publish_period_s():g} Hz, '
+            + (f'{len(self._sensor_set.names)} IMUs at {self._sensor_set.rate:g} Hz'
+               if self._sensor_set else 'no IMUs'))
+
+    def _create_model(self) -> FixedStepSimulator:
+        """The integrator of the configured machine; ParameterError naming a bad parameter."""
+        base = load_params(self.get_parameter('params_file').value or None)
+        declare_parameters(self, model_parameters(base))
+        # Overrides from the command line or a ROS parameter file are validated like changes.
+        model_params = base.replace(**self._model_changes(
+            [self.get_parameter(MODEL_PREFIX + key) for key in PARAM_KEYS]))
+        variant = self.get_parameter('variant').value
+        if variant not in VARIANTS:
+            raise ParameterError('variant', f'must be one of {", ".join(VARIANTS)} (got {variant!r})')
+        return FixedStepSimulator(variant, model_params, self.get_parameter('physics_dt').value)
+
+    def _build_messages(self) -> None:
+        """The published messages, filled in place and reused for every publish.
+
+        Building them (nine Pose objects per PoseArray) cost more than the physics. They go
+        out as CDR bytes rewritten in place (:mod:`vibsep_ros.common.cdr`), in the order
+        :meth:`_publish_states` fills them.
+        """
         self._pose_msg = PoseStamped()
         self._pose_msg.header.frame_id = interface.WORLD_FRAME
         self._twist_msg = TwistStamped()
@@ -143,7 +202,6 @@ class SimulatorNode(Node):
         self._points_msg = PoseArray(poses=[Pose() for _ in self._sifting_local])
         self._points_msg.header.frame_id = interface.WORLD_FRAME
         self._clock_msg = ClockMsg()
-        # Published as CDR bytes rewritten in place (vibsep_ros.common.cdr), in the order filled below.
         pose_fields = ['position.x', 'position.y', 'position.z', 'orientation.x',
                        'orientation.y', 'orientation.z', 'orientation.w']
         self._pose_bytes = PatchedMessage(self._pose_msg, [f'pose.{f}' for f in pose_fields])
@@ -155,27 +213,31 @@ class SimulatorNode(Node):
         self._points_bytes = PatchedMessage(self._points_msg, [
             f'poses.{i}.{f}' for i in range(len(self._points_msg.poses)) for f in pose_fields])
         self._clock_bytes = PatchedMessage(self._clock_msg, [], stamp='clock')
-        self._state_batch = []  # (step, state copy, torque) of the instants passed this tick
+        # (step, state copy, torque) of the instants passed this tick
+        self._state_batch: list[tuple[int, np.ndarray, float]] = []
 
+    def _init_run_state(self) -> None:
         self._setpoint = 0.0
         self._paused = False
         self._published = {name: 0 for name in (
             interface.FRAME_POSE, interface.FRAME_TWIST, interface.JOINT_STATES,
             interface.SIFTING_POINTS, interface.SIFTING_MARKERS, interface.CLOCK)}
-        self._sensor_pubs = {}  # sensor name -> (publisher, reused Imu message)
-        self._late_ticks = 0
-        self._overruns = 0
+        # sensor name -> (publisher, its Imu message patched in place)
+        self._sensor_pubs: dict[str, tuple[Publisher, PatchedMessage]] = {}
+        self._live_sensors: LiveSensors | None = None
         self._divergences = 0
         self._divergence_report = ''
-        # (parameters, ROS values) before the last model change: what a diverged step goes back to.
-        self._rollback = None
-        self._pending_rollback = []
+        # (parameters, ROS values, state) before the last model change: what a diverged step
+        # goes back to.
+        self._rollback: tuple[Params, list[Parameter], np.ndarray] | None = None
+        self._pending_rollback: list[Parameter] = []
         self._reverting = False
         self._step_wall_s = 0.0
         self._steps_timed = 0
-        self._trails = deque()
+        self._trails: deque[np.ndarray] = deque()
 
-        def publisher(name):
+    def _create_endpoints(self) -> None:
+        def publisher(name: str) -> Publisher:
             message_type, qos = profiles.TOPICS[name]
             return self.create_publisher(message_type, name, qos)
 
@@ -191,57 +253,18 @@ class SimulatorNode(Node):
         self._reset_srv = self.create_service(Trigger, interface.RESET_SERVICE, self._on_reset)
         self._pause_srv = self.create_service(SetBool, interface.PAUSE_SERVICE, self._on_pause)
         self._step_srv = self.create_service(Trigger, interface.STEP_SERVICE, self._on_step)
-        self._apply_sensors()
 
+    def _start_timers(self) -> None:
         self._steady_clock = Clock(clock_type=ClockType.STEADY_TIME)
-        self._tick_timer = None
-        self._tick_wall_period = None
-        self._diag_timer = None
+        self._pacer = Pacer(self._sim.dt)
+        self._tick_timer: Timer | None = None
+        self._tick_wall_period: float | None = None
+        self._diag_timer: Timer | None = None
         self._apply_rates()
         self._restart_diagnostics_timer()
         self._diag_anchor = (time.monotonic(), self._sim.step_count)
-        self.add_on_set_parameters_callback(self._on_set_parameters)
-        self.add_post_set_parameters_callback(self._after_set_parameters)
-        self._record_state()
-        self._publish_states()
-        # Pace from the first tick: the time until spinning starts is not lag to catch up.
-        self._anchor_wall = None
-        self.get_logger().info(
-            f'simulating the {variant} model, dt {self._sim.dt:g} s, '
-            f'real-time factor {self._rtf:g}, state at {1.0 / self._publish_period_s():g} Hz, '
-            + (f'{len(self._sensor_set.names)} IMUs at {self._sensor_set.rate:g} Hz'
-               if self._sensor_set else 'no IMUs'))
 
-    def _declare_sensor_parameters(self, model_params):
-        corners = SensorSet.corners(model_params)
-        self.declare_parameter('sensors_enabled', True, descriptor(
-            'Publish the virtual IMUs (sensors/<name>/imu).', ParameterType.PARAMETER_BOOL))
-        self.declare_parameter('sensor_names', list(corners.names), descriptor(
-            'Names of the virtual IMUs rigidly on the frame (topics sensors/<name>/imu, frames '
-            'vibsep/<name>).', ParameterType.PARAMETER_STRING_ARRAY,
-            constraints='unique; a letter, then letters, digits or _'))
-        self.declare_parameter('sensor_positions', corner_positions(model_params).ravel().tolist(),
-                               descriptor(
-            'Positions of the IMUs on the frame, flattened (x, y, z) triples, paper body frame, '
-            'm (default: the four spring points).', ParameterType.PARAMETER_DOUBLE_ARRAY,
-            constraints='three numbers per sensor name'))
-        self.declare_parameter('sensor_rate', corners.rate, descriptor(
-            'IMU sample rate per simulated second, Hz.', ParameterType.PARAMETER_DOUBLE,
-            floating=(1.0, MAX_RATE_HZ), constraints='a whole number of physics steps per sample'))
-        self.declare_parameter('accel_noise_density', corners.accel_noise_density, descriptor(
-            'Accelerometer white-noise density, m/s^2/sqrt(Hz).', ParameterType.PARAMETER_DOUBLE,
-            floating=(0.0, 10.0)))
-        self.declare_parameter('accel_bias', corners.accel_bias, descriptor(
-            'Each accelerometer axis draws a constant bias in +-this, m/s^2.',
-            ParameterType.PARAMETER_DOUBLE, floating=(0.0, 100.0)))
-        self.declare_parameter('gyro_noise_density', corners.gyro_noise_density, descriptor(
-            'Gyroscope white-noise density, rad/s/sqrt(Hz).', ParameterType.PARAMETER_DOUBLE,
-            floating=(0.0, 10.0)))
-        self.declare_parameter('sensor_seed', corners.seed, descriptor(
-            'Seed of the IMU noise and biases: same seed, same numbers.',
-            ParameterType.PARAMETER_INTEGER, integer=(0, 2**31 - 1)))
-
-    def _sensor_set_from(self, parameters):
+    def _sensor_set_from(self, parameters: list[Parameter]) -> SensorSet | None:
         """The validated SensorSet of the sensor parameters with ``parameters`` applied.
 
         Returns None when ``sensors_enabled`` is false (the other values are still checked).
@@ -254,8 +277,9 @@ class SimulatorNode(Node):
         values = {name: self.get_parameter(name).value
                   for name in ('sensors_enabled', *SENSOR_FIELDS)}
         values.update({p.name: p.value for p in parameters if p.name in values})
-        fields = {field: (values[name] if isinstance(values[name], (int, float, str))
-                          else list(values[name])) for name, field in SENSOR_FIELDS.items()}
+        fields: dict[str, Any] = {
+            field: (values[name] if isinstance(values[name], (int, float, str)) else list(values[name]))
+            for name, field in SENSOR_FIELDS.items()}
         try:
             sensors = SensorSet(**fields)
             sensors.steps_per_sample(self._sim.dt)
@@ -267,32 +291,33 @@ class SimulatorNode(Node):
     # -- parameters ------------------------------------------------------------------------
 
     @staticmethod
-    def _model_changes(parameters):
+    def _model_changes(parameters: list[Parameter]) -> dict[str, Any]:
+        """``Params.replace`` keywords of the ``model.<key>`` parameters ``parameters``."""
         changes = {}
         for parameter in parameters:
             key = parameter.name[len(MODEL_PREFIX):]
             changes[key] = list(parameter.value) if key in VECTOR_KEYS else parameter.value
         return changes
 
-    def _on_set_parameters(self, parameters):
+    def _on_set_parameters(self, parameters: list[Parameter]) -> SetParametersResult:
         model = [p for p in parameters if p.name.startswith(MODEL_PREFIX)]
         for parameter in parameters:
             if parameter.name in RESTART_PARAMETERS:
                 return SetParametersResult(
                     successful=False,
                     reason=f'{parameter.name}: ' + RESTART_REASON.format(name=parameter.name))
-        sensor_parameters = [p for p in parameters
-                             if p.name in SENSOR_FIELDS or p.name == 'sensors_enabled']
+        sensor_changes = [p for p in parameters
+                          if p.name in SENSOR_FIELDS or p.name == 'sensors_enabled']
         try:
             self._pending_params = self._sim.params.replace(**self._model_changes(model))
             self._pending_rollback = [Parameter(p.name, value=self.get_parameter(p.name).value) for p in model]
-            if sensor_parameters:
-                self._pending_sensors = self._sensor_set_from(sensor_parameters)
+            if sensor_changes:
+                self._pending_sensors = self._sensor_set_from(sensor_changes)
         except ParameterError as error:
             return SetParametersResult(successful=False, reason=str(error))
         return SetParametersResult(successful=True)
 
-    def _after_set_parameters(self, parameters):
+    def _after_set_parameters(self, parameters: list[Parameter]) -> None:
         if any(p.name.startswith(MODEL_PREFIX) for p in parameters):
             if not self._reverting:
                 self._rollback = (self._sim.params, self._pending_rollback, self._sim.state.copy())
@@ -308,19 +333,20 @@ class SimulatorNode(Node):
         self.get_logger().info('parameters set: ' + ', '.join(
             f'{p.name}={p.value}' for p in parameters))
 
-    def _apply_rates(self):
+    def _apply_rates(self) -> None:
         """Read the rate parameters and (re)start the tick timer with its wall period."""
         dt = self._sim.dt
-        self._rtf = self.get_parameter('real_time_factor').value
         self._steps_per_state = max(1, round(1.0 / (self.get_parameter('state_rate').value * dt)))
         self._steps_per_marker = self._steps_per_state * max(1, round(
             1.0 / (self.get_parameter('marker_rate').value * self._steps_per_state * dt)))
         self._trail_samples = round(self.get_parameter('trail_duration').value
                                     / self._publish_period_s())
-        self._max_catch_up = self.get_parameter('max_catch_up_steps').value
         self._publish_clock = self.get_parameter('publish_clock').value
-        self._steps_per_tick = self._steps_per_state * self.get_parameter('states_per_tick').value
-        wall_period = 0.0 if self._rtf == 0.0 else self._steps_per_tick * self._sim.dt / self._rtf
+        self._pacer.set_pace(
+            self.get_parameter('real_time_factor').value,
+            self._steps_per_state * self.get_parameter('states_per_tick').value,
+            self.get_parameter('max_catch_up_steps').value)
+        wall_period = self._pacer.tick_period
         if self._tick_timer is not None and wall_period == self._tick_wall_period:
             # Unchanged pace: a new timer (first tick a period away) and a new anchor at every
             # parameter set would stall the twin under sets faster than the tick (100/s).
@@ -329,9 +355,9 @@ class SimulatorNode(Node):
             self.destroy_timer(self._tick_timer)
         self._tick_timer = self.create_timer(wall_period, self._on_tick, clock=self._steady_clock)
         self._tick_wall_period = wall_period
-        self._anchor()
+        self._pacer.anchor(self._sim.step_count)
 
-    def _apply_sensors(self):
+    def _apply_sensors(self) -> None:
         """(Re)create the IMU publishers and the live reader for the current SensorSet."""
         for publisher, _ in self._sensor_pubs.values():
             self.destroy_publisher(publisher)
@@ -358,46 +384,34 @@ class SimulatorNode(Node):
                                                               'angular_velocity') for a in 'xyz']))
             self._published.setdefault(topic, 0)
 
-    def _restart_diagnostics_timer(self):
+    def _restart_diagnostics_timer(self) -> None:
         if self._diag_timer is not None:
             self.destroy_timer(self._diag_timer)
         self._diag_timer = self.create_timer(self.get_parameter('diagnostics_period').value,
                                              self._publish_diagnostics, clock=self._steady_clock)
 
-    def _publish_period_s(self):
+    def _publish_period_s(self) -> float:
+        """Simulated s between published states."""
         return self._steps_per_state * self._sim.dt
 
     # -- pacing ----------------------------------------------------------------------------
 
-    def _anchor(self):
+    def _anchor(self) -> None:
         """Restart the wall-clock schedule from the current simulation state."""
-        self._anchor_wall = time.monotonic()
-        self._anchor_step = self._sim.step_count
+        self._pacer.anchor(self._sim.step_count)
 
-    def _on_tick(self):
+    def _on_tick(self) -> None:
         if self._paused:
             return
-        if self._anchor_wall is None:
-            self._anchor()
-        if self._rtf == 0.0:
-            target = self._sim.step_count + self._steps_per_tick
-        else:
-            elapsed = time.monotonic() - self._anchor_wall
-            target = self._anchor_step + int(elapsed * self._rtf / self._sim.dt)
-        behind = target - self._sim.step_count
-        if behind > self._steps_per_tick:
-            self._late_ticks += 1
-        if behind > self._max_catch_up:
-            self._overruns += 1
-            target = self._sim.step_count + self._max_catch_up
-        self._advance_to(target)
-        if behind > self._max_catch_up:
-            self._anchor()
+        tick = self._pacer.tick(self._sim.step_count)
+        self._advance_to(tick.target_step)
+        if tick.overrun:
+            self._anchor()  # the lag is dropped: pace on from here
 
-    def _advance_to(self, target_step):
+    def _advance_to(self, target_step: int) -> None:
         """Integrate up to ``target_step``, publishing at every state and sensor instant passed."""
-        sim, per_state = self._sim, self._steps_per_state
-        per_sample = self._steps_per_sample if self._live_sensors is not None else None
+        sim, per_state, sensors = self._sim, self._steps_per_state, self._live_sensors
+        per_sample = self._steps_per_sample if sensors is not None else None
         while sim.step_count < target_step:
             step = sim.step_count
             n = min(per_state - step % per_state, target_step - step)
@@ -411,13 +425,13 @@ class SimulatorNode(Node):
                 break
             self._step_wall_s += time.perf_counter() - started
             self._steps_timed += n
-            if per_sample is not None and sim.step_count % per_sample == 0:
-                self._publish_sensors(sim.step_count // per_sample)
+            if sensors is not None and per_sample is not None and sim.step_count % per_sample == 0:
+                self._publish_sensors(sensors, sim.step_count // per_sample)
             if sim.step_count % per_state == 0:
                 self._record_state()
         self._publish_states()
 
-    def _recover_from(self, error):
+    def _recover_from(self, error: DivergenceError) -> None:
         """Keep running after an unstable step: the model parameters before the last change back.
 
         States of this tick already recorded were finite and are published; time goes on, so the
@@ -447,14 +461,14 @@ class SimulatorNode(Node):
 
     # -- publishing ------------------------------------------------------------------------
 
-    def _sim_time_ns(self):
+    def _sim_time_ns(self) -> int:
         return round(self._sim.t * 1e9)
 
-    def _record_state(self):
+    def _record_state(self) -> None:
         """Keep the state at this state instant for the batch published at the end of the tick."""
         self._state_batch.append((self._sim.step_count, self._sim.state.copy(), self._sim.torque))
 
-    def _publish_states(self):
+    def _publish_states(self) -> None:
         """Publish the recorded state instants in order, their geometry computed at once."""
         batch, self._state_batch = self._state_batch, []
         if not batch:
@@ -491,22 +505,22 @@ class SimulatorNode(Node):
             while len(self._trails) > max(1, self._trail_samples):
                 self._trails.popleft()
             if step % self._steps_per_marker == 0:
-                self._publish_markers(conversions.stamp_from_ns(stamp_ns))
+                self._publish_markers(stamp_ns)
 
-    def _publish_sensors(self, sample):
+    def _publish_sensors(self, sensors: LiveSensors, sample: int) -> None:
         """Publish every IMU's reading of the current state, sample number ``sample``."""
-        accelerations, rates = self._live_sensors.read(self._sim.state, self._setpoint, sample)
+        accelerations, rates = sensors.read(self._sim.state, self._setpoint, sample)
         sec, nanosec = divmod(self._sim_time_ns(), 1_000_000_000)
         for (name, (publisher, message)), acceleration, rate in zip(
                 self._sensor_pubs.items(), accelerations.tolist(), rates.tolist(), strict=True):
             publisher.publish(message.fill(sec, nanosec, acceleration + rate))
             self._published[interface.sensor_topic(name)] += 1
 
-    def _publish(self, publisher, name, message):
+    def _publish(self, publisher: Publisher, name: str, message: Any) -> None:
         publisher.publish(message)
         self._published[name] += 1
 
-    def _publish_markers(self, stamp):
+    def _publish_markers(self, stamp_ns: int) -> None:
         history = np.array(self._trails)  # (samples, points, 3)
         stride = math.ceil(len(history) / TRAIL_MAX_SAMPLES)
         history = history[::-stride][::-1]  # evenly thinned, newest sample kept
@@ -527,12 +541,13 @@ class SimulatorNode(Node):
             magnified = mean[index] + TRAIL_MAGNIFICATION * (history[:, index] - mean[index])
             trail.points = [Point(x=x, y=y, z=z) for x, y, z in magnified]
             markers.markers.append(trail)
+        stamp = conversions.stamp_from_ns(stamp_ns)
         for marker in markers.markers:
             marker.header.stamp = stamp
             marker.header.frame_id = interface.WORLD_FRAME
         self._publish(self._marker_pub, interface.SIFTING_MARKERS, markers)
 
-    def _publish_diagnostics(self):
+    def _publish_diagnostics(self) -> None:
         now = time.monotonic()
         wall_elapsed = now - self._diag_anchor[0]
         sim_elapsed = (self._sim.step_count - self._diag_anchor[1]) * self._sim.dt
@@ -541,26 +556,23 @@ class SimulatorNode(Node):
         self._diag_anchor = (now, self._sim.step_count)
         self._step_wall_s, self._steps_timed = 0.0, 0
 
-        status = DiagnosticStatus(name=self.get_fully_qualified_name(), hardware_id='vibsep')
-        level, message = DiagnosticStatus.OK, 'running'
-        if self._paused:
-            message = 'paused'
+        level, message = OK, 'paused' if self._paused else 'running'
         angles = np.abs(self._sim.state[3:6])
         small_angles = bool(np.all(angles <= SMALL_ANGLE_LIMIT))
         if self._sim.variant == 'paper' and not small_angles:
-            level, message = DiagnosticStatus.WARN, 'angles beyond +-5 deg: paper model invalid'
+            level, message = WARN, 'angles beyond +-5 deg: paper model invalid'
         if self._divergence_report:
-            level, message = DiagnosticStatus.ERROR, self._divergence_report
+            level, message = ERROR, self._divergence_report
             self._divergence_report = ''
         values = {
             'sim_time_s': f'{self._sim.t:.6f}',
             'paused': str(self._paused),
             'variant': self._sim.variant,
-            'real_time_factor_target': f'{self._rtf:g}',
+            'real_time_factor_target': f'{self._pacer.real_time_factor:g}',
             'real_time_factor_achieved': f'{achieved_rtf:.4f}',
             'step_time_us': f'{step_time_us:.2f}',
-            'late_ticks': str(self._late_ticks),
-            'overruns': str(self._overruns),
+            'late_ticks': str(self._pacer.late_ticks),
+            'overruns': str(self._pacer.overruns),
             'divergences': str(self._divergences),
             'setpoint_rad_s': f'{self._setpoint:.6g}',
             'shaft_speed_rad_s': f'{self._sim.state[13]:.6g}',
@@ -569,22 +581,19 @@ class SimulatorNode(Node):
         }
         values.update({interface.published_count_key(name): str(count)
                        for name, count in self._published.items()})
-        status.level, status.message = level, message
-        status.values = [KeyValue(key=k, value=v) for k, v in values.items()]
-        array = DiagnosticArray(status=[status])
-        array.header.stamp = conversions.stamp_from_ns(self._sim_time_ns())
-        self._diag_pub.publish(array)
+        self._diag_pub.publish(status_array(
+            [status(self.get_fully_qualified_name(), level, message, values)], self._sim_time_ns()))
 
     # -- subscriptions and services ----------------------------------------------------------
 
-    def _on_setpoint(self, message):
+    def _on_setpoint(self, message: Float64) -> None:
         if math.isfinite(message.data) and message.data >= 0.0:
             self._setpoint = message.data
         else:
             self.get_logger().warn(
                 f'setpoint {message.data!r} rad/s ignored: must be a finite speed >= 0 rad/s')
 
-    def _on_reset(self, request, response):
+    def _on_reset(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
         self._sim.reset()
         self._trails.clear()
         self._anchor()
@@ -593,7 +602,7 @@ class SimulatorNode(Node):
         response.success, response.message = True, 'reset to rest at static equilibrium, t = 0'
         return response
 
-    def _on_pause(self, request, response):
+    def _on_pause(self, request: SetBool.Request, response: SetBool.Response) -> SetBool.Response:
         self._paused = bool(request.data)
         self._anchor()
         response.success = True
@@ -601,7 +610,7 @@ class SimulatorNode(Node):
                             else f'running from t = {self._sim.t:.6f} s')
         return response
 
-    def _on_step(self, request, response):
+    def _on_step(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
         if not self._paused:
             response.success, response.message = False, 'step only while paused'
             return response
@@ -612,7 +621,7 @@ class SimulatorNode(Node):
         return response
 
 
-def main(args=None):
-    """Run the simulator node until interrupted; exit code 2 for a bad configuration."""
+def main(args: list[str] | None = None) -> int:
+    """Run the simulator node until interrupted; exit code 2 (usage) for a bad configuration."""
     return run(SimulatorNode, (ParameterError, OSError), args,
                logger_name=interface.SIMULATOR_NODE, executor_class=EventsExecutor)
