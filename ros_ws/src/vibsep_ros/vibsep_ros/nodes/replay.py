@@ -8,14 +8,18 @@ on any rosbag2 MCAP bag: a bag directory with ``metadata.yaml`` or a single ``.m
 import argparse
 import sys
 import time
+from collections.abc import Sequence
 from pathlib import Path
+from typing import Any
 
 import rclpy
 from rclpy.duration import Duration
 from rclpy.node import Node
+from rclpy.publisher import Publisher
 from rclpy.signals import SignalHandlerOptions
-from rosgraph_msgs.msg import Clock
+from rosgraph_msgs.msg import Clock  # type: ignore[import-untyped]  # rosidl-generated: no py.typed
 
+from vibsep_core.exit_codes import EXIT_USAGE
 from vibsep_ros import interface
 from vibsep_ros.bag.qos import message_class, publisher_qos
 from vibsep_ros.bag.reader import bag_files, iter_messages, read_topics, recorded_namespace
@@ -54,8 +58,9 @@ class BagPlayer(Node):
         Publish the recorded namespace's topics under this namespace instead.
     """
 
-    def __init__(self, bag, *, rate=1.0, start=0.0, topics=None, clock_hz=0.0,
-                 namespace=None, **kwargs):
+    def __init__(self, bag: str | Path, *, rate: float = 1.0, start: float = 0.0,
+                 topics: Sequence[str] | None = None, clock_hz: float = 0.0,
+                 namespace: str | None = None, **kwargs: Any) -> None:
         super().__init__('replay', **kwargs)
         if not rate > 0:
             raise ValueError(f'rate: must be > 0 (got {rate})')
@@ -76,7 +81,7 @@ class BagPlayer(Node):
         self.start = start
         self.clock_hz = clock_hz
         old_namespace = recorded_namespace(bag)
-        self.publishers_by_topic = {}
+        self.publishers_by_topic: dict[str, Publisher] = {}
         for name in selected:
             topic = recorded[name]
             self.publishers_by_topic[name] = self.create_publisher(
@@ -86,7 +91,7 @@ class BagPlayer(Node):
             Clock, interface.CLOCK, profiles.CLOCK_QOS) if clock_hz > 0 else None
         self.published = 0
 
-    def wait_for_subscribers(self, timeout=WAIT_FOR_SUBSCRIBERS_TIMEOUT_S) -> bool:
+    def wait_for_subscribers(self, timeout: float = WAIT_FOR_SUBSCRIBERS_TIMEOUT_S) -> bool:
         """Wait until every topic to play (and ``/clock`` if published) has a subscriber;
         False on timeout."""
         publishers = [*self.publishers_by_topic.values(),
@@ -102,7 +107,8 @@ class BagPlayer(Node):
         """Play the bag once from ``start``; returns the number of messages published."""
         first_log_time = None
         wall_start = None
-        clock_period_ns = int(1e9 / self.clock_hz) if self.clock_hz > 0 else 0
+        clock = self.clock_publisher
+        clock_period_ns = int(1e9 / self.clock_hz) if clock is not None else 0
         next_clock_ns = 0
         count = 0
         for topic, log_time, data in iter_messages(self.files, self.topics):
@@ -115,11 +121,11 @@ class BagPlayer(Node):
             due = wall_start + int((log_time - first_log_time) / self.rate)
             while True:
                 now = time.monotonic_ns()
-                if clock_period_ns and now >= wall_start + next_clock_ns:
-                    self._publish_clock(first_log_time + int(next_clock_ns * self.rate))
+                if clock is not None and now >= wall_start + next_clock_ns:
+                    self._publish_clock(clock, first_log_time + int(next_clock_ns * self.rate))
                     next_clock_ns += clock_period_ns
                     continue
-                wake = min(due, wall_start + next_clock_ns) if clock_period_ns else due
+                wake = min(due, wall_start + next_clock_ns) if clock is not None else due
                 if now >= due:
                     break
                 time.sleep((wake - now) * 1e-9)
@@ -134,10 +140,11 @@ class BagPlayer(Node):
         return all(p.wait_for_all_acked(Duration(seconds=max(0.0, deadline - time.monotonic())))
                    for p in self.publishers_by_topic.values())
 
-    def _publish_clock(self, bag_time_ns: int) -> None:
+    @staticmethod
+    def _publish_clock(publisher: Publisher, bag_time_ns: int) -> None:
         message = Clock()
         message.clock.sec, message.clock.nanosec = divmod(bag_time_ns, 1_000_000_000)
-        self.clock_publisher.publish(message)
+        publisher.publish(message)
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -178,7 +185,7 @@ def run(args: argparse.Namespace) -> int:
             player.get_logger().warning('some subscribers did not acknowledge every message')
     except (ValueError, OSError) as error:
         print(f'vibsep replay: {error}', file=sys.stderr)
-        return 2
+        return EXIT_USAGE
     except KeyboardInterrupt:
         pass
     finally:
@@ -188,7 +195,8 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
-def main(argv=None) -> int:
+def main(argv: list[str] | None = None) -> int:
+    """``vibsep replay`` as a program: parse ``argv`` (default ``sys.argv[1:]``) and run it."""
     parser = argparse.ArgumentParser(prog='vibsep replay', description=__doc__)
     add_arguments(parser)
     return run(parser.parse_args(argv))
