@@ -12,10 +12,15 @@ must be uniform: a dropped or duplicated sample would shift the shaft harmonics'
 
 import dataclasses
 import math
+from collections.abc import Mapping, Sequence
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from vibsep_core import figures
+
+#: One stream's sample stamps, ns, increasing: an int64 array or a sequence of ints.
+Stamps = np.ndarray | Sequence[int]
 
 #: Largest deviation of one sample interval from the window's mean interval, as a fraction of
 #: it: stamp jitter of a measured machine passes, a dropped sample (one whole interval) does not.
@@ -77,7 +82,7 @@ class WindowFigures:
     speed_source: str
 
 
-def uniform_rate(stamps_ns, what):
+def uniform_rate(stamps_ns: ArrayLike, what: str) -> float:
     """Sample rate, Hz, of uniformly spaced stamps.
 
     Parameters
@@ -110,7 +115,7 @@ def uniform_rate(stamps_ns, what):
     return 1e9 / mean
 
 
-def last_samples(name, stamps_ns, window_s, end_ns):
+def last_samples(name: str, stamps_ns: ArrayLike, window_s: float, end_ns: int) -> tuple[slice, float]:
     """Where the last window of one sensor lies in its samples, and its rate.
 
     Parameters
@@ -148,8 +153,9 @@ def last_samples(name, stamps_ns, window_s, end_ns):
     return window, uniform_rate(stamps[window], name)
 
 
-def window_figures(stamps, accelerations, *, window_s=figures.DEFAULT_WINDOW_S,
-                   harmonics=figures.DEFAULT_HARMONICS, shaft=None, end_ns=None):
+def window_figures(stamps: Mapping[str, Stamps], accelerations: Mapping[str, ArrayLike], *,
+                   window_s: float = figures.DEFAULT_WINDOW_S, harmonics: int = figures.DEFAULT_HARMONICS,
+                   shaft: ShaftSeries | None = None, end_ns: int | None = None) -> WindowFigures:
     """Operating figures of the sensors over their last window.
 
     Parameters
@@ -220,23 +226,24 @@ class SensorWindows:
         do not cover the window.
     """
 
-    accelerations: dict
-    stamps: dict
+    accelerations: dict[str, np.ndarray]
+    stamps: dict[str, np.ndarray]
     rate: float
-    shaft_angles: dict | None
+    shaft_angles: dict[str, np.ndarray] | None
 
     @property
-    def samples(self):
+    def samples(self) -> int:
         """Samples per sensor."""
         return next(iter(self.stamps.values())).size
 
     @property
-    def end_ns(self):
+    def end_ns(self) -> int:
         """Stamp of the window's last sample (the earliest over the sensors), ns."""
         return min(int(series[-1]) for series in self.stamps.values())
 
 
-def sensor_windows(stamps, accelerations, window_s, end_ns, shaft=None):
+def sensor_windows(stamps: Mapping[str, Stamps], accelerations: Mapping[str, ArrayLike], window_s: float,
+                   end_ns: int, shaft: ShaftSeries | None = None) -> SensorWindows:
     """Cut every sensor to its last ``window_s`` up to ``end_ns``, with the shaft angle.
 
     Parameters

@@ -11,15 +11,27 @@ interpolated at the samples when it covers them (:func:`vibsep_ros.analysis.figu
 """
 
 import dataclasses
+from collections.abc import Mapping, Sequence
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from vibsep_core import diagnosis
+from vibsep_core.names import SPRING_ERROR, SPRING_WARN, UNBALANCE_WARN
+from vibsep_core.params import Params
 from vibsep_core.sensors import corner_positions
-from vibsep_ros.analysis.figures import SensorDataError, WindowTooShortError, sensor_windows
+from vibsep_ros.analysis.figures import (
+    SensorDataError,
+    ShaftSeries,
+    Stamps,
+    WindowTooShortError,
+    sensor_windows,
+)
 from vibsep_ros.interface import DEFAULT_SENSOR_NAMES
 
-OK, WARN, ERROR = 0, 1, 2
+# The levels of diagnostic_msgs/DiagnosticStatus (its byte field ``level``), so that a node
+# reports health_level's unchanged; this room imports no ROS message.
+OK, WARN, ERROR = b'\x00', b'\x01', b'\x02'
 
 
 @dataclasses.dataclass(frozen=True)
@@ -34,13 +46,14 @@ class HealthLimits:
         WARN when the two unbalance factors differ by more than this fraction of their mean.
     """
 
-    spring_warn: float = 0.85
-    spring_error: float = 0.7
-    unbalance_warn: float = 0.1
+    spring_warn: float = SPRING_WARN
+    spring_error: float = SPRING_ERROR
+    unbalance_warn: float = UNBALANCE_WARN
 
 
-def health_level(result, limits=HealthLimits()):
-    """``(level, reason)`` of a :class:`vibsep_core.diagnosis.Diagnosis`: OK, WARN or ERROR."""
+def health_level(result: diagnosis.Diagnosis, limits: HealthLimits = HealthLimits()) -> tuple[bytes, str]:
+    """``(level, reason)`` of a :class:`vibsep_core.diagnosis.Diagnosis`: :data:`OK`,
+    :data:`WARN` or :data:`ERROR` (``DiagnosticStatus`` levels) and a sentence."""
     springs = result.spring_stiffness_factors
     seen = result.observable[:4]
     weakest = int(np.argmin(np.where(seen, springs, np.inf))) if seen.any() else None
@@ -57,8 +70,11 @@ def health_level(result, limits=HealthLimits()):
     return OK, '; '.join(result.findings)
 
 
-def window_diagnosis(stamps, accelerations, params, *, shaft=None, window_s=diagnosis.MIN_WINDOW_S,
-                     end_ns=None, thresholds=None, names=DEFAULT_SENSOR_NAMES):
+def window_diagnosis(stamps: Mapping[str, Stamps], accelerations: Mapping[str, ArrayLike],
+                     params: Params, *, shaft: ShaftSeries | None = None,
+                     window_s: float = diagnosis.MIN_WINDOW_S, end_ns: int | None = None,
+                     thresholds: diagnosis.Thresholds | None = None,
+                     names: Sequence[str] = DEFAULT_SENSOR_NAMES) -> diagnosis.Diagnosis:
     """Diagnose the last window of the four corner sensors.
 
     Parameters

@@ -21,92 +21,107 @@ of their mean, otherwise OK; WARN while a stream is missing or stale.
 import concurrent.futures
 import math
 import threading
+from typing import Any
 
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from rcl_interfaces.msg import ParameterType, SetParametersResult
+import numpy as np
+from diagnostic_msgs.msg import (  # type: ignore[import-untyped]  # rosidl-generated: no py.typed
+    DiagnosticArray,
+    DiagnosticStatus,
+)
+from rcl_interfaces.msg import SetParametersResult  # type: ignore[import-untyped]  # no py.typed
 from rclpy.clock import Clock, ClockType
 from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
+from rclpy.parameter import Parameter
 
-from vibsep_core.diagnosis import MIN_WINDOW_S, DiagnosisError, Thresholds
+from vibsep_core.diagnosis import MIN_WINDOW_S, Diagnosis, DiagnosisError, Thresholds
+from vibsep_core.names import SPRING_ERROR, SPRING_WARN, UNBALANCE_WARN
 from vibsep_core.params import load_params, parse_assignment
 from vibsep_ros import interface
 from vibsep_ros.analysis.figures import SensorDataError, ShaftSeries
 from vibsep_ros.analysis.health import HealthLimits, health_level, window_diagnosis
+from vibsep_ros.common import status
 from vibsep_ros.common.intake import Intake
-from vibsep_ros.common.runtime import descriptor, run
+from vibsep_ros.common.runtime import ParameterSpec, declare_parameters, run
 from vibsep_ros.common.sources import JOINT_STATES_PER_SAMPLE, RING_MARGIN, Source, declare_source_parameters
-from vibsep_ros.interface import conversions, profiles
+from vibsep_ros.interface import profiles
 
-LEVELS = {0: DiagnosticStatus.OK, 1: DiagnosticStatus.WARN, 2: DiagnosticStatus.ERROR}
+#: The diagnosis' parameters (besides its source's, :func:`declare_source_parameters`).
+PARAMETERS = (
+    ParameterSpec('params_file', '', 'YAML parameter file of the nominal machine (empty: the '
+                  'shipped defaults).', read_only=True),
+    ParameterSpec('nominal_overrides', [''], 'KEY=VALUE overrides of the nominal machine (SI; '
+                  'vectors as a,b,c).', read_only=True),
+    ParameterSpec('window_s', MIN_WINDOW_S, 'Window of each estimate, s of samples (steady '
+                  'running).', floating=(MIN_WINDOW_S, 120.0), read_only=True),
+    ParameterSpec('period_s', 10.0, 'Wall-clock s between estimates.', floating=(1.0, 3600.0)),
+    ParameterSpec('spring_warn', SPRING_WARN, 'WARN when a spring stiffness factor is below this.',
+                  floating=(0.0, 1.0)),
+    ParameterSpec('spring_error', SPRING_ERROR, 'ERROR when a spring stiffness factor is below '
+                  'this (<= spring_warn).', floating=(0.0, 1.0)),
+    ParameterSpec('unbalance_warn', UNBALANCE_WARN, 'WARN when the unbalance factors differ by '
+                  'more than this fraction of their mean.', floating=(0.0, 10.0)),
+)
 FIXED_AT_START = ('params_file', 'nominal_overrides', 'window_s', 'max_sensor_rate', 'use_joint_states')
 
 
-def _status(name, level, message, values):
-    status = DiagnosticStatus(name=name, hardware_id='vibsep', level=level, message=message)
-    status.values = [KeyValue(key=key, value=value) for key, value in values.items()]
-    return status
+def _factors(values: np.ndarray, stds: np.ndarray, prefix: str, observable: np.ndarray,
+             message: str) -> list[DiagnosticStatus]:
+    """One ``monitor/health`` status per factor: ``<prefix>_<i>`` with factor, std, observable."""
+    return [status.status(f'{prefix}_{i + 1}', status.OK, message,
+                          {'factor': repr(float(value)), 'std': repr(float(std)),
+                           'observable': str(bool(seen)).lower()})
+            for i, (value, std, seen) in enumerate(zip(values, stds, observable, strict=True))]
 
 
-def health_array(result, end_ns):
-    """``monitor/health`` of a :class:`vibsep_core.diagnosis.Diagnosis`."""
-    statuses = []
-    for i, (value, std) in enumerate(zip(result.spring_stiffness_factors, result.spring_stiffness_factors_std,
-                                         strict=True)):
-        statuses.append(_status(f'spring_{i + 1}', DiagnosticStatus.OK, 'stiffness factor',
-                                {'factor': repr(float(value)), 'std': repr(float(std)),
-                                 'observable': str(bool(result.observable[i])).lower()}))
-    for j, (value, std) in enumerate(zip(result.unbalance_factors, result.unbalance_factors_std, strict=True)):
-        statuses.append(_status(f'shaft_{j + 1}', DiagnosticStatus.OK, 'unbalance factor',
-                                {'factor': repr(float(value)), 'std': repr(float(std)),
-                                 'observable': str(bool(result.observable[4 + j])).lower()}))
-    statuses.append(_status('findings', DiagnosticStatus.OK, '; '.join(result.findings),
-                            {'speed_rad_s': repr(result.speed_rad_s), 'residual': repr(result.residual),
-                             'window_end_ns': str(end_ns),
-                             **{f'finding_{k + 1}': text for k, text in enumerate(result.findings)}}))
-    array = DiagnosticArray(status=statuses)
-    array.header.stamp = conversions.stamp_from_ns(end_ns)
-    return array
+def health_array(result: Diagnosis, end_ns: int) -> DiagnosticArray:
+    """``monitor/health`` of a :class:`vibsep_core.diagnosis.Diagnosis`.
+
+    Parameters
+    ----------
+    result : vibsep_core.diagnosis.Diagnosis
+    end_ns : int
+        Stamp of the window's end, ns: the array's stamp.
+
+    Returns
+    -------
+    diagnostic_msgs.msg.DiagnosticArray
+        ``spring_1`` .. ``spring_4``, ``shaft_1``, ``shaft_2`` and ``findings``.
+    """
+    statuses = [
+        *_factors(result.spring_stiffness_factors, result.spring_stiffness_factors_std, 'spring',
+                  result.observable[:4], 'stiffness factor'),
+        *_factors(result.unbalance_factors, result.unbalance_factors_std, 'shaft',
+                  result.observable[4:], 'unbalance factor'),
+        status.status('findings', status.OK, '; '.join(result.findings),
+                      {'speed_rad_s': repr(result.speed_rad_s), 'residual': repr(result.residual),
+                       'window_end_ns': str(end_ns),
+                       **{f'finding_{k + 1}': text for k, text in enumerate(result.findings)}})]
+    return status.status_array(statuses, end_ns)
+
+
+def _estimate_values(result: Diagnosis) -> dict[str, str]:
+    """The ``/diagnostics`` key-values of a diagnosis: each factor with its std, the findings."""
+    values = {f'spring_{i + 1}': f'{v:.4f} +- {s:.4f}' for i, (v, s) in enumerate(
+        zip(result.spring_stiffness_factors, result.spring_stiffness_factors_std, strict=True))}
+    values.update({f'shaft_{j + 1}': f'{v:.4f} +- {s:.4f}' for j, (v, s) in enumerate(
+        zip(result.unbalance_factors, result.unbalance_factors_std, strict=True))})
+    values['findings'] = '; '.join(result.findings)
+    return values
 
 
 class DiagnosisNode(Node):
     """Spring and unbalance factors of a machine every ``period_s``, with health on /diagnostics."""
 
-    def __init__(self, **kwargs):
+    def __init__(self, **kwargs: Any) -> None:
         super().__init__(interface.DIAGNOSIS_NODE, **kwargs)
-        string, double = ParameterType.PARAMETER_STRING, ParameterType.PARAMETER_DOUBLE
-        fixed = {
-            'params_file': ('', descriptor('YAML parameter file of the nominal machine (empty: the shipped '
-                                           'defaults).', string)),
-            'nominal_overrides': ([''], descriptor('KEY=VALUE overrides of the nominal machine (SI; vectors as '
-                                                   'a,b,c).', ParameterType.PARAMETER_STRING_ARRAY)),
-            'window_s': (MIN_WINDOW_S, descriptor('Window of each estimate, s of samples (steady running).',
-                                                  double, floating=(MIN_WINDOW_S, 120.0))),
-        }
-        for name, (default, fixed_descriptor) in fixed.items():
-            fixed_descriptor.read_only = True
-            self.declare_parameter(name, default, fixed_descriptor)
-        self.declare_parameter('period_s', 10.0, descriptor(
-            'Wall-clock s between estimates.', double, floating=(1.0, 3600.0)))
-        self.declare_parameter('spring_warn', 0.85, descriptor(
-            'WARN when a spring stiffness factor is below this.', double, floating=(0.0, 1.0)))
-        self.declare_parameter('spring_error', 0.7, descriptor(
-            'ERROR when a spring stiffness factor is below this (<= spring_warn).', double, floating=(0.0, 1.0)))
-        self.declare_parameter('unbalance_warn', 0.1, descriptor(
-            'WARN when the unbalance factors differ by more than this fraction of their mean.', double,
-            floating=(0.0, 10.0)))
+        declare_parameters(self, PARAMETERS)
         declare_source_parameters(self)
         overrides = [text for text in self.get_parameter('nominal_overrides').value if text.strip()]
         self._params = load_params(self.get_parameter('params_file').value or None,
                                    dict(parse_assignment(text) for text in overrides))
-        samples = self.get_parameter('window_s').value * self.get_parameter('max_sensor_rate').value
-        capacity = math.ceil(RING_MARGIN * samples) + 16
         self._intake = Intake(self)
-        self._source = Source(self, self._intake, '', list(interface.DEFAULT_SENSOR_NAMES), capacity,
-                              math.ceil(JOINT_STATES_PER_SAMPLE * capacity),
-                              self.get_parameter('use_joint_states').value)
-        self._drain_timer = self.create_timer(self.get_parameter('drain_period').value, self._source.drain,
-                                              clock=Clock(clock_type=ClockType.STEADY_TIME))
+        self._source = self._subscribe()
         self._health_pub = self.create_publisher(DiagnosticArray, interface.MONITOR_HEALTH,
                                                  profiles.METRICS_QOS)
         self._diag_pub = self.create_publisher(DiagnosticArray, interface.DIAGNOSTICS,
@@ -114,15 +129,25 @@ class DiagnosisNode(Node):
         self._worker = concurrent.futures.ThreadPoolExecutor(max_workers=1, thread_name_prefix='diagnosis')
         self._busy = threading.Lock()
         self.estimates = 0  # diagnoses published on monitor/health
-        self._timer = self.create_timer(self.get_parameter('period_s').value, self._on_tick,
-                                        clock=Clock(clock_type=ClockType.STEADY_TIME))
+        steady = Clock(clock_type=ClockType.STEADY_TIME)
+        self._drain_timer = self.create_timer(self.get_parameter('drain_period').value, self._source.drain,
+                                              clock=steady)
+        self._timer = self.create_timer(self.get_parameter('period_s').value, self._on_tick, clock=steady)
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self.add_post_set_parameters_callback(self._after_set_parameters)
         self.get_logger().info(f'diagnosing {", ".join(interface.DEFAULT_SENSOR_NAMES)} every '
                                f'{self.get_parameter("period_s").value:g} s over '
                                f'{self.get_parameter("window_s").value:g} s')
 
-    def _on_set_parameters(self, parameters):
+    def _subscribe(self) -> Source:
+        """The four corner sensors' streams and the joint states, rings a window long."""
+        samples = self.get_parameter('window_s').value * self.get_parameter('max_sensor_rate').value
+        capacity = math.ceil(RING_MARGIN * samples) + 16
+        return Source(self, self._intake, '', list(interface.DEFAULT_SENSOR_NAMES), capacity,
+                      math.ceil(JOINT_STATES_PER_SAMPLE * capacity),
+                      self.get_parameter('use_joint_states').value)
+
+    def _on_set_parameters(self, parameters: list[Parameter]) -> SetParametersResult:
         values = {p.name: p.value for p in parameters}
         for name in FIXED_AT_START:
             if name in values:
@@ -134,19 +159,19 @@ class DiagnosisNode(Node):
                                        reason=f'spring_error: must be <= spring_warn ({error:g} > {warn:g})')
         return SetParametersResult(successful=True)
 
-    def _after_set_parameters(self, parameters):
+    def _after_set_parameters(self, parameters: list[Parameter]) -> None:
         names = {p.name for p in parameters}
         if 'period_s' in names:
             self._timer.timer_period_ns = round(1e9 * self.get_parameter('period_s').value)
         if 'drain_period' in names:
             self._drain_timer.timer_period_ns = round(1e9 * self.get_parameter('drain_period').value)
 
-    def _on_tick(self):
+    def _on_tick(self) -> None:
         """Snapshot the rings (fast, on the executor) and hand the estimate to the worker."""
         self._source.drain()
         problem = self._source.problem(self, self.get_parameter('stale_timeout').value)
         if problem is not None:
-            self._publish_status(DiagnosticStatus.WARN, problem, {})
+            self._publish_status(status.WARN, problem)
             return
         if not self._busy.acquire(blocking=False):
             self.get_logger().warning('the previous estimate is still running; skipping this one')
@@ -164,37 +189,35 @@ class DiagnosisNode(Node):
                                      self.get_parameter('window_s').value, limits)
         future.add_done_callback(lambda _: self._busy.release())
 
-    def _estimate(self, stamps, accelerations, shaft, window_s, limits):
+    def _estimate(self, stamps: dict[str, np.ndarray], accelerations: dict[str, np.ndarray],
+                  shaft: ShaftSeries | None, window_s: float, limits: HealthLimits) -> None:
         """On the worker thread: diagnose and publish (rclpy publishers are thread-safe)."""
         try:
             result = window_diagnosis(stamps, accelerations, self._params, shaft=shaft, window_s=window_s,
                                       thresholds=Thresholds())
         except (SensorDataError, DiagnosisError) as error:
-            self._publish_status(DiagnosticStatus.OK, f'no diagnosis: {error}', {})
+            self._publish_status(status.OK, f'no diagnosis: {error}')
             return
         end_ns = min(int(series[-1]) for series in stamps.values())
         self._health_pub.publish(health_array(result, end_ns))
         self.estimates += 1
         level, reason = health_level(result, limits)
-        values = {f'spring_{i + 1}': f'{v:.4f} +- {s:.4f}' for i, (v, s) in enumerate(
-            zip(result.spring_stiffness_factors, result.spring_stiffness_factors_std, strict=True))}
-        values.update({f'shaft_{j + 1}': f'{v:.4f} +- {s:.4f}' for j, (v, s) in enumerate(
-            zip(result.unbalance_factors, result.unbalance_factors_std, strict=True))})
-        values['findings'] = '; '.join(result.findings)
-        values[interface.published_count_key(interface.MONITOR_HEALTH)] = str(self.estimates)
-        self._publish_status(LEVELS[level], reason, values)
+        self._publish_status(level, reason, {
+            **_estimate_values(result),
+            interface.published_count_key(interface.MONITOR_HEALTH): str(self.estimates)})
 
-    def _publish_status(self, level, message, values):
-        self._diag_pub.publish(DiagnosticArray(status=[
-            _status(self.get_fully_qualified_name(), level, message, values)]))
+    def _publish_status(self, level: bytes, message: str, values: dict[str, str] | None = None) -> None:
+        self._diag_pub.publish(status.status_array([
+            status.status(self.get_fully_qualified_name(), level, message, values)]))
 
-    def destroy_node(self):
+    def destroy_node(self) -> None:
         self._worker.shutdown(wait=True)
         self._intake.destroy()
-        return super().destroy_node()
+        super().destroy_node()
 
 
-def main(args=None):
-    """Run the diagnosis node until interrupted; exit code 2 for a bad configuration."""
+def main(args: list[str] | None = None) -> int:
+    """Run the diagnosis node until interrupted; the process exit code
+    (:data:`vibsep_ros.common.runtime.EXIT_BAD_CONFIGURATION` for a bad configuration)."""
     return run(DiagnosisNode, (ValueError,), args, logger_name=interface.DIAGNOSIS_NODE,
                executor_class=EventsExecutor)

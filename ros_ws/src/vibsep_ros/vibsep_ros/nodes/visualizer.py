@@ -20,17 +20,20 @@ behind it).
 """
 
 import sys
+from typing import Any
 
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from rcl_interfaces.msg import ParameterType, SetParametersResult
+from diagnostic_msgs.msg import DiagnosticArray  # type: ignore[import-untyped]  # rosidl-generated: no py.typed
+from rcl_interfaces.msg import SetParametersResult  # type: ignore[import-untyped]  # no py.typed
 from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.subscription import Subscription
 
 from vibsep_core.params import ParameterError, load_params
 from vibsep_ros import interface
+from vibsep_ros.common import status
 from vibsep_ros.common.intake import Intake, drain
-from vibsep_ros.common.runtime import descriptor, run
+from vibsep_ros.common.runtime import ParameterSpec, declare_parameters, run
 from vibsep_ros.interface import profiles
-from vibsep_ros.interface.conversions import stamp_from_ns
 from vibsep_ros.viz.scene import SPECTRUM_COORDINATES, SeparatorScene, log_message
 from vibsep_ros.viz.sink import (
     SINKS,
@@ -42,6 +45,47 @@ from vibsep_ros.viz.sink import (
 )
 
 NODE_NAME = 'visualizer'
+#: The visualizer's parameters.
+PARAMETERS = (
+    ParameterSpec('sink', 'file', 'where the recording goes: ' + ', '.join(SINKS),
+                  constraints=str(SINKS)),
+    ParameterSpec('output', 'vibsep.rrd', '.rrd file written by the file sink (one already there '
+                  'is kept: the recording goes to <stem>.1.rrd ..., or its segments continue the '
+                  'numbering)'),
+    ParameterSpec('connect_url', 'rerun+http://127.0.0.1:9876/proxy',
+                  'gRPC URL of a running viewer (connect sink)'),
+    ParameterSpec('grpc_port', 9876, 'gRPC port of the serve sink', integer=(1024, 65535)),
+    ParameterSpec('web_port', 9090, 'HTTP port of the web viewer (serve sink, localhost)',
+                  integer=(1024, 65535)),
+    ParameterSpec('bind', '127.0.0.1', 'address the serve sink listens on (0.0.0.0: every network)'),
+    ParameterSpec('record_namespace', '', 'twin namespace shown (empty: the node\'s own, or '
+                  f'{interface.DEFAULT_NAMESPACE} in the root namespace)'),
+    ParameterSpec('params_file', '', 'model parameter YAML for the geometry (empty: shipped defaults)'),
+    ParameterSpec('motion_scale', 20.0, 'magnification of the frame motion in the 3D view',
+                  floating=(0.1, 1000.0)),
+    ParameterSpec('trail_length', 60, 'past positions shown per sifting point', integer=(1, 1000)),
+    ParameterSpec('spectrum_coordinate', 'auto', 'frame coordinate whose amplitude spectrum is shown '
+                  '(auto: the one that moves most at the spring points)',
+                  constraints=str(SPECTRUM_COORDINATES)),
+    ParameterSpec('spectrum_window', 2.0, 's of simulation time analysed by the spectrum',
+                  floating=(0.1, 60.0)),
+    ParameterSpec('segment_duration', 0.0, 'wall-clock s per .rrd segment of the file sink (<output '
+                  'stem>_0000.rrd ...; 0: one file)', floating=(0.0, 1e6)),
+    ParameterSpec('retain_bytes', 0, 'bytes the .rrd segments may hold: the oldest are deleted '
+                  'beyond (0: no limit; needs segment_duration)', integer=(0, 2**62)),
+    ParameterSpec('retain_duration', 0.0, 's a closed .rrd segment is kept (0: no limit; needs '
+                  'segment_duration)', floating=(0.0, 1e9)),
+    ParameterSpec('drain_period', 0.1, 'wall-clock s between two takes of the arrived messages',
+                  floating=(0.01, 1.0)),
+    # Each batch is one chunk per entity in the .rrd: 0.1 s batches made the file 2.5
+    # times the size of 0.5 s ones (chunk overhead), 0.25 s is 1.4 times.
+    ParameterSpec('batch_period', 0.25, 's of simulation time sent to Rerun in one batch (the '
+                  'delay of the live view)', floating=(0.0, 5.0)),
+    ParameterSpec('scene_period', 0.02, 's of simulation time between two drawings of the 3D '
+                  'scene (the plots keep every sample)', floating=(0.0, 1.0)),
+    ParameterSpec('diagnostics_period', 1.0, 'wall-clock s between two /diagnostics reports',
+                  floating=(0.1, 60.0)),
+)
 # Parameters read once in __init__ (the on-set callback is added after they are declared).
 FIXED_AT_START = ('sink', 'output', 'connect_url', 'grpc_port', 'web_port', 'bind',
                   'record_namespace',
@@ -60,104 +104,63 @@ SHOWN_TOPICS = {
 class Visualizer(Node):
     """Log the twin's state topics to a Rerun recording."""
 
-    def __init__(self, **kwargs):
+    def __init__(self, **kwargs: Any) -> None:
         super().__init__(NODE_NAME, **kwargs)
-        string, integer, double = (ParameterType.PARAMETER_STRING,
-                                   ParameterType.PARAMETER_INTEGER,
-                                   ParameterType.PARAMETER_DOUBLE)
-        self.declare_parameter('sink', 'file', descriptor(
-            'where the recording goes: ' + ', '.join(SINKS), string, constraints=str(SINKS)))
-        self.declare_parameter('output', 'vibsep.rrd', descriptor(
-            '.rrd file written by the file sink (one already there is kept: the recording goes '
-            'to <stem>.1.rrd ..., or its segments continue the numbering)', string))
-        self.declare_parameter('connect_url', 'rerun+http://127.0.0.1:9876/proxy', descriptor(
-            'gRPC URL of a running viewer (connect sink)', string))
-        self.declare_parameter('grpc_port', 9876, descriptor(
-            'gRPC port of the serve sink', integer, integer=(1024, 65535)))
-        self.declare_parameter('web_port', 9090, descriptor(
-            'HTTP port of the web viewer (serve sink, localhost)', integer, integer=(1024, 65535)))
-        self.declare_parameter('bind', '127.0.0.1', descriptor(
-            'address the serve sink listens on (0.0.0.0: every network)', string))
-        self.declare_parameter('record_namespace', '', descriptor(
-            'twin namespace shown (empty: the node\'s own, or '
-            f'{interface.DEFAULT_NAMESPACE} in the root namespace)', string))
-        self.declare_parameter('params_file', '', descriptor(
-            'model parameter YAML for the geometry (empty: shipped defaults)', string))
-        self.declare_parameter('motion_scale', 20.0, descriptor(
-            'magnification of the frame motion in the 3D view', double, floating=(0.1, 1000.0)))
-        self.declare_parameter('trail_length', 60, descriptor(
-            'past positions shown per sifting point', integer, integer=(1, 1000)))
-        self.declare_parameter('spectrum_coordinate', 'auto', descriptor(
-            'frame coordinate whose amplitude spectrum is shown (auto: the one that moves most '
-            'at the spring points)', string, constraints=str(SPECTRUM_COORDINATES)))
-        self.declare_parameter('spectrum_window', 2.0, descriptor(
-            's of simulation time analysed by the spectrum', double, floating=(0.1, 60.0)))
-        self.declare_parameter('segment_duration', 0.0, descriptor(
-            'wall-clock s per .rrd segment of the file sink (<output stem>_0000.rrd ...; 0: one '
-            'file)', double, floating=(0.0, 1e6)))
-        self.declare_parameter('retain_bytes', 0, descriptor(
-            'bytes the .rrd segments may hold: the oldest are deleted beyond (0: no limit; '
-            'needs segment_duration)', integer, integer=(0, 2**62)))
-        self.declare_parameter('retain_duration', 0.0, descriptor(
-            's a closed .rrd segment is kept (0: no limit; needs segment_duration)', double,
-            floating=(0.0, 1e9)))
-        self.declare_parameter('drain_period', 0.1, descriptor(
-            'wall-clock s between two takes of the arrived messages', double,
-            floating=(0.01, 1.0)))
-        # Each batch is one chunk per entity in the .rrd: 0.1 s batches made the file 2.5
-        # times the size of 0.5 s ones (chunk overhead), 0.25 s is 1.4 times.
-        self.declare_parameter('batch_period', 0.25, descriptor(
-            's of simulation time sent to Rerun in one batch (the delay of the live view)',
-            double, floating=(0.0, 5.0)))
-        self.declare_parameter('scene_period', 0.02, descriptor(
-            's of simulation time between two drawings of the 3D scene (the plots keep every '
-            'sample)', double, floating=(0.0, 1.0)))
-        self.declare_parameter('diagnostics_period', 1.0, descriptor(
-            'wall-clock s between two /diagnostics reports', double, floating=(0.1, 60.0)))
+        declare_parameters(self, PARAMETERS)
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self.add_post_set_parameters_callback(self._apply_parameters)
-
-        value = lambda name: self.get_parameter(name).value  # noqa: E731
-        namespace = value('record_namespace') or (
+        namespace = self._value('record_namespace') or (
             self.get_namespace() if self.get_namespace() != '/' else interface.DEFAULT_NAMESPACE)
         self.recording = live_recording(namespace)
-        self._segments = self._server = None
-        if value('retain_bytes') or value('retain_duration') or value('segment_duration'):
-            if value('sink') != 'file' or not value('segment_duration'):
-                raise ValueError('segment_duration, retain_bytes, retain_duration: need the '
-                                 'file sink and '
-                                 'segment_duration > 0 (segments are deleted whole)')
-            self._segments = RrdSegments(
-                self.recording, value('output'), segment_duration=value('segment_duration'),
-                retain_bytes=value('retain_bytes'), retain_duration=value('retain_duration'))
-            self.sink_description = f'writing {self._segments.segments[-1][0]} and on, ' \
-                f'{value("segment_duration"):g} s each'
-        else:
+        self._segments: RrdSegments | None = None
+        self._server = None
+        self._open_sink()
+        self.scene = self._scene()
+        self._intake = Intake(self)
+        self._shown_subscriptions: dict[str, Subscription] = {
+            relative: self._intake.subscribe(msg_type, interface.resolve(namespace, relative), qos)
+            for relative, (msg_type, qos) in SHOWN_TOPICS.items()}
+        self._shown_counts = dict.fromkeys(SHOWN_TOPICS, 0)
+        self._drain_timer = self.create_timer(self._value('drain_period'), self._drain)
+        self._diagnostics_pub = self.create_publisher(
+            DiagnosticArray, interface.DIAGNOSTICS, profiles.DIAGNOSTICS_QOS)
+        self._diagnostics_timer = self.create_timer(self._value('diagnostics_period'),
+                                                    self._publish_diagnostics)
+        self.get_logger().info(f'showing {namespace} in Rerun: {self.sink_description}')
+
+    def _value(self, name: str) -> Any:
+        return self.get_parameter(name).value
+
+    def _open_sink(self) -> None:
+        """Send the recording to its sink: rotating ``.rrd`` segments, or one of :data:`SINKS`."""
+        value = self._value
+        if not (value('retain_bytes') or value('retain_duration') or value('segment_duration')):
             self.sink_description, self._server = open_sink(
                 self.recording, value('sink'), output=str(unused_path(value('output'))),
                 connect_url=value('connect_url'), grpc_port=value('grpc_port'),
                 web_port=value('web_port'), bind=value('bind'))
-        self.scene = SeparatorScene(
+            return
+        if value('sink') != 'file' or not value('segment_duration'):
+            raise ValueError('segment_duration, retain_bytes, retain_duration: need the '
+                             'file sink and '
+                             'segment_duration > 0 (segments are deleted whole)')
+        self._segments = RrdSegments(
+            self.recording, value('output'), segment_duration=value('segment_duration'),
+            retain_bytes=value('retain_bytes'), retain_duration=value('retain_duration'))
+        self.sink_description = f'writing {self._segments.segments[-1][0]} and on, ' \
+            f'{value("segment_duration"):g} s each'
+
+    def _scene(self) -> SeparatorScene:
+        value = self._value
+        return SeparatorScene(
             self.recording, load_params(value('params_file') or None),
             motion_scale=value('motion_scale'), trail_length=value('trail_length'),
             spectrum_coordinate=value('spectrum_coordinate'),
             spectrum_window=value('spectrum_window'), scene_period=value('scene_period'),
             batch_period=value('batch_period'),
             blueprint_file=None if self._segments is None else self._segments.blueprint_path)
-        self._intake = Intake(self)
-        self._shown_subscriptions = {}
-        for relative, (msg_type, qos) in SHOWN_TOPICS.items():
-            self._shown_subscriptions[relative] = self._intake.subscribe(
-                msg_type, interface.resolve(namespace, relative), qos)
-        self._shown_counts = dict.fromkeys(SHOWN_TOPICS, 0)
-        self._drain_timer = self.create_timer(value('drain_period'), self._drain)
-        self._diagnostics_pub = self.create_publisher(
-            DiagnosticArray, interface.DIAGNOSTICS, profiles.DIAGNOSTICS_QOS)
-        self._diagnostics_timer = self.create_timer(value('diagnostics_period'),
-                                                    self._publish_diagnostics)
-        self.get_logger().info(f'showing {namespace} in Rerun: {self.sink_description}')
 
-    def _on_set_parameters(self, parameters):
+    def _on_set_parameters(self, parameters: list[Parameter]) -> SetParametersResult:
         for parameter in parameters:
             if parameter.name == 'spectrum_coordinate' and \
                     parameter.value not in SPECTRUM_COORDINATES:
@@ -187,16 +190,12 @@ class Visualizer(Node):
             self.scene.log_static()
 
     def _publish_diagnostics(self) -> None:
-        status = DiagnosticStatus(name=self.get_fully_qualified_name(), hardware_id='vibsep',
-                                  level=DiagnosticStatus.OK, message=self.sink_description)
-        status.values = [KeyValue(key='sim_time_s', value=f'{self.scene.last_time_ns * 1e-9:.3f}')]
-        status.values += [KeyValue(key=f'shown/{topic}', value=str(count))
-                          for topic, count in self._shown_counts.items()]
-        array = DiagnosticArray(status=[status])
-        array.header.stamp = stamp_from_ns(self.scene.last_time_ns)
-        self._diagnostics_pub.publish(array)
+        report = status.status(self.get_fully_qualified_name(), status.OK, self.sink_description, {
+            'sim_time_s': f'{self.scene.last_time_ns * 1e-9:.3f}',
+            **{f'shown/{topic}': str(count) for topic, count in self._shown_counts.items()}})
+        self._diagnostics_pub.publish(status.status_array([report], self.scene.last_time_ns))
 
-    def _apply_parameters(self, parameters):
+    def _apply_parameters(self, parameters: list[Parameter]) -> None:
         for parameter in parameters:
             if parameter.name == 'drain_period':
                 self._drain_timer.timer_period_ns = int(parameter.value * 1e9)
@@ -207,7 +206,7 @@ class Visualizer(Node):
             elif parameter.name == 'motion_scale':
                 self.scene.motion_scale = parameter.value
 
-    def destroy_node(self):
+    def destroy_node(self) -> None:
         """Show what is still queued, flush and close the recording, then destroy the nodes."""
         self._drain()
         # _drain sends a partial batch only when nothing arrived: the last one is sent here.
@@ -219,8 +218,9 @@ class Visualizer(Node):
         super().destroy_node()
 
 
-def main(args=None):
-    """Run the visualizer until interrupted; exit code 2 for a bad configuration."""
+def main(args: list[str] | None = None) -> int:
+    """Run the visualizer until interrupted; the process exit code
+    (:data:`vibsep_ros.common.runtime.EXIT_BAD_CONFIGURATION` for a bad configuration)."""
     return run(Visualizer, (ParameterError, ValueError, OSError), args)
 
 
