@@ -5,15 +5,10 @@ import numpy as np
 import pytest
 from numpy.testing import assert_array_equal
 
-from vibsep_core.figures import FIGURE_KEYS
 from vibsep_core.params import load_params
 from vibsep_core.sensors import corner_positions
-from vibsep_ros.analysis.health import HealthLimits
 from vibsep_ros.viz.scene import (
-    FIGURES,
     FRAME_COORDINATES,
-    SPRING_ERROR,
-    SPRING_WARN,
     spectrum_choice,
     spring_lever_arms,
     spring_points,
@@ -83,11 +78,6 @@ def test_stiffness_colour_map(factor, expected):
     assert_array_equal(stiffness_color(factor), expected)
 
 
-def test_the_colour_map_follows_the_diagnosis_limits():
-    assert (SPRING_WARN, SPRING_ERROR) == (HealthLimits().spring_warn, HealthLimits().spring_error)
+def test_the_colour_map_follows_the_limits_given():
     assert_array_equal(stiffness_color(0.9, warn=0.9, error=0.5), AMBER)
     assert_array_equal(stiffness_color(0.5, warn=0.9, error=0.5), RED)
-
-
-def test_every_figure_of_the_monitor_is_shown():
-    assert FIGURES == (*FIGURE_KEYS, 'speed_rpm')

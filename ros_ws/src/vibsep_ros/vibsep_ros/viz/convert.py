@@ -3,18 +3,21 @@
 import argparse
 import sys
 from pathlib import Path
+from typing import Any
 
 import rerun as rr
 from tqdm import tqdm
 
-from vibsep_core.params import ParameterError, load_params
+from vibsep_core.exit_codes import EXIT_USAGE
+from vibsep_core.params import ParameterError, Params, load_params
 from vibsep_ros.bag.reader import BagReadError, bag_files, iter_decoded_messages, message_count, recorded_namespace
 from vibsep_ros.viz.scene import SPECTRUM_COORDINATES, SeparatorScene, log_message
 
 APPLICATION_ID = 'vibsep'
 
 
-def convert(bag, output, *, namespace=None, params=None, progress=False, **scene_options) -> int:
+def convert(bag: str | Path, output: str | Path, *, namespace: str | None = None,
+            params: Params | None = None, progress: bool = False, **scene_options: Any) -> int:
     """Write the views of a bag's twin topics to an ``.rrd`` file.
 
     Parameters
@@ -61,7 +64,9 @@ def convert(bag, output, *, namespace=None, params=None, progress=False, **scene
     return shown
 
 
-def main(argv=None) -> int:
+def main(argv: list[str] | None = None) -> int:
+    """Entry point of ``vibsep rerun``; the exit code (:data:`vibsep_core.exit_codes.EXIT_USAGE` for
+    a bad argument or an unreadable bag)."""
     parser = argparse.ArgumentParser(prog='vibsep rerun', description=__doc__)
     parser.add_argument('bag', type=Path, help='bag directory (metadata.yaml) or .mcap file')
     parser.add_argument('-o', '--output', type=Path, default=Path('run.rrd'),
@@ -84,7 +89,7 @@ def main(argv=None) -> int:
                         spectrum_window=args.spectrum_window)
     except (BagReadError, ParameterError, ValueError, OSError) as error:
         print(f'vibsep rerun: {error}', file=sys.stderr)
-        return 2
+        return EXIT_USAGE
     print(f'{args.output}: {shown} messages from {args.bag}')
     return 0
 

@@ -28,12 +28,16 @@ trails still collect every sample.
 
 import os
 from collections import deque
+from collections.abc import Sequence
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import rerun as rr
 import rerun.blueprint as rrb
+from numpy.typing import ArrayLike
 
+from vibsep_core.names import CORNER_SIGNS, FIGURE_KEYS, SPRING_ERROR, SPRING_WARN
 from vibsep_core.params import Params
 from vibsep_core.spectrum import amplitude_spectrum
 from vibsep_ros import interface
@@ -53,11 +57,10 @@ ENTITY_PATHS = (
     *(f'plots/coordinates/{c}' for c in FRAME_COORDINATES),
     'plots/shaft/speed', 'plots/shaft/setpoint', 'plots/motor/torque', 'spectrum',
 )
-# Operating figures of monitor/metrics shown per sensor (vibsep_core.figures.FIGURE_KEYS and
-# speed_rpm, as a test checks: importing that module would cost the visualizer half a second of
-# start-up, scipy.optimize and numba), and the titles of their plots.
-FIGURES = ('stroke_mm', 'acceleration_g', 'working_angle_deg', 'lateral_mm', 'rectilinearity',
-           'speed_rpm')
+# Operating figures of monitor/metrics shown per sensor, and the titles of their plots. The keys
+# come from vibsep_core.names, not vibsep_core.figures: that module would cost the visualizer
+# half a second of start-up (scipy.optimize and numba).
+FIGURES = (*FIGURE_KEYS, 'speed_rpm')
 FIGURE_TITLES = {'stroke_mm': 'stroke (mm)', 'acceleration_g': 'acceleration (g)',
                  'working_angle_deg': 'working angle (deg)', 'lateral_mm': 'lateral motion (mm)',
                  'rectilinearity': 'rectilinearity', 'speed_rpm': 'speed (rpm)'}
@@ -86,9 +89,6 @@ HEALTHY_COLOR = np.array([40, 170, 60])
 WARN_COLOR = np.array([240, 170, 0])
 ERROR_COLOR = np.array([210, 30, 30])
 UNKNOWN_COLOR = np.array([150, 150, 150])
-# The diagnosis node's default WARN and ERROR limits of a spring factor (HealthLimits, as a test
-# checks; vibsep_ros.analysis.health would bring the diagnosis' scipy into the visualizer's start-up).
-SPRING_WARN, SPRING_ERROR = 0.85, 0.7
 # auto spectrum: another coordinate is chosen once it moves this much more than the shown one
 # (two that move alike, as x and y at beta = 45 deg, would swap at every update otherwise).
 SPECTRUM_SWITCH_MARGIN = 0.1
@@ -119,8 +119,8 @@ def spring_points(params: Params) -> np.ndarray:
     As :func:`vibsep_core.sensors.corner_positions` (a test checks), which would bring numba
     and the model into the visualizer's start-up.
     """
-    return np.array([[params.x_1, y * params.y_1, z * params.z_1]
-                     for y in (1.0, -1.0) for z in (1.0, -1.0)])
+    return np.array([[params.x_1, y * params.y_1, z * params.z_1] for y, z in CORNER_SIGNS],
+                    dtype=float)
 
 
 def spring_lever_arms(params: Params) -> np.ndarray:
@@ -134,7 +134,7 @@ def spring_lever_arms(params: Params) -> np.ndarray:
                      np.hypot(point[0], point[1])])
 
 
-def spectrum_choice(coordinates, lever_arms, current=None,
+def spectrum_choice(coordinates: ArrayLike, lever_arms: ArrayLike, current: int | None = None,
                     margin: float = SPECTRUM_SWITCH_MARGIN) -> int:
     """Index into :data:`FRAME_COORDINATES` of the coordinate that moves most.
 
@@ -165,12 +165,12 @@ def spectrum_choice(coordinates, lever_arms, current=None,
     return best
 
 
-def stamp_ns(header) -> int:
+def stamp_ns(header: Any) -> int:
     """Integer nanoseconds of a ``std_msgs/Header`` stamp."""
     return int(header.stamp.sec) * 1_000_000_000 + int(header.stamp.nanosec)
 
 
-def paper_angles(quaternion_xyzw) -> np.ndarray:
+def paper_angles(quaternion_xyzw: Sequence[float]) -> np.ndarray:
     """``(psi, theta, phi)`` of a world-frame orientation, ``R = Rx(psi) Ry(theta) Rz(phi)``.
 
     Parameters
@@ -193,7 +193,7 @@ def paper_angles(quaternion_xyzw) -> np.ndarray:
                      np.arctan2(-r[0, 1], r[0, 0])])
 
 
-def _scaled_axis_angle(quaternion_xyzw, scale: float) -> rr.RotationAxisAngle:
+def _scaled_axis_angle(quaternion_xyzw: Sequence[float], scale: float) -> rr.RotationAxisAngle:
     xyz = np.asarray(quaternion_xyzw[:3], dtype=float)
     w = float(quaternion_xyzw[3])
     norm = np.linalg.norm(xyz)
@@ -274,10 +274,11 @@ class SeparatorScene:
     :func:`spectrum_view_name`, 13), however long it runs.
     """
 
-    def __init__(self, recording: rr.RecordingStream, params: Params, *, motion_scale=20.0,
-                 trail_length=60, spectrum_coordinate='auto', spectrum_window=2.0,
-                 spectrum_period=0.5, batch_period=0.25, scene_period=0.02,
-                 blueprint_file=None):
+    def __init__(self, recording: rr.RecordingStream, params: Params, *, motion_scale: float = 20.0,
+                 trail_length: int = 60, spectrum_coordinate: str = 'auto',
+                 spectrum_window: float = 2.0, spectrum_period: float = 0.5,
+                 batch_period: float = 0.25, scene_period: float = 0.02,
+                 blueprint_file: str | os.PathLike[str] | None = None) -> None:
         if not motion_scale > 0:
             raise ValueError(f'motion_scale: must be > 0 (got {motion_scale})')
         if not trail_length >= 1:
@@ -293,31 +294,31 @@ class SeparatorScene:
         self.motion_scale = float(motion_scale)
         self._spectrum_window_ns = int(spectrum_window * 1e9)
         self._spectrum_period_ns = int(spectrum_period * 1e9)
-        self._next_spectrum_ns = None
+        self._next_spectrum_ns: int | None = None
         # (ns, the six frame coordinates) of the last spectrum_window.
-        self._history = deque()
+        self._history: deque[tuple[int, np.ndarray]] = deque()
         self._lever_arms = spring_lever_arms(params)
         # The coordinate the spectrum shows (index; None until auto has chosen one).
-        self.shown_index = None
+        self.shown_index: int | None = None
         # Latest spring colours and labels logged (None: none yet), and sensors seen.
-        self._springs = None
+        self._springs: tuple[np.ndarray, list[str]] | None = None
         self._figure_series: dict[str, str] = {}  # entity -> sensor name
-        self._trails = deque(maxlen=int(trail_length))
-        self._rest_points = None
+        self._trails: deque[np.ndarray] = deque(maxlen=int(trail_length))
+        self._rest_points: np.ndarray | None = None
         self._batch_period_ns = int(batch_period * 1e9)
         self._scene_period_ns = int(scene_period * 1e9)
         # Entity -> (times in ns, rows) not sent yet; the oldest time buffered (None: empty).
-        self._pending: dict[str, tuple[list[int], list]] = {}
-        self._batch_start_ns = None
+        self._pending: dict[str, tuple[list[int], list[Any]]] = {}
+        self._batch_start_ns: int | None = None
         # Next simulation time the 3D scene is drawn, per message kind.
-        self._next_draw_ns = {}
+        self._next_draw_ns: dict[str, int] = {}
         # Simulation time of the latest message shown, ns, and how many were shown.
         self.last_time_ns = 0
         self.shown = 0
         self.blueprint_file = None if blueprint_file is None else Path(blueprint_file)
         # Name of the spectrum view in the layout sent last (None: none sent yet), and the
         # .rbl contents of each layout built (spectrum view name -> bytes).
-        self._layout_name = None
+        self._layout_name: str | None = None
         self._saved_layouts: dict[str, bytes] = {}
         recording.set_log_time_enabled(False)
         recording.set_log_tick_enabled(False)
@@ -348,21 +349,24 @@ class SeparatorScene:
         if first or self.blueprint_file is None:
             self.recording.send_blueprint(blueprint(name))
         if self.blueprint_file is not None:
-            self._save_blueprint(name)
+            self._save_blueprint(name, self.blueprint_file)
 
-    def _save_blueprint(self, name: str) -> None:
-        """Replace :attr:`blueprint_file` with the layout of spectrum view ``name``."""
-        partial = self.blueprint_file.with_name(self.blueprint_file.name + '.partial')
+    def _save_blueprint(self, name: str, path: Path) -> None:
+        """Replace the ``.rbl`` at ``path`` (:attr:`blueprint_file`) with the layout of
+        spectrum view ``name``."""
+        partial = path.with_name(path.name + '.partial')
         contents = self._saved_layouts.get(name)
         if contents is None:
             open_recording_file(partial, 'wb').close()  # 0644, as the .rrd files
-            blueprint(name).save(rr.get_application_id(recording=self.recording), partial)
+            # A RecordingStream always has an application id (its constructor requires one).
+            blueprint(name).save(rr.get_application_id(recording=self.recording),  # type: ignore[arg-type]
+                                 partial)
             self._saved_layouts[name] = partial.read_bytes()
         else:
             with open_recording_file(partial, 'wb') as stream:
                 stream.write(contents)
         # Renamed into place: a viewer opening the .rbl never reads half of it.
-        os.replace(partial, self.blueprint_file)
+        os.replace(partial, path)
 
     def log_static(self) -> None:
         """Log the static data again (into a new ``.rrd`` segment), not the blueprint.
@@ -408,7 +412,7 @@ class SeparatorScene:
 
     # -- batching ----------------------------------------------------------------------------
 
-    def _add(self, entity: str, nanoseconds: int, row) -> None:
+    def _add(self, entity: str, nanoseconds: int, row: Any) -> None:
         times, rows = self._pending.setdefault(entity, ([], []))
         times.append(nanoseconds)
         rows.append(row)
@@ -443,7 +447,7 @@ class SeparatorScene:
 
     # -- message handlers (one per topic) ----------------------------------------------------
 
-    def on_pose(self, message) -> None:
+    def on_pose(self, message: Any) -> None:
         """``frame/pose`` (geometry_msgs/PoseStamped): frame transform and six coordinates."""
         nanoseconds = stamp_ns(message.header)
         self.last_time_ns = nanoseconds
@@ -461,7 +465,7 @@ class SeparatorScene:
         self._add_spectrum_sample(nanoseconds, coordinates)
         self._sample_done(nanoseconds)
 
-    def on_joint_states(self, message) -> None:
+    def on_joint_states(self, message: Any) -> None:
         """``shafts/joint_states``: eccentric masses, force direction, speed and torque."""
         nanoseconds = stamp_ns(message.header)
         self.last_time_ns = nanoseconds
@@ -483,12 +487,12 @@ class SeparatorScene:
             self._add('plots/motor/torque', nanoseconds, float(message.effort[0]))
         self._sample_done(nanoseconds)
 
-    def on_setpoint(self, message) -> None:
+    def on_setpoint(self, message: Any) -> None:
         """``motor/setpoint`` (std_msgs/Float64, no stamp): logged at the latest sim time."""
         self._add('plots/shaft/setpoint', self.last_time_ns, float(message.data))
         self._sample_done(self.last_time_ns)
 
-    def on_sifting_points(self, message) -> None:
+    def on_sifting_points(self, message: Any) -> None:
         """``sifting/points`` (geometry_msgs/PoseArray): points and fading trails, magnified."""
         nanoseconds = stamp_ns(message.header)
         self.last_time_ns = nanoseconds
@@ -511,7 +515,7 @@ class SeparatorScene:
             self._add('world/sifting/trails', nanoseconds, (trail, colors.astype(np.uint8)))
         self._sample_done(nanoseconds)
 
-    def on_metrics(self, message) -> None:
+    def on_metrics(self, message: Any) -> None:
         """``monitor/metrics`` (DiagnosticArray): each sensor's operating figures, one series each.
 
         The spreads' status is not a sensor and not shown; a value that is not a number is left
@@ -535,11 +539,13 @@ class SeparatorScene:
     def _log_series_name(self, entity: str, sensor: str) -> None:
         self.recording.log(entity, rr.SeriesLines(names=sensor), static=True)
 
-    def on_health(self, message) -> None:
+    def on_health(self, message: Any) -> None:
         """``monitor/health`` (DiagnosticArray): the springs coloured and labelled by factor."""
         statuses = {status.name: {item.key: item.value for item in status.values}
                     for status in message.status}
-        factors, stds, observable = [], [], []
+        factors: list[float] = []
+        stds: list[float] = []
+        observable: list[bool] = []
         for index in range(1, 5):
             values = statuses.get(f'spring_{index}', {})
             factor, std = _number(values.get('factor')), _number(values.get('std'))
@@ -550,7 +556,8 @@ class SeparatorScene:
         self._set_springs(nanoseconds, factors, stds, observable)
         self._sample_done(nanoseconds)
 
-    def _set_springs(self, nanoseconds, factors, stds, observable) -> None:
+    def _set_springs(self, nanoseconds: int, factors: Sequence[float], stds: Sequence[float],
+                     observable: Sequence[bool]) -> None:
         colors, labels = [], []
         for index, (factor, std, seen) in enumerate(zip(factors, stds, observable, strict=True),
                                                     1):
@@ -602,15 +609,17 @@ class SeparatorScene:
             result.amplitude, abscissa=result.frequency_hz))
 
 
-def _number(text) -> float | None:
+def _number(text: str | None) -> float | None:
     """A message's number (``repr`` of a float, or ``nan``); None when absent or not a number."""
+    if text is None:
+        return None
     try:
         return float(text)
-    except (TypeError, ValueError):
+    except ValueError:
         return None
 
 
-def _columns(entity: str, rows: list):
+def _columns(entity: str, rows: list[Any]) -> Any:
     """The component columns of one entity's buffered rows (see the handlers)."""
     if entity == 'world/frame':
         return rr.Transform3D.columns(translation=np.array([r[0] for r in rows]),
@@ -633,7 +642,7 @@ def _columns(entity: str, rows: list):
     return rr.Scalars.columns(scalars=np.array(rows, dtype=float))
 
 
-def log_message(scene: SeparatorScene, relative_topic: str, message) -> bool:
+def log_message(scene: SeparatorScene, relative_topic: str, message: Any) -> bool:
     """Dispatch a message by its topic relative to the twin's namespace; False if not shown."""
     handler = {
         interface.FRAME_POSE: scene.on_pose,

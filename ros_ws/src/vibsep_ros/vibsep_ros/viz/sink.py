@@ -8,6 +8,7 @@ import socket
 import subprocess
 import time
 from pathlib import Path
+from typing import Any
 
 import rerun as rr
 
@@ -28,7 +29,8 @@ def live_recording(namespace: str) -> rr.RecordingStream:
 
 
 def open_sink(recording: rr.RecordingStream, sink: str, *, output: str, connect_url: str,
-              grpc_port: int, web_port: int, bind: str = '127.0.0.1'):
+              grpc_port: int, web_port: int,
+              bind: str = '127.0.0.1') -> tuple[str, subprocess.Popen[bytes] | None]:
     """Send a recording to one of :data:`SINKS`.
 
     Parameters
@@ -81,7 +83,7 @@ def open_sink(recording: rr.RecordingStream, sink: str, *, output: str, connect_
 
 
 def start_server(bind: str, grpc_port: int, web_port: int,
-                 timeout: float = SERVER_START_S) -> subprocess.Popen:
+                 timeout: float = SERVER_START_S) -> subprocess.Popen[bytes]:
     """Start ``rerun --serve-web`` listening on ``bind``; returns once it accepts connections.
 
     The SDK's ``serve_grpc`` and ``serve_web_viewer`` (rerun-sdk 0.41) listen on every
@@ -100,7 +102,8 @@ def start_server(bind: str, grpc_port: int, web_port: int,
     deadline = time.monotonic() + timeout
     while True:
         if server.poll() is not None:
-            reason = server.stderr.read().decode(errors='replace').strip().splitlines()
+            error = server.stderr.read() if server.stderr is not None else b''
+            reason = error.decode(errors='replace').strip().splitlines()
             raise OSError(f'serve sink: rerun --serve-web on {bind}:{grpc_port} exited '
                           f'({reason[-1] if reason else f"code {server.returncode}"})')
         try:
@@ -114,7 +117,7 @@ def start_server(bind: str, grpc_port: int, web_port: int,
             time.sleep(0.05)  # polling a port: nothing to wait on
 
 
-def unused_path(path) -> Path:
+def unused_path(path: str | os.PathLike[str]) -> Path:
     """``path``, or if a non-empty file is there, the first free ``<stem>.<n><suffix>`` beside it.
 
     A live recording started again with the same output (a restarted visualizer) must not
@@ -128,7 +131,7 @@ def unused_path(path) -> Path:
     return candidate
 
 
-def _save(recording: rr.RecordingStream, path) -> None:
+def _save(recording: rr.RecordingStream, path: str | Path) -> None:
     """``recording.save(path)`` into a file created 0644 (the SDK's would follow the umask)."""
     open_recording_file(path, 'wb').close()
     recording.save(path)
@@ -193,8 +196,8 @@ class RrdSegments:
         On a non-positive segment duration or a negative limit.
     """
 
-    def __init__(self, recording: rr.RecordingStream, output, *, segment_duration: float,
-                 retain_bytes: int = 0, retain_duration: float = 0.0):
+    def __init__(self, recording: rr.RecordingStream, output: str | os.PathLike[str], *,
+                 segment_duration: float, retain_bytes: int = 0, retain_duration: float = 0.0) -> None:
         if not segment_duration > 0:
             raise ValueError(f'segment_duration: must be > 0 s (got {segment_duration})')
         if retain_bytes < 0 or not retain_duration >= 0:
@@ -207,7 +210,7 @@ class RrdSegments:
         self._retain_bytes = int(retain_bytes)
         self._retain_s = float(retain_duration)
         # [path, monotonic time it was closed (None: open)], oldest first.
-        self.segments: list[list] = []
+        self.segments: list[list[Any]] = []
         pattern = re.compile(rf'{re.escape(self._output.stem)}_(\d{{4,}})'
                              rf'{re.escape(self._output.suffix)}')
         earlier = sorted((int(match.group(1)), path) for path in self._output.parent.glob('*')
