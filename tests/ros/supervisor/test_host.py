@@ -8,6 +8,7 @@ from ament_index_python.packages import get_package_prefix
 from vibsep_ros.supervisor import main as supervisor
 from vibsep_ros.supervisor.group import restart_arguments, restart_command
 from vibsep_ros.supervisor.host import NODES, parse
+from vibsep_ros.supervisor.identity import NodeIdentity
 
 EXECUTABLES = Path(get_package_prefix('vibsep_ros')) / 'lib' / 'vibsep_ros'
 
@@ -31,7 +32,9 @@ def test_parse_refuses_what_is_not_a_list_of_hosted_nodes(argv, message):
 
 
 def commands(*argv):
-    return supervisor.node_commands(supervisor.parse_args(list(argv)), EXECUTABLES, Path('/out'))
+    """``[(name, argv)]`` of the nodes ``twin.sh ARGV`` starts, in start order."""
+    return [(identity.name, node_argv) for identity, node_argv in supervisor.node_commands(
+        supervisor.parse_args(list(argv)), EXECUTABLES, Path('/out'))]
 
 
 def test_shared_puts_each_twins_readers_in_one_host_started_first():
@@ -62,7 +65,7 @@ def test_shared_leaves_out_disabled_nodes_and_needs_two_to_host():
 
 def test_a_host_is_stopped_with_the_recorders_last():
     assert 'host' in supervisor.RECORDERS
-    assert not supervisor.is_late('host_3')
+    assert not supervisor.is_late(NodeIdentity('host', 3))
 
 
 def test_a_restarted_host_gives_each_node_it_holds_its_own_restart_arguments():

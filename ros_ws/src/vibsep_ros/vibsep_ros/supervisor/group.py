@@ -20,11 +20,14 @@ back), the recorders see the stamps go back and the logger reports the silence.
 """
 
 import math
+from collections.abc import Callable, Iterable, Mapping, Sequence
+from typing import Any
 
 import rclpy
 import yaml
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from rcl_interfaces.msg import ParameterEvent
+from diagnostic_msgs.msg import DiagnosticArray  # type: ignore[import-untyped]  # rosidl-generated: no py.typed
+from rcl_interfaces.msg import ParameterEvent  # type: ignore[import-untyped]  # no py.typed
+from rclpy.context import Context
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import parameter_value_to_python
@@ -32,11 +35,12 @@ from rclpy.qos import qos_profile_parameter_events
 from rclpy.signals import SignalHandlerOptions
 
 from vibsep_ros import interface
+from vibsep_ros.common import status
 from vibsep_ros.interface import profiles
 from vibsep_ros.supervisor.host import NODES as HOSTED_NODES, with_node_arguments
-from vibsep_ros.supervisor.respawn import Backoff
+from vibsep_ros.supervisor.identity import NodeIdentity
+from vibsep_ros.supervisor.respawn import Backoff, RespawnSettings
 
-EXIT_BAD_CONFIGURATION = 2  # vibsep_ros.common.runtime's: a restart cannot fix a configuration
 # Nodes kept as a pre-imported standby process with its DDS participant discovered already
 # (vibsep_ros.supervisor.standby): the simulator, whose absence stops every stream of the twin, and the
 # logger, whose absence is a hole in the bag. Their restart then takes a fraction of a second
@@ -52,31 +56,32 @@ class Respawner:
     Parameters
     ----------
     settings : vibsep_ros.supervisor.respawn.RespawnSettings
-    names : iterable of str
-        Supervised node names (``simulator``, ``motor``, ... with ``_<n>`` in a fleet).
+    names : iterable of NodeIdentity
+        The supervised nodes.
     """
 
-    def __init__(self, settings, names):
+    def __init__(self, settings: RespawnSettings, names: Iterable[NodeIdentity]) -> None:
         self.backoff = {name: Backoff(settings) for name in names}
-        self.due = {}  # name -> wall time of its pending restart
-        self.last_exit = {}  # name -> exit code of its last death
+        self.due: dict[NodeIdentity, float] = {}  # wall time of each pending restart
+        self.last_exit: dict[NodeIdentity, int] = {}  # exit code of each node's last death
 
-    def started(self, name, now):
+    def started(self, name: NodeIdentity, now: float) -> None:
+        """Node ``name`` was (re)started at wall-clock time ``now`` (s)."""
         self.due.pop(name, None)
         self.backoff[name].started(now)
 
-    def died(self, name, code, now):
+    def died(self, name: NodeIdentity, code: int, now: float) -> float:
         """Schedule the restart of ``name``; returns its delay, s."""
         self.last_exit[name] = code
         delay = self.backoff[name].died(now)
         self.due[name] = now + delay
         return delay
 
-    def ready(self, now):
-        """Names whose restart is due at ``now``."""
+    def ready(self, now: float) -> list[NodeIdentity]:
+        """The nodes whose restart is due at ``now``."""
         return [name for name, at in self.due.items() if at <= now]
 
-    def values(self, name, now, pid):
+    def values(self, name: NodeIdentity, now: float, pid: int | None) -> dict[str, str]:
         """Diagnostics key-values of node ``name`` (``pid`` None while it is down)."""
         backoff = self.backoff[name]
         values = {'state': 'running' if pid is not None else 'restarting',
@@ -89,13 +94,14 @@ class Respawner:
         return values
 
 
-def _argument_value(value) -> str:
+def _argument_value(value: object) -> str:
     """``value`` as a ``-p name:=value`` argument reads it back (YAML, one line)."""
     return yaml.safe_dump(value, default_flow_style=True, width=math.inf).removesuffix(
         '\n...\n').strip()
 
 
-def restart_arguments(base_name, in_force, changed=None):
+def restart_arguments(base_name: str, in_force: Mapping[str, float],
+                      changed: Mapping[str, object] | None = None) -> list[str]:
     """Extra ``--ros-args`` of the restart of a node (its base name, no fleet suffix).
 
     Parameters
@@ -121,7 +127,8 @@ def restart_arguments(base_name, in_force, changed=None):
     return extra
 
 
-def restart_command(base_name, command, in_force, changed):
+def restart_command(base_name: str, command: Sequence[str], in_force: Mapping[str, float],
+                    changed: Mapping[str, Mapping[str, object]]) -> tuple[list[str], list[str]]:
     """The command that restarts node ``base_name`` (``host`` for a ``--shared`` host).
 
     Parameters
@@ -155,12 +162,12 @@ def restart_command(base_name, command, in_force, changed):
 class TwinWatch:
     """The supervisor's node in one twin's namespace."""
 
-    def __init__(self, namespace, context):
+    def __init__(self, namespace: str, context: Context) -> None:
         self.namespace = namespace
         self.node = Node(interface.SUPERVISOR_NODE, namespace=namespace, context=context,
                          start_parameter_services=False)
-        self.in_force = {}  # topic -> newest value
-        self.changed = {}  # node base name -> {parameter: value} set at run time
+        self.in_force: dict[str, float] = {}  # topic -> newest value
+        self.changed: dict[str, dict[str, Any]] = {}  # node base name -> {parameter: value} set at run time
         self.diagnostics = self.node.create_publisher(
             DiagnosticArray, interface.DIAGNOSTICS, profiles.DIAGNOSTICS_QOS)
         for topic in (interface.SPEED_CMD_IN_FORCE, interface.SETPOINT):
@@ -169,7 +176,7 @@ class TwinWatch:
         self.node.create_subscription(ParameterEvent, '/parameter_events',
                                       self._on_parameter_event, qos_profile_parameter_events)
 
-    def _on_parameter_event(self, event):
+    def _on_parameter_event(self, event: ParameterEvent) -> None:
         prefix = self.namespace.rstrip('/') + '/'
         base_name = event.node.removeprefix(prefix)
         if event.node.startswith(prefix) and '/' not in base_name and event.changed_parameters:
@@ -177,30 +184,27 @@ class TwinWatch:
             for parameter in event.changed_parameters:
                 kept[parameter.name] = parameter_value_to_python(parameter.value)
 
-    def _keeper(self, topic):
-        def keep(message):
+    def _keeper(self, topic: str) -> Callable[[Any], None]:
+        def keep(message: Any) -> None:
             self.in_force[topic] = message.data
         return keep
 
-    def publish(self, nodes):
+    def publish(self, nodes: Mapping[str, Mapping[str, str]]) -> None:
         """Publish the status of this twin's supervised nodes: ``{name: key-values}``."""
         down = sorted(name for name, values in nodes.items() if values['state'] != 'running')
         restarts = {name: int(values['restarts']) for name, values in nodes.items()}
-        status = DiagnosticStatus(
-            name=self.node.get_fully_qualified_name(), hardware_id='vibsep',
-            level=DiagnosticStatus.WARN if down else DiagnosticStatus.OK,
-            message=(f'restarting {", ".join(down)}' if down else 'all nodes running') + (
-                '; restarts: ' + ', '.join(f'{n} {c}' for n, c in restarts.items() if c)
-                if any(restarts.values()) else ''))
-        status.values = [KeyValue(key=f'{name} {key}', value=value)
-                         for name, values in nodes.items() for key, value in values.items()]
-        self.diagnostics.publish(DiagnosticArray(status=[status]))
+        message = (f'restarting {", ".join(down)}' if down else 'all nodes running') + (
+            '; restarts: ' + ', '.join(f'{n} {c}' for n, c in restarts.items() if c)
+            if any(restarts.values()) else '')
+        self.diagnostics.publish(status.status_array([status.status(
+            self.node.get_fully_qualified_name(), status.WARN if down else status.OK, message,
+            {f'{name} {key}': value for name, values in nodes.items() for key, value in values.items()})]))
 
 
 class SupervisorReporter:
     """The supervisor's ROS participant: one :class:`TwinWatch` per twin namespace."""
 
-    def __init__(self, namespaces):
+    def __init__(self, namespaces: Iterable[str]) -> None:
         self.context = rclpy.Context()
         # The supervisor handles its signals itself.
         rclpy.init(context=self.context, signal_handler_options=SignalHandlerOptions.NO)
@@ -209,11 +213,12 @@ class SupervisorReporter:
         for twin in self.twins.values():
             self.executor.add_node(twin.node)
 
-    def spin(self, seconds):
+    def spin(self, seconds: float) -> None:
         """Take the drive topics' messages for up to ``seconds``."""
         self.executor.spin_once(timeout_sec=seconds)
 
-    def close(self):
+    def close(self) -> None:
+        """Destroy the twins' nodes and shut this participant's context down."""
         for twin in self.twins.values():
             self.executor.remove_node(twin.node)
             twin.node.destroy_node()

@@ -19,6 +19,7 @@ configuration of any exits 2, as its own process would.
 
 import importlib
 import sys
+from collections.abc import Mapping, Sequence
 
 import rclpy.logging
 
@@ -32,7 +33,7 @@ NODES = {
 NODE_FLAG = '--node'
 
 
-def parse(argv):
+def parse(argv: Sequence[str]) -> list[tuple[str, list[str]]]:
     """``[(node name, its ROS arguments)]`` from ``--node NAME ARGS... --node NAME ARGS...``.
 
     Raises
@@ -42,7 +43,7 @@ def parse(argv):
     """
     if not argv or argv[0] != NODE_FLAG:
         raise ValueError(f'arguments: must start with {NODE_FLAG} NAME (got {argv[:1]})')
-    specs = []
+    specs: list[list[str]] = []
     for token in argv:
         if token == NODE_FLAG:
             specs.append([])
@@ -57,7 +58,7 @@ def parse(argv):
     return nodes
 
 
-def with_node_arguments(argv, extra):
+def with_node_arguments(argv: Sequence[str], extra: Mapping[str, Sequence[str]]) -> list[str]:
     """A host's command ``argv`` (its executable first) with ``extra[name]`` added to node
     ``name``'s ROS arguments (a restarted host's ``-p`` for each node it holds)."""
     executable, *rest = argv
@@ -67,7 +68,8 @@ def with_node_arguments(argv, extra):
     return command
 
 
-def main(args=None):
+def main(args: list[str] | None = None) -> int:
+    """Run the nodes of ``args`` (default the command line) in this process; the exit code."""
     # Imported here: the supervisor imports NODES, and its start-up is on the first pose's path.
     from rclpy.experimental import EventsExecutor
 

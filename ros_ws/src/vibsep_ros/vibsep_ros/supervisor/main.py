@@ -35,13 +35,16 @@ nodes can equally be started by ``ros2 run vibsep_ros simulator`` and ``ros2 run
 import argparse
 import dataclasses
 import datetime
+import functools
 import json
 import os
 import signal
 import subprocess
 import sys
 import time
+from collections.abc import Callable, Iterable, Sequence
 from pathlib import Path
+from types import FrameType
 
 import rclpy
 from ament_index_python.packages import get_package_prefix, get_package_share_directory
@@ -49,18 +52,17 @@ from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 
+from vibsep_core.exit_codes import EXIT_USAGE
 from vibsep_core.processes import stop_with_parent
 from vibsep_ros import interface
 from vibsep_ros.interface import profiles
-from vibsep_ros.supervisor.group import (
-    EXIT_BAD_CONFIGURATION,
-    STANDBY_NODES,
-    Respawner,
-    SupervisorReporter,
-    restart_command,
-)
+from vibsep_ros.supervisor.group import STANDBY_NODES, Respawner, SupervisorReporter, restart_command
 from vibsep_ros.supervisor.host import NODE_FLAG, NODES as HOSTED_NODES
-from vibsep_ros.supervisor.respawn import settings_from_params_file
+from vibsep_ros.supervisor.identity import NodeIdentity, Twin
+from vibsep_ros.supervisor.respawn import RespawnSettings, settings_from_params_file
+
+#: A node to start: who it is and its command line.
+NodeCommand = tuple[NodeIdentity, list[str]]
 
 PACKAGE = 'vibsep_ros'
 REPORT_PERIOD_S = 1.0  # wall-clock s between the supervisor's /diagnostics with --respawn
@@ -68,12 +70,12 @@ STOP_GRACE_S = 10.0
 POLL_S = 0.1
 
 
-def report(text):
+def report(text: str) -> None:
     """Tell the user what the supervisor does (stderr, one line)."""
     print(f'twin: {text}', file=sys.stderr, flush=True)
 
 
-def parse_args(argv=None):
+def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
     """Parse the command line of ``twin.sh``."""
     parser = argparse.ArgumentParser(
         prog='twin.sh', description='Run the vibsep live twin (simulator, motor drive and, when '
@@ -152,12 +154,13 @@ LATE_NODES = ('visualizer', 'monitor', 'diagnosis')
 LATE_START_WAIT_S = 30.0
 
 
-def is_late(name):
-    """True for a node (``name`` or ``name_<twin number>``) started after the first poses."""
-    return name in LATE_NODES or name.rsplit('_', 1)[0] in LATE_NODES
+def is_late(identity: NodeIdentity) -> bool:
+    """True for a node started after the first poses."""
+    return identity.kind in LATE_NODES
 
 
-def wait_for_first_poses(namespaces, timeout_s, keep_waiting):
+def wait_for_first_poses(namespaces: Iterable[str], timeout_s: float,
+                         keep_waiting: Callable[[], bool]) -> set[str]:
     """Wait until each twin's ``frame/pose`` has carried a message.
 
     Parameters
@@ -182,9 +185,9 @@ def wait_for_first_poses(namespaces, timeout_s, keep_waiting):
                 start_parameter_services=False, enable_rosout=False)
     try:
         message_type, qos = profiles.TOPICS[interface.FRAME_POSE]
-        for namespace in namespaces:
+        for namespace in tuple(waiting):
             node.create_subscription(message_type, interface.resolve(namespace, interface.FRAME_POSE),
-                                     lambda _, namespace=namespace: waiting.discard(namespace), qos)
+                                     functools.partial(_pose_seen, waiting, namespace), qos)
         executor.add_node(node)
         deadline = time.monotonic() + timeout_s
         while waiting and keep_waiting() and time.monotonic() < deadline:
@@ -196,40 +199,44 @@ def wait_for_first_poses(namespaces, timeout_s, keep_waiting):
         rclpy.try_shutdown(context=context)
 
 
-def fleet(args, out_dir):
-    """``(name suffix, namespace, recordings directory, publishes /clock)`` of each twin."""
+def _pose_seen(waiting: set[str], namespace: str, _message: object) -> None:
+    waiting.discard(namespace)
+
+
+def fleet(args: argparse.Namespace, out_dir: Path) -> list[Twin]:
+    """The twins of the command line: one, or ``--fleet N`` numbered 1 .. N."""
     if args.fleet == 1:
-        return [('', args.namespace, out_dir, not args.no_clock)]
-    return [(f'_{index}', f'{args.namespace.rstrip("/")}_{index}',
-             out_dir / f'{args.namespace.strip("/").replace("/", "_")}_{index}',
-             index == 1 and not args.no_clock) for index in range(1, args.fleet + 1)]
+        return [Twin(None, args.namespace, out_dir, not args.no_clock)]
+    return [Twin(index, f'{args.namespace.rstrip("/")}_{index}',
+                 out_dir / f'{args.namespace.strip("/").replace("/", "_")}_{index}',
+                 index == 1 and not args.no_clock) for index in range(1, args.fleet + 1)]
 
 
-def node_commands(args, executables_dir, out_dir):
+def node_commands(args: argparse.Namespace, executables_dir: Path, out_dir: Path) -> list[NodeCommand]:
     """The command line of each node to start, in start order (recorders first).
 
     Returns
     -------
-    list of (str, list of str)
-        ``(name, argv)`` for the nodes whose executables are installed; with ``--fleet`` the
-        names end in ``_<twin number>``.
+    list of (NodeIdentity, list of str)
+        ``(identity, argv)`` for the nodes whose executables are installed; with ``--fleet``
+        each twin's nodes carry its number.
     """
-    nodes = []
-    for suffix, namespace, twin_dir, clock in fleet(args, out_dir):
-        nodes += [(name + suffix, argv) for name, argv in
-                  _twin_commands(args, executables_dir, namespace, twin_dir, clock)]
-    return nodes
+    return [(twin.node(kind), argv) for twin in fleet(args, out_dir)
+            for kind, argv in _twin_commands(args, executables_dir, twin)]
 
 
-def _params_file(args):
+def _params_file(args: argparse.Namespace) -> str:
     return args.params_file or str(
         Path(get_package_share_directory(PACKAGE)) / 'config' / 'twin.yaml')
 
 
-def _twin_commands(args, executables_dir, namespace, out_dir, clock):
+def _twin_commands(args: argparse.Namespace, executables_dir: Path,
+                   twin: Twin) -> list[tuple[str, list[str]]]:
+    """``(node kind, argv)`` of one twin's nodes, in start order."""
+    namespace, out_dir, clock = twin.namespace, twin.out_dir, twin.publishes_clock
     params_file = _params_file(args)
     common = ['--ros-args', '-r', f'__ns:={namespace}', '--params-file', params_file]
-    nodes = []
+    nodes: list[tuple[str, list[str]]] = []
     # Recorders (the logger helper's executables), started when installed and not disabled.
     recorders = [
         ('logger', args.no_log, [f'output:={out_dir / "bag"}']),
@@ -259,7 +266,7 @@ def _twin_commands(args, executables_dir, namespace, out_dir, clock):
     return _hosted(executables_dir, nodes) if args.shared else nodes
 
 
-def _hosted(executables_dir, nodes):
+def _hosted(executables_dir: Path, nodes: list[tuple[str, list[str]]]) -> list[tuple[str, list[str]]]:
     """``nodes`` with those a host can hold merged into one ``host`` process, started first."""
     hosted = [(name, argv) for name, argv in nodes if name in HOSTED_NODES]
     if len(hosted) < 2:
@@ -273,54 +280,53 @@ def _hosted(executables_dir, nodes):
 class Group:
     """Child processes started, watched and stopped together."""
 
-    def __init__(self):
-        self.children = []  # (name, Popen) in start order
-        self.stop_requested = None
+    def __init__(self) -> None:
+        self.children: list[tuple[NodeIdentity, subprocess.Popen[bytes]]] = []  # in start order
+        self.stop_requested: str | None = None
 
-    def start(self, name, argv, env):
-        self.children.append((name, subprocess.Popen(
+    def start(self, identity: NodeIdentity, argv: list[str], env: dict[str, str]) -> None:
+        """Start node ``identity`` as ``argv`` in a session of its own."""
+        self.children.append((identity, subprocess.Popen(
             argv, env=env, start_new_session=True, preexec_fn=stop_with_parent)))
-        report(f'started {name} (pid {self.children[-1][1].pid})')
+        report(f'started {identity.name} (pid {self.children[-1][1].pid})')
 
-    def request_stop(self, reason):
+    def request_stop(self, reason: str) -> None:
+        """Ask the supervisor to stop the group, for ``reason`` (the first one asked wins)."""
         if self.stop_requested is None:
             self.stop_requested = reason
 
-    def adopt(self, name, process):
-        """Supervise the already running ``process`` as child ``name`` (a standby taking over)."""
-        self.children.append((name, process))
-        report(f'started {name} (pid {process.pid}) from its standby')
+    def adopt(self, identity: NodeIdentity, process: subprocess.Popen[bytes]) -> None:
+        """Supervise the already running ``process`` as node ``identity`` (a standby taking over)."""
+        self.children.append((identity, process))
+        report(f'started {identity.name} (pid {process.pid}) from its standby')
 
-    def remove(self, name):
-        """Forget the (exited) child ``name``."""
-        self.children = [child for child in self.children if child[0] != name]
+    def remove(self, identity: NodeIdentity) -> None:
+        """Forget the (exited) child ``identity``."""
+        self.children = [child for child in self.children if child[0] != identity]
 
-    def pid(self, name):
-        """Pid of the running child ``name``, None if it is not running."""
-        return next((p.pid for n, p in self.children if n == name and p.poll() is None), None)
+    def pid(self, identity: NodeIdentity) -> int | None:
+        """Pid of the running child ``identity``, None if it is not running."""
+        return next((p.pid for n, p in self.children if n == identity and p.poll() is None), None)
 
-    def first_exited(self):
-        """``(name, returncode)`` of a child that has exited, else ``None``."""
-        for name, process in self.children:
+    def first_exited(self) -> tuple[NodeIdentity, int] | None:
+        """``(identity, returncode)`` of a child that has exited, else ``None``."""
+        for identity, process in self.children:
             if process.poll() is not None:
-                return name, process.returncode
+                return identity, process.returncode
         return None
 
-    def stop(self):
+    def stop(self) -> bool:
         """Stop the nodes before the recorders; return True if all stopped cleanly."""
         clean = True
-        def recorder(child):
-            return child[0].rsplit('_', 1)[0] in RECORDERS or child[0] in RECORDERS
-
-        order = [c for c in self.children if not recorder(c)]
-        order += [c for c in self.children if recorder(c)]
-        for name, process in order:
+        order = [c for c in self.children if c[0].kind not in RECORDERS]
+        order += [c for c in self.children if c[0].kind in RECORDERS]
+        for identity, process in order:
             if process.poll() is None:
-                clean &= self._stop_one(name, process)
+                clean &= self._stop_one(identity.name, process)
         return clean
 
     @staticmethod
-    def _stop_one(name, process):
+    def _stop_one(name: str, process: subprocess.Popen[bytes]) -> bool:
         for sig, grace in ((signal.SIGINT, STOP_GRACE_S), (signal.SIGTERM, 3.0),
                            (signal.SIGKILL, 3.0)):
             try:
@@ -342,84 +348,90 @@ class Group:
 class _Respawning:
     """``--respawn``: restart dead nodes (:mod:`vibsep_ros.supervisor.group`), report them."""
 
-    def __init__(self, args, settings, commands, group, env):
-        self.args, self.commands, self.group, self.env = args, commands, group, env
+    def __init__(self, twins: Sequence[Twin], settings: RespawnSettings,
+                 commands: dict[NodeIdentity, list[str]], group: Group, env: dict[str, str]) -> None:
+        self.commands, self.group, self.env = commands, group, env
+        self.namespaces = {twin.number: twin.namespace for twin in twins}
         self.respawner = Respawner(settings, commands)
         now = time.monotonic()
-        for name in commands:
-            self.respawner.started(name, now)
-        self.reporter = SupervisorReporter([twin[1] for twin in fleet(args, Path())])
-        self.standbys = {}  # name -> process waiting to become that node (vibsep_ros.supervisor.standby)
-        for name in commands:
-            self.start_standby(name)
+        for identity in commands:
+            self.respawner.started(identity, now)
+        self.reporter = SupervisorReporter(self.namespaces.values())
+        # Processes waiting to become their node (vibsep_ros.supervisor.standby).
+        self.standbys: dict[NodeIdentity, subprocess.Popen[bytes]] = {}
+        for identity in commands:
+            self.start_standby(identity)
         self.next_report = now
         report(f'respawn on: a node that dies is restarted after {settings.initial_delay:g} s, '
                f'doubling to at most {settings.max_delay:g} s while it keeps dying within '
                f'{settings.stable_period:g} s of its start')
 
-    def twin_of(self, name):
-        """``(base name, namespace)`` of node ``name``."""
-        if self.args.fleet == 1:
-            return name, self.args.namespace
-        base, index = name.rsplit('_', 1)
-        return base, f'{self.args.namespace.rstrip("/")}_{index}'
-
-    def start_standby(self, name):
-        if self.twin_of(name)[0] in STANDBY_NODES:
-            self.standbys[name] = subprocess.Popen(
-                [sys.executable, '-m', 'vibsep_ros.supervisor.standby', self.twin_of(name)[0]],
+    def start_standby(self, identity: NodeIdentity) -> None:
+        """Start the standby of node ``identity`` if it is one of :data:`STANDBY_NODES`."""
+        if identity.kind in STANDBY_NODES:
+            self.standbys[identity] = subprocess.Popen(
+                [sys.executable, '-m', 'vibsep_ros.supervisor.standby', identity.kind],
                 env=self.env, stdin=subprocess.PIPE, start_new_session=True,
                 preexec_fn=stop_with_parent)
 
-    def restart(self, name, argv):
-        """Start node ``name`` again: its standby takes over if it is ready, else a new process."""
-        standby = self.standbys.pop(name, None)
-        if standby is not None and standby.poll() is None:
+    def restart(self, identity: NodeIdentity, argv: list[str]) -> None:
+        """Start node ``identity`` again: its standby takes over if it is ready, else a new process."""
+        standby = self.standbys.pop(identity, None)
+        if standby is not None and standby.poll() is None and standby.stdin is not None:
             try:
                 standby.stdin.write((json.dumps(argv) + '\n').encode())
                 standby.stdin.close()
             except OSError as error:
-                report(f'standby of {name} unusable ({error}); starting {name} afresh')
+                report(f'standby of {identity.name} unusable ({error}); starting {identity.name} afresh')
             else:
-                self.group.adopt(name, standby)
-                self.start_standby(name)
+                self.group.adopt(identity, standby)
+                self.start_standby(identity)
                 return
-        self.group.start(name, argv, self.env)
-        self.start_standby(name)
+        self.group.start(identity, argv, self.env)
+        self.start_standby(identity)
 
-    def died(self, name, code):
-        self.group.remove(name)
-        delay = self.respawner.died(name, code, time.monotonic())
-        report(f'{name} exited with code {code}; restarting it in {delay:g} s '
-               f'(consecutive failures: {self.respawner.backoff[name].consecutive_failures})')
+    def died(self, identity: NodeIdentity, code: int) -> None:
+        """Node ``identity`` exited with ``code``: schedule its restart."""
+        self.group.remove(identity)
+        delay = self.respawner.died(identity, code, time.monotonic())
+        report(f'{identity.name} exited with code {code}; restarting it in {delay:g} s '
+               f'(consecutive failures: {self.respawner.backoff[identity].consecutive_failures})')
         self.next_report = time.monotonic()
 
-    def step(self, seconds):
+    def step(self, seconds: float) -> None:
         """Restart what is due, report each second, take the drive topics for ``seconds``."""
         now = time.monotonic()
-        for name in self.respawner.ready(now):
-            base, namespace = self.twin_of(name)
-            watch = self.reporter.twins[namespace]
-            argv, extra = restart_command(base, self.commands[name], watch.in_force, watch.changed)
-            self.restart(name, argv)
-            self.respawner.started(name, now)
-            report(f'restarted {name} (restart {self.respawner.backoff[name].restarts}'
-                   + (f'; {" ".join(extra[1::2])}' if extra else '') + ')')
-            self.next_report = now
+        for identity in self.respawner.ready(now):
+            self._restart_due(identity, now)
         if now >= self.next_report:
             self.next_report = now + REPORT_PERIOD_S
-            by_twin = {}
-            for name in self.commands:
-                _, namespace = self.twin_of(name)
-                by_twin.setdefault(namespace, {})[name] = self.respawner.values(
-                    name, now, self.group.pid(name))
-            for namespace, values in by_twin.items():
-                self.reporter.twins[namespace].publish(values)
+            self._report(now)
         self.reporter.spin(seconds)
 
-    def close(self):
+    def _restart_due(self, identity: NodeIdentity, now: float) -> None:
+        watch = self.reporter.twins[self.namespaces[identity.twin]]
+        argv, extra = restart_command(identity.kind, self.commands[identity], watch.in_force,
+                                      watch.changed)
+        self.restart(identity, argv)
+        self.respawner.started(identity, now)
+        report(f'restarted {identity.name} (restart {self.respawner.backoff[identity].restarts}'
+               + (f'; {" ".join(extra[1::2])}' if extra else '') + ')')
+        self.next_report = now
+
+    def _report(self, now: float) -> None:
+        """Each twin's supervised nodes on ``/diagnostics``."""
+        by_twin: dict[str, dict[str, dict[str, str]]] = {}
+        for identity in self.commands:
+            by_twin.setdefault(self.namespaces[identity.twin], {})[identity.name] = \
+                self.respawner.values(identity, now, self.group.pid(identity))
+        for namespace, values in by_twin.items():
+            self.reporter.twins[namespace].publish(values)
+
+    def close(self) -> None:
+        """Let the standbys go and shut the reporter down."""
         for standby in self.standbys.values():
-            standby.stdin.close()  # an empty line: not needed, it exits 0
+            if standby.stdin is not None:
+                standby.stdin.close()  # an empty line: not needed, it exits 0
         for standby in self.standbys.values():
             try:
                 standby.wait(timeout=STOP_GRACE_S)
@@ -429,82 +441,131 @@ class _Respawning:
         self.reporter.close()
 
 
-def main(argv=None):
-    """Run the twin; return the process exit code."""
-    args = parse_args(argv)
-    executables_dir = Path(get_package_prefix(PACKAGE)) / 'lib' / PACKAGE
-    out_dir = Path(args.out or Path.cwd() / 'out' /
-                   datetime.datetime.now().strftime('twin-%Y%m%d-%H%M%S')).resolve()
+def _out_dir(args: argparse.Namespace) -> Path:
+    """The recordings' directory: ``--out``, or ``out/twin-<time>`` here."""
+    return Path(args.out or Path.cwd() / 'out' /
+                datetime.datetime.now().strftime('twin-%Y%m%d-%H%M%S')).resolve()
+
+
+def _environment(args: argparse.Namespace) -> dict[str, str]:
+    """The nodes' environment: this one, discovery on this host unless ``--network``."""
     env = dict(os.environ)
     env['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'SUBNET' if args.network else env.get(
         'ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
-    nodes = node_commands(args, executables_dir, out_dir)
+    return env
+
+
+def _respawn_settings(args: argparse.Namespace) -> RespawnSettings:
+    """The parameter file's ``supervisor`` section, switched on by ``--respawn``.
+
+    Raises
+    ------
+    OSError, ValueError
+        As :func:`vibsep_ros.supervisor.respawn.settings_from_params_file`.
+    """
+    settings = settings_from_params_file(_params_file(args))
+    return dataclasses.replace(settings, enabled=True) if args.respawn else settings
+
+
+def _stop_on_signals(group: Group) -> None:
+    """Ctrl-C, SIGTERM and SIGHUP ask the group to stop (the main loop does it)."""
+    for number, reason in ((signal.SIGINT, 'interrupted'), (signal.SIGTERM, 'terminated'),
+                           (signal.SIGHUP, 'hung up')):
+        signal.signal(number, functools.partial(_request_stop, group, reason))
+
+
+def _request_stop(group: Group, reason: str, _number: int, _frame: FrameType | None) -> None:
+    group.request_stop(reason)
+
+
+def _start_nodes(group: Group, nodes: Sequence[NodeCommand], twins: Sequence[Twin],
+                 env: dict[str, str], respawn: bool) -> None:
+    """Start the nodes: the late ones once every simulator has published (module docstring)."""
+    for identity, argv in nodes:
+        if not is_late(identity):
+            group.start(identity, argv, env)
+    late = [(identity, argv) for identity, argv in nodes if is_late(identity)]
+    if not late:
+        return
+    waited_from = time.monotonic()
+    silent = wait_for_first_poses(
+        [twin.namespace for twin in twins], LATE_START_WAIT_S,
+        lambda: group.stop_requested is None and group.first_exited() is None)
+    if silent and group.stop_requested is None and group.first_exited() is None:
+        report(f'no pose from {", ".join(sorted(silent))} within {LATE_START_WAIT_S:g} s; '
+               'starting the other nodes anyway')
+    elif not silent:
+        report(f'first pose{"s" if len(twins) > 1 else ""} after {time.monotonic() - waited_from:.1f} s; '
+               f'starting {", ".join(identity.name for identity, _ in late)}')
+    # A node that exited ends the twin in _supervise, unless it is restarted.
+    if group.stop_requested is None and (respawn or group.first_exited() is None):
+        for identity, argv in late:
+            group.start(identity, argv, env)
+
+
+def _supervise(group: Group, respawning: _Respawning | None, deadline: float | None,
+               duration: float | None) -> int:
+    """Watch the nodes until a stop is asked for or one exits for good; the exit code so far."""
+    while group.stop_requested is None:
+        exited = group.first_exited()
+        if exited is not None:
+            identity, code = exited
+            if respawning is None or code == EXIT_USAGE:
+                report(f'{identity.name} exited with code {code}; stopping the others')
+                return code if code > 0 else 1
+            respawning.died(identity, code)
+        if deadline is not None and time.monotonic() >= deadline:
+            group.request_stop(f'duration of {duration:g} s reached')
+        if respawning is not None:
+            respawning.step(POLL_S)
+        else:
+            time.sleep(POLL_S)
+    return 0
+
+
+def _shut_down(group: Group, respawning: _Respawning | None, exit_code: int) -> int:
+    """Stop the standbys, the reporter and every node; the exit code (1 if a node stopped badly)."""
+    if respawning is not None:
+        respawning.close()
+    if group.stop_requested is not None:
+        report(f'{group.stop_requested}; stopping')
+    if not group.stop() and exit_code == 0:
+        exit_code = 1
+    return exit_code
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Run the twin; return the process exit code."""
+    args = parse_args(argv)
+    out_dir = _out_dir(args)
+    env = _environment(args)
+    nodes = node_commands(args, Path(get_package_prefix(PACKAGE)) / 'lib' / PACKAGE, out_dir)
     try:
-        respawn_settings = settings_from_params_file(_params_file(args))
+        respawn_settings = _respawn_settings(args)
     except (OSError, ValueError) as error:
         report(f'--params-file: {error}')
-        return EXIT_BAD_CONFIGURATION
-    if args.respawn:
-        respawn_settings = dataclasses.replace(respawn_settings, enabled=True)
-    respawning = None
-    if any(name.rsplit('_', 1)[0] in RECORDERS or name in RECORDERS for name, _ in nodes):
+        return EXIT_USAGE
+    if any(identity.kind in RECORDERS for identity, _ in nodes):
         out_dir.mkdir(parents=True, exist_ok=True)
         report(f'recordings go to {out_dir}')
-
     group = Group()
-    signal.signal(signal.SIGINT, lambda *_: group.request_stop('interrupted'))
-    signal.signal(signal.SIGTERM, lambda *_: group.request_stop('terminated'))
-    signal.signal(signal.SIGHUP, lambda *_: group.request_stop('hung up'))
+    _stop_on_signals(group)
     deadline = None if args.duration is None else time.monotonic() + args.duration
+    twins = fleet(args, out_dir)
     exit_code = 0
+    respawning = None
     try:
-        for name, node_argv in nodes:
-            if not is_late(name):
-                group.start(name, node_argv, env)
-        twins = fleet(args, out_dir)
-        late = [(name, node_argv) for name, node_argv in nodes if is_late(name)]
-        if late:
-            waited_from = time.monotonic()
-            silent = wait_for_first_poses(
-                [twin[1] for twin in twins], LATE_START_WAIT_S,
-                lambda: group.stop_requested is None and group.first_exited() is None)
-            if silent and group.stop_requested is None and group.first_exited() is None:
-                report(f'no pose from {", ".join(sorted(silent))} within {LATE_START_WAIT_S:g} s; '
-                       'starting the other nodes anyway')
-            elif not silent:
-                report(f'first pose{"s" if len(twins) > 1 else ""} after {time.monotonic() - waited_from:.1f} s; '
-                       f'starting {", ".join(name for name, _ in late)}')
-            # A node that exited ends the twin below, unless it is restarted.
-            if group.stop_requested is None and (respawn_settings.enabled or group.first_exited() is None):
-                for name, node_argv in late:
-                    group.start(name, node_argv, env)
-        report(f'twin running in namespace{"s" if len(twins) > 1 else ""} {", ".join(t[1] for t in twins)} (discovery '
+        _start_nodes(group, nodes, twins, env, respawn_settings.enabled)
+        report(f'twin running in namespace{"s" if len(twins) > 1 else ""} '
+               f'{", ".join(twin.namespace for twin in twins)} (discovery '
                f'{env["ROS_AUTOMATIC_DISCOVERY_RANGE"]}; /clock from '
-               f'{next((t[1] for t in twins if t[3]), "none")}); Ctrl-C stops it')
-        respawning = respawn_settings.enabled and _Respawning(
-            args, respawn_settings, dict(nodes), group, env)
-        while group.stop_requested is None:
-            exited = group.first_exited()
-            if exited is not None:
-                name, code = exited
-                if not respawning or code == EXIT_BAD_CONFIGURATION:
-                    report(f'{name} exited with code {code}; stopping the others')
-                    exit_code = code if code > 0 else 1
-                    break
-                respawning.died(name, code)
-            if deadline is not None and time.monotonic() >= deadline:
-                group.request_stop(f'duration of {args.duration:g} s reached')
-            if respawning:
-                respawning.step(POLL_S)
-            else:
-                time.sleep(POLL_S)
+               f'{next((twin.namespace for twin in twins if twin.publishes_clock), "none")}); '
+               'Ctrl-C stops it')
+        if respawn_settings.enabled:
+            respawning = _Respawning(twins, respawn_settings, dict(nodes), group, env)
+        exit_code = _supervise(group, respawning, deadline, args.duration)
     finally:
-        if respawning:
-            respawning.close()
-        if group.stop_requested is not None:
-            report(f'{group.stop_requested}; stopping')
-        if not group.stop() and exit_code == 0:
-            exit_code = 1
+        exit_code = _shut_down(group, respawning, exit_code)
     report('stopped' if exit_code == 0 else f'stopped with exit code {exit_code}')
     return exit_code
 

@@ -18,6 +18,8 @@ parameter file the nodes get (:func:`settings_from_params_file`)::
 
 import dataclasses
 import math
+import os
+from typing import Any
 
 import yaml
 
@@ -33,7 +35,7 @@ class RespawnSettings:
     max_delay: float = 30.0
     stable_period: float = 60.0
 
-    def __post_init__(self):
+    def __post_init__(self) -> None:
         if not isinstance(self.enabled, bool):
             raise ValueError(f'respawn: must be true or false (got {self.enabled!r})')
         for name in ('initial_delay', 'max_delay', 'stable_period'):
@@ -47,7 +49,7 @@ class RespawnSettings:
                              f'{self.initial_delay:g} s (got {self.max_delay:g})')
 
 
-def settings_from_params_file(path):
+def settings_from_params_file(path: str | os.PathLike[str]) -> RespawnSettings:
     """The :class:`RespawnSettings` of a ROS parameter file's ``supervisor`` section.
 
     A node-name key matches the section as ROS matches node names in parameter files:
@@ -67,7 +69,7 @@ def settings_from_params_file(path):
             document = yaml.safe_load(stream)
         except yaml.YAMLError as error:
             raise ValueError(f'{path}: not a YAML parameter file ({error})') from None
-    values = {}
+    values: dict[str, Any] = {}
     if isinstance(document, dict):
         for key, section in document.items():
             name = str(key).rstrip('/')
@@ -95,25 +97,25 @@ class Backoff:
     settings : RespawnSettings
     """
 
-    def __init__(self, settings):
+    def __init__(self, settings: RespawnSettings) -> None:
         self.settings = settings
         self.restarts = 0  # restarts done, ever
         self._failures = 0  # consecutive deaths within stable_period of their start
-        self._started_at = None
+        self._started_at: float | None = None
 
-    def started(self, now):
+    def started(self, now: float) -> None:
         """The node was (re)started at wall-clock time ``now`` (s)."""
         if self._started_at is not None:
             self.restarts += 1
         self._started_at = now
 
-    def died(self, now):
+    def died(self, now: float) -> float:
         """The node died at ``now``; returns the delay (s) before restarting it."""
         ran = math.inf if self._started_at is None else now - self._started_at
         self._failures = 1 if ran >= self.settings.stable_period else self._failures + 1
         return self.delay()
 
-    def delay(self):
+    def delay(self) -> float:
         """Delay before the next restart after the current run of failures, s."""
         if self._failures == 0:
             return 0.0
@@ -121,6 +123,6 @@ class Backoff:
                    self.settings.max_delay)
 
     @property
-    def consecutive_failures(self):
+    def consecutive_failures(self) -> int:
         """Deaths in a row, each within ``stable_period`` of its start."""
         return self._failures

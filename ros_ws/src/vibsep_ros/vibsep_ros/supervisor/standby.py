@@ -22,27 +22,28 @@ import signal
 import sys
 from importlib.metadata import distribution
 
+from vibsep_core.exit_codes import EXIT_USAGE
 from vibsep_ros.common.runtime import prepare, release_prepared
 
 PACKAGE = 'vibsep_ros'
 
 
-def _quit(*_):
+def _quit(*_: object) -> None:
     sys.exit(0)
 
 
-def main(argv=None):
+def main(argv: list[str] | None = None) -> int:
     """Wait as node ``argv[0]``; return its exit code once it ran (0 if never needed)."""
     argv = sys.argv[1:] if argv is None else argv
     previous = {number: signal.signal(number, _quit) for number in (signal.SIGINT, signal.SIGTERM)}
     if len(argv) != 1:
         print('usage: python -m vibsep_ros.supervisor.standby NODE_EXECUTABLE_NAME', file=sys.stderr)
-        return 2
+        return EXIT_USAGE
     entries = [e for e in distribution(PACKAGE).entry_points
                if e.group == 'console_scripts' and e.name == argv[0]]
     if len(entries) != 1:
         print(f'standby: no console script {argv[0]!r} in {PACKAGE}', file=sys.stderr)
-        return 2
+        return EXIT_USAGE
     node_main = entries[0].load()
     prepare(argv[0])
     line = ''

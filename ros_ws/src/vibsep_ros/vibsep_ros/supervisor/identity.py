@@ -1,0 +1,67 @@
+"""Who a supervised process is: its kind of node and its twin in a fleet (no rclpy).
+
+``twin.sh`` names each process it starts after its node, with the twin's number in a fleet
+(``simulator``, or ``simulator_1``, ``simulator_2`` ... with ``--fleet N``): the name it reports,
+and the node its standby and restart are made for. :class:`NodeIdentity` keeps the two parts
+apart, so that the supervisor never parses them back out of the name; :class:`Twin` is one twin
+of the fleet and makes its nodes' identities.
+"""
+
+import dataclasses
+from pathlib import Path
+
+
+@dataclasses.dataclass(frozen=True)
+class NodeIdentity:
+    """One supervised process.
+
+    Attributes
+    ----------
+    kind : str
+        The node's executable: ``simulator``, ``motor``, ``logger``, ``visualizer``,
+        ``monitor``, ``diagnosis``, or ``host`` for a ``--shared`` host.
+    twin : int or None
+        The twin's number in a fleet (1 .. N), None for the one twin of a run without
+        ``--fleet``.
+    """
+
+    kind: str
+    twin: int | None = None
+
+    def __post_init__(self) -> None:
+        if not self.kind or '/' in self.kind:
+            raise ValueError(f'kind: must be a node executable name (got {self.kind!r})')
+        if self.twin is not None and (isinstance(self.twin, bool) or not isinstance(self.twin, int)
+                                      or self.twin < 1):
+            raise ValueError(f'twin: must be a fleet number >= 1 or None (got {self.twin!r})')
+
+    @property
+    def name(self) -> str:
+        """The name the supervisor reports: ``kind``, or ``kind_<twin>`` in a fleet."""
+        return self.kind if self.twin is None else f'{self.kind}_{self.twin}'
+
+
+@dataclasses.dataclass(frozen=True)
+class Twin:
+    """One twin of a run.
+
+    Attributes
+    ----------
+    number : int or None
+        Its number in a fleet (1 .. N), None without ``--fleet``.
+    namespace : str
+        Its ROS namespace.
+    out_dir : pathlib.Path
+        Where its recordings go.
+    publishes_clock : bool
+        Whether its simulator publishes ``/clock`` (one per DDS domain).
+    """
+
+    number: int | None
+    namespace: str
+    out_dir: Path
+    publishes_clock: bool
+
+    def node(self, kind: str) -> NodeIdentity:
+        """The identity of this twin's node ``kind``."""
+        return NodeIdentity(kind, self.number)
