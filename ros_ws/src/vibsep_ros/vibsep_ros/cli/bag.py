@@ -6,7 +6,8 @@ import sys
 from vibsep_ros.bag import repair
 
 
-def main(argv=None) -> int:
+def main(argv: list[str] | None = None) -> int:
+    """Entry point of ``vibsep bag``; the exit code of the command run."""
     parser = argparse.ArgumentParser(prog='vibsep bag', description='Tools for recorded bags.')
     commands = parser.add_subparsers(dest='command', required=True, metavar='COMMAND')
     repair_command = commands.add_parser(
@@ -15,7 +16,8 @@ def main(argv=None) -> int:
     repair.add_arguments(repair_command)
     repair_command.set_defaults(handler=repair.run)
     args = parser.parse_args(argv)
-    return args.handler(args)
+    status: int = args.handler(args)
+    return status
 
 
 if __name__ == '__main__':

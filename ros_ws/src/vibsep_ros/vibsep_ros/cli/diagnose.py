@@ -11,19 +11,20 @@ import argparse
 import json
 import math
 import sys
+from pathlib import Path
 
 import yaml
 
-from vibsep_core.diagnosis import MIN_WINDOW_S, NO_FAULT
-from vibsep_core.params import load_params, parse_assignment
+from vibsep_core.diagnosis import MIN_WINDOW_S, NO_FAULT, Diagnosis
+from vibsep_core.exit_codes import EXIT_USAGE
+from vibsep_core.params import Params, load_params, parse_assignment
 from vibsep_ros.analysis.health import window_diagnosis
 from vibsep_ros.bag.reader import BagReadError
 from vibsep_ros.bag.sensor_data import read_sensor_recording
 
-EXIT_USAGE = 2
 
-
-def build_parser():
+def build_parser() -> argparse.ArgumentParser:
+    """The command line of ``vibsep diagnose``."""
     parser = argparse.ArgumentParser(prog='vibsep diagnose', description=__doc__.splitlines()[0])
     parser.add_argument('bag', metavar='BAG', help='rosbag2 directory or one .mcap file')
     parser.add_argument('--config', metavar='FILE', default=None,
@@ -38,7 +39,8 @@ def build_parser():
     return parser
 
 
-def bag_diagnosis(bag, params, *, window_s=MIN_WINDOW_S, namespace=None):
+def bag_diagnosis(bag: str | Path, params: Params, *, window_s: float = MIN_WINDOW_S,
+                  namespace: str | None = None) -> Diagnosis:
     """The diagnosis of the last ``window_s`` of a bag against the nominal ``params``."""
     if not (math.isfinite(window_s) and window_s >= MIN_WINDOW_S):
         raise ValueError(f'--window: must be >= {MIN_WINDOW_S:g} s of steady running (got {window_s:g})')
@@ -47,7 +49,7 @@ def bag_diagnosis(bag, params, *, window_s=MIN_WINDOW_S, namespace=None):
                             window_s=window_s)
 
 
-def format_report(result):
+def format_report(result: Diagnosis) -> str:
     """The estimates with their standard deviations, then the findings."""
     lines = [f'speed {result.speed_rad_s:.4f} rad/s ({result.speed_rad_s * 30 / math.pi:.2f} rpm), '
              f'relative residual {result.residual:.2e}']
@@ -61,8 +63,9 @@ def format_report(result):
     return '\n'.join(lines)
 
 
-def main(argv=None):
-    """Entry point; returns the exit code (2 for a bad argument, an unusable bag or unsteady data)."""
+def main(argv: list[str] | None = None) -> int:
+    """Entry point; returns the exit code (:data:`vibsep_core.exit_codes.EXIT_USAGE` for a bad argument,
+    an unusable bag or unsteady data)."""
     args = build_parser().parse_args(argv)
     try:
         params = load_params(args.config, dict(parse_assignment(text) for text in args.assignments))

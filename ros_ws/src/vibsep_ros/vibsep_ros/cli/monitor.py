@@ -10,19 +10,22 @@ import argparse
 import json
 import math
 import sys
+from pathlib import Path
+from typing import Any
 
 import yaml
 
+from vibsep_core.exit_codes import EXIT_USAGE
 from vibsep_core.figures import DEFAULT_HARMONICS, DEFAULT_WINDOW_S, FIGURE_KEYS
-from vibsep_ros.analysis.figures import window_figures
+from vibsep_ros.analysis.figures import WindowFigures, window_figures
 from vibsep_ros.bag.reader import BagReadError
-from vibsep_ros.bag.sensor_data import read_sensor_recording
+from vibsep_ros.bag.sensor_data import SensorRecording, read_sensor_recording
 
-EXIT_USAGE = 2
 _COLUMN = 18
 
 
-def build_parser():
+def build_parser() -> argparse.ArgumentParser:
+    """The command line of ``vibsep monitor``."""
     parser = argparse.ArgumentParser(prog='vibsep monitor', description=__doc__.splitlines()[0])
     parser.add_argument('bag', metavar='BAG', help='rosbag2 directory or one .mcap file')
     parser.add_argument('--json', action='store_true', help='print one JSON object')
@@ -40,7 +43,7 @@ def build_parser():
     return parser
 
 
-def _check(args):
+def _check(args: argparse.Namespace) -> None:
     if not (math.isfinite(args.window) and args.window > 0):
         raise ValueError(f'--window: must be > 0 s (got {args.window:g})')
     if args.at is not None and not (math.isfinite(args.at) and args.at >= 0):
@@ -49,8 +52,9 @@ def _check(args):
         raise ValueError(f'--harmonics: must be >= 1 (got {args.harmonics})')
 
 
-def bag_figures(bag, *, window_s=DEFAULT_WINDOW_S, at_s=None, namespace=None,
-                harmonics=DEFAULT_HARMONICS, use_joint_states=True):
+def bag_figures(bag: str | Path, *, window_s: float = DEFAULT_WINDOW_S, at_s: float | None = None,
+                namespace: str | None = None, harmonics: int = DEFAULT_HARMONICS,
+                use_joint_states: bool = True) -> tuple[SensorRecording, WindowFigures]:
     """Figures of the last window of a bag, and the recording they came from.
 
     With ``use_joint_states`` false the recorded joint states are ignored and the speed comes
@@ -68,7 +72,7 @@ def bag_figures(bag, *, window_s=DEFAULT_WINDOW_S, at_s=None, namespace=None,
                                      shaft=recording.shaft if use_joint_states else None)
 
 
-def as_json(result):
+def as_json(result: WindowFigures) -> dict[str, Any]:
     """The JSON form: the figures, and under ``window`` where the window lies and its phase
     reference (the ``monitor/metrics`` keys ``window_end_ns``, ``samples``, ``rate_hz``,
     ``speed_source``)."""
@@ -77,11 +81,11 @@ def as_json(result):
                        'speed_source': result.speed_source}}
 
 
-def _cell(value):
+def _cell(value: float) -> str:
     return f'{value:<{_COLUMN}.4f}' if math.isfinite(value) else f'{"-":<{_COLUMN}}'
 
 
-def format_table(recording, result):
+def format_table(recording: SensorRecording, result: WindowFigures) -> str:
     """The figures as a text table, one row per sensor and one of spreads."""
     machine = result.figures
     lines = [f'{recording.namespace or "/"}: {result.samples / result.rate:.3f} s window ending at '
@@ -96,8 +100,9 @@ def format_table(recording, result):
     return '\n'.join(lines)
 
 
-def main(argv=None):
-    """Entry point; returns the exit code (2 for a bad argument or an unreadable bag)."""
+def main(argv: list[str] | None = None) -> int:
+    """Entry point; returns the exit code (:data:`vibsep_core.exit_codes.EXIT_USAGE` for a bad argument
+    or an unreadable bag)."""
     args = build_parser().parse_args(argv)
     try:
         _check(args)

@@ -11,23 +11,35 @@ import json
 import math
 import sys
 import time
+from collections.abc import Callable, Mapping
+from typing import Any
 
 import numpy as np
 import rclpy
 import yaml
-from diagnostic_msgs.msg import DiagnosticArray
-from geometry_msgs.msg import PoseStamped
-from rcl_interfaces.msg import ParameterType
-from rcl_interfaces.srv import GetParameters, GetParameterTypes, SetParameters
+
+# The message packages are rosidl-generated and ship no py.typed.
+from diagnostic_msgs.msg import DiagnosticArray  # type: ignore[import-untyped]
+from geometry_msgs.msg import PoseStamped  # type: ignore[import-untyped]
+from rcl_interfaces.msg import ParameterType  # type: ignore[import-untyped]
+from rcl_interfaces.srv import (  # type: ignore[import-untyped]
+    GetParameters,
+    GetParameterTypes,
+    SetParameters,
+)
 from rclpy.duration import Duration
 from rclpy.node import Node
 from rclpy.parameter import Parameter, parameter_value_to_python
-from sensor_msgs.msg import JointState
-from std_msgs.msg import Float64
-from std_srvs.srv import SetBool, Trigger
+from sensor_msgs.msg import JointState  # type: ignore[import-untyped]
+from std_msgs.msg import Float64  # type: ignore[import-untyped]
+from std_srvs.srv import SetBool, Trigger  # type: ignore[import-untyped]
 
+from vibsep_core.exit_codes import EXIT_INTERRUPTED
 from vibsep_ros import interface
 from vibsep_ros.interface import profiles
+
+#: Received messages by relative topic name.
+Received = dict[str, list[Any]]
 
 PARAMETER_TYPES = {
     ParameterType.PARAMETER_BOOL: Parameter.Type.BOOL,
@@ -45,16 +57,17 @@ class CommandError(RuntimeError):
 class TwinClient:
     """Requests to one twin (one namespace) from a short-lived node."""
 
-    def __init__(self, namespace, timeout):
+    def __init__(self, namespace: str, timeout: float) -> None:
         self.namespace = '/' + namespace.strip('/')
         self.timeout = timeout
         self.node = Node('vibsep_ros_cli', namespace=self.namespace,
                          start_parameter_services=False)
 
-    def name(self, relative):
+    def name(self, relative: str) -> str:
+        """The absolute name of ``relative`` in the twin's namespace."""
         return interface.resolve(self.namespace, relative)
 
-    def call(self, service_type, name, request):
+    def call(self, service_type: type, name: str, request: Any) -> Any:
         """Call service ``name`` and return its response, bounded by the timeout."""
         client = self.node.create_client(service_type, name)
         try:
@@ -69,26 +82,29 @@ class TwinClient:
         finally:
             self.node.destroy_client(client)
 
-    def trigger(self, name):
+    def trigger(self, name: str) -> str:
+        """Call the ``std_srvs/Trigger`` service ``name``; its message."""
         response = self.call(Trigger, name, Trigger.Request())
         if not response.success:
             raise CommandError(response.message)
         return response.message
 
-    def pause(self, paused):
+    def pause(self, paused: bool) -> str:
+        """Pause or resume the simulator; its message."""
         response = self.call(SetBool, interface.PAUSE_SERVICE, SetBool.Request(data=paused))
         if not response.success:
             raise CommandError(response.message)
         return response.message
 
-    def collect(self, topics, duration, started=None):
+    def collect(self, topics: Mapping[str, type], duration: float,
+                started: Callable[[Received], bool] | None = None) -> Received:
         """Messages received on ``{name: type}`` (relative names) during ``duration`` s.
 
         The window starts once every subscription has matched a publisher and, if given,
         ``started(received)`` is true (within the timeout): a reader that has matched a writer
         receives nothing until that writer has matched it too, which can take a second more.
         """
-        received = {name: [] for name in topics}
+        received: Received = {name: [] for name in topics}
         subscriptions = [
             self.node.create_subscription(
                 message_type, name, received[name].append, profiles.TOPICS[name][1])
@@ -105,7 +121,7 @@ class TwinClient:
             self.node.destroy_subscription(subscription)
         return received
 
-    def latest_status(self, node_name, messages):
+    def latest_status(self, node_name: str, messages: list[Any]) -> dict[str, str] | None:
         """Key-value dict of the last diagnostics status of ``node_name`` in ``messages``."""
         wanted = interface.resolve(self.namespace, node_name)
         for array in reversed(messages):
@@ -114,7 +130,7 @@ class TwinClient:
                     return {item.key: item.value for item in status.values}
         return None
 
-    def speed(self, value):
+    def speed(self, value: float) -> str:
         """Send a speed command and report whether the motor node accepted it."""
         publisher = self.node.create_publisher(
             Float64, interface.SPEED_CMD, profiles.COMMAND_QOS)
@@ -140,7 +156,7 @@ class TwinClient:
         raise CommandError('no motor diagnostics confirmed the command within '
                            f'{self.timeout + 2.0:g} s')
 
-    def _motor_counts(self):
+    def _motor_counts(self) -> dict[str, Any] | None:
         status = self.latest_status(interface.MOTOR_NODE, self.collect(
             {interface.DIAGNOSTICS: DiagnosticArray}, 1.2)[interface.DIAGNOSTICS])
         if status is None:
@@ -149,13 +165,13 @@ class TwinClient:
                 'commands_rejected': int(status['commands_rejected']),
                 'speed_command_rad_s': status['speed_command_rad_s']}
 
-    def _twin_data_arrives(self, received):
+    def _twin_data_arrives(self, received: Received) -> bool:
         """Whether the simulator's reports arrive, and its state streams unless it is paused."""
         simulator = self.latest_status(interface.SIMULATOR_NODE, received[interface.DIAGNOSTICS])
         return simulator is not None and (simulator['paused'] == 'True' or (
             bool(received[interface.FRAME_POSE]) and bool(received[interface.JOINT_STATES])))
 
-    def status(self, window):
+    def status(self, window: float) -> dict[str, Any]:
         """Amplitude, speed and real-time factor over ``window`` s of wall time."""
         received = self.collect({interface.FRAME_POSE: PoseStamped,
                                  interface.JOINT_STATES: JointState,
@@ -184,10 +200,11 @@ class TwinClient:
             'overruns': int(simulator['overruns']) if simulator else None,
         }
 
-    def _parameter_service(self, service_type, node_name, suffix, request):
+    def _parameter_service(self, service_type: type, node_name: str, suffix: str, request: Any) -> Any:
         return self.call(service_type, f'{node_name}/{suffix}', request)
 
-    def get_parameter(self, node_name, name):
+    def get_parameter(self, node_name: str, name: str) -> Any:
+        """The value of parameter ``name`` of node ``node_name``."""
         response = self._parameter_service(GetParameters, node_name, 'get_parameters',
                                            GetParameters.Request(names=[name]))
         value = parameter_value_to_python(response.values[0])
@@ -195,7 +212,7 @@ class TwinClient:
             raise CommandError(f'{node_name} has no parameter {name}')
         return value
 
-    def set_parameter(self, node_name, name, text):
+    def set_parameter(self, node_name: str, name: str, text: str) -> str:
         """Set parameter ``name`` of ``node_name`` from ``text``, typed as declared."""
         types = self._parameter_service(GetParameterTypes, node_name, 'get_parameter_types',
                                         GetParameterTypes.Request(names=[name])).types
@@ -222,7 +239,8 @@ class TwinClient:
         return f'{node_name} {name} = {value}'
 
 
-def build_parser():
+def build_parser() -> argparse.ArgumentParser:
+    """The command line of ``vibsep-ros``."""
     parser = argparse.ArgumentParser(prog='vibsep-ros', description=__doc__.split('\n')[0])
     parser.add_argument('--namespace', default=interface.DEFAULT_NAMESPACE,
                         help='namespace of the twin (default %(default)s)')
@@ -249,7 +267,8 @@ def build_parser():
     return parser
 
 
-def format_status(status):
+def format_status(status: Mapping[str, Any]) -> str:
+    """The result of :meth:`TwinClient.status` as one line."""
     amplitude = ', '.join(f'{axis} {value:.4f}' for axis, value in
                           status['pose_amplitude_mm'].items())
     return (f"{status['namespace']}: t = {status['sim_time_s']:.3f} s, "
@@ -258,7 +277,7 @@ def format_status(status):
             f"overruns {status['overruns']}")
 
 
-def run_command(client, args):
+def run_command(client: TwinClient, args: argparse.Namespace) -> str:
     """Execute the parsed command; return the text to print."""
     if args.command == 'speed':
         return client.speed(args.value)
@@ -276,7 +295,7 @@ def run_command(client, args):
     return client.set_parameter(args.node, args.name, args.value)
 
 
-def main(argv=None):
+def main(argv: list[str] | None = None) -> int:
     """Entry point of ``vibsep-ros``; returns the exit code."""
     args = build_parser().parse_args(argv)
     rclpy.init(args=['--ros-args', '--log-level', 'warn'])
@@ -288,7 +307,7 @@ def main(argv=None):
         print(f'vibsep-ros: {error}', file=sys.stderr)
         return 1
     except KeyboardInterrupt:
-        return 130
+        return EXIT_INTERRUPTED
     finally:
         client.node.destroy_node()
         rclpy.try_shutdown()
