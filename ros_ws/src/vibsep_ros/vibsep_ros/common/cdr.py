@@ -14,6 +14,7 @@ alignment padding may hold other bytes, which Fast CDR leaves unwritten anyway.
 import copy
 import struct
 from collections.abc import Sequence
+from typing import Any
 
 from rclpy.serialization import serialize_message
 
@@ -23,14 +24,14 @@ _SENTINEL_SEC, _SENTINEL_NANOSEC = 0x5EC0_5EC1, 987_654_321
 _SENTINEL_BASE = -1.234567890123e+300
 
 
-def _parent_and_key(message, path: str):
+def _parent_and_key(message: Any, path: str) -> tuple[Any, str]:
     *parents, last = path.split('.')
     for part in parents:
         message = message[int(part)] if part.isdigit() else getattr(message, part)
     return message, last
 
 
-def _set(message, path: str, value) -> None:
+def _set(message: Any, path: str, value: float) -> None:
     parent, key = _parent_and_key(message, path)
     if key.isdigit():
         parent[int(key)] = value
@@ -67,7 +68,7 @@ class PatchedMessage:
         apart in it.
     """
 
-    def __init__(self, message, fields: Sequence[str], stamp: str = 'header.stamp'):
+    def __init__(self, message: Any, fields: Sequence[str], stamp: str = 'header.stamp') -> None:
         probe = copy.deepcopy(message)
         stamp_message = probe
         for part in stamp.split('.'):
@@ -82,8 +83,9 @@ class PatchedMessage:
         self._stamp_offset = _offset(data, _STAMP.pack(_SENTINEL_SEC, _SENTINEL_NANOSEC), stamp)
         offsets = [_offset(data, struct.pack('<d', value), path)
                    for path, value in zip(fields, sentinels, strict=True)]
-        # Runs of fields next to each other in the bytes, each written by one pack_into.
-        self._runs = []  # (byte offset, Struct, first value index, end value index)
+        # Runs of fields next to each other in the bytes, each written by one pack_into:
+        # (byte offset, Struct, first value index, end value index).
+        self._runs: list[tuple[int, struct.Struct, int, int]] = []
         start = 0
         for index in range(1, len(offsets) + 1):
             if index == len(offsets) or offsets[index] != offsets[index - 1] + 8:

@@ -1,6 +1,7 @@
 """A budget of log lines per second, so a flood of bad input is not a flood of log lines."""
 
 import time
+from collections.abc import Callable
 
 
 class LineBudget:
@@ -20,7 +21,8 @@ class LineBudget:
         Monotonic seconds (default :func:`time.monotonic`).
     """
 
-    def __init__(self, per_second=10.0, burst=20, clock=time.monotonic):
+    def __init__(self, per_second: float = 10.0, burst: int = 20,
+                 clock: Callable[[], float] = time.monotonic) -> None:
         if not per_second > 0 or burst < 1:
             raise ValueError(f'per_second, burst: must be > 0 and >= 1 (got {per_second}, {burst})')
         self._rate, self._burst, self._clock = per_second, burst, clock
@@ -28,7 +30,7 @@ class LineBudget:
         self._last = clock()
         self.dropped = 0  # lines left out since the last line allowed
 
-    def allow(self):
+    def allow(self) -> bool:
         """True if a line may be logged now; then :attr:`dropped` is what was left out before."""
         now = self._clock()
         self._tokens = min(self._burst, self._tokens + (now - self._last) * self._rate)
@@ -39,7 +41,7 @@ class LineBudget:
         self.dropped += 1
         return False
 
-    def suffix(self):
+    def suffix(self) -> str:
         """``' (N similar lines left out)'`` once after lines were dropped, else ``''``; resets."""
         dropped, self.dropped = self.dropped, 0
         return f' ({dropped} similar lines left out)' if dropped else ''

@@ -9,16 +9,18 @@ window by :func:`vibsep_ros.analysis.figures.window_figures`, the code the offli
 
 import struct
 import time
+from collections.abc import Sequence
 
 import numpy as np
-from rcl_interfaces.msg import ParameterType
+from numpy.typing import NDArray
+from rcl_interfaces.msg import ParameterType  # type: ignore[import-untyped]  # rosidl-generated
 from rclpy.node import Node
 from rclpy.serialization import deserialize_message
-from sensor_msgs.msg import Imu, JointState
+from sensor_msgs.msg import Imu, JointState  # type: ignore[import-untyped]  # rosidl-generated
 
 from vibsep_ros import interface
-from vibsep_ros.analysis.figures import ShaftSeries, window_figures
-from vibsep_ros.common.intake import drain
+from vibsep_ros.analysis.figures import ShaftSeries, WindowFigures, window_figures
+from vibsep_ros.common.intake import Intake, drain
 from vibsep_ros.common.runtime import descriptor
 from vibsep_ros.interface import profiles
 from vibsep_ros.interface.conversions import ns_from_stamp
@@ -43,7 +45,7 @@ _ACCELERATION_IN_BODY = 8 * (4 + 9 + 3 + 9)
 
 
 
-def imu_acceleration(data):
+def imu_acceleration(data: bytes) -> tuple[int, tuple[float, float, float]]:
     """Stamp and linear acceleration of one serialized ``sensor_msgs/Imu``.
 
     Parameters
@@ -81,19 +83,19 @@ class Ring:
         Values per sample.
     """
 
-    def __init__(self, capacity, width):
+    def __init__(self, capacity: int, width: int) -> None:
         self.resize(capacity, width)
         self.received = 0  # samples ever added
-        self.last_receive = None  # time.monotonic() of the newest sample
+        self.last_receive: float | None = None  # time.monotonic() of the newest sample
 
-    def resize(self, capacity, width):
+    def resize(self, capacity: int, width: int) -> None:
         """Hold ``capacity`` samples from now on (the held ones are dropped)."""
         self.stamps = np.zeros(capacity, dtype=np.int64)
         self.values = np.zeros((capacity, width))
         self.size = 0  # samples held
         self.next = 0  # slot of the next sample
 
-    def extend(self, stamps_ns, values):
+    def extend(self, stamps_ns: NDArray[np.int64], values: NDArray[np.float64]) -> None:
         """Add samples in arrival order: stamps (n,) int64 ns and values (n, width)."""
         count = len(stamps_ns)
         if not count:
@@ -115,7 +117,7 @@ class Ring:
         self.next = (self.next + len(stamps_ns)) % capacity
         self.size = min(self.size + len(stamps_ns), capacity)
 
-    def ordered(self):
+    def ordered(self) -> tuple[NDArray[np.int64], NDArray[np.float64]]:
         """``(stamps, values)`` of the held samples, oldest first (copies)."""
         start = (self.next - self.size) % len(self.stamps)
         order = (start + np.arange(self.size)) % len(self.stamps)
@@ -143,7 +145,8 @@ class Source:
     """The IMU (and shaft) streams of one machine, subscribed on ``intake`` and drained by
     :meth:`drain` into the rings."""
 
-    def __init__(self, node, intake, namespace, names, capacity, joint_capacity, use_joint_states):
+    def __init__(self, node: Node, intake: Intake, namespace: str, names: Sequence[str], capacity: int,
+                 joint_capacity: int, use_joint_states: bool) -> None:
         self.namespace = namespace  # '' for the node's own (relative names, remappable)
         self.rings = {name: Ring(capacity, 3) for name in names}
         self.shaft = Ring(joint_capacity, 2)
@@ -154,14 +157,15 @@ class Source:
                                                      profiles.STATE_QOS)
                                     if use_joint_states else None)
 
-    def topic(self, node, relative):
+    def topic(self, node: Node, relative: str) -> str:
         """Name to subscribe to: relative in the node's own namespace, else absolute."""
         return interface.resolve(self.namespace, relative) if self.namespace else relative
 
-    def label(self, node):
+    def label(self, node: Node) -> str:
+        """The machine's namespace, as reports name it."""
         return self.namespace or node.get_namespace()
 
-    def drain(self):
+    def drain(self) -> None:
         """Take every queued sample into the rings."""
         for name, subscription in self._imu_subscriptions.items():
             stamps, accelerations = [], []
@@ -180,24 +184,27 @@ class Source:
             if stamps:
                 self.shaft.extend(np.array(stamps, dtype=np.int64), np.array(values))
 
-    def resize(self, capacity, joint_capacity):
+    def resize(self, capacity: int, joint_capacity: int) -> None:
+        """Hold ``capacity`` IMU and ``joint_capacity`` joint samples from now on (drops the held)."""
         for ring in self.rings.values():
             ring.resize(capacity, 3)
         self.shaft.resize(joint_capacity, 2)
 
-    def problem(self, node, stale_timeout):
+    def problem(self, node: Node, stale_timeout: float) -> str | None:
         """What keeps this machine from giving figures (a sentence), or None."""
         now = time.monotonic()
         for name, ring in self.rings.items():
             topic = interface.resolve(self.label(node), self.topics[name])
-            if ring.received == 0:
+            if ring.received == 0 or ring.last_receive is None:
                 return f'no samples on {topic} yet'
             if now - ring.last_receive > stale_timeout:
                 return f'stale: no sample on {topic} for {now - ring.last_receive:.1f} s'
         return None
 
-    def figures(self, window_s, harmonics):
-        stamps, accelerations = {}, {}
+    def figures(self, window_s: float, harmonics: int) -> WindowFigures:
+        """Operating figures of the newest ``window_s`` s (see :func:`window_figures`)."""
+        stamps: dict[str, NDArray[np.int64]] = {}
+        accelerations: dict[str, NDArray[np.float64]] = {}
         for name, ring in self.rings.items():
             stamps[name], accelerations[name] = ring.ordered()
         shaft = None

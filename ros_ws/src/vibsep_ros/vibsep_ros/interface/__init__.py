@@ -55,7 +55,7 @@ SENSOR_FRAME = 'vibsep/{name}'
 SHAFT_JOINTS = ('shaft_1', 'shaft_2')
 
 
-def resolve(namespace, name):
+def resolve(namespace: str, name: str) -> str:
     """Return the absolute name of a relative topic or service in ``namespace``.
 
     Parameters
@@ -76,17 +76,17 @@ def resolve(namespace, name):
     return (prefix.rstrip('/') + '/' + name) if prefix != '/' else '/' + name
 
 
-def sensor_topic(name):
+def sensor_topic(name: str) -> str:
     """Relative topic of the ``sensor_msgs/Imu`` stream of sensor ``name``."""
     return SENSOR_TOPIC.format(name=name)
 
 
-def sensor_frame(name):
+def sensor_frame(name: str) -> str:
     """``header.frame_id`` of sensor ``name``'s readings."""
     return SENSOR_FRAME.format(name=name)
 
 
-def published_count_key(name):
+def published_count_key(name: str) -> str:
     """Diagnostics key of the count of messages a node published on topic ``name``.
 
     Recorders compare it with what they received to detect gaps.

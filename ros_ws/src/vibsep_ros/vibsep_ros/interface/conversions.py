@@ -7,7 +7,8 @@ through it. No rclpy: the Rerun scene of a bag uses these offline.
 """
 
 import numpy as np
-from builtin_interfaces.msg import Time
+from builtin_interfaces.msg import Time  # type: ignore[import-untyped]  # rosidl-generated: no py.typed
+from numpy.typing import ArrayLike, NDArray
 
 from vibsep_core.axes import PAPER_TO_ROS
 
@@ -15,7 +16,7 @@ __all__ = ['PAPER_TO_ROS', 'frame_angular_velocity', 'frame_quaternions', 'ns_fr
            'rotation_to_ros', 'shaft_joint_values', 'stamp_from_ns', 'vector_to_ros']
 
 
-def vector_to_ros(vectors):
+def vector_to_ros(vectors: ArrayLike) -> NDArray[np.float64]:
     """Map positions, linear or angular velocities from the paper frame to the world frame.
 
     Parameters
@@ -32,7 +33,7 @@ def vector_to_ros(vectors):
     return np.asarray(vectors, dtype=float) @ PAPER_TO_ROS.T
 
 
-def rotation_to_ros(rotation):
+def rotation_to_ros(rotation: ArrayLike) -> NDArray[np.float64]:
     """Express a paper-frame rotation matrix in the world frame, ``R' = A R Aᵀ``.
 
     Parameters
@@ -47,7 +48,7 @@ def rotation_to_ros(rotation):
     return PAPER_TO_ROS @ np.asarray(rotation, dtype=float) @ PAPER_TO_ROS.T
 
 
-def quaternion_from_rotation(rotation):
+def quaternion_from_rotation(rotation: ArrayLike) -> NDArray[np.float64]:
     """Unit quaternion ``(x, y, z, w)`` of the rotation nearest to ``rotation``.
 
     The paper model's small-angle matrix ``I + skew(angles)`` is not exactly orthogonal, so
@@ -93,7 +94,7 @@ def quaternion_from_rotation(rotation):
     return q if q[3] >= 0.0 else -q
 
 
-def frame_quaternions(variant, angles):
+def frame_quaternions(variant: str, angles: ArrayLike) -> NDArray[np.float64]:
     """World-frame orientation quaternions ``(x, y, z, w)`` of the frame, in closed form.
 
     The same quaternions as :func:`quaternion_from_rotation` of ``rotation_to_ros(R)`` without
@@ -140,7 +141,7 @@ def frame_quaternions(variant, angles):
     return np.where(world_q[..., 3:] < 0.0, -world_q, world_q)
 
 
-def frame_angular_velocity(variant, state):
+def frame_angular_velocity(variant: str, state: ArrayLike) -> NDArray[np.float64]:
     """Angular velocity (..., 3) of the frame in the paper's fixed frame, rad/s.
 
     The ``paper`` model defines it as the angle rates (Eq. 14). For ``exact``,
@@ -165,7 +166,8 @@ def frame_angular_velocity(variant, state):
                      theta_d * sin_psi + phi_d * cos_psi * cos_theta], axis=-1)
 
 
-def shaft_joint_values(angle, speed, torque):
+def shaft_joint_values(angle: float, speed: float,
+                       torque: float) -> tuple[list[float], list[float], list[float]]:
     """Per-shaft values of the shared shaft coordinate ``phi_d``.
 
     The spur gearing makes shaft 2 turn opposite to shaft 1 (``phi_d = phi_d1 = -phi_d2``,
@@ -189,11 +191,11 @@ def shaft_joint_values(angle, speed, torque):
     return [angle, -angle], [speed, -speed], [torque, -torque]
 
 
-def stamp_from_ns(nanoseconds):
+def stamp_from_ns(nanoseconds: int) -> Time:
     """``builtin_interfaces/Time`` of ``nanoseconds`` (int) of simulation time."""
     return Time(sec=nanoseconds // 1_000_000_000, nanosec=nanoseconds % 1_000_000_000)
 
 
-def ns_from_stamp(stamp):
+def ns_from_stamp(stamp: Time) -> int:
     """Integer nanoseconds of a ``builtin_interfaces/Time``."""
     return stamp.sec * 1_000_000_000 + stamp.nanosec

@@ -3,13 +3,14 @@
 Names are :mod:`vibsep_ros.interface`'s; recorders and tests iterate :data:`TOPICS`.
 """
 
-from diagnostic_msgs.msg import DiagnosticArray
-from geometry_msgs.msg import PoseArray, PoseStamped, TwistStamped
+# The message packages are rosidl-generated and ship no py.typed: their classes are Any here.
+from diagnostic_msgs.msg import DiagnosticArray  # type: ignore[import-untyped]
+from geometry_msgs.msg import PoseArray, PoseStamped, TwistStamped  # type: ignore[import-untyped]
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
-from rosgraph_msgs.msg import Clock
-from sensor_msgs.msg import Imu, JointState
-from std_msgs.msg import Float64
-from visualization_msgs.msg import MarkerArray
+from rosgraph_msgs.msg import Clock  # type: ignore[import-untyped]
+from sensor_msgs.msg import Imu, JointState  # type: ignore[import-untyped]
+from std_msgs.msg import Float64  # type: ignore[import-untyped]
+from visualization_msgs.msg import MarkerArray  # type: ignore[import-untyped]
 
 from vibsep_ros.interface import (
     CLOCK,
@@ -30,8 +31,8 @@ from vibsep_ros.interface import (
 )
 
 
-def _keep_last(depth, reliability=ReliabilityPolicy.RELIABLE,
-               durability=DurabilityPolicy.VOLATILE):
+def _keep_last(depth: int, reliability: ReliabilityPolicy = ReliabilityPolicy.RELIABLE,
+               durability: DurabilityPolicy = DurabilityPolicy.VOLATILE) -> QoSProfile:
     return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=depth, reliability=reliability,
                       durability=durability)
 
