@@ -14,6 +14,7 @@ Records are serialized with the ``mcap`` package's own record classes (mcap 1.6)
 import os
 import struct
 import zlib
+from typing import Any
 
 import zstandard
 from mcap._chunk_builder import ChunkBuilder
@@ -40,7 +41,7 @@ FILE_MODE = 0o644
 MAGIC = struct.pack('<8B', 137, 77, 67, 65, 80, 48, 13, 10)
 
 
-def _serialize(*records) -> bytes:
+def _serialize(*records: Any) -> bytes:
     builder = RecordBuilder()
     for record in records:
         record.write(builder)
@@ -63,8 +64,9 @@ class McapFile:
         If the file cannot be created or written.
     """
 
-    def __init__(self, path, profile: str, library: str):
-        self._fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, FILE_MODE)
+    def __init__(self, path: str | os.PathLike[str], profile: str, library: str) -> None:
+        self._path = path
+        self._fd: int | None = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, FILE_MODE)
         os.fchmod(self._fd, FILE_MODE)
         self._data_end = 0
         self._size = 0
@@ -131,7 +133,7 @@ class McapFile:
             return
         self._commit(self._chunk_bytes())
 
-    def add_metadata(self, name: str, data: dict) -> None:
+    def add_metadata(self, name: str, data: dict[str, str]) -> None:
         """Write a metadata record (after flushing the open chunk)."""
         self.flush()
         record = _serialize(Metadata(name=name, metadata=dict(data)))
@@ -142,7 +144,7 @@ class McapFile:
 
     def fsync(self) -> None:
         """Make the written data durable (power loss)."""
-        os.fsync(self._fd)
+        os.fsync(self._open_fd())
 
     def close(self) -> None:
         """Flush and close the file."""
@@ -158,6 +160,12 @@ class McapFile:
             self._fd = None
 
     # -- internals ---------------------------------------------------------------------------
+
+    def _open_fd(self) -> int:
+        """The file's descriptor; ValueError once it is closed or abandoned."""
+        if self._fd is None:
+            raise ValueError(f'{self._path}: already closed')
+        return self._fd
 
     def _chunk_bytes(self) -> bytes:
         builder = self._chunk
@@ -213,12 +221,12 @@ class McapFile:
         while remaining:
             # One call normally; a short write (disk full, file size limit) is retried so that
             # the second call raises the operating system's error.
-            written = os.pwrite(self._fd, remaining, offset)
+            written = os.pwrite(self._open_fd(), remaining, offset)
             if written == 0:
                 raise OSError(f'cannot write at byte {offset}: no progress')
             remaining, offset = remaining[written:], offset + written
         self._data_end = new_data_end
         new_size = new_data_end + len(end)
         if new_size < self._size:
-            os.ftruncate(self._fd, new_size)
+            os.ftruncate(self._open_fd(), new_size)
         self._size = new_size

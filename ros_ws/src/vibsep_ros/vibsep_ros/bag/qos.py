@@ -1,6 +1,7 @@
 """Conversions between rclpy QoS profiles and the QoS records stored in a bag."""
 
 import importlib
+from collections.abc import Sequence
 
 from rclpy.duration import Duration
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, LivelinessPolicy, QoSProfile, ReliabilityPolicy
@@ -42,7 +43,7 @@ def _duration(nanoseconds: int) -> Duration:
     return Duration(nanoseconds=nanoseconds)
 
 
-def subscription_qos(offers, depth: int) -> QoSProfile:
+def subscription_qos(offers: Sequence[QoSProfile], depth: int) -> QoSProfile:
     """The subscription QoS that connects to every offer, as rosbag2's recorder chooses it.
 
     Reliable only if every publisher offers reliable, transient local only if every one
@@ -65,7 +66,7 @@ def subscription_qos(offers, depth: int) -> QoSProfile:
         durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE)
 
 
-def publisher_qos(records) -> QoSProfile:
+def publisher_qos(records: Sequence[QosProfile]) -> QoSProfile:
     """The publisher QoS a replay offers for a topic recorded with ``records`` offers.
 
     As ``ros2 bag play``: the recorded profile when all offers agree on reliability and
@@ -93,7 +94,7 @@ def publisher_qos(records) -> QoSProfile:
     )
 
 
-def message_class(type_name: str):
+def message_class(type_name: str) -> type:
     """The Python message class of ``pkg/msg/Type``.
 
     Raises

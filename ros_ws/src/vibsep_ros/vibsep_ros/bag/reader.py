@@ -2,7 +2,9 @@
 
 import dataclasses
 import struct
+from collections.abc import Iterable, Iterator
 from pathlib import Path
+from typing import Any
 
 import zstandard
 from mcap.exceptions import McapError
@@ -26,7 +28,7 @@ class RecordedTopic:
     qos_profiles: tuple
 
 
-def bag_files(bag) -> list[Path]:
+def bag_files(bag: str | Path) -> list[Path]:
     """The ``.mcap`` files of a bag, in recording order.
 
     Parameters
@@ -47,7 +49,7 @@ def bag_files(bag) -> list[Path]:
     return files
 
 
-def recorded_namespace(bag) -> str:
+def recorded_namespace(bag: str | Path) -> str:
     """The namespace a vibsep logger recorded (``custom_data``), else the default one."""
     bag = Path(bag)
     if bag.is_dir() and (bag / METADATA_FILE_NAME).is_file():
@@ -90,7 +92,7 @@ def _undamaged(path: Path, records):
         raise _damaged(path, error) from error
 
 
-def read_topics(files) -> dict[str, RecordedTopic]:
+def read_topics(files: Iterable[Path]) -> dict[str, RecordedTopic]:
     """Topics of the bag's files: name -> RecordedTopic (type and offered QoS)."""
     topics = {}
     for path in files:
@@ -105,7 +107,8 @@ def read_topics(files) -> dict[str, RecordedTopic]:
     return topics
 
 
-def iter_messages(files, topics=None):
+def iter_messages(files: Iterable[Path],
+                  topics: Iterable[str] | None = None) -> Iterator[tuple[str, int, bytes]]:
     """``(topic, log_time_ns, data)`` of the bag's files in receive-time order."""
     for path in files:
         with open(path, 'rb') as stream:
@@ -115,7 +118,8 @@ def iter_messages(files, topics=None):
                 yield channel.topic, message.log_time, message.data
 
 
-def iter_decoded_messages(files, topics=None):
+def iter_decoded_messages(files: Iterable[Path],
+                          topics: Iterable[str] | None = None) -> Iterator[tuple[str, int, Any]]:
     """``(topic, log_time_ns, message)`` decoded from the bag's own definitions (mcap_ros2)."""
     for path in files:
         with open(path, 'rb') as stream:
@@ -125,7 +129,7 @@ def iter_decoded_messages(files, topics=None):
                 yield channel.topic, message.log_time, decoded
 
 
-def message_count(files) -> int:
+def message_count(files: Iterable[Path]) -> int:
     """Messages in the bag's files (from their summaries)."""
     total = 0
     for path in files:

@@ -14,15 +14,19 @@ import dataclasses
 import os
 import struct
 import sys
+from collections.abc import Iterator
 from pathlib import Path
+from typing import Any
 
 import zstandard
 from mcap.exceptions import McapError
 from mcap.reader import make_reader
-from mcap.records import Channel, Header, Message, Metadata, Schema
+from mcap.records import Channel, Header, McapRecord as Record, Message, Metadata, Schema, Statistics
 from mcap.stream_reader import StreamReader
+from mcap.summary import Summary
 from mcap.writer import CompressionType, Writer
 
+from vibsep_core.exit_codes import EXIT_USAGE
 from vibsep_ros.bag.writer import FileRecord, TopicRecord, bag_metadata, parse_qos_profiles, write_metadata_file
 
 CUT_SUFFIX = '.cut'
@@ -64,7 +68,16 @@ def _is_finished(path: Path) -> bool:
         return False
 
 
-def _whole_records(path: Path):
+def _summary(path: Path) -> tuple[Summary, Statistics]:
+    """The summary of a finished file and its statistics; ValueError if it has none."""
+    with open(path, 'rb') as stream:
+        summary = make_reader(stream).get_summary()
+    if summary is None or summary.statistics is None:
+        raise ValueError(f'{path}: no summary statistics (not a finished MCAP file)')
+    return summary, summary.statistics
+
+
+def _whole_records(path: Path) -> Iterator[Record]:
     """Records of ``path`` in file order, stopping silently at the cut."""
     with open(path, 'rb') as stream:
         records = StreamReader(stream, validate_crcs=True).records
@@ -79,7 +92,7 @@ def _whole_records(path: Path):
             yield record
 
 
-def repair_file(path) -> FileReport:
+def repair_file(path: str | os.PathLike[str]) -> FileReport:
     """Rewrite a cut ``.mcap`` file as a finished one; keep the original as ``.mcap.cut``.
 
     Parameters
@@ -99,8 +112,7 @@ def repair_file(path) -> FileReport:
     """
     path = Path(path)
     if _is_finished(path):
-        with open(path, 'rb') as stream:
-            statistics = make_reader(stream).get_summary().statistics
+        _, statistics = _summary(path)
         return FileReport(path.name, False, statistics.message_count)
     temporary = path.with_name(path.name + '.tmp')
     messages = 0
@@ -142,37 +154,35 @@ def _bag_files(bag_dir: Path) -> list[Path]:
     return sorted(bag_dir.glob('*.mcap'), key=lambda p: (index(p), p.name))
 
 
-def rebuild_metadata(bag_dir) -> dict:
+def rebuild_metadata(bag_dir: str | os.PathLike[str]) -> dict[str, Any]:
     """Rebuild ``metadata.yaml`` of a bag directory from its (finished) ``.mcap`` files."""
     bag_dir = Path(bag_dir)
     topics: dict[str, TopicRecord] = {}
     files = []
     for path in _bag_files(bag_dir):
         file_record = FileRecord(path.name)
-        with open(path, 'rb') as stream:
-            reader = make_reader(stream)
-            summary = reader.get_summary()
-            for channel in summary.channels.values():
-                if channel.topic not in topics:
-                    schema = summary.schemas.get(channel.schema_id)
-                    topics[channel.topic] = TopicRecord(
-                        channel.topic, schema.name if schema else '',
-                        parse_qos_profiles(channel.metadata.get('offered_qos_profiles', '')),
-                        channel.metadata.get('topic_type_hash', ''),
-                        channel.message_encoding)
-            for channel_id, count in summary.statistics.channel_message_counts.items():
-                topics[summary.channels[channel_id].topic].message_count += count
-            if summary.statistics.message_count:
-                file_record.start_ns = summary.statistics.message_start_time
-                file_record.end_ns = summary.statistics.message_end_time
-                file_record.message_count = summary.statistics.message_count
+        summary, statistics = _summary(path)
+        for channel in summary.channels.values():
+            if channel.topic not in topics:
+                schema = summary.schemas.get(channel.schema_id)
+                topics[channel.topic] = TopicRecord(
+                    channel.topic, schema.name if schema else '',
+                    parse_qos_profiles(channel.metadata.get('offered_qos_profiles', '')),
+                    channel.metadata.get('topic_type_hash', ''),
+                    channel.message_encoding)
+        for channel_id, count in statistics.channel_message_counts.items():
+            topics[summary.channels[channel_id].topic].message_count += count
+        if statistics.message_count:
+            file_record.start_ns = statistics.message_start_time
+            file_record.end_ns = statistics.message_end_time
+            file_record.message_count = statistics.message_count
         files.append(file_record)
     metadata = bag_metadata(list(topics.values()), files)
     write_metadata_file(bag_dir, metadata)
     return metadata
 
 
-def repair_bag(bag_dir) -> RepairReport:
+def repair_bag(bag_dir: str | os.PathLike[str]) -> RepairReport:
     """Repair every cut file of a bag directory and rebuild its ``metadata.yaml``.
 
     Parameters
@@ -205,12 +215,13 @@ def run(args: argparse.Namespace) -> int:
         report = repair_bag(args.bag)
     except (ValueError, OSError) as error:
         print(f'vibsep bag repair: {error}', file=sys.stderr)
-        return 2
+        return EXIT_USAGE
     print(report)
     return 0
 
 
-def main(argv=None) -> int:
+def main(argv: list[str] | None = None) -> int:
+    """``vibsep bag repair`` as a program: parse ``argv`` (default ``sys.argv[1:]``) and run it."""
     parser = argparse.ArgumentParser(prog='vibsep bag repair', description=__doc__)
     add_arguments(parser)
     return run(parser.parse_args(argv))

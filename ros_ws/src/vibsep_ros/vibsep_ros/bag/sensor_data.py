@@ -9,13 +9,16 @@ samples' own clock (``header.stamp``, simulation time for the twin). ``vibsep mo
 
 import dataclasses
 import re
+from collections.abc import Mapping, Sequence
+from pathlib import Path
 
 import numpy as np
 from mcap.exceptions import McapError
 from mcap_ros2.decoder import McapROS2DecodeError
+from numpy.typing import NDArray
 
 from vibsep_ros.analysis.figures import SensorDataError, ShaftSeries, last_samples
-from vibsep_ros.bag.reader import BagReadError, bag_files, iter_decoded_messages, read_topics
+from vibsep_ros.bag.reader import BagReadError, RecordedTopic, bag_files, iter_decoded_messages, read_topics
 from vibsep_ros.interface import SHAFT_JOINTS
 
 IMU_TYPE = 'sensor_msgs/msg/Imu'
@@ -63,23 +66,23 @@ class SensorRecording:
     """
 
     namespace: str
-    sensors: dict
+    sensors: dict[str, SensorSeries]
     shaft: ShaftSeries | None
 
     @property
-    def stamps(self):
+    def stamps(self) -> dict[str, NDArray[np.int64]]:
         """Sensor name -> stamps (n,), ns (for :func:`vibsep_ros.analysis.figures.window_figures`)."""
         return {name: series.stamps_ns for name, series in self.sensors.items()}
 
     @property
-    def accelerations(self):
+    def accelerations(self) -> dict[str, NDArray[np.float64]]:
         """Sensor name -> linear acceleration (n, 3), m/s^2."""
         return {name: series.linear_acceleration for name, series in self.sensors.items()}
 
 
-def imu_topics(topics):
+def imu_topics(topics: Mapping[str, RecordedTopic]) -> dict[str, dict[str, str]]:
     """``{namespace: {sensor name: topic}}`` of the ``sensors/<name>/imu`` Imu topics."""
-    found = {}
+    found: dict[str, dict[str, str]] = {}
     for topic, record in topics.items():
         match = _IMU_TOPIC.match(topic)
         if match and record.type_name == IMU_TYPE:
@@ -87,13 +90,15 @@ def imu_topics(topics):
     return found
 
 
-def _since_last_reset(stamps):
+def _since_last_reset(stamps: NDArray[np.int64]) -> int:
     """Index of the first sample after the simulation clock last went back (a reset), else 0."""
     back = np.flatnonzero(np.diff(stamps) < 0)
     return int(back[-1]) + 1 if back.size else 0
 
 
-def read_sensor_recording(bag, *, namespace=None, names=None, min_samples=2, window_s=None, end_ns=None):
+def read_sensor_recording(bag: str | Path, *, namespace: str | None = None, names: Sequence[str] | None = None,
+                          min_samples: int = 2, window_s: float | None = None,
+                          end_ns: int | None = None) -> SensorRecording:
     """Load the IMU series (and shaft 1) of one machine from a bag.
 
     Parameters
@@ -150,8 +155,9 @@ def read_sensor_recording(bag, *, namespace=None, names=None, min_samples=2, win
     topic_names = {available[name]: name for name in names}
     joint_topic = namespace + _JOINT_STATES
     wanted = [*topic_names, joint_topic]
-    samples = {name: [] for name in names}
-    joints = []
+    samples: dict[str, list[tuple[int, float, float, float, float, float, float]]] = {
+        name: [] for name in names}
+    joints: list[tuple[int, float, float]] = []
     try:
         for topic, _, message in iter_decoded_messages(files, topics=wanted):
             stamp = message.header.stamp.sec * 1_000_000_000 + message.header.stamp.nanosec

@@ -32,6 +32,7 @@ import re
 import time
 from collections.abc import Mapping, Sequence
 from pathlib import Path
+from typing import IO, Any
 
 import yaml
 from mcap.exceptions import McapError
@@ -317,7 +318,7 @@ def bag_metadata(topics: Sequence[TopicRecord], files: Sequence[FileRecord],
 DIRECTORY_MODE = 0o755  # with FILE_MODE: readable by everyone, writable by the owner
 
 
-def open_recording_file(path, mode: str = 'w', **kwargs):
+def open_recording_file(path: str | os.PathLike[str], mode: str = 'w', **kwargs: Any) -> IO[Any]:
     """``open(path, mode)`` for a new recording file, created with :data:`FILE_MODE`."""
     fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, FILE_MODE)
     os.fchmod(fd, FILE_MODE)
@@ -388,7 +389,7 @@ def _file_counts(path, record):
     return True
 
 
-def resume_bag(bag_dir):
+def resume_bag(bag_dir: str | os.PathLike[str]) -> ResumedBag:
     """The state of the bag in ``bag_dir`` for appending split files to it.
 
     Raises
@@ -474,10 +475,10 @@ class BagWriter:
         On a non-empty directory or an out-of-range setting.
     """
 
-    def __init__(self, path, *, max_bagfile_size: int = 0, max_bagfile_duration: float = 0.0,
+    def __init__(self, path: str | os.PathLike[str], *, max_bagfile_size: int = 0, max_bagfile_duration: float = 0.0,
                  chunk_size: int = 1024 * 1024, flush_interval: float = 0.5, fsync: bool = True,
                  retain_bytes: int = 0, retain_duration: float = 0.0,
-                 custom_data: Mapping[str, str] | None = None, append: bool = False):
+                 custom_data: Mapping[str, str] | None = None, append: bool = False) -> None:
         if max_bagfile_size < 0:
             raise ValueError(f'max_bagfile_size: must be >= 0 bytes (got {max_bagfile_size})')
         if max_bagfile_duration < 0:
@@ -511,7 +512,7 @@ class BagWriter:
         self._files: list[FileRecord] = []
         self._schema_ids: dict[str, int] = {}
         self._channel_ids: dict[str, int] = {}
-        self._file: McapFile | None = None
+        self._file: McapFile  # the file being written, from _open_file below on
         self._last_flush_ns = time.monotonic_ns()
         self._closed = False
         if append and (self.path / METADATA_FILE_NAME).is_file():
@@ -655,13 +656,13 @@ class BagWriter:
     def __enter__(self) -> BagWriter:
         return self
 
-    def __exit__(self, *exc_info) -> None:
+    def __exit__(self, *exc_info: object) -> None:
         self.close()
 
     # -- internals ---------------------------------------------------------------------------
 
     def _split_due(self, current: FileRecord, log_time_ns: int) -> bool:
-        if current.message_count == 0:
+        if current.start_ns is None:  # no message yet (the first one sets it)
             return False
         if self._max_size and self._file.size >= self._max_size:
             return True
@@ -675,8 +676,7 @@ class BagWriter:
         failure = BagWriteError(
             error.errno, f'cannot write bag file {self.path / name}: {error.strerror}; '
             f'data up to the last flush is kept (run "vibsep bag repair {self.path}")')
-        if self._file is not None:
-            self._file.abandon()
+        self._file.abandon()
         return failure
 
     def _open_file(self) -> None:
