@@ -24,7 +24,10 @@ Energies, read physically (DESIGN.md):
   ``diag(k_x5, k_y5, k_z5)`` in the fixed frame;
 - shaft ``i`` has eccentricity ``r_di = (0, u_i y_d, 0)`` (``u_i`` its ``unbalance_factors``
   entry; the mass ``M_d`` is the same) and turns at ``phi_d`` (shaft 1) and ``-phi_d + eps``
-  (shaft 2, ``eps = gear_phase_error``) about its axis;
+  (shaft 2, ``eps = gear_phase_error``) about its axis; without the gear (``drive =
+  self_synchronised``, eight coordinates) shaft 1 turns at ``phi_1`` and shaft 2 at
+  ``-phi_2``, each angle its own coordinate: ``delta = phi_1 - phi_2`` is then free, where
+  the gear holds it at ``eps``;
 - gravity (+x down) acts through the unbalances only, ``Pi_D = -M_d g (R R_phid r_d)_x`` per
   shaft: the frame's weight and the shafts' weight at their axes are balanced by the static
   spring preload (the axes' rotation terms cancel between the two symmetric shafts);
@@ -51,8 +54,8 @@ from pathlib import Path
 import sympy as sp
 from sympy.printing.pycode import PythonCodePrinter
 
-from .names import COORDINATE_NAMES, CORNER_SIGNS, VARIANTS
-from .params import PARAM_KEYS, VECTOR_KEYS, VECTOR_LENGTHS
+from .names import COORDINATE_NAMES, CORNER_SIGNS, DRIVES, SYNC_COORDINATE_NAMES, VARIANTS
+from .params import MODEL_KEYS, VECTOR_KEYS, VECTOR_LENGTHS
 
 GENERATED_PATH = Path(__file__).parent / "_generated.py"
 
@@ -64,7 +67,7 @@ def parameter_symbols() -> dict[str, sp.Symbol | sp.Matrix]:
     ``<key>_1``, ``_2``, ... (corner or shaft number).
     """
     symbols: dict[str, sp.Symbol | sp.Matrix] = {}
-    for key in PARAM_KEYS:
+    for key in MODEL_KEYS:
         if key in VECTOR_KEYS:
             length = VECTOR_LENGTHS[key]
             suffixes = "x y z".split() if length == 3 else [str(i + 1) for i in range(length)]
@@ -77,7 +80,7 @@ def parameter_symbols() -> dict[str, sp.Symbol | sp.Matrix]:
 def flat_parameter_symbols(symbols: dict[str, sp.Symbol | sp.Matrix]) -> list[sp.Symbol]:
     """Return the symbols in the order of :meth:`vibsep_core.params.Params.as_vector`."""
     flat: list[sp.Symbol] = []
-    for key in PARAM_KEYS:
+    for key in MODEL_KEYS:
         value = symbols[key]
         flat.extend(list(value) if key in VECTOR_KEYS else [value])
     return flat
@@ -129,17 +132,21 @@ class Derivation:
 
     Attributes
     ----------
-    q, q_dot : list of sympy.Symbol, length 7
+    variant : str
+    drive : str
+        ``geared`` (7 coordinates) or ``self_synchronised`` (8).
+    q, q_dot : list of sympy.Symbol, length n (7 or 8)
     params : list of sympy.Symbol, length 47, in parameter-vector order
-    mass : sympy.Matrix, shape (7, 7)
+    mass : sympy.Matrix, shape (n, n)
         Mass matrix ``M(q)``.
-    force : sympy.Matrix, shape (7, 1)
-        ``-h(q, q_dot) - dPi/dq - dPhi/dq_dot`` (everything but the motor torque).
+    force : sympy.Matrix, shape (n, 1)
+        ``-h(q, q_dot) - dPi/dq - dPhi/dq_dot`` (everything but the motor torques).
     energy : sympy.Expr
         Total mechanical energy ``T + Pi`` in J.
     """
 
     variant: str
+    drive: str
     q: list[sp.Symbol]
     q_dot: list[sp.Symbol]
     params: list[sp.Symbol]
@@ -147,23 +154,37 @@ class Derivation:
     force: sp.Matrix
     energy: sp.Expr
 
+    @property
+    def name(self) -> str:
+        """Suffix of the generated functions: the variant, ``_sync`` for the ungeared drive."""
+        return self.variant if self.drive == "geared" else f"{self.variant}_sync"
 
-def derive(variant: str, euler_form: bool | None = None) -> Derivation:
+
+def derive(variant: str, euler_form: bool | None = None, drive: str = "geared") -> Derivation:
     """Form the equations of motion of ``variant`` (``'paper'`` or ``'exact'``).
 
     ``euler_form`` chooses how the rotational velocity-product terms are written: Euler's
     ``J_w^T (J dw/dt + w x J w)``, valid when ``w`` is the true angular velocity (``exact``,
     the default there), or Lagrange's general form (the only one valid for ``paper``).
+
+    ``drive``: ``geared`` ties shaft 2 to shaft 1 (``phi_d``, shaft 2 at
+    ``-phi_d + gear_phase_error``); ``self_synchronised`` gives each shaft its own coordinate,
+    ``phi_1`` and ``phi_2`` with shaft 2 at ``-phi_2`` (same kinematics and energies; the
+    torsional coupling ``k_t`` and the motors are added at run time).
     """
+    if drive not in DRIVES:
+        raise ValueError(f"drive must be one of {DRIVES}, got {drive!r}")
     if euler_form is None:
         euler_form = variant == "exact"
     if euler_form and variant != "exact":
         raise ValueError("Euler's form needs the true angular velocity: variant 'exact' only")
     p = parameter_symbols()
-    q = list(sp.symbols(" ".join(COORDINATE_NAMES), real=True))
-    q_dot = list(sp.symbols(" ".join(f"{name}_dot" for name in COORDINATE_NAMES), real=True))
+    names = COORDINATE_NAMES if drive == "geared" else SYNC_COORDINATE_NAMES
+    n = len(names)
+    q = list(sp.symbols(" ".join(names), real=True))
+    q_dot = list(sp.symbols(" ".join(f"{name}_dot" for name in names), real=True))
     qv, qdv = sp.Matrix(q), sp.Matrix(q_dot)
-    x, y, z, psi, theta, phi, phi_d = q
+    x, y, z, psi, theta, phi = q[:6]
     rotation, omega = frame_kinematics(variant, (psi, theta, phi), q_dot[3:6])
     r_o1 = sp.Matrix([x, y, z])
     beta = p["beta"]
@@ -175,18 +196,21 @@ def derive(variant: str, euler_form: bool | None = None) -> Derivation:
     # Rz(beta) Rz(phi_d) and Rz(beta + eps) Rz(-phi_d) rather than Rz(beta + phi_d) and
     # Rz(beta + eps - phi_d): the code then needs the sine and cosine of phi_d only at each
     # evaluation; those of beta and beta + eps are parameter constants, computed once.
-    shafts = ((p["r_O21"], 1, beta, phi_d), (p["r_O22"], -1, beta + p["gear_phase_error"], -phi_d))
-    for (mount, sign, mount_angle, shaft_angle), unbalance in zip(
+    if drive == "geared":
+        shafts = ((p["r_O21"], 1, beta, 6), (p["r_O22"], -1, beta + p["gear_phase_error"], 6))
+    else:  # shaft 2 at -phi_2: phi_1 - phi_2 is the phase difference the gear fixes
+        shafts = ((p["r_O21"], 1, beta, 6), (p["r_O22"], -1, beta, 7))
+    for (mount, sign, mount_angle, index), unbalance in zip(
             shafts, p["unbalance_factors"], strict=True):
-        shaft_rotation = _rot_z(mount_angle) * _rot_z(shaft_angle)
+        shaft_rotation = _rot_z(mount_angle) * _rot_z(sign * q[index])
         offset = rotation * shaft_rotation * sp.Matrix([0, unbalance * p["y_d"], 0])
         position = r_o1 + rotation * mount + offset
-        shaft_omega = shaft_rotation.T * omega + sp.Matrix([0, 0, sign * q_dot[6]])
+        shaft_omega = shaft_rotation.T * omega + sp.Matrix([0, 0, sign * q_dot[index]])
         bodies.append((p["M_d"], position, shaft_omega, shaft_inertia))
         gravity_potential += -p["M_d"] * p["g"] * offset[0]
 
-    mass = sp.zeros(7, 7)
-    velocity_terms = sp.zeros(7, 1)
+    mass = sp.zeros(n, n)
+    velocity_terms = sp.zeros(n, 1)
     kinetic = sp.Integer(0)
     for body_mass, position, body_omega, inertia in bodies:
         jac_v = position.jacobian(qv)
@@ -204,8 +228,8 @@ def derive(variant: str, euler_form: bool | None = None) -> Derivation:
         else:
             # The paper's w (Eq. 14) is not the angular velocity of its R (Eq. 9): keep
             # Lagrange's general form.
-            jac_w_dot = sp.zeros(3, 7)
-            for k in range(7):
+            jac_w_dot = sp.zeros(3, n)
+            for k in range(n):
                 jac_w_dot += jac_w.diff(q[k]) * q_dot[k]
             rotational = jac_w.T * inertia * (dw_dq * qdv) + (jac_w_dot - dw_dq).T * spin
         velocity_terms += body_mass * jac_v.T * accel_bias + rotational
@@ -232,7 +256,7 @@ def derive(variant: str, euler_form: bool | None = None) -> Derivation:
     # and of the Rayleigh function in a factored form that keeps the generated code short (a
     # fault factor scales the element's force vector: three products, not nine).
     potential = gravity_potential
-    element_force = sp.zeros(7, 1)
+    element_force = sp.zeros(n, 1)
     for point, stiffness, damping, stiffness_factor, damping_factor in springs:
         deformation = r_o1 + rotation * point - point
         jac = deformation.jacobian(qv)
@@ -244,6 +268,7 @@ def derive(variant: str, euler_form: bool | None = None) -> Derivation:
     force = -velocity_terms - gravity_gradient - element_force
     return Derivation(
         variant=variant,
+        drive=drive,
         q=q,
         q_dot=q_dot,
         params=flat_parameter_symbols(p),
@@ -334,13 +359,14 @@ def _dynamics_source(derivation: Derivation, offset: int) -> tuple[str, str, int
 
     The constants are stored at ``p[offset:offset + count]`` of the kernel parameter vector.
     """
-    upper = [(i, j) for i in range(7) for j in range(i, 7)]
+    n = len(derivation.q)
+    upper = [(i, j) for i in range(n) for j in range(i, n)]
     outputs = [derivation.mass[i, j] for i, j in upper] + list(derivation.force)
     replacements, reduced = sp.cse(outputs, symbols=sp.numbered_symbols("t"), optimizations="basic")
     constants, replacements, reduced = _hoist_constants(
         replacements, reduced, derivation.params, sp.numbered_symbols("c"))
     printer = PythonCodePrinter({"standard": "python3", "fully_qualified_modules": True})
-    variant = derivation.variant
+    variant = derivation.name
     lines = [_KERNEL, f"def constants_{variant}(p: Array) -> Array:",
              f'    """Parameter-only terms of ``dynamics_{variant}`` ({len(constants)},) for ``p`` (47,)."""',
              f"    out = np.empty({len(constants)})"]
@@ -373,7 +399,7 @@ def _energy_source(derivation: Derivation) -> str:
     replacements, reduced = sp.cse([derivation.energy], symbols=sp.numbered_symbols("t"),
                                    optimizations="basic")
     printer = PythonCodePrinter({"standard": "python3", "fully_qualified_modules": True})
-    lines = [_KERNEL, f"def energy_{derivation.variant}(q: Array, q_dot: Array, p: Array) -> float:"]
+    lines = [_KERNEL, f"def energy_{derivation.name}(q: Array, q_dot: Array, p: Array) -> float:"]
     lines += [f"    {s} = q[{i}]" for i, s in enumerate(derivation.q)]
     lines += [f"    {s} = q_dot[{i}]" for i, s in enumerate(derivation.q_dot)]
     lines += [f"    {s} = p[{i}]" for i, s in enumerate(derivation.params)]
@@ -386,16 +412,23 @@ def _energy_source(derivation: Derivation) -> str:
 def generate_source(derivations: list[Derivation]) -> str:
     """Return the text of ``_generated.py`` for the given derivations.
 
-    The dynamics kernels read a kernel parameter vector: the 47 parameters, then each
-    variant's parameter-only constants at ``CONSTANT_OFFSET[variant]``
-    (:func:`vibsep_core.model.kernel_parameters` builds it).
+    Every geared derivation brings its ``self_synchronised`` sibling (the same variant with
+    eight coordinates), derived here unless it is in ``derivations``: the numeric model needs
+    both drives of each variant, and the code of the geared ones comes first, unchanged by
+    the other drive. The dynamics kernels read a kernel parameter vector: the 47 parameters,
+    then each derivation's parameter-only constants at ``CONSTANT_OFFSET[name]``
+    (``name`` is the variant, ``<variant>_sync`` for the ungeared drive;
+    :func:`vibsep_core.model.kernel_parameters` builds it).
     """
+    given = {(d.variant, d.drive) for d in derivations}
+    derivations = [*derivations, *(derive(d.variant, drive="self_synchronised") for d in derivations
+                                   if d.drive == "geared" and (d.variant, "self_synchronised") not in given)]
     chunks = [_HEADER]
     offset = len(derivations[0].params)
     offsets: dict[str, int] = {}
     for derivation in derivations:
         constants_source, dynamics_source, count = _dynamics_source(derivation, offset)
-        offsets[derivation.variant] = offset
+        offsets[derivation.name] = offset
         offset += count
         chunks += [constants_source, dynamics_source, _energy_source(derivation)]
     chunks.append(f"\n\n#: Where each variant's constants start in the kernel parameter vector.\n"

@@ -17,21 +17,23 @@ from numpy.typing import ArrayLike
 
 from .arrays import FloatArray
 from .model import (
-    STATE_SIZE,
     VARIANT_CODE,
     Work,
     check_variant,
+    default_setpoint_2,
+    is_self_synchronised,
     kernel_parameters,
+    motor_torques,
+    n_dof,
     new_work,
+    new_work_sync,
     state_derivative,
+    state_derivative_sync,
     static_equilibrium,
 )
-from .motor import motor_torque
-from .params import PARAM_INDEX, Params, load_params, validate_params
+from .params import Params, load_params, validate_params
 
 DEFAULT_DT = 1e-3  # s; steady amplitudes within 1e-4 of a tight adaptive solution (tests)
-_T_S = PARAM_INDEX["T_s"]
-_OMEGA = PARAM_INDEX["omega"]
 #: A motor setpoint, rad/s: None (the rated no-load speed), a constant, or a piecewise-linear
 #: schedule ``(times, values)`` in s and rad/s.
 Setpoint = float | tuple[ArrayLike, ArrayLike] | None
@@ -80,6 +82,45 @@ def rk4_run(variant_code: int, state: FloatArray, t0: float, dt: float, n_steps:
     stage = np.empty(14)
     for step in range(n_steps):
         _rk4_step(variant_code, state, t0 + step * dt, dt, p, sp_times, sp_values, work, slopes, stage)
+        if (step + 1) % record_every == 0:
+            records[(step + 1) // record_every - 1, :] = state
+
+
+@numba.njit(cache=True)
+def _rk4_step_sync(variant_code: int, state: FloatArray, t: float, dt: float, p: FloatArray, sp_times: FloatArray,
+                   sp_values: FloatArray, sp2_times: FloatArray, sp2_values: FloatArray, work: Work,
+                   slopes: FloatArray, stage: FloatArray) -> None:
+    """:func:`_rk4_step` of the self-synchronised drive: ``state`` (16,), two setpoints."""
+    mid = t + 0.5 * dt
+    setpoint_mid = setpoint_at(mid, sp_times, sp_values)
+    setpoint_2_mid = setpoint_at(mid, sp2_times, sp2_values)
+    state_derivative_sync(variant_code, state, p, setpoint_at(t, sp_times, sp_values),
+                          setpoint_at(t, sp2_times, sp2_values), work, slopes[0])
+    for i in range(16):
+        stage[i] = state[i] + 0.5 * dt * slopes[0, i]
+    state_derivative_sync(variant_code, stage, p, setpoint_mid, setpoint_2_mid, work, slopes[1])
+    for i in range(16):
+        stage[i] = state[i] + 0.5 * dt * slopes[1, i]
+    state_derivative_sync(variant_code, stage, p, setpoint_mid, setpoint_2_mid, work, slopes[2])
+    for i in range(16):
+        stage[i] = state[i] + dt * slopes[2, i]
+    state_derivative_sync(variant_code, stage, p, setpoint_at(t + dt, sp_times, sp_values),
+                          setpoint_at(t + dt, sp2_times, sp2_values), work, slopes[3])
+    for i in range(16):
+        state[i] += dt / 6.0 * (slopes[0, i] + 2.0 * (slopes[1, i] + slopes[2, i]) + slopes[3, i])
+
+
+@numba.njit(cache=True)
+def rk4_run_sync(variant_code: int, state: FloatArray, t0: float, dt: float, n_steps: int, p: FloatArray,
+                 sp_times: FloatArray, sp_values: FloatArray, sp2_times: FloatArray, sp2_values: FloatArray,
+                 record_every: int, records: FloatArray) -> None:
+    """:func:`rk4_run` of the self-synchronised drive: states (16,), motor 2's setpoint schedule."""
+    work = new_work_sync()
+    slopes = np.empty((4, 16))
+    stage = np.empty(16)
+    for step in range(n_steps):
+        _rk4_step_sync(variant_code, state, t0 + step * dt, dt, p, sp_times, sp_values, sp2_times, sp2_values,
+                       work, slopes, stage)
         if (step + 1) % record_every == 0:
             records[(step + 1) // record_every - 1, :] = state
 
@@ -146,6 +187,54 @@ def dopri5_run(variant_code: int, state: FloatArray, t0: float, sample_dt: float
     return accepted
 
 
+@numba.njit(cache=True)
+def dopri5_run_sync(variant_code: int, state: FloatArray, t0: float, sample_dt: float, n_samples: int,
+                    p: FloatArray, sp_times: FloatArray, sp_values: FloatArray, sp2_times: FloatArray,
+                    sp2_values: FloatArray, rtol: float, atol: float, records: FloatArray, c: FloatArray,
+                    a: FloatArray, e: FloatArray) -> int:
+    """:func:`dopri5_run` of the self-synchronised drive: states (16,), motor 2's setpoint schedule."""
+    work = new_work_sync()
+    size = 16
+    k = np.empty((7, size))
+    stage = np.empty(size)
+    new_state = np.empty(size)
+    error = np.empty(size)
+    t = t0
+    h = min(sample_dt, 1e-4)
+    accepted = 0
+    state_derivative_sync(variant_code, state, p, setpoint_at(t, sp_times, sp_values),
+                          setpoint_at(t, sp2_times, sp2_values), work, k[0])
+    for sample in range(n_samples):
+        target = t0 + (sample + 1) * sample_dt
+        while t < target - 1e-15 * max(1.0, abs(target)):
+            step = min(h, target - t)
+            for s in range(1, 7):
+                stage[:] = state
+                for j in range(s):
+                    stage += step * a[s, j] * k[j]
+                at = t + c[s] * step
+                state_derivative_sync(variant_code, stage, p, setpoint_at(at, sp_times, sp_values),
+                                      setpoint_at(at, sp2_times, sp2_values), work, k[s])
+            new_state[:] = stage
+            error[:] = 0.0
+            for j in range(7):
+                error += step * e[j] * k[j]
+            norm = 0.0
+            for i in range(size):
+                scale = atol + rtol * max(abs(state[i]), abs(new_state[i]))
+                norm += (error[i] / scale) ** 2
+            norm = math.sqrt(norm / size)
+            if norm <= 1.0:
+                t += step
+                state[:] = new_state
+                k[0, :] = k[6]
+                accepted += 1
+            factor = 0.9 * norm ** -0.2 if norm > 0 else 5.0
+            h = step * min(5.0, max(0.2, factor))
+        records[sample, :] = state
+    return accepted
+
+
 @dataclasses.dataclass
 class Trajectory:
     """A simulated run sampled at fixed times.
@@ -155,13 +244,16 @@ class Trajectory:
     t : ndarray, shape (n,)
         Time in s.
     q, qd : ndarray, shape (n, 7)
-        Coordinates (m, rad) and their rates (m/s, rad/s).
+        Coordinates (m, rad) and their rates (m/s, rad/s); (n, 8) for the self-synchronised
+        drive (``phi_1``, ``phi_2`` last, :data:`vibsep_core.model.SYNC_COORDINATES`).
     torque : ndarray, shape (n,)
-        Motor torque in N m.
+        Motor torque in N m (motor 1's for the self-synchronised drive).
     setpoint : ndarray, shape (n,)
-        Motor no-load speed in rad/s.
+        Motor no-load speed in rad/s (motor 1's).
     variant : str
     params : Params
+    torque_2, setpoint_2 : ndarray, shape (n,), or None
+        Motor 2's torque (N m) and setpoint (rad/s): self-synchronised drive only.
     """
 
     t: FloatArray
@@ -171,19 +263,37 @@ class Trajectory:
     setpoint: FloatArray
     variant: str
     params: Params
+    torque_2: FloatArray | None = None
+    setpoint_2: FloatArray | None = None
 
     @property
     def states(self) -> FloatArray:
-        """States (n, 14)."""
+        """States (n, 14), or (n, 16) self-synchronised."""
         return np.hstack([self.q, self.qd])
+
+    @property
+    def self_synchronised(self) -> bool:
+        """Whether the run is of the ungeared drive (two shaft coordinates)."""
+        return bool(self.q.shape[1] == 8)
+
+    @property
+    def phase_difference(self) -> FloatArray:
+        """``delta = phi_1 - phi_2`` (n,), rad, unwrapped (self-synchronised drive only)."""
+        if not self.self_synchronised:
+            raise ValueError("a geared run has one shaft angle: its phase difference is gear_phase_error")
+        difference: FloatArray = self.q[:, 6] - self.q[:, 7]
+        return difference
 
     def save(self, path: str | Path) -> None:
         """Write the run to a ``.npz`` file (arrays plus the parameters as YAML text)."""
         import yaml
 
-        np.savez_compressed(path, t=self.t, q=self.q, qd=self.qd, torque=self.torque,
-                            setpoint=self.setpoint, variant=self.variant,
-                            params_yaml=yaml.safe_dump(self.params.as_dict()))
+        arrays: dict[str, object] = {"t": self.t, "q": self.q, "qd": self.qd, "torque": self.torque,
+                                     "setpoint": self.setpoint, "variant": self.variant,
+                                     "params_yaml": yaml.safe_dump(self.params.as_dict())}
+        if self.torque_2 is not None and self.setpoint_2 is not None:
+            arrays |= {"torque_2": self.torque_2, "setpoint_2": self.setpoint_2}
+        np.savez_compressed(path, **arrays)  # type: ignore[arg-type]  # numpy types **kwds as its flags
 
     @classmethod
     def load(cls, path: str | Path) -> Trajectory:
@@ -192,17 +302,20 @@ class Trajectory:
 
         with np.load(path) as data:
             params = validate_params(yaml.safe_load(str(data["params_yaml"])))
+            second = ({"torque_2": data["torque_2"], "setpoint_2": data["setpoint_2"]}
+                      if "torque_2" in data.files else {})
             return cls(t=data["t"], q=data["q"], qd=data["qd"], torque=data["torque"],
-                       setpoint=data["setpoint"], variant=str(data["variant"]), params=params)
+                       setpoint=data["setpoint"], variant=str(data["variant"]), params=params, **second)
 
 
-def setpoint_schedule(setpoint: Setpoint, params: Params) -> tuple[FloatArray, FloatArray]:
+def setpoint_schedule(setpoint: Setpoint, params: Params, rated: float | None = None) -> tuple[FloatArray, FloatArray]:
     """Return ``(times, values)`` of a piecewise-linear setpoint in s and rad/s.
 
-    ``None`` means the rated no-load speed ``params.omega``; a number is constant.
+    ``None`` means the rated no-load speed ``rated`` (default ``params.omega``); a number is
+    constant.
     """
     if setpoint is None:
-        setpoint = params.omega
+        setpoint = params.omega if rated is None else rated
     if isinstance(setpoint, (int, float, np.floating, np.integer)):
         value = float(setpoint)
         if not math.isfinite(value) or value < 0:
@@ -221,7 +334,7 @@ def setpoint_schedule(setpoint: Setpoint, params: Params) -> tuple[FloatArray, F
 def simulate(params: Params, duration: float, *, variant: str = "exact", method: str = "fixed",
              dt: float = DEFAULT_DT, sample_dt: float = 1e-3, setpoint: Setpoint = None,
              initial_state: ArrayLike | None = None, rtol: float = 1e-10, atol: float = 1e-12,
-             progress: bool = False) -> Trajectory:
+             progress: bool = False, setpoint_2: Setpoint = None) -> Trajectory:
     """Simulate the separator from ``initial_state`` (default: rest at static equilibrium).
 
     Parameters
@@ -238,9 +351,14 @@ def simulate(params: Params, duration: float, *, variant: str = "exact", method:
         Output sampling interval in s.
     setpoint : None, float or (times, values)
         Motor no-load speed in rad/s; see :func:`setpoint_schedule`.
-    initial_state : array_like, shape (14,), optional
+    initial_state : array_like, shape (14,), or (16,) for the self-synchronised drive, optional
     progress : bool
         Show a progress bar over simulated time.
+    setpoint_2 : None, float or (times, values)
+        Motor 2's no-load speed (``params.drive == 'self_synchronised'``), rad/s; ``None``:
+        ``omega_2`` if ``setpoint`` is None, else motor 1's schedule scaled by
+        ``omega_2 / omega`` (both motors on one supply). A tripped motor is ``T_s_2 = 0``
+        (``T_k_2`` for induction motors), not a setpoint of 0, which brakes.
 
     Returns
     -------
@@ -258,12 +376,18 @@ def simulate(params: Params, duration: float, *, variant: str = "exact", method:
     if method == "fixed" and (record_every < 1 or abs(record_every * dt - sample_dt) > 1e-9 * sample_dt):
         raise ValueError(f"sample_dt ({sample_dt} s) must be a whole multiple of dt ({dt} s)")
     sp_times, sp_values = setpoint_schedule(setpoint, params)
+    sync = is_self_synchronised(params)
+    if setpoint_2 is None and setpoint is not None:
+        sp2_times, sp2_values = sp_times, sp_values * (params.omega_2 / params.omega)
+    else:
+        sp2_times, sp2_values = setpoint_schedule(setpoint_2, params, params.omega_2)
     state = (static_equilibrium(variant, params) if initial_state is None
              else np.array(initial_state, dtype=float))
-    if state.shape != (STATE_SIZE,):
-        raise ValueError(f"initial_state must have shape ({STATE_SIZE},), got {state.shape}")
+    state_size = 2 * n_dof(params)
+    if state.shape != (state_size,):
+        raise ValueError(f"initial_state must have shape ({state_size},), got {state.shape}")
     n_samples = round(duration / sample_dt)
-    records = np.empty((n_samples + 1, STATE_SIZE))
+    records = np.empty((n_samples + 1, state_size))
     records[0] = state
     variant_code = VARIANT_CODE[variant]
     p = kernel_parameters(params)
@@ -280,7 +404,13 @@ def simulate(params: Params, duration: float, *, variant: str = "exact", method:
             count = min(chunk, n_samples - start)
             t_start = start * sample_dt
             block = records[start + 1:start + 1 + count]
-            if method == "fixed":
+            if sync and method == "fixed":
+                rk4_run_sync(variant_code, state, t_start, dt, count * record_every, p, sp_times, sp_values,
+                             sp2_times, sp2_values, record_every, block)
+            elif sync:
+                dopri5_run_sync(variant_code, state, t_start, sample_dt, count, p, sp_times, sp_values,
+                                sp2_times, sp2_values, rtol, atol, block, _DP_C, _DP_A, _DP_E)
+            elif method == "fixed":
                 rk4_run(variant_code, state, t_start, dt, count * record_every, p, sp_times, sp_values,
                         record_every, block)
             else:
@@ -290,9 +420,14 @@ def simulate(params: Params, duration: float, *, variant: str = "exact", method:
                 bar.update(count * sample_dt)
     t = np.arange(n_samples + 1, dtype=np.float64) * sample_dt
     setpoints = np.interp(t, sp_times, sp_values)
-    torque = motor_torque(records[:, 13], setpoints, params.T_s, params.omega)
-    return Trajectory(t=t, q=records[:, :7].copy(), qd=records[:, 7:].copy(), torque=torque,
-                      setpoint=setpoints, variant=variant, params=params)
+    n = state_size // 2
+    torque = motor_torques(params, records[:, n + 6], setpoints)
+    second: dict[str, FloatArray] = {}
+    if sync:
+        setpoints_2 = np.interp(t, sp2_times, sp2_values)
+        second = {"setpoint_2": setpoints_2, "torque_2": motor_torques(params, records[:, n + 7], setpoints_2, 2)}
+    return Trajectory(t=t, q=records[:, :n].copy(), qd=records[:, n:].copy(), torque=torque,
+                      setpoint=setpoints, variant=variant, params=params, **second)
 
 
 class DivergenceError(ArithmeticError):
@@ -306,7 +441,8 @@ class FixedStepSimulator:
     ----------
     variant : {'exact', 'paper'}
     params : Params, optional
-        The shipped defaults if omitted.
+        The shipped defaults if omitted. ``params.drive`` chooses the machine: ``geared``
+        (state (14,)) or ``self_synchronised`` (state (16,), a motor per shaft).
     dt : float
         Step in s.
 
@@ -314,9 +450,13 @@ class FixedStepSimulator:
     ----------
     t : float
         Simulation time in s.
-    state : ndarray, shape (14,)
+    state : ndarray, shape (14,) or (16,)
     torque : float
-        Motor torque at the current state and last setpoint, N m.
+        Motor torque at the current state and last setpoint, N m (motor 1's).
+    torque_2 : float
+        Motor 2's torque, N m (0 for the geared drive).
+    setpoint, setpoint_2 : float
+        The last setpoints of motor 1 and motor 2, rad/s.
     step_count : int
     """
 
@@ -328,30 +468,58 @@ class FixedStepSimulator:
         self.dt = float(dt)
         self._p = kernel_parameters(self.params)
         self._times = np.array([0.0])
-        self._record = np.empty((1, STATE_SIZE))
+        self._record = np.empty((1, 2 * n_dof(self.params)))
         self.reset()
 
+    @property
+    def self_synchronised(self) -> bool:
+        """Whether the machine has no gear (two shaft coordinates, two motors)."""
+        return is_self_synchronised(self.params)
+
     def reset(self) -> None:
-        """Return to rest at static equilibrium with the shafts at angle 0, ``t = 0``."""
+        """Return to rest at static equilibrium with the shafts at angle 0, ``t = 0``.
+
+        Self-synchronised: shaft 2 at ``-initial_phase_difference``.
+        """
         self.state = static_equilibrium(self.variant, self.params)
         self.t = 0.0
         self.step_count = 0
         self.setpoint = 0.0
+        self.setpoint_2 = 0.0
         self.torque = 0.0
+        self.torque_2 = 0.0
 
     def continue_from(self, state: ArrayLike | None = None) -> None:
-        """Go on from ``state`` (14,) at the current time; default: at rest at static equilibrium."""
+        """Go on from ``state`` (14,) or (16,) at the current time; default: at rest at static equilibrium."""
         self.state = (static_equilibrium(self.variant, self.params) if state is None
                       else np.array(state, dtype=float))
-        self.torque = float(motor_torque(self.state[13], self.setpoint, self.params.T_s, self.params.omega))
+        self._update_torques()
 
     def set_params(self, params: Params) -> None:
-        """Use ``params`` from the next step on (the state is kept)."""
+        """Use ``params`` from the next step on (the state is kept).
+
+        A change of ``drive`` changes the state's size: the machine then goes on from rest at
+        static equilibrium at the current time (the shaft speeds cannot be carried over
+        from one shaft coordinate to two).
+        """
+        resized = 2 * n_dof(params) != self.state.size
         self.params = params
         self._p = kernel_parameters(params)
+        if resized:
+            self._record = np.empty((1, 2 * n_dof(params)))
+            self.continue_from(None)
 
-    def advance(self, n_steps: int, setpoint: float) -> None:
+    def _update_torques(self) -> None:
+        n = self.state.size // 2
+        self.torque = float(motor_torques(self.params, self.state[n + 6], self.setpoint))
+        self.torque_2 = (float(motor_torques(self.params, self.state[n + 7], self.setpoint_2, 2))
+                         if self.self_synchronised else 0.0)
+
+    def advance(self, n_steps: int, setpoint: float, setpoint_2: float | None = None) -> None:
         """Integrate ``n_steps`` steps with the motor no-load speed ``setpoint`` (rad/s).
+
+        ``setpoint_2``: motor 2's of the self-synchronised drive (rad/s); ``None`` puts both
+        motors on one supply, ``setpoint * omega_2 / omega`` (ignored by the geared drive).
 
         Raises
         ------
@@ -361,13 +529,21 @@ class FixedStepSimulator:
         """
         if n_steps < 1:
             return
-        if not (math.isfinite(setpoint) and setpoint >= 0):
-            raise ValueError(f"setpoint must be a finite speed >= 0 rad/s, got {setpoint!r}")
+        second = default_setpoint_2(self.params, setpoint) if setpoint_2 is None else setpoint_2
+        for value in (setpoint, second):
+            if not (math.isfinite(value) and value >= 0):
+                raise ValueError(f"setpoint must be a finite speed >= 0 rad/s, got {value!r}")
         self.setpoint = float(setpoint)
+        self.setpoint_2 = float(second) if self.self_synchronised else 0.0
         before = self.state.copy()
         try:
-            rk4_run(VARIANT_CODE[self.variant], self.state, self.t, self.dt, n_steps, self._p, self._times,
-                    np.array([self.setpoint]), n_steps, self._record)
+            if self.self_synchronised:
+                rk4_run_sync(VARIANT_CODE[self.variant], self.state, self.t, self.dt, n_steps, self._p,
+                             self._times, np.array([self.setpoint]), self._times, np.array([self.setpoint_2]),
+                             n_steps, self._record)
+            else:
+                rk4_run(VARIANT_CODE[self.variant], self.state, self.t, self.dt, n_steps, self._p, self._times,
+                        np.array([self.setpoint]), n_steps, self._record)
         except ArithmeticError as error:
             self.state[:] = before
             raise DivergenceError(f"the step diverged at t = {self.t:.6f} s ({error}); state kept") from None
@@ -376,4 +552,4 @@ class FixedStepSimulator:
             raise DivergenceError(f"the step diverged at t = {self.t:.6f} s (a non-finite state); state kept")
         self.step_count += n_steps
         self.t = self.step_count * self.dt
-        self.torque = float(motor_torque(self.state[13], self.setpoint, self.params.T_s, self.params.omega))
+        self._update_torques()

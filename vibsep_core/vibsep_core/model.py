@@ -4,6 +4,12 @@ State vector ``s`` of shape (14,): ``q = s[:7] = (x, y, z, psi, theta, phi, phi_
 rad, then ``q_dot = s[7:]``. The paper frame has +x pointing down (gravity) and z along the
 shaft axes. The equations come from :mod:`vibsep_core.derivation` via the generated module
 :mod:`vibsep_core._generated`.
+
+The ``self_synchronised`` drive (``params.drive``; no gear, a motor per shaft) has eight
+coordinates, state (16,): ``q = s[:8] = (x, y, z, psi, theta, phi, phi_1, phi_2)`` with shaft 2
+turning at ``-phi_2``, so that ``delta = phi_1 - phi_2`` is the phase difference the gear
+holds at ``gear_phase_error``. The functions taking ``params`` pick the drive from it;
+:func:`n_dof` and :func:`coordinates` give the sizes.
 """
 
 from __future__ import annotations
@@ -16,17 +22,18 @@ from numpy.typing import ArrayLike
 
 from . import _generated
 from .arrays import FloatArray
-from .motor import motor_torque
-from .names import COORDINATE_NAMES, VARIANTS as VARIANTS  # re-exported: the nodes import it from here
-from .params import PARAM_INDEX, Params
+from .motor import INDUCTION, LINEAR, motor_law
+from .names import COORDINATE_NAMES, SYNC_COORDINATE_NAMES, VARIANTS as VARIANTS  # re-exported: the nodes import it
+from .params import Params
 
 COORDINATES = COORDINATE_NAMES
 FRAME_COORDINATES = COORDINATES[:6]
 N_DOF = 7
 STATE_SIZE = 2 * N_DOF
-
-_T_S = PARAM_INDEX["T_s"]
-_OMEGA = PARAM_INDEX["omega"]
+#: Coordinates and state size of the ``self_synchronised`` drive.
+SYNC_COORDINATES = SYNC_COORDINATE_NAMES
+SYNC_N_DOF = 8
+SYNC_STATE_SIZE = 2 * SYNC_N_DOF
 
 #: Integer code of each variant for the compiled kernels. Kernels branch on it rather than
 #: take the generated function as an argument: numba cannot cache a kernel compiled for a
@@ -36,26 +43,89 @@ ENERGY = {variant: getattr(_generated, f"energy_{variant}") for variant in VARIA
 _PAPER = VARIANT_CODE["paper"]
 
 
+ENERGY_SYNC = {variant: getattr(_generated, f"energy_{variant}_sync") for variant in VARIANTS}
+
+#: Where the drive's block starts in the kernel parameter vector, after the generated constants:
+#: motor law code, motor 1 ``(T_s, omega, T_k, s_k)``, motor 2 ``(T_s_2, omega_2, T_k_2, s_k_2)``,
+#: the torsional coupling ``k_t`` and its relaxed twist ``gear_phase_error``.
+DRIVE_OFFSET = _generated.KERNEL_PARAMETER_COUNT
+_MOTOR_CODE, _MOTOR_1, _MOTOR_2, _K_T, _DELTA_0 = (DRIVE_OFFSET + i for i in (0, 1, 5, 9, 10))
+_DRIVE_BLOCK_SIZE = 11
 #: Length of the parameter vector the compiled kernels read (:func:`kernel_parameters`).
-KERNEL_PARAMETER_COUNT = _generated.KERNEL_PARAMETER_COUNT
-_CONSTANTS = {variant: getattr(_generated, f"constants_{variant}") for variant in VARIANTS}
+KERNEL_PARAMETER_COUNT = DRIVE_OFFSET + _DRIVE_BLOCK_SIZE
+_CONSTANTS = {name: getattr(_generated, f"constants_{name}") for name in _generated.CONSTANT_OFFSET}
+_MOTOR_CODES = {"linear": LINEAR, "induction": INDUCTION}
 
 
 def kernel_parameters(params: Params) -> FloatArray:
     """Parameter vector of the compiled kernels, shape (:data:`KERNEL_PARAMETER_COUNT`,).
 
     The 47 entries of :meth:`Params.as_vector`, then the terms of each variant's equations
-    that depend on the parameters only (``sin(beta)``, products of stiffnesses and fault
-    factors, ...): computed here once per parameter set instead of at every evaluation.
+    (both drives) that depend on the parameters only (``sin(beta)``, products of stiffnesses
+    and fault factors, ...): computed here once per parameter set instead of at every
+    evaluation; then the drive's block (:data:`DRIVE_OFFSET`): the motors and the coupling.
     """
     p = params.as_vector()
     vector = np.empty(KERNEL_PARAMETER_COUNT)
     vector[:p.size] = p
-    for variant, constants in _CONSTANTS.items():
+    for name, constants in _CONSTANTS.items():
         values = constants(p)
-        offset = _generated.CONSTANT_OFFSET[variant]
+        offset = _generated.CONSTANT_OFFSET[name]
         vector[offset:offset + values.size] = values
+    vector[DRIVE_OFFSET:] = (
+        _MOTOR_CODES[params.motor_model], params.T_s, params.omega, params.T_k, params.s_k,
+        params.T_s_2, params.omega_2, params.T_k_2, params.s_k_2, params.k_t, params.gear_phase_error)
     return vector
+
+
+def is_self_synchronised(params: Params) -> bool:
+    """Whether ``params`` describe the ungeared machine (eight coordinates)."""
+    return params.drive == "self_synchronised"
+
+
+def n_dof(params: Params) -> int:
+    """Number of generalised coordinates of ``params``' drive: 7 geared, 8 self-synchronised."""
+    return SYNC_N_DOF if is_self_synchronised(params) else N_DOF
+
+
+def coordinates(params: Params) -> tuple[str, ...]:
+    """Names of the generalised coordinates of ``params``' drive, in state order."""
+    return SYNC_COORDINATES if is_self_synchronised(params) else COORDINATES
+
+
+@numba.njit(cache=True, inline="always")
+def motor_1_torque(p: FloatArray, speed: float, setpoint: float) -> float:
+    """Torque (N m) of motor 1 (the geared drive's only motor) at shaft speed ``speed``."""
+    return motor_law(int(p[_MOTOR_CODE]), speed, setpoint, p[_MOTOR_1], p[_MOTOR_1 + 1], p[_MOTOR_1 + 2],
+                     p[_MOTOR_1 + 3])
+
+
+@numba.njit(cache=True, inline="always")
+def motor_2_torque(p: FloatArray, speed: float, setpoint: float) -> float:
+    """Torque (N m) of motor 2 of the self-synchronised drive on ``phi_2``."""
+    return motor_law(int(p[_MOTOR_CODE]), speed, setpoint, p[_MOTOR_2], p[_MOTOR_2 + 1], p[_MOTOR_2 + 2],
+                     p[_MOTOR_2 + 3])
+
+
+def motor_torques(params: Params, speed: ArrayLike, setpoint: ArrayLike, motor: int = 1) -> FloatArray:
+    """Torque (N m) of motor ``motor`` (1 or 2) at shaft speeds and setpoints (arrays, rad/s).
+
+    The law of :func:`vibsep_core.motor.motor_law`, evaluated with numpy (the same arithmetic).
+    """
+    speeds = np.asarray(speed, dtype=float)
+    setpoints = np.asarray(setpoint, dtype=float)
+    if motor == 1:
+        stall, no_load, breakdown, slip = params.T_s, params.omega, params.T_k, params.s_k
+    else:
+        stall, no_load, breakdown, slip = params.T_s_2, params.omega_2, params.T_k_2, params.s_k_2
+    if params.motor_model == "induction":
+        slip_speed = setpoints - speeds
+        breakdown_speed = slip * no_load
+        torque: FloatArray = 2.0 * breakdown * slip_speed * breakdown_speed / (
+            slip_speed * slip_speed + breakdown_speed * breakdown_speed)
+        return torque
+    linear: FloatArray = stall / no_load * (setpoints - speeds)
+    return linear
 
 
 # Inlined into their callers (numba IR): a call level passes every array as seven machine words
@@ -77,6 +147,25 @@ def dynamics(variant_code: int, q: FloatArray, q_dot: FloatArray, p: FloatArray,
         _generated.dynamics_exact(q, q_dot, p, mass, force)
 
 
+@numba.njit(cache=True, inline="always")  # see dynamics
+def dynamics_sync(variant_code: int, q: FloatArray, q_dot: FloatArray, p: FloatArray, mass: FloatArray,
+                  force: FloatArray) -> None:
+    """:func:`dynamics` of the self-synchronised drive: ``mass`` (8, 8), ``force`` (8,).
+
+    ``force`` includes the torsional coupling ``-k_t (phi_1 - phi_2 - gear_phase_error)`` on
+    ``phi_1`` and its reaction on ``phi_2``; not the motors.
+    """
+    if p.shape[0] != KERNEL_PARAMETER_COUNT:
+        raise ValueError("p must be the kernel parameter vector of model.kernel_parameters")
+    if variant_code == _PAPER:
+        _generated.dynamics_paper_sync(q, q_dot, p, mass, force)
+    else:
+        _generated.dynamics_exact_sync(q, q_dot, p, mass, force)
+    coupling = p[_K_T] * (q[6] - q[7] - p[_DELTA_0])
+    force[6] -= coupling
+    force[7] += coupling
+
+
 def check_variant(variant: str) -> str:
     """Return ``variant`` if it is a known kinematic variant, else raise ``ValueError``."""
     if variant not in VARIANTS:
@@ -93,42 +182,46 @@ def solve_mass_matrix(mass: FloatArray, rhs: FloatArray, out: FloatArray, work: 
     remaining 4 x 4 Schur complement is solved by Cholesky: a third of the work of a full
     7 x 7 factorisation. ``work`` is a (4, 5) scratch array. A Schur complement that is not
     positive definite (an impossible mass matrix) gives NaN accelerations.
+
+    The self-synchronised drive's (8, 8) mass matrix has the same structure: its Schur
+    complement is 5 x 5 (``work`` (5, 6)); the size is ``work``'s.
     """
+    n = work.shape[0]
     inverse_mass = 1.0 / mass[0, 0]
-    for i in range(4):
+    for i in range(n):
         value = rhs[3 + i]
         for k in range(3):
             value -= mass[3 + i, k] * rhs[k] * inverse_mass
-        work[i, 4] = value
+        work[i, n] = value
         for j in range(i + 1):
             value = mass[3 + i, 3 + j]
             for k in range(3):
                 value -= mass[3 + i, k] * mass[k, 3 + j] * inverse_mass
             work[i, j] = value
-    for j in range(4):
+    for j in range(n):
         diagonal = work[j, j]
         for k in range(j):
             diagonal -= work[j, k] * work[j, k]
         diagonal = math.sqrt(diagonal) if diagonal > 0.0 else math.nan
         work[j, j] = diagonal
-        for i in range(j + 1, 4):
+        for i in range(j + 1, n):
             value = work[i, j]
             for k in range(j):
                 value -= work[i, k] * work[j, k]
             work[i, j] = value / diagonal
-    for i in range(4):
-        value = work[i, 4]
+    for i in range(n):
+        value = work[i, n]
         for k in range(i):
-            value -= work[i, k] * work[k, 4]
-        work[i, 4] = value / work[i, i]
-    for i in range(3, -1, -1):
-        value = work[i, 4]
-        for k in range(i + 1, 4):
+            value -= work[i, k] * work[k, n]
+        work[i, n] = value / work[i, i]
+    for i in range(n - 1, -1, -1):
+        value = work[i, n]
+        for k in range(i + 1, n):
             value -= work[k, i] * out[3 + k]
         out[3 + i] = value / work[i, i]
     for k in range(3):
         value = rhs[k]
-        for j in range(4):
+        for j in range(n):
             value -= mass[k, 3 + j] * out[3 + j]
         out[k] = value * inverse_mass
 
@@ -142,12 +235,31 @@ def state_derivative(variant_code: int, state: FloatArray, p: FloatArray, setpoi
     """
     mass, force, scratch = work
     dynamics(variant_code, state[:7], state[7:], p, mass, force)
-    torque = motor_torque(state[13], setpoint, p[_T_S], p[_OMEGA])
+    torque = motor_1_torque(p, state[13], setpoint)
     force[6] += torque
     for i in range(7):
         out[i] = state[7 + i]
     solve_mass_matrix(mass, force, out[7:], scratch)
-    return torque  # type: ignore[no-any-return]  # numpy types an array's element as Any
+    return torque
+
+
+@numba.njit(cache=True, inline="always")  # see dynamics
+def state_derivative_sync(variant_code: int, state: FloatArray, p: FloatArray, setpoint: float,
+                          setpoint_2: float, work: Work, out: FloatArray) -> float:
+    """:func:`state_derivative` of the self-synchronised drive: ``state``, ``out`` (16,).
+
+    Motor 1 drives ``phi_1`` at ``setpoint``, motor 2 ``phi_2`` at ``setpoint_2`` (rad/s);
+    ``work`` is :func:`new_work_sync`'s. Returns motor 1's torque, N m.
+    """
+    mass, force, scratch = work
+    dynamics_sync(variant_code, state[:8], state[8:], p, mass, force)
+    torque = motor_1_torque(p, state[14], setpoint)
+    force[6] += torque
+    force[7] += motor_2_torque(p, state[15], setpoint_2)
+    for i in range(8):
+        out[i] = state[8 + i]
+    solve_mass_matrix(mass, force, out[8:], scratch)
+    return torque
 
 
 #: Scratch space of :func:`state_derivative`: mass (7, 7), force (7,) and solver (4, 5) arrays.
@@ -160,59 +272,113 @@ def new_work() -> Work:
     return np.empty((7, 7)), np.empty(7), np.empty((4, 5))
 
 
-def accelerations(variant: str, state: ArrayLike, params: Params, setpoint: float) -> FloatArray:
-    """Generalised accelerations ``q_ddot`` (7,) in m/s^2 and rad/s^2.
+@numba.njit(cache=True)
+def new_work_sync() -> Work:
+    """Scratch arrays for :func:`state_derivative_sync`: mass (8, 8), force (8,), solver (5, 6)."""
+    return np.empty((8, 8)), np.empty(8), np.empty((5, 6))
+
+
+def accelerations(variant: str, state: ArrayLike, params: Params, setpoint: float,
+                  setpoint_2: float | None = None) -> FloatArray:
+    """Generalised accelerations ``q_ddot`` (7,) in m/s^2 and rad/s^2; (8,) self-synchronised.
 
     Parameters
     ----------
     variant : {'paper', 'exact'}
-    state : array_like, shape (14,)
+    state : array_like, shape (14,) or, for the self-synchronised drive, (16,)
     params : Params
     setpoint : float
         Motor no-load speed in rad/s.
+    setpoint_2 : float, optional
+        Motor 2's (self-synchronised drive), rad/s; default ``setpoint * omega_2 / omega``
+        (both motors on one supply).
     """
-    out = np.empty(STATE_SIZE)
-    state_derivative(VARIANT_CODE[check_variant(variant)], np.asarray(state, dtype=float),
-                     kernel_parameters(params), float(setpoint), new_work(), out)
-    return out[7:]
+    code = VARIANT_CODE[check_variant(variant)]
+    values = _state(state, params)
+    p = kernel_parameters(params)
+    out = np.empty(values.size)
+    if is_self_synchronised(params):
+        second = default_setpoint_2(params, setpoint) if setpoint_2 is None else float(setpoint_2)
+        state_derivative_sync(code, values, p, float(setpoint), second, new_work_sync(), out)
+    else:
+        state_derivative(code, values, p, float(setpoint), new_work(), out)
+    return out[values.size // 2:]
+
+
+def default_setpoint_2(params: Params, setpoint: float) -> float:
+    """Motor 2's setpoint when only motor 1's is given: both motors on one supply, rad/s.
+
+    A supply voltage (DC) or frequency (induction) scales each motor's no-load speed alike:
+    motor 2 runs at ``setpoint * omega_2 / omega``; at ``setpoint = omega`` that is ``omega_2``.
+    """
+    return float(setpoint) * params.omega_2 / params.omega
+
+
+def _state(state: ArrayLike, params: Params) -> FloatArray:
+    """``state`` as a float array of the size of ``params``' drive; ValueError otherwise."""
+    values = np.asarray(state, dtype=float)
+    size = 2 * n_dof(params)
+    if values.shape != (size,):
+        raise ValueError(f"state must have shape ({size},) for drive {params.drive}, got {values.shape}")
+    return values
 
 
 def mass_matrix(variant: str, q: ArrayLike, params: Params) -> FloatArray:
-    """Mass matrix ``M(q)`` of shape (7, 7) in kg, kg m and kg m^2."""
-    mass = np.empty((7, 7))
-    dynamics(VARIANT_CODE[check_variant(variant)], np.asarray(q, dtype=float), np.zeros(7),
-             kernel_parameters(params), mass, np.empty(7))
+    """Mass matrix ``M(q)`` of shape (7, 7) (geared) or (8, 8) in kg, kg m and kg m^2."""
+    code = VARIANT_CODE[check_variant(variant)]
+    n = n_dof(params)
+    mass = np.empty((n, n))
+    kernel = dynamics_sync if n == SYNC_N_DOF else dynamics
+    kernel(code, np.asarray(q, dtype=float), np.zeros(n), kernel_parameters(params), mass, np.empty(n))
     return mass
 
 
 def generalized_forces(variant: str, state: ArrayLike, params: Params) -> FloatArray:
-    """Forces ``-h - dPi/dq - dPhi/dq_dot`` (7,) without the motor torque, N and N m."""
-    return _forces(VARIANT_CODE[check_variant(variant)], np.asarray(state, dtype=float),
-                   kernel_parameters(params))
+    """Forces ``-h - dPi/dq - dPhi/dq_dot`` (7,) or (8,) without the motor torques, N and N m."""
+    return _forces(VARIANT_CODE[check_variant(variant)], _state(state, params), kernel_parameters(params))
 
 
 def _forces(variant_code: int, state: FloatArray, p: FloatArray) -> FloatArray:
-    """:func:`generalized_forces` for a parameter vector ``p`` (built once by the callers)."""
-    force = np.empty(7)
-    dynamics(variant_code, state[:7], state[7:], p, np.empty((7, 7)), force)
+    """:func:`generalized_forces` for a parameter vector ``p`` (built once by the callers).
+
+    The drive follows from the size of ``state``: 14 geared, 16 self-synchronised.
+    """
+    n = state.shape[0] // 2
+    force = np.empty(n)
+    kernel = dynamics_sync if n == SYNC_N_DOF else dynamics
+    kernel(variant_code, state[:n], state[n:], p, np.empty((n, n)), force)
     return force
 
 
 def total_energy(variant: str, state: ArrayLike, params: Params) -> float:
-    """Kinetic energy plus spring and unbalance-gravity potential, J."""
-    state = np.asarray(state, dtype=float)
-    return float(ENERGY[check_variant(variant)](state[:7], state[7:], params.as_vector()))
+    """Kinetic energy plus spring and unbalance-gravity potential, J.
+
+    For the self-synchronised drive with the torsional coupling plus its
+    ``1/2 k_t (phi_1 - phi_2 - gear_phase_error)^2``.
+    """
+    values = _state(state, params)
+    n = values.size // 2
+    if n == SYNC_N_DOF:
+        twist = values[6] - values[7] - params.gear_phase_error
+        return float(ENERGY_SYNC[check_variant(variant)](values[:n], values[n:], params.as_vector())
+                     + 0.5 * params.k_t * twist**2)
+    return float(ENERGY[check_variant(variant)](values[:n], values[n:], params.as_vector()))
 
 
 def static_equilibrium(variant: str, params: Params, phi_d: float = 0.0) -> FloatArray:
     """State (14,) at rest where the springs balance the unbalances' weight.
 
     The shafts are held at angle ``phi_d`` (rad); the six frame coordinates are solved for.
+    Self-synchronised drive: state (16,), shaft 1 at ``phi_1 = phi_d`` and shaft 2 at
+    ``phi_2 = phi_d - initial_phase_difference``.
     """
     variant_code = VARIANT_CODE[check_variant(variant)]
     p = kernel_parameters(params)
-    state = np.zeros(STATE_SIZE)
+    n = n_dof(params)
+    state = np.zeros(2 * n)
     state[6] = phi_d
+    if n == SYNC_N_DOF:
+        state[7] = phi_d - params.initial_phase_difference
     # Newton's method on the frame's static forces with the stiffness of the start kept (chord
     # method): the spring forces are nearly linear, so each iteration still gains digits, and
     # one finite-difference stiffness (14 force evaluations) instead of one per iteration
@@ -232,10 +398,11 @@ _DAMPING_STEP = 1e-6  # m/s and rad/s
 
 
 def _force_jacobian(variant_code: int, state: ArrayLike, p: FloatArray, offset: int, step: float) -> FloatArray:
-    """``-d(force)/d(state[offset:offset + 7])`` (7, 7) by central differences."""
+    """``-d(force)/d(state[offset:offset + n])`` (n, n) by central differences (n = size / 2)."""
     state = np.asarray(state, dtype=float)
+    n = state.shape[0] // 2
     columns = []
-    for k in range(offset, offset + N_DOF):
+    for k in range(offset, offset + n):
         ahead, behind = state.copy(), state.copy()
         ahead[k] += step
         behind[k] -= step
@@ -244,15 +411,15 @@ def _force_jacobian(variant_code: int, state: ArrayLike, p: FloatArray, offset: 
 
 
 def stiffness_matrix(variant: str, state: ArrayLike, params: Params) -> FloatArray:
-    """Tangent stiffness ``-d(force)/dq`` (7, 7) at ``state``, N/m, N and N m/rad."""
-    return _force_jacobian(VARIANT_CODE[check_variant(variant)], state, kernel_parameters(params), 0,
-                           _STIFFNESS_STEP)
+    """Tangent stiffness ``-d(force)/dq`` (n, n) at ``state``, N/m, N and N m/rad."""
+    return _force_jacobian(VARIANT_CODE[check_variant(variant)], _state(state, params),
+                           kernel_parameters(params), 0, _STIFFNESS_STEP)
 
 
 def damping_matrix(variant: str, state: ArrayLike, params: Params) -> FloatArray:
-    """Tangent damping ``-d(force)/dq_dot`` (7, 7) at ``state``, N s/m, N s and N m s."""
-    return _force_jacobian(VARIANT_CODE[check_variant(variant)], state, kernel_parameters(params), N_DOF,
-                           _DAMPING_STEP)
+    """Tangent damping ``-d(force)/dq_dot`` (n, n) at ``state``, N s/m, N s and N m s."""
+    return _force_jacobian(VARIANT_CODE[check_variant(variant)], _state(state, params),
+                           kernel_parameters(params), n_dof(params), _DAMPING_STEP)
 
 
 def frame_rotation(variant: str, angles: ArrayLike) -> FloatArray:

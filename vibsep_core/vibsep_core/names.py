@@ -13,6 +13,19 @@ VARIANTS = ("paper", "exact")
 #: shaft angle (rad).
 COORDINATE_NAMES = ("x", "y", "z", "psi", "theta", "phi", "phi_d")
 
+#: Kinds of drive: ``geared`` (the paper's: one motor, the spur gear ties shaft 2 to shaft 1,
+#: seven degrees of freedom) and ``self_synchronised`` (no gear: each shaft its own motor and
+#: its own angle, eight degrees of freedom; the shafts lock into step through the frame's
+#: vibration, or do not).
+DRIVES = ("geared", "self_synchronised")
+#: Motor torque-speed laws: the paper's straight DC line (Eq. 23) or the Kloss curve of an
+#: induction motor.
+MOTOR_MODELS = ("linear", "induction")
+#: Generalised coordinates of the ``self_synchronised`` drive: the frame's six, then shaft 1's
+#: angle ``phi_1`` and shaft 2's ``phi_2`` (shaft 2 turns at ``-phi_2`` about its axis, so that
+#: ``phi_1 - phi_2`` is the phase difference the gear holds at ``gear_phase_error``).
+SYNC_COORDINATE_NAMES = ("x", "y", "z", "psi", "theta", "phi", "phi_1", "phi_2")
+
 #: Signs ``(y, z)`` of the four leaf-spring points ``(x_1, ±y_1, ±z_1)`` in corner order, the
 #: order of ``spring_stiffness_factors`` and of the default sensors: 1 = ``(x_1, +y_1, +z_1)``,
 #: 2 = ``(x_1, +y_1, -z_1)``, 3 = ``(x_1, -y_1, +z_1)``, 4 = ``(x_1, -y_1, -z_1)``.

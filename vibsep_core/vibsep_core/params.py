@@ -18,6 +18,7 @@ import numpy as np
 import yaml
 
 from .arrays import FloatArray
+from .names import DRIVES, MOTOR_MODELS
 
 DEFAULT_PARAMS_PATH = Path(__file__).parent / "data" / "default_params.yaml"
 
@@ -76,22 +77,51 @@ _RULES: dict[str, tuple[str, str | tuple[float, float]]] = {
     "spring_damping_factors": ("", "nonnegative"),
     # Eccentricity of shaft i is factor i times y_d (masses unchanged): unequal exciters.
     "unbalance_factors": ("", "nonnegative"),
-    # Shaft 2 turns at -phi_d + gear_phase_error (gears meshed a tooth off).
+    # Shaft 2 turns at -phi_d + gear_phase_error (gears meshed a tooth off). In the
+    # self_synchronised drive (no gear) it is the relaxed twist delta_0 of the torsional
+    # coupling k_t below.
     "gear_phase_error": ("rad", (-math.pi, math.pi)),
+    # The drive's parameters (after the model's 47 numbers, so that those keep their indices):
+    # motor 2 of the self_synchronised drive, its straight DC line like motor 1's (T_s, omega).
+    "T_s_2": ("N m", "nonnegative"),
+    "omega_2": ("rad/s", "positive"),
+    # Shaft 2 starts at phi_2 = -initial_phase_difference (phi_1 = 0): delta = phi_1 - phi_2 at t = 0.
+    "initial_phase_difference": ("rad", (-math.pi, math.pi)),
+    # motor_model 'induction': Kloss curve T = 2 T_k / (s / s_k + s_k / s), s = 1 - speed / omega
+    # (omega, omega_2: the synchronous speed), breakdown torque T_k and breakdown slip s_k.
+    "T_k": ("N m", "nonnegative"),
+    "s_k": ("", (1e-3, 1.0)),
+    "T_k_2": ("N m", "nonnegative"),
+    "s_k_2": ("", (1e-3, 1.0)),
+    # Torsional spring k_t (phi_1 - phi_2 - gear_phase_error) between the shafts of the
+    # self_synchronised drive (a belt or cardan shaft; very stiff, it stands in for the gear).
+    # 0: none, the shafts are coupled by the frame only.
+    "k_t": ("N m/rad", "nonnegative"),
 }
 
 PARAM_KEYS: tuple[str, ...] = tuple(_RULES)
+#: The keys of the equations of motion, in the order of :meth:`Params.as_vector` (47 numbers):
+#: everything up to ``gear_phase_error``. The drive's keys after it are read by the compiled
+#: kernels at run time (:data:`DRIVE_KEYS`).
+MODEL_KEYS: tuple[str, ...] = PARAM_KEYS[:PARAM_KEYS.index("gear_phase_error") + 1]
+#: Numeric keys of the drive that the derivation does not see: motor 2, the induction motors,
+#: the torsional coupling and shaft 2's start.
+DRIVE_KEYS: tuple[str, ...] = PARAM_KEYS[len(MODEL_KEYS):]
+#: Keys whose value is one of a few names, with the choices (the first is the default, so a
+#: file without them is today's geared DC machine). They are not numbers: the numeric tables
+#: (:data:`PARAM_KEYS`, the ROS parameters ``model.<symbol>``) leave them out.
+CHOICE_KEYS: dict[str, tuple[str, ...]] = {"drive": DRIVES, "motor_model": MOTOR_MODELS}
 
 
 def _vector_offsets() -> dict[str, int]:
     offsets, position = {}, 0
-    for key in PARAM_KEYS:
+    for key in MODEL_KEYS:
         offsets[key] = position
         position += VECTOR_LENGTHS.get(key, 1)
     return offsets
 
 
-#: Index of each key in :meth:`Params.as_vector` (first component for vector keys).
+#: Index of each model key in :meth:`Params.as_vector` (first component for vector keys).
 PARAM_INDEX: dict[str, int] = _vector_offsets()
 
 _INERTIA_TRIPLES = (("J_x1", "J_y1", "J_z1"), ("J_xd", "J_yd", "J_zd"))
@@ -109,11 +139,13 @@ class ParameterError(ValueError):
 def unit(key: str) -> str:
     """SI unit of parameter ``key``, e.g. ``'N/m'``; raises ParameterError for an unknown key."""
     _check_known(key)
-    return _RULES[key][0]
+    return _RULES[key][0] if key in _RULES else ""
 
 
 def rule_text(key: str) -> str:
     """Return the allowed range of parameter ``key`` in words, e.g. ``'must be > 0 kg'``."""
+    if key in CHOICE_KEYS:
+        return "must be one of " + ", ".join(CHOICE_KEYS[key])
     unit, rule = _RULES[key]
     if isinstance(rule, tuple):
         low, high = rule
@@ -143,6 +175,12 @@ def _check_scalar(key: str, value: object) -> float:
     if not ok:
         raise ParameterError(key, f"{rule_text(key)} (got {number!r})")
     return number
+
+
+def _check_choice(key: str, value: object) -> str:
+    if not isinstance(value, str) or value not in CHOICE_KEYS[key]:
+        raise ParameterError(key, f"{rule_text(key)} (got {value!r})")
+    return value
 
 
 def _check_vector(key: str, value: object) -> tuple[float, ...]:
@@ -204,6 +242,16 @@ class Params:
     spring_damping_factors: tuple[float, float, float, float]
     unbalance_factors: tuple[float, float]
     gear_phase_error: float
+    T_s_2: float
+    omega_2: float
+    initial_phase_difference: float
+    T_k: float
+    s_k: float
+    T_k_2: float
+    s_k_2: float
+    k_t: float
+    drive: str = DRIVES[0]
+    motor_model: str = MOTOR_MODELS[0]
 
     def replace(self, **changes: object) -> Params:
         """Return a validated copy with ``changes`` applied.
@@ -219,8 +267,8 @@ class Params:
             values[key] = value
         return validate_params(values)
 
-    def as_dict(self) -> dict[str, float | list[float]]:
-        """Return ``{key: value}`` with vectors as lists (the YAML form)."""
+    def as_dict(self) -> dict[str, float | list[float] | str]:
+        """Return ``{key: value}`` with vectors as lists (the YAML form; choices as names)."""
         return {
             key: list(value) if key in VECTOR_KEYS else value
             for key, value in dataclasses.asdict(self).items()
@@ -232,11 +280,11 @@ class Params:
         Returns
         -------
         numpy.ndarray, shape (47,)
-            Scalars in :data:`PARAM_KEYS` order with each vector expanded in place
-            (:data:`PARAM_INDEX` gives the positions).
+            The model's scalars in :data:`MODEL_KEYS` order with each vector expanded in place
+            (:data:`PARAM_INDEX` gives the positions). The drive's keys are not in it.
         """
         flat: list[float] = []
-        for key in PARAM_KEYS:
+        for key in MODEL_KEYS:
             value = getattr(self, key)
             flat.extend(value if key in VECTOR_KEYS else (value,))
         return np.asarray(flat, dtype=np.float64)
@@ -245,8 +293,8 @@ class Params:
 def _check_known(key: str) -> None:
     if not isinstance(key, str):  # YAML keys may be numbers, booleans, null...
         raise ParameterError(repr(key), "unknown parameter (keys are parameter names)")
-    if key not in _RULES:
-        close = difflib.get_close_matches(key, PARAM_KEYS, n=1)
+    if key not in _RULES and key not in CHOICE_KEYS:
+        close = difflib.get_close_matches(key, (*PARAM_KEYS, *CHOICE_KEYS), n=1)
         hint = f"; did you mean '{close[0]}'?" if close else ""
         raise ParameterError(key, f"unknown parameter{hint}")
 
@@ -271,6 +319,8 @@ def validate_params(values: Mapping[str, object]) -> Params:
         key: _check_vector(key, values[key]) if key in VECTOR_KEYS else _check_scalar(key, values[key])
         for key in PARAM_KEYS
     }
+    for key, choices in CHOICE_KEYS.items():  # optional: the first choice if not given
+        checked[key] = _check_choice(key, values[key]) if key in values else choices[0]
     for triple in _INERTIA_TRIPLES:
         for key in triple:
             others = [checked[other] for other in triple if other != key]
@@ -369,7 +419,8 @@ def load_params(path: str | Path | None = None, overrides: Mapping[str, object] 
 
 
 def parse_assignment(text: str) -> tuple[str, object]:
-    """Parse ``'KEY=VALUE'`` (SI value; vectors as ``'a,b,c'`` or ``'a,b,c,d'``) into ``(key, value)``.
+    """Parse ``'KEY=VALUE'`` (SI value; vectors as ``'a,b,c'`` or ``'a,b,c,d'``; a choice by its
+    name, ``drive=self_synchronised``) into ``(key, value)``.
 
     Raises
     ------
@@ -381,6 +432,8 @@ def parse_assignment(text: str) -> tuple[str, object]:
     if not sep:
         raise ParameterError(key or text, f"expected KEY=VALUE, got {text!r}")
     _check_known(key)
+    if key in CHOICE_KEYS:
+        return key, _check_choice(key, raw.strip())
     parts = [part.strip() for part in raw.split(",")]
     try:
         numbers = [float(part) for part in parts]

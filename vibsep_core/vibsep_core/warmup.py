@@ -51,6 +51,15 @@ def warm_kernels() -> int:
         # Recorded runs: the IMUs along a trajectory.
         sensors.read_trajectory(sensor_set, fixed)
         calls += 9
+        # The ungeared machine (a motor per shaft): its integrators, state and stepwise RK4.
+        ungeared = params.replace(drive="self_synchronised")
+        sync = integrate.simulate(ungeared, WARMUP_SECONDS, variant=variant)
+        integrate.simulate(ungeared, WARMUP_SECONDS, variant=variant, method="adaptive")
+        sync_state = np.concatenate([sync.q[-1], sync.qd[-1]])
+        model.accelerations(variant, sync_state, ungeared, params.omega)
+        model.total_energy(variant, sync_state, ungeared)
+        integrate.FixedStepSimulator(variant, ungeared).advance(2, params.omega, params.omega_2)
+        calls += 5
     return calls
 
 

@@ -43,3 +43,22 @@ spring_stiffness_factors: [1.0, 1.0, 1.0, 1.0]  # multiply (k_x, k_y, k_z) of sp
 spring_damping_factors: [1.0, 1.0, 1.0, 1.0]    # multiply (b_x, b_y, b_z) of spring i
 unbalance_factors: [1.0, 1.0]    # multiply the eccentricity y_d of shaft 1 / shaft 2 (masses unchanged)
 gear_phase_error: 0.0            # rad, shaft 2 turns at -phi_d + gear_phase_error
+# The drive. drive: geared (the paper's, the default when not given) or self_synchronised (no
+# gear: each shaft its own motor, 8 degrees of freedom); motor_model: linear (Eq. 23, the
+# default) or induction (Kloss curve). Both are names, not numbers: give them here or with
+# --set drive=self_synchronised.
+# Motor 2 of the self_synchronised drive (shaft 2), the same straight line as motor 1.
+T_s_2: 10.0       # N m, stall torque
+omega_2: 104.72   # rad/s, no-load speed
+initial_phase_difference: 0.0   # rad, delta = phi_1 - phi_2 at the start (shaft 2 at -delta)
+# motor_model induction: Kloss curve T = 2 T_k / (s / s_k + s_k / s), s = 1 - speed / omega
+# (omega, omega_2 are then the synchronous speeds). 6 N m and 0.3 are a 0.25 kW, 1000 rpm
+# vibrator motor's: 2.5 times its 2.4 N m rated torque, rated slip 7 %.
+T_k: 6.0          # N m, breakdown torque of motor 1
+s_k: 0.3          # breakdown slip of motor 1
+T_k_2: 6.0        # N m, motor 2
+s_k_2: 0.3
+# N m/rad, torsional spring k_t (phi_1 - phi_2 - gear_phase_error) between the two shafts of
+# the self_synchronised drive; 0: none (the frame alone couples them). A stiff one stands in
+# for the gear.
+k_t: 0.0
