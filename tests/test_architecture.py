@@ -10,6 +10,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
 REPO = Path(__file__).resolve().parents[1]
 SOURCE_PATHS = (REPO / "vibsep_core", REPO / "ros_ws" / "src" / "vibsep_ros")
 TIMEOUT_S = 120
@@ -24,11 +26,13 @@ def test_ruff_finds_nothing_in_the_repository():
     assert result.returncode == 0, result.stdout + result.stderr
 
 
-def test_mypy_finds_nothing_in_the_core():
-    """Strict on vibsep_core, with the root ``mypy.ini`` (which says what strict means there)."""
+@pytest.mark.parametrize("package", ["vibsep_core", "vibsep_ros"])
+def test_mypy_finds_nothing(package):
+    """The root ``mypy.ini`` says how strict each package is: strict on vibsep_core, typed bodies
+    checked (``check_untyped_defs``) on vibsep_ros."""
     # No cache, as ruff above: the run leaves nothing behind in the tree.
     result = _run([sys.executable, "-m", "mypy", "--config-file", "mypy.ini", "--cache-dir", os.devnull,
-                   "-p", "vibsep_core"])
+                   "-p", package])
     assert result.returncode == 0, result.stdout + result.stderr
 
 
