@@ -105,9 +105,13 @@ def linearize(params: Params, speed: float | None = None, variant: str = "exact"
 
     Mass, damping and stiffness come from the generated equations at static equilibrium; the
     force is the first shaft harmonic of the generalised force on the frame with the frame held
-    at equilibrium and the shafts turning at constant ``speed``.
+    at equilibrium and the shafts turning at constant ``speed``. For the self-synchronised drive
+    it is the frame with the shafts held at phase difference ``gear_phase_error``
+    (:mod:`vibsep_core.synchronisation` finds the phase they lock into).
     """
     check_variant(variant)
+    if params.drive != "geared":
+        params = params.replace(drive="geared")
     speed = params.omega if speed is None else float(speed)
     equilibrium = static_equilibrium(variant, params)
     angles = 2 * np.pi * np.arange(_AVERAGING_ANGLES) / _AVERAGING_ANGLES

@@ -67,7 +67,7 @@ def point_jacobian(params: Params, local_points: FloatArray, variant: str = "exa
     numpy.ndarray
         Shape (n_points, 3, 6), m/m and m/rad.
     """
-    equilibrium = model.static_equilibrium(variant, params)[:model.N_DOF]
+    equilibrium = model.static_equilibrium(variant, params.replace(drive="geared"))[:model.N_DOF]
     jacobian = np.empty((len(local_points), 3, 6))
     for column in range(6):
         step = np.zeros(model.N_DOF)

@@ -9,7 +9,7 @@ from __future__ import annotations
 import math
 from collections.abc import Iterable
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import matplotlib
 
@@ -294,7 +294,9 @@ def plot_run(trajectory: Trajectory, directory: str | Path, sifting_x: float | N
     ----------
     trajectory : vibsep_core.integrate.Trajectory
     directory : str or Path
-        Folder for ``time_history.png``, ``spectra.png``, ``sifting.png`` and ``frf.png``.
+        Folder for ``time_history.png``, ``spectra.png``, ``sifting.png`` and ``frf.png`` (the
+        frame's FRF with the shafts at ``gear_phase_error``), and for a self-synchronised run
+        ``synchronisation.png`` (phase difference and both speeds against time).
     sifting_x : float, optional
         Frame x of the sifting-surface plane, m (default ``x_1``).
 
@@ -308,12 +310,15 @@ def plot_run(trajectory: Trajectory, directory: str | Path, sifting_x: float | N
     response = frf.frequency_response(trajectory.params, variant=trajectory.variant,
                                       local_points=surface)
     natural = response.natural_frequencies_hz
-    return [
+    written = [
         plot_time_history(trajectory, directory / "time_history.png"),
         plot_spectra(trajectory, directory / "spectra.png", natural),
         plot_sifting(sifting.analyse(trajectory, surface), directory / "sifting.png"),
         plot_frf(response, directory / "frf.png", steady.mean_speed(trajectory)),
     ]
+    if trajectory.self_synchronised:
+        written.append(plot_synchronisation(trajectory, directory / "synchronisation.png"))
+    return written
 
 
 def varied_keys(table_path: str | Path) -> list[str]:
@@ -321,3 +326,75 @@ def varied_keys(table_path: str | Path) -> list[str]:
     table = _read_table(table_path)
     columns = list(table)
     return columns[columns.index("case_id") + 1:columns.index("mean_speed_rad_s")]
+
+
+def plot_synchronisation(trajectory: Trajectory, path: str | Path) -> Path:
+    """Phase difference ``phi_1 - phi_2`` and both shaft speeds against time (self-synchronised run)."""
+    figure, (phase_axis, speed_axis) = plt.subplots(2, 1, figsize=(10, 6), sharex=True)
+    delta = trajectory.phase_difference
+    # Wrapped about the phase at the end, so that a lock near +-180 deg draws as one line.
+    end = float(np.angle(np.exp(1j * delta[-max(1, delta.size // 10):]).mean()))
+    centre = 90.0 * round(math.degrees(end) / 90.0)
+    phase_axis.plot(trajectory.t, centre + np.degrees(np.angle(np.exp(1j * (delta - math.radians(centre))))),
+                    lw=0.8)
+    phase_axis.set_ylabel(r"$\delta = \varphi_1 - \varphi_2$ (deg, wrapped)")
+    phase_axis.set_ylim(centre - 185, centre + 185)
+    phase_axis.set_yticks(np.arange(centre - 180, centre + 181, 90))
+    phase_axis.grid(alpha=0.3)
+    for index, label in ((6, r"shaft 1 $\dot\varphi_1$"), (7, r"shaft 2 $\dot\varphi_2$")):
+        speed_axis.plot(trajectory.t, trajectory.qd[:, index], lw=0.8, label=label)
+    speed_axis.plot(trajectory.t, trajectory.setpoint, lw=0.8, ls="--", label="motor 1 setpoint")
+    if trajectory.setpoint_2 is not None:
+        speed_axis.plot(trajectory.t, trajectory.setpoint_2, lw=0.8, ls=":", label="motor 2 setpoint")
+    speed_axis.set_ylabel("shaft speed (rad/s)")
+    speed_axis.set_xlabel("time (s)")
+    speed_axis.legend(loc="lower right", fontsize=8)
+    speed_axis.grid(alpha=0.3)
+    figure.suptitle(f"Self-synchronisation of the two exciters ({trajectory.variant} model)")
+    figure.tight_layout()
+    return _save(figure, path)
+
+
+def plot_sync_check(check: dict[str, Any], path: str | Path) -> Path:
+    """``vibsep sync``'s picture: capture torque and stable phase against shaft frequency, and
+    the averaged phase equation at the running speed (the torque difference ``D(delta)`` the
+    motors' mismatch must meet, with its stable and unstable points)."""
+    from .synchronisation import Interaction
+
+    curve = check["curve"]
+    hz = np.asarray(curve["speed_rad_s"]) / (2 * math.pi)
+    stable = np.array([math.nan if v is None else v for v in curve["stable_phase_difference_rad"]])
+    figure, axes = plt.subplots(3, 1, figsize=(10, 10))
+    axes[0].semilogy(hz, curve["capture_torque_nm"], lw=1.2)
+    axes[0].set_ylabel(r"capture torque $T_c$ (N m)")
+    axes[1].plot(hz, np.degrees(stable), ".", ms=3)
+    axes[1].set_ylabel(r"stable $\delta^*$ (deg)")
+    axes[1].set_ylim(-185, 185)
+    axes[1].set_yticks(range(-180, 181, 90))
+    for axis in axes[:2]:
+        for frequency in check["natural_frequencies_hz"]:
+            axis.axvline(frequency, color="0.6", lw=0.8, ls=":")
+        axis.axvline(check["frequency_hz"], color="C3", lw=1.0, ls="--")
+        axis.grid(alpha=0.3)
+        axis.set_xlim(hz[0], hz[-1])
+    axes[1].set_xlabel("shaft frequency (Hz); dotted: natural frequencies, dashed: running speed")
+    interaction = Interaction(**check["interaction"])
+    delta = np.linspace(-math.pi, math.pi, 721)
+    axes[2].plot(np.degrees(delta), interaction.difference(delta), lw=1.2, label=r"$D(\delta) = P_1 - P_2$")
+    axes[2].axhline(check["torque_mismatch_nm"], color="C1", lw=1.0, ls="--",
+                    label=r"motor mismatch $L_1 - L_2$")
+    phase = check["stable_phase_difference_rad"]
+    if phase is not None:
+        axes[2].plot(math.degrees(phase), interaction.difference(phase), "o", color="C2", label="stable lock")
+        unstable = math.remainder(math.pi - 2 * interaction.angle - phase, 2 * math.pi)
+        axes[2].plot(math.degrees(unstable), interaction.difference(unstable), "o", mfc="none", color="C3",
+                     label="unstable")
+    axes[2].set_xlabel(r"phase difference $\delta$ (deg)")
+    axes[2].set_ylabel("torque (N m)")
+    axes[2].set_xticks(range(-180, 181, 45))
+    axes[2].legend(loc="upper right", fontsize=8)
+    axes[2].grid(alpha=0.3)
+    figure.suptitle(f"Self-synchronisation check at {check['frequency_hz']:.2f} Hz: "
+                    + (f"locks at {math.degrees(phase):.1f} deg" if phase is not None else "no lock"))
+    figure.tight_layout()
+    return _save(figure, path)

@@ -39,8 +39,14 @@ def simulation_report(traj: Trajectory, wall_time: float, sifting_x: float | Non
     from .. import analysis, sifting, spectrum, steady
 
     duration = float(traj.t[-1] - traj.t[0])
+    drive: dict[str, Any] = {}
+    if traj.self_synchronised:
+        from ..synchronisation import run_synchronisation
+
+        drive = {"drive": traj.params.drive, **run_synchronisation(traj)}
     return {
         "model": traj.variant,
+        **drive,
         "duration_s": duration,
         "mean_speed_rad_s": steady.mean_speed(traj),
         "dominant_frequency_hz": analysis.dominant_frequency_hz(traj),
@@ -84,6 +90,12 @@ def run(args: argparse.Namespace) -> int:
           f"({report['real_time_factor']:.0f}x real time)")
     print(f"mean shaft speed {report['mean_speed_rad_s']:.3f} rad/s, "
           f"dominant frequency {report['dominant_frequency_hz']:.3f} Hz")
+    if "phase_difference_rad" in report:
+        speeds = report["shaft_speeds_rad_s"]
+        phase = report["phase_difference_rad"]
+        print(f"self-synchronised: {'locked' if report['synchronised'] else 'NOT locked'}, phase difference "
+              f"phi_1 - phi_2 {phase:+.4f} rad ({math.degrees(phase):+.1f} deg, spread "
+              f"{report['phase_spread_rad']:.3g} rad), shaft speeds {speeds[0]:.3f} and {speeds[1]:.3f} rad/s")
     print("steady state at the shaft frequency (last quarter of the run):")
     for name, value in steady_state.items():
         unit = "m" if name in ("x", "y", "z") else "rad"
