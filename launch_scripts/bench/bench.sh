@@ -6,6 +6,9 @@
 #      against the bare physics, overruns, first pose after start, command latency, fastest
 #      real-time factor, and a full twin.sh (logger, visualizer, monitor, diagnosis) per
 #      process (launch_scripts/bench/bench_ros.py, picture in out/bench_ros.png);
+#   2b. the cost floor: a full twin.sh beside bare rclpy processes moving the same messages at
+#      the same rates and batching (no physics), each process as a ratio to its floor
+#      (launch_scripts/bench/bench_floor.py);
 #   3. the logger: throughput and CPU at the twin's rates, loss under a 10x burst
 #      (launch_scripts/bench/bench_logger.py);
 #   4. the fleet: the largest number of full twins (twin.sh --fleet N --shared) holding real time
@@ -34,6 +37,9 @@ python launch_scripts/bench/bench.py "${quick[@]}"
 echo
 echo "== live twin =="
 python launch_scripts/bench/bench_ros.py "${quick[@]}"
+echo
+echo "== cost floor =="
+python launch_scripts/bench/bench_floor.py "${quick[@]}"
 echo
 echo "== logger =="
 python launch_scripts/bench/bench_logger.py "${logger_args[@]}"

@@ -333,14 +333,16 @@ def process_tree_cpu_s(pid, exclude=()):
     return total
 
 
-def run_full_twins(count, window, out_dir, shared=False):
+def run_full_twins(count, window, out_dir, shared=False, alongside=None):
     """Run ``twin.sh --fleet count`` (``count`` 1: a plain ``twin.sh``) at default rates.
 
     Once every simulator is up to speed and every logger reports, measures over ``window`` s:
     per twin the smallest achieved real-time factor of the simulator's reports, its overruns
     and the logger's lost messages; per process (the supervisor and every node, with their
     children) its CPU % of one core from /proc. ``shared``: ``twin.sh --shared`` (each twin's
-    logger, visualizer, monitor and diagnosis as nodes of one process).
+    logger, visualizer, monitor and diagnosis as nodes of one process). ``alongside``:
+    ``{name: pid}`` of other processes (and their children) measured in the same window, their
+    CPU % returned under those names (bench_floor.py's floor).
 
     Returns
     -------
@@ -373,7 +375,8 @@ def run_full_twins(count, window, out_dir, shared=False):
         nodes = node_pids(log_path)
         # The supervisor on its own: its children are the nodes, each measured with theirs.
         pids = {'supervisor': (process.pid, tuple(nodes.values())),
-                **{name: (pid, ()) for name, pid in nodes.items()}}
+                **{name: (pid, ()) for name, pid in nodes.items()},
+                **{name: (pid, ()) for name, pid in (alongside or {}).items()}}
         cpu_start = {name: process_tree_cpu_s(*pid) for name, pid in pids.items()}
         wall_start = time.monotonic()
         for _ in tqdm(range(round(window)), desc=f'{count} twin{"s" if count > 1 else ""}',
