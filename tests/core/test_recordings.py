@@ -112,14 +112,17 @@ def columns(model):
     return table
 
 
-def write_csv(path, table, *, delimiter=",", decimal=".", time_s=None):
-    """A logger's CSV: a header row, then one row a sample; ``%.9g`` numbers."""
+def write_csv(path, table, *, delimiter=",", decimal=".", time_s=None, trailing=False):
+    """A logger's CSV: a header row, then one row a sample; ``%.9g`` numbers; with
+    ``trailing``, each line ends with the delimiter."""
     names, values = list(table), np.column_stack(list(table.values()))
     cells = [[f"{value:.{CSV_DIGITS}g}" for value in row] for row in values]
     if time_s is not None:
         names = ["time_s", *names]
         cells = [[f"{t:.6f}", *row] for t, row in zip(time_s, cells, strict=True)]
     lines = [delimiter.join(names)] + [delimiter.join(row) for row in cells]
+    if trailing:
+        lines = [line + delimiter for line in lines]
     text = "\n".join(lines) + "\n"
     path.write_text(text.replace(".", ",") if decimal == "," else text)
     return path
@@ -252,6 +255,7 @@ def test_a_bad_map_names_the_file_and_the_field(tmp_path, case):
 
 CSV_VARIANTS = {
     "comma, rate": {"delimiter": ","},
+    "comma, rate, a delimiter ending each line": {"delimiter": ",", "trailing": True},
     "semicolon, decimal comma, rate": {"delimiter": ";", "decimal": ","},
     "comma, time_s": {"delimiter": ",", "time": True},
     "tab, decimal comma, time_s": {"delimiter": "\t", "decimal": ",", "time": True},
@@ -698,3 +702,24 @@ def test_a_recording_shorter_than_a_window_is_refused(tmp_path, short_table):
     path = write_csv(tmp_path / "short.csv", table)
     with pytest.raises(RecordingError, match=r"short\.csv: fewer samples than one window of window_s = 5 s"):
         next(iter_windows(path, channel_map_from_dict(map_dict()), every_s=1.0, window_s=5.0))
+
+
+@pytest.mark.parametrize("change, angle", [(None, None), (("acc10", "-Z"), 180), (("acc05", "Z"), 90)],
+                         ids=["as mounted", "corner 2 Z flipped", "corner 4 Y and Z swapped"])
+def test_a_map_whose_axes_put_gravity_off_z_is_warned_of(tmp_path, model, change, angle):
+    data = map_dict()
+    if change is not None:
+        key, axis = change
+        corner = data["channels"][key]["corner"]
+        if axis == "Z":  # the sensor's Z channel becomes its Y: the two swap
+            other = next(k for k, v in data["channels"].items() if v["corner"] == corner and v["axis"][-1] == "Z")
+            data["channels"][other]["axis"] = data["channels"][other]["axis"].replace("Z", "Y")
+        data["channels"][key]["axis"] = axis
+    recording = read_recording(write_csv(tmp_path / "rec.csv", columns(model)), channel_map_from_dict(data))
+    warnings = recording.orientation_warnings()
+    if change is None:
+        assert warnings == ()
+    else:
+        assert len(warnings) == 1, warnings
+        assert warnings[0].startswith(f"corner_{corner}: mean reading (")
+        assert f" is {angle} deg from +Z" in warnings[0] and f"of corner {corner} in the channel map" in warnings[0]

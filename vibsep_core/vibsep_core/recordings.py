@@ -29,7 +29,8 @@ the line, channel or field: a channel the map names and the file lacks (and a fi
 map neither maps nor ignores), a value that is not a finite number, a ragged row, a time column
 that does not increase or is not uniform, a sample rate too low for the shaft harmonics
 (:func:`check_sample_rate`), a pulse train faster than the machine can turn. A clipped channel
-is not an error: :attr:`Recording.clipped` lists it.
+is not an error: :attr:`Recording.clipped` lists it; nor is a sensor whose static reading is not
+gravity on +Z (:meth:`Recording.orientation_warnings`: a map's axis or sign likely wrong).
 """
 
 from __future__ import annotations
@@ -48,7 +49,7 @@ from numpy.typing import NDArray
 from scipy.io import wavfile
 
 from .arrays import BoolArray, FloatArray
-from .channel_map import ChannelKey, ChannelMap, RecordingError, SpeedChannel
+from .channel_map import STANDARD_GRAVITY, ChannelKey, ChannelMap, RecordingError, SpeedChannel
 from .figures import DEFAULT_HARMONICS
 from .params import load_params
 
@@ -63,8 +64,13 @@ TIME_JITTER_FRACTION = 0.25
 #: Longest wait past a window's end for the next shaft pulse before the window is given
 #: without it, s (a revolution at 30 rpm).
 PULSE_LOOKAHEAD_S = 2.0
-#: WAV sample types read, and the full scale of the integer ones.
+#: WAV sample types read.
 WAV_TYPES = ("int16", "int32", "float32", "float64")
+#: A sensor's mean reading below this fraction of g carries no static part (AC-coupled).
+STATIC_G_FRACTION = 0.5
+#: Angle between a sensor's mean reading and +Z past which it is reported, deg: a sign flip
+#: is 180, swapped axes 90, a screen deck inclined by 15-25 deg passes.
+TILT_WARN_DEG = 45.0
 
 Stamps = NDArray[np.int64]
 
@@ -161,6 +167,29 @@ class Recording:
         """Sensor name -> specific force (n, 3), m/s^2, sensor axes."""
         return {name: self.acceleration[:, index] for index, name in enumerate(self.names)}
 
+    def orientation_warnings(self) -> tuple[str, ...]:
+        """Sensors whose static reading is not gravity on +Z: a channel map's axis or sign is
+        likely wrong.
+
+        At rest a DC-coupled sensor in the twin's axes reads ``+g`` on Z (Z up); the frame's
+        vibration averages out over the samples. A sensor whose mean reading is at least
+        :data:`STATIC_G_FRACTION` g (not AC-coupled) and more than :data:`TILT_WARN_DEG` from
+        +Z gets a line naming it, its mean and the angle (180 deg: Z's sign; 90 deg: axes
+        swapped). Not an error: a sensor may be mounted tilted.
+        """
+        lines = []
+        for index, name in enumerate(self.names):
+            mean = self.acceleration[:, index].mean(axis=0)
+            size = float(np.linalg.norm(mean))
+            if size < STATIC_G_FRACTION * STANDARD_GRAVITY:
+                continue
+            tilt = math.degrees(math.acos(max(-1.0, min(1.0, float(mean[2]) / size))))
+            if tilt > TILT_WARN_DEG:
+                lines.append(f"{name}: mean reading ({mean[0]:.2f}, {mean[1]:.2f}, {mean[2]:.2f}) m/s^2 is "
+                             f"{tilt:.0f} deg from +Z, where gravity reads at rest: check the axes and signs "
+                             f"of corner {name.rsplit('_', 1)[-1]} in the channel map")
+        return tuple(lines)
+
 
 def check_sample_rate(rate: float, speed_rad_s: float, harmonics: int, where: str) -> None:
     """Raise unless ``rate`` carries shaft order ``harmonics`` at ``speed_rad_s``.
@@ -232,6 +261,10 @@ class _CsvSource(_Source):
             raise RecordingError(f"{path}: line 1: not UTF-8 text (byte {error.start})") from None
         self.delimiter = channel_map.delimiter or max((";", "\t", ","), key=header_line.count)
         self.header = [name.strip() for name in next(csv.reader([header_line], delimiter=self.delimiter), [])]
+        # Some loggers end every line with the delimiter: one more, empty, field a row.
+        self.fields = len(self.header)
+        if len(self.header) > 1 and not self.header[-1]:
+            self.header.pop()
         if not any(self.header):
             raise RecordingError(f"{path}: line 1: no header row of column names")
         for name in self.header:
@@ -301,9 +334,9 @@ class _CsvSource(_Source):
                 if not rows:
                     continue
                 for number, row in zip(lines, rows, strict=True):
-                    if len(row) != len(self.header):
+                    if len(row) != self.fields:
                         raise RecordingError(f"{self.path}: line {number}: {len(row)} fields, the header has "
-                                             f"{len(self.header)}")
+                                             f"{self.fields}")
                 fields = [[row[i] for i in wanted] for row in rows]
                 if self.decimal == ",":
                     fields = [[field.replace(",", ".") for field in row] for row in fields]
