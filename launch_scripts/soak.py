@@ -4,7 +4,7 @@
 
 Runs ``twin.sh`` in its own DDS domain until its bag has recorded poses for D s (then
 Ctrl-C, as a user stops it), samples every node's resident memory and CPU from ``/proc`` every
-10 s, and at the end prints and checks
+5 s, and at the end prints and checks
 
 - 0 lost messages on the reliable topics in ``bag_summary.yaml`` (losses of best-effort
   ``/clock`` are printed, not failed: ROS clocks are best effort by convention), no gap
@@ -12,12 +12,12 @@ Ctrl-C, as a user stops it), samples every node's resident memory and CPU from `
   its first and last ``/diagnostics`` in the bag is in the bag;
 - the achieved real-time factor (simulation time against the bag's receive times of the
   simulator's first and last reports) is 1.000 and the simulator counted 0 overruns;
-- the bag holds 200 poses a second of its recorded span (receive times) within 0.5 %, and
-  for runs of 5 min or more 200 x D within 0.5 % (shorter runs print it: the start detection
-  alone is up to a second);
+- the bag holds 200 poses a second of its recorded span (the simulator's publication times)
+  within 0.5 %, and for runs of 5 min or more 200 x D within 0.5 % (shorter runs print it:
+  the start detection alone is up to a second);
 - each node's RSS grows by less than 5 % from minute 2 to the end (runs shorter than 6 min
-  use the window from two thirds of the duration, said in the output: the diagnosis node's
-  first analysis, some 30 s in, adds ~50 MiB once).
+  use the window from two thirds of the duration, said in the output; never from before the
+  diagnosis node's first analysis, some 30 s in, which adds ~50 MiB once).
 
 Exit code 0 when every check passes, 1 otherwise (2 for bad arguments).
 """
@@ -39,7 +39,7 @@ import yaml
 from machine import cpu_model
 
 REPO = Path(__file__).resolve().parents[1]
-SAMPLE_PERIOD_S = 10.0
+SAMPLE_PERIOD_S = 5.0
 STATE_RATE_HZ = 200.0
 POSE_COUNT_TOLERANCE = 0.005
 RSS_GROWTH_LIMIT = 0.05
@@ -66,6 +66,36 @@ def rss_window_start(duration_s: float) -> float:
     """Start of the RSS growth window, s of recording: minute 2, or two thirds of a run
     shorter than 6 min (the diagnosis node's first analysis, ~30 s in, adds ~50 MiB once)."""
     return 120.0 if duration_s >= 360.0 else duration_s * 2.0 / 3.0
+
+
+def first_estimate_s(bag: Path, namespace: str) -> float | None:
+    """When the diagnosis node's first estimate came, s after the bag's first pose (receive
+    times), None if none did.
+
+    Its first analysis adds ~50 MiB once. It runs on the node's wall-clock period once the
+    node holds its window of samples, both counted from the node's start, which follows the
+    first pose by as long as this machine takes to start a Python node: it is found here
+    instead of assumed at ~30 s.
+    """
+    from diagnostic_msgs.msg import DiagnosticArray
+    from rclpy.serialization import deserialize_message
+
+    from vibsep_ros import interface
+    from vibsep_ros.bag.reader import bag_files, iter_messages
+
+    pose_topic = interface.resolve(namespace, interface.FRAME_POSE)
+    diagnosis = interface.resolve(namespace, interface.DIAGNOSIS_NODE)
+    estimates = interface.published_count_key(interface.MONITOR_HEALTH)
+    first_pose = None
+    for topic, log_time, data in iter_messages(bag_files(bag), [pose_topic, interface.DIAGNOSTICS]):
+        if topic == pose_topic:
+            first_pose = log_time if first_pose is None else first_pose
+            continue
+        for status in deserialize_message(bytes(data), DiagnosticArray).status:
+            if status.name == diagnosis and first_pose is not None and any(
+                    kv.key == estimates and int(kv.value) > 0 for kv in status.values):
+                return (log_time - first_pose) * 1e-9
+    return None
 
 
 def rss_growth(samples: list[tuple[float, float, float]], window_start_s: float) -> float:
@@ -114,6 +144,28 @@ def read_bag(bag: Path, namespace: str):
             if status.name == simulator:
                 reports.append((log_time, {kv.key: kv.value for kv in status.values}))
     return stamps, reports
+
+
+def publication_span_s(bag: Path, namespace: str) -> float:
+    """Seconds between the first and last pose of the bag by the simulator's clock as it
+    published them (MCAP ``publish_time``: the DDS source timestamp the logger records).
+
+    Receive times would not do: poses sent before the logger's reader had matched the
+    simulator's writer come as reliable repairs in a burst, received later than sent, and
+    each second the matching took on this machine adds 200 poses to a span that lacks it.
+    """
+    from mcap.reader import make_reader
+
+    from vibsep_ros import interface
+    from vibsep_ros.bag.reader import bag_files
+
+    topic = interface.resolve(namespace, interface.FRAME_POSE)
+    times = []
+    for path in bag_files(bag):
+        with open(path, 'rb') as stream:
+            times += [message.publish_time
+                      for _, _, message in make_reader(stream).iter_messages(topics=[topic])]
+    return (max(times) - min(times)) * 1e-9
 
 
 def achieved_rtf(poses: list[tuple[int, int]], window_ns: int = 10_000_000_000) -> float:
@@ -190,7 +242,7 @@ def checks(duration_s: float, out: Path, samples: dict, namespace: str = NAMESPA
                     f'{rtf:.4f} over {(poses[-1][0] - poses[0][0]) * 1e-9:.0f} s of poses '
                     f'(simulator reports: {(last_sim_ns - first_sim_ns) / (last_ns - first_ns):.4f}'
                     f'), {overruns} overruns', abs(rtf - 1.0) < RTF_TOLERANCE and overruns == 0))
-    span_s = (poses[-1][1] - poses[0][1]) * 1e-9
+    span_s = publication_span_s(out / 'bag', namespace)
     for what, seconds, checked in (('recorded span', span_s, True),
                                    ('duration', duration_s, duration_s >= 300.0)):
         expected = STATE_RATE_HZ * seconds
@@ -198,7 +250,10 @@ def checks(duration_s: float, out: Path, samples: dict, namespace: str = NAMESPA
         results.append((f'pose count vs 200 x {what}' + ('' if checked else ' (not checked)'),
                         f'{len(poses)} vs {expected:.0f} ({error * 100:+.2f} %)',
                         abs(error) < POSE_COUNT_TOLERANCE or not checked))
-    start = rss_window_start(duration_s)
+    # Not before the diagnosis's first estimate: the sample times count from the recording's
+    # start as this script saw it, a flush after the bag's first pose, so the window starts
+    # after the estimate on either clock.
+    start = max(rss_window_start(duration_s), first_estimate_s(out / 'bag', namespace) or 0.0)
     for name, series in samples.items():
         if len([1 for t, _, _ in series if t >= start]) < 2:
             results.append((f'RSS growth {name}', 'too few samples', False))

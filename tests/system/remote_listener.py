@@ -2,9 +2,12 @@
 
     python remote_listener.py NAMESPACE OUTPUT
 
-Lines: ``pose <monotonic s> <stamp ns>`` and ``sim <monotonic s> <sim_time_s>
-<real_time_factor_achieved> <overruns>``. CLOCK_MONOTONIC is one clock for every network
-namespace of the machine, so the test compares these times with its own. Runs until SIGINT.
+Lines: ``pose <monotonic s> <stamp ns> <source ns> <received ns>`` and ``sim <monotonic s>
+<sim_time_s> <real_time_factor_achieved> <overruns>``. CLOCK_MONOTONIC is one clock for every
+network namespace of the machine, so the test compares these times with its own; so is the
+system clock of the DDS timestamps: ``source`` when the simulator published the pose,
+``received`` when DDS here took it off the network (not when this process got to it). Runs
+until SIGINT.
 """
 
 import signal
@@ -31,8 +34,9 @@ def main(namespace, output):
     node = Node('remote_listener', namespace=namespace)
     simulator = interface.resolve(namespace, interface.SIMULATOR_NODE)
     with open(output, 'w', buffering=1, encoding='utf-8') as stream:
-        def on_pose(message):
-            stream.write(f'pose {time.monotonic():.6f} {conversions.ns_from_stamp(message.header.stamp)}\n')
+        def on_pose(message, info):
+            stream.write(f'pose {time.monotonic():.6f} {conversions.ns_from_stamp(message.header.stamp)} '
+                         f"{info['source_timestamp']} {info['received_timestamp']}\n")
 
         def on_diagnostics(array):
             for status in array.status:

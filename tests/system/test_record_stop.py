@@ -10,6 +10,7 @@ import time
 import pytest
 import yaml
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from mcap.reader import make_reader
 from rosbags.highlevel import AnyReader
 from std_msgs.msg import Float64
 from twin_harness import Probe
@@ -107,8 +108,15 @@ def test_clean_stop_finishes_bag_with_every_message(ros, start_logger, tmp_path,
     summary = yaml.safe_load((tmp_path / 'summary.yaml').read_text())
     assert summary['topics'][TOPIC]['received'] == len(sent)
     assert summary['lost'] == 0
-    # The 1 s of publishing (and the logger's own reports, sent every 0.2 s) span the recording.
-    assert 0.9 < summary['recorded_duration_s'] < 5.0
+    # The recording spans the receive times of its first and last message: the 1 s of
+    # publishing and the logger's own reports (every 0.2 s) around it, from before this probe's
+    # publisher was discovered (as long as this machine took) to the stop. The bag holds them
+    # in the order recorded.
+    with open(tmp_path / 'bag' / 'bag_0.mcap', 'rb') as stream:
+        log_times = [message.log_time for _, _, message in
+                     make_reader(stream).iter_messages(log_time_order=False)]
+    assert summary['recorded_duration_s'] == round((log_times[-1] - log_times[0]) * 1e-9, 3)
+    assert summary['recorded_duration_s'] > 0.9
 
 
 def test_sigkill_keeps_all_but_the_last_second(ros, start_logger, tmp_path):

@@ -23,8 +23,6 @@ T0 = 1_700_000_000_000_000_000
 # The replay schedules on the monotonic clock, DDS stamps on the system clock: NTP may slew the
 # latter by up to 500 ppm, 1 ms over a replay of this bag.
 CLOCK_SLEW_S = 1e-3
-# A sleeping process wakes within ~0.1 ms here; most wake-ups of a replay are that prompt.
-SCHEDULE_TOLERANCE_S = 1e-3
 
 
 @pytest.fixture(scope='module')
@@ -94,13 +92,23 @@ def test_replay_keeps_every_message_and_the_timing(ros, recorded_bag, rate):
     # are not: the replay starts when it sees this subscriber, which may not have matched the
     # replay's writer yet; the first messages then come as reliable repairs, in a burst.
     published = np.array([t for _, t, _ in received])
+    # Each offset is the schedule's start plus that wake-up's lateness, which the machine sets
+    # (0.02 ms idle here; 1.7 ms of drift between the quarters' medians with both cores busy).
+    # What the schedule sets is how the offset changes from one message to the next. Absolute
+    # (lateness does not accumulate, the span is the recorded one divided by the rate): by the
+    # difference of two wake-ups' latenesses, as often down as up, whatever their size -- the
+    # median step is about 0 against the median step size (-0.06 .. +0.14 measured, idle and
+    # busy; at most 0.49 in simulations of a lateness ramping 5 ms over the run). Slept
+    # spacing after each publish: every step is that wake-up's lateness, > 0, so the ratio is
+    # 1; a rate not applied: every step carries the spacing's error, +-1. 0.75 lies between.
     offset = published - recorded_s / rate
-    # On schedule but for the odd late wake-up (the median), and lateness does not accumulate
-    # (the schedule is absolute): the last quarter keeps the first quarter's offset, so the
-    # span is the recorded one divided by the rate.
-    assert np.median(np.abs(offset - np.median(offset))) < SCHEDULE_TOLERANCE_S
+    steps = np.diff(offset)
+    trend = np.median(steps) / np.median(np.abs(steps))
     drift = np.median(offset[-N // 4:]) - np.median(offset[:N // 4])
-    assert abs(drift) < SCHEDULE_TOLERANCE_S, f'{drift * 1e3:.2f} ms over {recorded_s[-1] / rate:.2f} s'
+    print(f'rate {rate:g}: median step {trend:+.3f} of the median step size '
+          f'{np.median(np.abs(steps)) * 1e3:.3f} ms; {drift * 1e3:.2f} ms between the '
+          f'quarters over {recorded_s[-1] / rate:.2f} s')
+    assert abs(trend) < 0.75, (trend, drift)
     arrival = np.array([t for _, _, t in received])
     assert np.all(arrival >= published - CLOCK_SLEW_S)
 

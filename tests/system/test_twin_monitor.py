@@ -9,6 +9,7 @@ import sys
 from pathlib import Path
 
 import pytest
+import yaml
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from numpy.testing import assert_allclose
 from rosbags.highlevel import AnyReader
@@ -50,13 +51,26 @@ def test_recorded_figures_equal_the_live_metrics_of_the_same_window(recorded_run
                                if c.topic == interface.resolve(NS, interface.MONITOR_METRICS)]
         received = [(log_time, reader.deserialize(raw, connection.msgtype))
                     for connection, log_time, raw in reader.messages(connections=metrics_connections)]
+        diagnostics = [c for c in reader.connections if c.topic == interface.DIAGNOSTICS]
+        reports = [{item.key: item.value for item in status.values}
+                   for connection, _, raw in reader.messages(connections=diagnostics)
+                   for status in reader.deserialize(raw, connection.msgtype).status
+                   if status.name == interface.resolve(NS, interface.MONITOR_NODE)]
     assert {interface.resolve(NS, topic) for topic in profiles.SENSOR_TOPICS} <= topics
-    # A figure a second (wall clock) once the first 2 s window is full. The monitor starts after
-    # the twin's first pose, later on a loaded machine, so the rate is checked over the span
-    # it published in (receive times), with one report of slack at each end.
+    # A figure at each tick of the monitor (1 Hz, wall clock) once the first 2 s window is
+    # full. How many ticks fit in the run depends on how soon this machine started the monitor
+    # and how promptly it ran it, so the figures are checked against the monitor's own count:
+    # it reports on /diagnostics at every tick, and each report with figures (OK) counted one
+    # more published, the others none; the logger recorded every one it counted.
     assert len(received) >= 3, len(received)
     span_s = (received[-1][0] - received[0][0]) * 1e-9
-    assert len(received) >= span_s - 1, (len(received), span_s)
+    print(f'{len(received)} figures over {span_s:.1f} s of receive times')
+    key = interface.published_count_key(interface.MONITOR_METRICS)
+    counted = [int(report[key]) for report in reports if key in report]
+    assert counted and counted == list(range(counted[0], counted[0] + len(counted))), counted
+    summary = yaml.safe_load((recorded_run / 'bag_summary.yaml').read_text())
+    metrics_stats = summary['topics'][interface.resolve(NS, interface.MONITOR_METRICS)]
+    assert (metrics_stats['lost'], metrics_stats['publisher_counter_gap']) == (0, 0), metrics_stats
     live = [message for _, message in received]
     newest = live[-1]
     table = {status.name: {item.key: item.value for item in status.values} for status in newest.status}

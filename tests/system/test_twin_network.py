@@ -101,12 +101,13 @@ LISTENER = Path(__file__).with_name('remote_listener.py')
 
 
 def listened(path):
-    """``(pose lines, sim lines)`` the remote listener wrote so far, as float tuples."""
+    """``(pose lines, sim lines)`` the remote listener wrote so far: ``(monotonic s, stamp ns,
+    source ns, received ns)`` per pose, float tuples per report."""
     poses, reports = [], []
     for line in path.read_text().splitlines():
         kind, *fields = line.split()
-        if kind == 'pose' and len(fields) == 2:
-            poses.append((float(fields[0]), int(fields[1])))
+        if kind == 'pose' and len(fields) == 4:
+            poses.append((float(fields[0]), *map(int, fields[1:])))
         elif kind == 'sim' and len(fields) == 4:
             reports.append(tuple(float(f) for f in fields))
     return poses, reports
@@ -138,33 +139,40 @@ def test_a_cut_link_heals_without_the_twin_noticing(domain_id, hosts, tmp_path):
         wait_for(lambda: len(listened(output)[1]) >= 5, 30.0, 'five simulator reports')
         before = listened(output)[1][-1]
         ip('-n', user_host, 'link', 'set', user_link, 'down')
-        cut_at = time.monotonic()
+        cut_at, cut_ns = time.monotonic(), time.time_ns()
         while time.monotonic() < cut_at + CUT_S:  # the cut lasts its 10 s: nothing arrives
             time.sleep(0.1)
+        # Nothing published once the link was down came through it (by the simulator's own
+        # publication times: what was on its way before may still be taken meanwhile, however
+        # late this machine lets the listener run).
         poses, _ = listened(output)
-        assert not [t for t, _ in poses if cut_at + 0.5 < t], 'poses arrived through a cut link'
+        assert not [p for p in poses if p[2] > cut_ns], 'poses arrived through a cut link'
         ip('-n', user_host, 'link', 'set', user_link, 'up')
         # An administratively downed link loses the routes through it; the host's network
         # configuration puts them back when it comes up, as here.
         ip('-n', user_host, 'route', 'replace', '224.0.0.0/4', 'dev', user_link)
-        back_at = time.monotonic()
-        wait_for(lambda: any(t > back_at for t, _ in listened(output)[0]), BACK_WITHIN_S,
+        back_at, back_ns = time.monotonic(), time.time_ns()
+        wait_for(lambda: any(p[3] > back_ns for p in listened(output)[0]), BACK_WITHIN_S,
                  'poses after the link came back')
-        first = min(t for t, _ in listened(output)[0] if t > back_at)
-        print(f'poses back {first - back_at:.2f} s after the link')
-        # The twin's pace over the whole cut, between the most promptly delivered poses of the
-        # last second before it and of a second 3 s after it (a report or pose delivered late
-        # on a loaded machine moved the old estimate from reports by 2 %).
-        wait_for(lambda: listened(output)[0][-1][0] > back_at + 3.0, 30.0, 'poses after the cut')
+        first = min(p[3] for p in listened(output)[0] if p[3] > back_ns)
+        print(f'poses back {(first - back_ns) * 1e-9:.2f} s after the link')
+        # The twin's pace over the whole cut, between the promptly published poses of the last
+        # second before it and of a second 3 s after it: by the simulator's publication times,
+        # which no delivery or scheduling of the listener moves (a report or pose delivered late
+        # on a loaded machine moved the old estimate from reports by 2 %). Delivered in order:
+        # once a later pose is in, every earlier one still held for the listener is.
+        wait_for(lambda: listened(output)[0][-1][2] > back_ns + 4_000_000_000, 30.0,
+                 'poses after the cut')
         wait_for(lambda: listened(output)[1][-1][0] > back_at + 3.0, 30.0, 'fresh reports')
-        around = [(stamp, round(t * 1e9)) for t, stamp in listened(output)[0]
-                  if cut_at - 1.0 <= t <= back_at + 4.0]
+        around = [(stamp, source) for _, stamp, source, _ in listened(output)[0]
+                  if cut_ns - 1_000_000_000 <= source <= back_ns + 4_000_000_000]
         rtf = soak.achieved_rtf(around, window_ns=1_000_000_000)
         span_s = (around[-1][0] - around[0][0]) * 1e-9
         after = listened(output)[1][-1]
         print(f'RTF over the cut {rtf:.5f} ({span_s:.1f} s of poses), overruns {after[3]:g}')
-        # Tolerance: the smallest delivery lag in each 1 s window is within a few ms of the
-        # other's (a 20 ms tick publishes 4 states at once: the newest is the prompt one).
+        # Tolerance: the smallest publication lag in each 1 s window is a prompt tick's, within
+        # a few ms of the other's (a 20 ms tick publishes 4 states at once: the newest is the
+        # prompt one).
         assert abs(rtf - 1.0) < 0.02 / span_s
         assert after[3] == before[3] == 0
         status = subprocess.run(['ip', 'netns', 'exec', user_host, 'vibsep-ros', '--namespace',

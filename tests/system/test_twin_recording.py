@@ -2,12 +2,14 @@
 the web viewer showing it."""
 
 import os
+import queue
 import re
 import shutil
 import signal
 import socket
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -221,21 +223,30 @@ def test_web_viewer_screenshot_shows_the_recording(run_dir, tmp_path):
         ['rerun', '--serve-web', '--bind', '127.0.0.1', '--web-viewer-port', str(web_port),
          '--port', str(grpc_port), *map(str, _live_segments(run_dir))],
         stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, start_new_session=True)
+    # Its output is read by a thread: a readline here would wait for a line without a bound.
+    lines = queue.Queue()
+    reader = threading.Thread(target=lambda: [lines.put(line) for line in server.stdout], daemon=True)
+    reader.start()
     try:
         url = None
         deadline = time.monotonic() + 30
         while url is None:
-            assert time.monotonic() < deadline, 'rerun --serve-web printed no URL'
-            match = re.search(r'connect at (http\S+)', server.stdout.readline())
+            remaining = deadline - time.monotonic()
+            assert remaining > 0, 'rerun --serve-web printed no URL'
+            try:
+                match = re.search(r'connect at (http\S+)', lines.get(timeout=remaining))
+            except queue.Empty:
+                continue
             url = match.group(1) if match else None
         shot = tmp_path / 'web_viewer.png'
         with sync_playwright() as playwright:
             browser = playwright.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS)
             page = browser.new_page(viewport={'width': 1600, 'height': 900})
             page.goto(url + '&renderer=webgl')
-            deadline = time.monotonic() + 90
+            # The loop ends as soon as the recording shows: the bound only has to outlast the
+            # slowest start, CPU-bound (the WASM viewer takes ~20 s under a software renderer).
+            deadline = time.monotonic() + 300
             while True:
-                # The WASM viewer takes ~20 s to start under a software renderer.
                 page.wait_for_timeout(3000)
                 page.screenshot(path=shot)
                 if _shows_the_recording(shot) or time.monotonic() > deadline:
@@ -245,4 +256,6 @@ def test_web_viewer_screenshot_shows_the_recording(run_dir, tmp_path):
         assert _shows_the_recording(shot), f'screenshot {shot} shows no recording'
     finally:
         os.killpg(server.pid, signal.SIGKILL)
-        server.communicate(timeout=10)
+        server.wait(timeout=10)
+        reader.join(timeout=10)
+        server.stdout.close()

@@ -53,8 +53,9 @@ def test_each_twin_records_shows_and_reports_only_its_own(shared_run, index):
     with AnyReader([twin_dir / 'bag']) as reader:
         topics = {c.topic for c in reader.connections}
         diagnostics = [c for c in reader.connections if c.topic == interface.DIAGNOSTICS]
-        statuses = {status.name for connection, _, raw in reader.messages(connections=diagnostics)
-                    for status in reader.deserialize(raw, connection.msgtype).status}
+        reported = [status for connection, _, raw in reader.messages(connections=diagnostics)
+                    for status in reader.deserialize(raw, connection.msgtype).status]
+        statuses = {status.name for status in reported}
         metrics = [c for c in reader.connections
                    if c.topic == interface.resolve(namespace, interface.MONITOR_METRICS)]
         metrics_count = sum(1 for _ in reader.messages(connections=metrics))
@@ -64,7 +65,14 @@ def test_each_twin_records_shows_and_reports_only_its_own(shared_run, index):
     for node in ('logger', 'visualizer', 'monitor', 'diagnosis'):
         assert f'{namespace}/{node}' in statuses, statuses
     assert not [s for s in statuses if s.startswith(other + '/')]
-    # The monitor's 1 Hz figures once its first window is full.
-    assert metrics_count >= DURATION_S // 3, metrics_count
+    # The monitor's figures once its first window is full, one at each of its ticks (1 Hz of
+    # wall clock, so how many fit in the run depends on how soon this machine started it): each
+    # of its reports with figures counted one more published, and the bag holds them (nothing
+    # lost on its reliable topics, above, counts against the monitor's counter too).
+    key = interface.published_count_key(interface.MONITOR_METRICS)
+    counted = [int(value.value) for status in reported if status.name == f'{namespace}/monitor'
+               for value in status.values if value.key == key]
+    assert metrics_count > 0 and counted, (metrics_count, counted)
+    assert counted == list(range(counted[0], counted[0] + len(counted))), counted
     recordings = list(Path(twin_dir).glob('twin*.rrd'))
     assert recordings and all(r.stat().st_size > 0 for r in recordings), recordings

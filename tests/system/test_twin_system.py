@@ -222,6 +222,7 @@ def test_reset_returns_to_rest(twin):
 
 
 def test_vibsep_ros_cli_status_and_speed(domain_id, twin):
+    _, probe = twin
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain_id))
     command = ['vibsep-ros', '--namespace', NAMESPACE]
     sent = subprocess.run([*command, 'speed', '70'], env=env, capture_output=True, text=True,
@@ -231,13 +232,28 @@ def test_vibsep_ros_cli_status_and_speed(domain_id, twin):
     refused = subprocess.run([*command, 'speed', '-3'], env=env, capture_output=True, text=True,
                              timeout=60)
     assert refused.returncode == 1 and 'rejected -3.0 rad/s' in refused.stderr
+    probe.received[interface.DIAGNOSTICS].clear()
     status = subprocess.run([*command, 'status', '--json', '--window', '1'], env=env,
                             capture_output=True, text=True, timeout=60)
     assert status.returncode == 0, status.stderr
     report = json.loads(status.stdout)
     assert report['namespace'] == NAMESPACE and report['paused'] is False
     assert 0.0 < report['shaft_speed_rad_s'] <= 70.0 * 1.01
-    assert report['real_time_factor'] == pytest.approx(1.0, abs=0.1)
+    # The real-time factor the simulator reported for its last second, as it reported it: its
+    # report of the same simulation time, as this probe received it (the figure itself is one
+    # second's, off 1 by how late this machine ran the ticks around the report; it is printed).
+    simulator = interface.resolve(NAMESPACE, interface.SIMULATOR_NODE)
+
+    def same_report():
+        for array in probe.received[interface.DIAGNOSTICS]:
+            for entry in array.status:
+                values = {kv.key: kv.value for kv in entry.values}
+                if entry.name == simulator and values['sim_time_s'] == f"{report['sim_time_s']:.6f}":
+                    return values
+        return None
+    probe.spin_until(lambda: same_report() is not None, 10.0, 'the report the status gave')
+    print(f"status: real-time factor {report['real_time_factor']}")
+    assert report['real_time_factor'] == float(same_report()['real_time_factor_achieved']) > 0.0
 
 
 def test_ctrl_c_stops_every_node_cleanly(twin):

@@ -175,9 +175,20 @@ def test_pause_step_resume_and_reset(fast_twin):
 
     assert probe.call(executor, SetBool, interface.PAUSE_SERVICE, SetBool.Request(data=True)).success
     paused_at = node._sim.step_count
-    deadline = time.monotonic() + 0.5
-    while time.monotonic() < deadline:
-        executor.spin_once(timeout_sec=0.01)
+    steps_per_state = STEP_NS // 1_000_000  # 1 ms physics steps
+    # Running as fast as possible, the simulator published several times as many states as
+    # the probe (in the same thread) took; those still queued reach the probe first. Wait for
+    # the last of them, the newest state instant passed, however long this CPU takes to hand
+    # them over (reliable and in order: once it is in, none is left), rather than for a fixed
+    # time. Every spin meanwhile also runs the tick timer (period 0 at RTF 0).
+    last_state_ns = paused_at // steps_per_state * STEP_NS
+
+    def newest_ns(name):
+        messages = probe.received[name]
+        return conversions.ns_from_stamp(messages[-1].header.stamp) if messages else None
+    spin_until(executor, lambda: newest_ns(interface.FRAME_POSE) == last_state_ns
+               and newest_ns(interface.JOINT_STATES) == last_state_ns,
+               what='the states published before the pause')
     assert node._sim.step_count == paused_at, 'simulation time moved while paused'
 
     probe.received[interface.FRAME_POSE].clear()
@@ -185,7 +196,6 @@ def test_pause_step_resume_and_reset(fast_twin):
     assert answer.success
     spin_until(executor, lambda: probe.received[interface.FRAME_POSE], what='stepped pose')
     stepped = probe.stamps_ns()
-    steps_per_state = STEP_NS // 1_000_000  # 1 ms physics steps
     next_instant = (paused_at // steps_per_state + 1) * STEP_NS
     assert stepped.tolist() == [next_instant]
 
