@@ -448,12 +448,13 @@ def test_figures_and_diagnosis_are_those_of_the_model_arrays(tmp_path, model, fo
 # --- windows of long recordings ---------------------------------------------------------
 
 
-def test_windows_are_slices_of_the_whole_recording(tmp_path, model):
+@pytest.mark.parametrize("every_s, window_s", [(5.0, 2.0), (1.0, 10.0)], ids=["apart", "overlapping"])
+def test_windows_are_slices_of_the_whole_recording(tmp_path, model, every_s, window_s):
     path = write_wav(tmp_path / "rec.wav", columns(model), "int16")
     channel_map = channel_map_from_dict(map_dict(wav=True))
     whole = read_recording(path, channel_map)
-    count, every = round(2.0 * RATE), round(5.0 * RATE)
-    windows = list(iter_windows(path, channel_map, every_s=5.0, window_s=2.0))
+    count, every = round(window_s * RATE), round(every_s * RATE)
+    windows = list(iter_windows(path, channel_map, every_s=every_s, window_s=window_s))
     assert len(windows) == (whole.stamps_ns.size - count) // every + 1
     for k, window in enumerate(windows):
         chosen = slice(k * every, k * every + count)
