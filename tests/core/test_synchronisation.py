@@ -171,6 +171,36 @@ def test_coupling_model_is_the_linearised_frame_at_any_speed(sync_params):
     assert np.max(np.abs(coupling.response(speed, delta) - response)) < 1e-4 * np.max(np.abs(response))
 
 
+@pytest.mark.parametrize("changes", [{}, {"beta": 0.7}, {"omega": 31.4}], ids=["paper", "beta-0.7", "5Hz"])
+def test_averaged_loads_are_the_eight_coordinate_models_torques(sync_params, changes):
+    """Step 3 of the theory, ``P_j = 1/2 Im(f_j . conj X)``, against the derived 8-DOF equations:
+    the torque each motor must give, ``(M q_ddot - force)_j``, along the linear steady motion
+    (frame at ``Re(X exp(i phi_1))``, shafts at constant speed and phase difference), averaged
+    over a revolution. They differ by terms of third order in the vibration: 3e-6 T_c measured."""
+    from vibsep_core import model
+
+    params = sync_params.replace(**changes)
+    coupling = synchronisation.exciter_coupling(params)
+    speed = params.omega
+    capture = coupling.interaction(speed).capture_torque
+    equilibrium = model.static_equilibrium("exact", params)
+    for delta in (0.0, 1.0, math.pi - 0.3):
+        response = coupling.response(speed, delta)
+        torques = np.zeros(2)
+        angles = 2 * np.pi * np.arange(64) / 64
+        for angle in angles:
+            motion = response * np.exp(1j * angle)
+            state = equilibrium.copy()
+            state[:6] += motion.real
+            state[8:14] = (1j * speed * motion).real
+            state[6], state[7], state[14], state[15] = angle, angle - delta, speed, speed
+            acceleration = np.zeros(8)
+            acceleration[:6] = (-speed**2 * motion).real
+            mass = model.mass_matrix("exact", state[:8], params)
+            torques += (mass @ acceleration - model.generalized_forces("exact", state, params))[6:]
+        assert np.max(np.abs(torques / angles.size - coupling.loads(speed, delta))) < 1e-4 * capture
+
+
 def test_simulate_json_reports_the_phase_and_both_speeds(tmp_path):
     result = subprocess.run([VIBSEP, "simulate", "--duration", "12", "--set", "drive=self_synchronised", "--json",
                              "--plot", str(tmp_path)], capture_output=True, text=True, timeout=180, check=False)
