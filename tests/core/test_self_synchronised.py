@@ -143,3 +143,28 @@ def test_fixed_step_simulator_with_two_setpoints(sync_params):
     assert sim.setpoint_2 == pytest.approx(50.0 * sync_params.omega_2 / sync_params.omega)
     sim.set_params(sync_params.replace(drive="geared"))  # another machine: from rest, time kept
     assert sim.state.shape == (14,) and sim.t == pytest.approx(2.01)
+
+
+def test_virtual_sensors_read_the_ungeared_machine(sync_params):
+    """The IMUs of a self-synchronised run: recorded and live readings agree, and the centre
+    point's specific force is the frame's acceleration minus gravity (second differences of the
+    recorded positions, within their (W dt)^2 / 12 = 1e-3 and the small angles' g phi = 3e-3)."""
+    from vibsep_core import sensors
+    from vibsep_core.axes import PAPER_TO_ROS
+
+    run = simulate(sync_params, 3.0)
+    centre = sensors.SensorSet(names=("centre",), positions=np.zeros((1, 3)), rate=1000.0, accel_noise_density=0.0,
+                               accel_bias=0.0, gyro_noise_density=0.0, seed=0)
+    samples = sensors.read_trajectory(centre, run, noise=False)
+    live = sensors.LiveSensors(centre, "exact", sync_params)
+    k = len(run.t) - 1
+    force, rate = live.read(run.states[k], float(run.setpoint[k]), None, float(run.setpoint_2[k]))
+    assert_allclose(force, samples.linear_acceleration[k], rtol=1e-12, atol=1e-12)
+    assert_allclose(rate, samples.angular_velocity[k], rtol=1e-12, atol=1e-15)
+    dt = run.t[1] - run.t[0]
+    acceleration = (run.q[2:, :3] - 2 * run.q[1:-1, :3] + run.q[:-2, :3]) / dt**2
+    expected = (acceleration - [sync_params.g, 0.0, 0.0]) @ PAPER_TO_ROS.T
+    measured = samples.linear_acceleration[1:-1, 0]  # the samples with both neighbours
+    half = measured.shape[0] // 2  # the second half: locked, steady
+    error = np.max(np.abs(measured[half:] - expected[half:]))
+    assert error < 5e-3 * np.max(np.abs(acceleration[half:])) + 5e-3

@@ -312,6 +312,26 @@ def _live_sample(variant_code: int, state: FloatArray, p: FloatArray, setpoint: 
 
 
 @numba.njit(cache=True)
+def _live_sample_sync(variant_code: int, state: FloatArray, p: FloatArray, setpoint: float, setpoint_2: float,
+                      rotation: FloatArray, positions: FloatArray, gravity: float, axes: FloatArray, work: model.Work,
+                      derivative: FloatArray, out: FloatArray) -> None:
+    """:func:`_live_sample` of the self-synchronised drive: state (16,), two motor setpoints."""
+    model.state_derivative_sync(variant_code, state, p, setpoint, setpoint_2, work, derivative)
+    _read_sample(variant_code, rotation, state[:8], state[8:], derivative[8:], positions, gravity, axes, out)
+
+
+@numba.njit(cache=True)
+def _trajectory_accelerations_sync(variant_code: int, states: FloatArray, p: FloatArray, setpoints: FloatArray,
+                                   setpoints_2: FloatArray, out: FloatArray) -> None:
+    """Generalised accelerations (n, 8) of the states (n, 16) of a self-synchronised run."""
+    work = model.new_work_sync()
+    derivative = np.empty(model.SYNC_STATE_SIZE)
+    for k in range(states.shape[0]):
+        model.state_derivative_sync(variant_code, states[k], p, setpoints[k], setpoints_2[k], work, derivative)
+        out[k, :] = derivative[8:]
+
+
+@numba.njit(cache=True)
 def _trajectory_accelerations(variant_code: int, states: FloatArray, p: FloatArray, setpoints: FloatArray,
                               out: FloatArray) -> None:
     """Generalised accelerations (n, 7) of the states (n, 14) of a run."""
@@ -330,7 +350,8 @@ def ideal_readings(variant: str, q: ArrayLike, q_dot: ArrayLike, q_ddot: ArrayLi
     ----------
     variant : {'paper', 'exact'}
     q, q_dot, q_ddot : array_like, shape (7,) or (n, 7)
-        Coordinates (m, rad), rates and accelerations (e.g. :func:`vibsep_core.model.accelerations`).
+        Coordinates (m, rad), rates and accelerations (e.g. :func:`vibsep_core.model.accelerations`);
+        (8,) or (n, 8) for the self-synchronised drive (the frame's six are read).
     positions : array_like, shape (n_sensors, 3)
         Points in the paper body frame, m.
     gravity : float
@@ -347,7 +368,7 @@ def ideal_readings(variant: str, q: ArrayLike, q_dot: ArrayLike, q_ddot: ArrayLi
     arrays = [np.asarray(a, dtype=float) for a in (q, q_dot, q_ddot)]
     single = arrays[0].ndim == 1
     q, q_dot, q_ddot = (np.ascontiguousarray(np.atleast_2d(a)) for a in arrays)
-    if not (q.shape == q_dot.shape == q_ddot.shape and q.shape[1] == model.N_DOF):
+    if not (q.shape == q_dot.shape == q_ddot.shape and q.shape[1] in (model.N_DOF, model.SYNC_N_DOF)):
         raise ValueError(f"q, q_dot, q_ddot: must have equal shapes (n, 7) (got {q.shape}, {q_dot.shape},"
                          f" {q_ddot.shape})")
     points = np.ascontiguousarray(positions, dtype=float)
@@ -418,9 +439,15 @@ def read_trajectory(sensors: SensorSet, trajectory: Trajectory, *, noise: bool =
     code = model.VARIANT_CODE[model.check_variant(trajectory.variant)]
     q, q_dot = trajectory.q[on_tick], trajectory.qd[on_tick]
     q_ddot = np.empty_like(q)
-    _trajectory_accelerations(code, np.ascontiguousarray(np.hstack([q, q_dot])),
-                              model.kernel_parameters(trajectory.params),
-                              np.ascontiguousarray(trajectory.setpoint[on_tick], dtype=float), q_ddot)
+    states = np.ascontiguousarray(np.hstack([q, q_dot]))
+    setpoints = np.ascontiguousarray(trajectory.setpoint[on_tick], dtype=float)
+    if trajectory.self_synchronised:
+        if trajectory.setpoint_2 is None:
+            raise ValueError("trajectory: a self-synchronised run needs motor 2's setpoint_2")
+        _trajectory_accelerations_sync(code, states, model.kernel_parameters(trajectory.params), setpoints,
+                                       np.ascontiguousarray(trajectory.setpoint_2[on_tick], dtype=float), q_ddot)
+    else:
+        _trajectory_accelerations(code, states, model.kernel_parameters(trajectory.params), setpoints, q_ddot)
     force, rate = ideal_readings(trajectory.variant, q, q_dot, q_ddot, sensors.positions, trajectory.params.g)
     if noise:
         added = sensors.noise(index[on_tick])
@@ -453,8 +480,6 @@ class LiveSensors:
         self.variant = variant
         self._positions = np.ascontiguousarray(sensors.positions)
         self._axes = np.ascontiguousarray(PAPER_TO_ROS)
-        self._work = model.new_work()
-        self._derivative = np.empty(model.STATE_SIZE)
         self._biases = sensors.accel_biases()
         self._block_number = -1
         self._block = np.zeros((NOISE_BLOCK_SAMPLES, len(sensors.names), 6))
@@ -466,18 +491,25 @@ class LiveSensors:
         self.params = params
         self._p = model.kernel_parameters(params)
         self._gravity = float(params.g)
+        self._sync = model.is_self_synchronised(params)
+        self._work = model.new_work_sync() if self._sync else model.new_work()
+        self._derivative = np.empty(2 * model.n_dof(params))
 
-    def read(self, state: ArrayLike, setpoint: float, index: int | None = None) -> tuple[FloatArray, FloatArray]:
+    def read(self, state: ArrayLike, setpoint: float, index: int | None = None,
+             setpoint_2: float | None = None) -> tuple[FloatArray, FloatArray]:
         """Readings at one state.
 
         Parameters
         ----------
-        state : numpy.ndarray, shape (14,)
+        state : numpy.ndarray, shape (14,), or (16,) for the self-synchronised drive
             Simulator state (``FixedStepSimulator.state``).
         setpoint : float
             Motor no-load speed in effect, rad/s (it sets ``q_ddot`` through the motor torque).
         index : int, optional
             Sample number (time ``index / rate``) choosing the noise; None: the ideal readings.
+        setpoint_2 : float, optional
+            Motor 2's (self-synchronised drive), rad/s; default both motors on one supply
+            (``FixedStepSimulator.setpoint_2`` is what the simulator used).
 
         Returns
         -------
@@ -487,8 +519,13 @@ class LiveSensors:
         out = np.empty((len(self._positions), 6))
         state = np.asarray(state, dtype=float)
         rotation = model.frame_rotation(self.variant, state[3:6])
-        _live_sample(self._code, state, self._p, float(setpoint), rotation, self._positions, self._gravity,
-                     self._axes, self._work, self._derivative, out)
+        if self._sync:
+            second = model.default_setpoint_2(self.params, setpoint) if setpoint_2 is None else float(setpoint_2)
+            _live_sample_sync(self._code, state, self._p, float(setpoint), second, rotation, self._positions,
+                              self._gravity, self._axes, self._work, self._derivative, out)
+        else:
+            _live_sample(self._code, state, self._p, float(setpoint), rotation, self._positions, self._gravity,
+                         self._axes, self._work, self._derivative, out)
         if index is not None and not self.sensors.noiseless:
             block, row = divmod(int(index), NOISE_BLOCK_SAMPLES)
             if block != self._block_number:

@@ -58,8 +58,13 @@ def warm_kernels() -> int:
         sync_state = np.concatenate([sync.q[-1], sync.qd[-1]])
         model.accelerations(variant, sync_state, ungeared, params.omega)
         model.total_energy(variant, sync_state, ungeared)
-        integrate.FixedStepSimulator(variant, ungeared).advance(2, params.omega, params.omega_2)
-        calls += 5
+        sync_simulator = integrate.FixedStepSimulator(variant, ungeared)
+        sync_simulator.advance(2, params.omega, params.omega_2)
+        sync_sensors = sensors.SensorSet.corners(ungeared)
+        sensors.LiveSensors(sync_sensors, variant, ungeared).read(sync_simulator.state, params.omega, 0,
+                                                                  params.omega_2)
+        sensors.read_trajectory(sync_sensors, sync)
+        calls += 7
     return calls
 
 
