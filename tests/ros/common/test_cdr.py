@@ -78,3 +78,27 @@ def test_a_field_that_cannot_be_told_apart_is_refused():
     # The same field twice: the first sentinel is overwritten, so it is nowhere in the bytes.
     with pytest.raises(ValueError, match=r'pose\.position\.x: must occur once .*found 0 times'):
         PatchedMessage(message, [fields[0], fields[0]])
+
+
+@pytest.mark.parametrize('samples', [1, 21, 50])
+def test_markers_with_a_stamp_in_every_marker(samples):
+    """The simulator's sifting markers: ten stamps and every point's coordinates filled."""
+    from visualization_msgs.msg import MarkerArray
+
+    from vibsep_ros.nodes.simulator import marker_template
+
+    message, fields, stamps = marker_template(9, samples)
+    patched = PatchedMessage(message, fields, stamp=stamps)
+    generator = random.Random(samples)
+    values = [generator.gauss(0.0, 1.0) for _ in fields]
+    data = patched.fill(7, 25_000_000, values)
+    expected = marker_template(9, samples)[0]
+    for marker in expected.markers:
+        marker.header.stamp.sec, marker.header.stamp.nanosec = 7, 25_000_000
+    for path, value in zip(fields, values, strict=True):
+        _set(expected, path, value)
+    # The colours are float32: compared as rclpy's own serialization carries them.
+    assert len(data) == len(serialize_message(expected))
+    assert deserialize_message(data, MarkerArray) == deserialize_message(
+        serialize_message(expected), MarkerArray)
+    assert len(expected.markers) == 10 and len(expected.markers[1].points) == samples

@@ -31,6 +31,11 @@ def _parent_and_key(message: Any, path: str) -> tuple[Any, str]:
     return message, last
 
 
+def _get(message: Any, path: str) -> Any:
+    parent, key = _parent_and_key(message, path)
+    return parent[int(key)] if key.isdigit() else getattr(parent, key)
+
+
 def _set(message: Any, path: str, value: float) -> None:
     parent, key = _parent_and_key(message, path)
     if key.isdigit():
@@ -58,8 +63,9 @@ class PatchedMessage:
         Dotted paths of float64 fields (``'linear_acceleration.x'``, ``'position.0'`` for an
         element of a sequence, ``'poses.3.orientation.w'``), in the order :meth:`fill` takes
         their values.
-    stamp : str
-        Dotted path of the ``builtin_interfaces/Time`` to rewrite (default ``'header.stamp'``).
+    stamp : str or sequence of str
+        Dotted path of the ``builtin_interfaces/Time`` to rewrite (default ``'header.stamp'``),
+        or several (``'markers.0.header.stamp'``, ...), all given the same time.
 
     Raises
     ------
@@ -68,19 +74,21 @@ class PatchedMessage:
         apart in it.
     """
 
-    def __init__(self, message: Any, fields: Sequence[str], stamp: str = 'header.stamp') -> None:
+    def __init__(self, message: Any, fields: Sequence[str],
+                 stamp: str | Sequence[str] = 'header.stamp') -> None:
+        stamps = [stamp] if isinstance(stamp, str) else list(stamp)
         probe = copy.deepcopy(message)
-        stamp_message = probe
-        for part in stamp.split('.'):
-            stamp_message = getattr(stamp_message, part)
-        stamp_message.sec, stamp_message.nanosec = _SENTINEL_SEC, _SENTINEL_NANOSEC
+        for index, path in enumerate(stamps):
+            stamp_message = _get(probe, path)
+            stamp_message.sec, stamp_message.nanosec = _SENTINEL_SEC + index, _SENTINEL_NANOSEC
         sentinels = [_SENTINEL_BASE * (1.0 + 1e-3 * index) for index in range(len(fields))]
         for path, value in zip(fields, sentinels, strict=True):
             _set(probe, path, value)
         data = serialize_message(probe)
         if data[:2] != b'\x00\x01':
             raise ValueError(f'serialization: must be little-endian CDR (header {data[:4].hex()})')
-        self._stamp_offset = _offset(data, _STAMP.pack(_SENTINEL_SEC, _SENTINEL_NANOSEC), stamp)
+        self._stamp_offsets = [_offset(data, _STAMP.pack(_SENTINEL_SEC + index, _SENTINEL_NANOSEC),
+                                       path) for index, path in enumerate(stamps)]
         offsets = [_offset(data, struct.pack('<d', value), path)
                    for path, value in zip(fields, sentinels, strict=True)]
         # Runs of fields next to each other in the bytes, each written by one pack_into:
@@ -97,7 +105,8 @@ class PatchedMessage:
     def fill(self, sec: int, nanosec: int, values: Sequence[float] = ()) -> bytes:
         """The message's bytes with stamp ``sec``, ``nanosec`` and ``values`` of the fields."""
         buffer = self._buffer
-        _STAMP.pack_into(buffer, self._stamp_offset, sec, nanosec)
+        for offset in self._stamp_offsets:
+            _STAMP.pack_into(buffer, offset, sec, nanosec)
         for offset, layout, start, end in self._runs:
             layout.pack_into(buffer, offset, *values[start:end])
         return bytes(buffer)

@@ -57,6 +57,7 @@ from vibsep_ros.interface.conversions import frame_angular_velocity, frame_quate
 SMALL_ANGLE_LIMIT = math.radians(5.0)  # rad; the paper model's small-angle assumption
 TRAIL_MAGNIFICATION = 20.0  # trails magnify the sub-millimetre motion to be visible in RViz
 TRAIL_MAX_SAMPLES = 50  # samples per trail marker: bounds the marker size and its cost
+MARKER_LAYOUTS_KEPT = 16  # serialized marker layouts (trail lengths) kept for reuse
 MODEL_PREFIX = 'model.'
 # Parameters read once at start; changing them at run time is refused with this reason.
 RESTART_PARAMETERS = ('variant', 'physics_dt', 'params_file', 'sifting_x')
@@ -140,6 +141,30 @@ def sensor_parameters(model_params: Params) -> tuple[ParameterSpec, ...]:
     )
 
 
+def marker_template(points: int, samples: int) -> tuple[Any, list[str], list[str]]:
+    """The sifting markers of ``points`` points with trails of ``samples`` samples, their point
+    coordinates and stamps to fill: ``(MarkerArray, field paths, stamp paths)``
+    (:class:`vibsep_ros.common.cdr.PatchedMessage`). The surface's points come first, then each
+    point's trail."""
+    markers = MarkerArray()
+    surface = Marker(type=Marker.SPHERE_LIST, action=Marker.ADD, ns='sifting_points', id=0)
+    surface.scale.x = surface.scale.y = surface.scale.z = 0.02
+    surface.color = ColorRGBA(r=0.9, g=0.6, b=0.1, a=1.0)
+    surface.points = [Point() for _ in range(points)]
+    markers.markers.append(surface)
+    for index in range(points):
+        trail = Marker(type=Marker.LINE_STRIP, action=Marker.ADD, ns='sifting_trails', id=index)
+        trail.scale.x = 0.003
+        trail.color = ColorRGBA(r=0.1, g=0.5, b=0.9, a=1.0)
+        trail.points = [Point() for _ in range(samples)]
+        markers.markers.append(trail)
+    for marker in markers.markers:
+        marker.header.frame_id = interface.WORLD_FRAME
+    fields = [f'markers.{m}.points.{i}.{a}' for m, count in enumerate([points] + [samples] * points)
+              for i in range(count) for a in 'xyz']
+    return markers, fields, [f'markers.{m}.header.stamp' for m in range(len(markers.markers))]
+
+
 class SimulatorNode(Node):
     """Integrates the separator model paced by the wall clock and publishes its state."""
 
@@ -213,8 +238,12 @@ class SimulatorNode(Node):
         self._points_bytes = PatchedMessage(self._points_msg, [
             f'poses.{i}.{f}' for i in range(len(self._points_msg.poses)) for f in pose_fields])
         self._clock_bytes = PatchedMessage(self._clock_msg, [], stamp='clock')
+        # The markers' bytes by the trails' (points, samples), each made when first needed.
+        self._marker_bytes: dict[tuple[int, int], PatchedMessage] = {}
         # (step, state copy, torque) of the instants passed this tick
         self._state_batch: list[tuple[int, np.ndarray, float]] = []
+        # (publisher, bytes, topic) of the IMU samples read this tick, published with the states
+        self._sensor_batch: list[tuple[Publisher, bytes, str]] = []
 
     def _init_run_state(self) -> None:
         self._setpoint = 0.0
@@ -359,6 +388,7 @@ class SimulatorNode(Node):
 
     def _apply_sensors(self) -> None:
         """(Re)create the IMU publishers and the live reader for the current SensorSet."""
+        self._sensor_batch = []  # between ticks: empty
         for publisher, _ in self._sensor_pubs.values():
             self.destroy_publisher(publisher)
         self._sensor_pubs = {}
@@ -469,7 +499,18 @@ class SimulatorNode(Node):
         self._state_batch.append((self._sim.step_count, self._sim.state.copy(), self._sim.torque))
 
     def _publish_states(self) -> None:
-        """Publish the recorded state instants in order, their geometry computed at once."""
+        """Publish the IMU samples read this tick, then the recorded state instants in order,
+        their geometry computed at once.
+
+        The whole tick goes out in one burst: a reading process's Fast DDS receive thread is
+        woken once for many messages instead of once for each sample published between two
+        physics steps (py-spy: the ``sem_post`` of those wake-ups was 37 % of the simulator's
+        busy time).
+        """
+        sensor_batch, self._sensor_batch = self._sensor_batch, []
+        for publisher, data, topic in sensor_batch:
+            publisher.publish(data)
+            self._published[topic] += 1
         batch, self._state_batch = self._state_batch, []
         if not batch:
             return
@@ -508,13 +549,14 @@ class SimulatorNode(Node):
                 self._publish_markers(stamp_ns)
 
     def _publish_sensors(self, sensors: LiveSensors, sample: int) -> None:
-        """Publish every IMU's reading of the current state, sample number ``sample``."""
+        """Read every IMU at the current state, sample number ``sample``, for the tick's burst
+        (:meth:`_publish_states`)."""
         accelerations, rates = sensors.read(self._sim.state, self._setpoint, sample)
         sec, nanosec = divmod(self._sim_time_ns(), 1_000_000_000)
         for (name, (publisher, message)), acceleration, rate in zip(
                 self._sensor_pubs.items(), accelerations.tolist(), rates.tolist(), strict=True):
-            publisher.publish(message.fill(sec, nanosec, acceleration + rate))
-            self._published[interface.sensor_topic(name)] += 1
+            self._sensor_batch.append((publisher, message.fill(sec, nanosec, acceleration + rate),
+                                       interface.sensor_topic(name)))
 
     def _publish(self, publisher: Publisher, name: str, message: Any) -> None:
         publisher.publish(message)
@@ -525,27 +567,20 @@ class SimulatorNode(Node):
         stride = math.ceil(len(history) / TRAIL_MAX_SAMPLES)
         history = history[::-stride][::-1]  # evenly thinned, newest sample kept
         current = history[-1]
-        markers = MarkerArray()
-        surface = Marker(type=Marker.SPHERE_LIST, action=Marker.ADD, ns='sifting_points', id=0)
-        surface.scale.x = surface.scale.y = surface.scale.z = 0.02
-        surface.color = ColorRGBA(r=0.9, g=0.6, b=0.1, a=1.0)
-        surface.points = [Point(x=x, y=y, z=z) for x, y, z in current]
-        markers.markers.append(surface)
         # Trails show the motion about each point's mean position, magnified to be visible.
         mean = history.mean(axis=0)
-        for index in range(current.shape[0]):
-            trail = Marker(type=Marker.LINE_STRIP, action=Marker.ADD, ns='sifting_trails',
-                           id=index)
-            trail.scale.x = 0.003
-            trail.color = ColorRGBA(r=0.1, g=0.5, b=0.9, a=1.0)
-            magnified = mean[index] + TRAIL_MAGNIFICATION * (history[:, index] - mean[index])
-            trail.points = [Point(x=x, y=y, z=z) for x, y, z in magnified]
-            markers.markers.append(trail)
-        stamp = conversions.stamp_from_ns(stamp_ns)
-        for marker in markers.markers:
-            marker.header.stamp = stamp
-            marker.header.frame_id = interface.WORLD_FRAME
-        self._publish(self._marker_pub, interface.SIFTING_MARKERS, markers)
+        magnified = mean + TRAIL_MAGNIFICATION * (history - mean)  # (samples, points, 3)
+        layout = (current.shape[0], history.shape[0])
+        if layout not in self._marker_bytes:
+            # The layout changes only while the trails fill up (after a start or a reset), to
+            # a handful of sizes: each is made once (about 50 ms).
+            if len(self._marker_bytes) >= MARKER_LAYOUTS_KEPT:
+                self._marker_bytes.clear()
+            self._marker_bytes[layout] = PatchedMessage(*marker_template(*layout))
+        sec, nanosec = divmod(stamp_ns, 1_000_000_000)
+        values = np.concatenate((current.ravel(), magnified.transpose(1, 0, 2).ravel()))
+        self._publish(self._marker_pub, interface.SIFTING_MARKERS,
+                      self._marker_bytes[layout].fill(sec, nanosec, values.tolist()))
 
     def _publish_diagnostics(self) -> None:
         now = time.monotonic()
