@@ -27,7 +27,7 @@ from mcap.records import (
     DataEnd,
     Footer,
     Header,
-    Message,
+    MessageIndex,
     Metadata,
     MetadataIndex,
     Schema,
@@ -39,6 +39,10 @@ from mcap.records import (
 FILE_MODE = 0o644
 
 MAGIC = struct.pack('<8B', 137, 77, 67, 65, 80, 48, 13, 10)
+# A Message record before its data: opcode, record length, channel id, sequence, log time,
+# publish time (what mcap's ``Message.write`` writes in six calls).
+_MESSAGE_HEAD = struct.Struct('<BQHIQQ')
+_MESSAGE_FIELDS_LENGTH = _MESSAGE_HEAD.size - 9  # the record length counts from the channel id
 
 
 def _serialize(*records: Any) -> bytes:
@@ -124,8 +128,24 @@ class McapFile:
         statistics.message_count += 1
         counts = statistics.channel_message_counts
         counts[channel_id] = counts.get(channel_id, 0) + 1
-        self._chunk.add_message(Message(channel_id=channel_id, log_time=log_time, data=data,
-                                        publish_time=publish_time, sequence=sequence))
+        # mcap's ChunkBuilder.add_message, with the record packed at once: the same bytes and
+        # index, a third of the Python calls per message (the logger writes ~3000 a second).
+        chunk = self._chunk
+        if chunk.num_messages == 0:
+            chunk.message_start_time = log_time
+        else:
+            chunk.message_start_time = min(chunk.message_start_time, log_time)
+        chunk.message_end_time = max(chunk.message_end_time, log_time)
+        index = chunk.message_indices.get(channel_id)
+        if not index:
+            index = chunk.message_indices[channel_id] = MessageIndex(channel_id=channel_id,
+                                                                     records=[])
+        writer = chunk.record_writer
+        index.records.append((log_time, writer.count))
+        chunk.num_messages += 1
+        writer.write(_MESSAGE_HEAD.pack(Opcode.MESSAGE, _MESSAGE_FIELDS_LENGTH + len(data),
+                                        channel_id, sequence, log_time, publish_time))
+        writer.write(data)
 
     def flush(self) -> None:
         """Write the open chunk and a new end of file (summary, footer)."""
