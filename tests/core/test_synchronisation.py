@@ -234,3 +234,24 @@ def test_sync_json_answers_the_design_questions(tmp_path):
     text = subprocess.run([VIBSEP, "sync", "--set", "beta=0.5"], capture_output=True, text=True, timeout=180,
                           check=False)
     assert text.returncode == 0 and "locks at" in text.stdout and "capture torque" in text.stdout
+
+
+def test_a_sweep_over_motor_2s_speed_finds_the_mismatch_that_still_locks(sync_params, tmp_path):
+    """How much mismatch the motors tolerate, as a sweep: motor 2's no-load speed 6, 3 and 0 rad/s
+    below motor 1's; the theory's limit is 3.96 rad/s (``T_c / (T_s / omega)``)."""
+    import csv
+
+    from vibsep_core import sweep
+
+    out = tmp_path / "mismatch.csv"
+    low = sync_params.omega - 6.0
+    sweep.run_sweep([sweep.parse_vary(f"omega_2={low}:{sync_params.omega}:3")], out, base=sync_params,
+                    duration=20.0, jobs=1, progress=False)
+    with out.open(encoding="utf-8") as stream:
+        rows = sorted(csv.DictReader(stream), key=lambda row: float(row["omega_2"]))
+    assert [float(row["synchronised"]) for row in rows] == [0.0, 1.0, 1.0]
+    for row in rows[1:]:
+        lock = synchronisation.steady_lock(sync_params.replace(omega_2=float(row["omega_2"])))
+        assert phase_error(float(row["phase_difference_rad"]), lock.phase_difference_rad) < 5e-3
+        assert float(row["shaft_1_speed_rad_s"]) == pytest.approx(float(row["shaft_2_speed_rad_s"]), rel=1e-6)
+    assert float(rows[0]["shaft_1_speed_rad_s"]) > float(rows[0]["shaft_2_speed_rad_s"]) + 1.0

@@ -120,7 +120,9 @@ def steady_case(params: Params, variant: str, duration: float) -> dict[str, floa
     dict
         ``mean_speed_rad_s``, ``dominant_frequency_hz``, ``<coordinate>_amplitude`` (m or rad)
         and ``<coordinate>_phase_rad`` for the six frame coordinates, and the sifting-surface
-        columns of :func:`vibsep_core.sifting.summary_row`.
+        columns of :func:`vibsep_core.sifting.summary_row`; for the self-synchronised drive
+        also ``phase_difference_rad``, ``shaft_1_speed_rad_s``, ``shaft_2_speed_rad_s`` and
+        ``synchronised`` (1 or 0) of :func:`vibsep_core.synchronisation.run_synchronisation`.
     """
     trajectory = integrate.simulate(params, duration, variant=variant)
     row = {
@@ -131,6 +133,13 @@ def steady_case(params: Params, variant: str, duration: float) -> dict[str, floa
         row[f"{coordinate}_amplitude"] = float(harmonic["amplitude"])
         row[f"{coordinate}_phase_rad"] = float(harmonic["phase_rad"])
     row.update(sifting.summary_row(sifting.analyse(trajectory)))
+    if trajectory.self_synchronised:
+        from .synchronisation import run_synchronisation
+
+        lock = run_synchronisation(trajectory)
+        row["phase_difference_rad"] = float(lock["phase_difference_rad"])
+        row["shaft_1_speed_rad_s"], row["shaft_2_speed_rad_s"] = lock["shaft_speeds_rad_s"]
+        row["synchronised"] = 1.0 if lock["synchronised"] else 0.0
     return row
 
 

@@ -43,7 +43,7 @@ from __future__ import annotations
 import dataclasses
 import math
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, TypedDict
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -376,7 +376,22 @@ LOCKED_SPREAD = 0.5 * math.pi
 LOCKED_DRIFT = 0.1
 
 
-def run_synchronisation(trajectory: Trajectory) -> dict[str, object]:
+class RunSynchronisation(TypedDict):
+    """What :func:`run_synchronisation` returns (as ``vibsep simulate --json`` prints it)."""
+
+    #: Mean ``phi_1 - phi_2`` over the steady window, rad, (-pi, pi].
+    phase_difference_rad: float
+    #: Mean speed of shaft 1 and shaft 2 there, rad/s.
+    shaft_speeds_rad_s: list[float]
+    #: Whether the phase stays bounded there (a lock).
+    synchronised: bool
+    #: Range of the phase difference there, rad.
+    phase_spread_rad: float
+    #: Change of the phase difference from the window's first to its last tenth, rad.
+    phase_drift_rad: float
+
+
+def run_synchronisation(trajectory: Trajectory) -> RunSynchronisation:
     """The phase difference of a self-synchronised run over its steady window (last quarter).
 
     Returns ``phase_difference_rad`` (mean of ``phi_1 - phi_2``, wrapped to (-pi, pi]),
