@@ -121,21 +121,21 @@ class McapFile:
                     sequence: int) -> None:
         """Add a message to the open chunk (written at the next flush)."""
         statistics = self._statistics
-        if statistics.message_count == 0:
+        # Comparisons rather than min() and max(): this runs for every message.
+        if statistics.message_count == 0 or log_time < statistics.message_start_time:
             statistics.message_start_time = log_time
-        statistics.message_start_time = min(statistics.message_start_time, log_time)
-        statistics.message_end_time = max(statistics.message_end_time, log_time)
+        if log_time > statistics.message_end_time:
+            statistics.message_end_time = log_time
         statistics.message_count += 1
         counts = statistics.channel_message_counts
         counts[channel_id] = counts.get(channel_id, 0) + 1
         # mcap's ChunkBuilder.add_message, with the record packed at once: the same bytes and
         # index, a third of the Python calls per message (the logger writes ~3000 a second).
         chunk = self._chunk
-        if chunk.num_messages == 0:
+        if chunk.num_messages == 0 or log_time < chunk.message_start_time:
             chunk.message_start_time = log_time
-        else:
-            chunk.message_start_time = min(chunk.message_start_time, log_time)
-        chunk.message_end_time = max(chunk.message_end_time, log_time)
+        if log_time > chunk.message_end_time:
+            chunk.message_end_time = log_time
         index = chunk.message_indices.get(channel_id)
         if not index:
             index = chunk.message_indices[channel_id] = MessageIndex(channel_id=channel_id,
@@ -144,8 +144,7 @@ class McapFile:
         index.records.append((log_time, writer.count))
         chunk.num_messages += 1
         writer.write(_MESSAGE_HEAD.pack(Opcode.MESSAGE, _MESSAGE_FIELDS_LENGTH + len(data),
-                                        channel_id, sequence, log_time, publish_time))
-        writer.write(data)
+                                        channel_id, sequence, log_time, publish_time) + data)
 
     def flush(self) -> None:
         """Write the open chunk and a new end of file (summary, footer)."""

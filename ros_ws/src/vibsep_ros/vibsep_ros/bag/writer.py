@@ -269,10 +269,14 @@ class FileRecord:
     topic_counts: dict = dataclasses.field(default_factory=dict)
 
     def add(self, log_time_ns: int, topic: str) -> None:
-        self.start_ns = log_time_ns if self.start_ns is None else min(self.start_ns, log_time_ns)
-        self.end_ns = log_time_ns if self.end_ns is None else max(self.end_ns, log_time_ns)
+        # Comparisons rather than min() and max(): this runs for every message.
+        if self.start_ns is None or log_time_ns < self.start_ns:
+            self.start_ns = log_time_ns
+        if self.end_ns is None or log_time_ns > self.end_ns:
+            self.end_ns = log_time_ns
         self.message_count += 1
-        self.topic_counts[topic] = self.topic_counts.get(topic, 0) + 1
+        counts = self.topic_counts
+        counts[topic] = counts.get(topic, 0) + 1
 
     def metadata_entry(self) -> dict:
         return {
@@ -621,7 +625,7 @@ class BagWriter:
         current.add(int(log_time_ns), topic)
         if self._file.pending_bytes >= self._chunk_size:
             self.flush()
-        else:
+        elif time.monotonic_ns() - self._last_flush_ns >= self._flush_interval_ns:
             self.flush_if_due()
 
     def flush_if_due(self) -> bool:
