@@ -255,3 +255,15 @@ def test_a_sweep_over_motor_2s_speed_finds_the_mismatch_that_still_locks(sync_pa
         assert phase_error(float(row["phase_difference_rad"]), lock.phase_difference_rad) < 5e-3
         assert float(row["shaft_1_speed_rad_s"]) == pytest.approx(float(row["shaft_2_speed_rad_s"]), rel=1e-6)
     assert float(rows[0]["shaft_1_speed_rad_s"]) > float(rows[0]["shaft_2_speed_rad_s"]) + 1.0
+
+
+def test_simulate_trips_motor_2(capsys):
+    from vibsep_core import cli
+
+    assert cli.main(["simulate", "--duration", "20", "--set", "drive=self_synchronised", "--trip-motor-2", "10",
+                     "--json"]) == 0
+    report = json.loads(capsys.readouterr().out)
+    assert report["motor_2_trip_s"] == 10.0 and report["synchronised"] is True
+    assert report["phase_difference_rad"] == pytest.approx(-3.1224, abs=2e-3)  # the theory's -3.12244
+    assert cli.main(["simulate", "--duration", "3", "--trip-motor-2", "1"]) == 2
+    assert "trip-motor-2: needs --set drive=self_synchronised" in capsys.readouterr().err

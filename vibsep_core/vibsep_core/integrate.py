@@ -308,6 +308,24 @@ class Trajectory:
                        setpoint=data["setpoint"], variant=str(data["variant"]), params=params, **second)
 
 
+def continue_run(first: Trajectory, second: Trajectory) -> Trajectory:
+    """One run of ``first`` and then ``second``, which started from ``first``'s last state.
+
+    ``second``'s times are shifted to follow on; its parameters (e.g. a motor tripped, a fault)
+    are the result's. Both must sample alike and be of one drive.
+    """
+    if first.q.shape[1] != second.q.shape[1]:
+        raise ValueError("runs of different drives cannot be joined")
+    def join(a: FloatArray | None, b: FloatArray | None) -> FloatArray | None:
+        return None if a is None or b is None else np.concatenate([a, b[1:]])
+    return Trajectory(t=np.concatenate([first.t, second.t[1:] + first.t[-1]]),
+                      q=np.concatenate([first.q, second.q[1:]]), qd=np.concatenate([first.qd, second.qd[1:]]),
+                      torque=np.concatenate([first.torque, second.torque[1:]]),
+                      setpoint=np.concatenate([first.setpoint, second.setpoint[1:]]), variant=second.variant,
+                      params=second.params, torque_2=join(first.torque_2, second.torque_2),
+                      setpoint_2=join(first.setpoint_2, second.setpoint_2))
+
+
 def setpoint_schedule(setpoint: Setpoint, params: Params, rated: float | None = None) -> tuple[FloatArray, FloatArray]:
     """Return ``(times, values)`` of a piecewise-linear setpoint in s and rad/s.
 

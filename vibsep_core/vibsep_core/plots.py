@@ -329,8 +329,9 @@ def varied_keys(table_path: str | Path) -> list[str]:
 
 
 def plot_synchronisation(trajectory: Trajectory, path: str | Path) -> Path:
-    """Phase difference ``phi_1 - phi_2`` and both shaft speeds against time (self-synchronised run)."""
-    figure, (phase_axis, speed_axis) = plt.subplots(2, 1, figsize=(10, 6), sharex=True)
+    """Phase difference ``phi_1 - phi_2``, both shaft speeds and both motor torques against time
+    (self-synchronised run)."""
+    figure, (phase_axis, speed_axis, torque_axis) = plt.subplots(3, 1, figsize=(10, 8), sharex=True)
     delta = trajectory.phase_difference
     # Wrapped about the phase at the end, so that a lock near +-180 deg draws as one line.
     end = float(np.angle(np.exp(1j * delta[-max(1, delta.size // 10):]).mean()))
@@ -347,9 +348,28 @@ def plot_synchronisation(trajectory: Trajectory, path: str | Path) -> Path:
     if trajectory.setpoint_2 is not None:
         speed_axis.plot(trajectory.t, trajectory.setpoint_2, lw=0.8, ls=":", label="motor 2 setpoint")
     speed_axis.set_ylabel("shaft speed (rad/s)")
-    speed_axis.set_xlabel("time (s)")
     speed_axis.legend(loc="lower right", fontsize=8)
     speed_axis.grid(alpha=0.3)
+    # Averaged over a revolution at the final speed: the eccentrics' weight makes the torques
+    # ripple by more than their steady mean.
+    spacing = float(trajectory.t[1] - trajectory.t[0])
+    window = max(1, round(2 * math.pi / (max(float(trajectory.qd[-1, 6]), 1e-3) * spacing)))
+    kernel = np.ones(window) / window
+    window = min(window, trajectory.t.size)
+    centred = trajectory.t[window // 2:window // 2 + trajectory.t.size - window + 1]
+    shown = []
+    for torque, label in ((trajectory.torque, "motor 1"), (trajectory.torque_2, "motor 2")):
+        if torque is not None:
+            mean = np.convolve(torque, kernel, mode="valid")
+            torque_axis.plot(centred, mean, lw=1.0, label=label)
+            shown.append(mean[mean.size // 2:])
+    values = np.concatenate(shown)
+    margin = 0.2 * max(float(np.ptp(values)), 1e-3)
+    torque_axis.set_ylim(float(values.min()) - margin, float(values.max()) + margin)
+    torque_axis.set_ylabel("motor torque (N m), mean\nover a revolution")
+    torque_axis.set_xlabel("time (s)")
+    torque_axis.legend(loc="upper right", fontsize=8)
+    torque_axis.grid(alpha=0.3)
     figure.suptitle(f"Self-synchronisation of the two exciters ({trajectory.variant} model)")
     figure.tight_layout()
     return _save(figure, path)

@@ -13,6 +13,7 @@ from .arguments import add_parameter_arguments, params_from_args
 
 if TYPE_CHECKING:
     from ..integrate import Trajectory
+    from ..params import Params
 
 
 def add_parser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
@@ -29,6 +30,8 @@ def add_parser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) 
     parser.add_argument("--plot", metavar="DIR", help="write the run's PNG pictures to DIR")
     parser.add_argument("--sifting-x", type=float, default=None, metavar="M",
                         help="frame x of the sifting-surface plane, m (default: x_1)")
+    parser.add_argument("--trip-motor-2", type=float, default=None, metavar="S",
+                        help="self-synchronised drive: motor 2 trips at S s (its torque 0 from then on)")
     parser.add_argument("--progress", action=argparse.BooleanOptionalAction, default=None,
                         help="progress bar on stderr (default: when stderr is a terminal)")
     parser.set_defaults(handler=run)
@@ -58,6 +61,24 @@ def simulation_report(traj: Trajectory, wall_time: float, sifting_x: float | Non
     }
 
 
+def _run_with_trip(params: Params, args: argparse.Namespace, dt: float, progress: bool) -> Trajectory:
+    """The run with motor 2 tripped at ``args.trip_motor_2`` s (``T_s_2 = T_k_2 = 0`` from then on)."""
+    from ..integrate import continue_run, simulate
+    from ..params import ParameterError
+
+    trip = args.trip_motor_2
+    if params.drive != "self_synchronised":
+        raise ParameterError("trip-motor-2", "needs --set drive=self_synchronised (the geared drive has one motor)")
+    steps = round(trip / 1e-3)
+    if not (math.isfinite(trip) and 0 < trip < args.duration and abs(steps * 1e-3 - trip) < 1e-9):
+        raise ParameterError("trip-motor-2", f"must be a whole number of ms in (0, duration) s (got {trip!r})")
+    before = simulate(params, trip, variant=args.model, method=args.method, dt=dt, progress=progress)
+    tripped = params.replace(T_s_2=0.0, T_k_2=0.0)
+    after = simulate(tripped, args.duration - trip, variant=args.model, method=args.method, dt=dt,
+                     initial_state=before.states[-1], progress=progress)
+    return continue_run(before, after)
+
+
 def run(args: argparse.Namespace) -> int:
     """Execute ``vibsep simulate``."""
     from .. import steady
@@ -72,10 +93,16 @@ def run(args: argparse.Namespace) -> int:
     # One step first, so that loading the compiled kernels is not counted as simulation time.
     simulate(params, dt, variant=args.model, method=args.method, dt=dt, sample_dt=dt)
     start = time.perf_counter()
-    traj = simulate(params, args.duration, variant=args.model, method=args.method, dt=dt,
-                    progress=progress)
+    trip = args.trip_motor_2
+    if trip is None:
+        traj = simulate(params, args.duration, variant=args.model, method=args.method, dt=dt,
+                        progress=progress)
+    else:
+        traj = _run_with_trip(params, args, dt, progress)
     wall_time = time.perf_counter() - start
     report = simulation_report(traj, wall_time, args.sifting_x)
+    if trip is not None:
+        report["motor_2_trip_s"] = trip
     steady_state: dict[str, dict[str, float]] = report["steady_state"]
     if args.out:
         traj.save(args.out)

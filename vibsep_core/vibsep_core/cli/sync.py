@@ -35,6 +35,17 @@ def _stroke_line(label: str, stroke: dict[str, Any] | None) -> str:
             f"{stroke['working_angle_deg']:.2f} deg, direction ({direction}) in (x down, y, z)")
 
 
+def _json_ready(value: Any) -> Any:
+    """``value`` with NaN (a point that does not move has no direction) as None: strict JSON."""
+    if isinstance(value, float) and math.isnan(value):
+        return None
+    if isinstance(value, dict):
+        return {key: _json_ready(item) for key, item in value.items()}
+    if isinstance(value, list):
+        return [_json_ready(item) for item in value]
+    return value
+
+
 def run(args: argparse.Namespace) -> int:
     """Execute ``vibsep sync``."""
     from ..synchronisation import design_check
@@ -46,7 +57,7 @@ def run(args: argparse.Namespace) -> int:
 
         plots.plot_sync_check(check, args.plot)
     if args.json:
-        print(json.dumps(check))
+        print(json.dumps(_json_ready(check), allow_nan=False))
         return 0
     phase = check["stable_phase_difference_rad"]
     print(f"model {check['model']}, running speed {check['speed_rad_s']:.3f} rad/s "
