@@ -168,3 +168,28 @@ def test_virtual_sensors_read_the_ungeared_machine(sync_params):
     half = measured.shape[0] // 2  # the second half: locked, steady
     error = np.max(np.abs(measured[half:] - expected[half:]))
     assert error < 5e-3 * np.max(np.abs(acceleration[half:])) + 5e-3
+
+
+@pytest.mark.parametrize("variant", ["paper", "exact"])
+def test_gear_constraint_of_the_eight_coordinates_gives_the_seven(paper_params, variant):
+    """The gear is the linear constraint ``phi_1 = phi_d``, ``phi_2 = phi_d - gear_phase_error``,
+    ``q_8 = T q_7 + c``: the geared equations must be ``M_7 = T^T M_8 T`` and ``f_7 = T^T f_8``
+    (virtual work) at every state, faults included: two derivations checked against each other."""
+    geared = paper_params.replace(spring_stiffness_factors=[1.0, 0.6, 1.0, 0.9],
+                                  spring_damping_factors=[1.0, 1.0, 0.5, 1.0], unbalance_factors=[1.0, 0.8],
+                                  gear_phase_error=0.3, beta=0.4)
+    ungeared = geared.replace(drive="self_synchronised")  # k_t = 0: no torsional coupling
+    to_eight = np.zeros((8, 7))
+    to_eight[:7, :7] = np.eye(7)
+    to_eight[7, 6] = 1.0
+    rng = np.random.default_rng(3)
+    for _ in range(5):
+        state = np.concatenate([rng.uniform(-0.05, 0.05, 6), [rng.uniform(-3, 3)],
+                                rng.uniform(-0.5, 0.5, 6), [rng.uniform(50, 110)]])
+        eight = np.concatenate([to_eight @ state[:7], to_eight @ state[7:]])
+        eight[7] -= geared.gear_phase_error
+        mass_7, mass_8 = model.mass_matrix(variant, state[:7], geared), model.mass_matrix(variant, eight[:8], ungeared)
+        assert_allclose(to_eight.T @ mass_8 @ to_eight, mass_7, rtol=1e-12, atol=1e-14)
+        force_7 = model.generalized_forces(variant, state, geared)
+        force_8 = model.generalized_forces(variant, eight, ungeared)
+        assert_allclose(to_eight.T @ force_8, force_7, rtol=1e-10, atol=1e-9 * np.max(np.abs(force_7)))
