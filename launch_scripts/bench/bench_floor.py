@@ -14,7 +14,8 @@ another DDS domain so the two graphs do not meet:
   throwing away what it takes: logger (every topic, raw, 0.05 s, ``SingleThreadedExecutor``),
   visualizer (pose, joint states, sifting points, deserialized, 0.1 s, single-threaded),
   monitor and diagnosis (four IMUs raw and the joint states, 0.05 s, ``EventsExecutor``),
-  motor (the joint states by callback, a 20 ms steady timer, ``EventsExecutor``).
+  motor (the joint states raw on an intake drained by its 20 ms steady timer, the newest
+  deserialized, ``EventsExecutor``).
 
 So the floor publisher sends every message to as many reading processes as the simulator
 does. Prints each twin process's CPU % of one core (from /proc over the window), its floor's,
@@ -38,7 +39,7 @@ from rclpy.executors import SingleThreadedExecutor
 from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
 from rclpy.qos import HistoryPolicy, QoSProfile
-from rclpy.serialization import serialize_message
+from rclpy.serialization import deserialize_message, serialize_message
 
 from vibsep_ros import interface
 from vibsep_ros.common.intake import Intake, drain
@@ -213,16 +214,27 @@ class FloorReader(FloorNode):
 
 
 class FloorMotor(FloorNode):
-    """The motor's joint-state subscription (one callback a message) and 20 ms steady timer."""
+    """The motor's joint-state intake (raw), drained by its 20 ms steady timer, the newest
+    deserialized."""
 
     def __init__(self, **kwargs):
         super().__init__('motor', **kwargs)
         message_type, qos = profiles.TOPICS[interface.JOINT_STATES]
-        self.create_subscription(message_type, interface.JOINT_STATES, self.on_message, qos)
-        self.create_timer(0.02, lambda: None, clock=Clock(clock_type=ClockType.STEADY_TIME))
+        self.message_type = message_type
+        self.intake = Intake(self)
+        self.subscription = self.intake.subscribe(message_type, interface.JOINT_STATES, qos,
+                                                  raw=True)
+        self.create_timer(0.02, self.on_tick, clock=Clock(clock_type=ClockType.STEADY_TIME))
 
-    def on_message(self, _message):
-        self.count += 1
+    def on_tick(self):
+        taken = [data for data, _ in drain(self.subscription)]
+        self.count += len(taken)
+        if taken:
+            deserialize_message(taken[-1], self.message_type)
+
+    def destroy_node(self):
+        super().destroy_node()
+        self.intake.destroy()
 
 
 def run_role(role):

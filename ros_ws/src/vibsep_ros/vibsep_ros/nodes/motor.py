@@ -5,9 +5,11 @@ torque-speed law itself is plant physics inside the simulator. The control loop 
 steady timer (``control_period``) over the newest ``shafts/joint_states`` message of its own
 twin, across the simulation time between the stamps of the joint states it stepped on. Ramps
 and the PI loop so act in simulation time at any real-time factor, stop while the simulator is
-paused, and are not disturbed by the ``/clock`` of another twin in the same DDS domain. The
-subscription only keeps the newest message: a step per message (200 a second) cost more than
-the rest of the node.
+paused, and are not disturbed by the ``/clock`` of another twin in the same DDS domain. Only
+the newest message counts: a step per message (200 a second) cost more than the rest of the
+node. The joint states are not taken one executor wake-up each either: they wait in an
+:class:`vibsep_ros.common.intake.Intake` queue that each control step drains, deserializing
+only the newest (50 wake-ups a second instead of 250).
 
 Twin beside a machine (``follow_topic``, what ``twin.sh --follow NS`` sets): the measured shaft
 speed of another machine's joint states replaces ``motor/speed_cmd`` as the command, and with
@@ -23,10 +25,12 @@ from rclpy.clock import Clock, ClockType
 from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
+from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import JointState  # type: ignore[import-untyped]  # rosidl-generated: no py.typed
 from std_msgs.msg import Float64  # type: ignore[import-untyped]  # rosidl-generated: no py.typed
 
 from vibsep_ros import interface
+from vibsep_ros.common.intake import Intake, drain
 from vibsep_ros.common.ratelimit import LineBudget
 from vibsep_ros.common.runtime import ParameterSpec, declare_parameters, run
 from vibsep_ros.common.status import OK, status, status_array
@@ -142,8 +146,9 @@ class MotorNode(Node):
             DiagnosticArray, interface.DIAGNOSTICS, profiles.DIAGNOSTICS_QOS)
         self._command_sub = self.create_subscription(
             Float64, interface.SPEED_CMD, self._on_speed_cmd, profiles.COMMAND_QOS)
-        self._joint_sub = self.create_subscription(
-            JointState, interface.JOINT_STATES, self._on_joint_states, profiles.STATE_QOS)
+        self._intake = Intake(self)
+        self._joint_sub = self._intake.subscribe(
+            JointState, interface.JOINT_STATES, profiles.STATE_QOS, raw=True)
         follow_topic = self.get_parameter('follow_topic').value
         if follow_topic and not follow_topic.startswith('/'):
             raise ValueError(f'follow_topic: must be an absolute topic such as '
@@ -191,15 +196,26 @@ class MotorNode(Node):
             self.get_logger().info(f'speed command {self._command:g} rad/s'
                                    + self._log_budget.suffix())
 
-    def _on_joint_states(self, message: JointState) -> None:
-        if message.velocity:
-            self._newest = (ns_from_stamp(message.header.stamp), message.velocity[0])
+    def _take_joint_states(self) -> None:
+        """Take the queued joint states; the newest one with a velocity becomes ``_newest``."""
+        taken = [data for data, _ in drain(self._joint_sub)]
+        for data in reversed(taken):
+            message = deserialize_message(data, JointState)
+            if message.velocity:
+                self._newest = (ns_from_stamp(message.header.stamp), message.velocity[0])
+                return
+
+    def destroy_node(self) -> None:
+        """Destroy the intake's node, then this one."""
+        self._intake.destroy()
+        super().destroy_node()
 
     def _on_followed_joint_states(self, message: JointState) -> None:
         if message.velocity:
             self._followed = message.velocity[0]
 
     def _on_control_tick(self) -> None:
+        self._take_joint_states()
         if self._newest is None or self._newest[0] == self._last_stamp_ns:
             return
         stamp_ns, measured = self._newest
