@@ -9,6 +9,7 @@ keeps, and give the same operating figures and diagnosis.
 
 import ctypes
 import gc
+import itertools
 import math
 import re
 import resource
@@ -23,7 +24,6 @@ from vibsep_core import diagnosis, figures, integrate, sensors
 from vibsep_core.channel_map import STANDARD_GRAVITY, RecordingError, channel_map_from_dict, load_channel_map
 from vibsep_core.recordings import (
     BLOCK_SAMPLES,
-    PULSE_LOOKAHEAD_S,
     USABLE_BANDWIDTH,
     check_sample_rate,
     iter_chunks,
@@ -525,26 +525,35 @@ def test_a_two_hour_recording_is_summarised_in_bounded_memory(tmp_path, model):
 
     write_long_wav(tmp_path / "warm.wav", model, 120.0)
     summary(iter_windows(tmp_path / "warm.wav", channel_map, every, window))  # imports, caches: not measured
+
     # Hand the heap's free pages back, so that reusing them is not hidden, then reset the peak.
     gc.collect()
     ctypes.CDLL("libc.so.6").malloc_trim(0)
     Path("/proc/self/clear_refs").write_text("5")
     before = _peak_rss_bytes()
-    strokes = summary(iter_windows(path, channel_map, every, window))
-    growth = _peak_rss_bytes() - before
-    # What one pass holds at most, in float64 per sample and track: the block being converted
-    # (raw, scaled, its magnitude for the clip check, accelerations: 4 copies of BLOCK_SAMPLES)
-    # and the buffer (the window, the pulse lookahead and a block, held and concatenated by
-    # take(): 2 copies), twice over for numpy's temporaries and the figures' working arrays.
-    # Nothing grows with the recording's length: the pulses before the buffer are dropped.
-    held = BLOCK_SAMPLES * 4 + (round(window * RATE) + BLOCK_SAMPLES + round(PULSE_LOOKAHEAD_S * RATE)) * 2
-    bound = 2 * held * tracks * 8
+    # Not held in memory means: what a pass holds does not grow with the recording's length. The
+    # first hour's peak is what the windows, blocks and temporaries take on this interpreter and
+    # heap; over the second hour the peak may rise by no more than one block of samples of every
+    # track (heap fragmentation), where a reader that kept what it read would add the hour's
+    # samples (200 MB as float64).
+    windows = iter_windows(path, channel_map, every, window)
+    count = int((duration - window) // every) + 1
+    first_hour = summary(itertools.islice(windows, count // 2))
+    first_peak = _peak_rss_bytes()
+    Path("/proc/self/clear_refs").write_text("5")
+    second_hour = summary(windows)
+    second_peak = _peak_rss_bytes()
+    strokes = np.concatenate((first_hour, second_hour))
+    block = BLOCK_SAMPLES * tracks * 8
     size = path.stat().st_size
-    print(f"2-hour int16 WAV of {size / 1e6:.1f} MB: {strokes.shape[0]} windows, peak RSS growth "
-          f"{growth / 1e6:.2f} MB (bound {bound / 1e6:.2f} MB; the samples as float64 would be "
-          f"{duration * RATE * tracks * 8 / 1e6:.0f} MB)")
-    assert strokes.shape == (int((duration - window) // every) + 1, 4)
-    assert growth <= bound
+    hour_as_float64 = duration / 2 * RATE * tracks * 8
+    print(f"2-hour int16 WAV of {size / 1e6:.1f} MB: {strokes.shape[0]} windows; peak RSS growth "
+          f"{(first_peak - before) / 1e6:.2f} MB over the first hour, {(second_peak - first_peak) / 1e6:+.2f} MB "
+          f"over the second (bound: one block of every track, {block / 1e6:.2f} MB; an hour as float64: "
+          f"{hour_as_float64 / 1e6:.0f} MB)")
+    assert strokes.shape == (count, 4)
+    assert second_peak - first_peak <= block
+    assert first_peak - before < hour_as_float64 / 10
     # Every window: the same steady machine, within the int16 rounding (the first, before the
     # first pulse, from the signals' fundamental).
     np.testing.assert_allclose(strokes, np.broadcast_to(strokes[1], strokes.shape), rtol=1e-4)
