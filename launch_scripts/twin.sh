@@ -16,4 +16,13 @@ REPO="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 bash "$REPO/launch_scripts/setup_env.sh"
 # shellcheck source=/dev/null
 source "$REPO/launch_scripts/env.sh"
+# The twin's Fast DDS profile (participant lease and announcement period, writers' heartbeat
+# period: how soon a peer finds the twin again after a cut link; doc/operations.md), unless the
+# user chose a profile file of their own (either variable, or Fast DDS's file in the working
+# directory).
+if [ -z "${FASTRTPS_DEFAULT_PROFILES_FILE:-}${FASTDDS_DEFAULT_PROFILES_FILE:-}" ] \
+    && [ ! -e DEFAULT_FASTRTPS_PROFILES.xml ] && [ ! -e DEFAULT_FASTDDS_PROFILES.xml ]; then
+    export FASTRTPS_DEFAULT_PROFILES_FILE="$REPO/ros_ws/src/vibsep_ros/config/fastdds_twin.xml"
+    export FASTDDS_DEFAULT_PROFILES_FILE="$FASTRTPS_DEFAULT_PROFILES_FILE"  # Fast DDS 3's name
+fi
 exec python -m vibsep_ros.supervisor.main "$@"
