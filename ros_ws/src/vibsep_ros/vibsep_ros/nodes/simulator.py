@@ -31,10 +31,12 @@ from rcl_interfaces.msg import (  # type: ignore[import-untyped]  # rosidl-gener
     SetParametersResult,
 )
 from rclpy.clock import Clock, ClockType
+from rclpy.duration import Duration
 from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.publisher import Publisher
+from rclpy.qos import ReliabilityPolicy
 from rclpy.timer import Timer
 from rosgraph_msgs.msg import Clock as ClockMsg  # type: ignore[import-untyped]  # rosidl-generated
 from sensor_msgs.msg import Imu, JointState  # type: ignore[import-untyped]  # rosidl-generated
@@ -68,6 +70,8 @@ SENSOR_FIELDS = {'sensor_names': 'names', 'sensor_positions': 'positions',
                  'accel_bias': 'accel_bias', 'gyro_noise_density': 'gyro_noise_density',
                  'sensor_seed': 'seed'}
 _RESTART = ' Needs a restart.'
+#: Wall-clock s a stopping simulator waits at most for its readers to acknowledge what it sent.
+FINAL_ACK_TIMEOUT_S = 1.0
 #: The simulator's own parameters; those of the model and of the IMUs take their defaults from
 #: the machine (:func:`model_parameters`, :func:`sensor_parameters`).
 PARAMETERS = (
@@ -581,6 +585,19 @@ class SimulatorNode(Node):
         values = np.concatenate((current.ravel(), magnified.transpose(1, 0, 2).ravel()))
         self._publish(self._marker_pub, interface.SIFTING_MARKERS,
                       self._marker_bytes[layout].fill(sec, nanosec, values.tolist()))
+
+    def destroy_node(self) -> None:
+        """Hand the readers what was published, then go.
+
+        At a stop the recorders outlive the simulator; a writer that exits takes the samples
+        they have not acknowledged with it, so without this wait the bag could end a few
+        states short of what a faster reader (the monitor) had received.
+        """
+        deadline = time.monotonic() + FINAL_ACK_TIMEOUT_S
+        for publisher in self.publishers:
+            if publisher.qos_profile.reliability == ReliabilityPolicy.RELIABLE:
+                publisher.wait_for_all_acked(Duration(seconds=max(0.0, deadline - time.monotonic())))
+        super().destroy_node()
 
     def _publish_diagnostics(self) -> None:
         now = time.monotonic()
