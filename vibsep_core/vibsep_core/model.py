@@ -182,46 +182,87 @@ def solve_mass_matrix(mass: FloatArray, rhs: FloatArray, out: FloatArray, work: 
     remaining 4 x 4 Schur complement is solved by Cholesky: a third of the work of a full
     7 x 7 factorisation. ``work`` is a (4, 5) scratch array. A Schur complement that is not
     positive definite (an impossible mass matrix) gives NaN accelerations.
-
-    The self-synchronised drive's (8, 8) mass matrix has the same structure: its Schur
-    complement is 5 x 5 (``work`` (5, 6)); the size is ``work``'s.
     """
-    n = work.shape[0]
     inverse_mass = 1.0 / mass[0, 0]
-    for i in range(n):
+    for i in range(4):
         value = rhs[3 + i]
         for k in range(3):
             value -= mass[3 + i, k] * rhs[k] * inverse_mass
-        work[i, n] = value
+        work[i, 4] = value
         for j in range(i + 1):
             value = mass[3 + i, 3 + j]
             for k in range(3):
                 value -= mass[3 + i, k] * mass[k, 3 + j] * inverse_mass
             work[i, j] = value
-    for j in range(n):
+    for j in range(4):
         diagonal = work[j, j]
         for k in range(j):
             diagonal -= work[j, k] * work[j, k]
         diagonal = math.sqrt(diagonal) if diagonal > 0.0 else math.nan
         work[j, j] = diagonal
-        for i in range(j + 1, n):
+        for i in range(j + 1, 4):
             value = work[i, j]
             for k in range(j):
                 value -= work[i, k] * work[j, k]
             work[i, j] = value / diagonal
-    for i in range(n):
-        value = work[i, n]
+    for i in range(4):
+        value = work[i, 4]
         for k in range(i):
-            value -= work[i, k] * work[k, n]
-        work[i, n] = value / work[i, i]
-    for i in range(n - 1, -1, -1):
-        value = work[i, n]
-        for k in range(i + 1, n):
+            value -= work[i, k] * work[k, 4]
+        work[i, 4] = value / work[i, i]
+    for i in range(3, -1, -1):
+        value = work[i, 4]
+        for k in range(i + 1, 4):
             value -= work[k, i] * out[3 + k]
         out[3 + i] = value / work[i, i]
     for k in range(3):
         value = rhs[k]
-        for j in range(n):
+        for j in range(4):
+            value -= mass[k, 3 + j] * out[3 + j]
+        out[k] = value * inverse_mass
+
+
+@numba.njit(cache=True, fastmath=True)
+def solve_mass_matrix_sync(mass: FloatArray, rhs: FloatArray, out: FloatArray, work: FloatArray) -> None:
+    """:func:`solve_mass_matrix` for the self-synchronised drive's (8, 8) mass matrix: the same
+    structure, its Schur complement 5 x 5 (``work`` (5, 6)). A copy with the sizes as constants:
+    numba unrolls the fixed loops (a size read from ``work`` costs the geared RK4 step 30 %).
+    """
+    inverse_mass = 1.0 / mass[0, 0]
+    for i in range(5):
+        value = rhs[3 + i]
+        for k in range(3):
+            value -= mass[3 + i, k] * rhs[k] * inverse_mass
+        work[i, 5] = value
+        for j in range(i + 1):
+            value = mass[3 + i, 3 + j]
+            for k in range(3):
+                value -= mass[3 + i, k] * mass[k, 3 + j] * inverse_mass
+            work[i, j] = value
+    for j in range(5):
+        diagonal = work[j, j]
+        for k in range(j):
+            diagonal -= work[j, k] * work[j, k]
+        diagonal = math.sqrt(diagonal) if diagonal > 0.0 else math.nan
+        work[j, j] = diagonal
+        for i in range(j + 1, 5):
+            value = work[i, j]
+            for k in range(j):
+                value -= work[i, k] * work[j, k]
+            work[i, j] = value / diagonal
+    for i in range(5):
+        value = work[i, 5]
+        for k in range(i):
+            value -= work[i, k] * work[k, 5]
+        work[i, 5] = value / work[i, i]
+    for i in range(4, -1, -1):
+        value = work[i, 5]
+        for k in range(i + 1, 5):
+            value -= work[k, i] * out[3 + k]
+        out[3 + i] = value / work[i, i]
+    for k in range(3):
+        value = rhs[k]
+        for j in range(5):
             value -= mass[k, 3 + j] * out[3 + j]
         out[k] = value * inverse_mass
 
@@ -258,7 +299,7 @@ def state_derivative_sync(variant_code: int, state: FloatArray, p: FloatArray, s
     force[7] += motor_2_torque(p, state[15], setpoint_2)
     for i in range(8):
         out[i] = state[8 + i]
-    solve_mass_matrix(mass, force, out[8:], scratch)
+    solve_mass_matrix_sync(mass, force, out[8:], scratch)
     return torque
 
 
