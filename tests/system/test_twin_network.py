@@ -56,6 +56,9 @@ def hosts():
             ip('netns', 'del', name)  # removes the veth pair with it
 
 
+STARTED_WITHIN_S = 120.0  # s for the remote user to see the shafts turning
+
+
 def received_packets(namespace, link):
     done = subprocess.run(['ip', '-n', namespace, '-j', '-s', 'link', 'show', link], check=True,
                           capture_output=True, text=True, timeout=30)
@@ -80,10 +83,16 @@ def test_twin_and_user_on_two_hosts(domain_id, hosts, tmp_path):
         packets_before = received_packets(user_host, user_link)
         sent = vibsep_ros('--timeout', '60', 'speed', '50')
         assert sent.returncode == 0, sent.stderr + twin.log()
-        status = vibsep_ros('status', '--json', '--window', '3')
-        assert status.returncode == 0, status.stderr
-        report = json.loads(status.stdout)
-        assert report['shaft_speed_rad_s'] > 10.0
+        # The command is in force once the drive took it; the simulator may still be starting
+        # (its kernels loading) and the shafts ramping up: ask until the status shows them
+        # turning, as long as this machine takes.
+        deadline = time.monotonic() + STARTED_WITHIN_S
+        while True:
+            status = vibsep_ros('status', '--json', '--window', '3')
+            report = json.loads(status.stdout) if status.returncode == 0 else None
+            if report is not None and report['shaft_speed_rad_s'] > 10.0:
+                break
+            assert time.monotonic() < deadline, status.stdout + status.stderr + twin.log()
         assert report['pose_amplitude_mm']['X'] > 0.0
         assert received_packets(user_host, user_link) > packets_before + 500
 
