@@ -1,7 +1,8 @@
 """The offline tools run from ``.venv/bin/vibsep`` with nothing sourced and load no rclpy.
 
 A user with a bag on a laptop runs ``vibsep monitor``, ``diagnose``, ``rerun`` and ``bag
-repair`` without the ROS environment: each runs here in an environment that holds only
+repair`` (and with a plant's recording ``monitor --channels``, ``--every`` and ``bag import``)
+without the ROS environment: each runs here in an environment that holds only
 ``PATH`` and ``HOME`` (no ``LD_LIBRARY_PATH``, ``AMENT_PREFIX_PATH`` or ``PYTHONPATH``), on a
 bag written by rosbags (an independent writer), and the modules it loaded hold no rclpy.
 """
@@ -76,6 +77,15 @@ def bag(tmp_path_factory):
     return path
 
 
+@pytest.fixture(scope='module')
+def recording(tmp_path_factory):
+    """A CSV recording with a tach and its channel map (test_recording_cli's)."""
+    import imu_signals
+    from test_recording_cli import write_recording
+
+    return write_recording(tmp_path_factory.mktemp('plant'), imu_signals.signals(), 'csv')
+
+
 def run_unsourced(*args):
     """``.venv/bin/python`` running ``vibsep ARGS`` in an environment of PATH and HOME only."""
     environment = {'PATH': '/usr/bin:/bin', 'HOME': os.environ.get('HOME', '/root')}
@@ -101,4 +111,20 @@ def test_an_offline_tool_runs_without_the_ros_environment(bag, args, check):
     result, loaded = run_unsourced(*[arg.format(bag=bag) for arg in args])
     assert result.returncode == 0, result.stdout + result.stderr
     assert check(result.stdout, bag), result.stdout
+    assert loaded == '[]', f'{args[0]} loaded {loaded}'
+
+
+@pytest.mark.parametrize('args, check', [
+    (['monitor', '{rec}', '--channels', '{map}', '--json'],
+     lambda out, rec: json.loads(out)['window']['speed_source'] == 'shafts/joint_states'),
+    (['monitor', '{rec}', '--channels', '{map}', '--every', '1', '--json', '--plot', '{rec}.svg'],
+     lambda out, rec: len(out.splitlines()) == 4 and Path(f'{rec}.svg').is_file()),
+    (['bag', 'import', '{rec}', '--channels', '{map}', '--out', '{rec}.bag'],
+     lambda out, rec: Path(f'{rec}.bag', 'metadata.yaml').is_file()),
+], ids=['monitor-recording', 'monitor-every', 'bag-import'])
+def test_the_recording_tools_run_without_the_ros_environment(recording, args, check):
+    path, channel_map = recording
+    result, loaded = run_unsourced(*[arg.format(rec=path, map=channel_map) for arg in args])
+    assert result.returncode == 0, result.stdout + result.stderr
+    assert check(result.stdout, path), result.stdout
     assert loaded == '[]', f'{args[0]} loaded {loaded}'

@@ -3,7 +3,7 @@
 import argparse
 import sys
 
-from vibsep_ros.bag import repair
+from vibsep_ros.bag import importer, repair
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -15,6 +15,11 @@ def main(argv: list[str] | None = None) -> int:
         description=repair.__doc__)
     repair.add_arguments(repair_command)
     repair_command.set_defaults(handler=repair.run)
+    import_command = commands.add_parser(
+        'import', help="a plant's CSV or WAV recording as a bag of the twin's topics (through its channel map)",
+        description=importer.__doc__.splitlines()[0])
+    importer.add_arguments(import_command)
+    import_command.set_defaults(handler=importer.run)
     args = parser.parse_args(argv)
     status: int = args.handler(args)
     return status

@@ -5,6 +5,12 @@ machine (``--config`` / ``--set``) from the last ``--window`` s of the four
 ``sensors/corner_<i>/imu`` topics of a bag (and ``shafts/joint_states`` when recorded, as the
 phase reference), with standard deviations and findings in words
 (:mod:`vibsep_core.diagnosis`); the live ``diagnosis`` node runs the same code.
+
+``vibsep diagnose REC --channels MAP`` does the same for a plant's CSV or WAV recording read
+through its channel map, with the phase from the signals: a tachometer pulse's interpolated
+angle carries a constant bias of a few mrad, and the diagnosis' fit has no phase of its own
+(3 mrad multiply its standard deviations by 20; ``vibsep_core/doc/recordings.md``). For the same
+reason a bag imported from such a recording is diagnosed with ``--no-joint-states``.
 """
 
 import argparse
@@ -19,14 +25,25 @@ from vibsep_core.diagnosis import MIN_WINDOW_S, NO_FAULT, Diagnosis
 from vibsep_core.exit_codes import EXIT_USAGE
 from vibsep_core.params import Params, load_params, parse_assignment
 from vibsep_ros.analysis.health import window_diagnosis
+from vibsep_ros.bag.plant import read_plant_recording, recording_notes
 from vibsep_ros.bag.reader import BagReadError
 from vibsep_ros.bag.sensor_data import read_sensor_recording
+
+#: What the report says of a recording's phase reference.
+PHASE_NOTE = ('phase from the signals, not the speed channel: a pulse\'s interpolated angle is biased by a few '
+              'mrad and the fit has no phase of its own')
 
 
 def build_parser() -> argparse.ArgumentParser:
     """The command line of ``vibsep diagnose``."""
     parser = argparse.ArgumentParser(prog='vibsep diagnose', description=__doc__.splitlines()[0])
-    parser.add_argument('bag', metavar='BAG', help='rosbag2 directory or one .mcap file')
+    parser.add_argument('bag', metavar='BAG', help='rosbag2 directory or one .mcap file; with --channels a CSV '
+                        'or WAV recording')
+    parser.add_argument('--channels', metavar='MAP', default=None,
+                        help='channel map (YAML) of a CSV or WAV recording: BAG is then that recording')
+    parser.add_argument('--no-joint-states', dest='use_joint_states', action='store_false',
+                        help='ignore shafts/joint_states: the phase from the signals (for a bag imported from '
+                             'a tachometer pulse)')
     parser.add_argument('--config', metavar='FILE', default=None,
                         help='YAML parameter file of the nominal machine (default: the shipped one)')
     parser.add_argument('--set', dest='assignments', action='append', default=[], metavar='KEY=VALUE',
@@ -39,14 +56,34 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-def bag_diagnosis(bag: str | Path, params: Params, *, window_s: float = MIN_WINDOW_S,
-                  namespace: str | None = None) -> Diagnosis:
-    """The diagnosis of the last ``window_s`` of a bag against the nominal ``params``."""
+def _check_window(window_s: float) -> None:
     if not (math.isfinite(window_s) and window_s >= MIN_WINDOW_S):
         raise ValueError(f'--window: must be >= {MIN_WINDOW_S:g} s of steady running (got {window_s:g})')
+
+
+def bag_diagnosis(bag: str | Path, params: Params, *, window_s: float = MIN_WINDOW_S,
+                  namespace: str | None = None, use_joint_states: bool = True) -> Diagnosis:
+    """The diagnosis of the last ``window_s`` of a bag against the nominal ``params``."""
+    _check_window(window_s)
     recording = read_sensor_recording(bag, namespace=namespace)
-    return window_diagnosis(recording.stamps, recording.accelerations, params, shaft=recording.shaft,
-                            window_s=window_s)
+    return window_diagnosis(recording.stamps, recording.accelerations, params,
+                            shaft=recording.shaft if use_joint_states else None, window_s=window_s)
+
+
+def recording_diagnosis(path: str | Path, channel_map: str | Path, params: Params, *,
+                        window_s: float = MIN_WINDOW_S) -> tuple[Diagnosis, list[str]]:
+    """The diagnosis of the last ``window_s`` of a CSV or WAV recording, phase from the signals.
+
+    Returns
+    -------
+    diagnosis : vibsep_core.diagnosis.Diagnosis
+    notes : list of str
+        The clipped channels and orientation warnings of the recording.
+    """
+    _check_window(window_s)
+    recording, sensors = read_plant_recording(path, channel_map, last_s=window_s + 1.0)
+    return (window_diagnosis(sensors.stamps, sensors.accelerations, params, shaft=None, window_s=window_s),
+            recording_notes(recording))
 
 
 def format_report(result: Diagnosis) -> str:
@@ -69,11 +106,28 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
         params = load_params(args.config, dict(parse_assignment(text) for text in args.assignments))
-        result = bag_diagnosis(args.bag, params, window_s=args.window, namespace=args.namespace)
+        notes: list[str] | None = None
+        if args.channels is None:
+            result = bag_diagnosis(args.bag, params, window_s=args.window, namespace=args.namespace,
+                                   use_joint_states=args.use_joint_states)
+        else:
+            if args.namespace is not None:
+                raise ValueError('--namespace: a recording read through --channels has one machine')
+            result, notes = recording_diagnosis(args.bag, args.channels, params, window_s=args.window)
     except (BagReadError, ValueError, OSError, yaml.YAMLError) as error:
         print(f'vibsep diagnose: {error}'.replace('\n', ' '), file=sys.stderr)
         return EXIT_USAGE
-    print(json.dumps(result.as_dict(), ensure_ascii=False) if args.json else format_report(result))
+    if args.json:
+        output = result.as_dict()
+        if notes is not None:
+            output['recording'] = {'path': str(args.bag), 'phase': 'signals', 'notes': notes}
+        print(json.dumps(output, ensure_ascii=False))
+    else:
+        print(format_report(result))
+        if notes is not None:
+            print(f'note: {PHASE_NOTE}')
+            for note in notes:
+                print(f'note: {note}')
     return 0
 
 

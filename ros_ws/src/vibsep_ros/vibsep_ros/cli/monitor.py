@@ -4,6 +4,13 @@ Stroke, g-level, working angle, lateral motion and rectilinearity per ``sensors/
 over the last window of the bag (or the window ending at ``--at``), the shaft speed, and the
 spread of each figure across the sensors: what the live ``monitor`` node publishes on
 ``monitor/metrics``, from the same samples by the same code.
+
+``vibsep monitor REC --channels MAP`` does the same for a plant's CSV or WAV recording read
+through its channel map (:mod:`vibsep_ros.bag.plant`): the speed channel is the phase reference
+as joint states are for a bag; without one, the speed comes from the signals. With ``--every S``
+it summarises a long recording, one window every ``S`` s read in one pass (hours never held in
+memory), as a table (text, ``--json`` lines, ``--csv FILE``) and a trend plot (``--plot FILE.svg``).
+Clipped channels and sensors whose static reading is not gravity on +Z are flagged.
 """
 
 import argparse
@@ -15,11 +22,15 @@ from typing import Any
 
 import yaml
 
+from vibsep_core.channel_map import load_channel_map
 from vibsep_core.exit_codes import EXIT_USAGE
 from vibsep_core.figures import DEFAULT_HARMONICS, DEFAULT_WINDOW_S, FIGURE_KEYS
+from vibsep_core.recordings import Recording, iter_windows
 from vibsep_ros.analysis.figures import WindowFigures, window_figures
+from vibsep_ros.bag.plant import read_plant_recording, recording_notes, sensor_recording
 from vibsep_ros.bag.reader import BagReadError
 from vibsep_ros.bag.sensor_data import SensorRecording, read_sensor_recording
+from vibsep_ros.cli import trend
 
 _COLUMN = 18
 
@@ -27,8 +38,16 @@ _COLUMN = 18
 def build_parser() -> argparse.ArgumentParser:
     """The command line of ``vibsep monitor``."""
     parser = argparse.ArgumentParser(prog='vibsep monitor', description=__doc__.splitlines()[0])
-    parser.add_argument('bag', metavar='BAG', help='rosbag2 directory or one .mcap file')
-    parser.add_argument('--json', action='store_true', help='print one JSON object')
+    parser.add_argument('bag', metavar='BAG', help='rosbag2 directory or one .mcap file; with --channels a CSV '
+                        'or WAV recording')
+    parser.add_argument('--channels', metavar='MAP', default=None,
+                        help='channel map (YAML) of a CSV or WAV recording: BAG is then that recording')
+    parser.add_argument('--every', type=float, default=None, metavar='S',
+                        help='with --channels: the figures of one window every S s of the recording, one row each')
+    parser.add_argument('--csv', metavar='FILE', default=None, help='with --every: also write the rows as CSV')
+    parser.add_argument('--plot', metavar='FILE', default=None,
+                        help='with --every: write a trend plot of the figures (SVG)')
+    parser.add_argument('--json', action='store_true', help='print one JSON object (with --every: one a line)')
     parser.add_argument('--window', type=float, default=DEFAULT_WINDOW_S, metavar='S',
                         help='window length, s (default %(default)s; cut to whole revolutions)')
     parser.add_argument('--at', type=float, default=None, metavar='T',
@@ -50,6 +69,19 @@ def _check(args: argparse.Namespace) -> None:
         raise ValueError(f'--at: must be a time >= 0 s (got {args.at:g})')
     if args.harmonics < 1:
         raise ValueError(f'--harmonics: must be >= 1 (got {args.harmonics})')
+    if args.channels is None:
+        for option in ('every', 'csv', 'plot'):
+            if getattr(args, option) is not None:
+                raise ValueError(f'--{option}: needs --channels MAP (a CSV or WAV recording)')
+    elif args.namespace is not None:
+        raise ValueError('--namespace: a recording read through --channels has one machine')
+    if args.every is not None:
+        if not (math.isfinite(args.every) and args.every > 0):
+            raise ValueError(f'--every: must be > 0 s (got {args.every:g})')
+        if args.at is not None:
+            raise ValueError('--at: not with --every (every window of the recording is given)')
+    elif args.csv is not None or args.plot is not None:
+        raise ValueError(f'--{"csv" if args.csv is not None else "plot"}: needs --every S')
 
 
 def bag_figures(bag: str | Path, *, window_s: float = DEFAULT_WINDOW_S, at_s: float | None = None,
@@ -72,6 +104,35 @@ def bag_figures(bag: str | Path, *, window_s: float = DEFAULT_WINDOW_S, at_s: fl
                                      shaft=recording.shaft if use_joint_states else None)
 
 
+def recording_figures(path: str | Path, channel_map: str | Path, *, window_s: float = DEFAULT_WINDOW_S,
+                      at_s: float | None = None, harmonics: int = DEFAULT_HARMONICS,
+                      use_joint_states: bool = True) -> tuple[Recording, SensorRecording, WindowFigures]:
+    """Figures of the last window of a CSV or WAV recording (or the one ending at ``at_s``).
+
+    The last ``window_s + 1`` s are read (a second more, so that a time column's jitter in the
+    rate never leaves the window a sample short) and passed, as the bag path's arrays, to the
+    same :func:`window_figures`: the speed channel is the phase reference where it covers the
+    window, as joint states are for a bag.
+
+    Returns
+    -------
+    recording : vibsep_core.recordings.Recording
+    sensors : vibsep_ros.bag.sensor_data.SensorRecording
+    result : vibsep_ros.analysis.figures.WindowFigures
+
+    Raises
+    ------
+    vibsep_core.channel_map.RecordingError
+        A bad map or file (one line).
+    """
+    recording, sensors = read_plant_recording(path, channel_map, last_s=window_s + 1.0, end_s=at_s,
+                                              harmonics=harmonics)
+    end_ns = None if at_s is None else round(at_s * 1e9)
+    return recording, sensors, window_figures(sensors.stamps, sensors.accelerations, window_s=window_s,
+                                              harmonics=harmonics, end_ns=end_ns,
+                                              shaft=sensors.shaft if use_joint_states else None)
+
+
 def as_json(result: WindowFigures) -> dict[str, Any]:
     """The JSON form: the figures, and under ``window`` where the window lies and its phase
     reference (the ``monitor/metrics`` keys ``window_end_ns``, ``samples``, ``rate_hz``,
@@ -85,12 +146,18 @@ def _cell(value: float) -> str:
     return f'{value:<{_COLUMN}.4f}' if math.isfinite(value) else f'{"-":<{_COLUMN}}'
 
 
-def format_table(recording: SensorRecording, result: WindowFigures) -> str:
-    """The figures as a text table, one row per sensor and one of spreads."""
+def _speed_source(speed_source: str, source: str | None) -> str:
+    # A recording's phase reference is its speed channel (the JSON keeps the bag's word).
+    return 'the speed channel' if source is not None and speed_source == 'shafts/joint_states' else speed_source
+
+
+def format_table(recording: SensorRecording, result: WindowFigures, *, source: str | None = None) -> str:
+    """The figures as a text table, one row per sensor and one of spreads (``source``: what the
+    first line names instead of the bag's namespace, e.g. a recording's path)."""
     machine = result.figures
-    lines = [f'{recording.namespace or "/"}: {result.samples / result.rate:.3f} s window ending at '
+    lines = [f'{source or recording.namespace or "/"}: {result.samples / result.rate:.3f} s window ending at '
              f't = {result.end_ns * 1e-9:.3f} s, {result.rate:.6g} Hz, speed {machine.speed_rpm:.2f} rpm '
-             f'(from {result.speed_source})',
+             f'(from {_speed_source(result.speed_source, source)})',
              f'{"sensor":<12}' + ''.join(f'{key:<{_COLUMN}}' for key in FIGURE_KEYS)]
     for name, point in machine.sensors.items():
         lines.append(f'{name:<12}' + ''.join(_cell(getattr(point, key)) for key in FIGURE_KEYS))
@@ -106,13 +173,76 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
         _check(args)
-        recording, result = bag_figures(args.bag, window_s=args.window, at_s=args.at,
-                                        namespace=args.namespace, harmonics=args.harmonics,
-                                        use_joint_states=args.use_joint_states)
+        if args.every is not None:
+            return summarise(args)
+        notes: list[str] | None = None
+        if args.channels is None:
+            recording, result = bag_figures(args.bag, window_s=args.window, at_s=args.at,
+                                            namespace=args.namespace, harmonics=args.harmonics,
+                                            use_joint_states=args.use_joint_states)
+        else:
+            plant, recording, result = recording_figures(args.bag, args.channels, window_s=args.window,
+                                                         at_s=args.at, harmonics=args.harmonics,
+                                                         use_joint_states=args.use_joint_states)
+            notes = recording_notes(plant)
     except (BagReadError, ValueError, OSError, yaml.YAMLError) as error:
         print(f'vibsep monitor: {error}'.replace('\n', ' '), file=sys.stderr)
         return EXIT_USAGE
-    print(json.dumps(as_json(result)) if args.json else format_table(recording, result))
+    if args.json:
+        output = as_json(result)
+        if notes is not None:
+            output['recording'] = {'path': str(args.bag), 'notes': notes}
+        print(json.dumps(output))
+    else:
+        print(format_table(recording, result, source=None if notes is None else str(args.bag)))
+        for note in notes or []:
+            print(f'note: {note}')
+    return 0
+
+
+def summarise(args: argparse.Namespace) -> int:
+    """``--every S``: one row of figures per window of the recording, read in one pass.
+
+    A window that gives no figures (the machine stopped, a clipped burst) is a row with its
+    reason under ``error``, not the end of the summary. Rows are printed (and written to
+    ``--csv``) as they come; the trend plot is drawn at the end from the rows alone.
+    """
+    channel_map = load_channel_map(args.channels)
+    table = trend.TrendTable()
+    csv_file = None if args.csv is None else open(args.csv, 'w', newline='', encoding='utf-8')
+    try:
+        clipped_before: dict[Any, int] = {}
+        for count, window in enumerate(iter_windows(args.bag, channel_map, args.every, args.window,
+                                                    harmonics=args.harmonics)):
+            sensors = sensor_recording(window)
+            error = None
+            result = None
+            try:
+                result = window_figures(sensors.stamps, sensors.accelerations, window_s=args.window,
+                                        harmonics=args.harmonics, end_ns=int(window.stamps_ns[-1]),
+                                        shaft=sensors.shaft if args.use_joint_states else None)
+            except ValueError as failure:
+                error = str(failure).replace('\n', ' ')
+            clipped = [clip.describe() for clip in window.clipped
+                       if clip.samples > clipped_before.get(clip.key, 0)]
+            clipped_before = {clip.key: clip.samples for clip in window.clipped}
+            row = table.add(int(window.stamps_ns[-1]), window.names, result, error, clipped)
+            if count == 0:
+                if csv_file is not None:
+                    csv_file.write(table.csv_header() + '\n')
+                if not args.json:
+                    print(table.text_header())
+                    for note in window.orientation_warnings():
+                        print(f'note: {note}')
+            if csv_file is not None:
+                csv_file.write(table.csv_row(row) + '\n')
+                csv_file.flush()
+            print(json.dumps(table.json_row(row)) if args.json else table.text_row(row), flush=True)
+    finally:
+        if csv_file is not None:
+            csv_file.close()
+    if args.plot is not None:
+        trend.write_svg(table, args.plot, title=f'{args.bag}: {args.window:g} s windows every {args.every:g} s')
     return 0
 
 
