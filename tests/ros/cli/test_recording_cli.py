@@ -69,7 +69,11 @@ def write_recording(directory, data, kind, *, tach=True, clip=None):
                 **({'sensitivity_mV_per_g': 100} if unit == 'mV' else {}),
                 **({} if kind == 'csv' else {'full_scale': FULL_SCALE[unit]})}
     mapping = {'sample_rate_hz': data.rate, 'channels': channels}
-    if tach:
+    if tach == 'rpm':
+        columns.append(('rpm', data.shaft_speed * 30 / math.pi, 2000.0))
+        mapping['speed'] = {'channel': 'rpm' if kind == 'csv' else len(columns) - 1, 'kind': 'rpm',
+                            **({} if kind == 'csv' else {'full_scale': 2000.0})}
+    elif tach:
         key = 'tach' if kind == 'csv' else len(columns)
         columns.append(('tach', _tach(data.shaft_angle), TACH_FULL_SCALE))
         mapping['speed'] = {'channel': key, 'kind': 'pulse',
@@ -319,6 +323,55 @@ def test_an_imported_bag_replays(imported, ros, data):
     output, _ = process.communicate(timeout=10)
     assert process.returncode == 0, output
     assert_allclose(received, data.linear_acceleration[:, 0, 2], rtol=1e-8)
+
+
+def test_an_imported_bag_converts_to_rerun(imported, tmp_path):
+    result = run_vibsep('rerun', str(imported), '-o', str(tmp_path / 'plant.rrd'))
+    assert result.returncode == 0, result.stdout + result.stderr
+    assert (tmp_path / 'plant.rrd').stat().st_size > 0
+
+
+@pytest.mark.parametrize('kind, speed', [('int16', True), ('csv', 'rpm')], ids=['int16-tach', 'csv-rpm'])
+def test_an_imported_wav_or_rpm_recording_gives_its_figures(data, bags, tmp_path, kind, speed):
+    """A WAV with its tach, a CSV with an rpm channel (a joint state per sample): the imported
+    bag's figures are the recording's; with rpm as with joint states, the bag's of the same
+    signals within 1e-3 (the angle integrated from the rpm: its offset does not matter)."""
+    recording, channel_map = write_recording(tmp_path, data, kind, tach=speed)
+    out = tmp_path / 'bag'
+    result = run_vibsep('bag', 'import', str(recording), '--channels', str(channel_map), '--out', str(out))
+    assert result.returncode == 0, result.stderr
+    got = monitor_json(recording, '--channels', channel_map)
+    got.pop('recording')
+    assert monitor_json(out) == got
+    assert got['window']['speed_source'] == 'shafts/joint_states'
+    want = monitor_json(bags[True], '--at', f'{got["window"]["end_ns"] * 1e-9:.9f}')
+    assert_same_figures(got, want, 1e-3)
+
+
+def _wav_without_rate(tmp_path, recording, channel_map):
+    return _bad_map(tmp_path, recording, channel_map, lambda m: m.pop('sample_rate_hz'))
+
+
+def _uint8_wav(tmp_path, recording, channel_map):
+    path = tmp_path / 'bad.wav'
+    with wave.open(str(path), 'wb') as stream:
+        stream.setnchannels(12)
+        stream.setsampwidth(1)
+        stream.setframerate(500)
+        stream.writeframes(bytes(12 * 1000))
+    return path, channel_map
+
+
+@pytest.mark.parametrize('make, words', [
+    (_wav_without_rate, 'sample_rate_hz: required for a WAV recording'),
+    (_uint8_wav, 'uint8 samples; the reader takes int16'),
+], ids=['no-rate', 'uint8'])
+def test_a_bad_wav_ends_with_one_line_and_exit_2(recordings, tmp_path, make, words):
+    recording, channel_map = make(tmp_path, *recordings['int16', False])
+    result = run_vibsep('monitor', str(recording), '--channels', str(channel_map))
+    assert result.returncode == 2, result.stdout + result.stderr
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith('vibsep monitor: ') and words in lines[0], result.stderr
 
 
 def test_every_window_gives_a_row_as_monitor_at_its_end(recordings, tmp_path):
