@@ -167,8 +167,8 @@ def import_recording(path: str | Path, channel_map: ChannelMap | str | Path, out
     chunks = iter_chunks(path, channel_map, chunk_s)
     first = next(chunks)  # a bad map or header is found before the bag is created
     speed = channel_map.speed
-    phase = 'none' if speed is None else 'referenced' if first.shaft is not None and \
-        first.shaft.phase_referenced else 'arbitrary'
+    referenced = speed is not None and speed.kind == 'pulse' and speed.angle_at_pulse_rad is not None
+    phase = 'none' if speed is None else 'referenced' if referenced else 'arbitrary'
     custom = {'vibsep.source': str(path), 'vibsep.channel_map': channel_map.source, 'vibsep.shaft_phase': phase}
     writer = BagWriter(out, fsync=False, custom_data=custom)
     try:
