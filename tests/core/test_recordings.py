@@ -7,23 +7,21 @@ through their map they must equal the model's arrays within what the file's numb
 keeps, and give the same operating figures and diagnosis.
 """
 
-import ctypes
-import gc
-import itertools
+import json
 import math
 import re
-import resource
+import subprocess
+import sys
 import wave
-from pathlib import Path
 
 import numpy as np
 import pytest
+import yaml
 from scipy.io import wavfile
 
 from vibsep_core import diagnosis, figures, integrate, sensors
 from vibsep_core.channel_map import STANDARD_GRAVITY, RecordingError, channel_map_from_dict, load_channel_map
 from vibsep_core.recordings import (
-    BLOCK_SAMPLES,
     USABLE_BANDWIDTH,
     check_sample_rate,
     iter_chunks,
@@ -471,14 +469,6 @@ def test_windows_are_slices_of_the_whole_recording(tmp_path, model, every_s, win
     np.testing.assert_array_equal(tail.stamps_ns, whole.stamps_ns[round(17 * RATE) + 1:round(20 * RATE) + 1])
 
 
-def _peak_rss_bytes():
-    """VmHWM, bytes (reset by writing 5 to /proc/self/clear_refs)."""
-    for line in Path("/proc/self/status").read_text().splitlines():
-        if line.startswith("VmHWM:"):
-            return int(line.split()[1]) * 1024
-    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
-
-
 def write_long_wav(path, model, duration_s):
     """An int16 WAV of ``duration_s`` at RATE: the model's steady harmonics (orders 0-3 fitted
     to its last 4 s) at its steady speed, the tach pulse, one ignored track; written a minute
@@ -509,51 +499,54 @@ def write_long_wav(path, model, duration_s):
             stream.writeframes(data.tobytes())
 
 
+#: Summarises a recording window by window in a fresh interpreter and prints, as JSON, the
+#: strokes of every window and the process's peak resident memory (VmHWM, bytes) at the end.
+SUMMARY_SCRIPT = """
+import json, sys
+from pathlib import Path
+from vibsep_core import figures
+from vibsep_core.channel_map import load_channel_map
+from vibsep_core.recordings import iter_windows
+recording_path, map_path, every, window = sys.argv[1], sys.argv[2], float(sys.argv[3]), float(sys.argv[4])
+strokes = []
+for recording in iter_windows(Path(recording_path), load_channel_map(Path(map_path)), every, window):
+    result = figures.machine_figures(recording.accelerations, recording.rate, window_s=window)
+    strokes.append([point.stroke_mm for point in result.sensors.values()])
+peak = next(int(line.split()[1]) * 1024 for line in Path("/proc/self/status").read_text().splitlines()
+            if line.startswith("VmHWM:"))
+print(json.dumps({"strokes": strokes, "peak_rss": peak}))
+"""
+
+
 def test_a_two_hour_recording_is_summarised_in_bounded_memory(tmp_path, model):
-    duration, every, window = 7200.0, 60.0, 2.0
-    path = tmp_path / "long.wav"
-    write_long_wav(path, model, duration)
-    channel_map = channel_map_from_dict(map_dict(wav=True))
+    duration, short, every, window = 7200.0, 600.0, 60.0, 2.0
+    map_path = tmp_path / "map.yaml"
+    map_path.write_text(yaml.safe_dump(map_dict(wav=True)))
     tracks = len(LAYOUT) + 2
 
-    def summary(windows):
-        strokes = []
-        for recording in windows:
-            result = _figures(recording.acceleration, _shaft_angle_at(recording), window)
-            strokes.append([point.stroke_mm for point in result.sensors.values()])
-        return np.array(strokes)
+    def summarise(seconds):
+        path = tmp_path / f"recording_{seconds:g}s.wav"
+        write_long_wav(path, model, seconds)
+        done = subprocess.run([sys.executable, "-c", SUMMARY_SCRIPT, str(path), str(map_path), str(every),
+                               str(window)], capture_output=True, text=True, timeout=300, check=False)
+        assert done.returncode == 0, done.stderr
+        result = json.loads(done.stdout)
+        return path.stat().st_size, np.array(result["strokes"]), result["peak_rss"]
 
-    write_long_wav(tmp_path / "warm.wav", model, 120.0)
-    summary(iter_windows(tmp_path / "warm.wav", channel_map, every, window))  # imports, caches: not measured
-
-    # Hand the heap's free pages back, so that reusing them is not hidden, then reset the peak.
-    gc.collect()
-    ctypes.CDLL("libc.so.6").malloc_trim(0)
-    Path("/proc/self/clear_refs").write_text("5")
-    before = _peak_rss_bytes()
-    # Not held in memory means: what a pass holds does not grow with the recording's length. The
-    # first hour's peak is what the windows, blocks and temporaries take on this interpreter and
-    # heap; over the second hour the peak may rise by no more than one block of samples of every
-    # track (heap fragmentation), where a reader that kept what it read would add the hour's
-    # samples (200 MB as float64).
-    windows = iter_windows(path, channel_map, every, window)
-    count = int((duration - window) // every) + 1
-    first_hour = summary(itertools.islice(windows, count // 2))
-    first_peak = _peak_rss_bytes()
-    Path("/proc/self/clear_refs").write_text("5")
-    second_hour = summary(windows)
-    second_peak = _peak_rss_bytes()
-    strokes = np.concatenate((first_hour, second_hour))
-    block = BLOCK_SAMPLES * tracks * 8
-    size = path.stat().st_size
-    hour_as_float64 = duration / 2 * RATE * tracks * 8
-    print(f"2-hour int16 WAV of {size / 1e6:.1f} MB: {strokes.shape[0]} windows; peak RSS growth "
-          f"{(first_peak - before) / 1e6:.2f} MB over the first hour, {(second_peak - first_peak) / 1e6:+.2f} MB "
-          f"over the second (bound: one block of every track, {block / 1e6:.2f} MB; an hour as float64: "
-          f"{hour_as_float64 / 1e6:.0f} MB)")
-    assert strokes.shape == (count, 4)
-    assert second_peak - first_peak <= block
-    assert first_peak - before < hour_as_float64 / 10
+    # Not held in memory means: a pass over the recording needs no more memory for 2 hours than
+    # for 10 minutes. Each runs in a fresh interpreter (whose peak no earlier test has raised):
+    # the difference of the peaks is what the 110 more minutes cost, where a reader that kept
+    # its samples would need them as float64 (370 MB), and a hundredth of that is allowed (the
+    # heap's fragmentation: measured 0.4 MB in a run of the command line).
+    _, short_strokes, short_peak = summarise(short)
+    size, strokes, long_peak = summarise(duration)
+    extra_samples = (duration - short) * RATE * tracks * 8
+    print(f"2-hour int16 WAV of {size / 1e6:.1f} MB: {strokes.shape[0]} windows; peak RSS "
+          f"{long_peak / 1e6:.1f} MB against {short_peak / 1e6:.1f} MB for 10 minutes "
+          f"({(long_peak - short_peak) / 1e6:+.2f} MB; its extra samples as float64: {extra_samples / 1e6:.0f} MB)")
+    assert strokes.shape == (int((duration - window) // every) + 1, 4)
+    assert short_strokes.shape == (int((short - window) // every) + 1, 4)
+    assert long_peak - short_peak < extra_samples / 100
     # Every window: the same steady machine, within the int16 rounding (the first, before the
     # first pulse, from the signals' fundamental).
     np.testing.assert_allclose(strokes, np.broadcast_to(strokes[1], strokes.shape), rtol=1e-4)
