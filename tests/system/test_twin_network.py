@@ -6,7 +6,6 @@ subnet. Fast DDS is limited to UDP so nothing can pass through shared memory bet
 
 import json
 import os
-import shutil
 import signal
 import subprocess
 import sys
@@ -14,7 +13,7 @@ import time
 from pathlib import Path
 
 import pytest
-from twin_harness import Twin
+from twin_harness import Twin, ip, two_hosts
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[2] / 'launch_scripts'))
 import soak
@@ -25,35 +24,10 @@ NAMESPACE = '/nettest'
 SUBNET_PREFIX = '10.213.7.'  # addresses inside the test's own network namespaces only
 
 
-def ip(*args):
-    subprocess.run(['ip', *args], check=True, capture_output=True, text=True, timeout=30)
-
-
 @pytest.fixture
 def hosts():
-    if os.geteuid() != 0:
-        pytest.skip('needs root to create network namespaces (CI runs as root)')
-    if shutil.which('ip') is None:
-        pytest.skip('needs iproute2 (apt-get install iproute2)')
-    tag = os.getpid() % 100000
-    names = (f'vibsep_a{tag}', f'vibsep_b{tag}')
-    links = (f'vsa{tag}', f'vsb{tag}')
-    created = []
-    try:
-        for name in names:
-            ip('netns', 'add', name)
-            created.append(name)
-        ip('link', 'add', links[0], 'type', 'veth', 'peer', 'name', links[1])
-        for index, (name, link) in enumerate(zip(names, links, strict=True)):
-            ip('link', 'set', link, 'netns', name)
-            ip('-n', name, 'addr', 'add', f'{SUBNET_PREFIX}{index + 1}/24', 'dev', link)
-            ip('-n', name, 'link', 'set', 'lo', 'up')
-            ip('-n', name, 'link', 'set', link, 'up')
-            ip('-n', name, 'route', 'add', '224.0.0.0/4', 'dev', link)
-        yield names, links
-    finally:
-        for name in created:
-            ip('netns', 'del', name)  # removes the veth pair with it
+    with two_hosts('ab', SUBNET_PREFIX) as created:
+        yield created
 
 
 STARTED_WITHIN_S = 120.0  # s for the remote user to see the shafts turning

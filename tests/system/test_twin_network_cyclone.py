@@ -22,7 +22,6 @@ no poses 150 s after a 7 s cut; doc/operations.md).
 """
 
 import os
-import shutil
 import signal
 import subprocess
 import sys
@@ -31,7 +30,7 @@ import xml.etree.ElementTree as ElementTree
 from pathlib import Path
 
 import pytest
-from twin_harness import REPO, Twin
+from twin_harness import REPO, Twin, ip, two_hosts
 
 pytestmark = pytest.mark.twin  # starts a whole twin (twin.sh)
 
@@ -50,35 +49,10 @@ SAFETY_TIMEOUT_S = 60.0  # only so that no wait is unbounded; the assertions are
 FASTDDS_XML = '{http://www.eprosima.com}'
 
 
-def ip(*args):
-    subprocess.run(['ip', *args], check=True, capture_output=True, text=True, timeout=30)
-
-
 @pytest.fixture
 def hosts():
-    if os.geteuid() != 0:
-        pytest.skip('needs root to create network namespaces (CI runs as root)')
-    if shutil.which('ip') is None:
-        pytest.skip('needs iproute2 (apt-get install iproute2)')
-    tag = os.getpid() % 100000
-    names = (f'vibsep_c{tag}', f'vibsep_d{tag}')
-    links = (f'vsc{tag}', f'vsd{tag}')
-    created = []
-    try:
-        for name in names:
-            ip('netns', 'add', name)
-            created.append(name)
-        ip('link', 'add', links[0], 'type', 'veth', 'peer', 'name', links[1])
-        for index, (name, link) in enumerate(zip(names, links, strict=True)):
-            ip('link', 'set', link, 'netns', name)
-            ip('-n', name, 'addr', 'add', f'{SUBNET_PREFIX}{index + 1}/24', 'dev', link)
-            ip('-n', name, 'link', 'set', 'lo', 'up')
-            ip('-n', name, 'link', 'set', link, 'up')
-            ip('-n', name, 'route', 'add', '224.0.0.0/4', 'dev', link)
-        yield names, links
-    finally:
-        for name in created:
-            ip('netns', 'del', name)  # removes the veth pair with it
+    with two_hosts('cd', SUBNET_PREFIX) as created:
+        yield created
 
 
 def profile_in_force():

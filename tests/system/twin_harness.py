@@ -1,14 +1,17 @@
 """Run ``launch_scripts/twin.sh`` as a process group and talk to it over DDS from the test."""
 
+import contextlib
 import math
 import os
 import re
+import shutil
 import signal
 import subprocess
 import time
 from pathlib import Path
 
 import numpy as np
+import pytest
 import rclpy
 from rcl_interfaces.msg import Log
 from rclpy.executors import SingleThreadedExecutor
@@ -241,3 +244,41 @@ class Probe:
         """Newest measured speed of shaft 1, rad/s (NaN before the first joint state)."""
         joints = self.received[interface.JOINT_STATES]
         return joints[-1].velocity[0] if joints else math.nan
+
+
+def ip(*args):
+    """Run ``ip ARGS`` (iproute2), failing on an error."""
+    subprocess.run(['ip', *args], check=True, capture_output=True, text=True, timeout=30)
+
+
+@contextlib.contextmanager
+def two_hosts(tag, subnet_prefix):
+    """Two network namespaces joined by a veth pair: ``((namespace, namespace), (link, link))``.
+
+    Each gets ``<subnet_prefix>1`` or ``2`` on its end of the pair, loopback up and a multicast
+    route (DDS discovery); the namespaces (and the pair with them) are removed afterwards.
+    ``tag`` (letters) keeps two modules' namespaces apart. Skips without root or iproute2.
+    """
+    if os.geteuid() != 0:
+        pytest.skip('needs root to create network namespaces (CI runs as root)')
+    if shutil.which('ip') is None:
+        pytest.skip('needs iproute2 (apt-get install iproute2)')
+    number = os.getpid() % 100000
+    names = tuple(f'vibsep_{letter}{number}' for letter in tag)
+    links = tuple(f'vs{letter}{number}' for letter in tag)
+    created = []
+    try:
+        for name in names:
+            ip('netns', 'add', name)
+            created.append(name)
+        ip('link', 'add', links[0], 'type', 'veth', 'peer', 'name', links[1])
+        for index, (name, link) in enumerate(zip(names, links, strict=True)):
+            ip('link', 'set', link, 'netns', name)
+            ip('-n', name, 'addr', 'add', f'{subnet_prefix}{index + 1}/24', 'dev', link)
+            ip('-n', name, 'link', 'set', 'lo', 'up')
+            ip('-n', name, 'link', 'set', link, 'up')
+            ip('-n', name, 'route', 'add', '224.0.0.0/4', 'dev', link)
+        yield names, links
+    finally:
+        for name in created:
+            ip('netns', 'del', name)  # removes the veth pair with it
