@@ -13,7 +13,7 @@ import time
 from pathlib import Path
 
 import pytest
-from twin_harness import Twin, ip, two_hosts
+from twin_harness import Twin, ip, two_hosts, wait_for
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[2] / 'launch_scripts'))
 import soak
@@ -94,13 +94,6 @@ def listened(path):
         elif kind == 'sim' and len(fields) == 4:
             reports.append(tuple(float(f) for f in fields))
     return poses, reports
-
-
-def wait_for(predicate, timeout, what):
-    deadline = time.monotonic() + timeout
-    while not predicate():
-        assert time.monotonic() < deadline, f'timed out after {timeout} s waiting for {what}'
-        time.sleep(0.05)
 
 
 def test_a_cut_link_heals_without_the_twin_noticing(domain_id, hosts, tmp_path):

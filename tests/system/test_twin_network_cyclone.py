@@ -30,7 +30,7 @@ import xml.etree.ElementTree as ElementTree
 from pathlib import Path
 
 import pytest
-from twin_harness import REPO, Twin, ip, two_hosts
+from twin_harness import REPO, Twin, ip, two_hosts, wait_for
 
 pytestmark = pytest.mark.twin  # starts a whole twin (twin.sh)
 
@@ -126,13 +126,6 @@ class Peer:
 
     def participant_times(self, guid, state):
         return [t for t, s, g in self.events('participant') if g == guid and s == state]
-
-
-def wait_for(predicate, timeout, what):
-    deadline = time.monotonic() + timeout
-    while not predicate():
-        assert time.monotonic() < deadline, f'timed out after {timeout} s waiting for {what}'
-        time.sleep(0.05)
 
 
 def cut_link(host, link, seconds):

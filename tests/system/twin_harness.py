@@ -282,3 +282,12 @@ def two_hosts(tag, subnet_prefix):
     finally:
         for name in created:
             ip('netns', 'del', name)  # removes the veth pair with it
+
+
+def wait_for(predicate, timeout, what):
+    """Poll ``predicate`` (no ROS spinning: for files and processes) until true, at most
+    ``timeout`` s."""
+    deadline = time.monotonic() + timeout
+    while not predicate():
+        assert time.monotonic() < deadline, f'timed out after {timeout} s waiting for {what}'
+        time.sleep(0.05)
