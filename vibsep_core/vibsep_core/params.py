@@ -411,7 +411,8 @@ def load_params(path: str | Path | None = None, overrides: Mapping[str, object] 
         raise ParameterError("file", f"{source} is nested too deeply") from None
     if not isinstance(document, dict):
         raise ParameterError("file", f"{source} must be a mapping of parameter keys to values")
-    values = dict(document)
+    # The machine's specification (vibsep_core.spec) shares the file; it is not a parameter.
+    values = {key: value for key, value in document.items() if key != "spec"}
     for key, value in (overrides or {}).items():
         _check_known(key)
         values[key] = value
