@@ -393,6 +393,23 @@ def load_params(path: str | Path | None = None, overrides: Mapping[str, object] 
     ParameterError
         For an unreadable or malformed file (field ``'file'``) or any invalid value.
     """
+    document = read_parameter_file(path)
+    # The machine's specification (vibsep_core.spec) shares the file; it is not a parameter.
+    values = {key: value for key, value in document.items() if key != "spec"}
+    for key, value in (overrides or {}).items():
+        _check_known(key)
+        values[key] = value
+    return validate_params(values)
+
+
+def read_parameter_file(path: str | Path | None = None) -> dict[Hashable, Any]:
+    """The YAML mapping of a parameter file (the shipped default if ``path`` is None), unvalidated.
+
+    Raises
+    ------
+    ParameterError
+        Field ``'file'``: unreadable, too large, not UTF-8, not YAML, a key given twice, or not a mapping.
+    """
     source = Path(path) if path is not None else DEFAULT_PARAMS_PATH
     try:
         with source.open(encoding="utf-8") as stream:
@@ -411,12 +428,7 @@ def load_params(path: str | Path | None = None, overrides: Mapping[str, object] 
         raise ParameterError("file", f"{source} is nested too deeply") from None
     if not isinstance(document, dict):
         raise ParameterError("file", f"{source} must be a mapping of parameter keys to values")
-    # The machine's specification (vibsep_core.spec) shares the file; it is not a parameter.
-    values = {key: value for key, value in document.items() if key != "spec"}
-    for key, value in (overrides or {}).items():
-        _check_known(key)
-        values[key] = value
-    return validate_params(values)
+    return document
 
 
 def parse_assignment(text: str) -> tuple[str, object]:
