@@ -19,6 +19,7 @@ from .arrays import FloatArray
 from .model import (
     VARIANT_CODE,
     Work,
+    check_motor_enabled,
     check_variant,
     default_setpoint_2,
     is_self_synchronised,
@@ -352,7 +353,8 @@ def setpoint_schedule(setpoint: Setpoint, params: Params, rated: float | None = 
 def simulate(params: Params, duration: float, *, variant: str = "exact", method: str = "fixed",
              dt: float = DEFAULT_DT, sample_dt: float = 1e-3, setpoint: Setpoint = None,
              initial_state: ArrayLike | None = None, rtol: float = 1e-10, atol: float = 1e-12,
-             progress: bool = False, setpoint_2: Setpoint = None) -> Trajectory:
+             progress: bool = False, setpoint_2: Setpoint = None,
+             motor_enabled: bool | tuple[bool, bool] = True) -> Trajectory:
     """Simulate the separator from ``initial_state`` (default: rest at static equilibrium).
 
     Parameters
@@ -377,6 +379,11 @@ def simulate(params: Params, duration: float, *, variant: str = "exact", method:
         ``omega_2`` if ``setpoint`` is None, else motor 1's schedule scaled by
         ``omega_2 / omega`` (both motors on one supply). A tripped motor is ``T_s_2 = 0``
         (``T_k_2`` for induction motors), not a setpoint of 0, which brakes.
+    motor_enabled : bool or (bool, bool)
+        Whether the motors are switched on for the whole run: one bool for every motor, or
+        (motor 1, motor 2) of the self-synchronised drive. A switched-off motor gives no
+        torque (its shaft coasts against its bearings' friction); a coast-down from a run is
+        ``continue_run(run, simulate(..., initial_state=run.states[-1], motor_enabled=False))``.
 
     Returns
     -------
@@ -408,7 +415,8 @@ def simulate(params: Params, duration: float, *, variant: str = "exact", method:
     records = np.empty((n_samples + 1, state_size))
     records[0] = state
     variant_code = VARIANT_CODE[variant]
-    p = kernel_parameters(params)
+    enabled = check_motor_enabled(params, motor_enabled)
+    p = kernel_parameters(params, enabled)
     chunk = max(1, round(1.0 / sample_dt)) if progress else n_samples
     # No bar object at all without progress: making a disabled one costs milliseconds, which
     # a sweep of short cases would pay per case.
@@ -439,11 +447,12 @@ def simulate(params: Params, duration: float, *, variant: str = "exact", method:
     t = np.arange(n_samples + 1, dtype=np.float64) * sample_dt
     setpoints = np.interp(t, sp_times, sp_values)
     n = state_size // 2
-    torque = motor_torques(params, records[:, n + 6], setpoints)
+    torque = motor_torques(params, records[:, n + 6], setpoints, 1, enabled[0])
     second: dict[str, FloatArray] = {}
     if sync:
         setpoints_2 = np.interp(t, sp2_times, sp2_values)
-        second = {"setpoint_2": setpoints_2, "torque_2": motor_torques(params, records[:, n + 7], setpoints_2, 2)}
+        second = {"setpoint_2": setpoints_2,
+                  "torque_2": motor_torques(params, records[:, n + 7], setpoints_2, 2, enabled[1])}
     return Trajectory(t=t, q=records[:, :n].copy(), qd=records[:, n:].copy(), torque=torque,
                       setpoint=setpoints, variant=variant, params=params, **second)
 
@@ -475,6 +484,9 @@ class FixedStepSimulator:
         Motor 2's torque, N m (0 for the geared drive).
     setpoint, setpoint_2 : float
         The last setpoints of motor 1 and motor 2, rad/s.
+    motor_enabled : tuple of bool
+        Whether motor 1 and motor 2 are switched on (:meth:`set_motor_enabled`); the geared
+        drive's motor 2 does not exist and stays True.
     step_count : int
     """
 
@@ -484,7 +496,8 @@ class FixedStepSimulator:
         self.variant = check_variant(variant)
         self.params = params if params is not None else load_params()
         self.dt = float(dt)
-        self._p = kernel_parameters(self.params)
+        self.motor_enabled: tuple[bool, bool] = (True, True)
+        self._p = kernel_parameters(self.params, self.motor_enabled)
         self._times = np.array([0.0])
         self._record = np.empty((1, 2 * n_dof(self.params)))
         self.reset()
@@ -522,15 +535,44 @@ class FixedStepSimulator:
         """
         resized = 2 * n_dof(params) != self.state.size
         self.params = params
-        self._p = kernel_parameters(params)
+        if not is_self_synchronised(params):
+            self.motor_enabled = (self.motor_enabled[0], True)
+        self._p = kernel_parameters(params, self.motor_enabled)
         if resized:
             self._record = np.empty((1, 2 * n_dof(params)))
             self.continue_from(None)
 
+    def set_motor_enabled(self, motor: int, enabled: bool) -> None:
+        """Switch motor ``motor`` (1, or 2 of the self-synchronised drive) on or off from the next step.
+
+        A switched-off motor gives no torque whatever its setpoint: its shaft then feels only
+        its bearings' friction and the frame, and coasts down.
+
+        Raises
+        ------
+        ValueError
+            ``motor`` is not 1 or 2, or 2 on the geared drive (one motor).
+        TypeError
+            ``enabled`` is not a bool.
+        """
+        if isinstance(motor, bool) or motor not in (1, 2):
+            raise ValueError(f"motor must be 1 or 2, got {motor!r}")
+        if motor == 2 and not self.self_synchronised:
+            raise ValueError("motor: motor 2 exists in the self_synchronised drive only; the geared drive "
+                             "has motor 1")
+        if not isinstance(enabled, (bool, np.bool_)):
+            raise TypeError(f"enabled must be a bool, got {enabled!r}")
+        flags = list(self.motor_enabled)
+        flags[motor - 1] = bool(enabled)
+        self.motor_enabled = (flags[0], flags[1])
+        self._p = kernel_parameters(self.params, self.motor_enabled)
+        self._update_torques()
+
     def _update_torques(self) -> None:
         n = self.state.size // 2
-        self.torque = float(motor_torques(self.params, self.state[n + 6], self.setpoint))
-        self.torque_2 = (float(motor_torques(self.params, self.state[n + 7], self.setpoint_2, 2))
+        self.torque = float(motor_torques(self.params, self.state[n + 6], self.setpoint, 1, self.motor_enabled[0]))
+        self.torque_2 = (float(motor_torques(self.params, self.state[n + 7], self.setpoint_2, 2,
+                                             self.motor_enabled[1]))
                          if self.self_synchronised else 0.0)
 
     def advance(self, n_steps: int, setpoint: float, setpoint_2: float | None = None) -> None:

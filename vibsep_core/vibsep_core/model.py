@@ -47,23 +47,26 @@ ENERGY_SYNC = {variant: getattr(_generated, f"energy_{variant}_sync") for varian
 
 #: Where the drive's block starts in the kernel parameter vector, after the generated constants:
 #: motor law code, motor 1 ``(T_s, omega, T_k, s_k)``, motor 2 ``(T_s_2, omega_2, T_k_2, s_k_2)``,
-#: the torsional coupling ``k_t`` and its relaxed twist ``gear_phase_error``.
+#: the torsional coupling ``k_t`` and its relaxed twist ``gear_phase_error``, then whether
+#: motor 1 and motor 2 are switched on (1.0 or 0.0; an off motor gives no torque).
 DRIVE_OFFSET = _generated.KERNEL_PARAMETER_COUNT
-_MOTOR_CODE, _MOTOR_1, _MOTOR_2, _K_T, _DELTA_0 = (DRIVE_OFFSET + i for i in (0, 1, 5, 9, 10))
-_DRIVE_BLOCK_SIZE = 11
+_MOTOR_CODE, _MOTOR_1, _MOTOR_2, _K_T, _DELTA_0, _ON_1, _ON_2 = (
+    DRIVE_OFFSET + i for i in (0, 1, 5, 9, 10, 11, 12))
+_DRIVE_BLOCK_SIZE = 13
 #: Length of the parameter vector the compiled kernels read (:func:`kernel_parameters`).
 KERNEL_PARAMETER_COUNT = DRIVE_OFFSET + _DRIVE_BLOCK_SIZE
 _CONSTANTS = {name: getattr(_generated, f"constants_{name}") for name in _generated.CONSTANT_OFFSET}
 _MOTOR_CODES = {"linear": LINEAR, "induction": INDUCTION}
 
 
-def kernel_parameters(params: Params) -> FloatArray:
+def kernel_parameters(params: Params, motor_enabled: tuple[bool, bool] = (True, True)) -> FloatArray:
     """Parameter vector of the compiled kernels, shape (:data:`KERNEL_PARAMETER_COUNT`,).
 
     The 47 entries of :meth:`Params.as_vector`, then the terms of each variant's equations
     (both drives) that depend on the parameters only (``sin(beta)``, products of stiffnesses
     and fault factors, ...): computed here once per parameter set instead of at every
-    evaluation; then the drive's block (:data:`DRIVE_OFFSET`): the motors and the coupling.
+    evaluation; then the drive's block (:data:`DRIVE_OFFSET`): the motors, the coupling and
+    ``motor_enabled`` (motor 1, motor 2): a switched-off motor gives no torque.
     """
     p = params.as_vector()
     vector = np.empty(KERNEL_PARAMETER_COUNT)
@@ -74,8 +77,35 @@ def kernel_parameters(params: Params) -> FloatArray:
         vector[offset:offset + values.size] = values
     vector[DRIVE_OFFSET:] = (
         _MOTOR_CODES[params.motor_model], params.T_s, params.omega, params.T_k, params.s_k,
-        params.T_s_2, params.omega_2, params.T_k_2, params.s_k_2, params.k_t, params.gear_phase_error)
+        params.T_s_2, params.omega_2, params.T_k_2, params.s_k_2, params.k_t, params.gear_phase_error,
+        float(motor_enabled[0]), float(motor_enabled[1]))
     return vector
+
+
+def check_motor_enabled(params: Params, motor_enabled: bool | tuple[bool, bool]) -> tuple[bool, bool]:
+    """``motor_enabled`` as (motor 1, motor 2); one bool switches every motor of the drive.
+
+    The geared drive has motor 1 only: motor 2 is reported on (it has no torque to give).
+
+    Raises
+    ------
+    TypeError
+        If an entry is not a bool.
+    ValueError
+        If the geared drive is asked to switch off motor 2, or not two entries are given.
+    """
+    values = (motor_enabled, motor_enabled) if isinstance(motor_enabled, (bool, np.bool_)) else tuple(motor_enabled)
+    if len(values) != 2:
+        raise ValueError(f"motor_enabled must be a bool or (motor 1, motor 2), got {motor_enabled!r}")
+    if not all(isinstance(value, (bool, np.bool_)) for value in values):
+        raise TypeError(f"motor_enabled must hold bools (True: on), got {motor_enabled!r}")
+    first, second = bool(values[0]), bool(values[1])
+    if not is_self_synchronised(params):
+        if not second and not isinstance(motor_enabled, (bool, np.bool_)):
+            raise ValueError("motor_enabled: motor 2 exists in the self_synchronised drive only; "
+                             "the geared drive has motor 1")
+        second = True
+    return first, second
 
 
 def is_self_synchronised(params: Params) -> bool:
@@ -96,24 +126,29 @@ def coordinates(params: Params) -> tuple[str, ...]:
 @numba.njit(cache=True, inline="always")
 def motor_1_torque(p: FloatArray, speed: float, setpoint: float) -> float:
     """Torque (N m) of motor 1 (the geared drive's only motor) at shaft speed ``speed``."""
-    return motor_law(int(p[_MOTOR_CODE]), speed, setpoint, p[_MOTOR_1], p[_MOTOR_1 + 1], p[_MOTOR_1 + 2],
-                     p[_MOTOR_1 + 3])
+    return p[_ON_1] * motor_law(int(p[_MOTOR_CODE]), speed, setpoint, p[_MOTOR_1], p[_MOTOR_1 + 1],
+                                p[_MOTOR_1 + 2], p[_MOTOR_1 + 3])
 
 
 @numba.njit(cache=True, inline="always")
 def motor_2_torque(p: FloatArray, speed: float, setpoint: float) -> float:
     """Torque (N m) of motor 2 of the self-synchronised drive on ``phi_2``."""
-    return motor_law(int(p[_MOTOR_CODE]), speed, setpoint, p[_MOTOR_2], p[_MOTOR_2 + 1], p[_MOTOR_2 + 2],
-                     p[_MOTOR_2 + 3])
+    return p[_ON_2] * motor_law(int(p[_MOTOR_CODE]), speed, setpoint, p[_MOTOR_2], p[_MOTOR_2 + 1],
+                                p[_MOTOR_2 + 2], p[_MOTOR_2 + 3])
 
 
-def motor_torques(params: Params, speed: ArrayLike, setpoint: ArrayLike, motor: int = 1) -> FloatArray:
+def motor_torques(params: Params, speed: ArrayLike, setpoint: ArrayLike, motor: int = 1,
+                  enabled: bool = True) -> FloatArray:
     """Torque (N m) of motor ``motor`` (1 or 2) at shaft speeds and setpoints (arrays, rad/s).
 
-    The law of :func:`vibsep_core.motor.motor_law`, evaluated with numpy (the same arithmetic).
+    The law of :func:`vibsep_core.motor.motor_law`, evaluated with numpy (the same arithmetic);
+    zeros for a switched-off motor (``enabled`` False).
     """
     speeds = np.asarray(speed, dtype=float)
     setpoints = np.asarray(setpoint, dtype=float)
+    if not enabled:
+        off: FloatArray = np.zeros(np.broadcast(speeds, setpoints).shape)
+        return off
     if motor == 1:
         stall, no_load, breakdown, slip = params.T_s, params.omega, params.T_k, params.s_k
     else:
