@@ -49,6 +49,9 @@ class Pacer:
         Ticks more than ``steps_per_tick`` steps behind the schedule.
     overruns : int
         Ticks more than ``max_catch_up`` steps behind: their lag was dropped.
+    lag_s : float
+        How late the last tick was beyond one tick period, wall-clock s (0 on time, and as
+        fast as possible): the simulator's load signal (:mod:`vibsep_ros.common.shedding`).
     """
 
     def __init__(self, dt: float, *, real_time_factor: float = 1.0, steps_per_tick: int = 1,
@@ -62,6 +65,7 @@ class Pacer:
         self.anchor_step = 0
         self.late_ticks = 0
         self.overruns = 0
+        self.lag_s = 0.0
 
     def set_pace(self, real_time_factor: float, steps_per_tick: int, max_catch_up: int) -> None:
         """Change the real-time factor, the steps per tick and the catch-up bound (see above).
@@ -108,6 +112,8 @@ class Pacer:
             elapsed = now - self.anchor_wall
             target = self.anchor_step + int(elapsed * self.real_time_factor / self.dt)
         behind = target - step
+        self.lag_s = 0.0 if self.real_time_factor == 0.0 else \
+            max(0, behind - self.steps_per_tick) * self.dt / self.real_time_factor
         if behind > self.steps_per_tick:
             self.late_ticks += 1
         overrun = behind > self.max_catch_up
