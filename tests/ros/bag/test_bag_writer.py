@@ -89,6 +89,18 @@ def test_definition_text_parses_to_the_reference_type_store(type_name):
     assert type_description_hash(type_name) == store.hash_rihs01(type_name)
 
 
+def test_definitions_come_from_sys_prefix_without_the_ros_environment(monkeypatch):
+    """Unsourced (AMENT_PREFIX_PATH unset) the environment's own share holds the definitions."""
+    monkeypatch.delenv('AMENT_PREFIX_PATH', raising=False)
+    message_definition.cache_clear()
+    try:
+        type_name = 'sensor_msgs/msg/Imu'
+        assert type_description_hash(type_name) == \
+            get_typestore(Stores.ROS2_JAZZY).hash_rihs01(type_name)
+    finally:
+        message_definition.cache_clear()
+
+
 def test_qos_yaml_round_trip():
     profiles = [QosProfile(), QosProfile(reliability='best_effort', depth=1, lifespan_ns=10**10)]
     text = qos_profiles_yaml(profiles)

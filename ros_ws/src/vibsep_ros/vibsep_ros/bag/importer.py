@@ -25,7 +25,6 @@ chunk at once, the JointState by ``mcap_ros2``'s serializer of the installed def
 import argparse
 import itertools
 import math
-import os
 import shutil
 import sys
 from collections.abc import Callable, Iterator
@@ -232,20 +231,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help='seconds of the recording read at a time (default %(default)s)')
 
 
-def _definitions_without_ros_environment() -> None:
-    """Let the writer find the message definitions without the ROS environment sourced.
-
-    :func:`vibsep_ros.bag.writer.message_definition` looks in ``$AMENT_PREFIX_PATH/share``;
-    unsourced (a laptop with the venv alone) that is unset, while the ROS wheels install the
-    ``.msg`` files into the environment's own ``share``: take ``sys.prefix`` then.
-    """
-    if not os.environ.get('AMENT_PREFIX_PATH') and (Path(sys.prefix) / 'share' / 'sensor_msgs' / 'msg').is_dir():
-        os.environ['AMENT_PREFIX_PATH'] = sys.prefix
-
-
 def run(args: argparse.Namespace) -> int:
     """Run ``vibsep bag import`` with parsed ``args``; returns the exit code."""
-    _definitions_without_ros_environment()
     try:
         if not (math.isfinite(args.chunk) and args.chunk > 0):
             raise ValueError(f'--chunk: must be > 0 s (got {args.chunk:g})')

@@ -29,6 +29,7 @@ import functools
 import json
 import os
 import re
+import sys
 import time
 from collections.abc import Mapping, Sequence
 from pathlib import Path
@@ -79,7 +80,12 @@ def _split_type_name(type_name: str) -> tuple[str, str]:
 
 
 def _share_directories() -> list[Path]:
-    prefixes = os.environ.get('AMENT_PREFIX_PATH', '')
+    """The ``share`` directories of ``$AMENT_PREFIX_PATH``, or of ``sys.prefix`` when it is unset.
+
+    Unsourced (a laptop with the venv alone) ``AMENT_PREFIX_PATH`` is unset, while the ROS
+    wheels install the ``.msg`` files into the environment's own ``share``.
+    """
+    prefixes = os.environ.get('AMENT_PREFIX_PATH', '') or sys.prefix
     return [Path(p) / 'share' for p in prefixes.split(os.pathsep) if p]
 
 
