@@ -17,7 +17,7 @@ from collections.abc import Mapping, Sequence
 import numpy as np
 from numpy.typing import ArrayLike
 
-from vibsep_core import figures
+from vibsep_core import figures, spec
 
 #: One stream's sample stamps, ns, increasing: an int64 array or a sequence of ints.
 Stamps = np.ndarray | Sequence[int]
@@ -41,21 +41,28 @@ class WindowTooShortError(SensorDataError):
 
 @dataclasses.dataclass(frozen=True)
 class ShaftSeries:
-    """Shaft 1 of ``shafts/joint_states``: the phase reference of the figures.
+    """The shafts of ``shafts/joint_states``: shaft 1 is the phase reference of the figures.
 
     Attributes
     ----------
     stamps_ns : numpy.ndarray
         Shape (n,), int64, ns.
     angle : numpy.ndarray
-        Shape (n,), rad (``phi_d``, not wrapped).
+        Shape (n,), rad (``phi_d`` or ``phi_1``, not wrapped).
     speed : numpy.ndarray
         Shape (n,), rad/s.
+    shaft_2_position, shaft_2_velocity : numpy.ndarray or None
+        Shape (n,): ``shaft_2``'s joint position (rad) and velocity (rad/s) as published, in its
+        own sense of rotation (``-phi_d`` geared, ``-phi_2`` self-synchronised), so that the
+        phase difference is ``angle + shaft_2_position``; NaN where a message had no shaft 2,
+        None when not read.
     """
 
     stamps_ns: np.ndarray
     angle: np.ndarray
     speed: np.ndarray
+    shaft_2_position: np.ndarray | None = None
+    shaft_2_velocity: np.ndarray | None = None
 
 
 @dataclasses.dataclass(frozen=True)
@@ -292,3 +299,32 @@ def sensor_windows(stamps: Mapping[str, Stamps], accelerations: Mapping[str, Arr
                                             (reference - reference[0]).astype(float), shaft.angle)
                             for name, series in window_stamps.items()}
     return SensorWindows(accelerations=windows, stamps=window_stamps, rate=rate, shaft_angles=shaft_angles)
+
+
+def spec_deviations(machine_spec: spec.Spec, machine: figures.MachineFigures) -> dict[str, dict[str, spec.Deviation]]:
+    """Each sensor's figures (and the machine's speed) against the machine's specification.
+
+    Returns
+    -------
+    dict of str to dict of str to vibsep_core.spec.Deviation
+        Sensor name -> specified figure -> its deviation (:func:`vibsep_core.spec.deviations`).
+    """
+    return {name: spec.deviations(machine_spec, {**{key: getattr(point, key) for key in figures.FIGURE_KEYS},
+                                                 'speed_rpm': point.speed_rpm}, name)
+            for name, point in machine.sensors.items()}
+
+
+def worst_deviation(found: Mapping[str, Mapping[str, spec.Deviation]]) -> spec.Deviation | None:
+    """The deviation of the highest level over every sensor (the first in order), None for none."""
+    return spec.worst({f'{name}/{key}': item for name, items in found.items() for key, item in items.items()})
+
+
+def spec_values(found: Mapping[str, spec.Deviation]) -> dict[str, float | str]:
+    """One sensor's deviations as the keys of ``monitor/metrics`` and ``vibsep monitor --json``:
+    ``nominal/<figure>``, ``deviation/<figure>`` (figure's unit), ``deviation_pct/<figure>`` (%)
+    and ``level/<figure>`` (``OK``, ``WARN``, ``ERROR``)."""
+    values: dict[str, float | str] = {}
+    for key, item in found.items():
+        values.update({f'nominal/{key}': item.nominal, f'deviation/{key}': item.deviation,
+                       f'deviation_pct/{key}': item.deviation_pct, f'level/{key}': item.level.name})
+    return values

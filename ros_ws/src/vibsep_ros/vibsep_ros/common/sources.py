@@ -149,7 +149,7 @@ class Source:
                  joint_capacity: int, use_joint_states: bool) -> None:
         self.namespace = namespace  # '' for the node's own (relative names, remappable)
         self.rings = {name: Ring(capacity, 3) for name in names}
-        self.shaft = Ring(joint_capacity, 2)
+        self.shaft = Ring(joint_capacity, 4)  # shaft 1's angle and speed, shaft 2's (NaN if absent)
         self.topics = {name: self.topic(node, interface.sensor_topic(name)) for name in names}
         self._imu_subscriptions = {name: intake.subscribe(Imu, self.topics[name], profiles.SENSOR_QOS,
                                                           raw=True) for name in names}
@@ -180,7 +180,9 @@ class Source:
             for message, _ in drain(self._joint_subscription):
                 if message.position and message.velocity:
                     stamps.append(ns_from_stamp(message.header.stamp))
-                    values.append((message.position[0], message.velocity[0]))
+                    two = len(message.position) > 1 and len(message.velocity) > 1
+                    values.append((message.position[0], message.velocity[0],
+                                   message.position[1] if two else np.nan, message.velocity[1] if two else np.nan))
             if stamps:
                 self.shaft.extend(np.array(stamps, dtype=np.int64), np.array(values))
 
@@ -188,7 +190,7 @@ class Source:
         """Hold ``capacity`` IMU and ``joint_capacity`` joint samples from now on (drops the held)."""
         for ring in self.rings.values():
             ring.resize(capacity, 3)
-        self.shaft.resize(joint_capacity, 2)
+        self.shaft.resize(joint_capacity, 4)
 
     def problem(self, node: Node, stale_timeout: float) -> str | None:
         """What keeps this machine from giving figures (a sentence), or None."""
@@ -207,9 +209,13 @@ class Source:
         accelerations: dict[str, NDArray[np.float64]] = {}
         for name, ring in self.rings.items():
             stamps[name], accelerations[name] = ring.ordered()
-        shaft = None
-        if self.shaft.size >= 2:
-            shaft_stamps, values = self.shaft.ordered()
-            shaft = ShaftSeries(stamps_ns=shaft_stamps, angle=values[:, 0], speed=values[:, 1])
         return window_figures(stamps, accelerations, window_s=window_s, harmonics=harmonics,
-                              shaft=shaft)
+                              shaft=self.shaft_series())
+
+    def shaft_series(self) -> ShaftSeries | None:
+        """The held joint states, both shafts (None for fewer than 2)."""
+        if self.shaft.size < 2:
+            return None
+        stamps, values = self.shaft.ordered()
+        return ShaftSeries(stamps_ns=stamps, angle=values[:, 0], speed=values[:, 1],
+                           shaft_2_position=values[:, 2], shaft_2_velocity=values[:, 3])
