@@ -52,6 +52,7 @@ def test_injected_faults_are_recovered_and_named(nominal, beta_name, case, phase
     assert_allclose(found.spring_stiffness_factors, springs, atol=FACTOR_TOLERANCE)
     assert_allclose(found.unbalance_factors, shafts, atol=FACTOR_TOLERANCE)
     assert found.observable.all()
+    assert found.explained and found.chi_square <= diagnosis.Thresholds().max_chi_square
     # The estimate is as good as its stated uncertainty (4 sigma: 48 estimates over the table).
     error = np.concatenate([found.spring_stiffness_factors - springs, found.unbalance_factors - shafts])
     stds = np.concatenate([found.spring_stiffness_factors_std, found.unbalance_factors_std])
@@ -123,6 +124,26 @@ def test_noisy_sensors_at_beta_0_report_the_springs_not_observable(nominal):
     assert_allclose(found.unbalance_factors, [1, 1], atol=FACTOR_TOLERANCE)
 
 
+@pytest.mark.parametrize("phase_reference", ["shaft_angle", "signals"])
+@pytest.mark.parametrize("change", ["frame_mass_plus_10_percent", "roll_inertia_plus_10_percent"])
+def test_a_change_outside_the_fault_model_is_reported_unexplained(nominal, change, phase_reference):
+    """A machine heavier than its nominal is no combination of springs and unbalances: the fit's
+    residual is far above the error model's (reduced chi-square > the limit), and the diagnosis
+    says so instead of reporting the compromise factors as faults."""
+    params = nominal["beta45"]
+    changed = (params.replace(M=1.1 * params.M) if change.startswith("frame_mass")
+               else params.replace(J_x1=1.1 * params.J_x1))
+    acceleration, rate, angle = _twin_readings(changed)
+    found = diagnosis.diagnose(acceleration, rate, params,
+                               shaft_angle=angle if phase_reference == "shaft_angle" else None)
+    assert not found.explained and found.chi_square > diagnosis.Thresholds().max_chi_square
+    assert not found.observable.any()
+    assert len(found.findings) == 1 and found.findings[0].startswith(diagnosis.UNEXPLAINED)
+    assert f"relative residual {found.residual:.2g}" in found.findings[0]
+    # The healthy machine's residual (noise and model error) is some 7e-5; this one is well above.
+    assert found.residual > 4e-4
+
+
 def test_too_short_data_is_refused(nominal):
     params = nominal["beta0"]
     acceleration, rate, angle = _twin_readings(params, duration=SETTLE_S + 10.0)
@@ -159,4 +180,5 @@ def test_json_keys(nominal):
     acceleration, rate, angle = _twin_readings(params)
     keys = diagnosis.diagnose(acceleration, rate, params, shaft_angle=angle).as_dict().keys()
     assert list(keys) == ["spring_stiffness_factors", "spring_stiffness_factors_std", "unbalance_factors",
-                          "unbalance_factors_std", "speed_rad_s", "residual", "findings"]
+                          "unbalance_factors_std", "speed_rad_s", "residual", "chi_square", "explained",
+                          "findings"]

@@ -34,6 +34,13 @@ Method
 5. **Uncertainty**: covariance ``(J^T J)^-1`` of the weighted problem, scaled by the reduced
    chi-square when that exceeds 1. A factor whose standard deviation exceeds
    ``max_observable_std`` is reported as not observable rather than as a number to act on.
+6. **Does the model explain the data?** The reduced chi-square of the fit against the error
+   model of step 4 is about 1 (at most) when the data are the fault model's plus noise. Above
+   ``Thresholds.max_chi_square`` (4: a residual twice the error model's; the chance that noise
+   alone gets there with 17 degrees of freedom is below 1e-5) something outside the fault model
+   changed the machine (material on the deck, a wrong nominal mass, a loose bolt): the diagnosis
+   says "the model does not explain these data" with the residual, and no factor is reported
+   as observable (a least-squares compromise between faults that are not there is no finding).
 
 Static tilt is not used: a sensor's bias (default +/-0.05 m/s^2) is 5 mrad of tilt, far more
 than a weak spring tilts the frame. Higher harmonics are not used: the model's first harmonic
@@ -71,6 +78,8 @@ _PHASE_SEGMENTS = 16
 _BASIS_STEP = 0.1
 _FACTOR_BOUNDS = (0.0, 3.0)
 NO_FAULT = "no fault found"
+#: How the finding of a fit the model does not explain begins.
+UNEXPLAINED = "the model does not explain these data"
 
 
 class DiagnosisError(ValueError):
@@ -89,11 +98,15 @@ class Thresholds:
         An unbalance factor further than this from 1 is reported.
     max_observable_std : float
         A factor with a larger standard deviation is reported as not observable.
+    max_chi_square : float
+        A fit with a larger reduced chi-square (against the error model: the harmonics' noise
+        and :data:`MODEL_ERROR`) does not explain the data (dimensionless).
     """
 
     spring_tolerance: float = 0.1
     unbalance_tolerance: float = 0.05
     max_observable_std: float = 0.1
+    max_chi_square: float = 4.0
 
 
 @dataclasses.dataclass(frozen=True)
@@ -137,8 +150,15 @@ class Diagnosis:
         Shaft speed and its standard deviation, rad/s.
     residual : float
         ``||A_meas - A_model|| / ||A_meas||`` over the 12 axes (dimensionless).
+    chi_square : float
+        Reduced chi-square of the fit against the error model (dimensionless; about 1 or below
+        when the model explains the data).
+    explained : bool
+        Whether ``chi_square`` is within ``Thresholds.max_chi_square``; if not, the factors are
+        the fit's best compromise, not findings.
     observable : numpy.ndarray
-        Shape (6,) bool: springs 1-4, shafts 1-2 with a standard deviation below the threshold.
+        Shape (6,) bool: springs 1-4, shafts 1-2 with a standard deviation below the threshold
+        (all False when the data are not explained).
     findings : tuple of str
         One sentence per finding, or :data:`NO_FAULT`.
     """
@@ -150,6 +170,8 @@ class Diagnosis:
     speed_rad_s: float
     speed_std: float
     residual: float
+    chi_square: float
+    explained: bool
     observable: BoolArray
     findings: tuple[str, ...]
 
@@ -162,6 +184,8 @@ class Diagnosis:
             "unbalance_factors_std": self.unbalance_factors_std.tolist(),
             "speed_rad_s": self.speed_rad_s,
             "residual": self.residual,
+            "chi_square": self.chi_square,
+            "explained": self.explained,
             "findings": list(self.findings),
         }
 
@@ -456,6 +480,13 @@ def describe(factors: FloatArray, stds: FloatArray, observable: BoolArray, thres
     return tuple(findings) or (NO_FAULT,)
 
 
+def unexplained_finding(residual: float, chi_square: float, thresholds: Thresholds) -> str:
+    """The finding of a fit the model does not explain: the residual, how far above the error model."""
+    return (f"{UNEXPLAINED}: relative residual {residual:.2g}, {math.sqrt(chi_square):.3g} times the error"
+            f" model's (reduced chi-square {chi_square:.3g} > {thresholds.max_chi_square:g}); the factors are a"
+            " compromise, not findings (something outside the springs and unbalances has changed)")
+
+
 def diagnose(acceleration: ArrayLike, rate: float, params: Params, *, shaft_angle: ArrayLike | None = None,
              positions: ArrayLike | None = None,
              window_s: float = MIN_WINDOW_S, min_window_s: float = MIN_WINDOW_S, max_speed_change: float = 0.01,
@@ -511,10 +542,13 @@ def diagnose(acceleration: ArrayLike, rate: float, params: Params, *, shaft_angl
     stds = np.sqrt(np.clip(np.diag(covariance)[:6], 0, None))
     turn = np.exp(1j * solution.x[6]) if with_phase else 1.0
     residual = float(np.linalg.norm(measured - turn * model.amplitudes(estimate)) / np.linalg.norm(measured))
-    observable = stds <= thresholds.max_observable_std
+    explained = chi_square <= thresholds.max_chi_square
+    observable = (stds <= thresholds.max_observable_std) & explained
     nominal_scale = np.where(nominal > 0, nominal, 1.0)
     relative, relative_std = estimate / nominal_scale, stds / nominal_scale
+    findings = (describe(relative, relative_std, observable, thresholds) if explained
+                else (unexplained_finding(residual, chi_square, thresholds),))
     return Diagnosis(spring_stiffness_factors=estimate[:4].copy(), spring_stiffness_factors_std=stds[:4].copy(),
                      unbalance_factors=estimate[4:].copy(), unbalance_factors_std=stds[4:].copy(),
                      speed_rad_s=harmonics.speed_rad_s, speed_std=harmonics.speed_std, residual=residual,
-                     observable=observable, findings=describe(relative, relative_std, observable, thresholds))
+                     chi_square=chi_square, explained=explained, observable=observable, findings=findings)

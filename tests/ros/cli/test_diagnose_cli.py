@@ -17,11 +17,15 @@ from vibsep_core.params import load_params
 
 RUN_S = 28.0  # 8 s of start-up, then the 20 s window
 TOLERANCE = 0.05  # the issue's acceptance: every factor within +/- 0.05
+JSON_KEYS = ['spring_stiffness_factors', 'spring_stiffness_factors_std', 'unbalance_factors',
+             'unbalance_factors_std', 'speed_rad_s', 'residual', 'chi_square', 'explained', 'findings']
 
 
 @functools.lru_cache(maxsize=4)
-def _signals(springs=(1.0, 1.0, 1.0, 1.0), shafts=(1.0, 1.0), beta=0.0, run_s=RUN_S, setpoint=None):
+def _signals(springs=(1.0, 1.0, 1.0, 1.0), shafts=(1.0, 1.0), beta=0.0, run_s=RUN_S, setpoint=None,
+             mass_factor=1.0):
     params = load_params().replace(spring_stiffness_factors=list(springs), unbalance_factors=list(shafts), beta=beta)
+    params = params.replace(M=mass_factor * params.M)
     run = integrate.simulate(params, run_s, setpoint=setpoint)
     samples = sensors.read_trajectory(sensors.SensorSet.corners(params), run)
     return imu_signals.Signals(
@@ -44,12 +48,31 @@ def test_json_names_the_injected_fault(tmp_path, springs, shafts, beta, named, w
     result = run_vibsep('diagnose', str(bag), '--json', '--set', f'beta={beta!r}')
     assert result.returncode == 0, result.stderr
     found = json.loads(result.stdout)
-    assert list(found) == ['spring_stiffness_factors', 'spring_stiffness_factors_std', 'unbalance_factors',
-                           'unbalance_factors_std', 'speed_rad_s', 'residual', 'findings']
+    assert list(found) == JSON_KEYS
+    assert found['explained'] is True and found['chi_square'] <= 4.0
     assert_allclose(found['spring_stiffness_factors'], springs, atol=TOLERANCE)
     assert_allclose(found['unbalance_factors'], shafts, atol=TOLERANCE)
     assert_allclose(found['speed_rad_s'], np.mean(data.shaft_speed[-10000:]), rtol=1e-3)
     assert len(found['findings']) == 1 and found['findings'][0].startswith(named), found['findings']
+
+
+@pytest.mark.parametrize('writer', ['rosbags', 'BagWriter+joint_states'])
+def test_a_heavier_frame_than_nominal_is_not_explained(tmp_path, writer):
+    """Frame mass +10 % (outside the fault model): the JSON says ``explained: false`` with the
+    residual, the one finding says the model does not explain the data, the report says it too."""
+    data = _signals(beta=math.pi / 4, mass_factor=1.1)
+    bag = (write_rosbags_bag(tmp_path / 'bag', data, '/plant') if writer == 'rosbags'
+           else write_project_bag(tmp_path / 'bag', data, '/vibsep', joints=True))
+    result = run_vibsep('diagnose', str(bag), '--json', '--set', f'beta={math.pi / 4!r}')
+    assert result.returncode == 0, result.stderr
+    found = json.loads(result.stdout)
+    assert list(found) == JSON_KEYS
+    assert found['explained'] is False and found['chi_square'] > 4.0
+    assert found['findings'] == [found['findings'][0]]
+    assert found['findings'][0].startswith('the model does not explain these data: relative residual '
+                                           f'{found["residual"]:.2g}')
+    report = run_vibsep('diagnose', str(bag), '--set', f'beta={math.pi / 4!r}')
+    assert report.returncode == 0 and '  - the model does not explain these data' in report.stdout, report.stdout
 
 
 def _no_imu_bag(path):

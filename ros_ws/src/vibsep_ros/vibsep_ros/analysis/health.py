@@ -53,7 +53,11 @@ class HealthLimits:
 
 def health_level(result: diagnosis.Diagnosis, limits: HealthLimits = HealthLimits()) -> tuple[bytes, str]:
     """``(level, reason)`` of a :class:`vibsep_core.diagnosis.Diagnosis`: :data:`OK`,
-    :data:`WARN` or :data:`ERROR` (``DiagnosticStatus`` levels) and a sentence."""
+    :data:`WARN` or :data:`ERROR` (``DiagnosticStatus`` levels) and a sentence.
+
+    Data the model does not explain are WARN with that finding, whatever the factors say."""
+    if not result.explained:
+        return WARN, result.findings[0]
     springs = result.spring_stiffness_factors
     seen = result.observable[:4]
     weakest = int(np.argmin(np.where(seen, springs, np.inf))) if seen.any() else None

@@ -89,7 +89,7 @@ def recording_diagnosis(path: str | Path, channel_map: str | Path, params: Param
 def format_report(result: Diagnosis) -> str:
     """The estimates with their standard deviations, then the findings."""
     lines = [f'speed {result.speed_rad_s:.4f} rad/s ({result.speed_rad_s * 30 / math.pi:.2f} rpm), '
-             f'relative residual {result.residual:.2e}']
+             f'relative residual {result.residual:.2e} (reduced chi-square {result.chi_square:.3g})']
     for i, (value, std) in enumerate(zip(result.spring_stiffness_factors, result.spring_stiffness_factors_std,
                                          strict=True)):
         lines.append(f'spring {i + 1} stiffness factor  {value:.4f} \u00b1 {std:.4f}')
