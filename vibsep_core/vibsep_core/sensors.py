@@ -486,10 +486,11 @@ class LiveSensors:
         self._std = np.array([sensors.accel_noise_std] * 3 + [sensors.gyro_noise_std] * 3)
         self.set_params(params)
 
-    def set_params(self, params: Params) -> None:
-        """Use ``params`` (e.g. a fault injected live) from the next reading on."""
+    def set_params(self, params: Params, motor_enabled: tuple[bool, bool] = (True, True)) -> None:
+        """Use ``params`` (e.g. a fault injected live) and the motors' switches
+        (``FixedStepSimulator.motor_enabled``: an off motor gives no torque) from the next reading on."""
         self.params = params
-        self._p = model.kernel_parameters(params)
+        self._p = model.kernel_parameters(params, motor_enabled)
         self._gravity = float(params.g)
         self._sync = model.is_self_synchronised(params)
         self._work = model.new_work_sync() if self._sync else model.new_work()
