@@ -20,6 +20,7 @@ from std_msgs.msg import Float64
 
 from vibsep_ros import interface
 from vibsep_ros.bag.writer import read_metadata_file
+from vibsep_ros.common.shedding import shed_key
 from vibsep_ros.interface import profiles
 from vibsep_ros.nodes.logger import BagLogger
 
@@ -159,6 +160,60 @@ def test_unwritable_output_reports_error_and_keeps_running(ros, tmp_path):
     status = next(s for r in reports for s in r.status if s.level == DiagnosticStatus.ERROR)
     assert 'cannot create bag directory' in status.message
     assert logger.finish()['status'] == 'error'
+
+
+def test_a_rate_the_publisher_sheds_is_recorded_as_shed_not_lost(ros, tmp_path, capfd):
+    """Every other pose published, the publisher's count and its shed announced: lost 0, and
+    the summary and the final line say the publisher shed it."""
+    context, executor, add = ros
+    source = add(Node('source', namespace=NAMESPACE, context=context))
+    poses = source.create_publisher(PoseStamped, interface.FRAME_POSE, profiles.STATE_QOS)
+    diagnostics = source.create_publisher(DiagnosticArray, interface.DIAGNOSTICS,
+                                          profiles.DIAGNOSTICS_QOS)
+    logger = add(make_logger(context, tmp_path / 'bag'))
+    topic = NAMESPACE + '/' + interface.FRAME_POSE
+    stats = lambda: logger.summary()['topics'].get(topic, {})  # noqa: E731
+    spin_until(executor, lambda: poses.get_subscription_count() and
+               diagnostics.get_subscription_count(), what='logger subscriptions')
+    for i in range(10):
+        poses.publish(_pose(i))
+    spin_until(executor, lambda: stats().get('received') == 10, what='first poses')
+    diagnostics.publish(_published_counter(10))
+    spin_until(executor, lambda: logger.summary()['topics']['/diagnostics']['received'] >= 1,
+               what='baseline counter')
+    note = 'at 100 Hz of 200 Hz'
+    shed = DiagnosticStatus(name='simulator/shedding', values=[
+        KeyValue(key=shed_key(interface.FRAME_POSE), value=note)])
+    for i in range(10, 30, 2):  # every other pose: 10 published
+        poses.publish(_pose(i))
+    spin_until(executor, lambda: stats().get('received') == 20, what='shed poses')
+    report = _published_counter(20)
+    report.status.append(shed)
+    diagnostics.publish(report)
+    spin_until(executor, lambda: logger.summary()['topics']['/diagnostics']['received'] >= 2,
+               what='second counter')
+    poses.publish(_pose(30))
+    spin_until(executor, lambda: stats().get('received') == 21, what='a later pose')
+    summary = logger.finish()
+    assert summary['lost'] == 0 and summary['topics'][topic]['lost'] == 0
+    assert summary['topics'][topic]['shed_by_publisher'] == f'{note} (announced in 1 reports)'
+    assert f'{topic} 21 (lost 0, shed by the publisher: {note}' in capfd.readouterr().err
+
+
+def test_messages_after_a_bag_failure_are_counted_not_written(ros, tmp_path):
+    context, executor, add = ros
+    (tmp_path / 'file').write_text('not a directory')
+    source = add(Node('source', namespace=NAMESPACE, context=context))
+    poses = source.create_publisher(PoseStamped, interface.FRAME_POSE, profiles.STATE_QOS)
+    logger = add(make_logger(context, tmp_path / 'file' / 'bag'))
+    topic = NAMESPACE + '/' + interface.FRAME_POSE
+    spin_until(executor, lambda: poses.get_subscription_count(), what='logger subscription')
+    for i in range(7):
+        poses.publish(_pose(i))
+    spin_until(executor, lambda: logger.summary()['topics'].get(topic, {}).get('received') == 7,
+               what='poses')
+    summary = logger.finish()
+    assert (summary['topics'][topic]['not_written'], summary['not_written']) == (7, 7)
 
 
 @pytest.mark.parametrize('name, value, reason', [

@@ -109,6 +109,13 @@ class TopicStats:
     # The publisher's count went down: its node was restarted (the count starts again).
     counter_restarts: int = 0
     counter_last: int | None = None
+    # Messages received but not written (the bag failed): counted, never silently dropped.
+    not_written: int = 0
+    # The publisher's last announcement that it publishes the topic at a shed rate
+    # (:func:`vibsep_ros.common.shedding.shed_key`), and how many reports announced it: fewer
+    # messages by the publisher's choice, not lost.
+    shed_note: str = ''
+    shed_reports: int = 0
 
     @property
     def sequence_gaps(self) -> int:
@@ -218,6 +225,18 @@ class TopicStats:
         """Forget the streams and the count: what is sent while a topic is not recorded is not lost."""
         self.sequences = PublisherSequences()
         self.reset_counter()
+
+    def add_shed(self, note: str) -> None:
+        """Take a publisher's report that it publishes this topic at a shed rate, ``note`` saying how."""
+        self.shed_note = note
+        self.shed_reports += 1
+
+    @property
+    def shed_by_publisher(self) -> str:
+        """What the publisher announced it shed (empty: nothing), for the summary."""
+        if not self.shed_reports:
+            return ''
+        return f'{self.shed_note} (announced in {self.shed_reports} reports)'
 
     @property
     def publisher_restarts(self) -> int:

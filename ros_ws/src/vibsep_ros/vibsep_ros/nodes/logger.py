@@ -20,7 +20,11 @@ Losses are counted two ways (:mod:`vibsep_ros.bag.losses`): gaps in the publishe
 numbers (each publisher's own numbering; a message the middleware drops, from a full queue or
 a best-effort link, leaves one), and the per-topic published counters the simulator puts in
 ``/diagnostics`` (keys :func:`vibsep_ros.interface.published_count_key`, compared when one
-node reports the topic).
+node reports the topic). What a publisher sheds under overload (:mod:`vibsep_ros.common.shedding`:
+the IMUs at a lower rate, announced under :func:`vibsep_ros.common.shedding.shed_key`) it
+never published, so it is not lost: the summary says ``shed by the publisher`` for that topic
+instead. Messages received after the bag failed are counted as ``not_written``; nothing this
+recorder could not keep goes uncounted, in ``bag_summary.yaml`` and its final line alike.
 
 A write error (disk full, unwritable path) stops the recording with one clear error; the bag
 keeps what was flushed before, and the node (and so the rest of the twin) keeps running and
@@ -52,6 +56,7 @@ from vibsep_ros.bag.qos import message_class, record_from_rclpy, subscription_qo
 from vibsep_ros.bag.writer import BagWriteError, BagWriter, MessageDefinitionError, open_recording_file
 from vibsep_ros.common.intake import Intake, drain
 from vibsep_ros.common.runtime import ParameterSpec, declare_parameters, run
+from vibsep_ros.common.shedding import SHED_KEY_PREFIX
 from vibsep_ros.common.status import ERROR, OK, WARN, status, status_array
 from vibsep_ros.interface import profiles
 
@@ -342,6 +347,7 @@ class BagLogger(Node):
             self._first_receive_ns = received_ns
         self._last_receive_ns = received_ns
         if self.writer is None:
+            stats.not_written += 1
             return
         try:
             self.writer.write(topic, data, received_ns,
@@ -371,7 +377,20 @@ class BagLogger(Node):
                 stats = keys.get(value.key)
                 if stats is not None:
                     self._on_publisher_count(reported.name, stats, value, source_ns)
+                elif value.key.startswith(SHED_KEY_PREFIX):
+                    self._on_shed(reported.name, keys, value)
         return True
+
+    def _on_shed(self, status_name: str, keys: dict[str, TopicStats], value: KeyValue) -> None:
+        """A publisher announces a topic at a shed rate: fewer messages, none lost."""
+        stats = keys.get(interface.published_count_key(value.key[len(SHED_KEY_PREFIX):]))
+        if stats is None:
+            return
+        if not stats.shed_reports or stats.shed_note != value.value:
+            topic = next(t for t, s in self._stats.items() if s is stats)
+            self.get_logger().warning(f'{topic}: {status_name} sheds it ({value.value}); '
+                                      'recording what it publishes, not counting it lost')
+        stats.add_shed(value.value)
 
     def _stats_by_counter_key(self) -> dict[str, TopicStats]:
         """Recorded topics by the diagnostics key of their publisher's count.
@@ -420,7 +439,9 @@ class BagLogger(Node):
                    'sequence_gaps': s.sequence_gaps,
                    'publisher_restarts': s.publisher_restarts,
                    'publisher_counter_gap': s.counter_gap,
+                   'not_written': s.not_written,
                    'publishers': max(s.publishers, s.sequences.publishers),
+                   **({'shed_by_publisher': s.shed_by_publisher} if s.shed_reports else {}),
                    **({'skipped': s.skipped} if s.skipped else {})}
             for name, s in sorted(self._stats.items())}
         return {
@@ -432,6 +453,7 @@ class BagLogger(Node):
                 (self._last_receive_ns - self._first_receive_ns) * 1e-9, 3),
             'messages': sum(s.received for s in self._stats.values()),
             'lost': sum(s.lost for s in self._stats.values()),
+            'not_written': sum(s.not_written for s in self._stats.values()),
             'deleted_files': self._retention.deleted_files if self._retention else 0,
             'deleted_messages': self._retention.deleted_messages if self._retention else 0,
             'topics': topics,
@@ -445,6 +467,8 @@ class BagLogger(Node):
                   'lost': str(lost), 'topics': str(len(self._stats)),
                   **{f'received {t}': str(s.received) for t, s in topics},
                   **{f'lost {t}': str(s.lost) for t, s in topics if s.lost},
+                  **{f'not written {t}': str(s.not_written) for t, s in topics if s.not_written},
+                  **{f'shed by the publisher {t}': s.shed_note for t, s in topics if s.shed_reports},
                   **{f'publisher restarts {t}': str(s.publisher_restarts)
                      for t, s in topics if s.publisher_restarts}}
         report = status(self.get_fully_qualified_name(), level,
@@ -475,7 +499,10 @@ class BagLogger(Node):
             self.writer = None
         summary = self.summary()
         self.get_logger().info('recording finished: ' + ', '.join(
-            f'{t} {v["received"]} (lost {v["lost"]})' for t, v in summary['topics'].items()))
+            f'{t} {v["received"]} (lost {v["lost"]}'
+            + (f', not written {v["not_written"]}' if v['not_written'] else '')
+            + (f', shed by the publisher: {v["shed_by_publisher"]}' if 'shed_by_publisher' in v else '')
+            + ')' for t, v in summary['topics'].items()))
         try:
             with open_recording_file(self._summary_file, 'w', encoding='utf-8') as stream:
                 yaml.safe_dump(summary, stream, sort_keys=False)
