@@ -99,7 +99,9 @@ def test_implied_working_angle_is_the_geared_machine_at_that_phase(delta):
     geared = analysis.linearize(params.replace(gear_phase_error=delta), speed)
     response = np.linalg.solve(geared.stiffness - speed**2 * geared.mass + 1j * speed * geared.damping, geared.force)
     expected = synchronisation.stroke(params, response)
-    assert_allclose([angle, stroke_mm], [expected['working_angle_deg'], expected['stroke_mm']], rtol=1e-6, atol=1e-6)
+    # Both from finite-difference linearisations (of different machines: one exciter, both).
+    assert_allclose(angle, expected['working_angle_deg'], atol=1e-3)
+    assert_allclose(stroke_mm, expected['stroke_mm'], rtol=1e-5)
     values = phase_values(exciter_phase(shafts(delta, speed=speed), 2.0), implied)
     assert values['locked']
     assert_allclose(values['implied_working_angle_deg'], angle, atol=0.05)

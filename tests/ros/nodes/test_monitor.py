@@ -6,12 +6,15 @@ import math
 import imu_signals
 import node_waits
 import pytest
+import yaml
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from numpy.testing import assert_allclose
 from rclpy.node import Node
 from rclpy.parameter import Parameter
+from sensor_msgs.msg import JointState
 
 from vibsep_core.figures import FIGURE_KEYS
+from vibsep_core.params import DEFAULT_PARAMS_PATH
 from vibsep_ros import interface
 from vibsep_ros.interface import conversions, profiles
 from vibsep_ros.nodes.monitor import MonitorNode, deviation_level
@@ -37,7 +40,9 @@ class Feeder:
 
     def publish(self, executor, monitor, data, samples, *, joints=False):
         """Publish ``samples`` (a range) of every sensor, in batches the monitor has received
-        before the next (the QoS history is 250 deep: nothing is dropped)."""
+        before the next (the QoS history is 250 deep: nothing is dropped); ``joints``: also the
+        joint states (True: the geared shafts of the run; a function ``(data, k)``: its message)."""
+        joint_message = joints if callable(joints) else imu_signals.joint_message
         label = self.node.get_namespace()
         samples = list(samples)
         streams = [*interface.DEFAULT_SENSOR_NAMES] + ([interface.JOINT_STATES] if joints else [])
@@ -47,7 +52,7 @@ class Feeder:
                 for sensor, publisher in enumerate(self.imu):
                     publisher.publish(imu_signals.imu_message(data, k, sensor))
                 if joints:
-                    self.joints.publish(imu_signals.joint_message(data, k))
+                    self.joints.publish(joint_message(data, k))
             self.sent += len(batch)
             spin_until(executor, lambda: min(monitor.received()[label][name] for name in streams)
                        >= self.sent, what=f'{self.sent} messages per stream at the monitor')
@@ -188,3 +193,106 @@ def test_follow_mode_publishes_measured_minus_twin_and_warns(ros):
     status = outputs.monitor_status('/deviation')
     assert status.level == DiagnosticStatus.WARN
     assert 'past WARN at 10 %' in status.message
+
+
+def spec_file(tmp_path, section):
+    """The shipped parameter file with a ``spec:`` section."""
+    path = tmp_path / 'machine.yaml'
+    path.write_text(DEFAULT_PARAMS_PATH.read_text(encoding='utf-8') + '\n' + yaml.safe_dump({'spec': section}),
+                    encoding='utf-8')
+    return path
+
+
+def test_figures_against_the_specification(ros, tmp_path):
+    """Nominal stroke 15 % above the largest sensor's (WARN past 10 %), speed at the machine's: each
+    sensor's deviation is 100 (value - nominal) / nominal of the core's figures."""
+    context, executor, add = ros
+    data = imu_signals.signals()
+    expected = imu_signals.expected_figures(data)
+    stroke = max(point.stroke_mm for point in expected.sensors.values())  # 2.54 .. 2.68 mm
+    section = {'stroke_mm': {'nominal': round(1.15 * stroke, 3), 'warn_pct': 10, 'error_pct': 25},
+               'speed_rpm': {'nominal': round(expected.speed_rpm), 'warn_pct': 2, 'error_pct': 5}}
+    monitor = make_monitor(context, add, params_file=str(spec_file(tmp_path, section)))
+    feeder, outputs = Feeder(context, add, TWIN), Outputs(context, add, TWIN)
+    spin_until(executor, lambda: feeder.imu[0].get_subscription_count() > 0, what='discovery')
+    feeder.publish(executor, monitor, data, range(len(data.stamps_ns) - 1100, len(data.stamps_ns)))
+    end_ns = int(data.stamps_ns[-1])
+    spin_until(executor, lambda: outputs.metrics_ending_at(interface.MONITOR_METRICS, end_ns), what='metrics')
+    published = outputs.metrics_ending_at(interface.MONITOR_METRICS, end_ns)[-1]
+    table, levels = values(published), {status.name: status.level for status in published.status}
+    for name, point in expected.sensors.items():
+        nominal = section['stroke_mm']['nominal']
+        assert_allclose(float(table[name]['deviation_pct/stroke_mm']), 100 * (point.stroke_mm - nominal) / nominal,
+                        rtol=1e-5)
+        assert_allclose(float(table[name]['nominal/stroke_mm']), nominal, rtol=1e-12)
+        assert table[name]['level/stroke_mm'] == 'WARN' and table[name]['level/speed_rpm'] == 'OK'
+        assert levels[name] == DiagnosticStatus.WARN
+    spin_until(executor, lambda: outputs.monitor_status('/spec') is not None, what='the spec on /diagnostics')
+    status = outputs.monitor_status('/spec')
+    assert status.level == DiagnosticStatus.WARN
+    assert 'stroke_mm' in status.message and 'past WARN at \u00b110 %' in status.message
+    assert {item.key: item.value for item in status.values}['figure'] == 'stroke_mm'
+
+
+def test_a_bad_specification_stops_the_node_naming_the_field(ros, tmp_path):
+    context, _, add = ros
+    path = spec_file(tmp_path, {'stroke_mm': {'nominal': 8, 'warn_pct': 30, 'error_pct': 20}})
+    with pytest.raises(ValueError, match=r'params_file: spec\.stroke_mm: the WARN band'):
+        make_monitor(context, add, params_file=str(path))
+
+
+def exciter_joints(delta_0, slip_rad_s):
+    """Joint states of a self-synchronised pair: shaft 1 as in the run, shaft 2 behind it by
+    ``delta(t) = delta_0 + slip t``, published ``[phi_1, -phi_2]``."""
+    def message(data, k):
+        t = data.stamps_ns[k] * 1e-9
+        phi_1, speed_1 = float(data.shaft_angle[k]), float(data.shaft_speed[k])
+        phi_2 = phi_1 - (delta_0 + slip_rad_s * t)
+        result = JointState(name=list(interface.SHAFT_JOINTS))
+        result.header.stamp = conversions.stamp_from_ns(int(data.stamps_ns[k]))
+        result.position, result.velocity = [phi_1, -phi_2], [speed_1, -(speed_1 - slip_rad_s)]
+        return result
+    return message
+
+
+@pytest.mark.parametrize(('slip', 'level'), [(0.0, DiagnosticStatus.OK), (2.0, DiagnosticStatus.WARN)],
+                         ids=['locked', 'losing-step'])
+def test_exciters_phase_and_losing_step(ros, slip, level):
+    context, executor, add = ros
+    data = imu_signals.signals()
+    delta_0 = 0.6
+    monitor = make_monitor(context, add)
+    feeder, outputs = Feeder(context, add, TWIN), Outputs(context, add, TWIN)
+    spin_until(executor, lambda: feeder.imu[0].get_subscription_count() > 0, what='discovery')
+    feeder.publish(executor, monitor, data, range(len(data.stamps_ns) - 1100, len(data.stamps_ns)),
+                   joints=exciter_joints(delta_0, slip))
+    end_ns = int(data.stamps_ns[-1])
+    spin_until(executor, lambda: outputs.metrics_ending_at(interface.MONITOR_METRICS, end_ns), what='metrics')
+    published = outputs.metrics_ending_at(interface.MONITOR_METRICS, end_ns)[-1]
+    exciters = values(published)['exciters']
+    assert_allclose(float(exciters['phase_drift_rad_s']), slip, atol=1e-6)
+    speed_rpm = data.shaft_speed[-1000:].mean() * 60 / (2 * math.pi)
+    assert_allclose(float(exciters['shaft_2_speed_rpm']), speed_rpm - slip * 60 / (2 * math.pi), rtol=1e-3)
+    assert exciters['locked'] == ('true' if slip == 0 else 'false')
+    if slip == 0:
+        assert_allclose(float(exciters['phase_difference_rad']), delta_0, atol=1e-9)
+        assert 0 < float(exciters['implied_working_angle_deg']) < 90
+    else:
+        assert exciters['implied_working_angle_deg'] == 'nan'
+    spin_until(executor, lambda: outputs.monitor_status('/exciters') is not None, what='exciters on /diagnostics')
+    status = outputs.monitor_status('/exciters')
+    assert status.level == level
+    assert ('losing step' in status.message) == (slip != 0)
+
+
+def test_geared_joint_states_report_no_exciters(ros):
+    context, executor, add = ros
+    data = imu_signals.signals()
+    monitor = make_monitor(context, add)
+    feeder, outputs = Feeder(context, add, TWIN), Outputs(context, add, TWIN)
+    spin_until(executor, lambda: feeder.imu[0].get_subscription_count() > 0, what='discovery')
+    feeder.publish(executor, monitor, data, range(len(data.stamps_ns) - 1100, len(data.stamps_ns)), joints=True)
+    end_ns = int(data.stamps_ns[-1])
+    spin_until(executor, lambda: outputs.metrics_ending_at(interface.MONITOR_METRICS, end_ns), what='metrics')
+    assert 'exciters' not in values(outputs.metrics_ending_at(interface.MONITOR_METRICS, end_ns)[-1])
+    assert outputs.monitor_status('/exciters') is None

@@ -10,6 +10,18 @@ stamped with the window's last sample, one status per sensor (keys ``speed_rpm``
 status ``spread`` (``(max - min) / mean`` across the sensors). The figures come from
 :func:`vibsep_ros.analysis.figures.window_figures`, the code ``vibsep monitor BAG`` runs offline.
 
+The machine's specification (the ``spec:`` section of ``params_file``, :mod:`vibsep_core.spec`)
+adds to each sensor's status ``nominal/<figure>``, ``deviation/<figure>``,
+``deviation_pct/<figure>`` and ``level/<figure>``, sets the status' level to the worst, and a
+``/diagnostics`` status ``<node>/spec`` says WARN or ERROR outside the tolerances, naming the
+sensor, figure, value, nominal and deviation.
+
+Self-synchronised exciters (both shafts in ``shafts/joint_states``, not geared): a status
+``exciters`` with the phase difference, its drift, the turns slipped, both shaft speeds and the
+working angle the phase implies (:mod:`vibsep_ros.analysis.exciters`), and a ``/diagnostics``
+status ``<node>/exciters``: WARN when the exciters lose step (``|drift|`` above
+``phase_drift_warn_rad_s`` or a whole turn slipped in the window), OK while locked.
+
 Follow mode (``source_namespace`` names another machine): the node also computes its own
 twin's figures (``monitor/twin_metrics``) and publishes ``monitor/deviation`` (per sensor and
 figure, measured minus twin; ``stroke_fraction`` relative to the twin's stroke), with WARN or
@@ -44,11 +56,18 @@ from rclpy.parameter import Parameter
 from rclpy.publisher import Publisher
 from rclpy.validate_namespace import validate_namespace
 
+from vibsep_core import spec
 from vibsep_core.figures import DEFAULT_HARMONICS, DEFAULT_WINDOW_S, FIGURE_KEYS
-from vibsep_core.params import ParameterError
+from vibsep_core.params import ParameterError, load_params
 from vibsep_core.sensors import SensorSet
 from vibsep_ros import interface
-from vibsep_ros.analysis.figures import WindowFigures
+from vibsep_ros.analysis.exciters import (
+    PHASE_DRIFT_WARN_RAD_S,
+    ImpliedStroke,
+    exciter_phase,
+    phase_values,
+)
+from vibsep_ros.analysis.figures import WindowFigures, spec_deviations, spec_values, worst_deviation
 from vibsep_ros.common import status
 from vibsep_ros.common.intake import Intake
 from vibsep_ros.common.runtime import ParameterSpec, declare_parameters, run
@@ -72,6 +91,13 @@ PARAMETERS = (
                   'with it.', read_only=True),
     ParameterSpec('sensor_names', list(interface.DEFAULT_SENSOR_NAMES),
                   'Sensors watched: topics sensors/<name>/imu.', read_only=True),
+    ParameterSpec('params_file', '', 'vibsep_core parameter YAML of the machine watched (empty: the '
+                  'shipped defaults): its spec: section is the specification the figures are '
+                  'compared with, its machine gives the working angle of the exciters\' phase.',
+                  read_only=True),
+    ParameterSpec('phase_drift_warn_rad_s', PHASE_DRIFT_WARN_RAD_S, 'Self-synchronised exciters: WARN '
+                  '(losing step) when the phase difference drifts faster than this, rad/s.',
+                  floating=(0.0, 100.0)),
     ParameterSpec('window_s', DEFAULT_WINDOW_S,
                   'Window of the figures, s of samples (cut to whole revolutions).',
                   floating=(0.1, 60.0)),
@@ -84,7 +110,7 @@ PARAMETERS = (
       for name, default, unit, high in _THRESHOLDS),
 )
 # Parameters read once at start: they choose the subscriptions.
-FIXED_AT_START = ('source_namespace', 'sensor_names')
+FIXED_AT_START = ('source_namespace', 'sensor_names', 'params_file')
 # (WARN, ERROR) pairs of follow mode's thresholds: a WARN above its ERROR is refused.
 _THRESHOLD_PAIRS = (('stroke_warn_fraction', 'stroke_error_fraction'),
                     ('angle_warn_deg', 'angle_error_deg'))
@@ -94,7 +120,15 @@ def _value(number: float) -> str:
     return repr(float(number)) if math.isfinite(number) else 'nan'
 
 
-def metrics_array(result: WindowFigures, hardware_id: str) -> DiagnosticArray:
+def _text(value: float | str | bool) -> str:
+    if isinstance(value, bool):
+        return str(value).lower()
+    return value if isinstance(value, str) else _value(value)
+
+
+def metrics_array(result: WindowFigures, hardware_id: str, *,
+                  deviations: Mapping[str, Mapping[str, spec.Deviation]] | None = None,
+                  exciters: tuple[Mapping[str, float | bool], str] | None = None) -> DiagnosticArray:
     """``monitor/metrics`` of a :class:`vibsep_ros.analysis.figures.WindowFigures`.
 
     Parameters
@@ -103,11 +137,18 @@ def metrics_array(result: WindowFigures, hardware_id: str) -> DiagnosticArray:
         One machine's figures of one window.
     hardware_id : str
         The machine (its namespace), each status' ``hardware_id``.
+    deviations : mapping, optional
+        Sensor -> figure -> deviation from the specification
+        (:func:`vibsep_ros.analysis.figures.spec_deviations`): added to the sensors' statuses.
+    exciters : (mapping, str), optional
+        The exciters' :func:`vibsep_ros.analysis.exciters.phase_values` and their sentence: a
+        status ``exciters``, WARN when not ``locked``.
 
     Returns
     -------
     diagnostic_msgs.msg.DiagnosticArray
-        Stamped with the window's end; one status per sensor and one ``spread``.
+        Stamped with the window's end; one status per sensor, one ``spread`` and, with
+        ``exciters``, one ``exciters``.
     """
     machine = result.figures
     common = {'window_end_ns': str(result.end_ns), 'samples': str(result.samples),
@@ -117,13 +158,23 @@ def metrics_array(result: WindowFigures, hardware_id: str) -> DiagnosticArray:
         values = {'speed_rpm': _value(point.speed_rpm),
                   **{key: _value(getattr(point, key)) for key in FIGURE_KEYS},
                   'revolutions': str(point.revolutions), **common}
-        statuses.append(status.status(name, status.OK, f'{point.revolutions} revolutions', values,
-                                      hardware_id=hardware_id))
+        level, message = status.OK, f'{point.revolutions} revolutions'
+        found = (deviations or {}).get(name, {})
+        values.update({key: _text(value) for key, value in spec_values(found).items()})
+        worst = spec.worst(found)
+        if worst is not None and worst.level > spec.Level.OK:
+            level, message = bytes([worst.level]), worst.reason
+        statuses.append(status.status(name, level, message, values, hardware_id=hardware_id))
     spread = {key: _value(machine.spread[key]) for key in FIGURE_KEYS}
     spread.update({f'range/{key}': _value(machine.range[key]) for key in FIGURE_KEYS})
     spread['speed_rpm'] = _value(machine.speed_rpm)
     statuses.append(status.status('spread', status.OK, '(max - min) / mean across the sensors',
                                   {**spread, **common}, hardware_id=hardware_id))
+    if exciters is not None:
+        phase, sentence = exciters
+        statuses.append(status.status('exciters', status.OK if phase['locked'] else status.WARN, sentence,
+                                      {**{key: _text(value) for key, value in phase.items()}, **common},
+                                      hardware_id=hardware_id))
     return status.status_array(statuses, result.end_ns)
 
 
@@ -146,6 +197,12 @@ class MonitorNode(Node):
         source, sensor_names = self._source_namespace(), self._sensor_names()
         follow = bool(source) and interface.resolve(source, '') != interface.resolve(
             self.get_namespace(), '')
+        params_file = self.get_parameter('params_file').value.strip() or None
+        try:
+            self._spec = spec.load_spec(params_file)
+            self._implied = ImpliedStroke(load_params(params_file))
+        except ParameterError as error:
+            raise ValueError(f'params_file: {error}') from None
         self._intake = Intake(self)
         self._measured = self._source(source if follow else '', sensor_names)
         self._own = self._own_twin(sensor_names) if follow else None
@@ -163,7 +220,8 @@ class MonitorNode(Node):
         self.add_post_set_parameters_callback(self._after_set_parameters)
         self.get_logger().info(
             f'watching {len(sensor_names)} sensors of {self._measured.label(self)}'
-            + (f', compared with this twin ({self.get_namespace()})' if follow else ''))
+            + (f', compared with this twin ({self.get_namespace()})' if follow else '')
+            + ('' if self._spec is None else f', against the specification of {", ".join(self._spec.keys)}'))
 
     def _source_namespace(self) -> str:
         """``source_namespace``, checked: empty or an absolute namespace."""
@@ -260,13 +318,45 @@ class MonitorNode(Node):
     def _on_tick(self) -> None:
         self._drain()  # the figures' window ends at the newest sample
         measured = self._compute(self._measured)
-        if not isinstance(measured, str):
-            self._metrics_pub.publish(metrics_array(measured, self._measured.label(self)))
-            self.published += 1
+        exciters = self._exciters(None if isinstance(measured, str) else measured.end_ns)
         statuses = [self._health_status(measured)]
+        if not isinstance(measured, str):
+            deviations = None if self._spec is None else spec_deviations(self._spec, measured.figures)
+            self._metrics_pub.publish(metrics_array(measured, self._measured.label(self),
+                                                    deviations=deviations, exciters=exciters))
+            self.published += 1
+            if deviations is not None:
+                statuses.append(self._spec_status(deviations))
+        if exciters is not None:
+            statuses.append(status.status(self.get_fully_qualified_name() + '/exciters',
+                                          status.OK if exciters[0]['locked'] else status.WARN, exciters[1],
+                                          {key: _text(value) for key, value in exciters[0].items()}))
         if self._own is not None:
             statuses.append(self._follow_status(self._own, measured))
         self._diag_pub.publish(status.status_array(statuses))
+
+    def _exciters(self, end_ns: int | None) -> tuple[dict[str, float | bool], str] | None:
+        """The exciters' phase values and sentence over the window ending at ``end_ns`` (default
+        the newest joint state); None for a geared machine or without shaft 2."""
+        shaft = self._measured.shaft_series()
+        phase = None if shaft is None else exciter_phase(shaft, self.get_parameter('window_s').value, end_ns)
+        if phase is None:
+            return None
+        limit = self.get_parameter('phase_drift_warn_rad_s').value
+        return phase_values(phase, self._implied, limit), phase.status(limit)[1]
+
+    def _spec_status(self, deviations: Mapping[str, Mapping[str, spec.Deviation]]) -> DiagnosticStatus:
+        """The ``/diagnostics`` status of the figures against the specification: the worst one."""
+        worst = worst_deviation(deviations)
+        name = self.get_fully_qualified_name() + '/spec'
+        if worst is None or worst.level == spec.Level.OK:
+            return status.status(name, status.OK, 'every figure within the specification\'s tolerances',
+                                 {'source': self._measured.label(self)})
+        sensor = next(sensor for sensor, items in deviations.items() if items.get(worst.key) is worst)
+        return status.status(name, bytes([worst.level]), worst.reason,
+                             {'source': self._measured.label(self), 'sensor': sensor, 'figure': worst.key,
+                              'value': _value(worst.value), 'nominal': _value(worst.nominal),
+                              'deviation_pct': _value(worst.deviation_pct)})
 
     def _follow_status(self, own: _OwnTwin, measured: WindowFigures | str) -> DiagnosticStatus:
         """Publish the own twin's figures and the deviation; the deviation's status."""
