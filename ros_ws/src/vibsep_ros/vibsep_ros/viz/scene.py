@@ -12,6 +12,16 @@ amplitude spectrum of one coordinate under ``spectrum``. Displacements in the 3D
 magnified by ``motion_scale`` (millimetre motion of a half-metre frame); the plots show true
 values in SI units.
 
+The stroke direction (:data:`STROKE`): an arrow above the frame's centre along the principal
+axis of the frame centre's motion in the deck's vertical plane (paper ``x``-``y``) over the
+last whole shaft revolutions (:func:`stroke_direction`), its length proportional to the
+stroke, labelled with the working angle. With two independent shafts (a self-synchronised
+drive: ``shafts/joint_states`` carries ``[phi_1, -phi_2]``, the phase difference
+``position[0] + position[1]`` is not identically 0) the plots add the phase difference
+``phi_1 - phi_2`` (degrees, wrapped to (-180, 180]) and shaft 2's speed beside shaft 1's; a
+geared machine's layout has neither. These derived series are logged every
+``derived_period`` (default 0.1 s) of simulation time, as means over it, not per sample.
+
 The monitor's ``monitor/metrics`` add the operating figures, one time series per figure and
 sensor (:data:`FIGURE_ENTITY_PATHS` for the twin's sensors), beside the 3D view; the diagnosis
 node's ``monitor/health`` colours the springs (:func:`stiffness_color`) and labels them with
@@ -26,6 +36,7 @@ transform, masses, force, sifting points and trails) is drawn at most once per
 trails still collect every sample.
 """
 
+import math
 import os
 from collections import deque
 from collections.abc import Sequence
@@ -39,7 +50,9 @@ from numpy.typing import ArrayLike
 
 from vibsep_core.names import CORNER_SIGNS, FIGURE_KEYS, SPRING_ERROR, SPRING_WARN
 from vibsep_core.params import Params
+from vibsep_core.sifting import TrajectoryMetrics, trajectory_metrics
 from vibsep_core.spectrum import amplitude_spectrum
+from vibsep_core.synchronisation import wrap
 from vibsep_ros import interface
 from vibsep_ros.bag.writer import open_recording_file
 from vibsep_ros.interface import DEFAULT_SENSOR_NAMES
@@ -50,13 +63,29 @@ FRAME_COORDINATES = ('x', 'y', 'z', 'psi', 'theta', 'phi')
 # ``auto``: the coordinate that moves most at the spring points (spectrum_choice).
 SPECTRUM_COORDINATES = ('auto', *FRAME_COORDINATES)
 SPRINGS = 'world/frame/springs'
+STROKE = 'world/stroke'
 ENTITY_PATHS = (
     'world/frame', 'world/frame/box', 'world/frame/shaft_1', 'world/frame/shaft_1/mass',
     'world/frame/shaft_2', 'world/frame/shaft_2/mass', 'world/frame/force', SPRINGS,
     'world/sifting/points', 'world/sifting/trails',
     *(f'plots/coordinates/{c}' for c in FRAME_COORDINATES),
     'plots/shaft/speed', 'plots/shaft/setpoint', 'plots/motor/torque', 'spectrum',
+    STROKE,
 )
+# Present with two independent shafts only (self-synchronised drive).
+PHASE_DIFFERENCE = 'plots/phase/difference'
+SPEED_2 = 'plots/shaft/speed_2'
+SELF_SYNCHRONISED_ENTITY_PATHS = (PHASE_DIFFERENCE, SPEED_2)
+# Phase difference (rad) above which the two shafts count as independent: the geared drive
+# reports exactly [phi_d, -phi_d] (sum 0.0).
+INDEPENDENT_SHAFTS_RAD = 1e-9
+# Whole shaft revolutions (at most) the stroke direction is measured over.
+STROKE_REVOLUTIONS = 4
+# Stroke arrow in the 3D view: m of arrow per m of stroke (2.6 mm: 0.26 m), and its origin,
+# m above the frame's centre (over the deck, clear of the solid box).
+STROKE_ARROW_SCALE = 100.0
+STROKE_ARROW_LIFT = 0.03
+STROKE_COLOR = np.array([20, 110, 230])
 # Operating figures of monitor/metrics shown per sensor, and the titles of their plots. The keys
 # come from vibsep_core.names, not vibsep_core.figures: that module would cost the visualizer
 # half a second of start-up (scipy.optimize and numba).
@@ -165,6 +194,47 @@ def spectrum_choice(coordinates: ArrayLike, lever_arms: ArrayLike, current: int 
     return best
 
 
+def stroke_direction(times_ns: ArrayLike, positions: ArrayLike, speed: float,
+                     revolutions: int = STROKE_REVOLUTIONS) -> TrajectoryMetrics | None:
+    """The frame centre's stroke over the last whole shaft revolutions, in the deck's vertical plane.
+
+    The samples after ``t_last - k T`` (``T = 2 pi / |speed|``, ``k`` the most whole
+    revolutions, at most ``revolutions``, that the samples span) are measured by
+    :func:`vibsep_core.sifting.trajectory_metrics` in the paper ``x``-``y`` plane (``z`` left
+    out): ``direction`` is the principal axis (oriented up), ``direction_deg`` the working
+    angle, ``2 amplitude_m`` the stroke of a harmonic motion (the ellipse's major axis).
+
+    Parameters
+    ----------
+    times_ns : array_like, shape (n,)
+        Sample times, ns, increasing.
+    positions : array_like, shape (n, 2)
+        Paper ``x`` (down) and ``y`` of the frame's centre, m.
+    speed : float
+        Shaft speed, rad/s.
+    revolutions : int
+        Most revolutions measured (>= 1).
+
+    Returns
+    -------
+    vibsep_core.sifting.TrajectoryMetrics or None
+        None when the shafts stand still, the samples span less than one revolution or hold
+        fewer than three samples in it.
+    """
+    times = np.asarray(times_ns, dtype=np.int64)
+    if not abs(speed) > 0 or times.size < 3:
+        return None
+    period_ns = 2e9 * np.pi / abs(speed)
+    whole = min(int(revolutions), int((times[-1] - times[0]) // period_ns))
+    if whole < 1:
+        return None
+    kept = times > times[-1] - whole * period_ns
+    if np.count_nonzero(kept) < 3:
+        return None
+    plane = np.asarray(positions, dtype=float)[kept]
+    return trajectory_metrics(np.column_stack([plane, np.zeros(len(plane))]))
+
+
 def stamp_ns(header: Any) -> int:
     """Integer nanoseconds of a ``std_msgs/Header`` stamp."""
     return int(header.stamp.sec) * 1_000_000_000 + int(header.stamp.nanosec)
@@ -210,8 +280,19 @@ def spectrum_view_name(coordinate: str | None, chosen: bool) -> str:
     return f'amplitude spectrum of {coordinate} ({unit}{", moves most" if chosen else ""})'
 
 
-def blueprint(spectrum_name: str) -> rrb.Blueprint:
-    """Layout on first open: 3D scene, the sensors' figures beside it, then the twin's plots."""
+def blueprint(spectrum_name: str, independent_shafts: bool = False) -> rrb.Blueprint:
+    """Layout on first open: 3D scene, the sensors' figures beside it, then the twin's plots.
+
+    With ``independent_shafts`` (a self-synchronised drive) the shaft view holds both shafts'
+    speeds and a view of the phase difference follows it.
+    """
+    if independent_shafts:
+        shafts = [rrb.TimeSeriesView(origin='plots/shaft',
+                                     name='shaft 1, shaft 2 speed, setpoint (rad/s)'),
+                  rrb.TimeSeriesView(origin='plots/phase',
+                                     name='phase difference phi_1 - phi_2 (deg)')]
+    else:
+        shafts = [rrb.TimeSeriesView(origin='plots/shaft', name='shaft speed, setpoint (rad/s)')]
     return rrb.Blueprint(
         rrb.Horizontal(
             rrb.Spatial3DView(origin='world', name='separator (motion magnified)'),
@@ -224,7 +305,7 @@ def blueprint(spectrum_name: str) -> rrb.Blueprint:
                 rrb.TimeSeriesView(
                     origin='plots/coordinates', name='frame psi, theta, phi (rad)',
                     contents=[f'plots/coordinates/{c}' for c in ('psi', 'theta', 'phi')]),
-                rrb.TimeSeriesView(origin='plots/shaft', name='shaft speed, setpoint (rad/s)'),
+                *shafts,
                 rrb.TimeSeriesView(origin='plots/motor', name='motor torque (N m)'),
                 rrb.BarChartView(origin='spectrum', name=spectrum_name),
             ),
@@ -259,6 +340,9 @@ class SeparatorScene:
     scene_period : float
         Seconds of simulation time between two drawings of the 3D scene (>= 0; 0 draws
         every sample).
+    derived_period : float
+        Seconds of simulation time between two values of the derived series: the stroke
+        arrow, the phase difference and shaft 2's speed (> 0).
     blueprint_file : str or Path, optional
         Blueprint file (``.rbl``) kept up to date with the layout, for a recording cut into
         segments: the recording then gets the blueprint once, at the start, and
@@ -269,16 +353,16 @@ class SeparatorScene:
     -----
     rerun-sdk 0.41 keeps about 600 KiB and two threads of every blueprint it builds
     (``send_blueprint``, ``Blueprint.save``: each a new blueprint stream that is never
-    freed). The scene builds one only when the layout changes (the spectrum view's name);
-    with ``blueprint_file``, one per distinct layout (at most one per name of
-    :func:`spectrum_view_name`, 13), however long it runs.
+    freed). The scene builds one only when the layout changes (the spectrum view's name, the
+    shafts found independent); with ``blueprint_file``, one per distinct layout (at most two
+    per name of :func:`spectrum_view_name`, 26), however long it runs.
     """
 
     def __init__(self, recording: rr.RecordingStream, params: Params, *, motion_scale: float = 20.0,
                  trail_length: int = 60, spectrum_coordinate: str = 'auto',
                  spectrum_window: float = 2.0, spectrum_period: float = 0.5,
                  batch_period: float = 0.25, scene_period: float = 0.02,
-                 blueprint_file: str | os.PathLike[str] | None = None) -> None:
+                 derived_period: float = 0.1, blueprint_file: str | os.PathLike[str] | None = None) -> None:
         if not motion_scale > 0:
             raise ValueError(f'motion_scale: must be > 0 (got {motion_scale})')
         if not trail_length >= 1:
@@ -289,6 +373,8 @@ class SeparatorScene:
         if not (batch_period >= 0 and scene_period >= 0):
             raise ValueError('batch_period, scene_period: must be >= 0 s '
                              f'(got {batch_period}, {scene_period})')
+        if not derived_period > 0:
+            raise ValueError(f'derived_period: must be > 0 s (got {derived_period})')
         self.recording = recording
         self.params = params
         self.motion_scale = float(motion_scale)
@@ -307,6 +393,14 @@ class SeparatorScene:
         self._rest_points: np.ndarray | None = None
         self._batch_period_ns = int(batch_period * 1e9)
         self._scene_period_ns = int(scene_period * 1e9)
+        self._derived_period_ns = int(derived_period * 1e9)
+        # Whether the shafts turn independently (a phase difference seen), the latest shaft 1
+        # speed (rad/s; None: none yet), and the sums over the derived period of the phase
+        # difference's cosine and sine and of shaft 2's speed, and their count.
+        self.independent_shafts = False
+        self._speed: float | None = None
+        self._phase_sums = [0.0, 0.0, 0.0]
+        self._phase_count = 0
         # Entity -> (times in ns, rows) not sent yet; the oldest time buffered (None: empty).
         self._pending: dict[str, tuple[list[int], list[Any]]] = {}
         self._batch_start_ns: int | None = None
@@ -316,10 +410,10 @@ class SeparatorScene:
         self.last_time_ns = 0
         self.shown = 0
         self.blueprint_file = None if blueprint_file is None else Path(blueprint_file)
-        # Name of the spectrum view in the layout sent last (None: none sent yet), and the
-        # .rbl contents of each layout built (spectrum view name -> bytes).
-        self._layout_name: str | None = None
-        self._saved_layouts: dict[str, bytes] = {}
+        # The layout sent last, (spectrum view name, independent shafts) (None: none sent
+        # yet), and the .rbl contents of each layout built.
+        self._layout: tuple[str, bool] | None = None
+        self._saved_layouts: dict[tuple[str, bool], bytes] = {}
         recording.set_log_time_enabled(False)
         recording.set_log_tick_enabled(False)
         self.set_spectrum_coordinate(spectrum_coordinate)
@@ -340,28 +434,30 @@ class SeparatorScene:
         return None if self.shown_index is None else FRAME_COORDINATES[self.shown_index]
 
     def _send_blueprint(self) -> None:
-        """Lay the views out again if the spectrum view's name changed (see the Notes)."""
-        name = spectrum_view_name(self.shown_coordinate, self.spectrum_coordinate == 'auto')
-        if name == self._layout_name:
+        """Lay the views out again if the layout changed (see the Notes)."""
+        layout = (spectrum_view_name(self.shown_coordinate, self.spectrum_coordinate == 'auto'),
+                  self.independent_shafts)
+        if layout == self._layout:
             return
-        first = self._layout_name is None
-        self._layout_name = name
+        first = self._layout is None
+        self._layout = layout
         if first or self.blueprint_file is None:
-            self.recording.send_blueprint(blueprint(name))
+            self.recording.send_blueprint(blueprint(*layout))
         if self.blueprint_file is not None:
-            self._save_blueprint(name, self.blueprint_file)
+            self._save_blueprint(layout, self.blueprint_file)
 
-    def _save_blueprint(self, name: str, path: Path) -> None:
-        """Replace the ``.rbl`` at ``path`` (:attr:`blueprint_file`) with the layout of
-        spectrum view ``name``."""
+    def _save_blueprint(self, layout: tuple[str, bool], path: Path) -> None:
+        """Replace the ``.rbl`` at ``path`` (:attr:`blueprint_file`) with ``layout``
+        (:func:`blueprint`'s arguments)."""
         partial = path.with_name(path.name + '.partial')
-        contents = self._saved_layouts.get(name)
+        contents = self._saved_layouts.get(layout)
         if contents is None:
             open_recording_file(partial, 'wb').close()  # 0644, as the .rrd files
             # A RecordingStream always has an application id (its constructor requires one).
-            blueprint(name).save(rr.get_application_id(recording=self.recording),  # type: ignore[arg-type]
-                                 partial)
-            self._saved_layouts[name] = partial.read_bytes()
+            blueprint(*layout).save(
+                rr.get_application_id(recording=self.recording),  # type: ignore[arg-type]
+                partial)
+            self._saved_layouts[layout] = partial.read_bytes()
         else:
             with open_recording_file(partial, 'wb') as stream:
                 stream.write(contents)
@@ -378,6 +474,8 @@ class SeparatorScene:
         self._log_static_geometry()
         for entity, sensor in self._figure_series.items():
             self._log_series_name(entity, sensor)
+        if self.independent_shafts:
+            self._log_shaft_series_names()
         if self._springs is not None:
             self._add(SPRINGS, self.last_time_ns, self._springs)
 
@@ -394,6 +492,8 @@ class SeparatorScene:
                 radii=[0.025], colors=[[200, 40, 40]]), static=True)
         self.recording.log('world/frame/force', rr.Arrows3D.from_fields(
             origins=[[0.0, 0.0, 0.0]], colors=[[220, 30, 160]]), static=True)
+        self.recording.log(STROKE, rr.Arrows3D.from_fields(
+            colors=[STROKE_COLOR], radii=[0.006], show_labels=True), static=True)
         self.recording.log('world/sifting/points', rr.Points3D.from_fields(
             radii=[0.012], colors=[[250, 220, 40]]), static=True)
         self.recording.log('world/sifting/trails', rr.Points3D.from_fields(radii=[0.004]),
@@ -417,12 +517,14 @@ class SeparatorScene:
         times.append(nanoseconds)
         rows.append(row)
 
-    def _draw_due(self, kind: str, nanoseconds: int) -> bool:
-        """Whether the 3D scene of ``kind`` is drawn at this sample (every ``scene_period``)."""
+    def _draw_due(self, kind: str, nanoseconds: int, period_ns: int | None = None) -> bool:
+        """Whether ``kind`` is drawn at this sample: every ``period_ns`` (default
+        ``scene_period``; a time that went back starts again)."""
+        period_ns = self._scene_period_ns if period_ns is None else period_ns
         due = self._next_draw_ns.get(kind)
-        if due is not None and due - self._scene_period_ns <= nanoseconds < due:
+        if due is not None and due - period_ns <= nanoseconds < due:
             return False
-        self._next_draw_ns[kind] = nanoseconds + self._scene_period_ns
+        self._next_draw_ns[kind] = nanoseconds + period_ns
         return True
 
     def _sample_done(self, nanoseconds: int) -> None:
@@ -463,29 +565,92 @@ class SeparatorScene:
         for name, value in zip(FRAME_COORDINATES, coordinates.tolist(), strict=True):
             self._add(f'plots/coordinates/{name}', nanoseconds, value)
         self._add_spectrum_sample(nanoseconds, coordinates)
+        if self._draw_due('stroke', nanoseconds, self._derived_period_ns):
+            self._add_stroke(nanoseconds)
         self._sample_done(nanoseconds)
 
+    def _add_stroke(self, nanoseconds: int) -> None:
+        """The stroke arrow from the frame centre's last revolutions (the spectrum's history)."""
+        if self._speed is None or not abs(self._speed) > 0:
+            return
+        start = nanoseconds - STROKE_REVOLUTIONS * 2e9 * np.pi / abs(self._speed)
+        tail = []
+        for sample in reversed(self._history):
+            tail.append(sample)
+            if sample[0] <= start:
+                break
+        tail.reverse()
+        coordinates = np.array([c for _, c in tail])
+        metrics = stroke_direction([t for t, _ in tail], coordinates[:, :2], self._speed)
+        if metrics is None or not np.isfinite(metrics.direction_deg):
+            return
+        stroke = 2.0 * metrics.amplitude_m
+        centre = self.motion_scale * vector_to_ros(coordinates[:, :3].mean(axis=0))
+        self._add(STROKE, nanoseconds, (
+            centre + vector_to_ros([-(FRAME_HALF_HEIGHT + STROKE_ARROW_LIFT), 0.0, 0.0]),
+            STROKE_ARROW_SCALE * stroke * vector_to_ros(metrics.direction),
+            # abs: round-off puts an angle of 0 at -1e-17 (its range is [0, 90]).
+            f'working angle {abs(metrics.direction_deg):.1f}°, stroke {1e3 * stroke:.2f} mm'))
+
     def on_joint_states(self, message: Any) -> None:
-        """``shafts/joint_states``: eccentric masses, force direction, speed and torque."""
+        """``shafts/joint_states``: eccentric masses, force direction, speed and torque.
+
+        Each shaft in its own sense (:func:`vibsep_ros.interface.conversions.shaft_joint_values`):
+        ``position = [phi_1, -phi_2]``, so ``phi_1 - phi_2 = position[0] + position[1]``
+        (exactly 0 for the geared drive, or with one shaft only).
+        """
         nanoseconds = stamp_ns(message.header)
         self.last_time_ns = nanoseconds
         angle, speed = float(message.position[0]), float(message.velocity[0])
+        both = len(message.position) > 1 and len(message.velocity) > 1
+        # phi_2 and its rate: shaft 2 turns at -phi_2.
+        angle_2 = -float(message.position[1]) if both else angle
+        speed_2 = -float(message.velocity[1]) if both else speed
+        self._speed = speed
+        delta = wrap(angle - angle_2)
+        if not self.independent_shafts and abs(delta) > INDEPENDENT_SHAFTS_RAD:
+            self.independent_shafts = True
+            self._log_shaft_series_names()
+            self._send_blueprint()
         if self._draw_due('joints', nanoseconds):
             p = self.params
             force = np.zeros(3)
-            for index, (mount, sign) in enumerate(((p.r_O21, 1.0), (p.r_O22, -1.0)), 1):
-                phase = p.beta + sign * angle
-                # Rz(beta) Rz(+-phi_d) (0, y_d, 0): the mass direction in the frame (paper axes).
+            for index, (mount, phase, rate) in enumerate(
+                    ((p.r_O21, p.beta + angle, speed), (p.r_O22, p.beta - angle_2, speed_2)), 1):
+                # Rz(beta) Rz(phi_1) (0, y_d, 0), Rz(beta) Rz(-phi_2) (0, y_d, 0): the mass
+                # direction in the frame (paper axes).
                 direction = np.array([-np.sin(phase), np.cos(phase), 0.0])
-                force += p.M_d * p.y_d * speed ** 2 * direction
+                force += p.M_d * p.y_d * rate ** 2 * direction
                 self._add(f'world/frame/shaft_{index}/mass', nanoseconds, vector_to_ros(
                     np.asarray(mount) + MASS_MARKER_RADIUS * direction))
-            peak = 2.0 * p.M_d * p.y_d * max(speed ** 2, 1e-12)
+            peak = p.M_d * p.y_d * max(speed ** 2 + speed_2 ** 2, 1e-12)
             self._add('world/frame/force', nanoseconds, 0.3 * vector_to_ros(force) / peak)
         self._add('plots/shaft/speed', nanoseconds, speed)
         if len(message.effort):
             self._add('plots/motor/torque', nanoseconds, float(message.effort[0]))
+        if self.independent_shafts:
+            self._add_phase_sample(nanoseconds, delta, speed_2)
         self._sample_done(nanoseconds)
+
+    def _add_phase_sample(self, nanoseconds: int, delta: float, speed_2: float) -> None:
+        """Gather the phase difference (rad) and shaft 2's speed; log their means every
+        ``derived_period`` (the circular mean of the phase, in degrees)."""
+        sums = self._phase_sums
+        sums[0] += math.cos(delta)
+        sums[1] += math.sin(delta)
+        sums[2] += speed_2
+        self._phase_count += 1
+        if self._draw_due('phase', nanoseconds, self._derived_period_ns):
+            self._add(PHASE_DIFFERENCE, nanoseconds,
+                      math.degrees(wrap(math.atan2(sums[1], sums[0]))))
+            self._add(SPEED_2, nanoseconds, sums[2] / self._phase_count)
+            self._phase_sums = [0.0, 0.0, 0.0]
+            self._phase_count = 0
+
+    def _log_shaft_series_names(self) -> None:
+        for entity, name in (('plots/shaft/speed', 'shaft 1'), (SPEED_2, 'shaft 2'),
+                             (PHASE_DIFFERENCE, 'phi_1 - phi_2 (deg)')):
+            self.recording.log(entity, rr.SeriesLines(names=name), static=True)
 
     def on_setpoint(self, message: Any) -> None:
         """``motor/setpoint`` (std_msgs/Float64, no stamp): logged at the latest sim time."""
@@ -626,6 +791,10 @@ def _columns(entity: str, rows: list[Any]) -> Any:
                                       rotation_axis_angle=[r[1] for r in rows])
     if entity == 'world/frame/force':
         return rr.Arrows3D.columns(vectors=np.array(rows))
+    if entity == STROKE:
+        return rr.Arrows3D.columns(origins=np.array([r[0] for r in rows]),
+                                   vectors=np.array([r[1] for r in rows]),
+                                   labels=[r[2] for r in rows])
     if entity == 'world/sifting/points':
         return rr.Points3D.columns(positions=np.concatenate(rows)).partition(
             [len(r) for r in rows])
