@@ -25,8 +25,18 @@ FRAME_TWIST = 'frame/twist'
 JOINT_STATES = 'shafts/joint_states'
 SIFTING_POINTS = 'sifting/points'
 SIFTING_MARKERS = 'sifting/markers'
+# Speed commands (std_msgs/Float64, rad/s): both motors at once, or one motor of the
+# self-synchronised drive (motor 1 is the geared drive's only motor).
 SPEED_CMD = 'motor/speed_cmd'
+SPEED_CMD_1 = 'motor/speed_cmd_1'
+SPEED_CMD_2 = 'motor/speed_cmd_2'
+# No-load speeds the drive applies (latched): motor 1's (the geared drive's), motor 2's.
 SETPOINT = 'motor/setpoint'
+SETPOINT_2 = 'motor/setpoint_2'
+# Whether each motor is powered (std_msgs/Bool, latched): the drive's enable and the motor's own,
+# as the drive applies them; a switched-off motor gives no torque.
+MOTOR_ENABLED_1 = 'motor/enabled_1'
+MOTOR_ENABLED_2 = 'motor/enabled_2'
 # The speed command the drive accepted last (latched): a restarted drive is given it back.
 SPEED_CMD_IN_FORCE = 'motor/speed_cmd_in_force'
 CLOCK = '/clock'
@@ -47,12 +57,22 @@ MONITOR_HEALTH = 'monitor/health'
 RESET_SERVICE = 'simulator/reset'
 PAUSE_SERVICE = 'simulator/pause'
 STEP_SERVICE = 'simulator/step'
+# The drive's switches (std_srvs/SetBool, true on, false off): the whole drive (a coast-down),
+# and each motor alone (a tripped motor).
+ENABLE_SERVICE = 'motor/enable'
+ENABLE_1_SERVICE = 'motor/enable_1'
+ENABLE_2_SERVICE = 'motor/enable_2'
 
 # Frames.
 WORLD_FRAME = 'vibsep/world'
 FRAME_LINK = 'vibsep/frame'
 SENSOR_FRAME = 'vibsep/{name}'
 SHAFT_JOINTS = ('shaft_1', 'shaft_2')
+#: Per motor (1, 2): its speed command, setpoint and enabled-state topics and its switch.
+MOTOR_SPEED_CMDS = (SPEED_CMD_1, SPEED_CMD_2)
+MOTOR_SETPOINTS = (SETPOINT, SETPOINT_2)
+MOTOR_ENABLED = (MOTOR_ENABLED_1, MOTOR_ENABLED_2)
+MOTOR_ENABLE_SERVICES = (ENABLE_1_SERVICE, ENABLE_2_SERVICE)
 
 
 def resolve(namespace: str, name: str) -> str:

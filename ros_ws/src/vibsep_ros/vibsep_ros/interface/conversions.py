@@ -151,11 +151,13 @@ def frame_angular_velocity(variant: str, state: ArrayLike) -> NDArray[np.float64
     Parameters
     ----------
     variant : {'exact', 'paper'}
-    state : array_like, shape (..., 14)
-        Simulator states ``(q, q_dot)``.
+    state : array_like, shape (..., 14) or (..., 16)
+        Simulator states ``(q, q_dot)`` of the geared (7 coordinates) or the
+        self-synchronised drive (8): the frame's angle rates follow its six coordinates.
     """
     state = np.asarray(state, dtype=float)
-    rates = state[..., 10:13]
+    n_coordinates = state.shape[-1] // 2
+    rates = state[..., n_coordinates + 3:n_coordinates + 6]
     if variant == 'paper':
         return rates.copy()
     psi, theta = state[..., 3], state[..., 4]
@@ -166,29 +168,36 @@ def frame_angular_velocity(variant: str, state: ArrayLike) -> NDArray[np.float64
                      theta_d * sin_psi + phi_d * cos_psi * cos_theta], axis=-1)
 
 
-def shaft_joint_values(angle: float, speed: float,
-                       torque: float) -> tuple[list[float], list[float], list[float]]:
-    """Per-shaft values of the shared shaft coordinate ``phi_d``.
+def shaft_joint_values(angle: float, speed: float, torque: float, angle_2: float | None = None,
+                       speed_2: float | None = None,
+                       torque_2: float | None = None) -> tuple[list[float], list[float], list[float]]:
+    """Per-shaft joint values, each shaft in its own sense of rotation.
 
-    The spur gearing makes shaft 2 turn opposite to shaft 1 (``phi_d = phi_d1 = -phi_d2``,
-    Eq. 10), so angle, speed and the motor torque on ``phi_d`` are reported in each shaft's
-    own sense of rotation, in the order of :data:`SHAFT_JOINTS`.
+    Geared drive (``angle_2`` etc. omitted): the spur gearing makes shaft 2 turn opposite to
+    shaft 1 (``phi_d = phi_d1 = -phi_d2``, Eq. 10), so angle, speed and the motor torque on
+    ``phi_d`` are reported for shaft 2 with the opposite sign. Self-synchronised drive: each
+    shaft has its coordinate (``phi_1``; ``phi_2``, about which shaft 2 turns at ``-phi_2``) and
+    its motor, and is reported the same way: ``[phi_1, -phi_2]``, ``[phi_1_dot, -phi_2_dot]``,
+    ``[T_1, -T_2]``. In both, the phase difference ``phi_1 - phi_2`` is ``position[0] +
+    position[1]`` (0 for the geared drive). Order of :data:`SHAFT_JOINTS`.
 
     Parameters
     ----------
-    angle : float
-        ``phi_d`` (rad).
-    speed : float
-        ``phi_d`` rate (rad/s).
-    torque : float
-        Motor torque on ``phi_d`` (N m).
+    angle, speed, torque : float
+        ``phi_d`` or ``phi_1`` (rad), its rate (rad/s), the motor torque on it (N m).
+    angle_2, speed_2, torque_2 : float, optional
+        ``phi_2`` (rad), its rate (rad/s), motor 2's torque on it (N m): all three or none.
 
     Returns
     -------
     tuple of three lists of two floats
         positions, velocities, efforts.
     """
-    return [angle, -angle], [speed, -speed], [torque, -torque]
+    if angle_2 is None or speed_2 is None or torque_2 is None:
+        if not (angle_2 is None and speed_2 is None and torque_2 is None):
+            raise TypeError('angle_2, speed_2, torque_2: give all three (self-synchronised) or none')
+        angle_2, speed_2, torque_2 = angle, speed, torque
+    return [angle, -angle_2], [speed, -speed_2], [torque, -torque_2]
 
 
 def stamp_from_ns(nanoseconds: int) -> Time:

@@ -9,7 +9,7 @@ from geometry_msgs.msg import PoseArray, PoseStamped, TwistStamped  # type: igno
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock  # type: ignore[import-untyped]
 from sensor_msgs.msg import Imu, JointState  # type: ignore[import-untyped]
-from std_msgs.msg import Float64  # type: ignore[import-untyped]
+from std_msgs.msg import Bool, Float64  # type: ignore[import-untyped]
 from visualization_msgs.msg import MarkerArray  # type: ignore[import-untyped]
 
 from vibsep_ros.interface import (
@@ -22,11 +22,16 @@ from vibsep_ros.interface import (
     MONITOR_DEVIATION,
     MONITOR_METRICS,
     MONITOR_TWIN_METRICS,
+    MOTOR_ENABLED_1,
+    MOTOR_ENABLED_2,
     SENSOR_TOPIC,
     SETPOINT,
+    SETPOINT_2,
     SIFTING_MARKERS,
     SIFTING_POINTS,
     SPEED_CMD,
+    SPEED_CMD_1,
+    SPEED_CMD_2,
     SPEED_CMD_IN_FORCE,
 )
 
@@ -49,6 +54,10 @@ COMMAND_QOS = _keep_last(10)
 # writer's history then reaches them as one message).
 SETPOINT_QOS = _keep_last(250, durability=DurabilityPolicy.TRANSIENT_LOCAL)
 LATEST_SETPOINT_QOS = _keep_last(1, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+# A motor's enabled state is latched like its setpoint: a simulator started later, or a
+# recorder, gets the state in force; it changes only when a motor is switched.
+ENABLED_QOS = _keep_last(10, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+LATEST_ENABLED_QOS = _keep_last(1, durability=DurabilityPolicy.TRANSIENT_LOCAL)
 # As rclcpp's ClockQoS and rclpy's TimeSource subscription: best effort, newest only.
 CLOCK_QOS = _keep_last(1, reliability=ReliabilityPolicy.BEST_EFFORT)
 DIAGNOSTICS_QOS = _keep_last(10)
@@ -67,6 +76,11 @@ TOPICS = {
     SPEED_CMD: (Float64, COMMAND_QOS),
     SETPOINT: (Float64, SETPOINT_QOS),
     SPEED_CMD_IN_FORCE: (Float64, SETPOINT_QOS),
+    SPEED_CMD_1: (Float64, COMMAND_QOS),
+    SPEED_CMD_2: (Float64, COMMAND_QOS),
+    SETPOINT_2: (Float64, SETPOINT_QOS),
+    MOTOR_ENABLED_1: (Bool, ENABLED_QOS),
+    MOTOR_ENABLED_2: (Bool, ENABLED_QOS),
     CLOCK: (Clock, CLOCK_QOS),
     DIAGNOSTICS: (DiagnosticArray, DIAGNOSTICS_QOS),
 }

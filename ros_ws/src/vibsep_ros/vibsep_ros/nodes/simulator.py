@@ -13,6 +13,7 @@ messages filled in place, and the per-state geometry computed for the states of 
 (closed-form quaternions, no matrix decomposition per sample).
 """
 
+import functools
 import math
 import time
 from collections import deque
@@ -40,13 +41,21 @@ from rclpy.qos import ReliabilityPolicy
 from rclpy.timer import Timer
 from rosgraph_msgs.msg import Clock as ClockMsg  # type: ignore[import-untyped]  # rosidl-generated
 from sensor_msgs.msg import Imu, JointState  # type: ignore[import-untyped]  # rosidl-generated
-from std_msgs.msg import ColorRGBA, Float64  # type: ignore[import-untyped]  # rosidl-generated
+from std_msgs.msg import Bool, ColorRGBA, Float64  # type: ignore[import-untyped]  # rosidl-generated
 from std_srvs.srv import SetBool, Trigger  # type: ignore[import-untyped]  # rosidl-generated
 from visualization_msgs.msg import Marker, MarkerArray  # type: ignore[import-untyped]  # rosidl-generated
 
 from vibsep_core.integrate import DivergenceError, FixedStepSimulator
-from vibsep_core.model import VARIANTS, body_points, default_sifting_grid
-from vibsep_core.params import PARAM_KEYS, VECTOR_KEYS, ParameterError, Params, load_params, rule_text
+from vibsep_core.model import SYNC_STATE_SIZE, VARIANTS, body_points, default_sifting_grid
+from vibsep_core.params import (
+    CHOICE_KEYS,
+    PARAM_KEYS,
+    VECTOR_KEYS,
+    ParameterError,
+    Params,
+    load_params,
+    rule_text,
+)
 from vibsep_core.sensors import MAX_RATE_HZ, LiveSensors, SensorSet, corner_positions
 from vibsep_ros import interface
 from vibsep_ros.common.cdr import PatchedMessage
@@ -107,9 +116,19 @@ PARAMETERS = (
 )
 
 
+#: Every ``model.<key>`` of the machine: the numbers, then the names (``drive``, ``motor_model``).
+MODEL_PARAMETER_KEYS = (*PARAM_KEYS, *CHOICE_KEYS)
+_CHOICE_DESCRIPTIONS = {
+    'drive': 'Drive of the machine: geared (one motor, 7 coordinates) or self_synchronised (a '
+             'motor per shaft, no gear, 8 coordinates). A change at run time goes on from rest '
+             'at static equilibrium, the clock running on.',
+    'motor_model': 'Torque-speed law of the motors: linear (Eq. 23) or induction (Kloss curve).',
+}
+
+
 def model_parameters(base: Params) -> tuple[ParameterSpec, ...]:
     """One ``model.<key>`` parameter per model parameter, its default from ``base``."""
-    return tuple(
+    numbers = tuple(
         ParameterSpec(MODEL_PREFIX + key,
                       list(getattr(base, key)) if key in VECTOR_KEYS else getattr(base, key),
                       f'Model parameter {key} (the paper\'s symbol), SI units.',
@@ -117,6 +136,10 @@ def model_parameters(base: Params) -> tuple[ParameterSpec, ...]:
                       type_=ParameterType.PARAMETER_DOUBLE_ARRAY if key in VECTOR_KEYS
                       else ParameterType.PARAMETER_DOUBLE)
         for key in PARAM_KEYS)
+    names = tuple(ParameterSpec(MODEL_PREFIX + key, getattr(base, key), _CHOICE_DESCRIPTIONS[key],
+                                constraints=rule_text(key), type_=ParameterType.PARAMETER_STRING)
+                  for key in CHOICE_KEYS)
+    return numbers + names
 
 
 def sensor_parameters(model_params: Params) -> tuple[ParameterSpec, ...]:
@@ -198,7 +221,7 @@ class SimulatorNode(Node):
         # Pace from the first tick: the time until spinning starts is not lag to catch up.
         self._pacer.unanchor()
         self.get_logger().info(
-            f'simulating the {self._sim.variant} model, dt {self._sim.dt:g} s, '
+            f'simulating the {self._sim.variant} model, {self._sim.params.drive} drive, dt {self._sim.dt:g} s, '
             f'real-time factor {self._pacer.real_time_factor:g}, '
             f'state at {1.0 / self._publish_period_s():g} Hz, '
             + (f'{len(self._sensor_set.names)} IMUs at {self._sensor_set.rate:g} Hz'
@@ -210,7 +233,7 @@ class SimulatorNode(Node):
         declare_parameters(self, model_parameters(base))
         # Overrides from the command line or a ROS parameter file are validated like changes.
         model_params = base.replace(**self._model_changes(
-            [self.get_parameter(MODEL_PREFIX + key) for key in PARAM_KEYS]))
+            [self.get_parameter(MODEL_PREFIX + key) for key in MODEL_PARAMETER_KEYS]))
         variant = self.get_parameter('variant').value
         if variant not in VARIANTS:
             raise ParameterError('variant', f'must be one of {", ".join(VARIANTS)} (got {variant!r})')
@@ -244,13 +267,18 @@ class SimulatorNode(Node):
         self._clock_bytes = PatchedMessage(self._clock_msg, [], stamp='clock')
         # The markers' bytes by the trails' (points, samples), each made when first needed.
         self._marker_bytes: dict[tuple[int, int], PatchedMessage] = {}
-        # (step, state copy, torque) of the instants passed this tick
-        self._state_batch: list[tuple[int, np.ndarray, float]] = []
+        # (step, state copy, motor 1's torque, motor 2's) of the instants passed this tick
+        self._state_batch: list[tuple[int, np.ndarray, float, float]] = []
         # (publisher, bytes, topic) of the IMU samples read this tick, published with the states
         self._sensor_batch: list[tuple[Publisher, bytes, str]] = []
 
     def _init_run_state(self) -> None:
         self._setpoint = 0.0
+        # Motor 2's setpoint from the drive; None until it sends one: both motors on one supply.
+        self._setpoint_2: float | None = None
+        # Whether the drive has each motor switched on (motor_enabled of the core applies the
+        # second to the self-synchronised drive only).
+        self._motors_on = [True, True]
         self._paused = False
         self._published = {name: 0 for name in (
             interface.FRAME_POSE, interface.FRAME_TWIST, interface.JOINT_STATES,
@@ -283,6 +311,12 @@ class SimulatorNode(Node):
         self._diag_pub = publisher(interface.DIAGNOSTICS)
         self._setpoint_sub = self.create_subscription(
             Float64, interface.SETPOINT, self._on_setpoint, profiles.LATEST_SETPOINT_QOS)
+        self._setpoint_2_sub = self.create_subscription(
+            Float64, interface.SETPOINT_2, self._on_setpoint_2, profiles.LATEST_SETPOINT_QOS)
+        self._enabled_subs = [
+            self.create_subscription(Bool, topic, functools.partial(self._on_motor_enabled, motor),
+                                     profiles.LATEST_ENABLED_QOS)
+            for motor, topic in enumerate(interface.MOTOR_ENABLED, start=1)]
         self._reset_srv = self.create_service(Trigger, interface.RESET_SERVICE, self._on_reset)
         self._pause_srv = self.create_service(SetBool, interface.PAUSE_SERVICE, self._on_pause)
         self._step_srv = self.create_service(Trigger, interface.STEP_SERVICE, self._on_step)
@@ -355,8 +389,7 @@ class SimulatorNode(Node):
             if not self._reverting:
                 self._rollback = (self._sim.params, self._pending_rollback, self._sim.state.copy())
             self._sim.set_params(self._pending_params)
-            if self._live_sensors is not None:
-                self._live_sensors.set_params(self._pending_params)
+            self._apply_motors_on()
         if any(p.name in SENSOR_FIELDS or p.name == 'sensors_enabled' for p in parameters):
             self._sensor_set = self._pending_sensors
             self._apply_sensors()
@@ -401,8 +434,9 @@ class SimulatorNode(Node):
         if sensors is None:
             return
         self._live_sensors = LiveSensors(sensors, self._sim.variant, self._sim.params)
+        self._live_sensors.set_params(self._sim.params, self._sim.motor_enabled)
         # The first reading loads the compiled kernels: now, rather than stalling a tick.
-        self._live_sensors.read(self._sim.state, self._setpoint)
+        self._live_sensors.read(self._sim.state, self._sim.setpoint, setpoint_2=self._sim.setpoint_2)
         self._steps_per_sample = sensors.steps_per_sample(self._sim.dt)
         for name in sensors.names:
             message = Imu()
@@ -453,7 +487,7 @@ class SimulatorNode(Node):
                 n = min(n, per_sample - step % per_sample)
             started = time.perf_counter()
             try:
-                sim.advance(n, self._setpoint)
+                sim.advance(n, self._setpoint, self._setpoint_2)
             except DivergenceError as error:
                 self._recover_from(error)
                 break
@@ -500,7 +534,8 @@ class SimulatorNode(Node):
 
     def _record_state(self) -> None:
         """Keep the state at this state instant for the batch published at the end of the tick."""
-        self._state_batch.append((self._sim.step_count, self._sim.state.copy(), self._sim.torque))
+        self._state_batch.append((self._sim.step_count, self._sim.state.copy(), self._sim.torque,
+                                  self._sim.torque_2))
 
     def _publish_states(self) -> None:
         """Publish the IMU samples read this tick, then the recorded state instants in order,
@@ -519,13 +554,14 @@ class SimulatorNode(Node):
         if not batch:
             return
         variant = self._sim.variant
-        states = np.array([state for _, state, _ in batch])  # (n, 14)
+        states = np.array([state for _, state, _, _ in batch])  # (n, 14), or (n, 16) ungeared
+        n_coordinates = states.shape[1] // 2  # 7 geared, 8 self-synchronised
         positions = conversions.vector_to_ros(states[:, 0:3]).tolist()
         quaternions = frame_quaternions(variant, states[:, 3:6]).tolist()
-        velocities = conversions.vector_to_ros(states[:, 7:10]).tolist()
+        velocities = conversions.vector_to_ros(states[:, n_coordinates:n_coordinates + 3]).tolist()
         rates = conversions.vector_to_ros(frame_angular_velocity(variant, states)).tolist()
-        points = conversions.vector_to_ros(body_points(variant, states[:, :7], self._sifting_local))
-        for index, (step, state, torque) in enumerate(batch):
+        points = conversions.vector_to_ros(body_points(variant, states[:, :6], self._sifting_local))
+        for index, (step, state, torque, torque_2) in enumerate(batch):
             stamp_ns = round(step * self._sim.dt * 1e9)
             sec, nanosec = divmod(stamp_ns, 1_000_000_000)
             quaternion = quaternions[index]
@@ -533,8 +569,7 @@ class SimulatorNode(Node):
                 sec, nanosec, positions[index] + quaternion))
             self._publish(self._twist_pub, interface.FRAME_TWIST, self._twist_bytes.fill(
                 sec, nanosec, velocities[index] + rates[index]))
-            position, velocity, effort = conversions.shaft_joint_values(
-                float(state[6]), float(state[13]), torque)
+            position, velocity, effort = self._joint_values(state, torque, torque_2)
             self._publish(self._joint_pub, interface.JOINT_STATES, self._joint_bytes.fill(
                 sec, nanosec, [*position, *velocity, *effort]))
             # Every sifting point carries the frame's orientation.
@@ -552,10 +587,29 @@ class SimulatorNode(Node):
             if step % self._steps_per_marker == 0:
                 self._publish_markers(stamp_ns)
 
+    @staticmethod
+    def _joint_values(state: np.ndarray, torque: float,
+                      torque_2: float) -> tuple[list[float], list[float], list[float]]:
+        """``shafts/joint_states`` values of a state (14,) or (16,) and its motor torques, N m."""
+        if state.size == SYNC_STATE_SIZE:
+            return conversions.shaft_joint_values(float(state[6]), float(state[14]), torque,
+                                                  float(state[7]), float(state[15]), torque_2)
+        return conversions.shaft_joint_values(float(state[6]), float(state[13]), torque)
+
+    def _shaft_speeds(self) -> tuple[float, float]:
+        """Speeds of the shaft coordinates (phi_d, or phi_1 and phi_2), rad/s; (phi_d, phi_d) geared."""
+        state = self._sim.state
+        shaft = state.size // 2 + 6
+        return float(state[shaft]), float(state[shaft + 1] if self._sim.self_synchronised else state[shaft])
+
+    def _motor_count(self) -> int:
+        return 2 if self._sim.self_synchronised else 1
+
     def _publish_sensors(self, sensors: LiveSensors, sample: int) -> None:
         """Read every IMU at the current state, sample number ``sample``, for the tick's burst
         (:meth:`_publish_states`)."""
-        accelerations, rates = sensors.read(self._sim.state, self._setpoint, sample)
+        accelerations, rates = sensors.read(self._sim.state, self._sim.setpoint, sample,
+                                            setpoint_2=self._sim.setpoint_2)
         sec, nanosec = divmod(self._sim_time_ns(), 1_000_000_000)
         for (name, (publisher, message)), acceleration, rate in zip(
                 self._sensor_pubs.items(), accelerations.tolist(), rates.tolist(), strict=True):
@@ -626,11 +680,16 @@ class SimulatorNode(Node):
             'late_ticks': str(self._pacer.late_ticks),
             'overruns': str(self._pacer.overruns),
             'divergences': str(self._divergences),
+            'drive': self._sim.params.drive,
             'setpoint_rad_s': f'{self._setpoint:.6g}',
-            'shaft_speed_rad_s': f'{self._sim.state[13]:.6g}',
+            'shaft_speed_rad_s': f'{self._shaft_speeds()[0]:.6g}',
+            'motor_enabled': ', '.join(str(on) for on in self._sim.motor_enabled[:self._motor_count()]),
             'max_angle_deg': f'{math.degrees(float(angles.max())):.4g}',
             'small_angle_ok': str(small_angles),
         }
+        if self._sim.self_synchronised:
+            values.update({'setpoint_2_rad_s': f'{self._sim.setpoint_2:.6g}',
+                           'shaft_2_speed_rad_s': f'{self._shaft_speeds()[1]:.6g}'})
         values.update({interface.published_count_key(name): str(count)
                        for name, count in self._published.items()})
         self._diag_pub.publish(status_array(
@@ -644,6 +703,31 @@ class SimulatorNode(Node):
         else:
             self.get_logger().warn(
                 f'setpoint {message.data!r} rad/s ignored: must be a finite speed >= 0 rad/s')
+
+    def _on_setpoint_2(self, message: Float64) -> None:
+        if math.isfinite(message.data) and message.data >= 0.0:
+            self._setpoint_2 = message.data
+        else:
+            self.get_logger().warn(
+                f'setpoint_2 {message.data!r} rad/s ignored: must be a finite speed >= 0 rad/s')
+
+    def _on_motor_enabled(self, motor: int, message: Bool) -> None:
+        on = bool(message.data)
+        if on == self._motors_on[motor - 1]:
+            return
+        self._motors_on[motor - 1] = on
+        self._apply_motors_on()
+        applies = motor <= self._motor_count()
+        self.get_logger().info(f'motor {motor} switched {"on" if on else "off"} at t = {self._sim.t:.3f} s'
+                               + ('' if applies else ' (the geared drive has motor 1 only: no effect)'))
+
+    def _apply_motors_on(self) -> None:
+        """Give the model the motors' switches (motor 2's to the self-synchronised drive only)."""
+        for motor in range(1, self._motor_count() + 1):
+            if self._sim.motor_enabled[motor - 1] != self._motors_on[motor - 1]:
+                self._sim.set_motor_enabled(motor, self._motors_on[motor - 1])
+        if self._live_sensors is not None:
+            self._live_sensors.set_params(self._sim.params, self._sim.motor_enabled)
 
     def _on_reset(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
         self._sim.reset()
