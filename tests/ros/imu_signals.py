@@ -63,6 +63,21 @@ def joint_message(data, sample):
     return message
 
 
+def exciter_joints(delta_0, slip_rad_s):
+    """Joint states of a self-synchronised pair, ``(data, sample) -> JointState``: shaft 1 as in
+    the run, shaft 2 behind it by ``delta(t) = delta_0 + slip t`` (rad, t in s of the stamps),
+    published as the simulator does, ``[phi_1, -phi_2]`` and ``[phi_1_dot, -phi_2_dot]``."""
+    def message(data, sample):
+        t = data.stamps_ns[sample] * 1e-9
+        phi_1, speed_1 = float(data.shaft_angle[sample]), float(data.shaft_speed[sample])
+        phi_2 = phi_1 - (delta_0 + slip_rad_s * t)
+        result = JointState(name=list(interface.SHAFT_JOINTS))
+        result.header.stamp = conversions.stamp_from_ns(int(data.stamps_ns[sample]))
+        result.position, result.velocity = [phi_1, -phi_2], [speed_1, -(speed_1 - slip_rad_s)]
+        return result
+    return message
+
+
 def expected_figures(data, *, end=None, with_shaft=False, window_s=WINDOW_S):
     """machine_figures of the last window of samples ``[:end]``."""
     stop = len(data.stamps_ns) if end is None else end

@@ -1,6 +1,7 @@
 """``vibsep monitor BAG``: figures from bags written by the project's BagWriter and by rosbags."""
 
 import json
+import math
 import shutil
 import subprocess
 import sys
@@ -9,12 +10,14 @@ from pathlib import Path
 import imu_signals
 import numpy as np
 import pytest
+import yaml
 from numpy.testing import assert_allclose
 from rclpy.serialization import serialize_message
 from rosbags.rosbag2 import StoragePlugin, Writer
 from rosbags.typesys import Stores, get_typestore
 
 from vibsep_core.figures import FIGURE_KEYS
+from vibsep_core.params import DEFAULT_PARAMS_PATH
 from vibsep_ros.analysis.figures import SensorDataError
 from vibsep_ros.bag.sensor_data import read_sensor_recording
 from vibsep_ros.bag.writer import BagWriter
@@ -33,7 +36,9 @@ def _imu_topic(namespace, name):
 
 def write_project_bag(path, data, namespace, *, samples=None, joints=False, joints_until=None):
     """The twin's logger format (vibsep_ros.bag.writer), messages serialized by rclpy; joint
-    states (when ``joints``) at the samples before ``joints_until``."""
+    states (when ``joints``: True the geared shafts of the run, or a function ``(data, k)`` of
+    the message) at the samples before ``joints_until``."""
+    joint_message = joints if callable(joints) else imu_signals.joint_message
     samples = range(len(data.stamps_ns)) if samples is None else samples
     joints_until = len(data.stamps_ns) if joints_until is None else joints_until
     with BagWriter(path, fsync=False) as writer:
@@ -48,7 +53,7 @@ def write_project_bag(path, data, namespace, *, samples=None, joints=False, join
                              serialize_message(imu_signals.imu_message(data, k, sensor)), log_time)
             if joints and k < joints_until:
                 writer.write(f'{namespace}/shafts/joint_states',
-                             serialize_message(imu_signals.joint_message(data, k)), log_time)
+                             serialize_message(joint_message(data, k)), log_time)
     return path
 
 
@@ -223,3 +228,80 @@ def test_reader_names_missing_sensors_and_machines(tmp_path, data):
         read_sensor_recording(bag, min_samples=500)
     with pytest.raises(SensorDataError, match='too short for the window'):
         read_sensor_recording(bag, window_s=1.0)
+
+
+def spec_file(tmp_path, section):
+    """The shipped parameter file with a ``spec:`` section."""
+    path = tmp_path / 'machine.yaml'
+    path.write_text(DEFAULT_PARAMS_PATH.read_text(encoding='utf-8') + '\n' + yaml.safe_dump({'spec': section}),
+                    encoding='utf-8')
+    return path
+
+
+def test_config_spec_gives_each_figures_deviation(tmp_path, data):
+    """Deviations against 100 (value - nominal) / nominal of the core's figures of the window."""
+    expected = imu_signals.expected_figures(data, with_shaft=True)
+    section = {'stroke_mm': {'nominal': 2.6, 'warn_pct': 2, 'error_pct': 5},
+               'working_angle_deg': {'nominal': 0.0, 'warn_abs': 3, 'error_abs': 6},
+               'speed_rpm': {'nominal': 1000, 'warn_pct': 0.5, 'error_pct': 5}}
+    bag = write_project_bag(tmp_path / 'bag', data, '/vibsep', joints=True)
+    result = run_vibsep('monitor', str(bag), '--json', '--config', str(spec_file(tmp_path, section)))
+    assert result.returncode == 0, result.stderr
+    printed = json.loads(result.stdout)
+    levels = {}
+    for name, point in expected.sensors.items():
+        found = printed['spec']['sensors'][name]
+        assert list(found) == ['stroke_mm', 'working_angle_deg', 'speed_rpm']
+        for key in found:
+            value, nominal = (point.speed_rpm if key == 'speed_rpm' else getattr(point, key)), section[key]['nominal']
+            assert_allclose(found[key]['deviation'], value - nominal, rtol=1e-6, atol=1e-9)
+            if nominal:
+                assert_allclose(found[key]['deviation_pct'], 100 * (value - nominal) / nominal, rtol=1e-6)
+            else:
+                assert found[key]['deviation_pct'] is None
+        levels[name] = found['stroke_mm']['level']
+        assert found['working_angle_deg']['level'] == 'OK'
+        # 990.8 rpm: -0.92 %, past WARN at 0.5 %.
+        assert found['speed_rpm']['level'] == 'WARN'
+    # Strokes 2.537 and 2.684 mm against 2.6: -2.4 % (WARN) and +3.2 % (WARN).
+    assert levels == dict.fromkeys(expected.sensors, 'WARN')
+    assert printed['spec']['level'] == 'WARN' and 'past WARN' in printed['spec']['reason']
+    assert 'exciters' not in printed  # the geared shafts
+    table = run_vibsep('monitor', str(bag), '--config', str(spec_file(tmp_path, section)))
+    assert table.returncode == 0, table.stderr
+    assert 'against the specification' in table.stdout
+    assert [line for line in table.stdout.splitlines() if line.startswith('WARN: ')]
+
+
+@pytest.mark.parametrize('section, words', [
+    ({'stroke_mm': {'nominal': 2.6}}, 'spec.stroke_mm: needs a tolerance'),
+    ({'g': {'nominal': 2.6, 'warn_pct': 1}}, 'spec.g: unknown figure'),
+])
+def test_a_bad_spec_ends_with_one_line_and_exit_2(tmp_path, data, section, words):
+    bag = write_project_bag(tmp_path / 'bag', data, '/vibsep', samples=range(1200))
+    result = run_vibsep('monitor', str(bag), '--config', str(spec_file(tmp_path, section)))
+    assert result.returncode == 2
+    assert result.stderr.strip() == result.stderr.strip().splitlines()[0]
+    assert result.stderr.startswith(f'vibsep monitor: --config: {words}'), result.stderr
+
+
+@pytest.mark.parametrize('slip', [0.0, 3.0], ids=['locked', 'slipping'])
+def test_bag_of_self_synchronised_exciters_gives_their_phase(tmp_path, data, slip):
+    """Shaft 2 behind shaft 1 by 0.7 rad + slip t: the phase, drift and speeds printed are those."""
+    bag = write_project_bag(tmp_path / 'bag', data, '/vibsep', joints=imu_signals.exciter_joints(0.7, slip))
+    result = run_vibsep('monitor', str(bag), '--json')
+    assert result.returncode == 0, result.stderr
+    exciters = json.loads(result.stdout)['exciters']
+    window = slice(len(data.stamps_ns) - round(imu_signals.WINDOW_S * data.rate), len(data.stamps_ns))
+    speed_rpm = data.shaft_speed[window].mean() * 60 / (2 * math.pi)
+    assert_allclose(exciters['phase_drift_rad_s'], slip, atol=1e-6)
+    assert_allclose(exciters['shaft_1_speed_rpm'], speed_rpm, rtol=1e-9)
+    assert_allclose(exciters['shaft_2_speed_rpm'], speed_rpm - slip * 60 / (2 * math.pi), rtol=1e-9)
+    assert exciters['locked'] is (slip == 0)
+    if slip == 0:
+        assert_allclose(exciters['phase_difference_rad'], 0.7, atol=1e-9)
+        assert 0 < exciters['implied_working_angle_deg'] < 90
+    else:
+        assert exciters['implied_working_angle_deg'] is None and 'losing step' in exciters['message']
+    table = run_vibsep('monitor', str(bag))
+    assert table.stdout.splitlines()[-1].startswith('OK: exciters locked' if slip == 0 else 'WARN: exciters losing')

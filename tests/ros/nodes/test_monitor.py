@@ -11,7 +11,6 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from numpy.testing import assert_allclose
 from rclpy.node import Node
 from rclpy.parameter import Parameter
-from sensor_msgs.msg import JointState
 
 from vibsep_core.figures import FIGURE_KEYS
 from vibsep_core.params import DEFAULT_PARAMS_PATH
@@ -241,20 +240,6 @@ def test_a_bad_specification_stops_the_node_naming_the_field(ros, tmp_path):
         make_monitor(context, add, params_file=str(path))
 
 
-def exciter_joints(delta_0, slip_rad_s):
-    """Joint states of a self-synchronised pair: shaft 1 as in the run, shaft 2 behind it by
-    ``delta(t) = delta_0 + slip t``, published ``[phi_1, -phi_2]``."""
-    def message(data, k):
-        t = data.stamps_ns[k] * 1e-9
-        phi_1, speed_1 = float(data.shaft_angle[k]), float(data.shaft_speed[k])
-        phi_2 = phi_1 - (delta_0 + slip_rad_s * t)
-        result = JointState(name=list(interface.SHAFT_JOINTS))
-        result.header.stamp = conversions.stamp_from_ns(int(data.stamps_ns[k]))
-        result.position, result.velocity = [phi_1, -phi_2], [speed_1, -(speed_1 - slip_rad_s)]
-        return result
-    return message
-
-
 @pytest.mark.parametrize(('slip', 'level'), [(0.0, DiagnosticStatus.OK), (2.0, DiagnosticStatus.WARN)],
                          ids=['locked', 'losing-step'])
 def test_exciters_phase_and_losing_step(ros, slip, level):
@@ -265,7 +250,7 @@ def test_exciters_phase_and_losing_step(ros, slip, level):
     feeder, outputs = Feeder(context, add, TWIN), Outputs(context, add, TWIN)
     spin_until(executor, lambda: feeder.imu[0].get_subscription_count() > 0, what='discovery')
     feeder.publish(executor, monitor, data, range(len(data.stamps_ns) - 1100, len(data.stamps_ns)),
-                   joints=exciter_joints(delta_0, slip))
+                   joints=imu_signals.exciter_joints(delta_0, slip))
     end_ns = int(data.stamps_ns[-1])
     spin_until(executor, lambda: outputs.metrics_ending_at(interface.MONITOR_METRICS, end_ns), what='metrics')
     published = outputs.metrics_ending_at(interface.MONITOR_METRICS, end_ns)[-1]

@@ -157,7 +157,7 @@ def read_sensor_recording(bag: str | Path, *, namespace: str | None = None, name
     wanted = [*topic_names, joint_topic]
     samples: dict[str, list[tuple[int, float, float, float, float, float, float]]] = {
         name: [] for name in names}
-    joints: list[tuple[int, float, float]] = []
+    joints: list[tuple[int, float, float, float, float]] = []
     try:
         for topic, _, message in iter_decoded_messages(files, topics=wanted):
             stamp = message.header.stamp.sec * 1_000_000_000 + message.header.stamp.nanosec
@@ -165,7 +165,12 @@ def read_sensor_recording(bag: str | Path, *, namespace: str | None = None, name
                 if SHAFT_JOINTS[0] in message.name:
                     index = list(message.name).index(SHAFT_JOINTS[0])
                     if len(message.position) > index and len(message.velocity) > index:
-                        joints.append((stamp, message.position[index], message.velocity[index]))
+                        other = (list(message.name).index(SHAFT_JOINTS[1]) if SHAFT_JOINTS[1] in message.name
+                                 else None)
+                        two = other is not None and len(message.position) > other and len(message.velocity) > other
+                        joints.append((stamp, message.position[index], message.velocity[index],
+                                       message.position[other] if two else np.nan,
+                                       message.velocity[other] if two else np.nan))
                 continue
             a, w = message.linear_acceleration, message.angular_velocity
             samples[topic_names[topic]].append((stamp, a.x, a.y, a.z, w.x, w.y, w.z))
@@ -194,7 +199,8 @@ def read_sensor_recording(bag: str | Path, *, namespace: str | None = None, name
         table = np.array(joints, dtype=float)
         stamps = np.array([row[0] for row in joints], dtype=np.int64)
         start = _since_last_reset(stamps)
-        shaft = ShaftSeries(stamps_ns=stamps[start:], angle=table[start:, 1], speed=table[start:, 2])
+        shaft = ShaftSeries(stamps_ns=stamps[start:], angle=table[start:, 1], speed=table[start:, 2],
+                            shaft_2_position=table[start:, 3], shaft_2_velocity=table[start:, 4])
     return SensorRecording(namespace=namespace, sensors=sensors, shaft=shaft)
 
 

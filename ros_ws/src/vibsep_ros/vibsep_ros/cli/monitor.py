@@ -11,9 +11,17 @@ as joint states are for a bag; without one, the speed comes from the signals. Wi
 it summarises a long recording, one window every ``S`` s read in one pass (hours never held in
 memory), as a table (text, ``--json`` lines, ``--csv FILE``) and a trend plot (``--plot FILE.svg``).
 Clipped channels and sensors whose static reading is not gravity on +Z are flagged.
+
+``--config FILE`` names the machine's parameter file: its ``spec:`` section
+(:mod:`vibsep_core.spec`) adds each figure's deviation from the specification in percent and its
+level, and its machine gives the working angle the exciters' phase implies. A bag of a
+self-synchronised machine (both shafts in ``shafts/joint_states``) also gives the exciters' phase
+difference, its drift and the shaft speeds (:mod:`vibsep_ros.analysis.exciters`), as the monitor
+node publishes them.
 """
 
 import argparse
+import dataclasses
 import json
 import math
 import sys
@@ -22,11 +30,25 @@ from typing import Any
 
 import yaml
 
+from vibsep_core import spec
 from vibsep_core.channel_map import load_channel_map
 from vibsep_core.exit_codes import EXIT_USAGE
 from vibsep_core.figures import DEFAULT_HARMONICS, DEFAULT_WINDOW_S, FIGURE_KEYS
+from vibsep_core.params import load_params
 from vibsep_core.recordings import Recording, iter_windows
-from vibsep_ros.analysis.figures import WindowFigures, window_figures
+from vibsep_ros.analysis.exciters import (
+    PHASE_DRIFT_WARN_RAD_S,
+    ImpliedStroke,
+    exciter_phase,
+    phase_values,
+)
+from vibsep_ros.analysis.figures import (
+    ShaftSeries,
+    WindowFigures,
+    spec_deviations,
+    window_figures,
+    worst_deviation,
+)
 from vibsep_ros.bag.plant import read_plant_recording, recording_notes, sensor_recording
 from vibsep_ros.bag.reader import BagReadError
 from vibsep_ros.bag.sensor_data import SensorRecording, read_sensor_recording
@@ -48,6 +70,9 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument('--plot', metavar='FILE', default=None,
                         help='with --every: write a trend plot of the figures (SVG)')
     parser.add_argument('--json', action='store_true', help='print one JSON object (with --every: one a line)')
+    parser.add_argument('--config', metavar='FILE', default=None,
+                        help="the machine's parameter YAML: its spec: section gives each figure's deviation "
+                             "from the specification; its machine the working angle of the exciters' phase")
     parser.add_argument('--window', type=float, default=DEFAULT_WINDOW_S, metavar='S',
                         help='window length, s (default %(default)s; cut to whole revolutions)')
     parser.add_argument('--at', type=float, default=None, metavar='T',
@@ -133,13 +158,111 @@ def recording_figures(path: str | Path, channel_map: str | Path, *, window_s: fl
                                               shaft=sensors.shaft if use_joint_states else None)
 
 
-def as_json(result: WindowFigures) -> dict[str, Any]:
+@dataclasses.dataclass(frozen=True)
+class Machine:
+    """What ``--config`` gives: the specification (None without one) and the machine's stroke
+    for a phase difference."""
+
+    spec: spec.Spec | None
+    implied: ImpliedStroke
+
+    @classmethod
+    def load(cls, path: str | None) -> 'Machine':
+        """From a parameter file (None: the shipped defaults, no specification).
+
+        Raises
+        ------
+        ValueError
+            ``--config: <field>: <rule>`` for a bad file or entry.
+        """
+        try:
+            return cls(spec=spec.load_spec(path), implied=ImpliedStroke(load_params(path)))
+        except ValueError as error:
+            raise ValueError(f'--config: {error}') from None
+
+
+@dataclasses.dataclass(frozen=True)
+class Extras:
+    """The figures of a window against the specification, and the exciters' phase over it.
+
+    Attributes
+    ----------
+    deviations : dict or None
+        Sensor -> figure -> :class:`vibsep_core.spec.Deviation`; None without a specification.
+    exciters : dict or None
+        :func:`vibsep_ros.analysis.exciters.phase_values` and ``message``; None for a geared
+        machine or without shaft 2 in the joint states.
+    """
+
+    deviations: dict[str, dict[str, spec.Deviation]] | None
+    exciters: dict[str, Any] | None
+
+
+def extras(machine: Machine, result: WindowFigures, shaft: ShaftSeries | None, window_s: float) -> Extras:
+    """The :class:`Extras` of one window's figures (``shaft``: its joint states, or None)."""
+    deviations = None if machine.spec is None else spec_deviations(machine.spec, result.figures)
+    phase = None if shaft is None else exciter_phase(shaft, window_s, result.end_ns)
+    exciters = None
+    if phase is not None:
+        exciters = {**phase_values(phase, machine.implied), 'message': phase.status(PHASE_DRIFT_WARN_RAD_S)[1]}
+    return Extras(deviations=deviations, exciters=exciters)
+
+
+def _number(value: Any) -> Any:
+    return None if isinstance(value, float) and not math.isfinite(value) else value
+
+
+def extras_json(found: Extras) -> dict[str, Any]:
+    """``spec`` (per sensor and figure ``value``, ``nominal``, ``deviation``, ``deviation_pct``,
+    ``level``; the worst ``level`` and its ``reason``) and ``exciters`` (the ``monitor/metrics``
+    keys), each only when there is one; undefined numbers are null."""
+    output: dict[str, Any] = {}
+    if found.deviations is not None:
+        worst = worst_deviation(found.deviations)
+        output['spec'] = {
+            'sensors': {name: {key: {'value': _number(item.value), 'nominal': item.nominal,
+                                     'deviation': _number(item.deviation),
+                                     'deviation_pct': _number(item.deviation_pct), 'level': item.level.name}
+                               for key, item in items.items()} for name, items in found.deviations.items()},
+            'level': spec.Level.OK.name if worst is None else worst.level.name,
+            'reason': None if worst is None or worst.level == spec.Level.OK else worst.reason}
+    if found.exciters is not None:
+        output['exciters'] = {key: _number(value) for key, value in found.exciters.items()}
+    return output
+
+
+def as_json(result: WindowFigures, found: Extras | None = None) -> dict[str, Any]:
     """The JSON form: the figures, and under ``window`` where the window lies and its phase
     reference (the ``monitor/metrics`` keys ``window_end_ns``, ``samples``, ``rate_hz``,
-    ``speed_source``)."""
+    ``speed_source``); with ``found`` its :func:`extras_json`."""
     return {**result.figures.as_dict(),
             'window': {'end_ns': result.end_ns, 'samples': result.samples, 'rate_hz': result.rate,
-                       'speed_source': result.speed_source}}
+                       'speed_source': result.speed_source},
+            **({} if found is None else extras_json(found))}
+
+
+def format_extras(found: Extras) -> list[str]:
+    """Text lines of the deviations (one row per sensor: each specified figure's deviation in
+    percent and its level) and of the exciters' phase."""
+    lines = []
+    if found.deviations:
+        keys = list(next(iter(found.deviations.values())))
+        lines.append('against the specification: deviation from nominal, % (level)')
+        lines.append(f'{"sensor":<12}' + ''.join(f'{key:<{_COLUMN}}' for key in keys))
+        for name, items in found.deviations.items():
+            cells = [f'{item.deviation_pct:+.2f} ({item.level.name})' if math.isfinite(item.deviation_pct)
+                     else f'{item.deviation:+.4g} ({item.level.name})' for item in items.values()]
+            lines.append(f'{name:<12}' + ''.join(f'{cell:<{_COLUMN}}' for cell in cells))
+        worst = worst_deviation(found.deviations)
+        if worst is not None and worst.level > spec.Level.OK:
+            lines.append(f'{worst.level.name}: {worst.reason}')
+    if found.exciters is not None:
+        values = found.exciters
+        implied = (f'; implied working angle {values["implied_working_angle_deg"]:.2f} deg, stroke '
+                   f'{values["implied_stroke_mm"]:.4f} mm' if math.isfinite(values['implied_working_angle_deg'])
+                   else '')
+        lines.append(f'{"OK" if values["locked"] else "WARN"}: {values["message"]}{implied}')
+    return lines
 
 
 def _cell(value: float) -> str:
@@ -173,6 +296,7 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
         _check(args)
+        machine = Machine.load(args.config)
         if args.every is not None:
             return summarise(args)
         notes: list[str] | None = None
@@ -185,16 +309,19 @@ def main(argv: list[str] | None = None) -> int:
                                                          at_s=args.at, harmonics=args.harmonics,
                                                          use_joint_states=args.use_joint_states)
             notes = recording_notes(plant)
+        found = extras(machine, result, recording.shaft if args.use_joint_states else None, args.window)
     except (BagReadError, ValueError, OSError, yaml.YAMLError) as error:
         print(f'vibsep monitor: {error}'.replace('\n', ' '), file=sys.stderr)
         return EXIT_USAGE
     if args.json:
-        output = as_json(result)
+        output = as_json(result, found)
         if notes is not None:
             output['recording'] = {'path': str(args.bag), 'notes': notes}
         print(json.dumps(output))
     else:
         print(format_table(recording, result, source=None if notes is None else str(args.bag)))
+        for line in format_extras(found):
+            print(line)
         for note in notes or []:
             print(f'note: {note}')
     return 0
