@@ -172,6 +172,11 @@ def test_follow_mode_publishes_measured_minus_twin_and_warns(ros):
     end_ns = int(twin_data.stamps_ns[-1])
     spin_until(executor, lambda: all(outputs.metrics_ending_at(topic, end_ns) for topic in profiles.MONITOR_TOPICS),
                what='metrics, twin metrics and deviation of the last window')
+    # The first deviation of that window may come from a tick before the twin's last samples
+    # were drained: the next one is of both complete windows.
+    seen = len(outputs.metrics_ending_at(interface.MONITOR_DEVIATION, end_ns))
+    spin_until(executor, lambda: len(outputs.metrics_ending_at(interface.MONITOR_DEVIATION, end_ns)) > seen,
+               what='a deviation of both complete windows')
     measured = imu_signals.expected_figures(machine_data)
     twin = imu_signals.expected_figures(twin_data)
     assert_figures_equal(outputs.metrics_ending_at(interface.MONITOR_METRICS, end_ns)[-1], measured)
