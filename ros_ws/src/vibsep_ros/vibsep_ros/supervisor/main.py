@@ -28,6 +28,10 @@ delivered once to that process instead of once to each of them. The host starts 
 simulator (its visualizer, monitor and diagnosis are not held back for the first pose) and is
 stopped last, with the recorders; a host that dies takes its four nodes with it.
 
+Before starting a fleet (``--fleet N``, or any run with ``--strict``) it estimates the CPU the
+twins need against the cores (:mod:`vibsep_ros.supervisor.budget`) and says whether they fit;
+with ``--strict`` a fleet that will not fit is refused with one line (exit 2).
+
 This is not a ROS node and needs neither ros2cli nor launch; with a full ROS 2 install the
 nodes can equally be started by ``ros2 run vibsep_ros simulator`` and ``ros2 run vibsep_ros motor``.
 """
@@ -56,6 +60,7 @@ from vibsep_core.exit_codes import EXIT_USAGE
 from vibsep_core.processes import stop_with_parent
 from vibsep_ros import interface
 from vibsep_ros.interface import profiles
+from vibsep_ros.supervisor import budget
 from vibsep_ros.supervisor.group import STANDBY_NODES, Respawner, SupervisorReporter, restart_command
 from vibsep_ros.supervisor.host import NODE_FLAG, NODES as HOSTED_NODES
 from vibsep_ros.supervisor.identity import NodeIdentity, Twin
@@ -126,6 +131,10 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
                         '/diagnostics (<namespace>/supervisor) and here; also "respawn: true" '
                         'in the parameter file\'s supervisor section (without it a dying node '
                         'stops the twin)')
+    parser.add_argument('--strict', action='store_true',
+                        help='refuse to start (exit 2) when the CPU budget estimated for the '
+                        'twins exceeds what this machine keeps real time with (checked for '
+                        '--fleet N > 1 anyway, as a warning)')
     args = parser.parse_args(argv)
     if args.duration is not None and not args.duration > 0:
         parser.error(f'--duration: must be > 0 s (got {args.duration:g})')
@@ -264,6 +273,16 @@ def _twin_commands(args: argparse.Namespace, executables_dir: Path,
     if not args.no_sensors and (executables_dir / 'diagnosis').exists():
         nodes.append(('diagnosis', [str(executables_dir / 'diagnosis'), *common]))
     return _hosted(executables_dir, nodes) if args.shared else nodes
+
+
+def fleet_budget(args: argparse.Namespace, nodes: Sequence[NodeCommand], scale: float,
+                 cores: int | None = None) -> budget.Budget:
+    """The CPU budget of the fleet of ``nodes`` (one twin's processes times ``--fleet``)."""
+    first = nodes[0][0].twin
+    processes = [(identity.kind, [argv[i + 1] for i, token in enumerate(argv) if token == NODE_FLAG])
+                 for identity, argv in nodes if identity.twin == first]
+    return budget.estimate(args.fleet, processes, sensors=not args.no_sensors, scale=scale,
+                           cores=cores)
 
 
 def _hosted(executables_dir: Path, nodes: list[tuple[str, list[str]]]) -> list[tuple[str, list[str]]]:
@@ -545,6 +564,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     except (OSError, ValueError) as error:
         report(f'--params-file: {error}')
         return EXIT_USAGE
+    if args.fleet > 1 or args.strict:
+        estimate = fleet_budget(args, nodes, budget.calibrate())
+        if not estimate.fits and args.strict:
+            print(f'twin.sh: --fleet {args.fleet}: will not fit: {estimate.text()}', file=sys.stderr)
+            return EXIT_USAGE
+        report(f'budget: {estimate.text()}' + ('' if estimate.fits else ' (--strict refuses to start)'))
     if any(identity.kind in RECORDERS for identity, _ in nodes):
         out_dir.mkdir(parents=True, exist_ok=True)
         report(f'recordings go to {out_dir}')
