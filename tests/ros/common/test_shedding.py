@@ -13,9 +13,11 @@ from vibsep_ros.common.shedding import (
     SIMULATOR_SHEDS,
     THREE_D_VIEW,
     VISUALIZER_SHEDS,
+    Decimator,
     Shedding,
     SheddingSettings,
     shed_key,
+    shed_rate_note,
 )
 from vibsep_ros.common.status import ERROR, OK, WARN
 
@@ -152,3 +154,16 @@ def test_the_pacer_lag_is_the_lateness_beyond_one_tick():
     clock[0] += per_tick * dt / rtf  # on time
     pacer.tick(50)
     assert pacer.lag_s == 0.0
+
+
+def test_a_decimator_keeps_one_in_divisor_per_stream():
+    keep = Decimator(4)
+    kept = [keep.keep('a') for _ in range(12)]
+    assert kept == [True, False, False, False] * 3
+    assert keep.keep('b')  # each stream counted alone
+    with pytest.raises(ValueError, match=r'^divisor: must be >= 1'):
+        Decimator(0)
+
+
+def test_the_shed_rate_note_says_the_rate_published():
+    assert shed_rate_note(IMU_RATE, 500.0) == 'IMU rate 100 Hz of 500 Hz'

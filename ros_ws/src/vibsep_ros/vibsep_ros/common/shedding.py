@@ -53,6 +53,33 @@ def shed_key(topic: str) -> str:
     return SHED_KEY_PREFIX + topic.lstrip('/')
 
 
+def shed_rate_note(step: str, full_rate_hz: float) -> str:
+    """How a topic is published while ``step`` is shed: ``'IMU rate 100 Hz of 500 Hz'``."""
+    return f'{step} {full_rate_hz / RATE_DIVISORS[step]:g} Hz of {full_rate_hz:g} Hz'
+
+
+class Decimator:
+    """Keeps one message in ``divisor`` of each stream (a shed rate), counted per key.
+
+    Parameters
+    ----------
+    divisor : int
+        Messages per message kept (>= 1).
+    """
+
+    def __init__(self, divisor: int) -> None:
+        if divisor < 1:
+            raise ValueError(f'divisor: must be >= 1 (got {divisor!r})')
+        self.divisor = divisor
+        self._counts: dict[str, int] = {}
+
+    def keep(self, key: str) -> bool:
+        """Whether the next message of stream ``key`` is kept (the first, then every divisor-th)."""
+        count = self._counts.get(key, 0)
+        self._counts[key] = count + 1
+        return count % self.divisor == 0
+
+
 @dataclasses.dataclass(frozen=True)
 class SheddingSettings:
     """When a node sheds and restores.
