@@ -8,9 +8,11 @@ samples' own clock (``header.stamp``, simulation time for the twin). ``vibsep mo
 """
 
 import dataclasses
+import math
 import re
 from collections.abc import Mapping, Sequence
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from mcap.exceptions import McapError
@@ -96,6 +98,63 @@ def _since_last_reset(stamps: NDArray[np.int64]) -> int:
     return int(back[-1]) + 1 if back.size else 0
 
 
+def joint_values(message: Any) -> tuple[float, float, float, float] | None:
+    """``(angle, speed, shaft_2_position, shaft_2_velocity)`` of a decoded ``JointState``, by the
+    joints' names (:class:`vibsep_ros.analysis.figures.ShaftSeries`; shaft 2's NaN when it is not
+    there), None without ``shaft_1``."""
+    names = list(message.name)
+    if SHAFT_JOINTS[0] not in names:
+        return None
+    index = names.index(SHAFT_JOINTS[0])
+    if len(message.position) <= index or len(message.velocity) <= index:
+        return None
+    other = names.index(SHAFT_JOINTS[1]) if SHAFT_JOINTS[1] in names else len(message.position)
+    two = len(message.position) > other and len(message.velocity) > other
+    return (message.position[index], message.velocity[index],
+            message.position[other] if two else math.nan, message.velocity[other] if two else math.nan)
+
+
+def machine_topics(bag: str | Path, files: Sequence[Path], namespace: str | None = None,
+                   names: Sequence[str] | None = None) -> tuple[str, dict[str, str]]:
+    """The machine of a bag whose sensors are read, and their topics.
+
+    Returns
+    -------
+    namespace : str
+        The machine's (``''`` for the root).
+    topics : dict of str to str
+        ``sensors/<name>/imu`` topic -> sensor name, in name order (or the order of ``names``).
+
+    Raises
+    ------
+    SensorDataError
+        As :func:`read_sensor_recording`: no Imu topics (of ``namespace``), several machines and
+        no ``namespace``, a named sensor missing.
+    """
+    by_namespace = imu_topics(read_topics(files))
+    if not by_namespace:
+        raise SensorDataError(f'bag {bag}: no sensor_msgs/msg/Imu topics named <namespace>/sensors/<name>/imu')
+    if namespace is not None:
+        namespace = '/' + namespace.strip('/') if namespace.strip('/') else ''
+        if namespace not in by_namespace:
+            raise SensorDataError(f'bag {bag}: no sensors/<name>/imu topics in namespace {namespace or "/"} '
+                                  f'(found in {", ".join(ns or "/" for ns in sorted(by_namespace))})')
+    elif len(by_namespace) > 1:
+        machines = ', '.join(ns or '/' for ns in sorted(by_namespace))
+        raise SensorDataError(f'bag {bag}: sensors of several machines ({machines}); choose one with --namespace')
+    else:
+        namespace = next(iter(by_namespace))
+    available = by_namespace[namespace]
+    names = sorted(available) if names is None else list(names)
+    missing = [name for name in names if name not in available]
+    if missing:
+        raise SensorDataError(
+            f'bag {bag}: missing {", ".join(f"{namespace}/sensors/{name}/imu" for name in missing)} '
+            f'(has {", ".join(sorted(available))})')
+    topic_names = {available[name]: name for name in names}
+    return namespace, topic_names
+
+
 def read_sensor_recording(bag: str | Path, *, namespace: str | None = None, names: Sequence[str] | None = None,
                           min_samples: int = 2, window_s: float | None = None,
                           end_ns: int | None = None) -> SensorRecording:
@@ -132,27 +191,7 @@ def read_sensor_recording(bag: str | Path, *, namespace: str | None = None, name
         ``min_samples`` samples; with ``window_s``: too short for it, non-uniform stamps in it.
     """
     files = bag_files(bag)
-    by_namespace = imu_topics(read_topics(files))
-    if not by_namespace:
-        raise SensorDataError(f'bag {bag}: no sensor_msgs/msg/Imu topics named <namespace>/sensors/<name>/imu')
-    if namespace is not None:
-        namespace = '/' + namespace.strip('/') if namespace.strip('/') else ''
-        if namespace not in by_namespace:
-            raise SensorDataError(f'bag {bag}: no sensors/<name>/imu topics in namespace {namespace or "/"} '
-                                  f'(found in {", ".join(ns or "/" for ns in sorted(by_namespace))})')
-    elif len(by_namespace) > 1:
-        machines = ', '.join(ns or '/' for ns in sorted(by_namespace))
-        raise SensorDataError(f'bag {bag}: sensors of several machines ({machines}); choose one with --namespace')
-    else:
-        namespace = next(iter(by_namespace))
-    available = by_namespace[namespace]
-    names = sorted(available) if names is None else list(names)
-    missing = [name for name in names if name not in available]
-    if missing:
-        raise SensorDataError(
-            f'bag {bag}: missing {", ".join(f"{namespace}/sensors/{name}/imu" for name in missing)} '
-            f'(has {", ".join(sorted(available))})')
-    topic_names = {available[name]: name for name in names}
+    namespace, topic_names = machine_topics(bag, files, namespace, names)
     joint_topic = namespace + _JOINT_STATES
     wanted = [*topic_names, joint_topic]
     samples: dict[str, list[tuple[int, float, float, float, float, float, float]]] = {
@@ -162,15 +201,9 @@ def read_sensor_recording(bag: str | Path, *, namespace: str | None = None, name
         for topic, _, message in iter_decoded_messages(files, topics=wanted):
             stamp = message.header.stamp.sec * 1_000_000_000 + message.header.stamp.nanosec
             if topic == joint_topic:
-                if SHAFT_JOINTS[0] in message.name:
-                    index = list(message.name).index(SHAFT_JOINTS[0])
-                    if len(message.position) > index and len(message.velocity) > index:
-                        other = (list(message.name).index(SHAFT_JOINTS[1]) if SHAFT_JOINTS[1] in message.name
-                                 else None)
-                        two = other is not None and len(message.position) > other and len(message.velocity) > other
-                        joints.append((stamp, message.position[index], message.velocity[index],
-                                       message.position[other] if two else np.nan,
-                                       message.velocity[other] if two else np.nan))
+                values = joint_values(message)
+                if values is not None:
+                    joints.append((stamp, *values))
                 continue
             a, w = message.linear_acceleration, message.angular_velocity
             samples[topic_names[topic]].append((stamp, a.x, a.y, a.z, w.x, w.y, w.z))
