@@ -10,8 +10,10 @@ The subscriptions are an :class:`vibsep_ros.common.intake.Intake`: a timer takes
 ``drain_period`` and the scene sends each ``batch_period`` of simulation time as columns,
 instead of one executor wake-up and a dozen ``log`` calls per message. The 3D scene is drawn
 every ``scene_period`` (50 Hz), the plots keep every sample. Besides the twin's state it shows
-the monitor's ``monitor/metrics`` (each sensor's operating figures) and the diagnosis node's
-``monitor/health`` (the springs coloured by their stiffness factor), when those nodes run.
+the monitor's ``monitor/metrics`` (each sensor's operating figures, against the machine's
+specification when ``params_file`` has a ``spec:`` section or the monitor reports one) and the
+diagnosis node's ``monitor/health`` (the springs coloured by their stiffness factor), when those
+nodes run.
 
 Every ``diagnostics_period`` it reports on ``/diagnostics`` how many messages of each topic it
 has shown (``shown/<topic>``) and the simulation time shown last: whether the viewer gets the
@@ -29,6 +31,7 @@ from rclpy.parameter import Parameter
 from rclpy.subscription import Subscription
 
 from vibsep_core.params import ParameterError, load_params
+from vibsep_core.spec import load_spec
 from vibsep_ros import interface
 from vibsep_ros.common import status
 from vibsep_ros.common.intake import Intake, drain
@@ -60,7 +63,9 @@ PARAMETERS = (
     ParameterSpec('bind', '127.0.0.1', 'address the serve sink listens on (0.0.0.0: every network)'),
     ParameterSpec('record_namespace', '', 'twin namespace shown (empty: the node\'s own, or '
                   f'{interface.DEFAULT_NAMESPACE} in the root namespace)'),
-    ParameterSpec('params_file', '', 'model parameter YAML for the geometry (empty: shipped defaults)'),
+    ParameterSpec('params_file', '', 'model parameter YAML for the geometry and, in its spec: '
+                  'section, the specification the figures are shown against (empty: shipped '
+                  'defaults, no spec: the nominal the monitor reports, if any)'),
     ParameterSpec('motion_scale', 20.0, 'magnification of the frame motion in the 3D view',
                   floating=(0.1, 1000.0)),
     ParameterSpec('trail_length', 60, 'past positions shown per sifting point', integer=(1, 1000)),
@@ -152,8 +157,9 @@ class Visualizer(Node):
 
     def _scene(self) -> SeparatorScene:
         value = self._value
+        params_file = value('params_file') or None
         return SeparatorScene(
-            self.recording, load_params(value('params_file') or None),
+            self.recording, load_params(params_file), spec=load_spec(params_file),
             motion_scale=value('motion_scale'), trail_length=value('trail_length'),
             spectrum_coordinate=value('spectrum_coordinate'),
             spectrum_window=value('spectrum_window'), scene_period=value('scene_period'),

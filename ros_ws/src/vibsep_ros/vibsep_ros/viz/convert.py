@@ -10,6 +10,7 @@ from tqdm import tqdm
 
 from vibsep_core.exit_codes import EXIT_USAGE
 from vibsep_core.params import ParameterError, Params, load_params
+from vibsep_core.spec import load_spec
 from vibsep_ros.bag.reader import BagReadError, bag_files, iter_decoded_messages, message_count, recorded_namespace
 from vibsep_ros.viz.scene import SPECTRUM_COORDINATES, SeparatorScene, log_message
 
@@ -72,7 +73,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument('-o', '--output', type=Path, default=Path('run.rrd'),
                         help='.rrd file to write (default run.rrd)')
     parser.add_argument('--namespace', help='twin namespace in the bag (default: as recorded)')
-    parser.add_argument('--config', metavar='FILE', help='parameter YAML for the geometry')
+    parser.add_argument('--config', metavar='FILE', help='parameter YAML for the geometry and, in '
+                        'its spec: section, the specification the figures are shown against')
     parser.add_argument('--motion-scale', type=float, default=20.0,
                         help='magnification of the motion in the 3D view (default 20)')
     parser.add_argument('--spectrum-coordinate', choices=SPECTRUM_COORDINATES, default='auto',
@@ -83,7 +85,8 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     try:
         shown = convert(args.bag, args.output, namespace=args.namespace,
-                        params=load_params(args.config), progress=sys.stderr.isatty(),
+                        params=load_params(args.config), spec=load_spec(args.config),
+                        progress=sys.stderr.isatty(),
                         motion_scale=args.motion_scale,
                         spectrum_coordinate=args.spectrum_coordinate,
                         spectrum_window=args.spectrum_window)

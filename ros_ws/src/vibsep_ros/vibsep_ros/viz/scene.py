@@ -51,6 +51,7 @@ from numpy.typing import ArrayLike
 from vibsep_core.names import CORNER_SIGNS, FIGURE_KEYS, SPRING_ERROR, SPRING_WARN
 from vibsep_core.params import Params
 from vibsep_core.sifting import TrajectoryMetrics, trajectory_metrics
+from vibsep_core.spec import SPEC_RANGES, Deviation, Level, Spec, deviations
 from vibsep_core.spectrum import amplitude_spectrum
 from vibsep_core.synchronisation import wrap
 from vibsep_ros import interface
@@ -93,13 +94,23 @@ FIGURES = (*FIGURE_KEYS, 'speed_rpm')
 FIGURE_TITLES = {'stroke_mm': 'stroke (mm)', 'acceleration_g': 'acceleration (g)',
                  'working_angle_deg': 'working angle (deg)', 'lateral_mm': 'lateral motion (mm)',
                  'rectilinearity': 'rectilinearity', 'speed_rpm': 'speed (rpm)'}
-# The monitor's status of the spreads across sensors (not a sensor).
+# The monitor's statuses that are not sensors: the spreads across sensors, the exciters' phase.
 SPREAD_STATUS = 'spread'
+EXCITERS_STATUS = 'exciters'
+# The figures against the machine's specification: one text log per figure, spec/<key>, and
+# in each figure's plot the nominal and the bands' bounds (spec_entity).
+SPEC_TEXT = 'spec'
+SPEC_BOUNDS = ('nominal', 'warn_low', 'warn_high', 'error_low', 'error_high')
 
 
 def figure_entity(key: str, sensor: str) -> str:
     """Entity of one operating figure of one sensor: ``plots/figures/<key>/<sensor>``."""
     return f'plots/figures/{key}/{rr.escape_entity_path_part(sensor)}'
+
+
+def spec_entity(key: str, bound: str) -> str:
+    """Entity of one bound of :data:`SPEC_BOUNDS` of figure ``key``: ``plots/figures/<key>/spec/<bound>``."""
+    return f'plots/figures/{key}/spec/{bound}'
 
 
 # Present once the monitor has published (the twin's own sensors); the springs always are.
@@ -118,6 +129,9 @@ HEALTHY_COLOR = np.array([40, 170, 60])
 WARN_COLOR = np.array([240, 170, 0])
 ERROR_COLOR = np.array([210, 30, 30])
 UNKNOWN_COLOR = np.array([150, 150, 150])
+# A figure against its specification: the text log's level and colour, the bounds' colours.
+TEXT_LEVELS = {Level.OK: 'INFO', Level.WARN: 'WARN', Level.ERROR: 'ERROR'}
+LEVEL_COLORS = {Level.OK: HEALTHY_COLOR, Level.WARN: WARN_COLOR, Level.ERROR: ERROR_COLOR}
 # auto spectrum: another coordinate is chosen once it moves this much more than the shown one
 # (two that move alike, as x and y at beta = 45 deg, would swap at every update otherwise).
 SPECTRUM_SWITCH_MARGIN = 0.1
@@ -280,12 +294,16 @@ def spectrum_view_name(coordinate: str | None, chosen: bool) -> str:
     return f'amplitude spectrum of {coordinate} ({unit}{", moves most" if chosen else ""})'
 
 
-def blueprint(spectrum_name: str, independent_shafts: bool = False) -> rrb.Blueprint:
+def blueprint(spectrum_name: str, independent_shafts: bool = False,
+              spec: bool = False) -> rrb.Blueprint:
     """Layout on first open: 3D scene, the sensors' figures beside it, then the twin's plots.
 
     With ``independent_shafts`` (a self-synchronised drive) the shaft view holds both shafts'
-    speeds and a view of the phase difference follows it.
+    speeds and a view of the phase difference follows it; with ``spec`` a text log of the
+    figures against the specification follows the figures.
     """
+    against = [rrb.TextLogView(origin=SPEC_TEXT, name='figures against the specification')
+               ] if spec else []
     if independent_shafts:
         shafts = [rrb.TimeSeriesView(origin='plots/shaft',
                                      name='shaft 1, shaft 2 speed, setpoint (rad/s)'),
@@ -298,7 +316,7 @@ def blueprint(spectrum_name: str, independent_shafts: bool = False) -> rrb.Bluep
             rrb.Spatial3DView(origin='world', name='separator (motion magnified)'),
             rrb.Vertical(*(rrb.TimeSeriesView(origin=f'plots/figures/{key}',
                                               name=f'{FIGURE_TITLES[key]} per sensor')
-                           for key in FIGURES)),
+                           for key in FIGURES), *against),
             rrb.Vertical(
                 rrb.TimeSeriesView(origin='plots/coordinates', name='frame x, y, z (m)',
                                    contents=[f'plots/coordinates/{c}' for c in 'xyz']),
@@ -343,6 +361,10 @@ class SeparatorScene:
     derived_period : float
         Seconds of simulation time between two values of the derived series: the stroke
         arrow, the phase difference and shaft 2's speed (> 0).
+    spec : vibsep_core.spec.Spec, optional
+        The machine's specification: each figure of ``monitor/metrics`` against it, with its
+        nominal and bands. None (default): the nominal and levels the monitor adds to its
+        metrics (``nominal/<figure>``, ``level/<figure>`` ...), if it does.
     blueprint_file : str or Path, optional
         Blueprint file (``.rbl``) kept up to date with the layout, for a recording cut into
         segments: the recording then gets the blueprint once, at the start, and
@@ -354,15 +376,17 @@ class SeparatorScene:
     rerun-sdk 0.41 keeps about 600 KiB and two threads of every blueprint it builds
     (``send_blueprint``, ``Blueprint.save``: each a new blueprint stream that is never
     freed). The scene builds one only when the layout changes (the spectrum view's name, the
-    shafts found independent); with ``blueprint_file``, one per distinct layout (at most two
-    per name of :func:`spectrum_view_name`, 26), however long it runs.
+    shafts found independent, a specification seen); with ``blueprint_file``, one per
+    distinct layout (at most four per name of :func:`spectrum_view_name`, 52), however long
+    it runs.
     """
 
     def __init__(self, recording: rr.RecordingStream, params: Params, *, motion_scale: float = 20.0,
                  trail_length: int = 60, spectrum_coordinate: str = 'auto',
                  spectrum_window: float = 2.0, spectrum_period: float = 0.5,
                  batch_period: float = 0.25, scene_period: float = 0.02,
-                 derived_period: float = 0.1, blueprint_file: str | os.PathLike[str] | None = None) -> None:
+                 derived_period: float = 0.1, spec: Spec | None = None,
+                 blueprint_file: str | os.PathLike[str] | None = None) -> None:
         if not motion_scale > 0:
             raise ValueError(f'motion_scale: must be > 0 (got {motion_scale})')
         if not trail_length >= 1:
@@ -401,6 +425,12 @@ class SeparatorScene:
         self._speed: float | None = None
         self._phase_sums = [0.0, 0.0, 0.0]
         self._phase_count = 0
+        # The specification, whether figures against one are shown, and the styles of the
+        # bounds' series logged (entity -> (name, colour)).
+        self.spec = spec
+        self._tolerances = {} if spec is None else {t.key: t for t in spec.tolerances}
+        self.spec_shown = spec is not None
+        self._spec_series: dict[str, tuple[str, np.ndarray]] = {}
         # Entity -> (times in ns, rows) not sent yet; the oldest time buffered (None: empty).
         self._pending: dict[str, tuple[list[int], list[Any]]] = {}
         self._batch_start_ns: int | None = None
@@ -410,10 +440,10 @@ class SeparatorScene:
         self.last_time_ns = 0
         self.shown = 0
         self.blueprint_file = None if blueprint_file is None else Path(blueprint_file)
-        # The layout sent last, (spectrum view name, independent shafts) (None: none sent
-        # yet), and the .rbl contents of each layout built.
-        self._layout: tuple[str, bool] | None = None
-        self._saved_layouts: dict[tuple[str, bool], bytes] = {}
+        # The layout sent last, blueprint()'s arguments (None: none sent yet), and the .rbl
+        # contents of each layout built.
+        self._layout: tuple[str, bool, bool] | None = None
+        self._saved_layouts: dict[tuple[str, bool, bool], bytes] = {}
         recording.set_log_time_enabled(False)
         recording.set_log_tick_enabled(False)
         self.set_spectrum_coordinate(spectrum_coordinate)
@@ -436,7 +466,7 @@ class SeparatorScene:
     def _send_blueprint(self) -> None:
         """Lay the views out again if the layout changed (see the Notes)."""
         layout = (spectrum_view_name(self.shown_coordinate, self.spectrum_coordinate == 'auto'),
-                  self.independent_shafts)
+                  self.independent_shafts, self.spec_shown)
         if layout == self._layout:
             return
         first = self._layout is None
@@ -446,7 +476,7 @@ class SeparatorScene:
         if self.blueprint_file is not None:
             self._save_blueprint(layout, self.blueprint_file)
 
-    def _save_blueprint(self, layout: tuple[str, bool], path: Path) -> None:
+    def _save_blueprint(self, layout: tuple[str, bool, bool], path: Path) -> None:
         """Replace the ``.rbl`` at ``path`` (:attr:`blueprint_file`) with ``layout``
         (:func:`blueprint`'s arguments)."""
         partial = path.with_name(path.name + '.partial')
@@ -476,6 +506,8 @@ class SeparatorScene:
             self._log_series_name(entity, sensor)
         if self.independent_shafts:
             self._log_shaft_series_names()
+        for entity, (name, color) in self._spec_series.items():
+            self._log_spec_style(entity, name, color)
         if self._springs is not None:
             self._add(SPRINGS, self.last_time_ns, self._springs)
 
@@ -683,14 +715,19 @@ class SeparatorScene:
     def on_metrics(self, message: Any) -> None:
         """``monitor/metrics`` (DiagnosticArray): each sensor's operating figures, one series each.
 
-        The spreads' status is not a sensor and not shown; a value that is not a number is left
-        out (``nan`` is kept: a gap in the plot).
+        The spreads' and the exciters' statuses are not sensors and not shown; a value that is
+        not a number is left out (``nan`` is kept: a gap in the plot). Against a specification
+        (:attr:`spec`, else the monitor's ``nominal/<figure>`` and ``level/<figure>`` keys), each
+        specified figure's plot adds its nominal and bands, and its text log one line of every
+        sensor's deviation, at the worst sensor's level.
         """
         nanoseconds = stamp_ns(message.header)
+        found: dict[str, dict[str, Deviation]] = {}  # figure -> sensor -> deviation
         for status in message.status:
-            if status.name == SPREAD_STATUS:
+            if status.name in (SPREAD_STATUS, EXCITERS_STATUS):
                 continue
             values = {item.key: item.value for item in status.values}
+            figures = {}
             for key in FIGURES:
                 value = _number(values.get(key))
                 if value is not None:
@@ -699,7 +736,64 @@ class SeparatorScene:
                         self._figure_series[entity] = status.name
                         self._log_series_name(entity, status.name)
                     self._add(entity, nanoseconds, value)
+                    figures[key] = value
+            for key, item in self._deviations(values, figures).items():
+                found.setdefault(key, {})[status.name] = item
+        if found:
+            self._add_spec(nanoseconds, found)
         self._sample_done(nanoseconds)
+
+    def _deviations(self, values: dict[str, str], figures: dict[str, float]) -> dict[str, Deviation]:
+        """One sensor's figures against :attr:`spec`, or as the monitor's keys state them."""
+        if self.spec is not None:
+            return deviations(self.spec, figures)
+        found = {}
+        for key in FIGURES:
+            nominal, level = _number(values.get(f'nominal/{key}')), values.get(f'level/{key}')
+            if nominal is None or level not in Level.__members__:
+                continue
+            offset, percent = (_number(values.get(f'{kind}/{key}'))
+                               for kind in ('deviation', 'deviation_pct'))
+            found[key] = Deviation(key, figures.get(key, math.nan), nominal,
+                                   math.nan if offset is None else offset,
+                                   math.nan if percent is None else percent, Level[level], '')
+        return found
+
+    def _add_spec(self, nanoseconds: int, found: dict[str, dict[str, Deviation]]) -> None:
+        """Each figure's nominal and bounds (constant series) and its line of deviations."""
+        if not self.spec_shown:
+            self.spec_shown = True
+            self._send_blueprint()
+        for key, sensors in found.items():
+            unit = SPEC_RANGES[key][2] if key in SPEC_RANGES else ''
+            nominal = next(iter(sensors.values())).nominal
+            bounds = {'nominal': (nominal, f'nominal {nominal:g} {unit}', HEALTHY_COLOR)}
+            bands = []
+            tolerance = self._tolerances.get(key)
+            for level in (Level.WARN, Level.ERROR):
+                band = None if tolerance is None else tolerance.band(level)
+                if tolerance is not None and band is not None:
+                    text = f'{level.name} ±{tolerance.band_text(level)}'
+                    bands.append(text)
+                    low, high = level.name.lower() + '_low', level.name.lower() + '_high'
+                    bounds[low] = (nominal - band, text, LEVEL_COLORS[level])
+                    bounds[high] = (nominal + band, text, LEVEL_COLORS[level])
+            for bound, (value, name, color) in bounds.items():
+                entity = spec_entity(key, bound)
+                if entity not in self._spec_series:
+                    self._spec_series[entity] = (name, color)
+                    self._log_spec_style(entity, name, color)
+                self._add(entity, nanoseconds, value)
+            worst = max(item.level for item in sensors.values())
+            stated = f'nominal {nominal:g} {unit}' + (f' ({", ".join(bands)})' if bands else '')
+            self._add(f'{SPEC_TEXT}/{key}', nanoseconds, (
+                f'{FIGURE_TITLES[key]} against {stated}: ' + ', '.join(
+                    f'{sensor} {_deviation_text(item, unit)} {item.level.name}'
+                    for sensor, item in sensors.items()), worst))
+
+    def _log_spec_style(self, entity: str, name: str, color: np.ndarray) -> None:
+        self.recording.log(entity, rr.SeriesLines(names=name, colors=[color], widths=[1.0]),
+                           static=True)
 
     def _log_series_name(self, entity: str, sensor: str) -> None:
         self.recording.log(entity, rr.SeriesLines(names=sensor), static=True)
@@ -784,6 +878,15 @@ def _number(text: str | None) -> float | None:
         return None
 
 
+def _deviation_text(item: Deviation, unit: str) -> str:
+    """A figure's value and deviation, e.g. ``8.3 (+3.8 %)``; in its unit for a nominal of 0."""
+    if not math.isfinite(item.value):
+        return 'undefined'
+    if math.isfinite(item.deviation_pct):
+        return f'{item.value:.4g} ({item.deviation_pct:+.1f} %)'
+    return f'{item.value:.4g} ({item.deviation:+.3g} {unit})'
+
+
 def _columns(entity: str, rows: list[Any]) -> Any:
     """The component columns of one entity's buffered rows (see the handlers)."""
     if entity == 'world/frame':
@@ -806,6 +909,10 @@ def _columns(entity: str, rows: list[Any]) -> Any:
         return rr.LineStrips3D.columns(
             colors=np.concatenate([r[0] for r in rows]),
             labels=[label for r in rows for label in r[1]]).partition([len(r[1]) for r in rows])
+    if entity.startswith(SPEC_TEXT + '/'):
+        return rr.TextLog.columns(text=[r[0] for r in rows],
+                                  level=[TEXT_LEVELS[r[1]] for r in rows],
+                                  color=np.array([LEVEL_COLORS[r[1]] for r in rows]))
     if entity.startswith('world/'):
         return rr.Points3D.columns(positions=np.array(rows))
     return rr.Scalars.columns(scalars=np.array(rows, dtype=float))
