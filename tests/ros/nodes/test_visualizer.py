@@ -22,9 +22,11 @@ from rerun.chunk import RrdReader
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64
 
+import vibsep_core
 from vibsep_core.figures import MachineFigures, PointFigures
 from vibsep_core.model import frame_rotation
-from vibsep_core.params import load_params
+from vibsep_core.params import ParameterError, load_params
+from vibsep_core.spec import load_spec
 from vibsep_ros import interface
 from vibsep_ros.analysis.figures import WindowFigures
 from vibsep_ros.interface import conversions, profiles
@@ -474,3 +476,26 @@ def test_rrd_file_is_0644_whatever_the_umask(ros, tmp_path):
     finally:
         os.umask(previous)
     assert stat.S_IMODE((tmp_path / 'v.rrd').stat().st_mode) == 0o644
+
+
+def test_the_spec_in_params_file_is_the_scenes_and_a_bad_one_is_refused_by_name(ros, tmp_path):
+    """The visualizer's ``params_file`` holds the geometry and, in ``spec:``, the specification
+    its figures are shown against (vibsep_core.spec); a bad entry stops it, naming the field."""
+    context, _, _ = ros
+    shipped = Path(vibsep_core.__file__).with_name('data') / 'default_params.yaml'
+    good, bad = tmp_path / 'good.yaml', tmp_path / 'bad.yaml'
+    good.write_text(shipped.read_text() + '\nspec:\n  stroke_mm: {nominal: 2.6, warn_pct: 10}\n')
+    bad.write_text(shipped.read_text() + '\nspec:\n  stroke_mm: {nominal: -1, warn_pct: 10}\n')
+    visualizer = Visualizer(context=context, parameter_overrides=[
+        Parameter('output', value=str(tmp_path / 'v.rrd')),
+        Parameter('params_file', value=str(good))])
+    try:
+        assert visualizer.scene.spec == load_spec(good)
+        assert visualizer.scene.spec.keys == ('stroke_mm',)
+    finally:
+        visualizer.destroy_node()
+    with pytest.raises(ParameterError, match=r'^spec\.stroke_mm\.nominal: must be a number in '
+                                              r'\[0, 100\] mm'):
+        Visualizer(context=context, parameter_overrides=[
+            Parameter('output', value=str(tmp_path / 'w.rrd')),
+            Parameter('params_file', value=str(bad))])
