@@ -189,6 +189,7 @@ def test_rrd_holds_the_sensor_figures_and_the_springs_coloured_by_factor(ros, tm
         spring_stiffness_factors=FACTORS, spring_stiffness_factors_std=STDS,
         unbalance_factors=np.array([1.0, 0.8]), unbalance_factors_std=np.array([0.01, 0.01]),
         observable=OBSERVABLE, speed_rad_s=104.7, residual=0.01, chi_square=1.0, explained=True,
+        material_mass_kg=0.0, material_mass_kg_std=0.1, phase_difference_rad=0.0,
         findings=('spring 3 (-y, +z) at 60 % of nominal stiffness (± 3 %)',))
     health_stamp = 2_500_000_000
     health.publish(health_array(diagnosis, health_stamp))

@@ -88,6 +88,9 @@ PARAMETERS = (
                   'delay of the live view)', floating=(0.0, 5.0)),
     ParameterSpec('scene_period', 0.02, 's of simulation time between two drawings of the 3D '
                   'scene (the plots keep every sample)', floating=(0.0, 1.0)),
+    ParameterSpec('derived_period', 0.1, 's of simulation time between two values of the stroke '
+                  'arrow, the phase difference and shaft 2\'s speed (means over it)',
+                  floating=(0.01, 10.0)),
     ParameterSpec('diagnostics_period', 1.0, 'wall-clock s between two /diagnostics reports',
                   floating=(0.1, 60.0)),
 )
@@ -95,7 +98,8 @@ PARAMETERS = (
 FIXED_AT_START = ('sink', 'output', 'connect_url', 'grpc_port', 'web_port', 'bind',
                   'record_namespace',
                   'params_file', 'trail_length', 'spectrum_window', 'scene_period',
-                  'batch_period', 'segment_duration', 'retain_bytes', 'retain_duration')
+                  'batch_period', 'derived_period', 'segment_duration', 'retain_bytes',
+                  'retain_duration')
 # Relative topic -> (message type, QoS) of what the scene shows.
 SHOWN_TOPICS = {
     **{name: profiles.TOPICS[name] for name in (
@@ -163,7 +167,7 @@ class Visualizer(Node):
             motion_scale=value('motion_scale'), trail_length=value('trail_length'),
             spectrum_coordinate=value('spectrum_coordinate'),
             spectrum_window=value('spectrum_window'), scene_period=value('scene_period'),
-            batch_period=value('batch_period'),
+            batch_period=value('batch_period'), derived_period=value('derived_period'),
             blueprint_file=None if self._segments is None else self._segments.blueprint_path)
 
     def _on_set_parameters(self, parameters: list[Parameter]) -> SetParametersResult:
