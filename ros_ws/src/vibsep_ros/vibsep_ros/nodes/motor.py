@@ -1,7 +1,14 @@
 """Motor node: the drive. Validates speed commands, ramps them, optionally closes a PI loop.
 
-It publishes the no-load speed the drive applies (``motor/setpoint``); the motor's
-torque-speed law itself is plant physics inside the simulator. The control loop steps on a
+It publishes the no-load speed the drive applies to each motor (``motor/setpoint``, and
+``motor/setpoint_2`` for motor 2 of the self-synchronised drive) and whether each motor is
+switched on (``motor/enabled_1``, ``motor/enabled_2``); the motors' torque-speed law itself is
+plant physics inside the simulator. ``motor/speed_cmd`` commands both motors,
+``motor/speed_cmd_1`` and ``motor/speed_cmd_2`` one each; the services ``motor/enable`` (the
+whole drive: off is a coast-down), ``motor/enable_1`` and ``motor/enable_2`` (a tripped motor)
+switch them. A motor switched on again ramps from its shaft's speed. ``/diagnostics`` says
+ERROR while a motor is switched off (which one, since when in simulation time), WARN while the
+whole drive is. The control loop steps on a
 steady timer (``control_period``) over the newest ``shafts/joint_states`` message of its own
 twin, across the simulation time between the stamps of the joint states it stepped on. Ramps
 and the PI loop so act in simulation time at any real-time factor, stop while the simulator is
@@ -16,6 +23,8 @@ speed of another machine's joint states replaces ``motor/speed_cmd`` as the comm
 the PI loop on the twin turns at the machine's speed, not at the no-load speed less its slip.
 """
 
+import dataclasses
+import functools
 import math
 from typing import Any
 
@@ -27,13 +36,14 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import JointState  # type: ignore[import-untyped]  # rosidl-generated: no py.typed
-from std_msgs.msg import Float64  # type: ignore[import-untyped]  # rosidl-generated: no py.typed
+from std_msgs.msg import Bool, Float64  # type: ignore[import-untyped]  # rosidl-generated: no py.typed
+from std_srvs.srv import SetBool  # type: ignore[import-untyped]  # rosidl-generated: no py.typed
 
 from vibsep_ros import interface
 from vibsep_ros.common.intake import Intake, drain
 from vibsep_ros.common.ratelimit import LineBudget
 from vibsep_ros.common.runtime import ParameterSpec, declare_parameters, run
-from vibsep_ros.common.status import OK, status, status_array
+from vibsep_ros.common.status import ERROR, OK, WARN, status, status_array
 from vibsep_ros.interface import profiles
 from vibsep_ros.interface.conversions import ns_from_stamp
 
@@ -41,14 +51,14 @@ from vibsep_ros.interface.conversions import ns_from_stamp
 PARAMETERS = (
     ParameterSpec('max_speed', 160.0, 'Largest accepted speed command, rad/s.',
                   floating=(0.0, 1000.0)),
-    ParameterSpec('initial_speed', 0.0, 'Speed command in force at start, rad/s (at most '
-                  'max_speed).', floating=(0.0, 1000.0)),
+    ParameterSpec('initial_speed', 0.0, 'Speed command of both motors in force at start, rad/s '
+                  '(at most max_speed).', floating=(0.0, 1000.0)),
     ParameterSpec('initial_setpoint', 0.0, 'No-load speed the drive applies at start and ramps '
                   'on from, rad/s (at most max_setpoint): a restarted drive takes over a turning '
                   'machine without a dip.', floating=(0.0, 1000.0)),
     ParameterSpec('acceleration', 50.0, 'Ramp limit of the speed reference, rad/s^2.',
                   floating=(0.01, 1e5)),
-    ParameterSpec('pi_enabled', False, 'Close a PI loop on the measured shaft speed '
+    ParameterSpec('pi_enabled', False, 'Close a PI loop on each motor\'s measured shaft speed '
                   '(shafts/joint_states).'),
     ParameterSpec('kp', 0.5, 'PI proportional gain, (rad/s of setpoint) per (rad/s of speed '
                   'error).', floating=(0.0, 100.0)),
@@ -92,21 +102,64 @@ def ramp_toward(current: float, target: float, max_change: float) -> float:
     return current + max(-max_change, min(max_change, target - current))
 
 
+@dataclasses.dataclass
+class Motor:
+    """The drive's state of one motor.
+
+    Attributes
+    ----------
+    command : float
+        Accepted speed command, rad/s.
+    reference : float
+        Ramped speed reference, rad/s.
+    setpoint : float
+        No-load speed applied, rad/s.
+    integral : float
+        PI integral, rad/s.
+    on : bool
+        Switched on (its own switch; the drive's is :attr:`MotorNode._drive_on`).
+    off_since_ns : int or None
+        Simulation time of the joint state newest when it was switched off, ns (None: on, or
+        off before any joint state).
+    measured : float or None
+        Its shaft's newest measured speed, rad/s, in the motor's sense.
+    """
+
+    command: float
+    reference: float
+    setpoint: float
+    integral: float = 0.0
+    on: bool = True
+    off_since_ns: int | None = None
+    measured: float | None = None
+
+
+def shaft_speeds(velocity: list[float]) -> tuple[float, float]:
+    """Each motor's shaft speed, rad/s, from ``shafts/joint_states`` velocities.
+
+    Shaft 2 is reported in its own sense of rotation (:func:`vibsep_ros.interface.conversions.
+    shaft_joint_values`): motor 2 drives ``phi_2``, whose rate is ``-velocity[1]``.
+    """
+    return velocity[0], (-velocity[1] if len(velocity) > 1 else velocity[0])
+
+
 class MotorNode(Node):
-    """Speed-command validation, acceleration ramp and optional PI loop of the drive."""
+    """Speed-command validation, acceleration ramp, optional PI loop and switches of the drive."""
 
     def __init__(self, **kwargs: Any) -> None:
         super().__init__(interface.MOTOR_NODE, **kwargs)
         declare_parameters(self, PARAMETERS)
-        self._command = self._initial_command()
-        self._reference = self._setpoint = self._initial_setpoint()
-        self._integral = 0.0
-        self._measured: float | None = None
+        command, setpoint = self._initial_command(), self._initial_setpoint()
+        self._motors = [Motor(command, setpoint, setpoint) for _ in interface.MOTOR_SETPOINTS]
+        self._drive_on = True
+        self._drive_off_since_ns: int | None = None  # simulation time it was switched off, ns
+        self._was_powered = [True, True]  # each motor's power as last published
         self._command_in_force: float | None = None  # the command last published on speed_cmd_in_force
         # A flood of commands (10 000 a second) would otherwise log 10 000 lines a second.
         self._log_budget = LineBudget()
         self._last_stamp_ns: int | None = None  # stamp of the joint state of the last control step
-        self._newest: tuple[int, float] | None = None  # (stamp ns, measured speed) of the newest joint state
+        # (stamp ns, motor 1's and motor 2's shaft speeds) of the newest joint state
+        self._newest: tuple[int, tuple[float, float]] | None = None
         self._followed: float | None = None  # newest shaft speed of the followed machine, rad/s
         self._accepted = 0
         self._rejected = 0
@@ -115,9 +168,17 @@ class MotorNode(Node):
         self._start_timers()
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self.add_post_set_parameters_callback(self._after_set_parameters)
-        self._publish_setpoint()
+        for number in (1, 2):
+            self._publish_setpoint(number)
+        for publisher in self._enabled_pubs:
+            publisher.publish(Bool(data=True))
         self._publish_command_in_force()
-        self.get_logger().info(f'drive ready, speed command {self._command:g} rad/s')
+        self.get_logger().info(f'drive ready, speed command {command:g} rad/s')
+
+    @property
+    def _setpoint(self) -> float:
+        """Motor 1's setpoint (the geared drive's only motor), rad/s."""
+        return self._motors[0].setpoint
 
     def _initial_command(self) -> float:
         """``initial_speed``, checked as a speed command; ValueError naming it if refused."""
@@ -137,15 +198,24 @@ class MotorNode(Node):
         return initial
 
     def _create_endpoints(self) -> None:
-        message_type, qos = profiles.TOPICS[interface.SETPOINT]
-        self._setpoint_pub = self.create_publisher(message_type, interface.SETPOINT, qos)
-        message_type, qos = profiles.TOPICS[interface.SPEED_CMD_IN_FORCE]
-        self._command_in_force_pub = self.create_publisher(
-            message_type, interface.SPEED_CMD_IN_FORCE, qos)
+        def publisher(name: str) -> Any:
+            message_type, qos = profiles.TOPICS[name]
+            return self.create_publisher(message_type, name, qos)
+
+        self._setpoint_pubs = [publisher(name) for name in interface.MOTOR_SETPOINTS]
+        self._enabled_pubs = [publisher(name) for name in interface.MOTOR_ENABLED]
+        self._command_in_force_pub = publisher(interface.SPEED_CMD_IN_FORCE)
         self._diag_pub = self.create_publisher(
             DiagnosticArray, interface.DIAGNOSTICS, profiles.DIAGNOSTICS_QOS)
-        self._command_sub = self.create_subscription(
-            Float64, interface.SPEED_CMD, self._on_speed_cmd, profiles.COMMAND_QOS)
+        self._command_subs = [
+            self.create_subscription(Float64, topic, functools.partial(self._on_speed_cmd, motors),
+                                     profiles.COMMAND_QOS)
+            for topic, motors in ((interface.SPEED_CMD, (1, 2)), (interface.SPEED_CMD_1, (1,)),
+                                  (interface.SPEED_CMD_2, (2,)))]
+        self._enable_srvs = [
+            self.create_service(SetBool, name, functools.partial(self._on_enable, motor))
+            for name, motor in ((interface.ENABLE_SERVICE, None), (interface.ENABLE_1_SERVICE, 1),
+                                (interface.ENABLE_2_SERVICE, 2))]
         self._intake = Intake(self)
         self._joint_sub = self._intake.subscribe(
             JointState, interface.JOINT_STATES, profiles.STATE_QOS, raw=True)
@@ -168,33 +238,87 @@ class MotorNode(Node):
     def _on_set_parameters(self, parameters: list[Parameter]) -> SetParametersResult:
         values = {p.name: p.value for p in parameters}
         max_speed = values.get('max_speed', self.get_parameter('max_speed').value)
-        if max_speed < self._command:
+        command = max(motor.command for motor in self._motors)
+        if max_speed < command:
             return SetParametersResult(
                 successful=False,
-                reason=f'max_speed: must be >= the current speed command {self._command:g} rad/s '
+                reason=f'max_speed: must be >= the current speed command {command:g} rad/s '
                        f'(got {max_speed:g})')
         return SetParametersResult(successful=True)
 
     def _after_set_parameters(self, parameters: list[Parameter]) -> None:
         if any(p.name == 'pi_enabled' for p in parameters):
-            self._integral = 0.0
+            for motor in self._motors:
+                motor.integral = 0.0
         if any(p.name == 'control_period' for p in parameters):
             self._control_timer.timer_period_ns = round(
                 self.get_parameter('control_period').value * 1e9)
 
-    def _on_speed_cmd(self, message: Float64) -> None:
+    def _on_speed_cmd(self, motors: tuple[int, ...], message: Float64) -> None:
+        which = 'speed command' if len(motors) > 1 else f'motor {motors[0]} speed command'
+        commands = sorted({self._motors[m - 1].command for m in motors})
+        kept = (f'{commands[0]:g}' if len(commands) == 1 else
+                ' and '.join(f'{self._motors[m - 1].command:g}' for m in motors))
         error = speed_command_error(message.data, self.get_parameter('max_speed').value)
         if error is not None:
             self._rejected += 1
             if self._log_budget.allow():
-                self.get_logger().warn(f'{error}; keeping {self._command:g} rad/s'
+                prefix = '' if len(motors) > 1 else f'motor {motors[0]}: '
+                self.get_logger().warn(f'{prefix}{error}; keeping {kept} rad/s'
                                        + self._log_budget.suffix())
             return
         self._accepted += 1
-        self._command = message.data
+        for motor in motors:
+            self._motors[motor - 1].command = message.data
         if self._log_budget.allow():
-            self.get_logger().info(f'speed command {self._command:g} rad/s'
-                                   + self._log_budget.suffix())
+            self.get_logger().info(f'{which} {message.data:g} rad/s' + self._log_budget.suffix())
+
+    def _on_enable(self, motor: int | None, request: SetBool.Request,
+                   response: SetBool.Response) -> SetBool.Response:
+        """Switch the drive (``motor`` None) or one motor on (``request.data`` true) or off."""
+        self._take_joint_states()  # the simulation time of the switch: the newest joint state's
+        now_ns = self._newest[0] if self._newest is not None else None
+        on = bool(request.data)
+        name = 'drive' if motor is None else f'motor {motor}'
+        changed = on != (self._drive_on if motor is None else self._motors[motor - 1].on)
+        if motor is None:
+            self._drive_on = on
+            if changed:
+                self._drive_off_since_ns = None if on else now_ns
+        else:
+            self._motors[motor - 1].on = on
+            if changed:
+                self._motors[motor - 1].off_since_ns = None if on else now_ns
+        self._apply_switches()
+        at = 'before the first joint state' if now_ns is None else f'at t = {now_ns * 1e-9:.3f} s'
+        response.success = True
+        response.message = (f'{name} switched {"on" if on else "off"} {at}' if changed
+                            else f'{name} already {"on" if on else "off"}')
+        if changed and on:
+            self.get_logger().info(response.message)
+        elif changed:
+            self.get_logger().warn(response.message)
+        return response
+
+    def _powered(self, index: int) -> bool:
+        """Whether motor ``index + 1`` is switched on, and so is the drive."""
+        return self._drive_on and self._motors[index].on
+
+    def _apply_switches(self) -> None:
+        """Publish each motor's power (its own switch and the drive's) where it changed.
+
+        A motor powered again ramps from its shaft's speed with its PI integral cleared, as a
+        drive taking over a turning machine does.
+        """
+        for index, motor in enumerate(self._motors):
+            powered = self._powered(index)
+            if powered == self._was_powered[index]:
+                continue
+            self._was_powered[index] = powered
+            if powered and motor.measured is not None:
+                motor.reference = min(max(motor.measured, 0.0), self.get_parameter('max_setpoint').value)
+                motor.integral = 0.0
+            self._enabled_pubs[index].publish(Bool(data=powered))
 
     def _take_joint_states(self) -> None:
         """Take the queued joint states; the newest one with a velocity becomes ``_newest``."""
@@ -202,7 +326,7 @@ class MotorNode(Node):
         for data in reversed(taken):
             message = deserialize_message(data, JointState)
             if message.velocity:
-                self._newest = (ns_from_stamp(message.header.stamp), message.velocity[0])
+                self._newest = (ns_from_stamp(message.header.stamp), shaft_speeds(message.velocity))
                 return
 
     def destroy_node(self) -> None:
@@ -219,68 +343,98 @@ class MotorNode(Node):
         if self._newest is None or self._newest[0] == self._last_stamp_ns:
             return
         stamp_ns, measured = self._newest
-        self._measured = measured
         previous, self._last_stamp_ns = self._last_stamp_ns, stamp_ns
-        if previous is not None and stamp_ns < previous:
-            # Simulation time went back (the simulator was reset): the shafts are at rest.
-            self._reference, self._integral = 0.0, 0.0
+        went_back = previous is not None and stamp_ns < previous
+        for motor, speed in zip(self._motors, measured, strict=True):
+            motor.measured = speed
+            if went_back:
+                # Simulation time went back (the simulator was reset): the shafts are at rest.
+                motor.reference, motor.integral = 0.0, 0.0
         # The first joint state and the one after a reset start the clock (no time has passed).
-        dt = 0.0 if previous is None or stamp_ns < previous else (stamp_ns - previous) * 1e-9
-        self._control_step(dt, measured)
-
-    def _control_step(self, dt: float, measured: float) -> None:
-        """Ramp the reference and apply the optional PI loop over ``dt`` s of simulation time.
-
-        ``measured`` is the shaft speed of the joint state stepped on, rad/s.
-        """
+        dt = 0.0 if previous is None or went_back else (stamp_ns - previous) * 1e-9
         if self._followed is not None:
             # Following: the machine's speed, within the accepted commands, is the command.
-            self._command = min(max(self._followed, 0.0), self.get_parameter('max_speed').value)
-        self._reference = ramp_toward(
-            self._reference, self._command, self.get_parameter('acceleration').value * dt)
-        limit = self.get_parameter('max_setpoint').value
-        setpoint = self._reference
-        if self.get_parameter('pi_enabled').value:
-            error = self._reference - measured
-            proportional = self.get_parameter('kp').value * error
-            # Conditional integration: the integral stops growing while the output saturates.
-            integral = self._integral + self.get_parameter('ki').value * error * dt
-            unclamped = self._reference + proportional + integral
-            if 0.0 <= unclamped <= limit:
-                self._integral = integral
-            setpoint = self._reference + proportional + self._integral
-        setpoint = min(max(setpoint, 0.0), limit)
-        # The setpoint topic is latched, so an unchanged value is not sent again: at a steady
-        # command the simulator is not woken 200 times a second for nothing.
-        if setpoint != self._setpoint:
-            self._setpoint = setpoint
-            self._publish_setpoint()
+            followed = min(max(self._followed, 0.0), self.get_parameter('max_speed').value)
+            for motor in self._motors:
+                motor.command = followed
+        for index, motor in enumerate(self._motors):
+            # A switched-off motor gives no torque: its setpoint stays as it was.
+            if self._powered(index):
+                self._control_step(index + 1, motor, dt)
         self._publish_command_in_force()
 
-    def _publish_setpoint(self) -> None:
-        self._setpoint_pub.publish(Float64(data=self._setpoint))
+    def _control_step(self, number: int, motor: Motor, dt: float) -> None:
+        """Ramp motor ``number``'s reference and apply the optional PI loop over ``dt`` s of
+        simulation time, on its shaft's measured speed (rad/s)."""
+        motor.reference = ramp_toward(
+            motor.reference, motor.command, self.get_parameter('acceleration').value * dt)
+        limit = self.get_parameter('max_setpoint').value
+        setpoint = motor.reference
+        if self.get_parameter('pi_enabled').value and motor.measured is not None:
+            error = motor.reference - motor.measured
+            proportional = self.get_parameter('kp').value * error
+            # Conditional integration: the integral stops growing while the output saturates.
+            integral = motor.integral + self.get_parameter('ki').value * error * dt
+            unclamped = motor.reference + proportional + integral
+            if 0.0 <= unclamped <= limit:
+                motor.integral = integral
+            setpoint = motor.reference + proportional + motor.integral
+        setpoint = min(max(setpoint, 0.0), limit)
+        # The setpoint topics are latched, so an unchanged value is not sent again: at a steady
+        # command the simulator is not woken 200 times a second for nothing.
+        if setpoint != motor.setpoint:
+            motor.setpoint = setpoint
+            self._publish_setpoint(number)
+
+    def _publish_setpoint(self, number: int) -> None:
+        self._setpoint_pubs[number - 1].publish(Float64(data=self._motors[number - 1].setpoint))
         self._published += 1
 
     def _publish_command_in_force(self) -> None:
         # Latched, and sent at most once a control step: a flood of commands is not echoed.
-        if self._command != self._command_in_force:
-            self._command_in_force = self._command
-            self._command_in_force_pub.publish(Float64(data=self._command))
+        command = self._motors[0].command
+        if command != self._command_in_force:
+            self._command_in_force = command
+            self._command_in_force_pub.publish(Float64(data=command))
+
+    def _switch_report(self) -> tuple[int, str]:
+        """Level and message of the switches: ERROR for a motor off, WARN for the drive off."""
+        def since(stamp_ns: int | None) -> str:
+            return 'before the first joint state' if stamp_ns is None else f'since t = {stamp_ns * 1e-9:.3f} s'
+        off = [f'motor {number} switched off {since(motor.off_since_ns)}'
+               for number, motor in enumerate(self._motors, start=1) if not motor.on]
+        if off:
+            return ERROR, '; '.join(off + ([] if self._drive_on else ['drive switched off']))
+        if not self._drive_on:
+            return WARN, f'drive switched off {since(self._drive_off_since_ns)} (coasting)'
+        return OK, 'running'
 
     def _publish_diagnostics(self) -> None:
+        first, second = self._motors
+
+        def speed(value: float | None) -> str:
+            return 'none' if value is None else f'{value:.6g}'
         values = {
-            'speed_command_rad_s': f'{self._command:.6g}',
-            'reference_rad_s': f'{self._reference:.6g}',
-            'setpoint_rad_s': f'{self._setpoint:.6g}',
-            'measured_speed_rad_s': 'none' if self._measured is None else f'{self._measured:.6g}',
+            'speed_command_rad_s': f'{first.command:.6g}',
+            'reference_rad_s': f'{first.reference:.6g}',
+            'setpoint_rad_s': f'{first.setpoint:.6g}',
+            'measured_speed_rad_s': speed(first.measured),
+            'speed_command_2_rad_s': f'{second.command:.6g}',
+            'reference_2_rad_s': f'{second.reference:.6g}',
+            'setpoint_2_rad_s': f'{second.setpoint:.6g}',
+            'measured_speed_2_rad_s': speed(second.measured),
+            'drive_enabled': str(self._drive_on),
+            'motor_1_enabled': str(first.on),
+            'motor_2_enabled': str(second.on),
             'pi_enabled': str(self.get_parameter('pi_enabled').value),
             'commands_accepted': str(self._accepted),
             'commands_rejected': str(self._rejected),
             interface.published_count_key(interface.SETPOINT): str(self._published),
         }
+        level, message = self._switch_report()
         # Stamped with the simulation time of the last control step, once there is one.
         self._diag_pub.publish(status_array(
-            [status(self.get_fully_qualified_name(), OK, 'running', values)], self._last_stamp_ns))
+            [status(self.get_fully_qualified_name(), level, message, values)], self._last_stamp_ns))
 
 
 def main(args: list[str] | None = None) -> int:
