@@ -21,10 +21,12 @@ from vibsep_core.sensors import LiveSensors, SensorSet
 
 @dataclasses.dataclass(frozen=True)
 class PassageRecording:
-    """What a recording holds: stamps (n,) ns, specific force (n, 4, 3) m/s^2, shaft angle (n,) rad."""
+    """What a recording holds: stamps (n,) ns, specific force and body rate (n, 4, 3) m/s^2 and
+    rad/s, shaft angle (n,) rad and speed (n,) rad/s at the samples."""
 
     stamps_ns: np.ndarray
     acceleration: np.ndarray
+    angular_velocity: np.ndarray
     shaft_angle: np.ndarray
     shaft_speed: np.ndarray
     names: tuple[str, ...]
@@ -44,15 +46,17 @@ def record_passage(params: Params, *, duration: float = 30.0, steady_s: float = 
     steps = sensor_set.steps_per_sample(simulator.dt)
     count = round(duration * rate)
     acceleration = np.empty((count, len(DEFAULT_SENSOR_NAMES), 3))
+    angular_velocity = np.empty_like(acceleration)
     angle, shaft_speed = np.empty(count), np.empty(count)
     for k in range(count):
         t = k / rate
         setpoint = speed * float(np.clip(1.0 - (t - steady_s) / ramp_s, 0.0, 1.0))
-        acceleration[k] = live.read(simulator.state, simulator.setpoint, k)[0]
+        acceleration[k], angular_velocity[k] = live.read(simulator.state, simulator.setpoint, k)
         angle[k], shaft_speed[k] = simulator.state[6], simulator.state[13]
         simulator.advance(steps, setpoint)
     stamps = np.round(np.arange(count) / rate * 1e9).astype(np.int64)
-    return PassageRecording(stamps_ns=stamps, acceleration=acceleration, shaft_angle=angle, shaft_speed=shaft_speed,
+    return PassageRecording(stamps_ns=stamps, acceleration=acceleration, angular_velocity=angular_velocity,
+                            shaft_angle=angle, shaft_speed=shaft_speed,
                             names=DEFAULT_SENSOR_NAMES, rate=rate, params=params)
 
 

@@ -72,6 +72,8 @@ MAX_MODES = 4
 #: Rate the passage is low-passed and decimated to for the fit, Hz (the shaft orders of a
 #: machine below 3000 rpm lie under its Nyquist frequency).
 FIT_RATE_HZ = 100.0
+#: Largest deviation of a sample interval from the median one, as a fraction of it.
+STAMP_JITTER = 0.25
 #: Prominence of a Bode peak, in the natural log of the summed squared amplitudes.
 PEAK_PROMINENCE = 0.15
 #: Bode points below this fraction of the top speed are left out of the peak search (the
@@ -135,6 +137,13 @@ def passage_from_sensors(stamps_ns: ArrayLike, acceleration: ArrayLike, names: S
         raise IdentificationError(f"stamps_ns: must be at least 100 increasing stamps (got {stamps.size})")
     if not np.all(np.isfinite(samples)):
         raise IdentificationError("acceleration: must be finite")
+    intervals = np.diff(stamps)
+    median = float(np.median(intervals))
+    uneven = np.flatnonzero(np.abs(intervals - median) > STAMP_JITTER * median)
+    if uneven.size:
+        raise IdentificationError(f"stamps_ns: must be uniform; the interval at t = "
+                                  f"{(stamps[uneven[0]] - stamps[0]) * 1e-9:.3f} s is {intervals[uneven[0]] * 1e-6:.3g} ms"
+                                  f" against {median * 1e-6:.3g} ms (a lost sample?)")
     shaft_t = np.asarray(shaft_stamps_ns, dtype=np.int64)
     angle = np.asarray(shaft_angle, dtype=float)
     keep = np.concatenate([[True], np.diff(shaft_t) > 0])
