@@ -118,3 +118,23 @@ def test_stamp_from_ns(ns, sec, nanosec):
 def test_shaft_joints_turn_opposite():
     positions, velocities, efforts = conversions.shaft_joint_values(1.5, 100.0, 0.2)
     assert positions == [1.5, -1.5] and velocities == [100.0, -100.0] and efforts == [0.2, -0.2]
+
+
+def test_shafts_of_the_self_synchronised_drive_each_in_its_own_sense():
+    positions, velocities, efforts = conversions.shaft_joint_values(1.5, 100.0, 0.2, 4.0, 98.0, 0.3)
+    assert positions == [1.5, -4.0] and velocities == [100.0, -98.0] and efforts == [0.2, -0.3]
+    # The phase difference phi_1 - phi_2 is the sum of the two positions.
+    assert positions[0] + positions[1] == 1.5 - 4.0
+    with pytest.raises(TypeError, match='angle_2, speed_2, torque_2'):
+        conversions.shaft_joint_values(1.5, 100.0, 0.2, angle_2=4.0)
+
+
+@pytest.mark.parametrize('variant', ['exact', 'paper'])
+def test_frame_angular_velocity_reads_the_rates_of_a_16_long_state(variant):
+    geared, ungeared = np.zeros(14), np.zeros(16)
+    geared[3:6] = ungeared[3:6] = (0.02, -0.01, 0.03)
+    geared[10:13] = ungeared[11:14] = (0.5, -0.2, 0.1)  # after 7 or 8 coordinates
+    geared[13], ungeared[14:16] = 100.0, (100.0, 99.0)  # shaft speeds must not leak in
+    ungeared[8:11] = (0.7, 0.8, 0.9)  # nor the translation rates
+    assert_allclose(frame_angular_velocity(variant, ungeared), frame_angular_velocity(variant, geared),
+                    rtol=0, atol=0)
