@@ -195,7 +195,7 @@ def read_sensor_recording(bag: str | Path, *, namespace: str | None = None, name
     joint_topic = namespace + _JOINT_STATES
     wanted = [*topic_names, joint_topic]
     samples: dict[str, list[tuple[int, float, float, float, float, float, float]]] = {
-        name: [] for name in names}
+        name: [] for name in topic_names.values()}
     joints: list[tuple[int, float, float, float, float]] = []
     try:
         for topic, _, message in iter_decoded_messages(files, topics=wanted):
