@@ -20,6 +20,7 @@ from vibsep_core.figures import FIGURE_KEYS
 from vibsep_core.params import DEFAULT_PARAMS_PATH
 from vibsep_ros.analysis.figures import SensorDataError
 from vibsep_ros.bag.sensor_data import read_sensor_recording
+from vibsep_ros.bag.windows import MARGIN_S, iter_bag_windows
 from vibsep_ros.bag.writer import BagWriter
 
 VIBSEP = shutil.which('vibsep') or str(Path(sys.executable).with_name('vibsep'))
@@ -305,3 +306,50 @@ def test_bag_of_self_synchronised_exciters_gives_their_phase(tmp_path, data, sli
         assert exciters['implied_working_angle_deg'] is None and 'losing step' in exciters['message']
     table = run_vibsep('monitor', str(bag))
     assert table.stdout.splitlines()[-1].startswith('OK: exciters locked' if slip == 0 else 'WARN: exciters losing')
+
+
+def test_every_on_a_bag_gives_each_windows_figures_in_bounded_memory(tmp_path, data):
+    """Windows ending every 0.5 s from 2 s after the first sample: each row is the core's figures
+    of the samples up to that end; no window holds more than its length and the margin."""
+    bag = write_project_bag(tmp_path / 'bag', data, '/vibsep', joints=imu_signals.exciter_joints(0.7, 0.0))
+    every, window_s = 0.5, imu_signals.WINDOW_S
+    held = [max(series.stamps_ns.size for series in window.recording.sensors.values())
+            for window in iter_bag_windows(bag, every, window_s)]
+    assert max(held) <= round((window_s + MARGIN_S) * data.rate) + 1
+    csv_path, plot = tmp_path / 'trend.csv', tmp_path / 'trend.svg'
+    result = run_vibsep('monitor', str(bag), '--every', str(every), '--json', '--csv', str(csv_path),
+                        '--plot', str(plot))
+    assert result.returncode == 0, result.stderr
+    rows = [json.loads(line) for line in result.stdout.splitlines()]
+    first = int(data.stamps_ns[0])
+    ends = [first + round((window_s + k * every) * 1e9) for k in range(len(rows))]
+    assert len(rows) == len(held) == int((data.stamps_ns[-1] - first) * 1e-9 // every) - 3  # (5 s - 2 s) / 0.5 s
+    for row, end in zip(rows, ends, strict=True):
+        stop = int(np.searchsorted(data.stamps_ns, end, side='right'))
+        assert row['window']['end_ns'] == int(data.stamps_ns[stop - 1])
+        expected = imu_signals.expected_figures(data, end=stop, with_shaft=True)
+        for name, point in expected.sensors.items():
+            assert_allclose(row['sensors'][name]['stroke_mm'], point.stroke_mm, rtol=1e-6)
+        assert_allclose(row['exciters']['phase_difference_rad'], 0.7, atol=1e-9)
+    header = csv_path.read_text(encoding='utf-8').splitlines()[0].split(',')
+    assert 'exciters.phase_difference_rad' in header and 'corner_4.stroke_mm' in header
+    assert plot.read_text(encoding='utf-8').startswith('<svg') and 'phase difference, rad' in plot.read_text()
+
+
+def test_every_on_a_bag_with_a_spec_gives_the_deviations(tmp_path, data):
+    bag = write_project_bag(tmp_path / 'bag', data, '/vibsep', samples=range(len(data.stamps_ns) - 1800,
+                                                                            len(data.stamps_ns)))
+    section = {'stroke_mm': {'nominal': 2.6, 'warn_pct': 10, 'error_pct': 25}}
+    result = run_vibsep('monitor', str(bag), '--every', '1', '--json', '--config', str(spec_file(tmp_path, section)))
+    assert result.returncode == 0, result.stderr
+    rows = [json.loads(line) for line in result.stdout.splitlines()]
+    assert rows
+    for row in rows:
+        for name, values in row['sensors'].items():
+            assert_allclose(row['spec']['deviation_pct'][name]['stroke_mm'], 100 * (values['stroke_mm'] - 2.6) / 2.6,
+                            rtol=1e-9)
+        assert row['spec']['level'] == 'OK' and 'exciters' not in row
+    text = run_vibsep('monitor', str(bag), '--every', '1', '--config', str(spec_file(tmp_path, section)))
+    assert text.stdout.splitlines()[0].split()[-2:] == ['spec', 'notes']
+    short = run_vibsep('monitor', str(bag), '--every', '1', '--window', '10')
+    assert short.returncode == 2 and 'no whole window of --window 10 s' in short.stderr

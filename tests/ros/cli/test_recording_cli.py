@@ -544,7 +544,7 @@ def test_a_bad_file_ends_with_one_line_naming_it_and_exit_2(recordings, tmp_path
 
 
 @pytest.mark.parametrize('args, words', [
-    (['--every', '10'], '--every: needs --channels'),
+    (['--every', '0'], '--every: must be > 0 s'),  # on a bag as on a recording
     (['--channels', 'm.yaml', '--every', '0'], '--every: must be > 0 s'),
     (['--channels', 'm.yaml', '--csv', 'x.csv'], '--csv: needs --every'),
     (['--channels', 'm.yaml', '--namespace', '/x'], '--namespace: a recording'),

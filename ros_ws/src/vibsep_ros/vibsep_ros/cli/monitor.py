@@ -8,8 +8,8 @@ spread of each figure across the sensors: what the live ``monitor`` node publish
 ``vibsep monitor REC --channels MAP`` does the same for a plant's CSV or WAV recording read
 through its channel map (:mod:`vibsep_ros.bag.plant`): the speed channel is the phase reference
 as joint states are for a bag; without one, the speed comes from the signals. With ``--every S``
-it summarises a long recording, one window every ``S`` s read in one pass (hours never held in
-memory), as a table (text, ``--json`` lines, ``--csv FILE``) and a trend plot (``--plot FILE.svg``).
+it summarises a long recording or bag, one window every ``S`` s read in one pass (hours never held
+in memory), as a table (text, ``--json`` lines, ``--csv FILE``) and a trend plot (``--plot FILE.svg``).
 Clipped channels and sensors whose static reading is not gravity on +Z are flagged.
 
 ``--config FILE`` names the machine's parameter file: its ``spec:`` section
@@ -25,6 +25,7 @@ import dataclasses
 import json
 import math
 import sys
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -52,6 +53,7 @@ from vibsep_ros.analysis.figures import (
 from vibsep_ros.bag.plant import read_plant_recording, recording_notes, sensor_recording
 from vibsep_ros.bag.reader import BagReadError
 from vibsep_ros.bag.sensor_data import SensorRecording, read_sensor_recording
+from vibsep_ros.bag.windows import iter_bag_windows
 from vibsep_ros.cli import trend
 
 _COLUMN = 18
@@ -65,7 +67,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument('--channels', metavar='MAP', default=None,
                         help='channel map (YAML) of a CSV or WAV recording: BAG is then that recording')
     parser.add_argument('--every', type=float, default=None, metavar='S',
-                        help='with --channels: the figures of one window every S s of the recording, one row each')
+                        help='the figures of one window every S s of the bag or recording, one row each')
     parser.add_argument('--csv', metavar='FILE', default=None, help='with --every: also write the rows as CSV')
     parser.add_argument('--plot', metavar='FILE', default=None,
                         help='with --every: write a trend plot of the figures (SVG)')
@@ -94,11 +96,7 @@ def _check(args: argparse.Namespace) -> None:
         raise ValueError(f'--at: must be a time >= 0 s (got {args.at:g})')
     if args.harmonics < 1:
         raise ValueError(f'--harmonics: must be >= 1 (got {args.harmonics})')
-    if args.channels is None:
-        for option in ('every', 'csv', 'plot'):
-            if getattr(args, option) is not None:
-                raise ValueError(f'--{option}: needs --channels MAP (a CSV or WAV recording)')
-    elif args.namespace is not None:
+    if args.channels is not None and args.namespace is not None:
         raise ValueError('--namespace: a recording read through --channels has one machine')
     if args.every is not None:
         if not (math.isfinite(args.every) and args.every > 0):
@@ -298,7 +296,7 @@ def main(argv: list[str] | None = None) -> int:
         _check(args)
         machine = Machine.load(args.config)
         if args.every is not None:
-            return summarise(args)
+            return summarise(args, machine)
         notes: list[str] | None = None
         if args.channels is None:
             recording, result = bag_figures(args.bag, window_s=args.window, at_s=args.at,
@@ -327,39 +325,63 @@ def main(argv: list[str] | None = None) -> int:
     return 0
 
 
-def summarise(args: argparse.Namespace) -> int:
-    """``--every S``: one row of figures per window of the recording, read in one pass.
+@dataclasses.dataclass(frozen=True)
+class _Window:
+    """One window of a long recording or bag, as the summary takes it."""
+
+    end_ns: int
+    names: tuple[str, ...]
+    sensors: SensorRecording
+    clipped: list[str]  # channels newly clipped in it
+    notes: list[str]  # printed before the first row
+
+
+def _recording_windows(args: argparse.Namespace) -> Iterator[_Window]:
+    channel_map = load_channel_map(args.channels)
+    clipped_before: dict[Any, int] = {}
+    for window in iter_windows(args.bag, channel_map, args.every, args.window, harmonics=args.harmonics):
+        clipped = [clip.describe() for clip in window.clipped if clip.samples > clipped_before.get(clip.key, 0)]
+        clipped_before = {clip.key: clip.samples for clip in window.clipped}
+        yield _Window(int(window.stamps_ns[-1]), window.names, sensor_recording(window), clipped,
+                      window.orientation_warnings())
+
+
+def _bag_windows(args: argparse.Namespace) -> Iterator[_Window]:
+    for window in iter_bag_windows(args.bag, args.every, args.window, namespace=args.namespace):
+        yield _Window(window.end_ns, tuple(window.recording.sensors), window.recording, [], [])
+
+
+def summarise(args: argparse.Namespace, machine: Machine) -> int:
+    """``--every S``: one row of figures per window of the recording or bag, read in one pass.
 
     A window that gives no figures (the machine stopped, a clipped burst) is a row with its
     reason under ``error``, not the end of the summary. Rows are printed (and written to
     ``--csv``) as they come; the trend plot is drawn at the end from the rows alone.
     """
-    channel_map = load_channel_map(args.channels)
-    table = trend.TrendTable()
+    windows = _bag_windows(args) if args.channels is None else _recording_windows(args)
+    table = trend.TrendTable(() if machine.spec is None else machine.spec.keys)
     csv_file = None if args.csv is None else open(args.csv, 'w', newline='', encoding='utf-8')
     try:
-        clipped_before: dict[Any, int] = {}
-        for count, window in enumerate(iter_windows(args.bag, channel_map, args.every, args.window,
-                                                    harmonics=args.harmonics)):
-            sensors = sensor_recording(window)
+        for count, window in enumerate(windows):
+            sensors = window.sensors
             error = None
             result = None
+            found = None
             try:
                 result = window_figures(sensors.stamps, sensors.accelerations, window_s=args.window,
-                                        harmonics=args.harmonics, end_ns=int(window.stamps_ns[-1]),
+                                        harmonics=args.harmonics, end_ns=window.end_ns,
                                         shaft=sensors.shaft if args.use_joint_states else None)
+                found = extras(machine, result, sensors.shaft if args.use_joint_states else None, args.window)
             except ValueError as failure:
                 error = str(failure).replace('\n', ' ')
-            clipped = [clip.describe() for clip in window.clipped
-                       if clip.samples > clipped_before.get(clip.key, 0)]
-            clipped_before = {clip.key: clip.samples for clip in window.clipped}
-            row = table.add(int(window.stamps_ns[-1]), window.names, result, error, clipped)
+            row = table.add(window.end_ns, window.names, result, error, window.clipped,
+                            None if found is None else found.deviations, None if found is None else found.exciters)
             if count == 0:
                 if csv_file is not None:
                     csv_file.write(table.csv_header() + '\n')
                 if not args.json:
                     print(table.text_header())
-                    for note in window.orientation_warnings():
+                    for note in window.notes:
                         print(f'note: {note}')
             if csv_file is not None:
                 csv_file.write(table.csv_row(row) + '\n')
@@ -368,6 +390,8 @@ def summarise(args: argparse.Namespace) -> int:
     finally:
         if csv_file is not None:
             csv_file.close()
+    if not table.rows:
+        raise ValueError(f'{args.bag}: no whole window of --window {args.window:g} s in it')
     if args.plot is not None:
         trend.write_svg(table, args.plot, title=f'{args.bag}: {args.window:g} s windows every {args.every:g} s')
     return 0
