@@ -402,7 +402,7 @@ def load_params(path: str | Path | None = None, overrides: Mapping[str, object] 
     return validate_params(values)
 
 
-def read_parameter_file(path: str | Path | None = None) -> dict[Hashable, Any]:
+def read_parameter_file(path: str | Path | None = None) -> dict[Any, Any]:
     """The YAML mapping of a parameter file (the shipped default if ``path`` is None), unvalidated.
 
     Raises
