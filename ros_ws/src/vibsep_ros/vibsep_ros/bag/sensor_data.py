@@ -201,9 +201,9 @@ def read_sensor_recording(bag: str | Path, *, namespace: str | None = None, name
         for topic, _, message in iter_decoded_messages(files, topics=wanted):
             stamp = message.header.stamp.sec * 1_000_000_000 + message.header.stamp.nanosec
             if topic == joint_topic:
-                values = joint_values(message)
-                if values is not None:
-                    joints.append((stamp, *values))
+                joint = joint_values(message)
+                if joint is not None:
+                    joints.append((stamp, *joint))
                 continue
             a, w = message.linear_acceleration, message.angular_velocity
             samples[topic_names[topic]].append((stamp, a.x, a.y, a.z, w.x, w.y, w.z))

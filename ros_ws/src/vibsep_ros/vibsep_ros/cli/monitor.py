@@ -343,7 +343,7 @@ def _recording_windows(args: argparse.Namespace) -> Iterator[_Window]:
         clipped = [clip.describe() for clip in window.clipped if clip.samples > clipped_before.get(clip.key, 0)]
         clipped_before = {clip.key: clip.samples for clip in window.clipped}
         yield _Window(int(window.stamps_ns[-1]), window.names, sensor_recording(window), clipped,
-                      window.orientation_warnings())
+                      list(window.orientation_warnings()))
 
 
 def _bag_windows(args: argparse.Namespace) -> Iterator[_Window]:
