@@ -7,6 +7,11 @@ differs). A loss counts as found in one seed when the weakened corner has the lo
 factor and its loss exceeds two of its standard deviations. Prints a table (markdown) and
 writes a PNG of the detection rate against loss.
 
+Two more rows tell the causes apart: material on the deck (a fraction of the frame's mass, 0.1 m
+above its centre of mass, where the nominal puts it) counts as found when the diagnosis says
+"overload" and no exciter; exciter 2's unbalance loss when it names exciter 2 and finds no
+material; both with the shaft angle and, in the rows "(no shaft angle)", without it.
+
     python launch_scripts/bench/identifiability.py [--seeds 20] [--out out/identifiability.png]
 """
 
@@ -23,6 +28,9 @@ from vibsep_core.params import load_params
 LOSSES = (0.005, 0.01, 0.02, 0.03, 0.05, 0.08)
 BETAS_DEG = (0.0, 45.0)
 RELIABILITY = 0.95
+MATERIAL_FRACTIONS = (0.01, 0.02, 0.05, 0.1)
+UNBALANCE_LOSSES = (0.02, 0.05, 0.1, 0.2)
+DECK = (-0.1, 0.0, 0.0)  # 0.1 m above the centre of mass (paper x points down)
 
 
 def detection_rates(seeds):
@@ -48,6 +56,39 @@ def detection_rates(seeds):
     return rates
 
 
+def _cause_found(result, cause):
+    overload = any(text.startswith("overload") for text in result.findings)
+    exciter = any(text.startswith("exciter 2 at") for text in result.findings)
+    confused = any(text.startswith("these data cannot tell") for text in result.findings)
+    if cause == "material":
+        return overload and not exciter and not confused
+    return exciter and not overload and not confused
+
+
+def cause_rates(seeds):
+    """Detection rate (beta, cause, phase reference, level) of material and exciter 2's loss."""
+    nominal = load_params().replace(material_position=DECK)
+    levels = {"material": MATERIAL_FRACTIONS, "exciter": UNBALANCE_LOSSES}
+    rates = np.zeros((len(BETAS_DEG), 2, 2, len(MATERIAL_FRACTIONS)))
+    with tqdm(total=rates.size * seeds, unit="diagnosis") as bar:
+        for b, beta_deg in enumerate(BETAS_DEG):
+            params = nominal.replace(beta=math.radians(beta_deg))
+            for c, cause in enumerate(levels):
+                for k, level in enumerate(levels[cause]):
+                    changed = (params.replace(material_mass=level * params.M) if cause == "material"
+                               else params.replace(unbalance_factors=[1.0, 1.0 - level]))
+                    run = integrate.simulate(changed, 28.0)
+                    for seed in range(seeds):
+                        samples = sensors.read_trajectory(sensors.SensorSet.corners(params, seed=seed), run)
+                        angle = np.interp(samples.t, run.t, run.q[:, 6])
+                        for r, reference in enumerate((angle, None)):
+                            result = diagnosis.diagnose(samples.linear_acceleration, samples.rate, params,
+                                                        shaft_angle=reference)
+                            rates[b, c, r, k] += _cause_found(result, cause) / seeds
+                            bar.update()
+    return levels, rates
+
+
 def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seeds", type=int, default=20)
@@ -64,6 +105,16 @@ def main():
             reliable = [loss for loss, rate in zip(LOSSES, rates[b, corner], strict=True) if rate >= RELIABILITY]
             cells.append(f"{100 * reliable[0]:g} %" if reliable else f"> {100 * LOSSES[-1]:g} %")
         print(f"| {corner + 1} ({diagnosis.CORNER_LABELS[corner]}) | " + " | ".join(cells) + " |")
+    levels, causes = cause_rates(args.seeds)
+    names = {"material": "material on the deck, % of M", "exciter": "exciter 2's unbalance loss"}
+    for c, cause in enumerate(levels):
+        for r, reference in enumerate(("", " (no shaft angle)")):
+            cells = []
+            for b in range(len(BETAS_DEG)):
+                reliable = [level for level, rate in zip(levels[cause], causes[b, c, r], strict=True)
+                            if rate >= RELIABILITY]
+                cells.append(f"{100 * reliable[0]:g} %" if reliable else f"> {100 * levels[cause][-1]:g} %")
+            print(f"| {names[cause]}{reference} | " + " | ".join(cells) + " |")
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt

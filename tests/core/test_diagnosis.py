@@ -65,7 +65,7 @@ def test_injected_faults_are_recovered_and_named(nominal, beta_name, case, phase
         assert len(found.findings) == 1
         assert found.findings[0].startswith(f"spring {corner} ({diagnosis.CORNER_LABELS[corner - 1]}) at 6")
     else:
-        assert len(found.findings) == 1 and found.findings[0].startswith("shaft 2's unbalance 80 % of nominal")
+        assert len(found.findings) == 1 and found.findings[0].startswith("exciter 2 at 80 % of its unbalance")
     # Noise and the linear model's error leave ~1e-4; an unexplained 0.6 spring would leave ~5e-3.
     assert found.residual < 1e-3
 
@@ -82,23 +82,29 @@ def test_linear_model_predicts_the_noise_free_sensors_within_the_model_error(nom
     assert np.abs(measured.amplitudes.reshape(-1) - predicted).max() <= diagnosis.MODEL_ERROR * largest
 
 
-@pytest.mark.parametrize("factors", [[0.5, 1, 1, 1, 1, 1], [1, 0.8, 1.2, 0.7, 0.9, 1.1], [0, 1, 1, 1, 1, 0.5]])
+@pytest.mark.parametrize("factors", [[0.5, 1, 1, 1, 1, 1, 0, 0], [1, 0.8, 1.2, 0.7, 0.9, 1.1, 0, 0],
+                                     [0, 1, 1, 1, 1, 0.5, 0, 0], [1, 1, 1, 1, 1, 1, 5.2, 0],
+                                     [1, 0.9, 1, 1, 1, 0.8, 2.0, 0.3]])
 def test_affine_fault_model_equals_the_linearised_faulty_machine(paper_params, factors):
-    """K(f) affine in the spring factors and F linear in the unbalance factors, against
-    analysis.linearize of the faulty machine itself (an independent linearisation)."""
+    """K(f) affine in the spring factors, F linear in the unbalance factors, the material's
+    dynamic stiffness affine in its mass and shaft 2's force turned by the exciters' phase,
+    against analysis.linearize of the faulty machine itself (an independent linearisation)."""
     speed = paper_params.omega
-    model = diagnosis.fault_model(paper_params, speed)
-    faulty = paper_params.replace(spring_stiffness_factors=factors[:4], unbalance_factors=factors[4:])
+    params = paper_params.replace(beta=0.5, material_position=DECK)
+    model = diagnosis.fault_model(params, speed)
+    faulty = params.replace(spring_stiffness_factors=factors[:4], unbalance_factors=factors[4:6],
+                            material_mass=factors[6], gear_phase_error=factors[7])
     direct = diagnosis.fault_model(faulty, speed).readout @ analysis.linearize(faulty, speed=speed).response()
     assert_allclose(model.amplitudes(factors), direct, rtol=0, atol=2e-4 * np.abs(direct).max())
 
 
 def test_fault_model_jacobian_equals_finite_differences(paper_params):
-    model = diagnosis.fault_model(paper_params.replace(beta=0.3), paper_params.omega)
-    point = np.array([0.9, 1.0, 0.7, 1.1, 1.0, 0.95])
+    model = diagnosis.fault_model(paper_params.replace(beta=0.3, material_position=(-0.1, 0.05, 0.1)),
+                                  paper_params.omega)
+    point = np.array([0.9, 1.0, 0.7, 1.1, 1.0, 0.95, 3.0, 0.2])
     _, jacobian = model.jacobian(point)
-    step = 1e-6
-    for column in range(6):
+    for column in range(8):
+        step = 1e-6 * max(1.0, abs(point[column]))
         ahead, behind = point.copy(), point.copy()
         ahead[column] += step
         behind[column] -= step
@@ -124,15 +130,21 @@ def test_noisy_sensors_at_beta_0_report_the_springs_not_observable(nominal):
     assert_allclose(found.unbalance_factors, [1, 1], atol=FACTOR_TOLERANCE)
 
 
+#: Material 0.1 m above the frame's centre of mass (paper x points down), on the deck.
+DECK = (-0.1, 0.0, 0.0)
+
+
 @pytest.mark.parametrize("phase_reference", ["shaft_angle", "signals"])
-@pytest.mark.parametrize("change", ["frame_mass_plus_10_percent", "roll_inertia_plus_10_percent"])
+@pytest.mark.parametrize("change", ["material_off_its_assumed_place", "roll_inertia_plus_10_percent"])
 def test_a_change_outside_the_fault_model_is_reported_unexplained(nominal, change, phase_reference):
-    """A machine heavier than its nominal is no combination of springs and unbalances: the fit's
-    residual is far above the error model's (reduced chi-square > the limit), and the diagnosis
-    says so instead of reporting the compromise factors as faults."""
+    """The issue's false alarm: 5.2 kg (10 % of the frame) 0.1 m above the centre of mass at
+    beta = 45 deg, diagnosed against a nominal that puts material at the centre of mass (springs
+    at 45 % and 145 % before); and a frame whose roll inertia is 10 % above nominal. Neither is a
+    combination of springs, unbalances and material where the nominal says: the fit's residual is
+    far above the error model's, and the diagnosis says so instead of reporting factors."""
     params = nominal["beta45"]
-    changed = (params.replace(M=1.1 * params.M) if change.startswith("frame_mass")
-               else params.replace(J_x1=1.1 * params.J_x1))
+    changed = (params.replace(material_mass=0.1 * params.M, material_position=DECK)
+               if change.startswith("material") else params.replace(J_x1=1.1 * params.J_x1))
     acceleration, rate, angle = _twin_readings(changed)
     found = diagnosis.diagnose(acceleration, rate, params,
                                shaft_angle=angle if phase_reference == "shaft_angle" else None)
@@ -142,6 +154,86 @@ def test_a_change_outside_the_fault_model_is_reported_unexplained(nominal, chang
     assert f"relative residual {found.residual:.2g}" in found.findings[0]
     # The healthy machine's residual (noise and model error) is some 7e-5; this one is well above.
     assert found.residual > 4e-4
+
+
+@pytest.mark.parametrize("phase_reference", ["shaft_angle", "signals"])
+@pytest.mark.parametrize("case", ["overload", "weak_exciter"])
+def test_material_on_the_deck_is_told_from_a_weak_exciter(nominal, case, phase_reference):
+    """The issue's acceptance at beta = 45 deg: 10 % of the frame's mass on the deck (at the
+    position the nominal gives) is recovered within 20 % and named "overload"; exciter 2 at 0.8
+    within 0.05 and named, with no material found."""
+    params = nominal["beta45"].replace(material_position=DECK)
+    mass = 0.1 * params.M
+    changed = (params.replace(material_mass=mass) if case == "overload" else params.replace(unbalance_factors=[1, 0.8]))
+    acceleration, rate, angle = _twin_readings(changed)
+    found = diagnosis.diagnose(acceleration, rate, params,
+                               shaft_angle=angle if phase_reference == "shaft_angle" else None)
+    assert found.explained
+    if case == "overload":
+        assert found.material_found
+        assert_allclose(found.material_mass_kg, mass, rtol=0.2)
+        assert_allclose(found.unbalance_factors, [1, 1], atol=FACTOR_TOLERANCE)
+        assert len(found.findings) == 1 and found.findings[0].startswith(
+            f"overload: about {found.material_mass_kg:.2g} kg on the deck"), found.findings
+    else:
+        assert not found.material_found
+        assert_allclose(found.unbalance_factors, [1, 0.8], atol=FACTOR_TOLERANCE)
+        assert abs(found.material_mass_kg) < 0.02 * params.M
+        std = 100 * found.unbalance_factors_std[1]
+        assert found.findings == (f"exciter 2 at 80 % of its unbalance (\u00b1 {std:.1f} %)",)
+    assert_allclose(found.spring_stiffness_factors, [1, 1, 1, 1], atol=FACTOR_TOLERANCE)
+    # The estimate is as good as its stated uncertainty.
+    assert abs(found.material_mass_kg - (mass if case == "overload" else 0.0)) <= 4 * found.material_mass_kg_std + 0.01
+
+
+def test_without_a_phase_reference_at_beta_0_material_and_unbalance_are_not_told_apart(nominal):
+    """Far above resonance with the force along the soft springs (beta = 0) and the material at
+    the centre of mass, the response scales as u / (M + m): without the shaft angle the fit cannot
+    separate material from the exciters' unbalance (their correlation near 1 in the covariance),
+    and says so and what would. (Material 0.1 m above the centre adds roll inertia: separable.)"""
+    params = nominal["beta0"]
+    acceleration, rate, _ = _twin_readings(params.replace(material_mass=0.1 * params.M))
+    found = diagnosis.diagnose(acceleration, rate, params)
+    assert found.explained
+    assert found.material_unbalance_correlation > 0.99
+    assert any(text.startswith("these data cannot tell material on the deck from the exciters' unbalance")
+               and "a coast-down" in text and "beta \u2260 0" in text for text in found.findings), found.findings
+    # The shaft angle separates them even at beta = 0 (through the phase of the stiffness-controlled share).
+    acceleration, rate, angle = _twin_readings(params.replace(material_mass=0.1 * params.M))
+    referenced = diagnosis.diagnose(acceleration, rate, params, shaft_angle=angle)
+    assert referenced.material_found and referenced.findings[0].startswith("overload")
+    assert_allclose(referenced.material_mass_kg, 0.1 * params.M, rtol=0.2)
+
+
+@pytest.fixture(scope="module")
+def self_synchronised_run(paper_params):
+    """40 s of the 8-DOF machine (no gear; integrate.simulate steps FixedStepSimulator) with
+    spring 3 at 0.6: the exciters lock in the first 20 s, the last 20 s are diagnosed."""
+    params = paper_params.replace(drive="self_synchronised")
+    run = integrate.simulate(params.replace(spring_stiffness_factors=[1, 1, 0.6, 1]), 40.0)
+    samples = sensors.read_trajectory(sensors.SensorSet.corners(params, seed=0), run)
+    steady = run.t >= 20.0
+    delta = float(np.angle(np.mean(np.exp(1j * (run.q[steady, 6] - run.q[steady, 7])))))
+    return params, samples, np.interp(samples.t, run.t, run.q[:, 6]), delta
+
+
+@pytest.mark.parametrize("phase_reference", ["shaft_angle", "signals"])
+def test_a_self_synchronised_machine_is_diagnosed_with_the_exciters_phase_estimated(self_synchronised_run,
+                                                                                    phase_reference):
+    """Without a gear the phase between the shafts is the machine's own: the fit estimates it
+    (against the simulated phi_1 - phi_2) beside the faults, and finds the weak spring."""
+    params, samples, angle, delta = self_synchronised_run
+    found = diagnosis.diagnose(samples.linear_acceleration, samples.rate, params,
+                               shaft_angle=angle if phase_reference == "shaft_angle" else None)
+    assert found.explained
+    assert_allclose(found.spring_stiffness_factors, [1, 1, 0.6, 1], atol=FACTOR_TOLERANCE)
+    assert_allclose(found.unbalance_factors, [1, 1], atol=FACTOR_TOLERANCE)
+    assert abs(np.angle(np.exp(1j * (found.phase_difference_rad - delta)))) < 0.01
+    assert found.findings[0].startswith(f"spring 3 ({diagnosis.CORNER_LABELS[2]}) at "), found.findings
+    # With the phase held at the nominal's (the geared fit of today) these data are not explained.
+    geared = diagnosis.diagnose(samples.linear_acceleration, samples.rate, params.replace(drive="geared"),
+                                shaft_angle=angle if phase_reference == "shaft_angle" else None)
+    assert not geared.explained
 
 
 def test_too_short_data_is_refused(nominal):
@@ -180,5 +272,6 @@ def test_json_keys(nominal):
     acceleration, rate, angle = _twin_readings(params)
     keys = diagnosis.diagnose(acceleration, rate, params, shaft_angle=angle).as_dict().keys()
     assert list(keys) == ["spring_stiffness_factors", "spring_stiffness_factors_std", "unbalance_factors",
-                          "unbalance_factors_std", "speed_rad_s", "residual", "chi_square", "explained",
-                          "findings"]
+                          "unbalance_factors_std", "material_mass_kg", "material_mass_kg_std",
+                          "material_unbalance_correlation", "phase_difference_rad", "speed_rad_s", "residual",
+                          "chi_square", "explained", "findings"]

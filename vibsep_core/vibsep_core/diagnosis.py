@@ -60,6 +60,7 @@ from . import analysis, frf, sensors
 from .arrays import BoolArray, ComplexArray, FloatArray
 from .axes import PAPER_TO_ROS
 from .figures import shaft_speed
+from .model import N_DOF, body_points, static_equilibrium
 from .names import CORNER_LABELS
 from .params import Params
 
@@ -77,6 +78,14 @@ _PHASE_SEGMENTS = 16
 #: Factor change of the central differences that build the affine basis (exact for affine terms).
 _BASIS_STEP = 0.1
 _FACTOR_BOUNDS = (0.0, 3.0)
+#: Material mass change (fraction of the frame's ``M``) of the one-sided difference of its basis
+#: (the mass matrix is affine in it; the static sag nearly so).
+_MATERIAL_STEP = 0.1
+#: Largest material mass the fit tries, in frame masses ``M`` above the nominal's.
+_MATERIAL_BOUND = 3.0
+#: Drop of the fit's chi-square (not reduced) that the material mass must bring to be a finding:
+#: 25 = a 5 sigma improvement for one more parameter (chance of it from noise alone 6e-7).
+MATERIAL_SIGNIFICANCE = 25.0
 NO_FAULT = "no fault found"
 #: How the finding of a fit the model does not explain begins.
 UNEXPLAINED = "the model does not explain these data"
@@ -101,12 +110,16 @@ class Thresholds:
     max_chi_square : float
         A fit with a larger reduced chi-square (against the error model: the harmonics' noise
         and :data:`MODEL_ERROR`) does not explain the data (dimensionless).
+    material_tolerance : float
+        A material mass further than this fraction of the frame's mass ``M`` from the nominal's
+        is reported (overload).
     """
 
     spring_tolerance: float = 0.1
     unbalance_tolerance: float = 0.05
     max_observable_std: float = 0.1
     max_chi_square: float = 4.0
+    material_tolerance: float = 0.02
 
 
 @dataclasses.dataclass(frozen=True)
@@ -146,6 +159,18 @@ class Diagnosis:
         standard deviation.
     unbalance_factors, unbalance_factors_std : numpy.ndarray
         Shape (2,): each shaft's unbalance relative to nominal, and its standard deviation.
+    material_mass_kg, material_mass_kg_std : float
+        Material on the deck at the nominal's ``material_position``, kg, and its standard
+        deviation: the estimate of the fit with the material free (also when it is no finding).
+    material_found : bool
+        Whether the material mass improves the fit significantly (:data:`MATERIAL_SIGNIFICANCE`):
+        the factors are then those of the fit with it, otherwise of the fit without it.
+    material_unbalance_correlation : float
+        Multiple correlation (0..1) of the material mass with the two unbalance factors in the
+        fit with the material free: near 1 the data cannot tell material from unbalance.
+    phase_difference_rad, phase_difference_std : float
+        Phase of shaft 2 behind shaft 1, rad, wrapped to (-pi, pi]: estimated for the
+        self-synchronised drive (with its std), the nominal ``gear_phase_error`` (std 0) geared.
     speed_rad_s, speed_std : float
         Shaft speed and its standard deviation, rad/s.
     residual : float
@@ -167,6 +192,12 @@ class Diagnosis:
     spring_stiffness_factors_std: FloatArray
     unbalance_factors: FloatArray
     unbalance_factors_std: FloatArray
+    material_mass_kg: float
+    material_mass_kg_std: float
+    material_found: bool
+    material_unbalance_correlation: float
+    phase_difference_rad: float
+    phase_difference_std: float
     speed_rad_s: float
     speed_std: float
     residual: float
@@ -182,6 +213,10 @@ class Diagnosis:
             "spring_stiffness_factors_std": self.spring_stiffness_factors_std.tolist(),
             "unbalance_factors": self.unbalance_factors.tolist(),
             "unbalance_factors_std": self.unbalance_factors_std.tolist(),
+            "material_mass_kg": self.material_mass_kg,
+            "material_mass_kg_std": self.material_mass_kg_std,
+            "material_unbalance_correlation": self.material_unbalance_correlation,
+            "phase_difference_rad": self.phase_difference_rad,
             "speed_rad_s": self.speed_rad_s,
             "residual": self.residual,
             "chi_square": self.chi_square,
@@ -323,12 +358,21 @@ def first_harmonics(acceleration: ArrayLike, rate: float, *, shaft_angle: ArrayL
                      phase_referenced=shaft_angle is not None)
 
 
+#: Model parameters of the fit, in order: the four spring factors, the two unbalance factors,
+#: the material mass on the deck (kg) and the phase between the exciters (rad).
+PARAMETER_NAMES = ("spring_1", "spring_2", "spring_3", "spring_4", "unbalance_1", "unbalance_2",
+                   "material_mass", "phase_difference")
+_MATERIAL, _DELTA = 6, 7
+
+
 @dataclasses.dataclass(frozen=True)
 class FaultModel:
-    """The linear model's sensor amplitudes as a function of the fault factors at one speed.
+    """The linear model's sensor amplitudes as a function of the fault parameters at one speed.
 
-    ``A(f, u) = B (K_0 + sum_i f_i K_i - W^2 M + i W C)^-1 (sum_j u_j F_j)``, flattened to the
-    sensor axes (n_sensors * 3,).
+    ``A(f, u, m, delta) = B (K_0 + sum_i f_i K_i + (m - m_0) D_m - W^2 M + i W C)^-1
+    (u_1 F_1 + u_2 F_2 exp(-i (delta - delta_0)))``, flattened to the sensor axes (n_sensors * 3,):
+    spring factors ``f``, unbalance factors ``u``, the material mass ``m`` (kg) on the deck at its
+    position and the phase ``delta`` (rad) of shaft 2 behind shaft 1.
 
     Attributes
     ----------
@@ -337,11 +381,19 @@ class FaultModel:
     spring_stiffness : numpy.ndarray
         ``K_i`` (4, 6, 6): each leaf spring's stiffness at factor 1.
     dynamic_rest : numpy.ndarray
-        ``-W^2 M + i W C`` (6, 6), complex.
+        ``-W^2 M + i W C`` (6, 6), complex, at the material mass ``m_0``.
     shaft_forces : numpy.ndarray
-        ``F_j`` (2, 6) complex: each shaft's force at unbalance factor 1, N and N m.
+        ``F_j`` (2, 6) complex: each shaft's force at unbalance factor 1, N and N m, at
+        ``delta_0``.
     readout : numpy.ndarray
         ``B`` (n_sensors * 3, 6) complex: sensor-axis accelerations per frame amplitude.
+    material_dynamic : numpy.ndarray
+        ``D_m`` (6, 6) complex: the dynamic stiffness per kg of material at its position
+        (``dK/dm - W^2 dM/dm + i W dC/dm``).
+    material_mass : float
+        ``m_0``, kg: the material mass where the model is linearised.
+    phase_difference : float
+        ``delta_0``, rad: the exciters' phase difference of ``F_2``.
     """
 
     constant_stiffness: FloatArray
@@ -349,30 +401,48 @@ class FaultModel:
     dynamic_rest: ComplexArray
     shaft_forces: ComplexArray
     readout: ComplexArray
+    material_dynamic: ComplexArray
+    material_mass: float
+    phase_difference: float
 
-    def response(self, factors: FloatArray) -> tuple[ComplexArray, ComplexArray]:
-        """Frame amplitudes ``X`` (6,) and the dynamic stiffness (6, 6) at ``factors`` (6,)."""
-        dynamic = (self.constant_stiffness + np.tensordot(factors[:4], self.spring_stiffness, axes=1)
-                   + self.dynamic_rest)
-        return np.linalg.solve(dynamic, factors[4:] @ self.shaft_forces), dynamic
+    def _full(self, parameters: ArrayLike) -> FloatArray:
+        """The eight parameters; six or seven given take the model's own material and phase."""
+        values = np.asarray(parameters, dtype=float)
+        full = np.array([*values[:_MATERIAL], self.material_mass, self.phase_difference])
+        full[_MATERIAL:values.size] = values[_MATERIAL:]
+        return full
 
-    def amplitudes(self, factors: ArrayLike) -> ComplexArray:
-        """Sensor-axis amplitudes (n_sensors * 3,) complex, m/s^2, at ``factors`` (f_1..f_4, u_1, u_2)."""
-        amplitudes: ComplexArray = self.readout @ self.response(np.asarray(factors, dtype=float))[0]
+    def response(self, parameters: ArrayLike) -> tuple[ComplexArray, ComplexArray, ComplexArray]:
+        """Frame amplitudes ``X`` (6,), the dynamic stiffness (6, 6) and the forces of each shaft
+        (2, 6) at ``parameters`` (f_1..f_4, u_1, u_2[, m[, delta]])."""
+        full = self._full(parameters)
+        dynamic = (self.constant_stiffness + np.tensordot(full[:4], self.spring_stiffness, axes=1)
+                   + self.dynamic_rest + (full[_MATERIAL] - self.material_mass) * self.material_dynamic)
+        forces = self.shaft_forces * np.array([1.0, np.exp(-1j * (full[_DELTA] - self.phase_difference))])[:, None]
+        return np.linalg.solve(dynamic, full[4:6] @ forces), dynamic, forces
+
+    def amplitudes(self, parameters: ArrayLike) -> ComplexArray:
+        """Sensor-axis amplitudes (n_sensors * 3,) complex, m/s^2, at ``parameters``
+        (f_1..f_4, u_1, u_2[, m[, delta]])."""
+        amplitudes: ComplexArray = self.readout @ self.response(parameters)[0]
         return amplitudes
 
-    def jacobian(self, factors: ArrayLike) -> tuple[ComplexArray, ComplexArray]:
-        """Amplitudes (m,) and their derivatives (m, 6) by the six factors."""
-        factors = np.asarray(factors, dtype=float)
-        response, dynamic = self.response(factors)
-        # dX/df_i = -D^-1 K_i X ; dX/du_j = D^-1 F_j.
-        right = np.column_stack([-(k @ response) for k in self.spring_stiffness] + list(self.shaft_forces))
+    def jacobian(self, parameters: ArrayLike) -> tuple[ComplexArray, ComplexArray]:
+        """Amplitudes (m,) and their derivatives (m, 8) by the parameters of
+        :data:`PARAMETER_NAMES` (per factor, per kg, per rad)."""
+        full = self._full(parameters)
+        response, dynamic, forces = self.response(full)
+        # dX/df_i = -D^-1 K_i X ; dX/du_j = D^-1 F_j ; dX/dm = -D^-1 D_m X ; dX/ddelta = -i u_2 D^-1 F_2.
+        right = np.column_stack([-(k @ response) for k in self.spring_stiffness] + list(forces)
+                                + [-(self.material_dynamic @ response), -1j * full[5] * forces[1]])
         return self.readout @ response, self.readout @ np.linalg.solve(dynamic, right)
 
 
-def _with_factors(params: Params, factors: FloatArray) -> Params:
-    return params.replace(spring_stiffness_factors=[float(v) for v in factors[:4]],
-                          unbalance_factors=[float(v) for v in factors[4:]])
+def _at(params: Params, parameters: FloatArray) -> Params:
+    return params.replace(spring_stiffness_factors=[float(v) for v in parameters[:4]],
+                          unbalance_factors=[float(v) for v in parameters[4:6]],
+                          material_mass=float(parameters[_MATERIAL]),
+                          gear_phase_error=float(np.angle(np.exp(1j * parameters[_DELTA]))))
 
 
 def fault_model(params: Params, speed: float, positions: ArrayLike | None = None, factors: ArrayLike | None = None,
@@ -382,35 +452,44 @@ def fault_model(params: Params, speed: float, positions: ArrayLike | None = None
     Parameters
     ----------
     params : Params
-        The nominal machine (its damping factors and gear phase error are kept).
+        The nominal machine (its damping factors and the material's position are kept).
     speed : float
         rad/s.
     positions : array_like, shape (n_sensors, 3), optional
         Sensor points, paper body frame, m; default the four spring points.
-    factors : array_like, shape (6,), optional
-        Where to linearise (f_1..f_4, u_1, u_2); default the nominal ``params``' own.
+    factors : array_like, shape (6,), (7,) or (8,), optional
+        Where to linearise (f_1..f_4, u_1, u_2[, m[, delta]]); default the nominal ``params``'
+        own (``material_mass``, ``gear_phase_error``).
     variant : {'exact', 'paper'}
     """
-    if factors is None:
-        factors = list(params.spring_stiffness_factors) + list(params.unbalance_factors)
-    factors = np.asarray(factors, dtype=float)
-    here = analysis.linearize(_with_factors(params, factors), speed=speed, variant=variant)
+    nominal = [*params.spring_stiffness_factors, *params.unbalance_factors, params.material_mass,
+               params.gear_phase_error]
+    point = np.asarray(nominal if factors is None else factors, dtype=float)
+    point = np.concatenate([point, nominal[point.size:]])
+    here = analysis.linearize(_at(params, point), speed=speed, variant=variant)
     spring_stiffness = np.empty((4, 6, 6))
     for i in range(4):
-        up, down = factors.copy(), factors.copy()
+        up, down = point.copy(), point.copy()
         up[i] += _BASIS_STEP
         down[i] = max(down[i] - _BASIS_STEP, 0.0)
-        spring_stiffness[i] = ((analysis.linearize(_with_factors(params, up), speed=speed, variant=variant).stiffness
-                                - analysis.linearize(_with_factors(params, down), speed=speed,
+        spring_stiffness[i] = ((analysis.linearize(_at(params, up), speed=speed, variant=variant).stiffness
+                                - analysis.linearize(_at(params, down), speed=speed,
                                                      variant=variant).stiffness) / (up[i] - down[i]))
     shaft_forces = np.empty((2, 6), dtype=complex)
     for j in range(2):
-        alone = factors.copy()
-        alone[4:] = 0.0
+        alone = point.copy()
+        alone[4:6] = 0.0
         alone[4 + j] = 1.0
-        shaft_forces[j] = analysis.linearize(_with_factors(params, alone), speed=speed, variant=variant).force
+        shaft_forces[j] = analysis.linearize(_at(params, alone), speed=speed, variant=variant).force
+    # The material's mass enters the mass matrix linearly; its weight's sag of the springs nearly so.
+    heavier = point.copy()
+    heavier[_MATERIAL] += _MATERIAL_STEP * params.M
+    loaded = analysis.linearize(_at(params, heavier), speed=speed, variant=variant)
+    per_kg = 1.0 / (_MATERIAL_STEP * params.M)
+    material_dynamic = np.asarray(((loaded.stiffness - here.stiffness) - speed**2 * (loaded.mass - here.mass)
+                                   + 1j * speed * (loaded.damping - here.damping)) * per_kg, dtype=np.complex128)
     points = sensors.corner_positions(params) if positions is None else np.asarray(positions, dtype=float)
-    jacobian = frf.point_jacobian(params, points, variant)  # (n_sensors, 3, 6)
+    jacobian = frf.point_jacobian(_at(params, point), points, variant)  # (n_sensors, 3, 6)
     gravity = np.array([params.g, 0.0, 0.0])
     readout = -speed**2 * jacobian.astype(complex)
     # Gravity seen through the tilt: R^T(-g_vec) gains rot x g_vec to first order.
@@ -418,42 +497,66 @@ def fault_model(params: Params, speed: float, positions: ArrayLike | None = None
         unit_rotation = np.zeros(3)
         unit_rotation[column] = 1.0
         readout[:, :, 3 + column] += np.cross(unit_rotation, gravity)
-    readout = np.einsum("ij,sjk->sik", PAPER_TO_ROS, readout).reshape(-1, 6)
-    constant = here.stiffness - np.tensordot(factors[:4], spring_stiffness, axes=1)
+    # The sensors turn with the frame's static tilt (material on the deck sags it unevenly).
+    equilibrium = static_equilibrium(variant, _at(params, point).replace(drive="geared"))[:N_DOF]
+    corners = body_points(variant, equilibrium, np.vstack([np.zeros(3), np.eye(3)]))
+    to_sensor = PAPER_TO_ROS @ (corners[1:] - corners[0])  # rows of R^T: the body axes in the paper frame
+    readout = np.einsum("ij,sjk->sik", to_sensor, readout).reshape(-1, 6)
+    constant = here.stiffness - np.tensordot(point[:4], spring_stiffness, axes=1)
     return FaultModel(constant_stiffness=constant, spring_stiffness=spring_stiffness,
                       dynamic_rest=-speed**2 * here.mass + 1j * speed * here.damping,
-                      shaft_forces=shaft_forces, readout=readout)
+                      shaft_forces=shaft_forces, readout=readout, material_dynamic=material_dynamic,
+                      material_mass=float(point[_MATERIAL]), phase_difference=float(point[_DELTA]))
 
 
-def _fit(model: FaultModel, measured: ComplexArray, sigma: FloatArray, start: FloatArray,
-         with_phase: bool) -> OptimizeResult:
+def _fit(model: FaultModel, measured: ComplexArray, sigma: FloatArray, start: FloatArray, free: list[int],
+         with_phase: bool, bounds: tuple[FloatArray, FloatArray]) -> tuple[OptimizeResult, FloatArray]:
+    """Weighted least squares over the parameters ``free`` (indices into the eight of
+    :data:`PARAMETER_NAMES`), the others held at ``start``, plus an overall phase if
+    ``with_phase``. Returns the solution and the eight parameters at it."""
     weights = 1.0 / sigma
+    start = np.asarray(start, dtype=float)
 
     def split(x: FloatArray) -> tuple[FloatArray, complex]:
-        return x[:6], (np.exp(1j * x[6]) if with_phase else 1.0)
+        full = start.copy()
+        full[free] = x[:len(free)]
+        return full, (np.exp(1j * x[len(free)]) if with_phase else 1.0)
 
     def residuals(x: FloatArray) -> FloatArray:
-        factors, turn = split(x)
-        difference = (measured - turn * model.amplitudes(factors)) * weights
+        full, turn = split(x)
+        difference = (measured - turn * model.amplitudes(full)) * weights
         return np.concatenate([difference.real, difference.imag])
 
     def jacobian(x: FloatArray) -> FloatArray:
-        factors, turn = split(x)
-        predicted, derivative = model.jacobian(factors)
-        columns = [-turn * derivative * weights[:, None]]
+        full, turn = split(x)
+        predicted, derivative = model.jacobian(full)
+        columns = [-turn * derivative[:, free] * weights[:, None]]
         if with_phase:
             columns.append((-1j * turn * predicted * weights)[:, None])
-        full = np.hstack(columns)
-        return np.vstack([full.real, full.imag])
+        stacked = np.hstack(columns)
+        return np.vstack([stacked.real, stacked.imag])
 
-    low = [_FACTOR_BOUNDS[0]] * 6 + ([-np.inf] if with_phase else [])
-    high = [_FACTOR_BOUNDS[1]] * 6 + ([np.inf] if with_phase else [])
-    if with_phase:
-        # The overall phase that best aligns the nominal prediction: a start inside the basin.
-        predicted = model.amplitudes(start[:6])
-        start = np.append(start[:6], np.angle(np.vdot(predicted * weights, measured * weights)))
-    return least_squares(residuals, np.clip(start, low, high), jac=jacobian, bounds=(low, high),
-                         method="trf", x_scale="jac", xtol=1e-10, ftol=1e-12)
+    x0 = start[free]
+    low, high = list(bounds[0][free]), list(bounds[1][free])
+    if _DELTA in free or with_phase:
+        # Start inside the basin: at the spring factors of ``start`` the amplitudes are linear in
+        # the two shafts' complex forces c_1 = u_1 exp(i alpha), c_2 = u_2 exp(i (alpha - d)).
+        columns = np.column_stack([model.readout @ np.linalg.solve(model.response(start)[1], force)
+                                   for force in model.response(start)[2]])
+        if _DELTA not in free:
+            columns = (columns @ start[4:6])[:, None]
+        coefficients = np.linalg.lstsq(columns * weights[:, None], measured * weights, rcond=None)[0]
+        alpha = float(np.angle(coefficients[0]))
+        if _DELTA in free:
+            x0 = x0.copy()
+            x0[free.index(_DELTA)] = start[_DELTA] - float(np.angle(coefficients[1] / coefficients[0]))
+        if with_phase:
+            x0 = np.append(x0, alpha)
+            low.append(-np.inf)
+            high.append(np.inf)
+    solution = least_squares(residuals, np.clip(x0, low, high), jac=jacobian, bounds=(low, high),
+                             method="trf", x_scale="jac", xtol=1e-10, ftol=1e-12)
+    return solution, split(solution.x)[0]
 
 
 def _percent(value: float) -> str:
@@ -461,7 +564,8 @@ def _percent(value: float) -> str:
 
 
 def describe(factors: FloatArray, stds: FloatArray, observable: BoolArray, thresholds: Thresholds) -> tuple[str, ...]:
-    """Findings in words from the six factors (f_1..f_4, u_1, u_2), their stds and observability."""
+    """Findings in words from the six factors (f_1..f_4, u_1, u_2), their stds and observability
+    (the springs' and the exciters'; :func:`diagnose` adds the material's)."""
     findings = []
     for i in range(4):
         if not observable[i]:
@@ -473,25 +577,69 @@ def describe(factors: FloatArray, stds: FloatArray, observable: BoolArray, thres
     for j in range(2):
         k = 4 + j
         if not observable[k]:
-            findings.append(f"shaft {j + 1}'s unbalance not observable from these data (\u00b1 {_percent(stds[k])})")
+            findings.append(f"exciter {j + 1}'s unbalance not observable from these data (\u00b1 {_percent(stds[k])})")
         elif abs(factors[k] - 1) > thresholds.unbalance_tolerance:
-            findings.append(f"shaft {j + 1}'s unbalance {_percent(factors[k])} of nominal"
+            findings.append(f"exciter {j + 1} at {_percent(factors[k])} of its unbalance"
                             f" (\u00b1 {_percent(stds[k])})")
-    return tuple(findings) or (NO_FAULT,)
+    return tuple(findings)
+
+
+def _material_findings(mass: float, std: float, nominal: float, frame_mass: float,
+                       thresholds: Thresholds) -> tuple[str, ...]:
+    if std > thresholds.max_observable_std * frame_mass:
+        return (f"material on the deck not observable from these data (\u00b1 {std:.2g} kg)",)
+    if abs(mass - nominal) <= thresholds.material_tolerance * frame_mass:
+        return ()
+    where = f"nominal {nominal:.3g} kg" if nominal > 0 else "none nominal"
+    word = "overload" if mass > nominal else "less material than nominal"
+    return (f"{word}: about {mass:.2g} kg on the deck (\u00b1 {std:.2g} kg; {where})",)
+
+
+def _multiple_correlation(covariance: FloatArray, target: int, others: list[int]) -> float:
+    """How much of ``target``'s variance the ``others`` explain: the multiple correlation (0..1)."""
+    link = covariance[others, target]
+    explained = float(link @ np.linalg.pinv(covariance[np.ix_(others, others)]) @ link)
+    return math.sqrt(min(max(explained / covariance[target, target], 0.0), 1.0)) if covariance[target, target] > 0 \
+        else 0.0
 
 
 def unexplained_finding(residual: float, chi_square: float, thresholds: Thresholds) -> str:
     """The finding of a fit the model does not explain: the residual, how far above the error model."""
     return (f"{UNEXPLAINED}: relative residual {residual:.2g}, {math.sqrt(chi_square):.3g} times the error"
             f" model's (reduced chi-square {chi_square:.3g} > {thresholds.max_chi_square:g}); the factors are a"
-            " compromise, not findings (something outside the springs and unbalances has changed)")
+            " compromise, not findings (something outside the springs, unbalances and material has changed)")
+
+
+@dataclasses.dataclass(frozen=True)
+class _Estimate:
+    parameters: FloatArray  # the eight of PARAMETER_NAMES
+    stds: FloatArray  # (8,), 0 for a parameter held
+    covariance: FloatArray  # of the free parameters, in ``free`` order
+    free: list[int]
+    chi_square: float  # reduced
+    cost: float  # sum of squared weighted residuals
+    turn: complex
+
+
+def _estimate(model: FaultModel, measured: ComplexArray, sigma: FloatArray, start: FloatArray, free: list[int],
+              with_phase: bool, bounds: tuple[FloatArray, FloatArray]) -> _Estimate:
+    solution, parameters = _fit(model, measured, sigma, start, free, with_phase, bounds)
+    cost = float(np.sum(solution.fun ** 2))
+    chi_square = cost / max(2 * measured.size - solution.x.size, 1)
+    covariance = np.linalg.pinv(solution.jac.T @ solution.jac, rcond=1e-12) * max(chi_square, 1.0)
+    stds = np.zeros(len(PARAMETER_NAMES))
+    stds[free] = np.sqrt(np.clip(np.diag(covariance)[:len(free)], 0, None))
+    return _Estimate(parameters=parameters, stds=stds, covariance=covariance[:len(free), :len(free)], free=free,
+                     chi_square=chi_square, cost=cost,
+                     turn=np.exp(1j * solution.x[-1]) if with_phase else 1.0)
 
 
 def diagnose(acceleration: ArrayLike, rate: float, params: Params, *, shaft_angle: ArrayLike | None = None,
-             positions: ArrayLike | None = None,
+             phase_offset_known: bool = True, positions: ArrayLike | None = None,
              window_s: float = MIN_WINDOW_S, min_window_s: float = MIN_WINDOW_S, max_speed_change: float = 0.01,
              thresholds: Thresholds = Thresholds(), variant: str = "exact") -> Diagnosis:
-    """Estimate the spring and unbalance factors of a running machine from its accelerometers.
+    """Estimate the spring and unbalance factors and the material on the deck of a running
+    machine from its accelerometers.
 
     Parameters
     ----------
@@ -501,9 +649,15 @@ def diagnose(acceleration: ArrayLike, rate: float, params: Params, *, shaft_angl
     rate : float
         Sampling rate, Hz.
     params : Params
-        The nominal machine; its factors are the starting point and the reference of "nominal".
+        The nominal machine; its factors and ``material_mass`` are the starting point and the
+        reference of "nominal", its ``material_position`` where material sits on the deck.
+        With ``drive: self_synchronised`` the exciters' phase difference is estimated too.
     shaft_angle : array_like, shape (n,), optional
         ``phi_d`` (``shafts/joint_states`` ``shaft_1``) at each sample, rad.
+    phase_offset_known : bool
+        False when ``shaft_angle`` is shaft 1's angle up to an unknown constant (a tachometer
+        pulse whose angle at the pulse is not calibrated, an integrated rpm signal): it then
+        gives the speed and the harmonics, and the overall phase is estimated as without it.
     positions : array_like, shape (n_sensors, 3), optional
         Sensor points, paper body frame, m; default :func:`vibsep_core.sensors.corner_positions`.
     window_s, min_window_s, max_speed_change : float
@@ -528,27 +682,66 @@ def diagnose(acceleration: ArrayLike, rate: float, params: Params, *, shaft_angl
                              f" sensors (got shape {points.shape})")
     measured = harmonics.amplitudes.reshape(-1)
     sigma = np.sqrt(harmonics.amplitude_std.reshape(-1) ** 2 + (MODEL_ERROR * np.abs(measured).max()) ** 2)
-    nominal = np.array(list(params.spring_stiffness_factors) + list(params.unbalance_factors), dtype=float)
-    with_phase = not harmonics.phase_referenced
-    estimate = nominal
-    for _ in range(2):  # linearise at the nominal machine, then once more where the fit landed
-        model = fault_model(params, harmonics.speed_rad_s, points, estimate, variant)
-        solution = _fit(model, measured, sigma, estimate, with_phase)
-        estimate = solution.x[:6]
-    dof = max(2 * measured.size - solution.x.size, 1)
-    chi_square = float(np.sum(solution.fun ** 2)) / dof
-    information = solution.jac.T @ solution.jac
-    covariance = np.linalg.pinv(information, rcond=1e-12) * max(chi_square, 1.0)
-    stds = np.sqrt(np.clip(np.diag(covariance)[:6], 0, None))
-    turn = np.exp(1j * solution.x[6]) if with_phase else 1.0
-    residual = float(np.linalg.norm(measured - turn * model.amplitudes(estimate)) / np.linalg.norm(measured))
-    explained = chi_square <= thresholds.max_chi_square
-    observable = (stds <= thresholds.max_observable_std) & explained
-    nominal_scale = np.where(nominal > 0, nominal, 1.0)
-    relative, relative_std = estimate / nominal_scale, stds / nominal_scale
-    findings = (describe(relative, relative_std, observable, thresholds) if explained
-                else (unexplained_finding(residual, chi_square, thresholds),))
+    nominal = np.array([*params.spring_stiffness_factors, *params.unbalance_factors, params.material_mass,
+                        params.gear_phase_error], dtype=float)
+    with_phase = not (harmonics.phase_referenced and phase_offset_known)
+    geared = params.drive != "self_synchronised"
+    plain = list(range(6)) + ([] if geared else [_DELTA])
+    loaded = [*plain, _MATERIAL]
+    bounds = (np.array([_FACTOR_BOUNDS[0]] * 6 + [0.0, -np.inf]),
+              np.array([_FACTOR_BOUNDS[1]] * 6 + [_MATERIAL_BOUND * params.M + params.material_mass, np.inf]))
+    speed = harmonics.speed_rad_s
+    # Linearise at the nominal machine and fit without and with material; then once more where
+    # the better of the two landed (what is only nearly affine is taken where the machine is).
+    model = fault_model(params, speed, points, nominal, variant)
+    without = _estimate(model, measured, sigma, nominal, plain, with_phase, bounds)
+    with_material = _estimate(model, measured, sigma, without.parameters, loaded, with_phase, bounds)
+    material_found = without.cost - with_material.cost > MATERIAL_SIGNIFICANCE
+    start = with_material.parameters if material_found else without.parameters
+    model = fault_model(params, speed, points, start, variant)
+    final = _estimate(model, measured, sigma, start, loaded if material_found else plain, with_phase, bounds)
+    material = final if material_found else _estimate(model, measured, sigma, final.parameters, loaded,
+                                                      with_phase, bounds)
+    estimate, stds = final.parameters, final.stds
+    mass, mass_std = float(material.parameters[_MATERIAL]), float(material.stds[_MATERIAL])
+    position = material.free.index(_MATERIAL)
+    correlation = _multiple_correlation(material.covariance, position, [material.free.index(k) for k in (4, 5)])
+    residual = float(np.linalg.norm(measured - final.turn * model.amplitudes(estimate)) / np.linalg.norm(measured))
+    explained = final.chi_square <= thresholds.max_chi_square
+    observable = (stds[:6] <= thresholds.max_observable_std) & explained
+    nominal_scale = np.where(nominal[:6] > 0, nominal[:6], 1.0)
+    if explained:
+        findings = describe(estimate[:6] / nominal_scale, stds[:6] / nominal_scale, observable, thresholds)
+        if material_found:
+            findings += _material_findings(mass, mass_std, params.material_mass, params.M, thresholds)
+        exciters = any(text.startswith("exciter") for text in findings)
+        if material_found or exciters:
+            # The other explanation: the exciters alone (material at nominal), or the material
+            # alone (unbalances at nominal). If it fits as well, these data cannot decide.
+            held = estimate.copy()
+            if material_found:
+                other, held[_MATERIAL] = plain, nominal[_MATERIAL]
+            else:
+                other, held[4:6] = [k for k in loaded if k not in (4, 5)], nominal[4:6]
+            alternative = _estimate(model, measured, sigma, held, other, with_phase, bounds)
+            if alternative.chi_square <= thresholds.max_chi_square:
+                exciters_alone = alternative if material_found else final
+                material_alone = final if material_found else alternative
+                mass_alone, mass_alone_std = material_alone.parameters[_MATERIAL], material_alone.stds[_MATERIAL]
+                findings += (f"these data cannot tell material on the deck from the exciters' unbalance (correlation"
+                             f" {correlation:.3f} between the material mass and the unbalance factors): exciters at"
+                             f" {_percent(exciters_alone.parameters[4] / nominal_scale[4])} and"
+                             f" {_percent(exciters_alone.parameters[5] / nominal_scale[5])} of their unbalance or"
+                             f" about {mass_alone:.2g} \u00b1 {mass_alone_std:.2g} kg on the deck explain them alike;"
+                             " a coast-down through the resonances or a machine at beta \u2260 0 would separate them",)
+        findings = findings or (NO_FAULT,)
+    else:
+        findings = (unexplained_finding(residual, final.chi_square, thresholds),)
+    delta = float(np.angle(np.exp(1j * estimate[_DELTA])))
     return Diagnosis(spring_stiffness_factors=estimate[:4].copy(), spring_stiffness_factors_std=stds[:4].copy(),
-                     unbalance_factors=estimate[4:].copy(), unbalance_factors_std=stds[4:].copy(),
-                     speed_rad_s=harmonics.speed_rad_s, speed_std=harmonics.speed_std, residual=residual,
-                     chi_square=chi_square, explained=explained, observable=observable, findings=findings)
+                     unbalance_factors=estimate[4:6].copy(), unbalance_factors_std=stds[4:6].copy(),
+                     material_mass_kg=mass, material_mass_kg_std=mass_std, material_found=material_found,
+                     material_unbalance_correlation=correlation,
+                     phase_difference_rad=delta, phase_difference_std=float(stds[_DELTA]),
+                     speed_rad_s=speed, speed_std=harmonics.speed_std, residual=residual,
+                     chi_square=final.chi_square, explained=explained, observable=observable, findings=findings)

@@ -17,15 +17,17 @@ from vibsep_core.params import load_params
 
 RUN_S = 28.0  # 8 s of start-up, then the 20 s window
 TOLERANCE = 0.05  # the issue's acceptance: every factor within +/- 0.05
+DECK = (-0.1, 0.0, 0.0)  # material 0.1 m above the frame's centre of mass (paper x points down)
 JSON_KEYS = ['spring_stiffness_factors', 'spring_stiffness_factors_std', 'unbalance_factors',
-             'unbalance_factors_std', 'speed_rad_s', 'residual', 'chi_square', 'explained', 'findings']
+             'unbalance_factors_std', 'material_mass_kg', 'material_mass_kg_std', 'material_unbalance_correlation',
+             'phase_difference_rad', 'speed_rad_s', 'residual', 'chi_square', 'explained', 'findings']
 
 
 @functools.lru_cache(maxsize=4)
 def _signals(springs=(1.0, 1.0, 1.0, 1.0), shafts=(1.0, 1.0), beta=0.0, run_s=RUN_S, setpoint=None,
-             mass_factor=1.0):
+             material_kg=0.0):
     params = load_params().replace(spring_stiffness_factors=list(springs), unbalance_factors=list(shafts), beta=beta)
-    params = params.replace(M=mass_factor * params.M)
+    params = params.replace(material_mass=material_kg, material_position=DECK)
     run = integrate.simulate(params, run_s, setpoint=setpoint)
     samples = sensors.read_trajectory(sensors.SensorSet.corners(params), run)
     return imu_signals.Signals(
@@ -37,7 +39,7 @@ def _signals(springs=(1.0, 1.0, 1.0, 1.0), shafts=(1.0, 1.0), beta=0.0, run_s=RU
 
 @pytest.mark.parametrize('springs, shafts, beta, named', [
     ((1.0, 1.0, 0.6, 1.0), (1.0, 1.0), 0.0, 'spring 3 (\u2212y, +z) at 6'),
-    ((1.0, 1.0, 1.0, 1.0), (1.0, 0.8), math.pi / 4, "shaft 2's unbalance 80 % of nominal"),
+    ((1.0, 1.0, 1.0, 1.0), (1.0, 0.8), math.pi / 4, 'exciter 2 at 80 % of its unbalance'),
     ((1.0, 1.0, 1.0, 1.0), (1.0, 1.0), 0.0, 'no fault found'),
 ], ids=['corner3-beta0', 'shaft2-beta45', 'healthy'])
 @pytest.mark.parametrize('writer', ['rosbags', 'BagWriter+joint_states'])
@@ -57,13 +59,23 @@ def test_json_names_the_injected_fault(tmp_path, springs, shafts, beta, named, w
 
 
 @pytest.mark.parametrize('writer', ['rosbags', 'BagWriter+joint_states'])
-def test_a_heavier_frame_than_nominal_is_not_explained(tmp_path, writer):
-    """Frame mass +10 % (outside the fault model): the JSON says ``explained: false`` with the
-    residual, the one finding says the model does not explain the data, the report says it too."""
-    data = _signals(beta=math.pi / 4, mass_factor=1.1)
+def test_material_on_the_deck_is_named_where_the_nominal_puts_it_and_unexplained_elsewhere(tmp_path, writer):
+    """The issue's case: 5.2 kg (10 % of the frame) 0.1 m above the centre of mass, beta = 45 deg.
+    With the deck's position in the nominal (``--set material_position=...``) it is an overload
+    of about 5.2 kg; against a nominal with material at the centre of mass the data are not
+    explained (``explained: false`` with the residual), not four confident spring faults."""
+    data = _signals(beta=math.pi / 4, material_kg=5.2)
     bag = (write_rosbags_bag(tmp_path / 'bag', data, '/plant') if writer == 'rosbags'
            else write_project_bag(tmp_path / 'bag', data, '/vibsep', joints=True))
-    result = run_vibsep('diagnose', str(bag), '--json', '--set', f'beta={math.pi / 4!r}')
+    beta = f'beta={math.pi / 4!r}'
+    result = run_vibsep('diagnose', str(bag), '--json', '--set', beta, '--set', 'material_position=-0.1,0,0')
+    assert result.returncode == 0, result.stderr
+    found = json.loads(result.stdout)
+    assert found['explained'] is True
+    assert_allclose(found['material_mass_kg'], 5.2, rtol=0.2)
+    assert found['findings'] == [f'overload: about {found["material_mass_kg"]:.2g} kg on the deck '
+                                 f'(\u00b1 {found["material_mass_kg_std"]:.2g} kg; none nominal)'], found['findings']
+    result = run_vibsep('diagnose', str(bag), '--json', '--set', beta)
     assert result.returncode == 0, result.stderr
     found = json.loads(result.stdout)
     assert list(found) == JSON_KEYS
@@ -71,7 +83,7 @@ def test_a_heavier_frame_than_nominal_is_not_explained(tmp_path, writer):
     assert found['findings'] == [found['findings'][0]]
     assert found['findings'][0].startswith('the model does not explain these data: relative residual '
                                            f'{found["residual"]:.2g}')
-    report = run_vibsep('diagnose', str(bag), '--set', f'beta={math.pi / 4!r}')
+    report = run_vibsep('diagnose', str(bag), '--set', beta)
     assert report.returncode == 0 and '  - the model does not explain these data' in report.stdout, report.stdout
 
 

@@ -55,7 +55,8 @@ def health_level(result: diagnosis.Diagnosis, limits: HealthLimits = HealthLimit
     """``(level, reason)`` of a :class:`vibsep_core.diagnosis.Diagnosis`: :data:`OK`,
     :data:`WARN` or :data:`ERROR` (``DiagnosticStatus`` levels) and a sentence.
 
-    Data the model does not explain are WARN with that finding, whatever the factors say."""
+    Data the model does not explain are WARN with that finding, whatever the factors say; an
+    overload (material on the deck) is WARN after the springs' levels."""
     if not result.explained:
         return WARN, result.findings[0]
     springs = result.spring_stiffness_factors
@@ -68,6 +69,9 @@ def health_level(result: diagnosis.Diagnosis, limits: HealthLimits = HealthLimit
         return ERROR, f'spring {weakest + 1} at {springs[weakest]:.2f} of nominal (< {limits.spring_error:g})'
     if weakest is not None and springs[weakest] < limits.spring_warn:
         return WARN, f'spring {weakest + 1} at {springs[weakest]:.2f} of nominal (< {limits.spring_warn:g})'
+    overload = [text for text in result.findings if text.startswith('overload')]
+    if overload:
+        return WARN, overload[0]
     if result.observable[4:].all() and imbalance > limits.unbalance_warn:
         return WARN, (f'unbalance factors {shafts[0]:.2f} and {shafts[1]:.2f} differ by {100 * imbalance:.0f} %'
                       f' (> {100 * limits.unbalance_warn:g} %)')
@@ -78,7 +82,8 @@ def window_diagnosis(stamps: Mapping[str, Stamps], accelerations: Mapping[str, A
                      params: Params, *, shaft: ShaftSeries | None = None,
                      window_s: float = diagnosis.MIN_WINDOW_S, end_ns: int | None = None,
                      thresholds: diagnosis.Thresholds | None = None,
-                     names: Sequence[str] = DEFAULT_SENSOR_NAMES) -> diagnosis.Diagnosis:
+                     names: Sequence[str] = DEFAULT_SENSOR_NAMES, positions: ArrayLike | None = None,
+                     phase_offset_known: bool = True) -> diagnosis.Diagnosis:
     """Diagnose the last window of the four corner sensors.
 
     Parameters
@@ -99,6 +104,11 @@ def window_diagnosis(stamps: Mapping[str, Stamps], accelerations: Mapping[str, A
         Default ``Thresholds()``.
     names : sequence of str
         The sensors at corners 1 .. 4, in corner order.
+    positions : array_like, shape (4, 3), optional
+        Their points, m, paper body frame (a channel map's); default the spring points.
+    phase_offset_known : bool
+        False when ``shaft``'s angle is shaft 1's up to an unknown constant (a tachometer pulse,
+        an rpm channel): it gives the speed and the harmonics, the fit estimates the phase.
 
     Returns
     -------
@@ -130,6 +140,8 @@ def window_diagnosis(stamps: Mapping[str, Stamps], accelerations: Mapping[str, A
     acceleration = np.stack([window.accelerations[name] for name in names], axis=1)
     shaft_angle = None if window.shaft_angles is None else window.shaft_angles[names[0]]
     count, rate = window.samples, window.rate
-    return diagnosis.diagnose(acceleration, rate, params, shaft_angle=shaft_angle, positions=corner_positions(params),
+    return diagnosis.diagnose(acceleration, rate, params, shaft_angle=shaft_angle,
+                              phase_offset_known=phase_offset_known,
+                              positions=corner_positions(params) if positions is None else positions,
                               window_s=count / rate, min_window_s=0.999 * count / rate,
                               thresholds=thresholds or diagnosis.Thresholds())

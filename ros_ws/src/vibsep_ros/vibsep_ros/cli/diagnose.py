@@ -1,7 +1,7 @@
 """``vibsep diagnose BAG``: which spring is weakening, which exciter is off (no rclpy needed).
 
-Estimates each leaf spring's stiffness and each shaft's unbalance relative to the nominal
-machine (``--config`` / ``--set``) from the last ``--window`` s of the four
+Estimates each leaf spring's stiffness, each shaft's unbalance and the material on the deck
+relative to the nominal machine (``--config`` / ``--set``) from the last ``--window`` s of the four
 ``sensors/corner_<i>/imu`` topics of a bag (and ``shafts/joint_states`` when recorded, as the
 phase reference), with standard deviations and findings in words
 (:mod:`vibsep_core.diagnosis`); the live ``diagnosis`` node runs the same code.
@@ -21,6 +21,7 @@ from pathlib import Path
 
 import yaml
 
+from vibsep_core.channel_map import load_channel_map
 from vibsep_core.diagnosis import MIN_WINDOW_S, NO_FAULT, Diagnosis
 from vibsep_core.exit_codes import EXIT_USAGE
 from vibsep_core.params import Params, load_params, parse_assignment
@@ -72,7 +73,8 @@ def bag_diagnosis(bag: str | Path, params: Params, *, window_s: float = MIN_WIND
 
 def recording_diagnosis(path: str | Path, channel_map: str | Path, params: Params, *,
                         window_s: float = MIN_WINDOW_S) -> tuple[Diagnosis, list[str]]:
-    """The diagnosis of the last ``window_s`` of a CSV or WAV recording, phase from the signals.
+    """The diagnosis of the last ``window_s`` of a CSV or WAV recording, phase from the signals,
+    the sensors where the channel map puts them (default the spring points).
 
     Returns
     -------
@@ -81,8 +83,10 @@ def recording_diagnosis(path: str | Path, channel_map: str | Path, params: Param
         The clipped channels and orientation warnings of the recording.
     """
     _check_window(window_s)
-    recording, sensors = read_plant_recording(path, channel_map, last_s=window_s + 1.0)
-    return (window_diagnosis(sensors.stamps, sensors.accelerations, params, shaft=None, window_s=window_s),
+    channels = load_channel_map(channel_map)
+    recording, sensors = read_plant_recording(path, channels, last_s=window_s + 1.0)
+    return (window_diagnosis(sensors.stamps, sensors.accelerations, params, shaft=None, window_s=window_s,
+                             positions=channels.sensor_positions(params)),
             recording_notes(recording))
 
 
@@ -95,6 +99,12 @@ def format_report(result: Diagnosis) -> str:
         lines.append(f'spring {i + 1} stiffness factor  {value:.4f} \u00b1 {std:.4f}')
     for j, (value, std) in enumerate(zip(result.unbalance_factors, result.unbalance_factors_std, strict=True)):
         lines.append(f'shaft {j + 1} unbalance factor   {value:.4f} \u00b1 {std:.4f}')
+    lines.append(f'material on the deck        {result.material_mass_kg:.3f} \u00b1 '
+                 f'{result.material_mass_kg_std:.3f} kg (correlation with the unbalances '
+                 f'{result.material_unbalance_correlation:.3f})')
+    if result.phase_difference_std > 0:
+        lines.append(f'exciters\' phase difference {result.phase_difference_rad:.4f} \u00b1 '
+                     f'{result.phase_difference_std:.4f} rad')
     lines.append('findings:' if result.findings != (NO_FAULT,) else 'findings: none')
     lines += [f'  - {finding}' for finding in result.findings]
     return '\n'.join(lines)

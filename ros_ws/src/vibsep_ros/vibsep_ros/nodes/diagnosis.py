@@ -13,11 +13,13 @@ thread, off the executor: the drain timer keeps taking samples into the rings me
 estimate works on copies taken at the tick). The worker publishes
 ``monitor/health`` (``diagnostic_msgs/DiagnosticArray``: one status per spring and shaft with
 ``factor``, ``std`` and ``observable``, one ``findings`` status with ``residual``,
-``chi_square`` and ``explained``) and the node's ``/diagnostics`` status: WARN "the model does
-not explain these data ..." when the fit's residual is above the error model's, ERROR when an
-observable spring factor is below ``spring_error``,
-WARN below ``spring_warn`` or when the unbalance factors differ by more than ``unbalance_warn``
-of their mean, otherwise OK; WARN while a stream is missing or stale.
+``chi_square``, ``explained``, ``material_mass_kg`` (and its std) and ``phase_difference_rad``)
+and the node's ``/diagnostics`` status: WARN "the model does not explain these data ..." when
+the fit's residual is above the error model's, ERROR when an observable spring factor is below
+``spring_error``, WARN below ``spring_warn``, on an overload (material on the deck) or when the
+unbalance factors differ by more than ``unbalance_warn`` of their mean, otherwise OK; WARN while
+a stream is missing or stale. With ``drive: self_synchronised`` in the nominal machine the
+exciters' phase difference is estimated with the faults.
 """
 
 import concurrent.futures
@@ -98,6 +100,9 @@ def health_array(result: Diagnosis, end_ns: int) -> DiagnosticArray:
         status.status('findings', status.OK, '; '.join(result.findings),
                       {'speed_rad_s': repr(result.speed_rad_s), 'residual': repr(result.residual),
                        'chi_square': repr(result.chi_square), 'explained': str(result.explained).lower(),
+                       'material_mass_kg': repr(result.material_mass_kg),
+                       'material_mass_kg_std': repr(result.material_mass_kg_std),
+                       'phase_difference_rad': repr(result.phase_difference_rad),
                        'window_end_ns': str(end_ns),
                        **{f'finding_{k + 1}': text for k, text in enumerate(result.findings)}})]
     return status.status_array(statuses, end_ns)
@@ -109,6 +114,7 @@ def _estimate_values(result: Diagnosis) -> dict[str, str]:
         zip(result.spring_stiffness_factors, result.spring_stiffness_factors_std, strict=True))}
     values.update({f'shaft_{j + 1}': f'{v:.4f} +- {s:.4f}' for j, (v, s) in enumerate(
         zip(result.unbalance_factors, result.unbalance_factors_std, strict=True))})
+    values['material_mass_kg'] = f'{result.material_mass_kg:.3f} +- {result.material_mass_kg_std:.3f}'
     values['explained'] = str(result.explained).lower()
     values['findings'] = '; '.join(result.findings)
     return values
