@@ -18,7 +18,12 @@ machine is modelled as
   away along its direction, with ``stiffness``, ``damping`` and ``springlength`` equal to its
   length: to first order a linear spring along a fixed direction;
 - the motor is a ``general`` actuator with affine bias: ``T = T_s ctrl - T_s/omega * speed``
-  with ``ctrl = setpoint / omega``.
+  with ``ctrl = setpoint / omega``; the bearings' Coulomb friction of both shafts is a constant
+  ``-2 bearing_friction_torque`` in that bias (the derived model's ``tanh`` is 1 at a forward
+  running speed), their viscous friction each hinge's joint damping;
+- material on the deck is a body of mass ``material_mass`` (a point: inertia 1e-9 kg m^2) at
+  ``material_position`` in the frame, its weight not compensated, and ``material_damping`` three
+  dampers (tendons without stiffness) at that point along x, y and z.
 
 The paper frame is MuJoCo's world frame (gravity along +x).
 """
@@ -58,6 +63,9 @@ def spring_elements(params: Params) -> list[tuple[np.ndarray, np.ndarray, float,
     for axis, (k, b) in enumerate(((params.k_x5, params.b_x5), (params.k_y5, params.b_y5),
                                    (params.k_z5, params.b_z5))):
         elements.append((coupling, np.eye(3)[axis], k, b))
+    if params.material_damping > 0:
+        material = np.asarray(params.material_position, dtype=float)
+        elements.extend((material, np.eye(3)[axis], 0.0, params.material_damping) for axis in range(3))
     return elements
 
 
@@ -70,7 +78,7 @@ def model_xml(params: Params, timestep: float = 2e-4) -> str:
     assembly = [params.beta, params.beta + params.gear_phase_error]
     shafts = "".join(f"""
       <body name="shaft{i}" pos="{_vec(mount)}" quat="{about_z(angle)}">
-        <joint name="phi_d{i}" type="hinge" axis="0 0 1" armature="0" damping="0"/>
+        <joint name="phi_d{i}" type="hinge" axis="0 0 1" armature="0" damping="{params.bearing_viscous_friction!r}"/>
         <inertial pos="0 {eccentricity!r} 0" mass="{params.M_d!r}"
                   diaginertia="{params.J_xd!r} {params.J_yd!r} {params.J_zd!r}"/>
       </body>""" for i, mount, eccentricity, angle in zip(
@@ -84,6 +92,10 @@ def model_xml(params: Params, timestep: float = 2e-4) -> str:
             f'springlength="{ANCHOR_DISTANCE!r}"><site site="point{index}"/>'
             f'<site site="anchor{index}"/></spatial>')
     slope = params.T_s / params.omega
+    material = (f"""
+      <body name="material" pos="{_vec(params.material_position)}">
+        <inertial pos="0 0 0" mass="{params.material_mass!r}" diaginertia="1e-9 1e-9 1e-9"/>
+      </body>""" if params.material_mass > 0 else "")
     return f"""<mujoco model="vibsep">
   <compiler angle="radian" autolimits="true"/>
   <option timestep="{timestep!r}" integrator="RK4" gravity="{params.g!r} 0 0">
@@ -94,7 +106,7 @@ def model_xml(params: Params, timestep: float = 2e-4) -> str:
     <body name="frame" gravcomp="1">
       <freejoint name="frame"/>
       <inertial pos="0 0 0" mass="{params.M!r}" diaginertia="{params.J_x1!r} {params.J_y1!r} {params.J_z1!r}"/>
-      {''.join(sites)}{shafts}
+      {''.join(sites)}{shafts}{material}
     </body>
   </worldbody>
   <equality>
@@ -105,7 +117,7 @@ def model_xml(params: Params, timestep: float = 2e-4) -> str:
   </tendon>
   <actuator>
     <general name="motor" joint="phi_d1" ctrllimited="false" gainprm="{params.T_s!r}"
-             biastype="affine" biasprm="0 0 {-slope!r}"/>
+             biastype="affine" biasprm="{-2 * params.bearing_friction_torque!r} 0 {-slope!r}"/>
   </actuator>
 </mujoco>
 """

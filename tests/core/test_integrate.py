@@ -35,9 +35,16 @@ def test_rk4_converges_at_fourth_order(paper_params):
     assert 2**3.5 < errors[0] / errors[1] < 2**4.5
 
 
-def shaft_lag_time_constant(params):
-    """Shafts as a rigid inertia on the linear motor line: ``tau = J omega / T_s``, s."""
-    return (2 * params.J_zd + 2 * params.M_d * params.y_d**2) * params.omega / params.T_s
+def shaft_line(params):
+    """Shafts as a rigid inertia ``J`` on the linear motor line ``k (setpoint - w)``,
+    ``k = T_s / omega``, against both bearings' friction ``2 (T_c + c w)`` (``w`` well above the
+    Coulomb smoothing speed): ``tau dw/dt = gain setpoint - offset - w``.
+
+    Returns ``(tau, gain, offset)``: s, 1, rad/s.
+    """
+    inertia = 2 * params.J_zd + 2 * params.M_d * params.y_d**2
+    slope = params.T_s / params.omega + 2 * params.bearing_viscous_friction
+    return (inertia / slope, params.T_s / params.omega / slope, 2 * params.bearing_friction_torque / slope)
 
 
 def test_setpoint_ramp_is_followed_by_both_integrators(paper_params):
@@ -49,11 +56,12 @@ def test_setpoint_ramp_is_followed_by_both_integrators(paper_params):
     assert_allclose(fixed.qd[:, 6], adaptive.qd[:, 6], atol=1e-6)
     # First-order lag behind a ramp, then a decay onto the plateau: the frame's load on the
     # shafts is small, so the speed follows within 1 % of the plateau.
-    tau = shaft_lag_time_constant(paper_params)
+    tau, gain, offset = shaft_line(paper_params)
     t = fixed.t
-    on_ramp = rate * (t - tau * (1 - np.exp(-t / tau)))
-    at_ramp_end = rate * (ramp_end - tau * (1 - np.exp(-ramp_end / tau)))
-    plateau = rate * ramp_end - (rate * ramp_end - at_ramp_end) * np.exp(-(t - ramp_end) / tau)
+    on_ramp = (gain * rate * (t - tau * (1 - np.exp(-t / tau)))) - offset * (1 - np.exp(-t / tau))
+    at_ramp_end = np.interp(ramp_end, t, on_ramp)
+    final = gain * rate * ramp_end - offset
+    plateau = final - (final - at_ramp_end) * np.exp(-(t - ramp_end) / tau)
     expected = np.where(t <= ramp_end, on_ramp, plateau)
     assert_allclose(fixed.qd[:, 6], expected, atol=0.01 * rate * ramp_end)
 
@@ -64,9 +72,9 @@ def test_start_from_rest_runs_up_through_resonances(paper_runs, paper_params):
     assert_allclose(run.qd[0], 0.0)
     first_mode = analysis.modes(paper_params)["natural_frequencies_hz"][0] * 2 * np.pi
     assert np.any(np.abs(run.qd[:, 6] - first_mode) < 0.05 * first_mode)
-    tau = shaft_lag_time_constant(paper_params)
+    tau, gain, offset = shaft_line(paper_params)
     early = run.t < 3 * tau
-    assert_allclose(run.qd[early, 6], paper_params.omega * (1 - np.exp(-run.t[early] / tau)),
+    assert_allclose(run.qd[early, 6], (gain * paper_params.omega - offset) * (1 - np.exp(-run.t[early] / tau)),
                     atol=0.01 * paper_params.omega)
     assert mean_speed(run) == pytest.approx(paper_params.omega, rel=0.01)
 

@@ -10,7 +10,7 @@ from vibsep_core import analysis, model
 from vibsep_core.integrate import simulate
 from vibsep_core.steady import mean_speed, steady_window
 
-DAMPERS = ("b_x", "b_y", "b_z", "b_x5", "b_y5", "b_z5")
+DAMPERS = ("b_x", "b_y", "b_z", "b_x5", "b_y5", "b_z5", "bearing_friction_torque", "bearing_viscous_friction")
 
 
 @pytest.mark.parametrize("variant", ["paper", "exact"])

@@ -18,7 +18,10 @@ def test_default_file_is_the_paper_case():
     assert params.beta == 0.0 and params.z_5 == pytest.approx(-0.32)
     assert params.r_O21 == pytest.approx((-0.05, 0.0, 0.0))
     assert params.r_O22 == pytest.approx((0.05, 0.0, 0.0))
-    assert params.as_vector().shape == (47,)
+    assert params.as_vector().shape == (52,)
+    # Bearing friction on, no material on the deck.
+    assert params.bearing_friction_torque > 0 and params.bearing_viscous_friction > 0
+    assert params.material_mass == 0.0 and params.material_damping == 0.0
     # The faults default to the paper's healthy machine.
     assert params.spring_stiffness_factors == (1.0,) * 4 and params.spring_damping_factors == (1.0,) * 4
     assert params.unbalance_factors == (1.0, 1.0) and params.gear_phase_error == 0.0

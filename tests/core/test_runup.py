@@ -17,7 +17,10 @@ def strong_start():
 
 @pytest.fixture(scope="module")
 def weak_start():
-    return runup.simulate_runup(params.load_params().replace(T_s=0.1), 16.0)
+    # Frictionless bearings: with the default friction (0.06 N m) a 0.1 N m motor stops short
+    # of the first resonance, its torque all spent on the bearings.
+    return runup.simulate_runup(params.load_params().replace(
+        T_s=0.1, bearing_friction_torque=0.0, bearing_viscous_friction=0.0), 16.0)
 
 
 def test_run_up_time_follows_motor_and_shaft_inertia(strong_start):

@@ -10,7 +10,7 @@ from vibsep_core import analysis, model
 from vibsep_core.integrate import FixedStepSimulator, simulate
 from vibsep_core.params import ParameterError, load_params, parse_assignment
 
-DAMPERS = ("b_x", "b_y", "b_z", "b_x5", "b_y5", "b_z5")
+DAMPERS = ("b_x", "b_y", "b_z", "b_x5", "b_y5", "b_z5", "bearing_friction_torque", "bearing_viscous_friction")
 
 
 @pytest.fixture(scope="module")
@@ -97,7 +97,7 @@ def test_start_and_state(sync_params):
 def test_parameters_of_the_drive(paper_params):
     assert paper_params.drive == "geared" and paper_params.motor_model == "linear"
     assert (paper_params.T_s_2, paper_params.omega_2) == (paper_params.T_s, paper_params.omega)
-    assert paper_params.as_vector().shape == (47,)  # the drive's keys are not the derivation's
+    assert paper_params.as_vector().shape == (52,)  # the drive's keys are not the derivation's
     assert parse_assignment("drive=self_synchronised") == ("drive", "self_synchronised")
     for text, message in [("drive=gear", "drive: must be one of geared, self_synchronised (got 'gear')"),
                           ("motor_model=2", "motor_model: must be one of linear, induction (got '2')"),

@@ -31,8 +31,14 @@ Energies, read physically (DESIGN.md):
 - gravity (+x down) acts through the unbalances only, ``Pi_D = -M_d g (R R_phid r_d)_x`` per
   shaft: the frame's weight and the shafts' weight at their axes are balanced by the static
   spring preload (the axes' rotation terms cancel between the two symmetric shafts);
-- the motor torque is the generalised force on ``phi_d`` (added at run time, see
-  :mod:`vibsep_core.motor`).
+- material on the deck is a point mass ``material_mass`` rigidly on the frame at
+  ``material_position`` (frame coordinates), a body without rotational inertia at
+  ``r_O1 + R r_m``; its whole weight acts, ``-m_m g (r_O1 + R r_m)_x`` (loaded onto a machine
+  whose springs' preload balanced it empty, it sags them), and the bed's dissipation is an
+  isotropic dashpot ``material_damping`` at that point against its absolute velocity
+  (Rayleigh function ``1/2 c_m |d(R r_m + r_O1)/dt|^2``);
+- the motor torque and the bearings' friction are generalised forces on ``phi_d`` (added at
+  run time, see :mod:`vibsep_core.motor` and :func:`vibsep_core.model.dynamics`).
 
 Two kinematic variants come from the same code: ``paper`` (small-angle ``R`` of Eq. 9 and
 ``w = (psi_dot, theta_dot, phi_dot)`` of Eq. 14) and ``exact`` (``R = Rx(psi) Ry(theta)
@@ -136,7 +142,7 @@ class Derivation:
     drive : str
         ``geared`` (7 coordinates) or ``self_synchronised`` (8).
     q, q_dot : list of sympy.Symbol, length n (7 or 8)
-    params : list of sympy.Symbol, length 47, in parameter-vector order
+    params : list of sympy.Symbol, length 52, in parameter-vector order
     mass : sympy.Matrix, shape (n, n)
         Mass matrix ``M(q)``.
     force : sympy.Matrix, shape (n, 1)
@@ -208,6 +214,11 @@ def derive(variant: str, euler_form: bool | None = None, drive: str = "geared") 
         shaft_omega = shaft_rotation.T * omega + sp.Matrix([0, 0, sign * q_dot[index]])
         bodies.append((p["M_d"], position, shaft_omega, shaft_inertia))
         gravity_potential += -p["M_d"] * p["g"] * offset[0]
+    # Material on the deck: a point mass moving with the frame at material_position; its whole
+    # weight acts (it is loaded after the springs' preload balanced the machine: it sags them).
+    material_point = r_o1 + rotation * p["material_position"]
+    bodies.append((p["material_mass"], material_point, omega, sp.zeros(3, 3)))
+    gravity_potential += -p["material_mass"] * p["g"] * material_point[0]
 
     mass = sp.zeros(n, n)
     velocity_terms = sp.zeros(n, 1)
@@ -251,6 +262,10 @@ def derive(variant: str, euler_form: bool | None = None, drive: str = "geared") 
         sp.Integer(1),
         sp.Integer(1),
     ))
+    # The bed's dissipation: an isotropic dashpot at the material's point against its absolute
+    # velocity (an element of no stiffness; its Rayleigh function 1/2 c |v|^2).
+    springs.append((p["material_position"], sp.zeros(3, 3), p["material_damping"] * sp.eye(3),
+                    sp.Integer(1), sp.Integer(1)))
 
     # Spring and damper forces as J^T (K D) and J^T (B J q_dot), the gradient of the potential
     # and of the Rayleigh function in a factored form that keeps the generated code short (a
@@ -288,9 +303,10 @@ this file equals a fresh derivation.
 
 import math
 
-import numba
 import numpy as np
 from numpy.typing import NDArray
+
+from . import lazy_numba as numba  # numba.njit, with numba imported at the first kernel call
 
 #: The kernels take and give float64 arrays.
 Array = NDArray[np.float64]
@@ -368,7 +384,8 @@ def _dynamics_source(derivation: Derivation, offset: int) -> tuple[str, str, int
     printer = PythonCodePrinter({"standard": "python3", "fully_qualified_modules": True})
     variant = derivation.name
     lines = [_KERNEL, f"def constants_{variant}(p: Array) -> Array:",
-             f'    """Parameter-only terms of ``dynamics_{variant}`` ({len(constants)},) for ``p`` (47,)."""',
+             f'    """Parameter-only terms of ``dynamics_{variant}`` ({len(constants)},) for ``p`` '
+             f'({len(derivation.params)},)."""',
              f"    out = np.empty({len(constants)})"]
     lines += [f"    {line}" for line in _unpack_parameters(derivation, [e for _, e in constants])]
     for k, (symbol, expression) in enumerate(constants):
@@ -395,7 +412,7 @@ def _dynamics_source(derivation: Derivation, offset: int) -> tuple[str, str, int
 
 
 def _energy_source(derivation: Derivation) -> str:
-    """Return the source of ``energy_<variant>`` (it reads the first 47 entries of ``p`` only)."""
+    """Return the source of ``energy_<variant>`` (it reads the entries of :meth:`Params.as_vector` only)."""
     replacements, reduced = sp.cse([derivation.energy], symbols=sp.numbered_symbols("t"),
                                    optimizations="basic")
     printer = PythonCodePrinter({"standard": "python3", "fully_qualified_modules": True})
@@ -415,7 +432,7 @@ def generate_source(derivations: list[Derivation]) -> str:
     Every geared derivation brings its ``self_synchronised`` sibling (the same variant with
     eight coordinates), derived here unless it is in ``derivations``: the numeric model needs
     both drives of each variant, and the code of the geared ones comes first, unchanged by
-    the other drive. The dynamics kernels read a kernel parameter vector: the 47 parameters,
+    the other drive. The dynamics kernels read a kernel parameter vector: the 52 parameters,
     then each derivation's parameter-only constants at ``CONSTANT_OFFSET[name]``
     (``name`` is the variant, ``<variant>_sync`` for the ungeared drive;
     :func:`vibsep_core.model.kernel_parameters` builds it).

@@ -16,11 +16,10 @@ from __future__ import annotations
 
 import math
 
-import numba
 import numpy as np
 from numpy.typing import ArrayLike
 
-from . import _generated
+from . import _generated, lazy_numba as numba  # numba.njit, with numba imported at the first kernel call
 from .arrays import FloatArray
 from .motor import INDUCTION, LINEAR, motor_law
 from .names import COORDINATE_NAMES, SYNC_COORDINATE_NAMES, VARIANTS as VARIANTS  # re-exported: the nodes import it
@@ -47,12 +46,17 @@ ENERGY_SYNC = {variant: getattr(_generated, f"energy_{variant}_sync") for varian
 
 #: Where the drive's block starts in the kernel parameter vector, after the generated constants:
 #: motor law code, motor 1 ``(T_s, omega, T_k, s_k)``, motor 2 ``(T_s_2, omega_2, T_k_2, s_k_2)``,
-#: the torsional coupling ``k_t`` and its relaxed twist ``gear_phase_error``, then whether
-#: motor 1 and motor 2 are switched on (1.0 or 0.0; an off motor gives no torque).
+#: the torsional coupling ``k_t`` and its relaxed twist ``gear_phase_error``, whether motor 1
+#: and motor 2 are switched on (1.0 or 0.0; an off motor gives no torque), and each shaft's
+#: bearing friction ``(bearing_friction_torque, bearing_viscous_friction)``.
 DRIVE_OFFSET = _generated.KERNEL_PARAMETER_COUNT
-_MOTOR_CODE, _MOTOR_1, _MOTOR_2, _K_T, _DELTA_0, _ON_1, _ON_2 = (
-    DRIVE_OFFSET + i for i in (0, 1, 5, 9, 10, 11, 12))
-_DRIVE_BLOCK_SIZE = 13
+_MOTOR_CODE, _MOTOR_1, _MOTOR_2, _K_T, _DELTA_0, _ON_1, _ON_2, _COULOMB, _VISCOUS = (
+    DRIVE_OFFSET + i for i in (0, 1, 5, 9, 10, 11, 12, 13, 14))
+_DRIVE_BLOCK_SIZE = 15
+#: Speed (rad/s) over which the Coulomb bearing friction is smoothed, ``T_c tanh(speed / scale)``:
+#: well below any running speed (the torque is within 1e-8 of ``T_c`` from 1 rad/s on), and wide
+#: enough that its slope ``T_c / scale`` leaves the default RK4 step far inside its stability.
+FRICTION_SPEED_SCALE = 0.1
 #: Length of the parameter vector the compiled kernels read (:func:`kernel_parameters`).
 KERNEL_PARAMETER_COUNT = DRIVE_OFFSET + _DRIVE_BLOCK_SIZE
 _CONSTANTS = {name: getattr(_generated, f"constants_{name}") for name in _generated.CONSTANT_OFFSET}
@@ -62,7 +66,7 @@ _MOTOR_CODES = {"linear": LINEAR, "induction": INDUCTION}
 def kernel_parameters(params: Params, motor_enabled: tuple[bool, bool] = (True, True)) -> FloatArray:
     """Parameter vector of the compiled kernels, shape (:data:`KERNEL_PARAMETER_COUNT`,).
 
-    The 47 entries of :meth:`Params.as_vector`, then the terms of each variant's equations
+    The 52 entries of :meth:`Params.as_vector`, then the terms of each variant's equations
     (both drives) that depend on the parameters only (``sin(beta)``, products of stiffnesses
     and fault factors, ...): computed here once per parameter set instead of at every
     evaluation; then the drive's block (:data:`DRIVE_OFFSET`): the motors, the coupling and
@@ -78,7 +82,8 @@ def kernel_parameters(params: Params, motor_enabled: tuple[bool, bool] = (True, 
     vector[DRIVE_OFFSET:] = (
         _MOTOR_CODES[params.motor_model], params.T_s, params.omega, params.T_k, params.s_k,
         params.T_s_2, params.omega_2, params.T_k_2, params.s_k_2, params.k_t, params.gear_phase_error,
-        float(motor_enabled[0]), float(motor_enabled[1]))
+        float(motor_enabled[0]), float(motor_enabled[1]), params.bearing_friction_torque,
+        params.bearing_viscous_friction)
     return vector
 
 
@@ -126,15 +131,25 @@ def coordinates(params: Params) -> tuple[str, ...]:
 @numba.njit(cache=True, inline="always")
 def motor_1_torque(p: FloatArray, speed: float, setpoint: float) -> float:
     """Torque (N m) of motor 1 (the geared drive's only motor) at shaft speed ``speed``."""
-    return p[_ON_1] * motor_law(int(p[_MOTOR_CODE]), speed, setpoint, p[_MOTOR_1], p[_MOTOR_1 + 1],
-                                p[_MOTOR_1 + 2], p[_MOTOR_1 + 3])
+    return float(p[_ON_1]) * motor_law(int(p[_MOTOR_CODE]), speed, setpoint, p[_MOTOR_1], p[_MOTOR_1 + 1],
+                                       p[_MOTOR_1 + 2], p[_MOTOR_1 + 3])
 
 
 @numba.njit(cache=True, inline="always")
 def motor_2_torque(p: FloatArray, speed: float, setpoint: float) -> float:
     """Torque (N m) of motor 2 of the self-synchronised drive on ``phi_2``."""
-    return p[_ON_2] * motor_law(int(p[_MOTOR_CODE]), speed, setpoint, p[_MOTOR_2], p[_MOTOR_2 + 1],
-                                p[_MOTOR_2 + 2], p[_MOTOR_2 + 3])
+    return float(p[_ON_2]) * motor_law(int(p[_MOTOR_CODE]), speed, setpoint, p[_MOTOR_2], p[_MOTOR_2 + 1],
+                                       p[_MOTOR_2 + 2], p[_MOTOR_2 + 3])
+
+
+@numba.njit(cache=True, inline="always")
+def bearing_friction(coulomb: float, viscous: float, speed: float) -> float:
+    """Friction torque (N m) of one shaft's bearings at its speed relative to the frame (rad/s).
+
+    ``coulomb tanh(speed / FRICTION_SPEED_SCALE) + viscous speed``, with ``coulomb`` in N m and
+    ``viscous`` in N m s; it opposes the rotation (the generalised force is minus this).
+    """
+    return coulomb * math.tanh(speed / FRICTION_SPEED_SCALE) + viscous * speed
 
 
 def motor_torques(params: Params, speed: ArrayLike, setpoint: ArrayLike, motor: int = 1,
@@ -171,8 +186,10 @@ def dynamics(variant_code: int, q: FloatArray, q_dot: FloatArray, p: FloatArray,
              force: FloatArray) -> None:
     """Fill ``mass`` (7, 7) and ``force`` (7,) from the generated code of one variant.
 
-    ``p`` is the vector of :func:`kernel_parameters`; another length raises ``ValueError``
-    (the generated code would read past the end of a bare :meth:`Params.as_vector`).
+    ``force`` includes the bearing friction of both shafts on ``phi_d`` (shaft 2 turns at
+    ``-phi_d``: its friction opposes ``phi_d_dot`` alike); not the motor. ``p`` is the vector
+    of :func:`kernel_parameters`; another length raises ``ValueError`` (the generated code would
+    read past the end of a bare :meth:`Params.as_vector`).
     """
     if p.shape[0] != KERNEL_PARAMETER_COUNT:
         raise ValueError("p must be the kernel parameter vector of model.kernel_parameters")
@@ -180,6 +197,7 @@ def dynamics(variant_code: int, q: FloatArray, q_dot: FloatArray, p: FloatArray,
         _generated.dynamics_paper(q, q_dot, p, mass, force)
     else:
         _generated.dynamics_exact(q, q_dot, p, mass, force)
+    force[6] -= 2.0 * bearing_friction(p[_COULOMB], p[_VISCOUS], q_dot[6])
 
 
 @numba.njit(cache=True, inline="always")  # see dynamics
@@ -188,7 +206,8 @@ def dynamics_sync(variant_code: int, q: FloatArray, q_dot: FloatArray, p: FloatA
     """:func:`dynamics` of the self-synchronised drive: ``mass`` (8, 8), ``force`` (8,).
 
     ``force`` includes the torsional coupling ``-k_t (phi_1 - phi_2 - gear_phase_error)`` on
-    ``phi_1`` and its reaction on ``phi_2``; not the motors.
+    ``phi_1`` and its reaction on ``phi_2``, and each shaft's bearing friction on its own
+    coordinate; not the motors.
     """
     if p.shape[0] != KERNEL_PARAMETER_COUNT:
         raise ValueError("p must be the kernel parameter vector of model.kernel_parameters")
@@ -197,8 +216,8 @@ def dynamics_sync(variant_code: int, q: FloatArray, q_dot: FloatArray, p: FloatA
     else:
         _generated.dynamics_exact_sync(q, q_dot, p, mass, force)
     coupling = p[_K_T] * (q[6] - q[7] - p[_DELTA_0])
-    force[6] -= coupling
-    force[7] += coupling
+    force[6] -= coupling + bearing_friction(p[_COULOMB], p[_VISCOUS], q_dot[6])
+    force[7] += coupling - bearing_friction(p[_COULOMB], p[_VISCOUS], q_dot[7])
 
 
 def check_variant(variant: str) -> str:
@@ -410,7 +429,8 @@ def mass_matrix(variant: str, q: ArrayLike, params: Params) -> FloatArray:
 
 
 def generalized_forces(variant: str, state: ArrayLike, params: Params) -> FloatArray:
-    """Forces ``-h - dPi/dq - dPhi/dq_dot`` (7,) or (8,) without the motor torques, N and N m."""
+    """Forces ``-h - dPi/dq - dPhi/dq_dot`` (7,) or (8,) with the bearing friction, without the
+    motor torques, N and N m."""
     return _forces(VARIANT_CODE[check_variant(variant)], _state(state, params), kernel_parameters(params))
 
 

@@ -31,6 +31,7 @@ VECTOR_LENGTHS: dict[str, int] = {
     "spring_stiffness_factors": 4,
     "spring_damping_factors": 4,
     "unbalance_factors": 2,
+    "material_position": 3,
 }
 VECTOR_KEYS = tuple(VECTOR_LENGTHS)
 
@@ -97,16 +98,38 @@ _RULES: dict[str, tuple[str, str | tuple[float, float]]] = {
     # self_synchronised drive (a belt or cardan shaft; very stiff, it stands in for the gear).
     # 0: none, the shafts are coupled by the frame only.
     "k_t": ("N m/rad", "nonnegative"),
+    # Bearing friction of each shaft against the frame: a Coulomb torque, smoothed as
+    # T_c tanh(speed / FRICTION_SPEED_SCALE), and a viscous one, c * speed.
+    "bearing_friction_torque": ("N m", "nonnegative"),
+    "bearing_viscous_friction": ("N m s", "nonnegative"),
+    # Material on the deck: a point mass rigidly on the frame at material_position (frame
+    # coordinates, like the springs' points) and the bed's dissipation, a dashpot at that point
+    # against the deck's absolute velocity. Part of the equations of motion (MODEL_KEYS).
+    "material_mass": ("kg", "nonnegative"),
+    "material_position": ("m", "finite"),
+    "material_damping": ("N s/m", "nonnegative"),
 }
 
+#: Keys a parameter file may leave out, with the value they then take: the machine without
+#: bearing friction and without material (the shipped default file gives the friction).
+OPTIONAL_DEFAULTS: dict[str, float | tuple[float, ...]] = {
+    "bearing_friction_torque": 0.0,
+    "bearing_viscous_friction": 0.0,
+    "material_mass": 0.0,
+    "material_position": (0.0, 0.0, 0.0),
+    "material_damping": 0.0,
+}
+#: The material keys, which enter the derivation after the 47 numbers of the paper's model.
+MATERIAL_KEYS: tuple[str, ...] = ("material_mass", "material_position", "material_damping")
+
 PARAM_KEYS: tuple[str, ...] = tuple(_RULES)
-#: The keys of the equations of motion, in the order of :meth:`Params.as_vector` (47 numbers):
-#: everything up to ``gear_phase_error``. The drive's keys after it are read by the compiled
-#: kernels at run time (:data:`DRIVE_KEYS`).
-MODEL_KEYS: tuple[str, ...] = PARAM_KEYS[:PARAM_KEYS.index("gear_phase_error") + 1]
+#: The keys of the equations of motion, in the order of :meth:`Params.as_vector` (52 numbers):
+#: everything up to ``gear_phase_error``, then the material on the deck. The drive's keys are
+#: read by the compiled kernels at run time (:data:`DRIVE_KEYS`).
+MODEL_KEYS: tuple[str, ...] = PARAM_KEYS[:PARAM_KEYS.index("gear_phase_error") + 1] + MATERIAL_KEYS
 #: Numeric keys of the drive that the derivation does not see: motor 2, the induction motors,
-#: the torsional coupling and shaft 2's start.
-DRIVE_KEYS: tuple[str, ...] = PARAM_KEYS[len(MODEL_KEYS):]
+#: the torsional coupling, shaft 2's start and the bearings' friction.
+DRIVE_KEYS: tuple[str, ...] = tuple(key for key in PARAM_KEYS if key not in MODEL_KEYS)
 #: Keys whose value is one of a few names, with the choices (the first is the default, so a
 #: file without them is today's geared DC machine). They are not numbers: the numeric tables
 #: (:data:`PARAM_KEYS`, the ROS parameters ``model.<symbol>``) leave them out.
@@ -250,6 +273,11 @@ class Params:
     T_k_2: float
     s_k_2: float
     k_t: float
+    bearing_friction_torque: float = 0.0
+    bearing_viscous_friction: float = 0.0
+    material_mass: float = 0.0
+    material_position: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    material_damping: float = 0.0
     drive: str = DRIVES[0]
     motor_model: str = MOTOR_MODELS[0]
 
@@ -279,7 +307,7 @@ class Params:
 
         Returns
         -------
-        numpy.ndarray, shape (47,)
+        numpy.ndarray, shape (52,)
             The model's scalars in :data:`MODEL_KEYS` order with each vector expanded in place
             (:data:`PARAM_INDEX` gives the positions). The drive's keys are not in it.
         """
@@ -311,12 +339,13 @@ def validate_params(values: Mapping[str, object]) -> Params:
     """
     for key in values:
         _check_known(key)
-    missing = [key for key in PARAM_KEYS if key not in values]
+    missing = [key for key in PARAM_KEYS if key not in values and key not in OPTIONAL_DEFAULTS]
     if missing:
         raise ParameterError(missing[0], "missing (every parameter must be given)")
+    given = {key: values[key] if key in values else OPTIONAL_DEFAULTS[key] for key in PARAM_KEYS}
     # Any: each value is a float or a tuple of its field's length, as its rule was just checked.
     checked: dict[str, Any] = {
-        key: _check_vector(key, values[key]) if key in VECTOR_KEYS else _check_scalar(key, values[key])
+        key: _check_vector(key, given[key]) if key in VECTOR_KEYS else _check_scalar(key, given[key])
         for key in PARAM_KEYS
     }
     for key, choices in CHOICE_KEYS.items():  # optional: the first choice if not given

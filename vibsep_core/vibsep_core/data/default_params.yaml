@@ -34,8 +34,10 @@ omega: 104.72     # rad/s, no-load speed of the motor (1000 rpm)
 # N m, stall torque. Not given in the paper. 10 N m is the stall torque of a small
 # (about 0.25 kW, 1000 rpm) DC motor, roughly four times its 2.4 N m rated torque. It runs the
 # machine up through the frame resonances in under 2 s; steady running needs only about
-# 0.02 N m, so the steady slip is about 0.2 % of omega. A 0.15 N m motor is held at the first
-# resonance, 19.7 rad/s (Sommerfeld effect).
+# 0.02 N m for the frame's damping and 0.045 N m for the bearings, so the steady slip is about
+# 0.7 % of omega. A
+# 0.15 N m motor on frictionless bearings is held at the first resonance, 19.7 rad/s (Sommerfeld
+# effect).
 T_s: 10.0
 # Faults of a real machine; these defaults are the paper's healthy machine. Leaf springs by
 # corner: 1 = (x_1, +y_1, +z_1), 2 = (x_1, +y_1, -z_1), 3 = (x_1, -y_1, +z_1), 4 = (x_1, -y_1, -z_1).
@@ -62,3 +64,18 @@ s_k_2: 0.3
 # the self_synchronised drive; 0: none (the frame alone couples them). A stiff one stands in
 # for the gear.
 k_t: 0.0
+# Bearing friction of each shaft against the frame (geared: both shafts' act on phi_d), a
+# Coulomb torque smoothed over 0.1 rad/s (T_c tanh(speed / 0.1 rad/s)) and a viscous one.
+# Not given in the paper. With these a machine whose motor is switched off coasts down from
+# 1000 rpm through its resonances to 7 rad/s in about 50 s (67 s without the gear); running,
+# they take 0.045 N m of the motor and lower the steady speed by 0.44 % (the steady amplitudes
+# move by under 1 %). A file without them has no friction.
+bearing_friction_torque: 0.02     # N m, each shaft
+bearing_viscous_friction: 2.0e-5  # N m s, each shaft
+# Material on the deck: a point mass moving with the frame at material_position (frame
+# coordinates, m, from the empty frame's centre of mass, like the springs' points), its weight
+# sagging the springs, and the bed's dissipation, an isotropic dashpot at that point against
+# its absolute velocity. A file without them carries no material.
+material_mass: 0.0                      # kg
+material_position: [0.0, 0.0, 0.0]      # m
+material_damping: 0.0                   # N s/m
