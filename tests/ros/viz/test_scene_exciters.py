@@ -11,9 +11,17 @@ from numpy.testing import assert_allclose
 from rerun.chunk import RrdReader
 from sensor_msgs.msg import JointState
 
+from vibsep_core.integrate import simulate
+from vibsep_core.model import frame_rotation
 from vibsep_core.params import load_params
+from vibsep_core.synchronisation import design_check
 from vibsep_ros import interface
-from vibsep_ros.interface.conversions import PAPER_TO_ROS, vector_to_ros
+from vibsep_ros.interface.conversions import (
+    PAPER_TO_ROS,
+    quaternion_from_rotation,
+    rotation_to_ros,
+    vector_to_ros,
+)
 from vibsep_ros.viz.scene import (
     PHASE_DIFFERENCE,
     SPEED_2,
@@ -36,11 +44,13 @@ def _header(message, nanoseconds):
     return message
 
 
-def _pose(nanoseconds, paper_xyz):
+def _pose(nanoseconds, paper_xyz, angles=(0.0, 0.0, 0.0)):
+    """The frame at paper position ``paper_xyz`` (m), turned by ``(psi, theta, phi)`` (rad)."""
     message = _header(PoseStamped(), nanoseconds)
     position = message.pose.position
     position.x, position.y, position.z = (float(v) for v in vector_to_ros(paper_xyz))
-    message.pose.orientation.w = 1.0
+    o = message.pose.orientation
+    o.x, o.y, o.z, o.w = quaternion_from_rotation(rotation_to_ros(frame_rotation('exact', angles)))
     return message
 
 
@@ -51,12 +61,13 @@ def _joints(nanoseconds, phi_1, phi_2, speed_1, speed_2):
 
 
 def _record(path, samples, params=None, **options):
-    """Feed ``(ns, paper_xyz, (phi_1, phi_2, speed_1, speed_2))`` samples to a scene in ``path``."""
+    """Feed ``(ns, paper_xyz, (phi_1, phi_2, speed_1, speed_2)[, angles])`` samples to a scene
+    in ``path``."""
     recording = rr.RecordingStream('vibsep', recording_id=path.stem)
     recording.save(path)
     scene = SeparatorScene(recording, params or load_params(), spectrum_coordinate='y', **options)
-    for nanoseconds, xyz, shafts in samples:
-        scene.on_pose(_pose(nanoseconds, xyz))
+    for nanoseconds, xyz, shafts, *angles in samples:
+        scene.on_pose(_pose(nanoseconds, xyz, *angles))
         scene.on_joint_states(_joints(nanoseconds, *shafts))
     scene.flush()
     recording.flush()
@@ -227,3 +238,32 @@ def test_the_stroke_is_measured_over_the_last_revolutions_only():
     metrics = stroke_direction(times_ns, positions, OMEGA)
     assert_allclose(metrics.direction_deg, 90.0, rtol=0, atol=1e-6)
     assert_allclose(2 * metrics.amplitude_m, 2 * AMPLITUDE, rtol=1e-3)
+
+
+def test_the_paper_machine_without_its_gear_shown_as_the_averaged_theory_predicts(tmp_path):
+    """The 8-DOF model of the paper's machine, self-synchronised, from a phase difference of
+    0.3 rad: once locked (by 5 s), the arrow, its label and the phase plot agree with the
+    averaged (Blekhman) theory of ``vibsep sync``: the exciters in antiphase, a vertical stroke."""
+    params = load_params().replace(drive='self_synchronised', initial_phase_difference=0.3)
+    run = simulate(params, 8.0, sample_dt=STEP_NS * 1e-9)
+    samples = [(STEP_NS * (k + 1), q[:3], (q[6], q[7], qd[6], qd[7]), q[3:6])
+               for k, (q, qd) in enumerate(zip(run.q, run.qd, strict=True))]
+    path = tmp_path / 'ungeared.rrd'
+    _record(path, samples, params=params)
+    theory = design_check(params)
+    expected = theory['self_synchronised']
+    arrows = [value for t, value in _arrows(path).items() if t > 6_000_000_000]
+    phase = [v[0][0] for t, v in _rows(path, PHASE_DIFFERENCE, 'Scalars:scalars').items()
+             if t > 6_000_000_000]
+    assert len(arrows) >= 19 and len(phase) >= 19  # every 0.1 s
+    print(f"theory: working angle {expected['working_angle_deg']:.3f} deg, stroke "
+          f"{expected['stroke_mm']:.4f} mm, phase {np.degrees(theory['stable_phase_difference_rad']):.3f}"
+          f" deg; shown: {arrows[-1][2]} ({1e3 * arrows[-1][1] / STROKE_ARROW_SCALE:.4f} mm), "
+          f"phase {phase[-1]:.3f} deg")
+    # Averaged theory (first approximation, linear frame) against the nonlinear simulation.
+    assert_allclose([_angle_deg(d) for d, _, _ in arrows], expected['working_angle_deg'],
+                    rtol=0, atol=0.1)
+    assert_allclose([length / STROKE_ARROW_SCALE for _, length, _ in arrows],
+                    1e-3 * expected['stroke_mm'], rtol=0.02)
+    assert_allclose(np.abs(phase), abs(np.degrees(theory['stable_phase_difference_rad'])),
+                    rtol=0, atol=0.1)
