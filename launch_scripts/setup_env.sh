@@ -8,7 +8,9 @@
 # 3. installs vibsep_core in editable mode (the lock already holds its dependencies),
 # 4. builds ros_ws with colcon when its sources changed since the last build,
 # 5. compiles the core's numba kernels into their on-disk cache when the core's sources (or the
-#    lock) changed since the last warm-up, so that no process compiles at start,
+#    lock) changed since the last warm-up, so that no process compiles at start, and the same
+#    kernels ahead of time into an extension for the command line (vibsep_core.native; installs
+#    gcc when there is no C compiler and it runs as root),
 # 6. writes .venv/vibsep_env.sh, the environment that launch_scripts/env.sh sources, the
 #    .venv/bin/vibsep-ros wrapper, and a .pth that lets .venv/bin/vibsep find vibsep_ros unsourced.
 # Re-running it with nothing changed takes a few seconds.
@@ -121,6 +123,24 @@ if ! stamp_matches "$CORE_SRC/__pycache__/.vibsep_kernels.sha256" "$kernels_hash
         echo "$kernels_hash" > "$CORE_SRC/__pycache__/.vibsep_kernels.sha256"
     else
         log "warning: the kernel warm-up failed; processes will compile at their first start"
+    fi
+fi
+
+# The same kernels compiled ahead of time into a CPython extension (vibsep_core.native), so that
+# the command line answers without importing numba; it needs a C compiler (numba.pycc links with
+# it). Not fatal: without it the command line uses numba, with the same results.
+if ! stamp_matches "$CORE_SRC/__pycache__/.vibsep_native.sha256" "$kernels_hash"; then
+    if ! command -v cc >/dev/null && [ "$(id -u)" = 0 ] && command -v apt-get >/dev/null; then
+        log "installing a C compiler (gcc) for the ahead-of-time kernels"
+        DEBIAN_FRONTEND=noninteractive apt-get install -y -qq gcc >/dev/null \
+            || { apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq gcc >/dev/null; } \
+            || log "warning: could not install gcc"
+    fi
+    log "compiling the kernels ahead of time if their sources changed (python -m vibsep_core.native)"
+    if command -v cc >/dev/null && "$VENV/bin/python" -m vibsep_core.native --if-stale; then
+        echo "$kernels_hash" > "$CORE_SRC/__pycache__/.vibsep_native.sha256"
+    else
+        log "warning: no ahead-of-time kernels (no C compiler or the build failed); the command line uses numba"
     fi
 fi
 

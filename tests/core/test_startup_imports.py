@@ -43,9 +43,15 @@ def loaded(modules: set[str], package: str) -> list[str]:
     # The parser alone: no numerics at all, so that --help and usage errors answer at once.
     ((), (*NEVER, "numpy", "numba", "scipy", "yaml", "tqdm"), ("argparse",)),
     (("modes", "--json"), (*NEVER, "scipy.interpolate", "tqdm"), ("numba",)),
-    # simulate's report needs scipy.interpolate (whole-revolution resampling), not a progress
-    # bar; that the lazy import shows up also shows that the check can see one.
-    (("simulate", "--duration", "1", "--json", "--no-progress"), (*NEVER, "tqdm"), ("scipy.interpolate",)),
+    # simulate's JSON report needs scipy.interpolate (whole-revolution resampling), not a progress
+    # bar; that the lazy import shows up also shows that the check can see one. Its kernels are
+    # the ahead-of-time compiled ones (vibsep_core.native, built by setup_env.sh): no numba.
+    (("simulate", "--duration", "1", "--json", "--no-progress"), (*NEVER, "tqdm", "numba", "llvmlite"),
+     ("scipy.interpolate", "vibsep_core.native")),
+    # The text report prints no harmonics: neither numba nor scipy.
+    (("simulate", "--duration", "8"), (*NEVER, "tqdm", "numba", "llvmlite", "scipy"), ("_vibsep_native",)),
+    (("simulate", "--duration", "8", "--method", "adaptive", "--set", "drive=self_synchronised"),
+     (*NEVER, "numba", "scipy"), ("_vibsep_native",)),
 ])
 def test_cli_path_imports_only_what_it_uses(tmp_path, cli_args, absent, present):
     modules = modules_after(tmp_path, *cli_args)

@@ -11,10 +11,10 @@ import dataclasses
 import math
 from pathlib import Path
 
-import numba
 import numpy as np
 from numpy.typing import ArrayLike
 
+from . import lazy_numba as numba  # numba.njit, with numba imported at the first kernel call
 from .arrays import FloatArray
 from .model import (
     VARIANT_CODE,

@@ -12,9 +12,10 @@ from __future__ import annotations
 
 from typing import TypeVar
 
-import numba
 import numpy as np
 from numpy.typing import NDArray
+
+from . import lazy_numba as numba  # numba.njit, with numba imported at the first kernel call
 
 #: One speed, rad/s, or an array of them (the law is applied elementwise).
 Speed = TypeVar("Speed", float, NDArray[np.float64])

@@ -39,11 +39,10 @@ import math
 import re
 from typing import TYPE_CHECKING, Any
 
-import numba
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from . import model
+from . import lazy_numba as numba, model  # numba.njit, with numba imported at the first kernel call
 from .arrays import FloatArray
 from .axes import PAPER_TO_ROS
 from .names import CORNER_SIGNS, DEFAULT_SENSOR_NAMES

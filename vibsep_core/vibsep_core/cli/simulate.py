@@ -37,9 +37,14 @@ def add_parser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) 
     parser.set_defaults(handler=run)
 
 
-def simulation_report(traj: Trajectory, wall_time: float, sifting_x: float | None = None) -> dict[str, Any]:
-    """The ``simulate --json`` object for a finished run (sifting plane ``x = sifting_x``, m)."""
-    from .. import analysis, sifting, spectrum, steady
+def simulation_report(traj: Trajectory, wall_time: float, sifting_x: float | None = None, *,
+                      complete: bool = True) -> dict[str, Any]:
+    """The ``simulate --json`` object for a finished run (sifting plane ``x = sifting_x``, m).
+
+    ``complete=False`` leaves out the harmonics and the sifting-surface fields, which the text
+    output does not print (their whole-revolution resampling is what imports scipy.interpolate).
+    """
+    from .. import analysis, steady
 
     duration = float(traj.t[-1] - traj.t[0])
     drive: dict[str, Any] = {}
@@ -47,18 +52,21 @@ def simulation_report(traj: Trajectory, wall_time: float, sifting_x: float | Non
         from ..synchronisation import run_synchronisation
 
         drive = {"drive": traj.params.drive, **run_synchronisation(traj)}
-    return {
+    report = {
         "model": traj.variant,
         **drive,
         "duration_s": duration,
         "mean_speed_rad_s": steady.mean_speed(traj),
         "dominant_frequency_hz": analysis.dominant_frequency_hz(traj),
         "steady_state": analysis.steady_state(traj),
-        "harmonic_amplitudes": spectrum.frame_harmonics(traj),
-        **sifting.json_fields(sifting.analyse(traj, x_s=sifting_x)),
-        "wall_time_s": wall_time,
-        "real_time_factor": duration / wall_time if wall_time > 0 else float("inf"),
     }
+    if complete:
+        from .. import sifting, spectrum
+
+        report |= {"harmonic_amplitudes": spectrum.frame_harmonics(traj),
+                   **sifting.json_fields(sifting.analyse(traj, x_s=sifting_x))}
+    return report | {"wall_time_s": wall_time,
+                     "real_time_factor": duration / wall_time if wall_time > 0 else float("inf")}
 
 
 def _run_with_trip(params: Params, args: argparse.Namespace, dt: float, progress: bool) -> Trajectory:
@@ -81,10 +89,13 @@ def _run_with_trip(params: Params, args: argparse.Namespace, dt: float, progress
 
 def run(args: argparse.Namespace) -> int:
     """Execute ``vibsep simulate``."""
-    from .. import steady
+    from .. import lazy_numba, native, steady
     from ..integrate import DEFAULT_DT, simulate
     from ..params import ParameterError
 
+    # The kernels compiled ahead of time when they are built and current; numba otherwise, and for
+    # any kernel they do not hold (the same results to rounding).
+    lazy_numba.use_native(native.load())
     params = params_from_args(args)
     if not (math.isfinite(args.duration) and args.duration >= steady.MIN_STEADY_S):
         raise ParameterError("duration", f"must be >= {steady.MIN_STEADY_S} s (got {args.duration!r})")
@@ -100,7 +111,7 @@ def run(args: argparse.Namespace) -> int:
     else:
         traj = _run_with_trip(params, args, dt, progress)
     wall_time = time.perf_counter() - start
-    report = simulation_report(traj, wall_time, args.sifting_x)
+    report = simulation_report(traj, wall_time, args.sifting_x, complete=args.json)
     if trip is not None:
         report["motor_2_trip_s"] = trip
     steady_state: dict[str, dict[str, float]] = report["steady_state"]
