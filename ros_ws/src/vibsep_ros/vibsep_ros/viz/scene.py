@@ -750,7 +750,7 @@ class SeparatorScene:
         found = {}
         for key in FIGURES:
             nominal, level = _number(values.get(f'nominal/{key}')), values.get(f'level/{key}')
-            if nominal is None or level not in Level.__members__:
+            if nominal is None or level is None or level not in Level.__members__:
                 continue
             offset, percent = (_number(values.get(f'{kind}/{key}'))
                                for kind in ('deviation', 'deviation_pct'))
