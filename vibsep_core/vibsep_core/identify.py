@@ -327,7 +327,7 @@ def order_track(passage: Passage, motion: ShaftMotion | None = None,
                       channels=passage.channels)
 
 
-def _first_order(forcing: ComplexArray, pole: complex, h: float, speed: float) -> ComplexArray:
+def first_order_response(forcing: ComplexArray, pole: complex, h: float, speed: float) -> ComplexArray:
     """``z' = pole z + u`` on a grid of step ``h`` with ``u`` linear between the points (exact),
     from the steady response at shaft speed ``speed`` before the first point."""
     decay = np.exp(pole * h)
@@ -357,17 +357,18 @@ def mode_response(motion: ShaftMotion, frequency_hz: float, damping_ratio: float
     first, second = natural * (-damping_ratio + root), natural * (-damping_ratio - root)
     h = float(motion.t[1] - motion.t[0])
     speed = float(motion.speed[0])
-    one = _first_order(motion.forcing, complex(first), h, speed)[::stride]
-    two = _first_order(motion.forcing, complex(second), h, speed)[::stride]
+    one = first_order_response(motion.forcing, complex(first), h, speed)[::stride]
+    two = first_order_response(motion.forcing, complex(second), h, speed)[::stride]
     split = first - second
     return (one - two) / split, (first * one - second * two) / split
 
 
-class _ModalFit:
+class ModalFit:
     """The projected residual of the modal model for given frequencies and damping ratios.
 
-    Fitted at every ``stride``-th grid point: the samples of the passage low-passed and
-    decimated to about :data:`FIT_RATE_HZ`.
+    Fitted at every ``stride``-th grid point: ``samples`` (n_fit, n_channels), m/s^2, the
+    passage low-passed and decimated to about :data:`FIT_RATE_HZ`; ``weights`` (n_channels,),
+    1 / (m/s^2), each channel's inverse noise std (:mod:`vibsep_core.calibrate` fits the same).
     """
 
     def __init__(self, passage: Passage, motion: ShaftMotion) -> None:
@@ -384,6 +385,7 @@ class _ModalFit:
         for signal in (forcing, speed_squared * forcing, unit):
             fixed += [signal.real, signal.imag]
         self.fixed, _ = np.linalg.qr(np.column_stack(fixed) / np.linalg.norm(np.column_stack(fixed), axis=0))
+        self.samples = data
         self.weights = 1.0 / self._noise(data)
         self.data = self._without_fixed(data * self.weights)
 
@@ -421,7 +423,7 @@ class _ModalFit:
         return int(self.fixed.shape[1])
 
 
-def _fit_modes(fit: _ModalFit, start: FloatArray, low_hz: float, high_hz: float) -> OptimizeResult:
+def _fit_modes(fit: ModalFit, start: FloatArray, low_hz: float, high_hz: float) -> OptimizeResult:
     count = start.size // 2
     lower = np.tile([0.5 * low_hz, 1e-4], count)
     upper = np.tile([2.0 * high_hz, 0.9], count)
@@ -467,7 +469,7 @@ def _identify(passage: Passage, max_modes: int) -> Identification:
         raise IdentificationError(f"no speed passage: the shafts turn {turns:.1f} revolutions between {low:.3g} and "
                                   f"{high:.3g} rad/s; a run-up or coast-down through the resonances is needed")
     track = order_track(passage, motion)
-    fit = _ModalFit(passage, motion)
+    fit = ModalFit(passage, motion)
     low_hz = max(low, LOW_SPEED_FRACTION * high) / (2 * math.pi)
     high_hz = high / (2 * math.pi)
     grid = np.geomspace(low_hz, high_hz, SCAN_POINTS)

@@ -1,0 +1,71 @@
+"""``vibsep_core.calibrate``: the changed machine's parameters recovered from its braked stop.
+
+Recordings by the nonlinear twin (FixedStepSimulator + LiveSensors, default noise) of machines
+whose frame mass, leaf-spring stiffness and damping differ from the paper's by up to 25 %; the
+calibration starts from the paper's machine and must land within 5 % of the changed values or say
+that the data do not determine them. At beta = 0 the unbalance force is horizontal (paper y):
+nothing drives the vertical spring rate k_x and damping b_x, which must be reported undetermined.
+"""
+
+import numpy as np
+import pytest
+from numpy.testing import assert_allclose
+from passage_recordings import changed_machine, record_passage
+
+from vibsep_core import analysis, calibrate, identify
+from vibsep_core.params import ParameterError
+
+TOLERANCE = 0.05  # the issue's acceptance
+MACHINES = {
+    "heavy-soft": {"mass": 1.25, "k_y": 0.8, "k_z": 1.2, "k_x": 1.2, "damping": 0.75},
+    "light-stiff": {"mass": 0.8, "k_y": 1.25, "k_z": 0.8, "k_x": 0.8, "damping": 1.25},
+}
+
+
+@pytest.fixture(scope="module")
+def recordings(paper_params):
+    return {name: record_passage(changed_machine(paper_params, **factors), seed=10 + index, rate=500.0)
+            for index, (name, factors) in enumerate(MACHINES.items())}
+
+
+def _passage(recording):
+    return identify.passage_from_sensors(recording.stamps_ns, recording.acceleration, recording.names,
+                                         recording.stamps_ns, recording.shaft_angle)
+
+
+@pytest.mark.parametrize("machine", MACHINES)
+def test_changed_parameters_are_recovered_within_5_percent_or_not_determined(paper_params, recordings, machine):
+    truth = recordings[machine].params
+    result = calibrate.calibrate([_passage(recordings[machine])], paper_params)
+    for key in calibrate.DEFAULT_FREE:
+        print(machine, key, getattr(truth, key), result.parameters[key], result.std[key],
+              key in result.not_determined)
+    assert {"k_x", "b_x"} <= set(result.not_determined)
+    determined = [key for key in calibrate.DEFAULT_FREE if key not in result.not_determined]
+    assert {"M", "k_y", "k_z", "b_y", "b_z", "y_d"} <= set(determined)
+    assert_allclose([result.parameters[key] for key in determined], [getattr(truth, key) for key in determined],
+                    rtol=TOLERANCE)
+    for key in result.not_determined:  # held at the nominal value
+        assert result.parameters[key] == getattr(paper_params, key)
+        assert result.std[key] > calibrate.NOT_DETERMINED_STD * getattr(paper_params, key)
+    # The calibrated machine's driven modes are the changed machine's (independent: its eigenvalues).
+    calibrated, expected = (analysis.modes(params) for params in (result.params, truth))
+    for index in (0, 2):
+        assert_allclose(calibrated["natural_frequencies_hz"][index], expected["natural_frequencies_hz"][index],
+                        rtol=0.01)
+    assert set(result.as_dict()) == {"parameters", "std", "not_determined", "residual"}
+
+
+@pytest.mark.parametrize("speed", [20.0, 47.0, 150.0])
+def test_the_force_at_any_speed_is_gravity_plus_speed_squared_times_the_unbalance(paper_params, speed):
+    """Independent: the linearisation's own force at that speed."""
+    pieces = calibrate.linear_pieces(paper_params)
+    direct = analysis.linearize(paper_params, speed=speed).force
+    assert_allclose(pieces.gravity + speed ** 2 * pieces.unbalance, direct, rtol=1e-9, atol=1e-9 * np.abs(direct).max())
+
+
+@pytest.mark.parametrize("free, words", [(["M", "M"], "twice"), (["r_O21"], "not a scalar"), (["nope"], "not a scalar"),
+                                         ([], "at least one")])
+def test_bad_free_keys_name_the_field(paper_params, recordings, free, words):
+    with pytest.raises(ParameterError, match=f"free: .*{words}"):
+        calibrate.calibrate([_passage(recordings["heavy-soft"])], paper_params, free)
