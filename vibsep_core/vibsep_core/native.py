@@ -101,14 +101,14 @@ def build(verbose: bool = True) -> Path:
         warnings.simplefilter("ignore", NumbaPendingDeprecationWarning)
         from numba.pycc import CC
 
-        compiler = CC(MODULE_NAME)
+        compiler = CC(MODULE_NAME)  # type: ignore[no-untyped-call]  # numba has no type hints
     compiler.output_dir = str(BUILD_DIR)
     compiler.verbose = False
     for key in EXPORTED:
         dispatcher = kernels[key].dispatcher
         arguments = dispatcher.signatures[0]
         result = dispatcher.overloads[arguments].signature.return_type
-        compiler.export(_identifier(key), result(*arguments))(kernels[key].py_func)
+        compiler.export(_identifier(key), result(*arguments))(kernels[key].py_func)  # type: ignore[no-untyped-call]
     package = Path(__file__).resolve().parent
     files = sorted({str(Path(sys.modules[kernel.py_func.__module__].__file__ or "").resolve().relative_to(package))
                     for kernel in kernels.values()})

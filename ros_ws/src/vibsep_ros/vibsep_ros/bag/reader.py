@@ -153,7 +153,7 @@ def _chunk_messages(stream, chunk_index: ChunkIndex) -> list[tuple[int, int, int
     stream.seek(chunk_index.chunk_start_offset + 1 + 8, io.SEEK_SET)
     content, size = get_chunk_data_stream(Chunk.read(ReadDataStream(stream)))
     data = content.read(size)
-    messages = []
+    messages: list[tuple[int, int, int, bytes]] = []
     position = 0
     while position < size:
         opcode, length = _RECORD_HEAD.unpack_from(data, position)
