@@ -9,6 +9,7 @@ import math
 import imu_signals
 import numpy as np
 import pytest
+import yaml
 from numpy.testing import assert_allclose
 from test_monitor_cli import run_vibsep, write_project_bag, write_rosbags_bag
 
@@ -85,6 +86,40 @@ def test_material_on_the_deck_is_named_where_the_nominal_puts_it_and_unexplained
                                            f'{found["residual"]:.2g}')
     report = run_vibsep('diagnose', str(bag), '--set', beta)
     assert report.returncode == 0 and '  - the model does not explain these data' in report.stdout, report.stdout
+
+
+def test_a_recording_is_diagnosed_with_the_sensors_where_its_channel_map_puts_them(tmp_path):
+    """Sensors 0.1 m below the spring points (paper +x, toward the deck's underside) on a machine
+    with spring 3 at 0.6, beta = 45 deg, recorded as CSV with a tachometer pulse: through a map
+    that gives their positions the weak spring is found with the phase from the pulses (their
+    angle at the pulse estimated); a map without positions (the spring points) reads the same
+    data as a machine the model does not explain."""
+    from test_recording_cli import write_recording  # the recordings' writer of the channel-map tests
+
+    params = load_params().replace(beta=math.pi / 4)
+    points = sensors.corner_positions(params) + np.array([0.1, 0.0, 0.0])
+    run = integrate.simulate(params.replace(spring_stiffness_factors=[1.0, 1.0, 0.6, 1.0]), RUN_S)
+    samples = sensors.read_trajectory(sensors.SensorSet.corners(params).replace(positions=points), run)
+    data = imu_signals.Signals(
+        names=samples.names, stamps_ns=np.round(samples.index * 1e9 / samples.rate).astype(np.int64),
+        linear_acceleration=samples.linear_acceleration, angular_velocity=samples.angular_velocity,
+        shaft_angle=np.interp(samples.t, run.t, run.q[:, 6]), shaft_speed=np.interp(samples.t, run.t, run.qd[:, 6]),
+        rate=samples.rate)
+    recording, channel_map = write_recording(tmp_path, data, 'csv')
+    mapping = yaml.safe_load(channel_map.read_text())
+    placed = tmp_path / 'placed.yaml'
+    placed.write_text(yaml.safe_dump({**mapping, 'positions': {i + 1: [float(v) for v in point]
+                                                               for i, point in enumerate(points)}}))
+    beta = f'beta={math.pi / 4!r}'
+    result = run_vibsep('diagnose', str(recording), '--channels', str(placed), '--json', '--set', beta)
+    assert result.returncode == 0, result.stderr
+    found = json.loads(result.stdout)
+    assert found['recording']['phase'] == 'pulses' and found['explained'] is True
+    assert_allclose(found['spring_stiffness_factors'], [1.0, 1.0, 0.6, 1.0], atol=TOLERANCE)
+    assert len(found['findings']) == 1 and found['findings'][0].startswith('spring 3 '), found['findings']
+    result = run_vibsep('diagnose', str(recording), '--channels', str(channel_map), '--json', '--set', beta)
+    assert result.returncode == 0, result.stderr
+    assert json.loads(result.stdout)['explained'] is False
 
 
 def _no_imu_bag(path):

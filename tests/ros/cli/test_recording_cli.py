@@ -208,14 +208,15 @@ def faulty(tmp_path_factory):
 
 @pytest.mark.parametrize('kind', ['csv', 'int16'])
 def test_diagnose_of_a_recording_gives_the_bags_diagnosis(faulty, kind):
-    """The phase from the signals for both (the bag with --no-joint-states): the file's rounding
-    moves the factors by a small part of their standard deviations."""
+    """The recording's phase from its tachometer pulses (the angle at the pulse estimated), the
+    bag's from the signals (--no-joint-states): the file's rounding moves the factors by a small
+    part of their standard deviations."""
     bag, made = faulty
     recording, channel_map = made[kind]
     result = run_vibsep('diagnose', str(recording), '--channels', str(channel_map), '--json')
     assert result.returncode == 0, result.stderr
     got = json.loads(result.stdout)
-    assert got.pop('recording') == {'path': str(recording), 'phase': 'signals', 'notes': []}
+    assert got.pop('recording') == {'path': str(recording), 'phase': 'pulses', 'notes': []}
     bag_result = run_vibsep('diagnose', str(bag), '--json', '--no-joint-states')
     assert bag_result.returncode == 0, bag_result.stderr
     want = json.loads(bag_result.stdout)
@@ -228,7 +229,8 @@ def test_diagnose_of_a_recording_gives_the_bags_diagnosis(faulty, kind):
     print(f'{kind}: spring factors {np.round(got["spring_stiffness_factors"], 4)}, '
           f'bag {np.round(want["spring_stiffness_factors"], 4)}')
     text = run_vibsep('diagnose', str(recording), '--channels', str(channel_map))
-    assert text.returncode == 0 and 'note: phase from the signals' in text.stdout, text.stdout + text.stderr
+    assert text.returncode == 0 and 'note: speed and phase from the tachometer pulses' in text.stdout, \
+        text.stdout + text.stderr
 
 
 def test_the_imu_and_joint_state_bytes_are_rosbags_cdr():

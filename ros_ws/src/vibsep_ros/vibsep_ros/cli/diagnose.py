@@ -7,10 +7,11 @@ phase reference), with standard deviations and findings in words
 (:mod:`vibsep_core.diagnosis`); the live ``diagnosis`` node runs the same code.
 
 ``vibsep diagnose REC --channels MAP`` does the same for a plant's CSV or WAV recording read
-through its channel map, with the phase from the signals: a tachometer pulse's interpolated
-angle carries a constant bias of a few mrad, and the diagnosis' fit has no phase of its own
-(3 mrad multiply its standard deviations by 20; ``vibsep_core/doc/recordings.md``). For the same
-reason a bag imported from such a recording is diagnosed with ``--no-joint-states``.
+through its channel map, the sensors at the map's positions: a tachometer pulse of shaft 1 is
+the speed and phase reference, its angle at the pulse unknown (the fit estimates the overall
+phase, so the pulses' interpolation bias of a few mrad does not enter); without one (or with an
+rpm channel) the speed and phase come from the signals. A bag imported from such a recording is
+diagnosed with ``--no-joint-states`` (its joint states' phase is the pulses', taken as known).
 """
 
 import argparse
@@ -30,9 +31,9 @@ from vibsep_ros.bag.plant import read_plant_recording, recording_notes
 from vibsep_ros.bag.reader import BagReadError
 from vibsep_ros.bag.sensor_data import read_sensor_recording
 
-#: What the report says of a recording's phase reference.
-PHASE_NOTE = ('phase from the signals, not the speed channel: a pulse\'s interpolated angle is biased by a few '
-              'mrad and the fit has no phase of its own')
+#: What the report says of a recording's phase reference (JSON ``recording.phase``).
+PHASE_NOTES = {'pulses': 'speed and phase from the tachometer pulses, the angle at the pulse estimated by the fit',
+               'signals': 'speed and phase from the signals (no tachometer pulse in the map)'}
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -72,22 +73,27 @@ def bag_diagnosis(bag: str | Path, params: Params, *, window_s: float = MIN_WIND
 
 
 def recording_diagnosis(path: str | Path, channel_map: str | Path, params: Params, *,
-                        window_s: float = MIN_WINDOW_S) -> tuple[Diagnosis, list[str]]:
-    """The diagnosis of the last ``window_s`` of a CSV or WAV recording, phase from the signals,
-    the sensors where the channel map puts them (default the spring points).
+                        window_s: float = MIN_WINDOW_S) -> tuple[Diagnosis, list[str], str]:
+    """The diagnosis of the last ``window_s`` of a CSV or WAV recording: the phase from its
+    tachometer pulses (offset estimated) or else the signals, the sensors where the channel map
+    puts them (default the spring points).
 
     Returns
     -------
     diagnosis : vibsep_core.diagnosis.Diagnosis
     notes : list of str
         The clipped channels and orientation warnings of the recording.
+    phase : str
+        ``'pulses'`` (the speed channel's pulses) or ``'signals'``: the phase reference.
     """
     _check_window(window_s)
     channels = load_channel_map(channel_map)
     recording, sensors = read_plant_recording(path, channels, last_s=window_s + 1.0)
-    return (window_diagnosis(sensors.stamps, sensors.accelerations, params, shaft=None, window_s=window_s,
-                             positions=channels.sensor_positions(params)),
-            recording_notes(recording))
+    pulses = recording.shaft is not None and recording.shaft.kind == 'pulse'
+    return (window_diagnosis(sensors.stamps, sensors.accelerations, params, shaft=sensors.shaft if pulses else None,
+                             window_s=window_s, positions=channels.sensor_positions(params),
+                             phase_offset_known=False),
+            recording_notes(recording), 'pulses' if pulses else 'signals')
 
 
 def format_report(result: Diagnosis) -> str:
@@ -117,25 +123,26 @@ def main(argv: list[str] | None = None) -> int:
     try:
         params = load_params(args.config, dict(parse_assignment(text) for text in args.assignments))
         notes: list[str] | None = None
+        phase = 'signals'
         if args.channels is None:
             result = bag_diagnosis(args.bag, params, window_s=args.window, namespace=args.namespace,
                                    use_joint_states=args.use_joint_states)
         else:
             if args.namespace is not None:
                 raise ValueError('--namespace: a recording read through --channels has one machine')
-            result, notes = recording_diagnosis(args.bag, args.channels, params, window_s=args.window)
+            result, notes, phase = recording_diagnosis(args.bag, args.channels, params, window_s=args.window)
     except (BagReadError, ValueError, OSError, yaml.YAMLError) as error:
         print(f'vibsep diagnose: {error}'.replace('\n', ' '), file=sys.stderr)
         return EXIT_USAGE
     if args.json:
         output = result.as_dict()
         if notes is not None:
-            output['recording'] = {'path': str(args.bag), 'phase': 'signals', 'notes': notes}
+            output['recording'] = {'path': str(args.bag), 'phase': phase, 'notes': notes}
         print(json.dumps(output, ensure_ascii=False))
     else:
         print(format_report(result))
         if notes is not None:
-            print(f'note: {PHASE_NOTE}')
+            print(f'note: {PHASE_NOTES[phase]}')
             for note in notes:
                 print(f'note: {note}')
     return 0
