@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 from numpy.testing import assert_allclose
 
-from vibsep_core import frf, model, params, runup
+from vibsep_core import analysis, frf, model, params, runup
 
 
 @pytest.fixture(scope="module")
@@ -63,3 +63,42 @@ def test_runup_command_line(capsys, strong_start):
     assert report["sommerfeld_captured"] is False
     assert report["time_to_99_percent_s"] == result.time_to_99_percent_s
     assert report["peak_displacement"] == result.peak_displacement
+
+
+@pytest.fixture(scope="module")
+def coast_down():
+    return runup.simulate_coastdown(params.load_params(), 4.0, 65.0)
+
+
+def test_coast_down_passes_every_resonance_and_stops(coast_down):
+    trajectory, run_up, coast = coast_down
+    before = trajectory.t <= coast.switch_off_s
+    alone, alone_result = runup.simulate_runup(params.load_params(), 4.0)
+    assert_allclose(trajectory.states[before], alone.states, rtol=0, atol=0)  # the run-up is a run-up
+    assert run_up == alone_result
+    assert np.all(trajectory.torque[~before] == 0.0)  # the motor is off
+    assert 10.0 < coast.coast_time_s < 65.0  # tens of seconds
+    natural = analysis.modes(trajectory.params)["natural_frequencies_hz"]
+    passed = [coast.passages_s[f"{frequency:.3f}"] for frequency in natural if 2 * math.pi * frequency
+              < coast.switch_off_speed_rad_s]
+    assert len(passed) == 3 and np.all(np.diff(passed) < 0)  # the highest first, each in the coast
+    # The sway mode's passage is the coast's largest motion, below its natural frequency: the
+    # transient lags behind the falling speed.
+    assert 0.75 * natural[0] < coast.peak_shaft_frequency_hz["y"] < natural[0]
+    assert coast.peak_displacement["y"] > 2 * run_up.steady_amplitude["y"]
+    assert json.loads(json.dumps(coast.as_dict()))["passages_s"] == coast.passages_s
+
+
+def test_cli_coast_down(tmp_path):
+    import subprocess
+    import sys
+
+    command = [sys.executable, "-m", "vibsep_core.cli", "runup", "--duration", "3", "--coast-down", "60",
+               "--json", "--plot", str(tmp_path)]
+    done = subprocess.run(command, capture_output=True, text=True, timeout=300, check=True)
+    report = json.loads(done.stdout)
+    assert report["coast_down"]["switch_off_s"] == pytest.approx(3.0)
+    assert 10.0 < report["coast_down"]["coast_time_s"] < 60.0
+    assert (tmp_path / "coast_down.png").stat().st_size > 10_000
+    bad = subprocess.run([*command[:6], "--coast-down", "-1"], capture_output=True, text=True, timeout=120)
+    assert bad.returncode == 2 and bad.stderr.strip() == "vibsep: error: coast-down: must be > 0 s (got -1.0)"

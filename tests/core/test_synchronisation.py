@@ -141,7 +141,7 @@ def synchronisation_start(params, speed):
 
 def test_induction_motors_and_a_tripped_motor(sync_params):
     """Kloss motors whose synchronous speeds differ by 0.5 rad/s lock where the theory says; when
-    motor 2 trips its shaft is carried along in step by the vibration (no bearing friction)."""
+    motor 2 trips its shaft is carried along in step by the vibration, against its bearings."""
     params = sync_params.replace(motor_model="induction", omega_2=sync_params.omega - 0.5)
     lock = synchronisation.steady_lock(params)
     run = simulate(params, 20.0)
@@ -179,7 +179,8 @@ def test_averaged_loads_are_the_eight_coordinate_models_torques(sync_params, cha
     over a revolution. They differ by terms of third order in the vibration: 3e-6 T_c measured."""
     from vibsep_core import model
 
-    params = sync_params.replace(**changes)
+    # The frame's loads: without the bearings, which the generalised forces also hold.
+    params = sync_params.replace(bearing_friction_torque=0.0, bearing_viscous_friction=0.0, **changes)
     coupling = synchronisation.exciter_coupling(params)
     speed = params.omega
     capture = coupling.interaction(speed).capture_torque
@@ -264,6 +265,6 @@ def test_simulate_trips_motor_2(capsys):
                      "--json"]) == 0
     report = json.loads(capsys.readouterr().out)
     assert report["motor_2_trip_s"] == 10.0 and report["synchronised"] is True
-    assert report["phase_difference_rad"] == pytest.approx(-3.1224, abs=2e-3)  # the theory's -3.12244
+    assert report["phase_difference_rad"] == pytest.approx(-3.0040, abs=2e-3)  # the theory's -3.00396
     assert cli.main(["simulate", "--duration", "3", "--trip-motor-2", "1"]) == 2
     assert "trip-motor-2: needs --set drive=self_synchronised" in capsys.readouterr().err

@@ -418,3 +418,47 @@ def plot_sync_check(check: dict[str, Any], path: str | Path) -> Path:
                     + (f"locks at {math.degrees(phase):.1f} deg" if phase is not None else "no lock"))
     figure.tight_layout()
     return _save(figure, path)
+
+
+def plot_coastdown(trajectory: Trajectory, switch_off_s: float, natural_frequencies_hz: Iterable[float],
+                   path: str | Path) -> Path:
+    """A run-up and coast-down: shaft speed against time, and the frame's motion against the
+    shaft frequency in the coast (the passage through the resonances, natural frequencies marked).
+
+    Parameters
+    ----------
+    trajectory : vibsep_core.integrate.Trajectory
+        The whole run (:func:`vibsep_core.runup.simulate_coastdown`).
+    switch_off_s : float
+        When the motor was switched off, s.
+    natural_frequencies_hz : iterable of float
+        The frame's natural frequencies, Hz.
+    path : str or Path
+        PNG to write.
+    """
+    coast = trajectory.t >= switch_off_s
+    shaft_hz = trajectory.qd[:, 6] / (2 * math.pi)
+    excursion = trajectory.q[:, :6] - trajectory.q[0, :6]
+    shown = [name for index, name in enumerate(model.FRAME_COORDINATES)
+             if np.max(np.abs(excursion[:, index])) > 0.01 * np.max(np.abs(excursion[:, :3 if index < 3 else 6]))]
+    figure, axes = plt.subplots(1 + len(shown), 1, figsize=(10, 2.2 * (1 + len(shown)) + 0.6))
+    axes[0].plot(trajectory.t, trajectory.qd[:, 6], lw=1.0)
+    axes[0].axvline(switch_off_s, color="k", lw=0.8, ls="--", label="motor off")
+    axes[0].set_xlabel("time (s)")
+    axes[0].set_ylabel("shaft speed (rad/s)")
+    axes[0].legend(loc="upper right", fontsize=8)
+    axes[0].grid(alpha=0.3)
+    natural = [float(f) for f in natural_frequencies_hz if f < np.max(shaft_hz[coast])]
+    for axis, name in zip(axes[1:], shown, strict=True):
+        index = model.FRAME_COORDINATES.index(name)
+        scale, display = DISPLAY_UNITS[name]
+        axis.plot(shaft_hz[coast], scale * excursion[coast, index], lw=0.4)
+        for frequency in natural:
+            axis.axvline(frequency, color="tab:red", lw=0.7, ls=":")
+        axis.set_ylabel(f"{SYMBOLS[name]} ({display})")
+        axis.invert_xaxis()  # the coast runs from high to low speed: read left to right
+        axis.grid(alpha=0.3)
+    axes[-1].set_xlabel("shaft frequency in the coast (Hz; dotted: natural frequencies)")
+    figure.suptitle(f"Run-up and coast-down ({trajectory.variant} model)")
+    figure.tight_layout()
+    return _save(figure, path)

@@ -1,4 +1,4 @@
-"""The start from rest: run-up time, resonance passage and the Sommerfeld effect.
+"""The start from rest and the coast-down: run-up time, resonance passage, the Sommerfeld effect.
 
 The motor (Eq. 23) accelerates the shafts from rest at static equilibrium through the frame's
 natural frequencies to the steady speed. A strong motor passes the resonances quickly; a weak
@@ -15,6 +15,18 @@ Definitions
   the last tenth of the steady window;
 - captured (Sommerfeld): held, below :data:`CAPTURE_SPEED_FRACTION` of the motor setpoint, and
   within :data:`CAPTURE_TOLERANCE` (relative) of a natural frequency of the frame.
+
+A coast-down (:func:`simulate_coastdown`) runs the machine up, switches the motor off and lets
+the bearings' friction and the frame's damping slow the shafts through the resonances:
+
+- coast time: from the switch-off to the first time the speed falls below
+  :data:`STOPPED_FRACTION` of its speed at the switch-off (s);
+- passage of a natural frequency below the switch-off speed: the time after the switch-off at
+  which the shaft frequency falls through it;
+- peak of a frame coordinate: its largest ``|q_i(t) - q_i(0)|`` over the coast (``q(0)`` is
+  the static equilibrium of the start), with its time after the switch-off and the shaft
+  frequency there (Hz; a peak read in a quasi-steady way sits below the natural frequency, the
+  transient lags behind the falling speed).
 """
 
 from __future__ import annotations
@@ -32,6 +44,7 @@ REACHED_FRACTION = 0.99
 HELD_DRIFT = 0.01
 CAPTURE_SPEED_FRACTION = 0.9
 CAPTURE_TOLERANCE = 0.15
+STOPPED_FRACTION = 0.01
 
 
 @dataclass(frozen=True)
@@ -127,14 +140,126 @@ def analyse_runup(trajectory: integrate.Trajectory, natural_frequencies_hz: Arra
     )
 
 
-def simulate_runup(params: Params, duration: float, variant: str = "exact") -> tuple[integrate.Trajectory, RunUp]:
-    """Simulate a start from rest and summarise it.
+def simulate_runup(params: Params, duration: float, variant: str = "exact",
+                   progress: bool = False) -> tuple[integrate.Trajectory, RunUp]:
+    """Simulate a start from rest and summarise it (``progress``: a bar over simulated time).
 
     Returns
     -------
     tuple
         ``(trajectory, RunUp)``.
     """
-    trajectory = integrate.simulate(params, duration, variant=variant)
+    trajectory = integrate.simulate(params, duration, variant=variant, progress=progress)
     natural = analysis.modes(params, variant)["natural_frequencies_hz"]
     return trajectory, analyse_runup(trajectory, natural)
+
+
+@dataclass(frozen=True)
+class CoastDown:
+    """Summary of a coast-down: the motor switched off at speed.
+
+    Attributes
+    ----------
+    switch_off_s : float
+        Time of the switch-off from the start of the run, s.
+    switch_off_speed_rad_s : float
+        Shaft speed then, rad/s.
+    coast_time_s : float
+        From the switch-off to the speed's first fall below :data:`STOPPED_FRACTION` of it, s;
+        NaN if the run ends before.
+    passages_s : dict
+        Natural frequency (Hz, as text with 3 decimals) below the switch-off speed -> time after
+        the switch-off at which the shaft frequency falls through it, s (NaN: not reached).
+    peak_displacement : dict
+        Frame coordinate -> largest displacement from the start's equilibrium in the coast (m or rad).
+    peak_time_s : dict
+        Frame coordinate -> time of that peak after the switch-off, s.
+    peak_shaft_frequency_hz : dict
+        Frame coordinate -> shaft frequency at that peak, Hz.
+    """
+
+    switch_off_s: float
+    switch_off_speed_rad_s: float
+    coast_time_s: float
+    passages_s: dict[str, float]
+    peak_displacement: dict[str, float]
+    peak_time_s: dict[str, float]
+    peak_shaft_frequency_hz: dict[str, float]
+
+    def as_dict(self) -> dict[str, object]:
+        """JSON-ready form (NaN as None)."""
+        def finite(value: float) -> float | None:
+            return value if math.isfinite(value) else None
+        return {
+            "switch_off_s": self.switch_off_s,
+            "switch_off_speed_rad_s": self.switch_off_speed_rad_s,
+            "coast_time_s": finite(self.coast_time_s),
+            "passages_s": {key: finite(value) for key, value in self.passages_s.items()},
+            "peak_displacement": self.peak_displacement,
+            "peak_time_s": self.peak_time_s,
+            "peak_shaft_frequency_hz": self.peak_shaft_frequency_hz,
+        }
+
+
+def analyse_coastdown(trajectory: integrate.Trajectory, switch_off_s: float,
+                      natural_frequencies_hz: ArrayLike) -> CoastDown:
+    """Summarise the coast of ``trajectory`` after the motor was switched off at ``switch_off_s``.
+
+    Parameters
+    ----------
+    trajectory : vibsep_core.integrate.Trajectory
+        The whole run: the start from rest, then the coast (:func:`simulate_coastdown`).
+    switch_off_s : float
+        s from the start of the run, inside it.
+    natural_frequencies_hz : array_like
+        The frame's natural frequencies, Hz.
+    """
+    if not trajectory.t[0] <= switch_off_s < trajectory.t[-1]:
+        raise ValueError(f"switch_off_s must lie in the run [{trajectory.t[0]}, {trajectory.t[-1]}) s, "
+                         f"got {switch_off_s!r}")
+    start = int(np.searchsorted(trajectory.t, switch_off_s))
+    t = trajectory.t[start:] - trajectory.t[start]
+    speed = trajectory.qd[start:, 6]
+    initial = float(speed[0])
+    stopped = np.flatnonzero(speed < STOPPED_FRACTION * initial)
+    coast_time = float(t[stopped[0]]) if stopped.size else float("nan")
+    passages = {}
+    for frequency in np.sort(np.asarray(natural_frequencies_hz, dtype=float)):
+        if 2 * math.pi * frequency < initial:
+            below = np.flatnonzero(speed < 2 * math.pi * frequency)
+            passages[f"{frequency:.3f}"] = float(t[below[0]]) if below.size else float("nan")
+    excursion = np.abs(trajectory.q[start:, :6] - trajectory.q[0, :6])
+    peak_index = np.argmax(excursion, axis=0)
+    names = model.FRAME_COORDINATES
+    return CoastDown(
+        switch_off_s=float(trajectory.t[start]),
+        switch_off_speed_rad_s=initial,
+        coast_time_s=coast_time,
+        passages_s=passages,
+        peak_displacement={n: float(excursion[peak_index[i], i]) for i, n in enumerate(names)},
+        peak_time_s={n: float(t[peak_index[i]]) for i, n in enumerate(names)},
+        peak_shaft_frequency_hz={n: float(speed[peak_index[i]] / (2 * math.pi)) for i, n in enumerate(names)},
+    )
+
+
+def simulate_coastdown(params: Params, run_up: float, coast: float, variant: str = "exact",
+                       progress: bool = False) -> tuple[integrate.Trajectory, RunUp, CoastDown]:
+    """Run up from rest for ``run_up`` s, switch every motor off, coast ``coast`` s.
+
+    ``progress``: a bar over simulated time for each part.
+
+    Returns
+    -------
+    tuple
+        ``(trajectory, RunUp, CoastDown)``: the whole run (motor torque 0 after the switch-off),
+        the summary of its run-up and that of its coast.
+    """
+    if not (math.isfinite(coast) and coast > 0):
+        raise ValueError(f"coast must be > 0 s, got {coast!r}")
+    running = integrate.simulate(params, run_up, variant=variant, progress=progress)
+    coasting = integrate.simulate(params, coast, variant=variant, initial_state=running.states[-1],
+                                  progress=progress, motor_enabled=False)
+    trajectory = integrate.continue_run(running, coasting)
+    natural = analysis.modes(params, variant)["natural_frequencies_hz"]
+    return (trajectory, analyse_runup(running, natural),
+            analyse_coastdown(trajectory, float(running.t[-1]), natural))

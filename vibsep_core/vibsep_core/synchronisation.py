@@ -241,7 +241,7 @@ def steady_lock(params: Params, variant: str = "exact", setpoint: float | None =
 
     The motors at no-load speeds ``setpoint`` and ``setpoint_2`` (rad/s; default ``omega`` and
     ``omega_2``); the speed is the highest at which the two motors' torques meet the load
-    ``S(delta)`` with ``delta`` the locked phase (a run-up that passes the resonances ends there).
+    ``S(delta)`` and the bearings' friction with ``delta`` the locked phase (a run-up that passes the resonances ends there).
     Without a lock the speed is where they would meet it at the nearest phase.
     """
     coupling = exciter_coupling(params, variant) if coupling is None else coupling
@@ -258,7 +258,10 @@ def steady_lock(params: Params, variant: str = "exact", setpoint: float | None =
             at = wrap(math.asin(ratio) - interaction.angle)
         else:
             at = delta
-        return sum(torques) - interaction.load(at), mismatch, interaction, delta
+        # Both shafts turn at the speed: their bearings take 2 T_f from the total, not the mismatch.
+        friction = 2.0 * model.bearing_friction(params.bearing_friction_torque, params.bearing_viscous_friction,
+                                                speed)
+        return sum(torques) - friction - interaction.load(at), mismatch, interaction, delta
 
     high = max(first, second)
     speeds = np.linspace(high, 0.02 * high, 99)

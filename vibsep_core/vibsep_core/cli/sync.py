@@ -78,5 +78,5 @@ def run(args: argparse.Namespace) -> int:
     tripped = check["motor_2_tripped"]
     print("motor 2 tripped: shaft 2 " + (
         f"is carried along in step at {tripped['phase_difference_rad']:+.4f} rad, {tripped['speed_rad_s']:.3f} rad/s "
-        "(no bearing friction in the model)" if tripped["synchronised"] else "falls out of step"))
+        "(the vibration drives it against its bearings)" if tripped["synchronised"] else "falls out of step"))
     return 0
