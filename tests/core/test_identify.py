@@ -112,6 +112,6 @@ def test_a_lost_sample_is_named(recordings):
     recording = recordings["paper"]
     keep = np.ones(recording.stamps_ns.size, dtype=bool)
     keep[1000] = False
-    with pytest.raises(identify.IdentificationError, match="must be uniform.*t = 4.995 s"):
+    with pytest.raises(identify.IdentificationError, match=r"must be uniform.*t = 4\.995 s"):
         identify.passage_from_sensors(recording.stamps_ns[keep], recording.acceleration[keep], recording.names,
                                       recording.stamps_ns, recording.shaft_angle)

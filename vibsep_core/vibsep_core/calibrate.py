@@ -111,7 +111,8 @@ class _Recording:
                  + np.outer(system.gravity, unit[::stride])).real
         q_ddot = system.inverse_mass @ (force - system.damping @ q_dot - system.stiffness @ q)
         channels: FloatArray = (self.acceleration_readout @ q_ddot + self.tilt_readout @ q).T
-        return channels - channels.mean(axis=0)
+        centred: FloatArray = channels - channels.mean(axis=0)
+        return centred
 
     def measured(self) -> FloatArray:
         data: FloatArray = self.fit.samples - self.fit.samples.mean(axis=0)
@@ -150,7 +151,7 @@ class _Pieces:
         return _Pieces(*(factor * a for a in dataclasses.astuple(self)))
 
     def system(self) -> _LinearSystem:
-        inverse_mass = np.linalg.inv(self.mass)
+        inverse_mass: FloatArray = np.asarray(np.linalg.inv(self.mass), dtype=np.float64)
         matrix = np.block([[np.zeros((6, 6)), np.eye(6)],
                            [-inverse_mass @ self.stiffness, -inverse_mass @ self.damping]])
         poles, vectors = np.linalg.eig(matrix)
@@ -200,8 +201,8 @@ class _AffineModel:
 def _readouts(params: Params, positions: FloatArray, variant: str) -> tuple[FloatArray, FloatArray]:
     """``P J`` and ``P G`` (n_sensors * 3, 6) of :func:`vibsep_core.diagnosis.fault_model`'s readout
     ``P (-W^2 J + G)``, from it at W = 0 and W = 1."""
-    at_rest = diagnosis.fault_model(params, 0.0, positions, variant=variant).readout.real
-    at_one = diagnosis.fault_model(params, 1.0, positions, variant=variant).readout.real
+    at_rest = np.asarray(diagnosis.fault_model(params, 0.0, positions, variant=variant).readout.real, dtype=np.float64)
+    at_one = np.asarray(diagnosis.fault_model(params, 1.0, positions, variant=variant).readout.real, dtype=np.float64)
     return at_rest - at_one, at_rest
 
 

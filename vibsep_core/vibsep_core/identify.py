@@ -41,6 +41,7 @@ Method
 from __future__ import annotations
 
 import dataclasses
+import itertools
 import math
 from collections.abc import Sequence
 
@@ -75,7 +76,7 @@ FIT_RATE_HZ = 100.0
 #: Largest deviation of a sample interval from the median one, as a fraction of it.
 STAMP_JITTER = 0.25
 #: Prominence of a Bode peak, in the natural log of the summed squared amplitudes.
-PEAK_PROMINENCE = 0.15
+PEAK_PROMINENCE = 0.5
 #: Bode points below this fraction of the top speed are left out of the peak search (the
 #: response vanishes as speed^4 there).
 LOW_SPEED_FRACTION = 0.1
@@ -141,9 +142,10 @@ def passage_from_sensors(stamps_ns: ArrayLike, acceleration: ArrayLike, names: S
     median = float(np.median(intervals))
     uneven = np.flatnonzero(np.abs(intervals - median) > STAMP_JITTER * median)
     if uneven.size:
-        raise IdentificationError(f"stamps_ns: must be uniform; the interval at t = "
-                                  f"{(stamps[uneven[0]] - stamps[0]) * 1e-9:.3f} s is {intervals[uneven[0]] * 1e-6:.3g} ms"
-                                  f" against {median * 1e-6:.3g} ms (a lost sample?)")
+        at = (stamps[uneven[0]] - stamps[0]) * 1e-9
+        raise IdentificationError(f"stamps_ns: must be uniform; the interval at t = {at:.3f} s is "
+                                  f"{intervals[uneven[0]] * 1e-6:.3g} ms against {median * 1e-6:.3g} ms "
+                                  "(a lost sample?)")
     shaft_t = np.asarray(shaft_stamps_ns, dtype=np.int64)
     angle = np.asarray(shaft_angle, dtype=float)
     keep = np.concatenate([[True], np.diff(shaft_t) > 0])
@@ -151,8 +153,10 @@ def passage_from_sensors(stamps_ns: ArrayLike, acceleration: ArrayLike, names: S
         raise IdentificationError("shaft_angle: must be at least 4 finite angles in rad, one per shaft stamp")
     origin = int(stamps[0])
     channels = tuple(f"{name}.{axis}" for name in names for axis in "XYZ")
-    return Passage(t=(stamps - origin) * 1e-9, acceleration=samples.reshape(stamps.size, -1), channels=channels,
-                   shaft_t=(shaft_t[keep] - origin) * 1e-9, shaft_angle=np.unwrap(angle[keep]))
+    return Passage(t=np.asarray((stamps - origin) * 1e-9, dtype=np.float64),
+                   acceleration=samples.reshape(stamps.size, -1), channels=channels,
+                   shaft_t=np.asarray((shaft_t[keep] - origin) * 1e-9, dtype=np.float64),
+                   shaft_angle=np.asarray(np.unwrap(angle[keep]), dtype=np.float64))
 
 
 @dataclasses.dataclass(frozen=True)
@@ -162,7 +166,7 @@ class OrderTrack:
     Attributes
     ----------
     speed_rad_s : numpy.ndarray
-        Mean shaft speed of each window, shape (m,), rad/s (absolute value).
+        Mean shaft speed over each window, shape (m,), rad/s (absolute value).
     time_s : numpy.ndarray
         Centre of each window, shape (m,), s.
     amplitudes : numpy.ndarray
@@ -282,7 +286,8 @@ def shaft_motion(passage: Passage) -> ShaftMotion:
     IdentificationError
         If the shaft angle does not cover the samples.
     """
-    if passage.shaft_t[0] > passage.t[0] + 0.5 / passage.rate or passage.shaft_t[-1] < passage.t[-1] - 0.5 / passage.rate:
+    slack = 0.5 / passage.rate
+    if passage.shaft_t[0] > passage.t[0] + slack or passage.shaft_t[-1] < passage.t[-1] - slack:
         raise IdentificationError(f"shaft angle: covers {passage.shaft_t[0]:.3f} to {passage.shaft_t[-1]:.3f} s, "
                                   f"the sensors {passage.t[0]:.3f} to {passage.t[-1]:.3f} s: it must cover them")
     top_hz = float(np.max(np.abs(np.diff(passage.shaft_angle)) / np.diff(passage.shaft_t))) / (2 * math.pi)
@@ -311,7 +316,7 @@ def order_track(passage: Passage, motion: ShaftMotion | None = None,
     turns = direction * turns
     edges = np.searchsorted(np.maximum.accumulate(turns), np.arange(0.0, turns.max(), revolutions))
     speeds, times, amplitudes = [], [], []
-    for start, stop in zip(edges[:-1], edges[1:], strict=True):
+    for start, stop in itertools.pairwise(edges):
         if stop - start < 8 or passage.t[stop] - passage.t[start] > 10.0 * revolutions:
             continue
         window = slice(start, stop)
@@ -319,11 +324,11 @@ def order_track(passage: Passage, motion: ShaftMotion | None = None,
         for column in passage.acceleration.T:
             amplitude, phase = harmonic_amplitude(direction * angle[window], column[window])
             row.append(amplitude * np.exp(1j * phase))
-        speeds.append(2 * math.pi * revolutions / (passage.t[stop] - passage.t[start]))
+        speeds.append(float(np.mean(np.abs(motion.speed[start * motion.step:stop * motion.step + 1]))))
         times.append(0.5 * (passage.t[start] + passage.t[stop]))
         amplitudes.append(row)
-    return OrderTrack(speed_rad_s=np.array(speeds), time_s=np.array(times),
-                      amplitudes=np.array(amplitudes, dtype=complex).reshape(len(speeds), passage.acceleration.shape[1]),
+    table = np.array(amplitudes, dtype=complex).reshape(len(speeds), passage.acceleration.shape[1])
+    return OrderTrack(speed_rad_s=np.array(speeds), time_s=np.array(times), amplitudes=table,
                       channels=passage.channels)
 
 
@@ -381,10 +386,11 @@ class ModalFit:
         forcing = motion.forcing[::self.stride]
         speed_squared = motion.speed[::self.stride] ** 2
         unit = np.exp(1j * motion.angle[::self.stride])
-        fixed = [np.ones(forcing.size)]
+        fixed: list[FloatArray] = [np.ones(forcing.size)]
         for signal in (forcing, speed_squared * forcing, unit):
-            fixed += [signal.real, signal.imag]
-        self.fixed, _ = np.linalg.qr(np.column_stack(fixed) / np.linalg.norm(np.column_stack(fixed), axis=0))
+            fixed += [np.asarray(signal.real, dtype=np.float64), np.asarray(signal.imag, dtype=np.float64)]
+        columns = np.column_stack(fixed)
+        self.fixed: FloatArray = np.linalg.qr(columns / np.linalg.norm(columns, axis=0))[0]
         self.samples = data
         self.weights = 1.0 / self._noise(data)
         self.data = self._without_fixed(data * self.weights)
@@ -397,8 +403,9 @@ class ModalFit:
         """Each channel's noise std (n_channels,), m/s^2, from what the fixed terms leave:
         differences of consecutive samples carry the white noise (sqrt 2) and little signal."""
         left = np.diff(self._without_fixed(data), axis=0)
-        noise = np.std(left, axis=0) / math.sqrt(2)
-        return np.maximum(noise, 1e-9 * max(float(np.max(noise)), 1e-30))
+        noise: FloatArray = np.std(left, axis=0) / math.sqrt(2)
+        floored: FloatArray = np.maximum(noise, 1e-9 * max(float(np.max(noise)), 1e-30))
+        return floored
 
     def modes(self, nonlinear: FloatArray) -> FloatArray:
         """The mode columns (n_fit, 4 R), weighted by nothing, the fixed terms projected out."""

@@ -9,10 +9,14 @@ from __future__ import annotations
 import math
 from pathlib import Path
 
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt
 import numpy as np
 
 from .identify import Identification
-from .plots import _save, plt
+from .plots import _save
 
 
 def plot_bode(result: Identification, path: str | Path) -> Path:

@@ -17,7 +17,7 @@ import os
 import sys
 
 from ..exit_codes import EXIT_BROKEN_PIPE
-from . import frf, identify, modes, plot, ros, runup, simulate, sweep, sync
+from . import calibrate, frf, identify, modes, plot, ros, runup, simulate, sweep, sync
 from .arguments import run_handler
 
 __all__ = ["EXIT_BROKEN_PIPE", "build_parser", "main"]
@@ -27,7 +27,7 @@ def build_parser() -> argparse.ArgumentParser:
     """The ``vibsep`` parser with every subcommand; each sets ``handler`` in its namespace."""
     parser = argparse.ArgumentParser(prog="vibsep", description=__doc__.splitlines()[0])
     subparsers = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
-    for module in (simulate, modes, frf, runup, sync, sweep, plot, identify):
+    for module in (simulate, modes, frf, runup, sync, sweep, plot, identify, calibrate):
         module.add_parser(subparsers)
     ros.add_parsers(subparsers)
     return parser
