@@ -241,8 +241,9 @@ def steady_lock(params: Params, variant: str = "exact", setpoint: float | None =
 
     The motors at no-load speeds ``setpoint`` and ``setpoint_2`` (rad/s; default ``omega`` and
     ``omega_2``); the speed is the highest at which the two motors' torques meet the load
-    ``S(delta)`` and the bearings' friction with ``delta`` the locked phase (a run-up that passes the resonances ends there).
-    Without a lock the speed is where they would meet it at the nearest phase.
+    ``S(delta)`` and the bearings' friction with ``delta`` the locked phase (a run-up that passes
+    the resonances ends there). Without a lock the speed is where they would meet it at the
+    nearest phase.
     """
     coupling = exciter_coupling(params, variant) if coupling is None else coupling
     first = params.omega if setpoint is None else float(setpoint)
