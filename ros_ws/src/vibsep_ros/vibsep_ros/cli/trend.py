@@ -170,7 +170,7 @@ class TrendTable:
         return [(name, key) for key in ('stroke_mm', 'working_angle_deg') for name in self.names]
 
     def _extra_text(self) -> list[str]:
-        return (['spec'] if self.spec_keys else []) + (['phase_rad', 'drift_rad_s'] if self.with_exciters else [])
+        return (['spec'] if self.spec_keys else []) + (['phase_rad', 'drift'] if self.with_exciters else [])
 
     def text_header(self) -> str:
         """Column names: end time (s), speed (rpm), each sensor's stroke (mm) and working angle
