@@ -10,6 +10,8 @@
     marker_rate: 10.0         # Hz of simulated time: RViz markers
     trail_duration: 0.5       # s of simulated time shown as marker trails
     max_catch_up_steps: 1000  # physics steps (1 s) one late tick may catch up
+    # model.drive: self_synchronised  # geared (default) | self_synchronised: a motor per shaft,
+                                      # no gear (a change at run time goes on from rest)
 /**/motor:
   ros__parameters:
     max_speed: 160.0          # rad/s, largest accepted speed command
