@@ -1,15 +1,19 @@
 """Start-up cost of the ``vibsep`` command, measured in one run on this machine, as ratios.
 
 Times whole processes with warm caches (each command runs once untimed first): the bare
-interpreter (``python -c pass``, the peer of every ratio), the numba floor (import numba and
-call one disk-cached kernel: what any process that runs the physics pays), ``vibsep --help``
-and ``vibsep simulate --duration 8``. The commands run in turns, so that a change in the other
-load of a shared machine falls on all of them alike; the shortest wall time and the shortest
-CPU time (user + system) of each are reported. Then the import breakdown of one
-``simulate`` (``python -X importtime``) by top-level package.
+interpreter (``python -c pass``, the peer of every ratio), ``import numpy`` (the floor of any
+command that computes), the numba floor (import numba and call one disk-cached kernel: what a
+process that runs numba's kernels pays), ``vibsep --help``, ``vibsep simulate --duration 8`` (on
+the ahead-of-time compiled kernels of vibsep_core.native when built) and ``vibsep diagnose`` /
+``vibsep monitor`` of a 22 s bag of the twin's topics (made here with the test suite's bag
+helpers). The commands run in turns, so that a change in the other load of a shared machine
+falls on all of them alike; the shortest wall time and the shortest CPU time (user + system) of
+each are reported, with their ratios to ``python -c pass`` and to ``import numpy``. Then the
+import breakdown of one ``simulate`` (``python -X importtime``) by top-level package, and one
+``vibsep bag import`` of a 10 min CSV recording (CPU and wall, once: it takes seconds).
 
-Usage: ``python launch_scripts/bench/bench_startup.py [--quick]`` (in the environment of
-``launch_scripts/env.sh``).
+Usage: ``python launch_scripts/bench/bench_startup.py [--quick] [--no-bags]`` (in the environment
+of ``launch_scripts/env.sh``).
 """
 
 from __future__ import annotations
@@ -20,15 +24,21 @@ import platform
 import resource
 import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # launch_scripts/: machine.py
 from machine import cpu_model
 
-#: Targets of issue 9 for the whole process, s (printed next to the figures, not asserted).
-TARGETS_S = {"vibsep --help": 0.3, "vibsep simulate --duration 8": 0.6}
+REPO = Path(__file__).resolve().parents[2]
+
+#: Targets for the whole process, s (printed next to the figures, not asserted).
+TARGETS_S = {"vibsep --help": 0.3, "vibsep simulate --duration 8": 0.6, "vibsep diagnose BAG (22 s)": 2.0,
+             "vibsep monitor BAG (22 s)": 2.0}
 SIMULATE_ARGS = ["simulate", "--duration", "8"]
+BAG_S = 22.0
+IMPORT_S = 600.0
 
 
 def vibsep_command() -> list[str]:
@@ -37,17 +47,67 @@ def vibsep_command() -> list[str]:
     return [str(script)] if script.exists() else [sys.executable, "-m", "vibsep_core.cli"]
 
 
-def commands() -> dict[str, list[str]]:
+def commands(bag: Path | None) -> dict[str, list[str]]:
     """Name -> argv of each timed process; the first is the peer of the ratios."""
     vibsep = vibsep_command()
-    return {
+    named = {
         "python -c pass": [sys.executable, "-c", "pass"],
+        "import numpy": [sys.executable, "-c", "import numpy"],
         "import numba": [sys.executable, "-c", "import numba"],
         "numba floor (import + 1 cached kernel)": [
             sys.executable, "-c", "from vibsep_core.motor import motor_torque; motor_torque(0.0, 1.0, 1.0, 1.0)"],
         "vibsep --help": [*vibsep, "--help"],
         "vibsep simulate --duration 8": [*vibsep, *SIMULATE_ARGS],
     }
+    if bag is not None:
+        named["vibsep diagnose BAG (22 s)"] = [*vibsep, "diagnose", str(bag)]
+        named["vibsep monitor BAG (22 s)"] = [*vibsep, "monitor", str(bag)]
+    return named
+
+
+def _test_helpers() -> None:
+    """Put the test suite's helpers (tests/ros/...) on the path: they make the bags and recordings."""
+    for folder in ("tests/ros/cli", "tests/ros", "tests/system"):
+        sys.path.insert(0, str(REPO / folder))
+
+
+def _signals(duration: float):  # type: ignore[no-untyped-def]  # the tests' Signals
+    """The default sensors over ``duration`` s of the paper case from rest (the tests' Signals)."""
+    _test_helpers()
+    import imu_signals
+    import numpy as np
+
+    from vibsep_core import integrate, sensors
+    from vibsep_core.params import load_params
+
+    params = load_params()
+    run = integrate.simulate(params, duration)
+    sensor_set = sensors.SensorSet.corners(params)
+    samples = sensors.read_trajectory(sensor_set, run)
+    ticks = run.t * sensor_set.rate
+    on_sample = np.abs(ticks - np.round(ticks)) < 1e-6
+    return imu_signals.Signals(
+        names=samples.names, stamps_ns=np.round(samples.index * 1e9 / samples.rate).astype(np.int64),
+        linear_acceleration=samples.linear_acceleration, angular_velocity=samples.angular_velocity,
+        shaft_angle=run.q[on_sample, 6], shaft_speed=run.qd[on_sample, 6], rate=samples.rate)
+
+
+def make_bag(directory: Path) -> Path:
+    """A :data:`BAG_S` s bag of the twin's IMU and joint-state topics, as its logger writes them."""
+    from test_monitor_cli import write_project_bag
+
+    signals = _signals(BAG_S)
+    return Path(write_project_bag(directory / "bag", signals, "/vibsep", joints=True))
+
+
+def time_bag_import(directory: Path) -> tuple[float, float, int]:
+    """Wall and CPU time (s) of one ``vibsep bag import`` of an :data:`IMPORT_S` s CSV recording, and its size."""
+    from test_recording_cli import write_recording
+
+    recording, channel_map = write_recording(directory, _signals(IMPORT_S), "csv", tach=True)
+    wall, cpu = run_once([*vibsep_command(), "bag", "import", str(recording), "--channels", str(channel_map),
+                          "--out", str(directory / "imported")])
+    return wall, cpu, recording.stat().st_size
 
 
 def run_once(argv: list[str]) -> tuple[float, float]:
@@ -93,20 +153,35 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="3 rounds instead of 9")
     parser.add_argument("--repeats", type=int, default=None, help="rounds of every command")
+    parser.add_argument("--no-bags", action="store_true", help="leave out diagnose, monitor and bag import")
     args = parser.parse_args(argv)
     repeats = args.repeats or (3 if args.quick else 9)
-    named = commands()
-    print(f"CPU: {cpu_model()}; Python {platform.python_version()}; best of {repeats} rounds, warm caches")
-    timings = time_commands(named, repeats)
+    from vibsep_core import native
+
+    compiled = "ahead-of-time kernels (vibsep_core.native)" if native.load() else "numba (no current native build)"
+    print(f"CPU: {cpu_model()}; Python {platform.python_version()}; best of {repeats} rounds, warm caches; "
+          f"simulate on {compiled}")
+    with tempfile.TemporaryDirectory(prefix="bench_startup_") as temporary:
+        directory = Path(temporary)
+        bag = None if args.no_bags else make_bag(directory)
+        timings = time_commands(commands(bag), repeats)
+        imported = None if args.no_bags else time_bag_import(directory)
     peer_wall, peer_cpu = timings["python -c pass"]
-    print(f"{'process':<40} {'wall/s':>8} {'x pass':>8} {'CPU/s':>8} {'x pass':>8}  target")
+    numpy_wall, numpy_cpu = timings["import numpy"]
+    ratios = f"{'x pass':>7} {'x numpy':>7}"
+    print(f"{'process':<40} {'wall/s':>8} {ratios} {'CPU/s':>8} {ratios}  target")
     for name, (wall, cpu) in timings.items():
         target = f"<= {TARGETS_S[name]} s wall" if name in TARGETS_S else ""
-        print(f"{name:<40} {wall:8.3f} {wall / peer_wall:8.1f} {cpu:8.3f} {cpu / peer_cpu:8.1f}  {target}")
+        print(f"{name:<40} {wall:8.3f} {wall / peer_wall:7.1f} {wall / numpy_wall:7.2f} {cpu:8.3f} "
+              f"{cpu / peer_cpu:7.1f} {cpu / numpy_cpu:7.2f}  {target}")
     floor_wall = timings["numba floor (import + 1 cached kernel)"][0]
     simulate_wall = timings["vibsep simulate --duration 8"][0]
-    print(f"simulate above the numba floor: {simulate_wall - floor_wall:.3f} s wall "
-          f"({simulate_wall / floor_wall:.2f} x the floor)")
+    print(f"simulate: {simulate_wall / floor_wall:.2f} x the numba floor, "
+          f"{simulate_wall - numpy_wall:+.3f} s wall above import numpy")
+    if imported is not None:
+        wall, cpu, size = imported
+        print(f"vibsep bag import of a {IMPORT_S / 60:.0f} min CSV recording ({size / 1e6:.0f} MB): "
+              f"{wall:.2f} s wall, {cpu:.2f} s CPU (once)")
 
     per_package, total = import_breakdown(["-m", "vibsep_core.cli", *SIMULATE_ARGS])
     print(f"imports of one 'simulate' (python -X importtime, self times): {total:.3f} s")

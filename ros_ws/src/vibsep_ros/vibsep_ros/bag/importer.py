@@ -57,6 +57,11 @@ _IMU_DOUBLES = 37
 _ACCELERATION = slice(25, 28)
 
 
+#: The bag's chunks and flushes: an import is not a live recording that a crash may cut, so fewer,
+#: larger chunks (each flush also rewrites and fsyncs ``metadata.yaml``).
+WRITE_CHUNK_BYTES = 8 * 1024 * 1024
+WRITE_FLUSH_S = 60.0
+
 def _imu_prefix(frame_id: str) -> tuple[int, int]:
     """Byte offset of the float64 block in an Imu's CDR payload (after the encapsulation
     header), and the payload's size, for ``frame_id``."""
@@ -169,7 +174,8 @@ def import_recording(path: str | Path, channel_map: ChannelMap | str | Path, out
     referenced = speed is not None and speed.kind == 'pulse' and speed.angle_at_pulse_rad is not None
     phase = 'none' if speed is None else 'referenced' if referenced else 'arbitrary'
     custom = {'vibsep.source': str(path), 'vibsep.channel_map': channel_map.source, 'vibsep.shaft_phase': phase}
-    writer = BagWriter(out, fsync=False, custom_data=custom)
+    writer = BagWriter(out, fsync=False, custom_data=custom, chunk_size=WRITE_CHUNK_BYTES,
+                       flush_interval=WRITE_FLUSH_S)
     try:
         with writer:
             _write(writer, first, chunks, namespace)
