@@ -35,10 +35,11 @@ class PassageRecording:
 
 
 def record_passage(params: Params, *, duration: float = 30.0, steady_s: float = 5.0, ramp_s: float = 22.0,
-                   rate: float = 200.0, seed: int = 0, speed: float | None = None,
+                   rate: float = 200.0, seed: int = 0, speed: float | None = None, coast: bool = False,
                    variant: str = "exact") -> PassageRecording:
     """Run up from rest to ``speed`` (default ``params.omega``), hold to ``steady_s``, then brake the
-    setpoint linearly to 0 over ``ramp_s``; record the corner IMUs at ``rate`` for ``duration`` s."""
+    setpoint linearly to 0 over ``ramp_s`` (``coast``: switch the motor off at ``steady_s``);
+    record the corner IMUs at ``rate`` for ``duration`` s."""
     speed = params.omega if speed is None else speed
     simulator = FixedStepSimulator(variant, params)
     sensor_set = SensorSet.corners(params, rate=rate, seed=seed)
@@ -50,7 +51,9 @@ def record_passage(params: Params, *, duration: float = 30.0, steady_s: float = 
     angle, shaft_speed = np.empty(count), np.empty(count)
     for k in range(count):
         t = k / rate
-        setpoint = speed * float(np.clip(1.0 - (t - steady_s) / ramp_s, 0.0, 1.0))
+        if coast and t >= steady_s and simulator.motor_enabled[0]:
+            simulator.set_motor_enabled(1, False)
+        setpoint = speed if coast else speed * float(np.clip(1.0 - (t - steady_s) / ramp_s, 0.0, 1.0))
         acceleration[k], angular_velocity[k] = live.read(simulator.state, simulator.setpoint, k)
         angle[k], shaft_speed[k] = simulator.state[6], simulator.state[13]
         simulator.advance(steps, setpoint)

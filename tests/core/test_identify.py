@@ -1,7 +1,9 @@
-"""``vibsep_core.identify``: the modes a braked stop excites, found from the nonlinear twin's noisy IMUs.
+"""``vibsep_core.identify``: the modes a braked stop or a coast-down excites, found from the nonlinear
+twin's noisy IMUs.
 
 The recordings are made by the live twin's path (FixedStepSimulator + LiveSensors, default noise)
-of machines whose mass, leaf-spring stiffness and damping differ from the paper's by up to 25 %;
+of machines whose mass, leaf-spring stiffness and damping differ from the paper's by up to 25 %,
+braked to rest by the drive or coasting with the motor switched off;
 the independent answer is the linearisation's eigenvalues of that changed machine
 (:func:`vibsep_core.analysis.modes`). The identification sees only the accelerations and the
 shaft angle.
@@ -22,15 +24,26 @@ MACHINES = {
     "paper": {},
     "heavy-soft": {"mass": 1.25, "k_y": 0.8, "k_z": 1.2, "damping": 0.75},
     "light-stiff": {"mass": 0.8, "k_y": 1.25, "k_z": 0.8, "k_x": 1.2, "damping": 1.25},
+    "heavy-soft-coasting": {"mass": 1.25, "k_y": 0.8, "k_z": 1.2, "damping": 0.75},
 }
+#: Bearing friction of the coasting machine, N m per shaft: the shafts coast from 1000 rpm to rest
+#: in about 25 s with the motor switched off.
+COAST_FRICTION = 0.06
 #: A mode the unbalance force (along y at beta = 0) drives: its shape moves y or psi.
 DRIVEN_SHAPE = 0.1
 
 
+def _record(paper_params, name, seed):
+    machine = changed_machine(paper_params, **MACHINES[name])
+    if name.endswith("coasting"):
+        return record_passage(machine.replace(bearing_friction_torque=COAST_FRICTION), duration=34.0, coast=True,
+                              seed=seed)
+    return record_passage(machine, seed=seed)
+
+
 @pytest.fixture(scope="module")
 def recordings(paper_params):
-    return {name: record_passage(changed_machine(paper_params, **factors), seed=index)
-            for index, (name, factors) in enumerate(MACHINES.items())}
+    return {name: _record(paper_params, name, index) for index, name in enumerate(MACHINES)}
 
 
 def _passage(recording, with_shaft=True):
