@@ -16,6 +16,7 @@ from numpy.typing import ArrayLike
 
 from . import lazy_numba as numba  # numba.njit, with numba imported at the first kernel call
 from .arrays import FloatArray
+from .impacts import ImpactStream, apply_impulse, impact_schedule
 from .model import (
     VARIANT_CODE,
     Work,
@@ -385,6 +386,9 @@ def simulate(params: Params, duration: float, *, variant: str = "exact", method:
         torque (its shaft coasts against its bearings' friction); a coast-down from a run is
         ``continue_run(run, simulate(..., initial_state=run.states[-1], motor_enabled=False))``.
 
+    The material's random impacts (``params.material_impact_rate``, :mod:`vibsep_core.impacts`)
+    are applied at the end of the sample interval they fall in (within ``sample_dt``).
+
     Returns
     -------
     Trajectory
@@ -425,9 +429,14 @@ def simulate(params: Params, duration: float, *, variant: str = "exact", method:
     bar_context = (tqdm(total=n_samples * sample_dt, unit="sim s",
                         bar_format="{l_bar}{bar}| {n:.1f}/{total:.1f} sim s [{elapsed}<{remaining}]")
                    if progress else contextlib.nullcontext())
+    impact_times, impact_sizes = impact_schedule(params, n_samples * sample_dt)
+    impact_samples = np.ceil(impact_times / sample_dt - 1e-9).astype(int)
+    starts = sorted({*range(0, n_samples, chunk), *(int(k) for k in impact_samples if k < n_samples)})
     with bar_context as bar:
-        for start in range(0, n_samples, chunk):
-            count = min(chunk, n_samples - start)
+        for start, end in zip(starts, [*starts[1:], n_samples], strict=True):
+            for size in impact_sizes[impact_samples == start]:
+                apply_impulse(variant, state, params, float(size))
+            count = end - start
             t_start = start * sample_dt
             block = records[start + 1:start + 1 + count]
             if sync and method == "fixed":
@@ -519,6 +528,7 @@ class FixedStepSimulator:
         self.setpoint_2 = 0.0
         self.torque = 0.0
         self.torque_2 = 0.0
+        self._impacts = ImpactStream(self.params)
 
     def continue_from(self, state: ArrayLike | None = None) -> None:
         """Go on from ``state`` (14,) or (16,) at the current time; default: at rest at static equilibrium."""
@@ -538,6 +548,7 @@ class FixedStepSimulator:
         if not is_self_synchronised(params):
             self.motor_enabled = (self.motor_enabled[0], True)
         self._p = kernel_parameters(params, self.motor_enabled)
+        self._impacts = ImpactStream(params, self.t)  # the seed's stream from now on
         if resized:
             self._record = np.empty((1, 2 * n_dof(params)))
             self.continue_from(None)
@@ -568,6 +579,16 @@ class FixedStepSimulator:
         self._p = kernel_parameters(self.params, self.motor_enabled)
         self._update_torques()
 
+    def _run(self, t: float, n_steps: int) -> None:
+        """``n_steps`` RK4 steps of the kernel from time ``t`` at the current setpoints."""
+        if self.self_synchronised:
+            rk4_run_sync(VARIANT_CODE[self.variant], self.state, t, self.dt, n_steps, self._p,
+                         self._times, np.array([self.setpoint]), self._times, np.array([self.setpoint_2]),
+                         n_steps, self._record)
+        else:
+            rk4_run(VARIANT_CODE[self.variant], self.state, t, self.dt, n_steps, self._p, self._times,
+                    np.array([self.setpoint]), n_steps, self._record)
+
     def _update_torques(self) -> None:
         n = self.state.size // 2
         self.torque = float(motor_torques(self.params, self.state[n + 6], self.setpoint, 1, self.motor_enabled[0]))
@@ -586,6 +607,9 @@ class FixedStepSimulator:
         DivergenceError
             The fixed step is unstable for these parameters (a non-finite state or a division
             by zero); the state, time and step count are those before the call.
+
+        The material's random impacts (:mod:`vibsep_core.impacts`) are applied at the first step
+        boundary at or after their time.
         """
         if n_steps < 1:
             return
@@ -596,14 +620,19 @@ class FixedStepSimulator:
         self.setpoint = float(setpoint)
         self.setpoint_2 = float(second) if self.self_synchronised else 0.0
         before = self.state.copy()
+        impacts = self._impacts
         try:
-            if self.self_synchronised:
-                rk4_run_sync(VARIANT_CODE[self.variant], self.state, self.t, self.dt, n_steps, self._p,
-                             self._times, np.array([self.setpoint]), self._times, np.array([self.setpoint_2]),
-                             n_steps, self._record)
-            else:
-                rk4_run(VARIANT_CODE[self.variant], self.state, self.t, self.dt, n_steps, self._p, self._times,
-                        np.array([self.setpoint]), n_steps, self._record)
+            done = 0
+            while done < n_steps:
+                now = (self.step_count + done) * self.dt
+                until = math.ceil((impacts.next_time - now) / self.dt - 1e-9) if impacts.active else n_steps
+                if until <= 0:
+                    apply_impulse(self.variant, self.state, self.params, impacts.next_size)
+                    impacts.advance()
+                    continue
+                count = min(until, n_steps - done)
+                self._run(now, count)
+                done += count
         except ArithmeticError as error:
             self.state[:] = before
             raise DivergenceError(f"the step diverged at t = {self.t:.6f} s ({error}); state kept") from None

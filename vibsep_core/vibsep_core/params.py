@@ -108,6 +108,12 @@ _RULES: dict[str, tuple[str, str | tuple[float, float]]] = {
     "material_mass": ("kg", "nonnegative"),
     "material_position": ("m", "finite"),
     "material_damping": ("N s/m", "nonnegative"),
+    # Random impacts of the material (vibsep_core.impacts): a Poisson rate, a Pareto law of the
+    # impulses (shape a, smallest impulse J_m) normal to the deck at material_position, a seed.
+    "material_impact_rate": ("1/s", "nonnegative"),
+    "material_impact_shape": ("", (1.01, 20.0)),
+    "material_impact_scale": ("N s", "nonnegative"),
+    "material_impact_seed": ("", (0.0, 2.0**32 - 1)),
 }
 
 #: Keys a parameter file may leave out, with the value they then take: the machine without
@@ -118,6 +124,10 @@ OPTIONAL_DEFAULTS: dict[str, float | tuple[float, ...]] = {
     "material_mass": 0.0,
     "material_position": (0.0, 0.0, 0.0),
     "material_damping": 0.0,
+    "material_impact_rate": 0.0,
+    "material_impact_shape": 2.5,
+    "material_impact_scale": 0.0,
+    "material_impact_seed": 0.0,
 }
 #: The material keys, which enter the derivation after the 47 numbers of the paper's model.
 MATERIAL_KEYS: tuple[str, ...] = ("material_mass", "material_position", "material_damping")
@@ -128,7 +138,7 @@ PARAM_KEYS: tuple[str, ...] = tuple(_RULES)
 #: read by the compiled kernels at run time (:data:`DRIVE_KEYS`).
 MODEL_KEYS: tuple[str, ...] = PARAM_KEYS[:PARAM_KEYS.index("gear_phase_error") + 1] + MATERIAL_KEYS
 #: Numeric keys of the drive that the derivation does not see: motor 2, the induction motors,
-#: the torsional coupling, shaft 2's start and the bearings' friction.
+#: the torsional coupling, shaft 2's start, the bearings' friction and the material's impacts.
 DRIVE_KEYS: tuple[str, ...] = tuple(key for key in PARAM_KEYS if key not in MODEL_KEYS)
 #: Keys whose value is one of a few names, with the choices (the first is the default, so a
 #: file without them is today's geared DC machine). They are not numbers: the numeric tables
@@ -278,6 +288,10 @@ class Params:
     material_mass: float = 0.0
     material_position: tuple[float, float, float] = (0.0, 0.0, 0.0)
     material_damping: float = 0.0
+    material_impact_rate: float = 0.0
+    material_impact_shape: float = 2.5
+    material_impact_scale: float = 0.0
+    material_impact_seed: float = 0.0
     drive: str = DRIVES[0]
     motor_model: str = MOTOR_MODELS[0]
 

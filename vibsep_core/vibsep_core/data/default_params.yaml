@@ -79,3 +79,10 @@ bearing_viscous_friction: 2.0e-5  # N m s, each shaft
 material_mass: 0.0                      # kg
 material_position: [0.0, 0.0, 0.0]      # m
 material_damping: 0.0                   # N s/m
+# Random impacts of the material: a Poisson rate, each an impulse normal to the deck at
+# material_position drawn from a Pareto law (P(J > j) = (J_m / j)^a, shape a, smallest impulse
+# J_m), reproducible from the seed. Rate or scale 0: none.
+material_impact_rate: 0.0     # 1/s
+material_impact_shape: 2.5    # a, in [1.01, 20]
+material_impact_scale: 0.0    # N s, J_m
+material_impact_seed: 0       # integer in [0, 2^32 - 1]
