@@ -397,7 +397,7 @@ class MotorNode(Node):
             self._command_in_force = command
             self._command_in_force_pub.publish(Float64(data=command))
 
-    def _switch_report(self) -> tuple[int, str]:
+    def _switch_report(self) -> tuple[bytes, str]:
         """Level and message of the switches: ERROR for a motor off, WARN for the drive off."""
         def since(stamp_ns: int | None) -> str:
             return 'before the first joint state' if stamp_ns is None else f'since t = {stamp_ns * 1e-9:.3f} s'
