@@ -54,7 +54,10 @@ def record_passage(params: Params, *, duration: float = 30.0, steady_s: float = 
         if coast and t >= steady_s and simulator.motor_enabled[0]:
             simulator.set_motor_enabled(1, False)
         setpoint = speed if coast else speed * float(np.clip(1.0 - (t - steady_s) / ramp_s, 0.0, 1.0))
-        acceleration[k], angular_velocity[k] = live.read(simulator.state, simulator.setpoint, k)
+        # LiveSensors computes the accelerations with the motor on: a switched-off motor is one
+        # whose setpoint is the shaft's speed (the DC line gives no torque there).
+        in_effect = simulator.setpoint if simulator.motor_enabled[0] else float(simulator.state[13])
+        acceleration[k], angular_velocity[k] = live.read(simulator.state, in_effect, k)
         angle[k], shaft_speed[k] = simulator.state[6], simulator.state[13]
         simulator.advance(steps, setpoint)
     stamps = np.round(np.arange(count) / rate * 1e9).astype(np.int64)

@@ -1,4 +1,4 @@
-"""``vibsep_core.calibrate``: the changed machine's parameters recovered from its braked stop.
+"""``vibsep_core.calibrate``: the changed machine's parameters recovered from its braked stop or coast-down.
 
 Recordings by the nonlinear twin (FixedStepSimulator + LiveSensors, default noise) of machines
 whose frame mass, leaf-spring stiffness and damping differ from the paper's by up to 25 %; the
@@ -19,13 +19,23 @@ TOLERANCE = 0.05  # the issue's acceptance
 MACHINES = {
     "heavy-soft": {"mass": 1.25, "k_y": 0.8, "k_z": 1.2, "k_x": 1.2, "damping": 0.75},
     "light-stiff": {"mass": 0.8, "k_y": 1.25, "k_z": 0.8, "k_x": 0.8, "damping": 1.25},
+    "heavy-soft-coasting": {"mass": 1.25, "k_y": 0.8, "k_z": 1.2, "k_x": 1.2, "damping": 0.75},
 }
+#: Bearing friction of the coasting machine, N m per shaft (to rest from 1000 rpm in about 25 s).
+COAST_FRICTION = 0.06
+
+
+def _record(paper_params, name, seed):
+    machine = changed_machine(paper_params, **MACHINES[name])
+    if name.endswith("coasting"):
+        return record_passage(machine.replace(bearing_friction_torque=COAST_FRICTION), duration=35.0, coast=True,
+                              seed=seed, rate=500.0)
+    return record_passage(machine, seed=seed, rate=500.0)
 
 
 @pytest.fixture(scope="module")
 def recordings(paper_params):
-    return {name: record_passage(changed_machine(paper_params, **factors), seed=10 + index, rate=500.0)
-            for index, (name, factors) in enumerate(MACHINES.items())}
+    return {name: _record(paper_params, name, 10 + index) for index, name in enumerate(MACHINES)}
 
 
 def _passage(recording):
