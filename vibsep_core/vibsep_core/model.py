@@ -149,7 +149,10 @@ def bearing_friction(coulomb: float, viscous: float, speed: float) -> float:
     ``coulomb tanh(speed / FRICTION_SPEED_SCALE) + viscous speed``, with ``coulomb`` in N m and
     ``viscous`` in N m s; it opposes the rotation (the generalised force is minus this).
     """
-    return coulomb * math.tanh(speed / FRICTION_SPEED_SCALE) + viscous * speed
+    ratio = speed / FRICTION_SPEED_SCALE
+    # tanh is 1.0 to the last bit from 19.1 on: the running machine skips its cost (5 % of a step).
+    smooth = math.tanh(ratio) if abs(ratio) < 20.0 else math.copysign(1.0, ratio)
+    return coulomb * smooth + viscous * speed
 
 
 def motor_torques(params: Params, speed: ArrayLike, setpoint: ArrayLike, motor: int = 1,
