@@ -8,15 +8,16 @@ plant physics inside the simulator. ``motor/speed_cmd`` commands both motors,
 whole drive: off is a coast-down), ``motor/enable_1`` and ``motor/enable_2`` (a tripped motor)
 switch them. A motor switched on again ramps from its shaft's speed. ``/diagnostics`` says
 ERROR while a motor is switched off (which one, since when in simulation time), WARN while the
-whole drive is. The control loop steps on a
-steady timer (``control_period``) over the newest ``shafts/joint_states`` message of its own
-twin, across the simulation time between the stamps of the joint states it stepped on. Ramps
-and the PI loop so act in simulation time at any real-time factor, stop while the simulator is
-paused, and are not disturbed by the ``/clock`` of another twin in the same DDS domain. Only
-the newest message counts: a step per message (200 a second) cost more than the rest of the
-node. The joint states are not taken one executor wake-up each either: they wait in an
-:class:`vibsep_ros.common.intake.Intake` queue that each control step drains, deserializing
-only the newest (50 wake-ups a second instead of 250).
+whole drive is.
+
+The control loop steps on a steady timer (``control_period``) over the newest
+``shafts/joint_states`` message of its own twin, across the simulation time between the stamps
+of the joint states it stepped on. Ramps and the PI loop so act in simulation time at any
+real-time factor, stop while the simulator is paused, and are not disturbed by the ``/clock``
+of another twin in the same DDS domain. Only the newest message counts: a step per message (200
+a second) cost more than the rest of the node. The joint states are not taken one executor
+wake-up each either: they wait in an :class:`vibsep_ros.common.intake.Intake` queue that each
+control step drains, deserializing only the newest (50 wake-ups a second instead of 250).
 
 Twin beside a machine (``follow_topic``, what ``twin.sh --follow NS`` sets): the measured shaft
 speed of another machine's joint states replaces ``motor/speed_cmd`` as the command, and with
