@@ -79,3 +79,14 @@ def test_the_force_at_any_speed_is_gravity_plus_speed_squared_times_the_unbalanc
 def test_bad_free_keys_name_the_field(paper_params, recordings, free, words):
     with pytest.raises(ParameterError, match=f"free: .*{words}"):
         calibrate.calibrate([_passage(recordings["heavy-soft"])], paper_params, free)
+
+
+def test_two_recordings_a_braked_stop_and_a_run_up_to_steady_running_fit_together(paper_params, recordings):
+    """The run-up from rest and 10 s of steady running of the same machine, with its braked stop."""
+    stop = recordings["light-stiff"]
+    steady = record_passage(stop.params, duration=12.0, steady_s=12.0, seed=21, rate=500.0)
+    result = calibrate.calibrate([_passage(stop), _passage(steady)], paper_params)
+    determined = [key for key in calibrate.DEFAULT_FREE if key not in result.not_determined]
+    assert {"M", "k_y", "k_z", "b_y", "b_z", "y_d"} <= set(determined)
+    assert_allclose([result.parameters[key] for key in determined], [getattr(stop.params, key) for key in determined],
+                    rtol=TOLERANCE)
