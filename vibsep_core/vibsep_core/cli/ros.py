@@ -31,7 +31,14 @@ def add_parsers(subparsers: argparse._SubParsersAction) -> None:
 
 
 def run(module: str, arguments: list[str]) -> int:
-    """Run ``module.main(arguments)``; a missing ROS package is a usage error (ValueError)."""
+    """Run ``module.main(arguments)``; a missing ROS package is a usage error (ValueError).
+
+    The core's kernels are the ahead-of-time compiled ones when current (as for ``vibsep
+    simulate``): the offline tools then import numba only for a kernel the extension does not hold.
+    """
+    from .. import lazy_numba, native
+
+    lazy_numba.use_native(native.load())
     try:
         entry = importlib.import_module(module)
     except ImportError as error:
