@@ -82,3 +82,26 @@ def test_switch_kept_across_a_change_of_parameters(sync_params):
     live.set_params(sync_params.replace(drive="geared"))
     assert live.motor_enabled == (True, True)
     assert np.all(np.isfinite(live.state))
+
+
+@pytest.mark.parametrize("drive", ["geared", "self_synchronised"])
+def test_virtual_sensors_of_a_coast_down_read_no_motor(paper_params, drive):
+    """The IMUs of a run whose motor was switched off part-way read what those of the same
+    run with a motor of no torque read (the recorded switches, not the setpoint, tell)."""
+    from vibsep_core import sensors
+    from vibsep_core.integrate import continue_run
+
+    params = paper_params.replace(drive=drive)
+    start = spinning_start(params)
+    running = simulate(params, 0.5, initial_state=start)
+    coast = continue_run(running, simulate(params, 0.5, initial_state=running.states[-1], motor_enabled=False))
+    changes = {"T_s": 0.0, "T_s_2": 0.0} if drive == "self_synchronised" else {"T_s": 0.0}
+    no_torque = continue_run(running, simulate(params.replace(**changes), 0.5, initial_state=running.states[-1]))
+    assert coast.motor_on is not None and not coast.motor_on[-1, 0] and coast.motor_on[0, 0]
+    sensor_set = sensors.SensorSet.corners(params, rate=1000.0)
+    read, expected = (sensors.read_trajectory(sensor_set, run, noise=False) for run in (coast, no_torque))
+    after = coast.t > 0.5
+    assert_allclose(read.linear_acceleration[after], expected.linear_acceleration[after], rtol=0, atol=1e-9)
+    before = ~after
+    on = sensors.read_trajectory(sensor_set, running, noise=False)
+    assert_allclose(read.linear_acceleration[before], on.linear_acceleration, rtol=0, atol=0)

@@ -12,7 +12,7 @@ import math
 from pathlib import Path
 
 import numpy as np
-from numpy.typing import ArrayLike
+from numpy.typing import ArrayLike, NDArray
 
 from . import lazy_numba as numba  # numba.njit, with numba imported at the first kernel call
 from .arrays import FloatArray
@@ -256,6 +256,9 @@ class Trajectory:
     params : Params
     torque_2, setpoint_2 : ndarray, shape (n,), or None
         Motor 2's torque (N m) and setpoint (rad/s): self-synchronised drive only.
+    motor_on : ndarray of bool, shape (n, 2), or None
+        Whether motor 1 and motor 2 were switched on at each sample (the geared drive's motor 2
+        stays True); None: always on.
     """
 
     t: FloatArray
@@ -267,6 +270,7 @@ class Trajectory:
     params: Params
     torque_2: FloatArray | None = None
     setpoint_2: FloatArray | None = None
+    motor_on: NDArray[np.bool_] | None = None
 
     @property
     def states(self) -> FloatArray:
@@ -295,6 +299,8 @@ class Trajectory:
                                      "params_yaml": yaml.safe_dump(self.params.as_dict())}
         if self.torque_2 is not None and self.setpoint_2 is not None:
             arrays |= {"torque_2": self.torque_2, "setpoint_2": self.setpoint_2}
+        if self.motor_on is not None:
+            arrays["motor_on"] = self.motor_on
         np.savez_compressed(path, **arrays)  # type: ignore[arg-type]  # numpy types **kwds as its flags
 
     @classmethod
@@ -306,8 +312,10 @@ class Trajectory:
             params = validate_params(yaml.safe_load(str(data["params_yaml"])))
             second = ({"torque_2": data["torque_2"], "setpoint_2": data["setpoint_2"]}
                       if "torque_2" in data.files else {})
+            switches = data["motor_on"] if "motor_on" in data.files else None
             return cls(t=data["t"], q=data["q"], qd=data["qd"], torque=data["torque"],
-                       setpoint=data["setpoint"], variant=str(data["variant"]), params=params, **second)
+                       setpoint=data["setpoint"], variant=str(data["variant"]), params=params, **second,
+                       motor_on=switches)
 
 
 def continue_run(first: Trajectory, second: Trajectory) -> Trajectory:
@@ -320,12 +328,17 @@ def continue_run(first: Trajectory, second: Trajectory) -> Trajectory:
         raise ValueError("runs of different drives cannot be joined")
     def join(a: FloatArray | None, b: FloatArray | None) -> FloatArray | None:
         return None if a is None or b is None else np.concatenate([a, b[1:]])
+
+    def switches(run: Trajectory) -> NDArray[np.bool_]:
+        return np.ones((run.t.size, 2), dtype=bool) if run.motor_on is None else run.motor_on
+    motor_on = (None if first.motor_on is None and second.motor_on is None
+                else np.concatenate([switches(first), switches(second)[1:]]))
     return Trajectory(t=np.concatenate([first.t, second.t[1:] + first.t[-1]]),
                       q=np.concatenate([first.q, second.q[1:]]), qd=np.concatenate([first.qd, second.qd[1:]]),
                       torque=np.concatenate([first.torque, second.torque[1:]]),
                       setpoint=np.concatenate([first.setpoint, second.setpoint[1:]]), variant=second.variant,
                       params=second.params, torque_2=join(first.torque_2, second.torque_2),
-                      setpoint_2=join(first.setpoint_2, second.setpoint_2))
+                      setpoint_2=join(first.setpoint_2, second.setpoint_2), motor_on=motor_on)
 
 
 def setpoint_schedule(setpoint: Setpoint, params: Params, rated: float | None = None) -> tuple[FloatArray, FloatArray]:
@@ -463,7 +476,8 @@ def simulate(params: Params, duration: float, *, variant: str = "exact", method:
         second = {"setpoint_2": setpoints_2,
                   "torque_2": motor_torques(params, records[:, n + 7], setpoints_2, 2, enabled[1])}
     return Trajectory(t=t, q=records[:, :n].copy(), qd=records[:, n:].copy(), torque=torque,
-                      setpoint=setpoints, variant=variant, params=params, **second)
+                      setpoint=setpoints, variant=variant, params=params, **second,
+                      motor_on=np.tile(np.array(enabled, dtype=bool), (t.size, 1)))
 
 
 class DivergenceError(ArithmeticError):

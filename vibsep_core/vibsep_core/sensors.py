@@ -440,13 +440,24 @@ def read_trajectory(sensors: SensorSet, trajectory: Trajectory, *, noise: bool =
     q_ddot = np.empty_like(q)
     states = np.ascontiguousarray(np.hstack([q, q_dot]))
     setpoints = np.ascontiguousarray(trajectory.setpoint[on_tick], dtype=float)
-    if trajectory.self_synchronised:
-        if trajectory.setpoint_2 is None:
-            raise ValueError("trajectory: a self-synchronised run needs motor 2's setpoint_2")
-        _trajectory_accelerations_sync(code, states, model.kernel_parameters(trajectory.params), setpoints,
-                                       np.ascontiguousarray(trajectory.setpoint_2[on_tick], dtype=float), q_ddot)
-    else:
-        _trajectory_accelerations(code, states, model.kernel_parameters(trajectory.params), setpoints, q_ddot)
+    if trajectory.self_synchronised and trajectory.setpoint_2 is None:
+        raise ValueError("trajectory: a self-synchronised run needs motor 2's setpoint_2")
+    # The motors' switches (a coast-down: off) at each sample, one group of samples per setting.
+    switches = (np.ones((t.size, 2), dtype=bool) if trajectory.motor_on is None else trajectory.motor_on)[on_tick]
+    for switch in np.unique(switches, axis=0):
+        rows = np.all(switches == switch, axis=1)
+        p = model.kernel_parameters(trajectory.params, (bool(switch[0]), bool(switch[1])))
+        part = np.empty((int(rows.sum()), q.shape[1]))
+        if trajectory.self_synchronised:
+            assert trajectory.setpoint_2 is not None
+            _trajectory_accelerations_sync(code, np.ascontiguousarray(states[rows]), p,
+                                           np.ascontiguousarray(setpoints[rows]),
+                                           np.ascontiguousarray(trajectory.setpoint_2[on_tick][rows], dtype=float),
+                                           part)
+        else:
+            _trajectory_accelerations(code, np.ascontiguousarray(states[rows]), p,
+                                      np.ascontiguousarray(setpoints[rows]), part)
+        q_ddot[rows] = part
     force, rate = ideal_readings(trajectory.variant, q, q_dot, q_ddot, sensors.positions, trajectory.params.g)
     if noise:
         added = sensors.noise(index[on_tick])
