@@ -68,12 +68,12 @@ def commands(bag: Path | None) -> dict[str, list[str]]:
 def _test_helpers() -> None:
     """Put the test suite's helpers (tests/ros/...) on the path: they make the bags and recordings."""
     for folder in ("tests/ros/cli", "tests/ros", "tests/system"):
-        sys.path.insert(0, str(REPO / folder))
+        if str(REPO / folder) not in sys.path:
+            sys.path.insert(0, str(REPO / folder))
 
 
 def _signals(duration: float):  # type: ignore[no-untyped-def]  # the tests' Signals
     """The default sensors over ``duration`` s of the paper case from rest (the tests' Signals)."""
-    _test_helpers()
     import imu_signals
     import numpy as np
 
@@ -94,6 +94,7 @@ def _signals(duration: float):  # type: ignore[no-untyped-def]  # the tests' Sig
 
 def make_bag(directory: Path) -> Path:
     """A :data:`BAG_S` s bag of the twin's IMU and joint-state topics, as its logger writes them."""
+    _test_helpers()
     from test_monitor_cli import write_project_bag
 
     signals = _signals(BAG_S)
@@ -102,6 +103,7 @@ def make_bag(directory: Path) -> Path:
 
 def time_bag_import(directory: Path) -> tuple[float, float, int]:
     """Wall and CPU time (s) of one ``vibsep bag import`` of an :data:`IMPORT_S` s CSV recording, and its size."""
+    _test_helpers()
     from test_recording_cli import write_recording
 
     recording, channel_map = write_recording(directory, _signals(IMPORT_S), "csv", tach=True)
