@@ -89,6 +89,10 @@ MATERIAL_SIGNIFICANCE = 25.0
 NO_FAULT = "no fault found"
 #: How the finding of a fit the model does not explain begins.
 UNEXPLAINED = "the model does not explain these data"
+#: How the finding of material on the deck begins.
+OVERLOAD = "overload"
+#: How the finding begins when material and the exciters' unbalance explain the data alike.
+AMBIGUOUS = "these data cannot tell material on the deck from the exciters' unbalance"
 
 
 class DiagnosisError(ValueError):
@@ -591,7 +595,7 @@ def _material_findings(mass: float, std: float, nominal: float, frame_mass: floa
     if abs(mass - nominal) <= thresholds.material_tolerance * frame_mass:
         return ()
     where = f"nominal {nominal:.3g} kg" if nominal > 0 else "none nominal"
-    word = "overload" if mass > nominal else "less material than nominal"
+    word = OVERLOAD if mass > nominal else "less material than nominal"
     return (f"{word}: about {mass:.2g} kg on the deck (\u00b1 {std:.2g} kg; {where})",)
 
 
@@ -728,8 +732,8 @@ def diagnose(acceleration: ArrayLike, rate: float, params: Params, *, shaft_angl
                 exciters_alone = alternative if material_found else final
                 material_alone = final if material_found else alternative
                 mass_alone, mass_alone_std = material_alone.parameters[_MATERIAL], material_alone.stds[_MATERIAL]
-                findings += (f"these data cannot tell material on the deck from the exciters' unbalance (correlation"
-                             f" {correlation:.3f} between the material mass and the unbalance factors): exciters at"
+                findings += (f"{AMBIGUOUS} (correlation {correlation:.3f} between the material mass and the"
+                             " unbalance factors): exciters at"
                              f" {_percent(exciters_alone.parameters[4] / nominal_scale[4])} and"
                              f" {_percent(exciters_alone.parameters[5] / nominal_scale[5])} of their unbalance or"
                              f" about {mass_alone:.2g} \u00b1 {mass_alone_std:.2g} kg on the deck explain them alike;"

@@ -56,7 +56,8 @@ def health_level(result: diagnosis.Diagnosis, limits: HealthLimits = HealthLimit
     :data:`WARN` or :data:`ERROR` (``DiagnosticStatus`` levels) and a sentence.
 
     Data the model does not explain are WARN with that finding, whatever the factors say; an
-    overload (material on the deck) is WARN after the springs' levels."""
+    overload (material on the deck), or data that material and weaker exciters explain alike,
+    are WARN after the springs' levels."""
     if not result.explained:
         return WARN, result.findings[0]
     springs = result.spring_stiffness_factors
@@ -69,7 +70,7 @@ def health_level(result: diagnosis.Diagnosis, limits: HealthLimits = HealthLimit
         return ERROR, f'spring {weakest + 1} at {springs[weakest]:.2f} of nominal (< {limits.spring_error:g})'
     if weakest is not None and springs[weakest] < limits.spring_warn:
         return WARN, f'spring {weakest + 1} at {springs[weakest]:.2f} of nominal (< {limits.spring_warn:g})'
-    overload = [text for text in result.findings if text.startswith('overload')]
+    overload = [text for text in result.findings if text.startswith((diagnosis.OVERLOAD, diagnosis.AMBIGUOUS))]
     if overload:
         return WARN, overload[0]
     if result.observable[4:].all() and imbalance > limits.unbalance_warn:
