@@ -62,10 +62,23 @@ class Kernel:
         return dispatcher(*args)
 
     def __getattr__(self, name: str) -> Any:
+        if name.startswith("__"):  # protocols (pickle, copy) and a half-made instance: not the dispatcher's
+            raise AttributeError(name)
         return getattr(resolve(self), name)
 
     def __repr__(self) -> str:
         return f"<lazy numba kernel {self.key}>"
+
+    def __reduce__(self) -> tuple[Callable[[str, str], Any], tuple[str, str]]:
+        """Pickled by name, as numba's dispatchers are: unpickled as what the module holds then."""
+        return _by_name, (self.__module__, self.__qualname__)
+
+
+def _by_name(module: str, qualname: str) -> Any:
+    """The module's attribute ``qualname`` (a kernel or, once numba is imported, its dispatcher)."""
+    import importlib
+
+    return getattr(importlib.import_module(module), qualname)
 
 
 def njit(**options: Any) -> Callable[[F], F]:
