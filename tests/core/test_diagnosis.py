@@ -207,10 +207,21 @@ def test_without_a_phase_reference_at_beta_0_material_and_unbalance_are_not_told
 
 @pytest.fixture(scope="module")
 def self_synchronised_run(paper_params):
-    """40 s of the 8-DOF machine (no gear; integrate.simulate steps FixedStepSimulator) with
-    spring 3 at 0.6: the exciters lock in the first 20 s, the last 20 s are diagnosed."""
+    """40 s of the 8-DOF machine (no gear) with spring 3 at 0.6, stepped 1 ms at a time by the
+    live twin's integrate.FixedStepSimulator: the exciters lock in the first 20 s, the last 20 s
+    are diagnosed."""
     params = paper_params.replace(drive="self_synchronised")
-    run = integrate.simulate(params.replace(spring_stiffness_factors=[1, 1, 0.6, 1]), 40.0)
+    simulator = integrate.FixedStepSimulator(params=params.replace(spring_stiffness_factors=[1, 1, 0.6, 1]))
+    states = [simulator.state.copy()]
+    for _ in range(40000):
+        simulator.advance(1, params.omega)
+        states.append(simulator.state.copy())
+    states = np.array(states)
+    count = len(states)
+    run = integrate.Trajectory(t=np.arange(count) * simulator.dt, q=states[:, :8], qd=states[:, 8:],
+                               torque=np.zeros(count), setpoint=np.full(count, params.omega), variant="exact",
+                               params=simulator.params, torque_2=np.zeros(count),
+                               setpoint_2=np.full(count, params.omega_2))
     samples = sensors.read_trajectory(sensors.SensorSet.corners(params, seed=0), run)
     steady = run.t >= 20.0
     delta = float(np.angle(np.mean(np.exp(1j * (run.q[steady, 6] - run.q[steady, 7])))))

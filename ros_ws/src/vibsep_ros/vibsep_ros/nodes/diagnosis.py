@@ -16,7 +16,8 @@ estimate works on copies taken at the tick). The worker publishes
 ``chi_square``, ``explained``, ``material_mass_kg`` (and its std) and ``phase_difference_rad``)
 and the node's ``/diagnostics`` status: WARN "the model does not explain these data ..." when
 the fit's residual is above the error model's, ERROR when an observable spring factor is below
-``spring_error``, WARN below ``spring_warn``, on an overload (material on the deck) or when the
+``spring_error``, WARN below ``spring_warn``, on an overload (material on the deck, or data
+that material and weaker exciters explain alike) or when the
 unbalance factors differ by more than ``unbalance_warn`` of their mean, otherwise OK; WARN while
 a stream is missing or stale. With ``drive: self_synchronised`` in the nominal machine the
 exciters' phase difference is estimated with the faults.
