@@ -57,6 +57,7 @@ from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 
 from vibsep_core.exit_codes import EXIT_USAGE
+from vibsep_core.params import load_params, read_parameter_file
 from vibsep_core.processes import stop_with_parent
 from vibsep_ros import interface
 from vibsep_ros.interface import profiles
@@ -99,7 +100,9 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
                         help='model variant (default %(default)s)')
     parser.add_argument('--params-file', default=None, metavar='YAML',
                         help='ROS parameter file for the nodes (default: the package\'s '
-                        'config/twin.yaml)')
+                        'config/twin.yaml), or a machine file (vibsep_core.params.load_params\'s, '
+                        'what `vibsep calibrate --out` writes): the package\'s file then, with '
+                        'params_file:=YAML for every node that models the machine')
     parser.add_argument('--out', default=None, metavar='DIR',
                         help='directory for the recordings (default out/twin-<time>)')
     parser.add_argument('--no-log', action='store_true', help='do not start the MCAP logger')
@@ -144,6 +147,14 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
         parser.error(f'--rtf: must be >= 0 (got {args.rtf:g})')
     if not args.namespace.startswith('/'):
         args.namespace = '/' + args.namespace
+    args.machine_file = None
+    if args.params_file is not None:
+        try:
+            args.machine_file = machine_file(args.params_file)
+        except (OSError, ValueError) as error:
+            parser.exit(EXIT_USAGE, f'twin.sh: --params-file: {error}\n')
+        if args.machine_file is not None:
+            args.params_file = None
     if args.follow is not None:
         args.follow = '/' + args.follow.strip('/')
         if args.follow == '/' or args.follow == args.namespace.rstrip('/') or args.fleet != 1:
@@ -152,6 +163,31 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
         # The followed machine (a twin or a measured one) owns the domain's /clock.
         args.no_clock = True
     return args
+
+
+#: The nodes whose ``params_file`` parameter names the machine they model.
+MACHINE_NODES = ('simulator', 'monitor', 'diagnosis', 'visualizer')
+
+
+def machine_file(path: str) -> str | None:
+    """The absolute path of ``path`` if it is a machine file, None if a ROS parameter file.
+
+    A ROS parameter file maps node names to sections holding ``ros__parameters``; a machine
+    file maps the model's keys to values (and an optional ``spec:`` section), as
+    :func:`vibsep_core.params.load_params` reads it, which validates it here.
+
+    Raises
+    ------
+    OSError
+        The file cannot be read.
+    ValueError
+        Not YAML, or a machine file with a bad value (the message names the field and its rule).
+    """
+    document = read_parameter_file(path)
+    if any(isinstance(section, dict) and 'ros__parameters' in section for section in document.values()):
+        return None
+    load_params(path)
+    return str(Path(path).resolve())
 
 
 #: A host (--shared) holds the recorders, so it is one too.
@@ -246,6 +282,8 @@ def _twin_commands(args: argparse.Namespace, executables_dir: Path,
     params_file = _params_file(args)
     common = ['--ros-args', '-r', f'__ns:={namespace}', '--params-file', params_file]
     nodes: list[tuple[str, list[str]]] = []
+    # A machine file: every node that models the machine reads it (its -p beats the file's).
+    machine = [] if args.machine_file is None else ['-p', f'params_file:={args.machine_file}']
     # Recorders (the logger helper's executables), started when installed and not disabled.
     recorders = [
         ('logger', args.no_log, [f'output:={out_dir / "bag"}']),
@@ -272,6 +310,7 @@ def _twin_commands(args: argparse.Namespace, executables_dir: Path,
         nodes.append(('monitor', [str(executables_dir / 'monitor'), *common, *source]))
     if not args.no_sensors and (executables_dir / 'diagnosis').exists():
         nodes.append(('diagnosis', [str(executables_dir / 'diagnosis'), *common]))
+    nodes = [(name, [*argv, *machine] if name in MACHINE_NODES else argv) for name, argv in nodes]
     return _hosted(executables_dir, nodes) if args.shared else nodes
 
 
