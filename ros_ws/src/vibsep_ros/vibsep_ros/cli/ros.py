@@ -1,6 +1,7 @@
 """``vibsep-ros``: command a running twin without ros2cli.
 
     vibsep-ros [--namespace NS] speed RAD_S | pause | resume | reset | step | status
+    vibsep-ros [--namespace NS] motor off|on [1|2]
     vibsep-ros [--namespace NS] get NODE NAME | set NODE NAME VALUE
 
 Exit code 0 on success, 1 when the twin refused or did not answer within ``--timeout``.
@@ -89,12 +90,22 @@ class TwinClient:
             raise CommandError(response.message)
         return response.message
 
-    def pause(self, paused: bool) -> str:
-        """Pause or resume the simulator; its message."""
-        response = self.call(SetBool, interface.PAUSE_SERVICE, SetBool.Request(data=paused))
+    def switch(self, name: str, data: bool) -> str:
+        """Call the ``std_srvs/SetBool`` service ``name``; its message."""
+        response = self.call(SetBool, name, SetBool.Request(data=data))
         if not response.success:
             raise CommandError(response.message)
         return response.message
+
+    def pause(self, paused: bool) -> str:
+        """Pause or resume the simulator; its message."""
+        return self.switch(interface.PAUSE_SERVICE, paused)
+
+    def enable(self, motor: int | None, on: bool) -> str:
+        """Switch the drive (``motor`` None: off is a coast-down) or motor 1 or 2 (a trip) on or
+        off; the drive's message (what it switched, at which simulation time)."""
+        name = interface.ENABLE_SERVICE if motor is None else interface.MOTOR_ENABLE_SERVICES[motor - 1]
+        return self.switch(name, on)
 
     def collect(self, topics: Mapping[str, type], duration: float,
                 started: Callable[[Received], bool] | None = None) -> Received:
@@ -253,6 +264,12 @@ def build_parser() -> argparse.ArgumentParser:
     commands.add_parser('resume', help='resume the simulation')
     commands.add_parser('reset', help='back to rest at static equilibrium, time zero')
     commands.add_parser('step', help='advance one publish period while paused')
+    motor = commands.add_parser('motor', help='switch the drive off (a coast-down) or on, or one '
+                                'motor of the ungeared machine (off: a trip)')
+    motor.add_argument('state', choices=('off', 'on'))
+    motor.add_argument('which', nargs='?', type=int, choices=(1, 2), default=None,
+                       help='motor 1 or 2 alone (motor/enable_1, motor/enable_2; default the '
+                       'whole drive, motor/enable)')
     status = commands.add_parser('status', help='pose amplitude, shaft speed, real-time factor')
     status.add_argument('--window', type=float, default=2.0,
                         help='seconds of messages to look at (default %(default)s)')
@@ -287,6 +304,8 @@ def run_command(client: TwinClient, args: argparse.Namespace) -> str:
         return client.trigger(interface.RESET_SERVICE)
     if args.command == 'step':
         return client.trigger(interface.STEP_SERVICE)
+    if args.command == 'motor':
+        return client.enable(args.which, args.state == 'on')
     if args.command == 'status':
         status = client.status(args.window)
         return json.dumps(status) if args.json else format_status(status)
