@@ -109,7 +109,7 @@ def test_rrd_holds_the_paper_coordinates_of_the_poses(ros, tmp_path):
     while not reports:
         assert time.monotonic() < deadline, 'visualizer published no diagnostics'
         executor.spin_once(timeout_sec=0.02)
-    (status,) = reports[-1].status
+    status = next(s for s in reports[-1].status if s.name == visualizer.get_fully_qualified_name())
     assert status.name == visualizer.get_fully_qualified_name()
     shown = {kv.key: kv.value for kv in status.values}
     assert {key: shown[f'shown/{key}'] for key in (

@@ -58,6 +58,7 @@ from vibsep_core.params import (
 )
 from vibsep_core.sensors import MAX_RATE_HZ, LiveSensors, SensorSet, corner_positions
 from vibsep_ros import interface
+from vibsep_ros.common import shedding
 from vibsep_ros.common.cdr import PatchedMessage
 from vibsep_ros.common.pacing import Pacer
 from vibsep_ros.common.runtime import ParameterSpec, declare_parameters, run
@@ -324,6 +325,8 @@ class SimulatorNode(Node):
     def _start_timers(self) -> None:
         self._steady_clock = Clock(clock_type=ClockType.STEADY_TIME)
         self._pacer = Pacer(self._sim.dt)
+        # Overload: the markers, then the IMU rate shed on the lag (common/shedding.py).
+        self._shedding = shedding.Shedding(shedding.SIMULATOR_SHEDS, shedding.SIMULATOR_SETTINGS)
         self._tick_timer: Timer | None = None
         self._tick_wall_period: float | None = None
         self._diag_timer: Timer | None = None
@@ -472,6 +475,9 @@ class SimulatorNode(Node):
         if self._paused:
             return
         tick = self._pacer.tick(self._sim.step_count)
+        event = self._shedding.update(time.monotonic(), self._pacer.lag_s)
+        if event is not None:
+            self.get_logger().warning(event.text('lag', 's'))
         self._advance_to(tick.target_step)
         if tick.overrun:
             self._anchor()  # the lag is dropped: pace on from here
@@ -584,7 +590,7 @@ class SimulatorNode(Node):
             self._trails.append(points[index])
             while len(self._trails) > max(1, self._trail_samples):
                 self._trails.popleft()
-            if step % self._steps_per_marker == 0:
+            if step % self._steps_per_marker == 0 and not self._shedding.is_shed(shedding.MARKERS):
                 self._publish_markers(stamp_ns)
 
     @staticmethod
@@ -607,7 +613,10 @@ class SimulatorNode(Node):
 
     def _publish_sensors(self, sensors: LiveSensors, sample: int) -> None:
         """Read every IMU at the current state, sample number ``sample``, for the tick's burst
-        (:meth:`_publish_states`)."""
+        (:meth:`_publish_states`); one sample in RATE_DIVISORS[IMU_RATE] while that is shed."""
+        if self._shedding.is_shed(shedding.IMU_RATE) and \
+                sample % shedding.RATE_DIVISORS[shedding.IMU_RATE]:
+            return
         accelerations, rates = sensors.read(self._sim.state, self._sim.setpoint, sample,
                                             setpoint_2=self._sim.setpoint_2)
         sec, nanosec = divmod(self._sim_time_ns(), 1_000_000_000)
@@ -692,8 +701,13 @@ class SimulatorNode(Node):
                            'shaft_2_speed_rad_s': f'{self._shaft_speeds()[1]:.6g}'})
         values.update({interface.published_count_key(name): str(count)
                        for name, count in self._published.items()})
+        announced = {} if not self._shedding.is_shed(shedding.IMU_RATE) or self._sensor_set is None else {
+            shedding.shed_key(interface.sensor_topic(name)): shedding.shed_rate_note(
+                shedding.IMU_RATE, self._sensor_set.rate) for name in self._sensor_set.names}
         self._diag_pub.publish(status_array(
-            [status(self.get_fully_qualified_name(), level, message, values)], self._sim_time_ns()))
+            [status(self.get_fully_qualified_name(), level, message, values),
+             self._shedding.status(self.get_fully_qualified_name() + '/shedding', achieved_rtf,
+                                   announced)], self._sim_time_ns()))
 
     # -- subscriptions and services ----------------------------------------------------------
 

@@ -22,6 +22,7 @@ behind it).
 """
 
 import sys
+import time
 from typing import Any
 
 from diagnostic_msgs.msg import DiagnosticArray  # type: ignore[import-untyped]  # rosidl-generated: no py.typed
@@ -33,7 +34,7 @@ from rclpy.subscription import Subscription
 from vibsep_core.params import ParameterError, load_params
 from vibsep_core.spec import load_spec
 from vibsep_ros import interface
-from vibsep_ros.common import status
+from vibsep_ros.common import shedding, status
 from vibsep_ros.common.intake import Intake, drain
 from vibsep_ros.common.runtime import ParameterSpec, declare_parameters, run
 from vibsep_ros.interface import profiles
@@ -100,6 +101,8 @@ FIXED_AT_START = ('sink', 'output', 'connect_url', 'grpc_port', 'web_port', 'bin
                   'params_file', 'trail_length', 'spectrum_window', 'scene_period',
                   'batch_period', 'derived_period', 'segment_duration', 'retain_bytes',
                   'retain_duration')
+#: The 200 Hz streams of the plots, one message in RATE_DIVISORS[PLOTS] kept while their rate is shed.
+PLOTTED_STREAMS = (interface.FRAME_POSE, interface.JOINT_STATES, interface.SIFTING_POINTS)
 # Relative topic -> (message type, QoS) of what the scene shows.
 SHOWN_TOPICS = {
     **{name: profiles.TOPICS[name] for name in (
@@ -130,6 +133,11 @@ class Visualizer(Node):
             relative: self._intake.subscribe(msg_type, interface.resolve(namespace, relative), qos)
             for relative, (msg_type, qos) in SHOWN_TOPICS.items()}
         self._shown_counts = dict.fromkeys(SHOWN_TOPICS, 0)
+        # Overload: the 3-D view rate, then the plots' rate shed on the backlog (common/shedding.py).
+        self._shedding = shedding.Shedding(shedding.VISUALIZER_SHEDS, shedding.VISUALIZER_SETTINGS,
+                                           signal='backlog')
+        self._plots = shedding.Decimator(shedding.RATE_DIVISORS[shedding.PLOTS])
+        self._scene_period = self._value('scene_period')
         self._drain_timer = self.create_timer(self._value('drain_period'), self._drain)
         self._diagnostics_pub = self.create_publisher(
             DiagnosticArray, interface.DIAGNOSTICS, profiles.DIAGNOSTICS_QOS)
@@ -188,10 +196,16 @@ class Visualizer(Node):
     def _drain(self) -> None:
         """Show what arrived; send a batch that waits for no more (a paused twin) now."""
         shown = self.scene.shown
+        oldest_ns = now_ns = time.time_ns()
+        plots_shed = self._shedding.is_shed(shedding.PLOTS)
         for relative, subscription in self._shown_subscriptions.items():
-            for message, _ in drain(subscription):
+            for message, info in drain(subscription):
+                oldest_ns = min(oldest_ns, info['received_timestamp'])
+                if plots_shed and relative in PLOTTED_STREAMS and not self._plots.keep(relative):
+                    continue
                 log_message(self.scene, relative, message)
                 self._shown_counts[relative] += 1
+        self._on_backlog((now_ns - oldest_ns) * 1e-9)
         if self.scene.shown == shown:
             self.scene.flush()
         if self._segments is not None and self._segments.due():
@@ -199,11 +213,23 @@ class Visualizer(Node):
             self._segments.next_segment()
             self.scene.log_static()
 
+    def _on_backlog(self, backlog_s: float) -> None:
+        """Feed the shedding the age of the oldest message taken; apply a step shed or restored."""
+        event = self._shedding.update(time.monotonic(), max(0.0, backlog_s))
+        if event is None:
+            return
+        self.get_logger().warning(event.text('backlog', 's'))
+        divisor = shedding.RATE_DIVISORS[shedding.THREE_D_VIEW]
+        self.scene.scene_period = self._scene_period * (
+            divisor if self._shedding.is_shed(shedding.THREE_D_VIEW) else 1)
+
     def _publish_diagnostics(self) -> None:
         report = status.status(self.get_fully_qualified_name(), status.OK, self.sink_description, {
             'sim_time_s': f'{self.scene.last_time_ns * 1e-9:.3f}',
             **{f'shown/{topic}': str(count) for topic, count in self._shown_counts.items()}})
-        self._diagnostics_pub.publish(status.status_array([report], self.scene.last_time_ns))
+        self._diagnostics_pub.publish(status.status_array(
+            [report, self._shedding.status(self.get_fully_qualified_name() + '/shedding')],
+            self.scene.last_time_ns))
 
     def _apply_parameters(self, parameters: list[Parameter]) -> None:
         for parameter in parameters:

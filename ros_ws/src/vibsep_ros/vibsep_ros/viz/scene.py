@@ -449,6 +449,18 @@ class SeparatorScene:
         self.set_spectrum_coordinate(spectrum_coordinate)
         self._log_static_geometry()
 
+    @property
+    def scene_period(self) -> float:
+        """s of simulation time between two drawings of the 3D scene; set by the visualizer
+        when it sheds the 3-D view rate (:mod:`vibsep_ros.common.shedding`)."""
+        return self._scene_period_ns * 1e-9
+
+    @scene_period.setter
+    def scene_period(self, seconds: float) -> None:
+        if not seconds >= 0:
+            raise ValueError(f'scene_period: must be >= 0 s (got {seconds!r})')
+        self._scene_period_ns = int(seconds * 1e9)
+
     def set_spectrum_coordinate(self, coordinate: str) -> None:
         """Analyse another coordinate from now on (one of :data:`SPECTRUM_COORDINATES`)."""
         if coordinate not in SPECTRUM_COORDINATES:
