@@ -70,7 +70,7 @@ def simulation_report(traj: Trajectory, wall_time: float, sifting_x: float | Non
 
 
 def _run_with_trip(params: Params, args: argparse.Namespace, dt: float, progress: bool) -> Trajectory:
-    """The run with motor 2 tripped at ``args.trip_motor_2`` s (``T_s_2 = T_k_2 = 0`` from then on)."""
+    """The run with motor 2 tripped at ``args.trip_motor_2`` s (switched off: no torque from then on)."""
     from ..integrate import continue_run, simulate
     from ..params import ParameterError
 
@@ -81,9 +81,8 @@ def _run_with_trip(params: Params, args: argparse.Namespace, dt: float, progress
     if not (math.isfinite(trip) and 0 < trip < args.duration and abs(steps * 1e-3 - trip) < 1e-9):
         raise ParameterError("trip-motor-2", f"must be a whole number of ms in (0, duration) s (got {trip!r})")
     before = simulate(params, trip, variant=args.model, method=args.method, dt=dt, progress=progress)
-    tripped = params.replace(T_s_2=0.0, T_k_2=0.0)
-    after = simulate(tripped, args.duration - trip, variant=args.model, method=args.method, dt=dt,
-                     initial_state=before.states[-1], progress=progress)
+    after = simulate(params, args.duration - trip, variant=args.model, method=args.method, dt=dt,
+                     initial_state=before.states[-1], progress=progress, motor_enabled=(True, False))
     return continue_run(before, after)
 
 
