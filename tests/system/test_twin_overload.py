@@ -1,0 +1,163 @@
+"""A twin overloaded by busy processes on its core: it sheds optional output in the stated order,
+says so on ``/diagnostics``, restores it when the load goes, and its bag loses nothing
+unannounced."""
+
+import itertools
+import shutil
+import subprocess
+import sys
+
+import pytest
+import yaml
+from mcap.reader import make_reader
+from mcap_ros2.decoder import DecoderFactory
+from twin_harness import Probe, Twin
+
+from vibsep_ros import interface
+from vibsep_ros.common import shedding
+from vibsep_ros.common.status import ERROR, OK, WARN
+from vibsep_ros.interface.conversions import ns_from_stamp
+
+pytestmark = pytest.mark.twin  # starts a whole twin (twin.sh)
+
+NAMESPACE = '/overload'
+CORE = 0  # the twin and the busy processes share this core
+# Each as hungry as it gets, in a session of its own: with the kernel's autogroups every session
+# is one scheduling entity, and the twin's nodes run in sessions of their own too, so the twin's
+# share of its core falls to about 6 in 14 (busy processes of one session would count as one).
+BUSY_PROCESSES = 8
+SHED_TIMEOUT_S = 45.0
+RESTORE_TIMEOUT_S = 40.0
+
+
+def busy_process():
+    """A Python process spinning on :data:`CORE` until killed."""
+    return subprocess.Popen(
+        [sys.executable, '-c', f'import os\nos.sched_setaffinity(0, {{{CORE}}})\nwhile True:\n    pass'],
+        stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+        start_new_session=True)
+
+
+def shedding_reports(probe, node):
+    """``(level, message, values)`` of each shedding status of ``node`` received, in order."""
+    name = interface.resolve(NAMESPACE, f'{node}/shedding')
+    return [(status.level, status.message, {kv.key: kv.value for kv in status.values})
+            for array in probe.received[interface.DIAGNOSTICS] for status in array.status
+            if status.name == name]
+
+
+def shed_sequence(reports):
+    """The distinct values of ``shed`` in the order they were reported."""
+    sequence = []
+    for _, _, values in reports:
+        if not sequence or sequence[-1] != values['shed']:
+            sequence.append(values['shed'])
+    return sequence
+
+
+def assert_one_step_at_a_time(sequence, steps):
+    """Each value of ``shed`` is the first k of ``steps``, and the next one k +- 1."""
+    levels = [0 if shed == 'none' else len(shed.split(', ')) for shed in sequence]
+    assert all(shed == ('none' if k == 0 else ', '.join(steps[:k]))
+               for shed, k in zip(sequence, levels, strict=True)), sequence
+    assert all(abs(b - a) == 1 for a, b in itertools.pairwise(levels)), sequence
+    return levels
+
+
+def bag_contents(bag, decoded_topics):
+    """``({topic: [publish ns]}, {topic: [(publish ns, message)]})`` of every split file of
+    ``bag``: every message's publish time, and the messages of ``decoded_topics`` decoded."""
+    times, decoded = {}, {}
+    for path in sorted(bag.glob('*.mcap')):
+        with open(path, 'rb') as stream:
+            for _, channel, message in make_reader(stream).iter_messages(log_time_order=False):
+                times.setdefault(channel.topic, []).append(message.publish_time)
+        with open(path, 'rb') as stream:
+            reader = make_reader(stream, decoder_factories=[DecoderFactory()])
+            for _, channel, message, value in reader.iter_decoded_messages(
+                    topics=decoded_topics, log_time_order=False):
+                decoded.setdefault(channel.topic, []).append((message.publish_time, value))
+    return times, decoded
+
+
+@pytest.mark.skipif(shutil.which('taskset') is None, reason='needs taskset (util-linux)')
+def test_an_overloaded_twin_sheds_in_order_restores_and_loses_nothing_unannounced(
+        domain_id, tmp_path):
+    out = tmp_path / 'run'
+    twin = Twin(tmp_path / 'twin.log', '--namespace', NAMESPACE, '--out', str(out),
+                domain_id=domain_id, logger=True, rerun=True, prefix=('taskset', '-c', str(CORE)))
+    probe = Probe(domain_id, NAMESPACE)
+    busy = []
+    try:
+        probe.wait_for_twin()
+        probe.spin_until(lambda: shedding_reports(probe, 'simulator') and
+                         shedding_reports(probe, 'visualizer'), 60.0, 'the shedding statuses')
+        assert shedding_reports(probe, 'simulator')[-1][:2] == (OK, 'nothing shed')
+
+        busy = [busy_process() for _ in range(BUSY_PROCESSES)]
+        probe.spin_until(lambda: shedding_reports(probe, 'simulator')[-1][2]['shed']
+                         == ', '.join(shedding.SIMULATOR_SHEDS),
+                         SHED_TIMEOUT_S, 'the simulator to shed everything it can')
+        for process in busy:
+            process.kill()
+            process.wait()
+        busy = []
+        probe.spin_until(lambda: shedding_reports(probe, 'simulator')[-1][:2] == (OK, 'all output restored')
+                         and shedding_reports(probe, 'visualizer')[-1][2]['shed'] == 'none',
+                         RESTORE_TIMEOUT_S, 'everything restored')
+    finally:
+        for process in busy:
+            process.kill()
+            process.wait()
+        try:
+            assert twin.stop() == 0, twin.log()
+        finally:
+            twin.kill()
+            probe.close()
+
+    simulator = shedding_reports(probe, 'simulator')
+    # One step at a time in the stated order, all of them, then back the other way.
+    levels = assert_one_step_at_a_time(shed_sequence(simulator), shedding.SIMULATOR_SHEDS)
+    assert levels[0] == 0 and max(levels) == len(shedding.SIMULATOR_SHEDS) and levels[-1] == 0
+    warned = [(level, message) for level, message, values in simulator if values['shed'] != 'none']
+    assert all(level in (WARN, ERROR) for level, _ in warned)
+    first = next(message for level, message in warned if level == WARN)
+    assert first.startswith('shed markers: lag ') and 'above 0.05 s for 2 s' in first, first
+    print('simulator:', *(message for _, message in warned[::3]), sep='\n  ')
+    # The visualizer's own steps, if its backlog made it shed: in their order and back.
+    visualizer = shed_sequence(shedding_reports(probe, 'visualizer'))
+    print('visualizer sheds:', ' -> '.join(visualizer))
+    assert assert_one_step_at_a_time(visualizer, shedding.VISUALIZER_SHEDS)[-1] == 0
+
+    summary = yaml.safe_load((out / 'bag_summary.yaml').read_text())
+    assert summary['status'] == 'ok'
+    imu = interface.resolve(NAMESPACE, interface.sensor_topic('corner_1'))
+    assert summary['topics'][imu]['shed_by_publisher'].startswith('IMU rate 100 Hz of 500 Hz')
+    assert 'shed by the publisher: IMU rate 100 Hz of 500 Hz' in twin.log()
+    times, decoded = bag_contents(out / 'bag', [interface.DIAGNOSTICS, imu])
+    # Recorded at the lower rate while it was shed: 10 ms between IMU samples, 2 ms otherwise.
+    stamps = [ns_from_stamp(message.header.stamp) for _, message in decoded[imu]]
+    spacings = {round((b - a) * 1e-6) for a, b in itertools.pairwise(stamps)}
+    print(f'IMU stamp spacings in the bag, ms: {sorted(spacings)}')
+    assert {2, 10} <= spacings
+
+    # Nothing lost unannounced: between the simulator's first and last recorded reports, every
+    # message it says it published is in the bag or counted lost in the summary.
+    name = interface.resolve(NAMESPACE, interface.SIMULATOR_NODE)
+    reports = [(stamp, {kv.key: int(kv.value) for kv in status.values
+                        if kv.key.startswith('published/')})
+               for stamp, array in decoded[interface.DIAGNOSTICS]
+               for status in array.status if status.name == name]
+    (first_ns, first_counts), (last_ns, last_counts) = reports[1], reports[-1]
+    unannounced = {}
+    for key, count in last_counts.items():
+        topic = interface.resolve(NAMESPACE, key[len('published/'):])
+        if topic not in summary['topics'] or topic == interface.CLOCK:
+            continue  # not recorded (another twin's /clock), or best effort
+        published = count - first_counts[key]
+        recorded = sum(1 for stamp in times.get(topic, []) if first_ns <= stamp < last_ns)
+        lost = summary['topics'][topic]['lost']
+        print(f'{topic}: published {published}, recorded {recorded}, lost {lost}')
+        if published > recorded + lost:
+            unannounced[topic] = published - recorded - lost
+    assert unannounced == {}
