@@ -90,9 +90,12 @@ def test_an_overloaded_twin_sheds_in_order_restores_and_loses_nothing_unannounce
     busy = []
     try:
         probe.wait_for_twin()
-        probe.spin_until(lambda: shedding_reports(probe, 'simulator') and
-                         shedding_reports(probe, 'visualizer'), 60.0, 'the shedding statuses')
-        assert shedding_reports(probe, 'simulator')[-1][:2] == (OK, 'nothing shed')
+        # The nodes starting on one core can make the simulator shed for a moment already: the
+        # load starts once every node runs and nothing is shed.
+        probe.spin_until(lambda: shedding_reports(probe, 'visualizer') and
+                         shedding_reports(probe, 'simulator')[-1][2]['shed'] == 'none',
+                         60.0, 'every node running, nothing shed')
+        assert shedding_reports(probe, 'simulator')[-1][0] == OK
 
         busy = [busy_process() for _ in range(BUSY_PROCESSES)]
         probe.spin_until(lambda: shedding_reports(probe, 'simulator')[-1][2]['shed']
