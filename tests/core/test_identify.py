@@ -130,6 +130,22 @@ def test_a_lost_sample_is_named(recordings):
                                       recording.stamps_ns, recording.shaft_angle)
 
 
+def test_samples_outside_the_shaft_angle_are_left_out(recordings):
+    """A live twin's first joint state comes a few ms after its first IMU sample (and its last
+    before the last): the passage keeps the samples the shaft angle spans, at their own times."""
+    recording = recordings["paper"]
+    inner = slice(3, -2)
+    passage = identify.passage_from_sensors(recording.stamps_ns, recording.acceleration, recording.names,
+                                            recording.stamps_ns[inner], recording.shaft_angle[inner])
+    assert passage.t.size == recording.stamps_ns.size - 5
+    assert_allclose(passage.acceleration, recording.acceleration[inner].reshape(passage.t.size, -1), rtol=0)
+    assert passage.shaft_t[0] == passage.t[0] == 0.0 and passage.shaft_t[-1] == passage.t[-1]
+    identify.shaft_motion(passage)  # covered now
+    with pytest.raises(identify.IdentificationError, match="spans 50 of the"):
+        identify.passage_from_sensors(recording.stamps_ns, recording.acceleration, recording.names,
+                                      recording.stamps_ns[:50], recording.shaft_angle[:50])
+
+
 def test_vibsep_identify_reads_a_csv_recording_with_an_rpm_channel(recordings, tmp_path, capsys):
     """The command on a plant's CSV through a channel map; the answer is the bag path's (the same
     samples and the speed integrated from the rpm channel, whose angle offset does not matter)."""

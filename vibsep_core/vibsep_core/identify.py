@@ -151,6 +151,13 @@ def passage_from_sensors(stamps_ns: ArrayLike, acceleration: ArrayLike, names: S
     keep = np.concatenate([[True], np.diff(shaft_t) > 0])
     if angle.shape != shaft_t.shape or keep.sum() < 4 or not np.all(np.isfinite(angle)):
         raise IdentificationError("shaft_angle: must be at least 4 finite angles in rad, one per shaft stamp")
+    # Only the samples the shaft angle spans have a phase reference (a live twin's first joint
+    # state comes a few ms after its first IMU sample): the others are left out.
+    inside = (stamps >= shaft_t[keep][0]) & (stamps <= shaft_t[keep][-1])
+    if inside.sum() < 100:
+        raise IdentificationError(f"shaft angle: spans {inside.sum()} of the {stamps.size} sensor samples;"
+                                  " at least 100 are needed")
+    stamps, samples = stamps[inside], samples[inside]
     origin = int(stamps[0])
     channels = tuple(f"{name}.{axis}" for name in names for axis in "XYZ")
     return Passage(t=np.asarray((stamps - origin) * 1e-9, dtype=np.float64),
