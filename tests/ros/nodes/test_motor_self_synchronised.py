@@ -127,6 +127,9 @@ def test_each_motor_takes_its_own_command(drive):
     assert_allclose(probe.run(10)[-1], [12.0, 12.0], atol=1e-12)
     _, _, values = probe.fresh_status()
     assert values['speed_command_rad_s'] == '12' and values['speed_command_2_rad_s'] == '12'
+    # Each setpoint topic's own count, which the logger checks its recording against.
+    assert {name: int(values[interface.published_count_key(name)]) for name in interface.MOTOR_SETPOINTS} == {
+        name: len(received) for name, received in probe.setpoints.items()}
 
 
 @pytest.mark.parametrize('topic, value, words', [

@@ -164,7 +164,7 @@ class MotorNode(Node):
         self._followed: float | None = None  # newest shaft speed of the followed machine, rad/s
         self._accepted = 0
         self._rejected = 0
-        self._published = 0
+        self._published = [0 for _ in interface.MOTOR_SETPOINTS]  # per setpoint topic
         self._create_endpoints()
         self._start_timers()
         self.add_on_set_parameters_callback(self._on_set_parameters)
@@ -389,7 +389,7 @@ class MotorNode(Node):
 
     def _publish_setpoint(self, number: int) -> None:
         self._setpoint_pubs[number - 1].publish(Float64(data=self._motors[number - 1].setpoint))
-        self._published += 1
+        self._published[number - 1] += 1
 
     def _publish_command_in_force(self) -> None:
         # Latched, and sent at most once a control step: a flood of commands is not echoed.
@@ -430,8 +430,10 @@ class MotorNode(Node):
             'pi_enabled': str(self.get_parameter('pi_enabled').value),
             'commands_accepted': str(self._accepted),
             'commands_rejected': str(self._rejected),
-            interface.published_count_key(interface.SETPOINT): str(self._published),
         }
+        # One count per topic: the logger compares each topic's count with what it received.
+        values.update({interface.published_count_key(name): str(count)
+                       for name, count in zip(interface.MOTOR_SETPOINTS, self._published, strict=True)})
         level, message = self._switch_report()
         # Stamped with the simulation time of the last control step, once there is one.
         self._diag_pub.publish(status_array(
