@@ -50,7 +50,7 @@ def plot_bode(result: Identification, path: str | Path) -> Path:
         axis.grid(alpha=0.3, which="both")
     top.legend(fontsize=7, ncol=4, loc="lower right")
     found = ", ".join(f"{mode.frequency_hz:.3f} Hz (zeta {mode.damping_ratio:.3f})" for mode in result.modes)
-    figure.suptitle(f"Order tracking of the passage (red: identified modes {found}, +/- 2 sigma;"
-                    " dotted: quasi-steady peaks)", fontsize=10)
+    figure.suptitle(f"Order tracking of the passage\nred: identified modes {found}, +/- 2 sigma;"
+                    " dotted: quasi-steady peaks", fontsize=10)
     figure.tight_layout()
     return _save(figure, path)
