@@ -37,8 +37,10 @@ SETPOINT_2 = 'motor/setpoint_2'
 # as the drive applies them; a switched-off motor gives no torque.
 MOTOR_ENABLED_1 = 'motor/enabled_1'
 MOTOR_ENABLED_2 = 'motor/enabled_2'
-# The speed command the drive accepted last (latched): a restarted drive is given it back.
+# The speed command the drive accepted last for motor 1 (from motor/speed_cmd or _1), and for
+# motor 2 (latched): a restarted drive is given them back.
 SPEED_CMD_IN_FORCE = 'motor/speed_cmd_in_force'
+SPEED_CMD_2_IN_FORCE = 'motor/speed_cmd_2_in_force'
 CLOCK = '/clock'
 DIAGNOSTICS = '/diagnostics'
 # Virtual IMUs: one topic per sensor name (see sensor_topic); the twin's default sensors.
@@ -62,6 +64,9 @@ STEP_SERVICE = 'simulator/step'
 ENABLE_SERVICE = 'motor/enable'
 ENABLE_1_SERVICE = 'motor/enable_1'
 ENABLE_2_SERVICE = 'motor/enable_2'
+# Each switch as last set (std_msgs/Bool, latched): the drive's own (motor/enable), motor 1's own,
+# motor 2's own; unlike motor/enabled_1, _2 not combined, so a restarted drive is given them back.
+ENABLE_IN_FORCE = ('motor/enable_in_force', 'motor/enable_1_in_force', 'motor/enable_2_in_force')
 
 # Frames.
 WORLD_FRAME = 'vibsep/world'

@@ -16,6 +16,7 @@ from vibsep_ros.interface import (
     CLOCK,
     DEFAULT_SENSOR_NAMES,
     DIAGNOSTICS,
+    ENABLE_IN_FORCE,
     FRAME_POSE,
     FRAME_TWIST,
     JOINT_STATES,
@@ -32,6 +33,7 @@ from vibsep_ros.interface import (
     SPEED_CMD,
     SPEED_CMD_1,
     SPEED_CMD_2,
+    SPEED_CMD_2_IN_FORCE,
     SPEED_CMD_IN_FORCE,
 )
 
@@ -81,6 +83,8 @@ TOPICS = {
     SETPOINT_2: (Float64, SETPOINT_QOS),
     MOTOR_ENABLED_1: (Bool, ENABLED_QOS),
     MOTOR_ENABLED_2: (Bool, ENABLED_QOS),
+    SPEED_CMD_2_IN_FORCE: (Float64, SETPOINT_QOS),
+    **{name: (Bool, ENABLED_QOS) for name in ENABLE_IN_FORCE},
     CLOCK: (Clock, CLOCK_QOS),
     DIAGNOSTICS: (DiagnosticArray, DIAGNOSTICS_QOS),
 }

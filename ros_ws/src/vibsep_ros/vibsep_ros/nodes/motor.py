@@ -8,7 +8,10 @@ plant physics inside the simulator. ``motor/speed_cmd`` commands both motors,
 whole drive: off is a coast-down), ``motor/enable_1`` and ``motor/enable_2`` (a tripped motor)
 switch them. A motor switched on again ramps from its shaft's speed. ``/diagnostics`` says
 ERROR while a motor is switched off (which one, since when in simulation time), WARN while the
-whole drive is.
+whole drive is. What a restarted drive is given back is latched too: each motor's command in
+force (``motor/speed_cmd_in_force``, ``motor/speed_cmd_2_in_force``) and each switch as last set
+(``motor/enable_in_force``, ``motor/enable_1_in_force``, ``motor/enable_2_in_force``); the
+``initial_*`` parameters start a drive from them.
 
 The control loop steps on a steady timer (``control_period``) over the newest
 ``shafts/joint_states`` message of its own twin, across the simulation time between the stamps
@@ -57,6 +60,16 @@ PARAMETERS = (
     ParameterSpec('initial_setpoint', 0.0, 'No-load speed the drive applies at start and ramps '
                   'on from, rad/s (at most max_setpoint): a restarted drive takes over a turning '
                   'machine without a dip.', floating=(0.0, 1000.0)),
+    ParameterSpec('initial_speed_2', -1.0, 'Motor 2\'s speed command at start, rad/s (at most '
+                  'max_speed); -1: initial_speed, as motor 1\'s.', floating=(-1.0, 1000.0),
+                  constraints='-1 or in [0, max_speed]'),
+    ParameterSpec('initial_setpoint_2', -1.0, 'Motor 2\'s no-load speed at start, rad/s (at most '
+                  'max_setpoint); -1: initial_setpoint, as motor 1\'s.', floating=(-1.0, 1000.0),
+                  constraints='-1 or in [0, max_setpoint]'),
+    ParameterSpec('initial_enabled', True, 'The whole drive switched on at start (motor/enable).'),
+    ParameterSpec('initial_enabled_1', True, 'Motor 1 switched on at start (motor/enable_1).'),
+    ParameterSpec('initial_enabled_2', True, 'Motor 2 switched on at start (motor/enable_2): a '
+                  'restarted drive keeps a tripped motor off.'),
     ParameterSpec('acceleration', 50.0, 'Ramp limit of the speed reference, rad/s^2.',
                   floating=(0.01, 1e5)),
     ParameterSpec('pi_enabled', False, 'Close a PI loop on each motor\'s measured shaft speed '
@@ -150,12 +163,16 @@ class MotorNode(Node):
     def __init__(self, **kwargs: Any) -> None:
         super().__init__(interface.MOTOR_NODE, **kwargs)
         declare_parameters(self, PARAMETERS)
-        command, setpoint = self._initial_command(), self._initial_setpoint()
-        self._motors = [Motor(command, setpoint, setpoint) for _ in interface.MOTOR_SETPOINTS]
-        self._drive_on = True
+        commands = [self._initial_command(suffix) for suffix in ('', '_2')]
+        setpoints = [self._initial_setpoint(suffix) for suffix in ('', '_2')]
+        self._motors = [Motor(command, setpoint, setpoint,
+                              on=self.get_parameter(f'initial_enabled_{number}').value)
+                        for number, command, setpoint in zip((1, 2), commands, setpoints, strict=True)]
+        self._drive_on: bool = self.get_parameter('initial_enabled').value
         self._drive_off_since_ns: int | None = None  # simulation time it was switched off, ns
-        self._was_powered = [True, True]  # each motor's power as last published
-        self._command_in_force: float | None = None  # the command last published on speed_cmd_in_force
+        self._was_powered = [self._powered(index) for index in range(2)]  # as last published
+        # Each motor's command last published on speed_cmd_in_force, speed_cmd_2_in_force.
+        self._command_in_force: list[float | None] = [None, None]
         # A flood of commands (10 000 a second) would otherwise log 10 000 lines a second.
         self._log_budget = LineBudget()
         self._last_stamp_ns: int | None = None  # stamp of the joint state of the last control step
@@ -171,31 +188,44 @@ class MotorNode(Node):
         self.add_post_set_parameters_callback(self._after_set_parameters)
         for number in (1, 2):
             self._publish_setpoint(number)
-        for publisher in self._enabled_pubs:
-            publisher.publish(Bool(data=True))
+        for publisher, powered in zip(self._enabled_pubs, self._was_powered, strict=True):
+            publisher.publish(Bool(data=powered))
+        self._publish_switches_in_force()
         self._publish_command_in_force()
-        self.get_logger().info(f'drive ready, speed command {command:g} rad/s')
+        self.get_logger().info('drive ready, speed command ' + ' and '.join(
+            sorted({f'{command:g}' for command in commands})) + ' rad/s' + ''.join(
+            f'; {name} switched off' for name, on in (
+                ('drive', self._drive_on), ('motor 1', self._motors[0].on),
+                ('motor 2', self._motors[1].on)) if not on))
 
     @property
     def _setpoint(self) -> float:
         """Motor 1's setpoint (the geared drive's only motor), rad/s."""
         return self._motors[0].setpoint
 
-    def _initial_command(self) -> float:
-        """``initial_speed``, checked as a speed command; ValueError naming it if refused."""
-        initial: float = self.get_parameter('initial_speed').value
+    def _initial_command(self, suffix: str) -> float:
+        """``initial_speed`` (``suffix`` '') or ``initial_speed_2`` ('_2', -1: the former),
+        checked as a speed command; ValueError naming it if refused."""
+        name = 'initial_speed' + suffix
+        initial: float = self.get_parameter(name).value
+        if suffix and initial == -1.0:
+            return self._initial_command('')
         error = speed_command_error(initial, self.get_parameter('max_speed').value)
         if error is not None:
-            raise ValueError('initial_speed: ' + error)
+            raise ValueError(f'{name}: {error}')
         return initial
 
-    def _initial_setpoint(self) -> float:
-        """``initial_setpoint``, at most ``max_setpoint``; ValueError naming it if above."""
-        initial: float = self.get_parameter('initial_setpoint').value
+    def _initial_setpoint(self, suffix: str) -> float:
+        """``initial_setpoint`` (``suffix`` '') or ``initial_setpoint_2`` ('_2', -1: the former),
+        in [0, ``max_setpoint``]; ValueError naming it if not."""
+        name = 'initial_setpoint' + suffix
+        initial: float = self.get_parameter(name).value
+        if suffix and initial == -1.0:
+            return self._initial_setpoint('')
         limit = self.get_parameter('max_setpoint').value
-        if initial > limit:
-            raise ValueError(f'initial_setpoint: must be <= max_setpoint {limit:g} rad/s '
-                             f'(got {initial:g})')
+        if not 0.0 <= initial <= limit:
+            raise ValueError(f'{name}: must be {"-1 or " if suffix else ""}in [0, max_setpoint '
+                             f'{limit:g}] rad/s (got {initial:g})')
         return initial
 
     def _create_endpoints(self) -> None:
@@ -205,7 +235,9 @@ class MotorNode(Node):
 
         self._setpoint_pubs = [publisher(name) for name in interface.MOTOR_SETPOINTS]
         self._enabled_pubs = [publisher(name) for name in interface.MOTOR_ENABLED]
-        self._command_in_force_pub = publisher(interface.SPEED_CMD_IN_FORCE)
+        self._command_in_force_pubs = [publisher(name) for name in (
+            interface.SPEED_CMD_IN_FORCE, interface.SPEED_CMD_2_IN_FORCE)]
+        self._switch_in_force_pubs = [publisher(name) for name in interface.ENABLE_IN_FORCE]
         self._diag_pub = self.create_publisher(
             DiagnosticArray, interface.DIAGNOSTICS, profiles.DIAGNOSTICS_QOS)
         self._command_subs = [
@@ -291,6 +323,8 @@ class MotorNode(Node):
             if changed:
                 self._motors[motor - 1].off_since_ns = None if on else now_ns
         self._apply_switches()
+        if changed:
+            self._publish_switches_in_force()
         at = 'before the first joint state' if now_ns is None else f'at t = {now_ns * 1e-9:.3f} s'
         response.success = True
         response.message = (f'{name} switched {"on" if on else "off"} {at}' if changed
@@ -393,10 +427,17 @@ class MotorNode(Node):
 
     def _publish_command_in_force(self) -> None:
         # Latched, and sent at most once a control step: a flood of commands is not echoed.
-        command = self._motors[0].command
-        if command != self._command_in_force:
-            self._command_in_force = command
-            self._command_in_force_pub.publish(Float64(data=command))
+        for index, (motor, publisher) in enumerate(zip(self._motors, self._command_in_force_pubs,
+                                                       strict=True)):
+            if motor.command != self._command_in_force[index]:
+                self._command_in_force[index] = motor.command
+                publisher.publish(Float64(data=motor.command))
+
+    def _publish_switches_in_force(self) -> None:
+        """Publish the drive's, motor 1's and motor 2's own switches (latched)."""
+        for publisher, on in zip(self._switch_in_force_pubs,
+                                 (self._drive_on, *(motor.on for motor in self._motors)), strict=True):
+            publisher.publish(Bool(data=on))
 
     def _switch_report(self) -> tuple[bytes, str]:
         """Level and message of the switches: ERROR for a motor off, WARN for the drive off."""

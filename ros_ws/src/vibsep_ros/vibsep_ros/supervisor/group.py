@@ -5,9 +5,10 @@ The supervisor itself stays a plain process manager; with ``--respawn`` it also 
 supervisor's process, because only a process that outlives the node can say on
 ``/diagnostics`` that the node is down, when it comes back and how often it was restarted (a
 restarted node could report its own restart count, but not the gap). The same node keeps, from
-the drive's latched topics, the speed command in force and the setpoint applied, which the
-restarted drive is given back (``initial_speed``, ``initial_setpoint``): the command survives
-the drive, and the drive takes over the turning shafts without braking them. It also keeps,
+the drive's latched topics, each motor's speed command in force, its setpoint applied and its
+switch, and the whole drive's switch, which the restarted drive is given back
+(:data:`RESTORED_DRIVE_STATE`): the commands survive the drive, a tripped motor stays off, and
+the drive takes over the turning shafts without braking them. It also keeps,
 from ``/parameter_events``, every parameter a user changed at run time on any node of the twin
 (a raised ``max_speed``, a fault factor of the simulator's model ...): the restarted node is
 started with them, so a restart does not undo them (nor refuse a command in force above a
@@ -33,6 +34,7 @@ from rclpy.node import Node
 from rclpy.parameter import parameter_value_to_python
 from rclpy.qos import qos_profile_parameter_events
 from rclpy.signals import SignalHandlerOptions
+from std_msgs.msg import Float64  # type: ignore[import-untyped]  # rosidl-generated: no py.typed
 
 from vibsep_ros import interface
 from vibsep_ros.common import status
@@ -48,6 +50,16 @@ from vibsep_ros.supervisor.respawn import Backoff, RespawnSettings
 # discovery. The others restart afresh (the simulator keeps the drive's last setpoint; the
 # visualizer's gap is in a view, the monitor's and diagnosis' in figures a window long).
 STANDBY_NODES = ('simulator', 'logger')
+
+#: What a restarted drive is given back: its parameter <- the drive's latched topic in force.
+RESTORED_DRIVE_STATE = (
+    ('initial_speed', interface.SPEED_CMD_IN_FORCE),
+    ('initial_speed_2', interface.SPEED_CMD_2_IN_FORCE),
+    ('initial_setpoint', interface.SETPOINT),
+    ('initial_setpoint_2', interface.SETPOINT_2),
+    *zip(('initial_enabled', 'initial_enabled_1', 'initial_enabled_2'), interface.ENABLE_IN_FORCE,
+         strict=True),
+)
 
 
 class Respawner:
@@ -100,7 +112,7 @@ def _argument_value(value: object) -> str:
         '\n...\n').strip()
 
 
-def restart_arguments(base_name: str, in_force: Mapping[str, float],
+def restart_arguments(base_name: str, in_force: Mapping[str, float | bool],
                       changed: Mapping[str, object] | None = None) -> list[str]:
     """Extra ``--ros-args`` of the restart of a node (its base name, no fleet suffix).
 
@@ -109,7 +121,8 @@ def restart_arguments(base_name: str, in_force: Mapping[str, float],
     base_name : str
         ``logger``, ``motor``, ...
     in_force : dict
-        The drive's last ``speed_cmd_in_force`` and ``setpoint`` (:attr:`TwinWatch.in_force`).
+        The newest value of each topic of :data:`RESTORED_DRIVE_STATE`
+        (:attr:`TwinWatch.in_force`); a topic not there (never heard) is not given back.
     changed : dict, optional
         The node's parameters changed at run time, ``{name: Python value}``
         (:attr:`TwinWatch.changed`); given back first, so the values restored after them win.
@@ -119,15 +132,14 @@ def restart_arguments(base_name: str, in_force: Mapping[str, float],
     if base_name == 'logger':
         return [*extra, '-p', 'append:=true']
     if base_name == interface.MOTOR_NODE:
-        for parameter, topic in (('initial_speed', interface.SPEED_CMD_IN_FORCE),
-                                 ('initial_setpoint', interface.SETPOINT)):
+        for parameter, topic in RESTORED_DRIVE_STATE:
             value = in_force.get(topic)
             if value is not None and math.isfinite(value):
-                extra += ['-p', f'{parameter}:={value!r}']
+                extra += ['-p', f'{parameter}:={_argument_value(value)}']
     return extra
 
 
-def restart_command(base_name: str, command: Sequence[str], in_force: Mapping[str, float],
+def restart_command(base_name: str, command: Sequence[str], in_force: Mapping[str, float | bool],
                     changed: Mapping[str, Mapping[str, object]]) -> tuple[list[str], list[str]]:
     """The command that restarts node ``base_name`` (``host`` for a ``--shared`` host).
 
@@ -166,13 +178,15 @@ class TwinWatch:
         self.namespace = namespace
         self.node = Node(interface.SUPERVISOR_NODE, namespace=namespace, context=context,
                          start_parameter_services=False)
-        self.in_force: dict[str, float] = {}  # topic -> newest value
+        self.in_force: dict[str, float | bool] = {}  # topic -> newest value
         self.changed: dict[str, dict[str, Any]] = {}  # node base name -> {parameter: value} set at run time
         self.diagnostics = self.node.create_publisher(
             DiagnosticArray, interface.DIAGNOSTICS, profiles.DIAGNOSTICS_QOS)
-        for topic in (interface.SPEED_CMD_IN_FORCE, interface.SETPOINT):
-            self.node.create_subscription(profiles.TOPICS[topic][0], topic, self._keeper(topic),
-                                          profiles.LATEST_SETPOINT_QOS)
+        for _, topic in RESTORED_DRIVE_STATE:
+            message_type = profiles.TOPICS[topic][0]
+            self.node.create_subscription(message_type, topic, self._keeper(topic),
+                                          profiles.LATEST_SETPOINT_QOS if message_type is Float64
+                                          else profiles.LATEST_ENABLED_QOS)
         self.node.create_subscription(ParameterEvent, '/parameter_events',
                                       self._on_parameter_event, qos_profile_parameter_events)
 
