@@ -14,6 +14,7 @@ import pytest
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from numpy.testing import assert_allclose
 from rcl_interfaces.msg import Log
+from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile
@@ -222,3 +223,50 @@ def states_after(executor, simulator, joints, count=10):
         return [m for m in joints if conversions.ns_from_stamp(m.header.stamp) > now_ns]
     spin_until(executor, lambda: len(later()) >= count, what='joint states after the switch')
     return later()[:count]
+
+
+def test_motor_2_starts_from_its_own_command_and_setpoint_or_from_motor_1s(ros):
+    context, _, add = ros
+    own = add(motor(context, initial_speed=20.0, initial_speed_2=12.5, initial_setpoint=18.0,
+                    initial_setpoint_2=11.0))
+    assert [(m.command, m.setpoint) for m in own._motors] == [(20.0, 18.0), (12.5, 11.0)]
+    shared = add(motor(context, initial_speed=20.0, initial_setpoint=18.0))  # -1: motor 1's
+    assert [(m.command, m.setpoint) for m in shared._motors] == [(20.0, 18.0), (20.0, 18.0)]
+
+
+@pytest.mark.parametrize('parameters, words', [
+    ({'initial_speed_2': 170.0}, 'initial_speed_2: speed command 170.0 rad/s rejected: must be a '
+                                 'finite number in [0, 160] rad/s'),
+    ({'initial_speed_2': -0.5}, 'initial_speed_2: speed command -0.5 rad/s rejected'),
+    ({'initial_setpoint_2': 250.0}, 'initial_setpoint_2: must be -1 or in [0, max_setpoint 200] '
+                                    'rad/s (got 250)'),
+    ({'initial_setpoint_2': -0.5}, 'initial_setpoint_2: must be -1 or in [0, max_setpoint 200]'),
+])
+def test_bad_initial_value_of_motor_2_is_refused_naming_it(ros, parameters, words):
+    context, _, _ = ros
+    with pytest.raises(ValueError) as refused:
+        motor(context, **parameters)
+    assert words in str(refused.value)
+
+
+def test_out_of_range_or_mistyped_restore_parameter_is_refused_by_ros(ros):
+    context, _, _ = ros
+    for argument, refusal in (('initial_speed_2:=-2.0', InvalidParameterValueException),
+                              ('initial_enabled_2:=0.5', InvalidParameterTypeException)):
+        with pytest.raises(refusal, match=argument.split(':=')[0]):
+            MotorNode(context=context, namespace=NAMESPACE, cli_args=['--ros-args', '-p', argument])
+
+
+def test_a_drive_started_with_a_motor_off_keeps_it_off_with_its_error(ros):
+    context, executor, add = ros
+    node = add(motor(context, initial_speed=20.0, acceleration=100.0, diagnostics_period=0.1,
+                     initial_enabled_2=False))
+    probe = Probe(context, add, node, executor)
+    assert [r[-1].data for r in probe.enabled.values()] == [True, False]
+    level, message, values = probe.fresh_status()
+    assert (level, message) == (DiagnosticStatus.ERROR, 'motor 2 switched off before the first joint state')
+    assert values['motor_2_enabled'] == 'False'
+    assert_allclose(probe.run(5)[-1], [2.0, 0.0], atol=1e-12)  # motor 2 gives nothing, holds 0
+    assert probe.switch(interface.ENABLE_2_SERVICE, True).message.startswith('motor 2 switched on')
+    spin_until(executor, lambda: probe.enabled[interface.MOTOR_ENABLED_2][-1].data, what='motor 2 on')
+    assert probe.fresh_status()[0] == DiagnosticStatus.OK
