@@ -33,9 +33,9 @@ REPO = Path(__file__).resolve().parents[2]
 RECORDED_S = 4  # s of simulation time both recorders see
 STATE_RATE_HZ = 200
 NS = interface.DEFAULT_NAMESPACE
-# Topics the twin publishes by itself (a speed command needs a user), virtual IMUs included.
+# Topics the twin publishes by itself (speed commands need a user), virtual IMUs included.
 PUBLISHED = sorted(interface.resolve(NS, t) for t in {**profiles.TOPICS, **profiles.SENSOR_TOPICS}
-                   if t != interface.SPEED_CMD)
+                   if t not in (interface.SPEED_CMD, *interface.MOTOR_SPEED_CMDS))
 CHROMIUM = '/usr/bin/chromium'
 CHROMIUM_ARGS = ['--no-sandbox', '--disable-gpu', '--disable-quic', '--no-first-run',
                  '--disable-background-networking', '--disable-component-update',
