@@ -1,7 +1,6 @@
 """The exciters in the Rerun scene: the phase difference of independent shafts and the stroke
 direction, read back from the ``.rrd`` and compared with the motion that was sent."""
 
-import subprocess
 
 import numpy as np
 import pytest
@@ -9,6 +8,7 @@ import rerun as rr
 from geometry_msgs.msg import PoseStamped
 from numpy.testing import assert_allclose
 from rerun.chunk import RrdReader
+from rrd_reading import close_and_verify, temporal_rows
 from sensor_msgs.msg import JointState
 
 from vibsep_core.integrate import simulate
@@ -27,11 +27,9 @@ from vibsep_ros.viz.scene import (
     SPEED_2,
     STROKE,
     STROKE_ARROW_SCALE,
-    TIMELINE,
     SeparatorScene,
     stroke_direction,
 )
-from vibsep_ros.viz.sink import _rerun_executable
 
 STEP_NS = 5_000_000  # the twin's 200 Hz state grid
 OMEGA = 104.72  # rad/s: one revolution is 12.0 samples of 5 ms (to 1e-4)
@@ -70,24 +68,11 @@ def _record(path, samples, params=None, **options):
         scene.on_pose(_pose(nanoseconds, xyz, *angles))
         scene.on_joint_states(_joints(nanoseconds, *shafts))
     scene.flush()
-    recording.flush()
-    recording.disconnect()
-    result = subprocess.run([_rerun_executable(), 'rrd', 'verify', str(path)],
-                            capture_output=True, text=True, timeout=120)
-    assert result.returncode == 0, result.stdout + result.stderr
+    close_and_verify(recording, path)
     return scene
 
 
-def _rows(path, entity, *columns):
-    """``{time ns: (values of each column)}`` of an entity's temporal rows."""
-    rows = {}
-    for chunk in RrdReader(path).stream():
-        if chunk.entity_path == '/' + entity and not chunk.is_static:
-            batch = chunk.to_record_batch()
-            values = [batch.column(c).to_pylist() for c in columns]
-            for index, t in enumerate(batch.column(TIMELINE).cast('int64').to_pylist()):
-                rows[t] = tuple(v[index] for v in values)
-    return dict(sorted(rows.items()))
+_rows = temporal_rows
 
 
 def _view_names(path):

@@ -2,7 +2,6 @@
 the nominal and the bands beside the sensors' values, and a text line per figure coloured by
 its worst sensor's level; from the scene's own spec or from the monitor's metrics keys."""
 
-import subprocess
 from pathlib import Path
 
 import numpy as np
@@ -10,6 +9,7 @@ import pytest
 import rerun as rr
 from numpy.testing import assert_allclose
 from rerun.chunk import RrdReader
+from rrd_reading import close_and_verify, temporal_rows
 
 import vibsep_core
 from vibsep_core.figures import MachineFigures, PointFigures
@@ -19,8 +19,7 @@ from vibsep_ros.analysis.figures import WindowFigures, spec_deviations
 from vibsep_ros.interface import DEFAULT_SENSOR_NAMES
 from vibsep_ros.nodes.monitor import metrics_array
 from vibsep_ros.viz.convert import main as rerun_main
-from vibsep_ros.viz.scene import FIGURES, SPEC_TEXT, TIMELINE, SeparatorScene, spec_entity
-from vibsep_ros.viz.sink import _rerun_executable
+from vibsep_ros.viz.scene import FIGURES, SPEC_TEXT, SeparatorScene, spec_entity
 
 SPEC = {'stroke_mm': {'nominal': 5.0, 'warn_pct': 10, 'error_pct': 25},
         'working_angle_deg': {'nominal': 45.0, 'warn_abs': 3}}
@@ -55,23 +54,13 @@ def _record(path, messages, spec=None):
     for message in messages:
         scene.on_metrics(message)
     scene.flush()
-    recording.flush()
-    recording.disconnect()
-    result = subprocess.run([_rerun_executable(), 'rrd', 'verify', str(path)],
-                            capture_output=True, text=True, timeout=120)
-    assert result.returncode == 0, result.stdout + result.stderr
+    close_and_verify(recording, path)
     return scene
 
 
 def _rows(path, entity, *columns):
-    rows = {}
-    for chunk in RrdReader(path).stream():
-        if chunk.entity_path == '/' + entity and not chunk.is_static:
-            batch = chunk.to_record_batch()
-            values = [batch.column(c).to_pylist() for c in columns]
-            for index, t in enumerate(batch.column(TIMELINE).cast('int64').to_pylist()):
-                rows[t] = tuple(v[index][0] for v in values)
-    return dict(sorted(rows.items()))
+    """:func:`temporal_rows` with each column's one value of a row."""
+    return {t: tuple(v[0] for v in values) for t, values in temporal_rows(path, entity, *columns).items()}
 
 
 def _style(path, entity):
