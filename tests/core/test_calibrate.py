@@ -5,6 +5,7 @@ whose frame mass, leaf-spring stiffness and damping differ from the paper's by u
 calibration starts from the paper's machine and must land within 5 % of the changed values or say
 that the data do not determine them. At beta = 0 the unbalance force is horizontal (paper y):
 nothing drives the vertical spring rate k_x and damping b_x, which must be reported undetermined.
+The stated stds are checked against the true errors of machines drawn within 25 % (coverage).
 """
 
 import numpy as np
@@ -90,3 +91,47 @@ def test_two_recordings_a_braked_stop_and_a_run_up_to_steady_running_fit_togethe
     assert {"M", "k_y", "k_z", "b_y", "b_z", "y_d"} <= set(determined)
     assert_allclose([result.parameters[key] for key in determined], [getattr(stop.params, key) for key in determined],
                     rtol=TOLERANCE)
+
+
+#: The coverage test's passages: machines drawn within 25 % of the paper's, braked and coasting,
+#: seeds none of the other tests use.
+COVERAGE_CASES = 6
+#: Parameters a passage at beta = 0 determines.
+DRIVEN = ("M", "k_y", "k_z", "b_y", "b_z", "y_d")
+#: Stated tolerance of the coverage: a Gaussian puts 99.7 % within 3 stds; the stds are an
+#: estimate (the model's error is common to M, k and y_d, and a passage is one draw of it), so at
+#: least 80 % within 3 stds and none beyond 4.5. Measured on 16 other passages: 90 %, 3.6.
+WITHIN_3_STD, MAX_Z = 0.8, 4.5
+
+
+def test_the_stated_stds_cover_the_actual_errors(paper_params):
+    """Independent of the fit: the changed machines' true values against each stated std."""
+    rng = np.random.default_rng(2027)
+    ratios = []
+    for case in range(COVERAGE_CASES):
+        factors = rng.uniform(0.75, 1.25, 6)
+        machine = changed_machine(paper_params, mass=factors[0], k_y=factors[1], k_z=factors[2], k_x=factors[3],
+                                  damping=factors[4], y_d=factors[5])
+        nominal = paper_params
+        if case % 2:
+            machine = machine.replace(bearing_friction_torque=COAST_FRICTION)
+            nominal = paper_params.replace(bearing_friction_torque=COAST_FRICTION)
+            recording = record_passage(machine, duration=35.0, coast=True, seed=300 + case, rate=500.0)
+        else:
+            recording = record_passage(machine, seed=300 + case, rate=500.0)
+        result = calibrate.calibrate([_passage(recording)], nominal)
+        for key in calibrate.DEFAULT_FREE:
+            if key in result.not_determined:
+                continue
+            truth = getattr(machine, key)
+            assert abs(result.parameters[key] / truth - 1) < TOLERANCE, (case, key)
+            ratios.append((result.parameters[key] - truth) / result.std[key])
+        print(case, {key: (f"{100 * (result.parameters[key] / getattr(machine, key) - 1):+.2f} %",
+                           f"{100 * result.std[key] / getattr(machine, key):.2f} %") for key in DRIVEN},
+              result.not_determined)
+    z = np.abs(ratios)
+    print("|error| / std:", np.round(np.sort(z), 2), "rms", float(np.sqrt(np.mean(z ** 2))))
+    assert len(z) >= 0.8 * COVERAGE_CASES * len(DRIVEN)  # most are determined (b_y of a coast-down may not be)
+    assert np.mean(z <= 3.0) >= WITHIN_3_STD
+    assert z.max() <= MAX_Z
+    assert np.sqrt(np.mean(z ** 2)) >= 0.5  # and not so wide that they say nothing

@@ -23,9 +23,12 @@ Fit
 ---
 :func:`scipy.optimize.least_squares` over the factors ``value / nominal`` (bounded to
 :data:`FACTOR_BOUNDS`), residuals weighted by each channel's noise on the low-passed, decimated
-samples the identification fits. The covariance is ``(J^T J)^-1`` scaled by the residual's
-variance, through the singular values of ``J`` (a direction the data do not see has a huge
-variance, not none). A parameter whose relative standard deviation exceeds
+samples the identification fits. The residuals are correlated in time (the linear model's error
+and the low-passed noise), so the covariance is the sandwich ``A S A`` with ``A = (J^T J)^-1``
+(through the singular values of ``J``: a direction the data do not see has a huge variance, not
+none) and ``S`` the Newey-West long-run covariance of the scores ``J_t^T r_t`` over a Bartlett
+window of :data:`CORRELATION_S`; each variance is at least the white-noise one, ``A`` scaled by
+the residual's variance. A parameter whose relative standard deviation exceeds
 :data:`NOT_DETERMINED_STD` is reported in ``not_determined`` and held at its nominal value in
 the calibrated machine. The model's matrices are affine in the factors: they are built once about
 the nominal machine (:func:`linear_pieces` and one change per factor), and once more about the
@@ -58,6 +61,34 @@ FACTOR_BOUNDS = (0.2, 5.0)
 _DIFF_STEP = 1e-4
 #: Factor step of the affine basis (exact for the affine terms).
 _BASIS_STEP = 0.1
+#: Bandwidth of the Newey-West estimate of the residuals' autocorrelation, s: the Bartlett
+#: window's half-width over the fitted samples. Chosen by coverage over 16 passages of machines
+#: changed by up to 25 % (errors beyond 3 stds: 1 s 16 %, 3 s 10 %, 5 s 8 %; the largest error
+#: 4.3, 3.6, 4.2 stds; the white covariance: 57 %, 7.2).
+CORRELATION_S = 3.0
+
+
+def _long_run_scores(jacobian: FloatArray, residual: FloatArray, shapes: Sequence[tuple[int, int]],
+                     rates_hz: Sequence[float]) -> FloatArray:
+    """The Newey-West (Bartlett-window) long-run covariance of the score ``J_t^T r_t`` (p, p).
+
+    Each fitted sample ``t`` contributes the score ``s_t = sum_c J[t, c] r[t, c]``; the scores of
+    one recording are correlated over :data:`CORRELATION_S` (the model's error and the filtered
+    noise), those of different recordings are independent."""
+    count = jacobian.shape[1]
+    meat = np.zeros((count, count))
+    start = 0
+    for (samples, channels), rate in zip(shapes, rates_hz, strict=True):
+        stop = start + samples * channels
+        scores = np.einsum("tcp,tc->tp", jacobian[start:stop].reshape(samples, channels, count),
+                           residual[start:stop].reshape(samples, channels))
+        start = stop
+        lags = min(samples - 1, max(1, round(CORRELATION_S * rate)))
+        meat += scores.T @ scores
+        for lag in range(1, lags + 1):
+            cross = scores[lag:].T @ scores[:-lag]
+            meat += (1.0 - lag / (lags + 1)) * (cross + cross.T)
+    return meat
 
 
 @dataclasses.dataclass(frozen=True)
@@ -113,6 +144,11 @@ class _Recording:
         channels: FloatArray = (self.acceleration_readout @ q_ddot + self.tilt_readout @ q).T
         centred: FloatArray = channels - channels.mean(axis=0)
         return centred
+
+    @property
+    def fit_rate_hz(self) -> float:
+        """Rate of the fitted samples, Hz."""
+        return 1.0 / (float(self.motion.t[1] - self.motion.t[0]) * self.fit.stride)
 
     def measured(self) -> FloatArray:
         data: FloatArray = self.fit.samples - self.fit.samples.mean(axis=0)
@@ -300,10 +336,17 @@ def _calibrate(recordings: list[_Recording], nominal: Params, keys: tuple[str, .
     scale = math.sqrt(sum(float(np.sum((data * weight) ** 2)) for data, weight in zip(measured, weights, strict=True)))
     degrees = max(solution.fun.size - count - sum(r.fit.samples.shape[1] for r in recordings), 1)
     variance = float(np.sum(solution.fun ** 2)) / degrees
-    _, singular, right = np.linalg.svd(solution.jac, full_matrices=False)
+    jacobian = np.asarray(solution.jac, dtype=np.float64)
+    _, singular, right = np.linalg.svd(jacobian, full_matrices=False)
     floor = max(float(singular.max()), 1e-300) * 1e-12
-    covariance = (right.T / np.maximum(singular, floor) ** 2) @ right * variance
-    stds = np.sqrt(np.clip(np.diag(covariance), 0.0, None))
+    bread = (right.T / np.maximum(singular, floor) ** 2) @ right  # (J^T J)^-1
+    white = bread * variance  # as if every sample's residual were independent
+    counts = [recording.fit.samples.shape for recording in recordings]
+    meat = _long_run_scores(jacobian, np.asarray(solution.fun, dtype=np.float64), counts,
+                            [recording.fit_rate_hz for recording in recordings])
+    correlated = bread @ meat @ bread * (solution.fun.size / max(solution.fun.size - count, 1))
+    # Never below the white-noise figure (a direction the data do not see keeps its huge variance).
+    stds = np.sqrt(np.clip(np.maximum(np.diag(white), np.diag(correlated)), 0.0, None))
     loose = stds > NOT_DETERMINED_STD
     held = np.where(loose, 1.0, estimate)
     params = machine(held)
