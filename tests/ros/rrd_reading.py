@@ -27,3 +27,12 @@ def temporal_rows(path, entity, *columns):
             for index, t in enumerate(batch.column(TIMELINE).cast('int64').to_pylist()):
                 rows[t] = tuple(v[index] for v in values)
     return dict(sorted(rows.items()))
+
+
+def view_names(path):
+    """Names of the views of each blueprint in the recording at ``path``, one set per blueprint."""
+    reader = RrdReader(path)
+    return [{name for chunk in reader.stream(store=store)
+             if 'ViewBlueprint:display_name' in chunk.to_record_batch().schema.names
+             for rows in chunk.to_record_batch().column('ViewBlueprint:display_name').to_pylist()
+             for name in rows} for store in reader.blueprints()]

@@ -8,7 +8,7 @@ import rerun as rr
 from geometry_msgs.msg import PoseStamped
 from numpy.testing import assert_allclose
 from rerun.chunk import RrdReader
-from rrd_reading import close_and_verify, temporal_rows
+from rrd_reading import close_and_verify, temporal_rows, view_names
 from sensor_msgs.msg import JointState
 
 from vibsep_core.integrate import simulate
@@ -75,15 +75,6 @@ def _record(path, samples, params=None, **options):
 _rows = temporal_rows
 
 
-def _view_names(path):
-    """Names of the views of each blueprint in the recording, one set per blueprint."""
-    reader = RrdReader(path)
-    return [{name for chunk in reader.stream(store=store)
-             if 'ViewBlueprint:display_name' in chunk.to_record_batch().schema.names
-             for rows in chunk.to_record_batch().column('ViewBlueprint:display_name').to_pylist()
-             for name in rows} for store in reader.blueprints()]
-
-
 def _mass_motion(times, delta, beta=0.0):
     """Frame displacement (n, 3), m, of a frame above its resonances (moving against the force)
     driven by two counter-rotating unbalances at ``phi_1 = W t`` and ``phi_2 = W t - delta``:
@@ -120,7 +111,7 @@ def test_independent_shafts_log_their_phase_difference_wrapped_in_degrees(tmp_pa
     assert_allclose([v[0][0] for v in list(second.values())[1:]], 101.0, rtol=0, atol=1e-12)
     # The layout of the geared machine at the start, then the one with the phase difference
     # (the reader lists the blueprint stores in no fixed order).
-    first, then = sorted(_view_names(path), key=len)
+    first, then = sorted(view_names(path), key=len)
     assert len(first) == 12 and not any('phase' in name for name in first)
     assert then - first == {'phase difference phi_1 - phi_2 (deg)',
                             'shaft 1, shaft 2 speed, setpoint (rad/s)'}
@@ -136,7 +127,7 @@ def test_a_geared_machine_has_no_phase_panel(tmp_path):
     assert not scene.independent_shafts
     entities = {chunk.entity_path for chunk in RrdReader(path).stream()}
     assert not {'/' + PHASE_DIFFERENCE, '/' + SPEED_2} & entities
-    (names,) = _view_names(path)
+    (names,) = view_names(path)
     assert len(names) == 12 and 'shaft speed, setpoint (rad/s)' in names
     assert not any('phase' in name for name in names)
 

@@ -9,7 +9,7 @@ import pytest
 import rerun as rr
 from numpy.testing import assert_allclose
 from rerun.chunk import RrdReader
-from rrd_reading import close_and_verify, temporal_rows
+from rrd_reading import close_and_verify, temporal_rows, view_names
 
 import vibsep_core
 from vibsep_core.figures import MachineFigures, PointFigures
@@ -74,14 +74,6 @@ def _style(path, entity):
     return None
 
 
-def _view_names(path):
-    reader = RrdReader(path)
-    return [{name for chunk in reader.stream(store=store)
-             if 'ViewBlueprint:display_name' in chunk.to_record_batch().schema.names
-             for rows in chunk.to_record_batch().column('ViewBlueprint:display_name').to_pylist()
-             for name in rows} for store in reader.blueprints()]
-
-
 GREEN, AMBER, RED = [40, 170, 60], [240, 170, 0], [210, 30, 30]
 
 
@@ -114,7 +106,7 @@ def test_the_spec_of_the_scene_draws_nominal_and_bands_and_levels_each_figure(tm
     assert [level for level, _ in angle.values()] == ['WARN', 'WARN']
     assert {(c >> 24, (c >> 16) & 0xFF, (c >> 8) & 0xFF) for _, c in angle.values()} == {
         tuple(AMBER)}
-    (names,) = _view_names(path)
+    (names,) = view_names(path)
     assert 'figures against the specification' in names
 
 
@@ -134,7 +126,7 @@ def test_without_a_spec_of_its_own_the_scene_shows_the_monitors(tmp_path):
         'stroke (mm) against nominal 5 mm: corner_1 6 (+20.0 %) WARN, corner_2 6.1 (+22.0 %) '
         'WARN, corner_3 6.2 (+24.0 %) WARN, corner_4 6.3 (+26.0 %) ERROR')
     # The layout without the text log at the start, then with it.
-    first, then = sorted(_view_names(path), key=len)
+    first, then = sorted(view_names(path), key=len)
     assert then - first == {'figures against the specification'}
 
 
@@ -144,7 +136,7 @@ def test_no_spec_no_spec_views(tmp_path):
     assert not scene.spec_shown
     entities = {chunk.entity_path for chunk in RrdReader(path).stream()}
     assert not any('/spec' in entity for entity in entities)
-    (names,) = _view_names(path)
+    (names,) = view_names(path)
     assert 'figures against the specification' not in names
 
 
