@@ -180,3 +180,39 @@ def simulate_mujoco(params: Params, duration: float, initial_state, *, timestep:
         q[sample, 3:6] = euler_xyz(data.xmat[frame_id].reshape(3, 3))
         q[sample, 6] = data.qpos[7]
     return np.arange(n_samples + 1) * sample_dt, q
+
+
+def assert_agrees_with_mujoco(ours: np.ndarray, theirs: np.ndarray, window: np.ndarray,
+                              about=None) -> None:
+    """Assert that MuJoCo's ``theirs`` follows the derived model's ``ours`` over ``window``.
+
+    Each frame coordinate that moves by more than 1 % of the largest of its kind (x, y, z in m;
+    psi, theta, phi in rad) agrees within 1 % of its own peak, at least three are checked, and
+    the shaft angle ``phi_d`` agrees within 1e-3 rad.
+
+    Parameters
+    ----------
+    ours, theirs : ndarray, shape (n, 7)
+        ``q`` of the derived model and of :func:`simulate_mujoco`, on the same samples.
+    window : ndarray of bool, shape (n,)
+        The samples compared.
+    about : array_like, optional
+        A position or state (such as the static equilibrium) whose first six entries, the
+        frame's, the peaks are measured from; by default the origin.
+    """
+    from vibsep_core.model import COORDINATES
+
+    motion = ours[window, :6] if about is None else ours[window, :6] - np.asarray(about)[:6]
+    peaks = np.max(np.abs(motion), axis=0)
+    checked = 0
+    for group in (slice(0, 3), slice(3, 6)):
+        for index in np.arange(6)[group]:
+            # Coordinates below 1 % of the largest of their kind are at the level where the long
+            # tendons' second-order length change (about 1e-8 m in the paper case) dominates.
+            if peaks[index] > 0.01 * np.max(peaks[group]):
+                error = np.max(np.abs(theirs[window, index] - ours[window, index]))
+                assert error < 0.01 * peaks[index], (COORDINATES[index], error, peaks[index])
+                checked += 1
+    assert checked >= 3
+    # The shaft angle (the phase of the excitation) agrees too.
+    assert np.max(np.abs(theirs[window, 6] - ours[window, 6])) < 1e-3

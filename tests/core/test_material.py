@@ -55,17 +55,8 @@ def test_offset_material_agrees_with_mujoco(paper_params, beta):
     duration, compared = 6.0, 2.0
     ours = simulate(params, duration, variant="exact", method="adaptive", initial_state=start)
     t, theirs = mujoco_reference.simulate_mujoco(params, duration, start)
-    window = t >= duration - compared
-    peaks = np.max(np.abs(ours.q[window, :6] - start[:6]), axis=0)
-    checked = 0
-    for group in (slice(0, 3), slice(3, 6)):
-        for index in np.arange(6)[group]:
-            if peaks[index] > 0.01 * np.max(peaks[group]):
-                error = np.max(np.abs(theirs[window, index] - ours.q[window, index]))
-                assert error < 0.01 * peaks[index], (model.COORDINATES[index], error, peaks[index])
-                checked += 1
-    assert checked >= 3
-    assert np.max(np.abs(theirs[window, 6] - ours.q[window, 6])) < 1e-3
+    # Peaks from the equilibrium, which the material's weight moves off the origin.
+    mujoco_reference.assert_agrees_with_mujoco(ours.q, theirs, t >= duration - compared, about=start)
 
 
 def material_point_speed_squared(variant, run):

@@ -38,17 +38,4 @@ def test_mujoco_agrees_with_exact_over_two_seconds_of_steady_running(paper_param
     duration, compared = 6.0, 2.0
     ours = simulate(params, duration, variant="exact", method="adaptive", initial_state=start)
     t, theirs = mujoco_reference.simulate_mujoco(params, duration, start)
-    window = t >= duration - compared
-    peaks = np.max(np.abs(ours.q[window, :6]), axis=0)
-    checked = 0
-    for group in (slice(0, 3), slice(3, 6)):
-        for index in np.arange(6)[group]:
-            # Coordinates below 1 % of the largest of their kind are at the level where the long
-            # tendons' second-order length change (about 1e-8 m here) dominates.
-            if peaks[index] > 0.01 * np.max(peaks[group]):
-                error = np.max(np.abs(theirs[window, index] - ours.q[window, index]))
-                assert error < 0.01 * peaks[index], (model.COORDINATES[index], error, peaks[index])
-                checked += 1
-    assert checked >= 3
-    # The shaft angle (the phase of the excitation) agrees too.
-    assert np.max(np.abs(theirs[window, 6] - ours.q[window, 6])) < 1e-3
+    mujoco_reference.assert_agrees_with_mujoco(ours.q, theirs, t >= duration - compared)
