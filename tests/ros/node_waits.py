@@ -1,4 +1,5 @@
-"""Bounded waits of the node tests: spin a private executor until a condition holds."""
+"""Bounded waits of the node tests: spin a private executor until a condition holds, or until
+a service answers."""
 
 import time
 
@@ -9,3 +10,13 @@ def spin_until(executor, predicate, timeout, what='condition'):
     while not predicate():
         assert time.monotonic() < deadline, f'timed out after {timeout} s waiting for {what}'
         executor.spin_once(timeout_sec=0.01)
+
+
+def call_service(node, executor, service_type, name, request, timeout):
+    """Call service ``name`` from ``node`` and return its answer: the service must appear within
+    10 s, the answer within ``timeout`` s of spinning ``executor``."""
+    client = node.create_client(service_type, name)
+    assert client.wait_for_service(timeout_sec=10.0), f'no service {name}'
+    future = client.call_async(request)
+    spin_until(executor, future.done, timeout, what=f'answer of {name}')
+    return future.result()

@@ -33,7 +33,8 @@ RUN_S = 0.6  # simulated s compared
 DEPTH = 5000  # every message of a run fits the probe's queues
 NOISE_FREE = {'accel_noise_density': 0.0, 'accel_bias': 0.0, 'gyro_noise_density': 0.0}
 
-spin_until = functools.partial(node_waits.spin_until, timeout=30.0)
+TIMEOUT_S = 30.0  # s: the bound of a wait for a message or an answer, unless told
+spin_until = functools.partial(node_waits.spin_until, timeout=TIMEOUT_S)
 
 
 def simulator(context, **parameters):
@@ -58,11 +59,7 @@ class Probe:
                         for name in interface.MOTOR_ENABLED]
 
     def call(self, executor, service_type, name, request):
-        client = self.node.create_client(service_type, name)
-        assert client.wait_for_service(timeout_sec=10.0), f'no service {name}'
-        future = client.call_async(request)
-        spin_until(executor, future.done, what=f'answer of {name}')
-        return future.result()
+        return node_waits.call_service(self.node, executor, service_type, name, request, TIMEOUT_S)
 
     def simulator_status(self):
         for array in reversed(self.diagnostics):

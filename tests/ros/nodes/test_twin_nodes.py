@@ -32,7 +32,8 @@ STEP_NS = 5_000_000  # one state period at the default 200 Hz
 CATCH_UP_QUEUE_DEPTH = 1000
 
 
-spin_until = functools.partial(node_waits.spin_until, timeout=15.0)
+TIMEOUT_S = 15.0  # s: the bound of a wait for a message or an answer, unless told
+spin_until = functools.partial(node_waits.spin_until, timeout=TIMEOUT_S)
 
 
 class Probe:
@@ -55,11 +56,7 @@ class Probe:
         self.node.create_subscription(Log, '/rosout', self.logs.append, QoSProfile(depth=100))
 
     def call(self, executor, service_type, name, request):
-        client = self.node.create_client(service_type, name)
-        assert client.wait_for_service(timeout_sec=10.0), f'no service {name}'
-        future = client.call_async(request)
-        spin_until(executor, future.done, what=f'answer of {name}')
-        return future.result()
+        return node_waits.call_service(self.node, executor, service_type, name, request, TIMEOUT_S)
 
     def stamps_ns(self, name=interface.FRAME_POSE):
         stamps = [m.clock if name == interface.CLOCK else m.header.stamp
