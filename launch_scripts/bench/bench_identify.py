@@ -59,7 +59,8 @@ def main():
     print(f"  calibrate: {calibrate_s:.2f} s ({calibrate_s / peer:.2f} x peer)")
     for key, value in fitted.parameters.items():
         true = getattr(machine, key)
-        state = "not determined" if key in fitted.not_determined else f"{100 * (value / true - 1):+.2f} %"
+        state = ("not determined" + (", effective" if key in fitted.effective else "")
+                 if key in fitted.not_determined else f"{100 * (value / true - 1):+.2f} %")
         print(f"    {key:>4} {value:.6g} +/- {fitted.std[key]:.3g} (true {true:.6g}: {state})")
 
 

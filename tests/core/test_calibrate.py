@@ -56,7 +56,7 @@ def test_changed_parameters_are_recovered_within_5_percent_or_not_determined(pap
     assert {"M", "k_y", "k_z", "b_y", "b_z", "y_d"} <= set(determined)
     assert_allclose([result.parameters[key] for key in determined], [getattr(truth, key) for key in determined],
                     rtol=TOLERANCE)
-    for key in result.not_determined:  # held at the nominal value
+    for key in set(result.not_determined) - set(result.effective):  # held at the nominal value
         assert result.parameters[key] == getattr(paper_params, key)
         assert result.std[key] > calibrate.NOT_DETERMINED_STD * getattr(paper_params, key)
     # The calibrated machine's driven modes are the changed machine's (independent: its eigenvalues).
@@ -64,7 +64,9 @@ def test_changed_parameters_are_recovered_within_5_percent_or_not_determined(pap
     for index in (0, 2):
         assert_allclose(calibrated["natural_frequencies_hz"][index], expected["natural_frequencies_hz"][index],
                         rtol=0.01)
-    assert set(result.as_dict()) == {"parameters", "std", "not_determined", "residual"}
+    assert set(result.as_dict()) == {"parameters", "std", "not_determined", "why_not_determined", "effective",
+                                     "residual"}
+    assert set(result.why_not_determined) == set(result.not_determined)
 
 
 @pytest.mark.parametrize("speed", [20.0, 47.0, 150.0])
@@ -135,3 +137,40 @@ def test_the_stated_stds_cover_the_actual_errors(paper_params):
     assert np.mean(z <= 3.0) >= WITHIN_3_STD
     assert z.max() <= MAX_Z
     assert np.sqrt(np.mean(z ** 2)) >= 0.5  # and not so wide that they say nothing
+
+
+#: Largest difference of the calibrated machine's steady response at the running speed from the
+#: true machine's, as a fraction of its largest coordinate. Measured 0.0020 with the kept b_x and
+#: with the true one; b_x held at nominal instead gives 0.0044.
+RESPONSE_TOLERANCE = 0.003
+
+
+def test_a_damper_whose_modes_were_never_passed_is_not_determined(paper_params):
+    """17 s of steady running, then a coast-down, at beta = 45 deg (the force drives the vertical
+    modes): the running speed (16.6 Hz) stays below every mode the vertical damping b_x damps,
+    which the long steady part would otherwise pull 5-6 % off with a stated std of 1.4 %."""
+    nominal = paper_params.replace(beta=np.pi / 4, bearing_friction_torque=COAST_FRICTION)
+    machine = changed_machine(nominal, mass=1.2, k_y=0.8, k_z=1.2, k_x=1.2, damping=0.75)
+    recording = record_passage(machine, duration=35.0, steady_s=17.0, coast=True, seed=41, rate=500.0)
+    result = calibrate.calibrate([_passage(recording)], nominal)
+    assert "b_x" in result.not_determined and set(result.not_determined) <= {"b_x", "k_x"}
+    assert "none of which the recordings passed" in result.why_not_determined["b_x"]
+    assert result.effective == ("b_x",)
+    assert_allclose([result.parameters[key] for key in DRIVEN], [getattr(machine, key) for key in DRIVEN],
+                    rtol=TOLERANCE)
+    # Kept as fitted, the effective b_x gives the machine's steady response at the running speed
+    # (independent: the linear frequency response of the true machine).
+    ours, theirs = (analysis.linearize(params, speed=machine.omega).response() for params in (result.params, machine))
+    assert_allclose(ours, theirs, rtol=0, atol=RESPONSE_TOLERANCE * np.abs(theirs).max())
+
+
+@pytest.mark.parametrize("top_hz, unpassed", [(16.5, {"b_x"}), (80.0, set()), (5.0, {"b_x", "b_z"})])
+def test_dampers_count_as_passed_once_a_band_reaches_a_mode_they_damp(paper_params, top_hz, unpassed):
+    """Independent of the shares: b_y and b_z damp the frame's lowest modes (3.2-7.6 Hz), b_x only the
+    vertical ones above 30 Hz; stiffnesses and masses are never dampers."""
+    found = calibrate.unpassed_dampers(paper_params, calibrate.DEFAULT_FREE, [(0.5, top_hz)])
+    assert set(found) == unpassed
+    modes = analysis.modes(paper_params)["natural_frequencies_hz"]
+    for key in found:
+        assert f"{top_hz:.1f} Hz" in found[key]
+        assert any(f"{frequency:.3g}" in found[key] for frequency in modes if frequency > top_hz)

@@ -30,7 +30,12 @@ none) and ``S`` the Newey-West long-run covariance of the scores ``J_t^T r_t`` o
 window of :data:`CORRELATION_S`; each variance is at least the white-noise one, ``A`` scaled by
 the residual's variance. A parameter whose relative standard deviation exceeds
 :data:`NOT_DETERMINED_STD` is reported in ``not_determined`` and held at its nominal value in
-the calibrated machine. The model's matrices are affine in the factors: they are built once about
+the calibrated machine. So is a damping parameter none of whose modes the recordings passed
+(:func:`unpassed_dampers`): far from its resonances a mode's damping shows only as a degree or
+two of phase, which a model's error of a tenth of a percent moves by more than the tolerance (a
+steady run of 17 s at beta = 45 deg put ``b_x``, which damps only the modes at 32-63 Hz, 5.4 %
+off with a stated 1.4 %); it keeps its fitted value in the calibrated machine, as the damping
+that explains the response at the speeds run. The model's matrices are affine in the factors: they are built once about
 the nominal machine (:func:`linear_pieces` and one change per factor), and once more about the
 first fit's estimate.
 """
@@ -57,6 +62,11 @@ DEFAULT_FREE = ("M", "k_x", "k_y", "k_z", "b_x", "b_y", "b_z", "y_d")
 NOT_DETERMINED_STD = 0.02
 #: Bounds of each factor ``value / nominal``.
 FACTOR_BOUNDS = (0.2, 5.0)
+#: Share of a mode's damping ratio a damping parameter must carry (``d ln zeta / d ln b``) for the
+#: mode to count as one it damps.
+DAMPING_SHARE = 0.2
+#: Relative change of a damping parameter for its shares.
+_SHARE_STEP = 0.01
 #: Relative step of the finite-difference Jacobian.
 _DIFF_STEP = 1e-4
 #: Factor step of the affine basis (exact for the affine terms).
@@ -100,11 +110,16 @@ class Calibration:
     params : Params
         The calibrated machine: the determined parameters at their fitted values, the rest nominal.
     parameters, std : dict of str to float
-        Each free parameter's fitted value (nominal if not determined) and standard deviation, SI.
+        Each free parameter's value in ``params`` and its standard deviation, SI.
     not_determined : tuple of str
-        The free parameters the data could not determine (held at nominal).
+        The free parameters the data could not determine: held at nominal, or, for a damping
+        parameter of modes no recording passed, kept as an effective value (``why_not_determined``).
     residual : float
         ``||a_meas - a_model|| / ||a_meas||`` over the channels' varying part (dimensionless).
+    why_not_determined : dict of str to str
+        For each key of ``not_determined``, why.
+    effective : tuple of str
+        The keys of ``not_determined`` kept at their fitted value (the rest are held at nominal).
     """
 
     params: Params
@@ -112,10 +127,13 @@ class Calibration:
     std: dict[str, float]
     not_determined: tuple[str, ...]
     residual: float
+    why_not_determined: dict[str, str] = dataclasses.field(default_factory=dict)
+    effective: tuple[str, ...] = ()
 
     def as_dict(self) -> dict[str, object]:
         """The JSON form of ``vibsep calibrate --json``."""
         return {"parameters": self.parameters, "std": self.std, "not_determined": list(self.not_determined),
+                "why_not_determined": self.why_not_determined, "effective": list(self.effective),
                 "residual": self.residual}
 
 
@@ -242,6 +260,51 @@ def _readouts(params: Params, positions: FloatArray, variant: str) -> tuple[Floa
     return at_rest - at_one, at_rest
 
 
+def passed_band_hz(speeds: Sequence[FloatArray]) -> list[tuple[float, float]]:
+    """Each recording's lowest and highest shaft frequency, Hz, from its speeds (rad/s)."""
+    return [(float(np.min(np.abs(speed))) / (2 * math.pi), float(np.max(np.abs(speed))) / (2 * math.pi))
+            for speed in speeds]
+
+
+def unpassed_dampers(params: Params, keys: Sequence[str], bands: Sequence[tuple[float, float]],
+                     variant: str = "exact") -> dict[str, str]:
+    """The damping parameters of ``keys`` none of whose modes a recording passed, and why.
+
+    A key is a damping parameter if it changes the frame's damping matrix and nothing else of
+    :func:`linear_pieces`; the modes it damps are those whose damping ratio it carries at least
+    :data:`DAMPING_SHARE` of (``d ln zeta / d ln value`` of :func:`vibsep_core.analysis.modes`).
+    A mode is passed if its natural frequency ``f`` lies in a band ``(low, high)`` Hz of shaft
+    frequencies widened by its half-power half-width ``zeta f``.
+
+    Returns
+    -------
+    dict of str to str
+        Key -> the reason, naming the modes it damps and the bands passed.
+    """
+    base = linear_pieces(params, variant)
+    reference = analysis.modes(params, variant)
+    frequencies = np.asarray(reference["natural_frequencies_hz"])
+    ratios = np.asarray(reference["damping_ratios"])
+    shown_bands = ", ".join(f"{low:.1f}-{high:.1f} Hz" for low, high in bands)
+    unpassed = {}
+    for key in keys:
+        moved = params.replace(**{key: getattr(params, key) * (1.0 + _SHARE_STEP)})
+        change = linear_pieces(moved, variant) + base.scaled(-1.0)
+        if not np.any(change.damping) or any(np.any(piece) for piece in (
+                change.mass, change.stiffness, change.unbalance, change.gravity)):
+            continue
+        shares = (np.asarray(analysis.modes(moved, variant)["damping_ratios"]) / ratios - 1.0) / _SHARE_STEP
+        damped = shares >= DAMPING_SHARE
+        half_widths = ratios * frequencies
+        passed = [any(low - width <= frequency <= high + width for low, high in bands)
+                  for frequency, width in zip(frequencies, half_widths, strict=True)]
+        if not np.any(damped & np.asarray(passed)):
+            modes = ", ".join(f"{frequency:.3g}" for frequency in frequencies[damped]) or "none"
+            unpassed[key] = (f"damps the modes at {modes} Hz, none of which the recordings passed "
+                             f"(shaft {shown_bands})")
+    return unpassed
+
+
 def _check_free(nominal: Params, free: Sequence[str]) -> tuple[str, ...]:
     keys = tuple(free)
     if not keys:
@@ -347,11 +410,20 @@ def _calibrate(recordings: list[_Recording], nominal: Params, keys: tuple[str, .
     correlated = bread @ meat @ bread * (solution.fun.size / max(solution.fun.size - count, 1))
     # Never below the white-noise figure (a direction the data do not see keeps its huge variance).
     stds = np.sqrt(np.clip(np.maximum(np.diag(white), np.diag(correlated)), 0.0, None))
-    loose = stds > NOT_DETERMINED_STD
-    held = np.where(loose, 1.0, estimate)
+    why = {key: f"relative std {std:.3g} > {NOT_DETERMINED_STD}: held at nominal"
+           for key, std in zip(keys, stds, strict=True) if std > NOT_DETERMINED_STD}
+    held = np.array([1.0 if key in why else value for key, value in zip(keys, estimate, strict=True)])
+    bands = passed_band_hz([recording.motion.speed[::recording.fit.stride] for recording in recordings])
+    # Kept as fitted: the value that explains the response at the speeds run, which the diagnosis
+    # at those speeds needs (the nominal one left a weak exciter's steady run unexplained).
+    effective = {key: f"{reason}: kept as an effective value for the speeds run"
+                 for key, reason in unpassed_dampers(machine(estimate), keys, bands, variant).items() if key not in why}
+    why |= effective
     params = machine(held)
     return Calibration(params=params,
                        parameters={key: float(getattr(params, key)) for key in keys},
                        std={key: float(std * getattr(nominal, key)) for key, std in zip(keys, stds, strict=True)},
-                       not_determined=tuple(key for key, flag in zip(keys, loose, strict=True) if flag),
-                       residual=float(np.linalg.norm(solution.fun)) / scale)
+                       not_determined=tuple(key for key in keys if key in why),
+                       residual=float(np.linalg.norm(solution.fun)) / scale,
+                       why_not_determined={key: why[key] for key in keys if key in why},
+                       effective=tuple(key for key in keys if key in effective))

@@ -49,9 +49,12 @@ def write_machine(path: str | Path, config: str | None, result: Calibration) -> 
             document["spec"] = spec
     path = Path(path)
     fitted = [key for key in result.parameters if key not in result.not_determined]
-    header = (f"# Calibrated by vibsep calibrate: fitted {', '.join(fitted) or 'nothing'}; every other key is the "
-              "nominal machine's" + (f" (not determined: {', '.join(result.not_determined)})"
-                                     if result.not_determined else "") + ".\n")
+    held = [key for key in result.not_determined if key not in result.effective]
+    header = (f"# Calibrated by vibsep calibrate: fitted {', '.join(fitted) or 'nothing'}"
+              + (f"; effective values for the speeds run, not determined: {', '.join(result.effective)}"
+                 if result.effective else "")
+              + "; every other key is the nominal machine's"
+              + (f" (not determined: {', '.join(held)})" if held else "") + ".\n")
     path.write_text(header + yaml.safe_dump(document, sort_keys=False), encoding="utf-8")
     return path
 
@@ -73,9 +76,13 @@ def run(args: argparse.Namespace) -> int:
     print(f"{len(passages)} recording(s), relative residual {result.residual:.3g}")
     for key in free:
         value, std, before = result.parameters[key], result.std[key], getattr(nominal, key)
-        note = "not determined, held at nominal" if key in result.not_determined else \
-            f"{100 * (value / before - 1):+.1f} % of nominal"
+        change = f"{100 * (value / before - 1):+.1f} % of nominal"
+        note = f"{change}; not determined" if key in result.not_determined else change
         shown = f"\u00b1 {std:.4g}" if math.isfinite(std) else ""
         print(f"  {key:>4} = {value:.6g} {shown}  ({note})")
+    if result.not_determined:
+        print("not determined:")
+        for key in result.not_determined:
+            print(f"  {key}: {result.why_not_determined[key]}")
     print(f"wrote {written}")
     return 0
