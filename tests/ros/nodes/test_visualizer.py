@@ -19,6 +19,7 @@ from numpy.testing import assert_allclose
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rerun.chunk import RrdReader
+from rrd_reading import view_names
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64
 
@@ -340,16 +341,9 @@ def test_segments_already_there_are_kept_numbered_after_and_counted(tmp_path, re
 
 
 def _view_names(path):
-    """Names of the views of each blueprint store in an .rrd or .rbl file, one set a store."""
-    reader = RrdReader(path)
-    names = []
-    for store in reader.blueprints():
-        assert store.application_id == 'vibsep'
-        names.append({name for chunk in reader.stream(store=store)
-                      if 'ViewBlueprint:display_name' in chunk.to_record_batch().schema.names
-                      for rows in chunk.to_record_batch().column(
-                          'ViewBlueprint:display_name').to_pylist() for name in rows})
-    return names
+    """:func:`rrd_reading.view_names`, each blueprint checked to be the twin's application's."""
+    assert all(store.application_id == 'vibsep' for store in RrdReader(path).blueprints())
+    return view_names(path)
 
 
 def test_segments_after_the_first_hold_no_blueprint_and_the_rbl_follows_the_layout(
