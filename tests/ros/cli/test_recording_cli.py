@@ -50,15 +50,16 @@ def _channel_values(data, corner, axis, unit):
     return {'m/s2': value, 'g': value / G, 'mV': value / G * 100.0}[unit]
 
 
-def _tach(angle):
-    centre = PULSE_WIDTH * math.sqrt(2 * math.log(2))
+def _tach(angle, pulse_angle=0.0):
+    centre = pulse_angle + PULSE_WIDTH * math.sqrt(2 * math.log(2))
     offset = np.angle(np.exp(1j * (angle - centre)))
     return 5.0 * np.exp(-offset ** 2 / (2 * PULSE_WIDTH ** 2))
 
 
-def write_recording(directory, data, kind, *, tach=True, clip=None):
+def write_recording(directory, data, kind, *, tach=True, clip=None, pulse_angle=0.0):
     """A recording of ``data`` as ``kind`` ('csv', 'int16', 'float32') and its channel map;
-    ``clip``: a channel name whose samples past a fifth of full scale are saturated."""
+    ``clip``: a channel name whose samples past a fifth of full scale are saturated;
+    ``pulse_angle``: the shaft angle of the tachometer's pulse, rad."""
     columns, channels = [], {}
     for corner, layout in LAYOUT.items():
         for letter, (axis, unit) in zip('abc', layout, strict=True):
@@ -75,7 +76,7 @@ def write_recording(directory, data, kind, *, tach=True, clip=None):
                             **({} if kind == 'csv' else {'full_scale': 2000.0})}
     elif tach:
         key = 'tach' if kind == 'csv' else len(columns)
-        columns.append(('tach', _tach(data.shaft_angle), TACH_FULL_SCALE))
+        columns.append(('tach', _tach(data.shaft_angle, pulse_angle), TACH_FULL_SCALE))
         mapping['speed'] = {'channel': key, 'kind': 'pulse',
                             **({} if kind == 'csv' else {'full_scale': TACH_FULL_SCALE})}
     if kind == 'csv':
@@ -231,6 +232,27 @@ def test_diagnose_of_a_recording_gives_the_bags_diagnosis(faulty, kind):
     text = run_vibsep('diagnose', str(recording), '--channels', str(channel_map))
     assert text.returncode == 0 and 'note: speed and phase from the tachometer pulses' in text.stdout, \
         text.stdout + text.stderr
+
+
+def test_a_bag_imported_from_a_tachometer_is_diagnosed_as_its_recording(tmp_path):
+    """The pulse 1 rad past the shaft's zero, its angle not in the map: the bag's joint states
+    are 1 rad off (its metadata says their offset is arbitrary) and end at the last pulse, so the
+    bag's diagnosis, with no flag, takes the phase from the signals and finds the same spring as
+    the recording's, whose fit estimates the angle at the pulse."""
+    recording, channel_map = write_recording(tmp_path, diagnosis_signals((1.0, 1.0, 0.6, 1.0)), 'csv',
+                                             pulse_angle=1.0)
+    bag = tmp_path / 'bag'
+    imported = run_vibsep('bag', 'import', str(recording), '--channels', str(channel_map), '--out', str(bag))
+    assert imported.returncode == 0, imported.stderr
+    metadata = yaml.safe_load((bag / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
+    assert metadata['custom_data']['vibsep.shaft_phase'] == 'arbitrary'
+    results = [run_vibsep('diagnose', *args, '--json') for args in ([str(bag)], [str(recording), '--channels',
+                                                                                  str(channel_map)])]
+    assert all(result.returncode == 0 for result in results), [result.stderr for result in results]
+    got, want = (json.loads(result.stdout) for result in results)
+    assert_allclose(got['spring_stiffness_factors'], want['spring_stiffness_factors'],
+                    atol=0.1 * min(want['spring_stiffness_factors_std']))
+    assert got['findings'] == want['findings'] and got['findings'][0].startswith('spring 3 '), got['findings']
 
 
 def test_the_imu_and_joint_state_bytes_are_rosbags_cdr():

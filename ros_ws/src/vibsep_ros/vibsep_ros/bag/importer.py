@@ -15,7 +15,8 @@ work on a measured machine as on a twin:
   speed of shaft 1 (shaft 2 turns the other way), no effort. The bag reader interpolates the angle
   linearly between them, as the pulses' angle is, so the bag's figures are the recording's. Unless
   the map gives ``angle_at_pulse_rad``, the angle's offset is arbitrary (custom data
-  ``vibsep.shaft_phase: arbitrary``): diagnose such a bag with ``--no-joint-states``.
+  ``vibsep.shaft_phase: arbitrary``); ``vibsep diagnose`` of such a bag takes the phase from the
+  signals (the joint states end at the last pulse, before the window's end).
 
 Receive times are the stamps (the recording's clock): a replay keeps the recording's timing.
 Messages are serialized without rclpy: the Imu's fixed CDR layout packed with numpy for a whole

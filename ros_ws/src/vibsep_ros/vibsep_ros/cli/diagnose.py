@@ -10,8 +10,9 @@ phase reference), with standard deviations and findings in words
 through its channel map, the sensors at the map's positions: a tachometer pulse of shaft 1 is
 the speed and phase reference, its angle at the pulse unknown (the fit estimates the overall
 phase, so the pulses' interpolation bias of a few mrad does not enter); without one (or with an
-rpm channel) the speed and phase come from the signals. A bag imported from such a recording is
-diagnosed with ``--no-joint-states`` (its joint states' phase is the pulses', taken as known).
+rpm channel) the speed and phase come from the signals. A bag imported from such a recording needs
+no flag: its joint states end at the last pulse, before the window's end, so the speed and phase
+come from the signals.
 """
 
 import argparse
@@ -44,8 +45,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument('--channels', metavar='MAP', default=None,
                         help='channel map (YAML) of a CSV or WAV recording: BAG is then that recording')
     parser.add_argument('--no-joint-states', dest='use_joint_states', action='store_false',
-                        help='ignore shafts/joint_states: the phase from the signals (for a bag imported from '
-                             'a tachometer pulse)')
+                        help='ignore shafts/joint_states: the speed and phase from the signals')
     parser.add_argument('--config', metavar='FILE', default=None,
                         help='YAML parameter file of the nominal machine (default: the shipped one)')
     parser.add_argument('--set', dest='assignments', action='append', default=[], metavar='KEY=VALUE',
