@@ -35,9 +35,9 @@ the calibrated machine. So is a damping parameter none of whose modes the record
 two of phase, which a model's error of a tenth of a percent moves by more than the tolerance (a
 steady run of 17 s at beta = 45 deg put ``b_x``, which damps only the modes at 32-63 Hz, 5.4 %
 off with a stated 1.4 %); it keeps its fitted value in the calibrated machine, as the damping
-that explains the response at the speeds run. The model's matrices are affine in the factors: they are built once about
-the nominal machine (:func:`linear_pieces` and one change per factor), and once more about the
-first fit's estimate.
+that explains the response at the speeds run. The model's matrices are affine in the factors:
+they are built once about the nominal machine (:func:`linear_pieces` and one change per
+factor), and once more about the first fit's estimate.
 """
 
 from __future__ import annotations
@@ -108,7 +108,8 @@ class Calibration:
     Attributes
     ----------
     params : Params
-        The calibrated machine: the determined parameters at their fitted values, the rest nominal.
+        The calibrated machine: the determined and the ``effective`` parameters at their fitted
+        values, the rest nominal.
     parameters, std : dict of str to float
         Each free parameter's value in ``params`` and its standard deviation, SI.
     not_determined : tuple of str
@@ -286,6 +287,8 @@ def unpassed_dampers(params: Params, keys: Sequence[str], bands: Sequence[tuple[
     frequencies = np.asarray(reference["natural_frequencies_hz"])
     ratios = np.asarray(reference["damping_ratios"])
     shown_bands = ", ".join(f"{low:.1f}-{high:.1f} Hz" for low, high in bands)
+    passed = np.array([any(low - width <= frequency <= high + width for low, high in bands)
+                       for frequency, width in zip(frequencies, ratios * frequencies, strict=True)])
     unpassed = {}
     for key in keys:
         moved = params.replace(**{key: getattr(params, key) * (1.0 + _SHARE_STEP)})
@@ -295,10 +298,7 @@ def unpassed_dampers(params: Params, keys: Sequence[str], bands: Sequence[tuple[
             continue
         shares = (np.asarray(analysis.modes(moved, variant)["damping_ratios"]) / ratios - 1.0) / _SHARE_STEP
         damped = shares >= DAMPING_SHARE
-        half_widths = ratios * frequencies
-        passed = [any(low - width <= frequency <= high + width for low, high in bands)
-                  for frequency, width in zip(frequencies, half_widths, strict=True)]
-        if not np.any(damped & np.asarray(passed)):
+        if not np.any(damped & passed):
             modes = ", ".join(f"{frequency:.3g}" for frequency in frequencies[damped]) or "none"
             unpassed[key] = (f"damps the modes at {modes} Hz, none of which the recordings passed "
                              f"(shaft {shown_bands})")
