@@ -1,13 +1,15 @@
-"""The host (several of a twin's nodes in one process) and how ``twin.sh --shared`` builds it."""
+"""The host (several of a twin's nodes in one process) and how ``twin.sh --shared`` and
+``--one-process`` build it."""
 
 from pathlib import Path
 
 import pytest
 from ament_index_python.packages import get_package_prefix
 
+from vibsep_ros import interface
 from vibsep_ros.supervisor import main as supervisor
 from vibsep_ros.supervisor.group import restart_arguments, restart_command
-from vibsep_ros.supervisor.host import NODES, parse
+from vibsep_ros.supervisor.host import NODES, READERS, parse
 from vibsep_ros.supervisor.identity import NodeIdentity
 
 EXECUTABLES = Path(get_package_prefix('vibsep_ros')) / 'lib' / 'vibsep_ros'
@@ -24,7 +26,7 @@ def test_parse_splits_the_nodes_and_keeps_each_ones_arguments():
     ([], 'must start with --node'),
     (['logger', '--node', 'monitor'], 'must start with --node'),
     (['--node'], "got 'nothing'"),
-    (['--node', 'simulator', '--ros-args'], "got 'simulator'"),
+    (['--node', 'replay', '--ros-args'], "got 'replay'"),
 ])
 def test_parse_refuses_what_is_not_a_list_of_hosted_nodes(argv, message):
     with pytest.raises(ValueError, match=message):
@@ -52,7 +54,33 @@ def test_shared_puts_each_twins_readers_in_one_host_started_first():
             assert arguments == plain[f'{name}_{index}'][1:]
             assert f'__ns:=/vibsep_{index}' in arguments
         assert dict(shared)[f'simulator_{index}'] == plain[f'simulator_{index}']
-    assert set(NODES) == {'logger', 'visualizer', 'monitor', 'diagnosis'}
+    assert READERS == ('logger', 'visualizer', 'monitor', 'diagnosis')
+    assert set(NODES) == {*READERS, 'simulator', 'motor'}
+
+
+def test_one_process_puts_each_whole_twin_in_one_host_recorders_first():
+    plain = dict(commands('--fleet', '2'))
+    one = commands('--fleet', '2', '--one-process')
+    assert [name for name, _ in one] == ['host_1', 'host_2']
+    for index in (1, 2):
+        hosted = parse(dict(one)[f'host_{index}'][1:])
+        # The recorders first (destroyed last: they see the end), then the twin's start order.
+        assert [name for name, _ in hosted] == ['logger', 'visualizer', 'simulator', 'motor',
+                                                'monitor', 'diagnosis']
+        for name, arguments in hosted:
+            assert arguments == plain[f'{name}_{index}'][1:]
+    # Only the first twin of a fleet publishes /clock, as with processes of their own.
+    clocks = [dict(parse(dict(one)[f'host_{index}'][1:]))['simulator'] for index in (1, 2)]
+    assert 'publish_clock:=true' in clocks[0] and 'publish_clock:=false' in clocks[1]
+    # A twin of the simulator and drive alone is still one process.
+    bare = commands('--one-process', '--no-log', '--no-rerun', '--no-monitor', '--no-sensors')
+    assert [name for name, _ in bare] == ['host']
+    assert [name for name, _ in parse(bare[0][1][1:])] == ['simulator', 'motor']
+
+
+def test_shared_and_one_process_are_one_choice():
+    with pytest.raises(SystemExit):
+        supervisor.parse_args(['--shared', '--one-process'])
 
 
 def test_shared_leaves_out_disabled_nodes_and_needs_two_to_host():
@@ -90,3 +118,21 @@ def test_a_restarted_host_gives_each_node_it_holds_its_own_restart_arguments():
     drive = dict(commands('--shared'))['motor']
     assert restart_command('motor', drive, {}, changed) == (
         [*drive, '-p', 'kp:=0.25'], ['-p', 'kp:=0.25'])
+
+
+def test_a_restarted_one_process_twin_gives_the_drive_its_commands_not_its_setpoints():
+    """The simulator restarts with the drive, from rest: the drive ramps up again from rest to
+    the command in force, with the switches in force; a drive of its own process takes over
+    the turning shafts at the setpoints in force instead."""
+    (_, host), = commands('--one-process')
+    in_force = {interface.SPEED_CMD_IN_FORCE: 80.0, interface.SPEED_CMD_2_IN_FORCE: 70.0,
+                interface.SETPOINT: 75.0, interface.SETPOINT_2: 65.0,
+                interface.ENABLE_IN_FORCE[2]: False}
+    argv, _ = restart_command('host', host, in_force, {})
+    drive = dict(parse(argv[1:]))['motor']
+    before = dict(parse(host[1:]))['motor']
+    assert drive[len(before):] == ['-p', 'initial_speed:=80.0', '-p', 'initial_speed_2:=70.0',
+                                   '-p', 'initial_enabled_2:=false']
+    assert dict(parse(argv[1:]))['logger'][-2:] == ['-p', 'append:=true']
+    alone = restart_arguments('motor', in_force)
+    assert 'initial_setpoint:=75.0' in alone and 'initial_setpoint_2:=65.0' in alone

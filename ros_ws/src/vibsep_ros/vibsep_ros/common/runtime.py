@@ -5,7 +5,8 @@ import os
 import signal
 import sys
 import threading
-from collections.abc import Callable, Sequence
+import time
+from collections.abc import Callable, Collection, Sequence
 from typing import Any
 
 import rclpy
@@ -27,6 +28,9 @@ from vibsep_core.exit_codes import EXIT_USAGE
 #: (The supervisor's name for :data:`vibsep_core.exit_codes.EXIT_USAGE`.)
 EXIT_BAD_CONFIGURATION = EXIT_USAGE
 STOP_POLL_S = 0.1  # s; longest a stop signal waits for the spin loop to see it
+#: s the main thread's nodes spin on at a stop once the own thread's have stopped (run_nodes):
+#: several of the logger's 50 ms drains.
+DRAIN_S = 0.3
 
 # The placeholder node of a participant started before its node was known (:func:`prepare`).
 _prepared: Node | None = None
@@ -59,6 +63,33 @@ def release_prepared() -> None:
         _prepared.destroy_node()
         _prepared = None
         rclpy.try_shutdown()
+
+
+def _spin_until_stopped(executor: Executor, stop: threading.Event,
+                        failed: list[BaseException]) -> None:
+    """Spin ``executor`` until ``stop`` or shutdown; a callback's exception goes to ``failed``
+    and sets ``stop``."""
+    try:
+        while not stop.is_set() and rclpy.ok():
+            executor.spin_once(timeout_sec=STOP_POLL_S)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        stop.set()
+    except BaseException as error:  # handed to the main thread, raised there
+        failed.append(error)
+        stop.set()
+
+
+def _spin_for(executor: Executor, seconds: float, failed: list[BaseException]) -> None:
+    """Spin ``executor`` for ``seconds`` (while the context is valid); an exception goes to
+    ``failed``."""
+    deadline = time.monotonic() + seconds
+    try:
+        while rclpy.ok() and time.monotonic() < deadline:
+            executor.spin_once(timeout_sec=min(STOP_POLL_S, max(0.0, deadline - time.monotonic())))
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except BaseException as error:  # handed to the caller, raised there
+        failed.append(error)
 
 
 def descriptor(description: str, type_: int, *, floating: tuple[float, float] | None = None,
@@ -195,7 +226,8 @@ def run(node_class: type[Node], configuration_errors: tuple[type[Exception], ...
 
 def run_nodes(nodes: Sequence[NodeEntry], configuration_errors: tuple[type[Exception], ...],
               args: list[str] | None = None, *,
-              executor_class: Callable[[], Executor] = SingleThreadedExecutor) -> int:
+              executor_class: Callable[[], Executor] = SingleThreadedExecutor,
+              own_thread: Collection[str] = ()) -> int:
     """Create several nodes in this process and spin them in one executor (see :func:`run`).
 
     Parameters
@@ -205,6 +237,13 @@ def run_nodes(nodes: Sequence[NodeEntry], configuration_errors: tuple[type[Excep
         they are destroyed in the reverse order.
     configuration_errors, args, executor_class
         As for :func:`run`; a bad configuration of any node destroys those already created.
+    own_thread : collection of str
+        Logger names of nodes spun in a second executor of their own, in a thread of its own:
+        their timers do not wait behind the others' callbacks (the GIL still passes between
+        the two threads every few milliseconds at most). An exception in that thread's
+        callbacks stops every node and is raised here, as one of the main thread's would be.
+        At a stop that thread ends first, and the others spin on for :data:`DRAIN_S` to take
+        what it last published (the simulator's last tick, for a logger in the main thread).
 
     Returns
     -------
@@ -227,12 +266,14 @@ def run_nodes(nodes: Sequence[NodeEntry], configuration_errors: tuple[type[Excep
     previous = {number: signal.signal(number, lambda *_: stop.set())
                 for number in (signal.SIGINT, signal.SIGTERM)}
     created: list[Node] = []
+    names: list[str] = []
     refused: tuple[type[Exception], ...] = (ParameterException, *configuration_errors)
     try:
         try:
             for node_class, kwargs, logger_name in nodes:
                 try:
                     created.append(node_class(**kwargs))
+                    names.append(logger_name)
                 except refused as error:
                     rclpy.logging.get_logger(logger_name).fatal(f'cannot start: {error}')
                     for node in reversed(created):
@@ -243,18 +284,34 @@ def run_nodes(nodes: Sequence[NodeEntry], configuration_errors: tuple[type[Excep
             if placeholder is not None:
                 placeholder.destroy_node()
         executor = executor_class()
-        for node in created:
-            executor.add_node(node)
+        side = executor_class() if own_thread else None
+        spinning = {}
+        for node, name in zip(created, names, strict=True):
+            spinning[node] = side if side is not None and name in own_thread else executor
+            spinning[node].add_node(node)
+        failed: list[BaseException] = []
+        thread = None
+        if side is not None:
+            thread = threading.Thread(target=_spin_until_stopped, args=(side, stop, failed),
+                                      name='own_thread_nodes', daemon=True)
+            thread.start()
         try:
-            while not stop.is_set() and rclpy.ok():
-                executor.spin_once(timeout_sec=STOP_POLL_S)
-        except (KeyboardInterrupt, ExternalShutdownException):
-            pass
+            _spin_until_stopped(executor, stop, failed)
         finally:
+            stop.set()
+            if thread is not None:
+                thread.join()
+                if not failed:
+                    # The own thread's nodes publish no more: the others take what they sent.
+                    _spin_for(executor, DRAIN_S, failed)
             for node in reversed(created):
-                executor.remove_node(node)
+                spinning[node].remove_node(node)
                 node.destroy_node()
             executor.shutdown()
+            if side is not None:
+                side.shutdown()
+        if failed:
+            raise failed[0]
         return 0
     finally:
         rclpy.try_shutdown()

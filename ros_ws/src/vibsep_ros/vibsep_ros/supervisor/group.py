@@ -18,6 +18,9 @@ A restarted logger continues its bag (``append:=true``: a new split file of the 
 A restarted simulator starts from rest at simulation time 0, as after ``simulator/reset``: the
 drive ramps up again from rest to the command in force (its ramp restarts when the stamps go
 back), the recorders see the stamps go back and the logger reports the silence.
+A host that holds the simulator too (``twin.sh --one-process``) restarts the whole twin: its
+drive gets back the commands in force and the switches, not the setpoints, since the restarted
+simulator's shafts are at rest (it ramps up from rest, as a drive does at a first start).
 """
 
 import math
@@ -39,7 +42,7 @@ from std_msgs.msg import Float64  # type: ignore[import-untyped]  # rosidl-gener
 from vibsep_ros import interface
 from vibsep_ros.common import status
 from vibsep_ros.interface import profiles
-from vibsep_ros.supervisor.host import NODES as HOSTED_NODES, with_node_arguments
+from vibsep_ros.supervisor.host import parse, with_node_arguments
 from vibsep_ros.supervisor.identity import NodeIdentity
 from vibsep_ros.supervisor.respawn import Backoff, RespawnSettings
 
@@ -52,6 +55,7 @@ from vibsep_ros.supervisor.respawn import Backoff, RespawnSettings
 STANDBY_NODES = ('simulator', 'logger')
 
 #: What a restarted drive is given back: its parameter <- the drive's latched topic in force.
+#: (:data:`RESTORED_SETPOINTS` are left out when the simulator restarts with it.)
 RESTORED_DRIVE_STATE = (
     ('initial_speed', interface.SPEED_CMD_IN_FORCE),
     ('initial_speed_2', interface.SPEED_CMD_2_IN_FORCE),
@@ -60,6 +64,7 @@ RESTORED_DRIVE_STATE = (
     *zip(('initial_enabled', 'initial_enabled_1', 'initial_enabled_2'), interface.ENABLE_IN_FORCE,
          strict=True),
 )
+RESTORED_SETPOINTS = ('initial_setpoint', 'initial_setpoint_2')
 
 
 class Respawner:
@@ -113,7 +118,8 @@ def _argument_value(value: object) -> str:
 
 
 def restart_arguments(base_name: str, in_force: Mapping[str, float | bool],
-                      changed: Mapping[str, object] | None = None) -> list[str]:
+                      changed: Mapping[str, object] | None = None, *,
+                      shafts_at_rest: bool = False) -> list[str]:
     """Extra ``--ros-args`` of the restart of a node (its base name, no fleet suffix).
 
     Parameters
@@ -126,6 +132,8 @@ def restart_arguments(base_name: str, in_force: Mapping[str, float | bool],
     changed : dict, optional
         The node's parameters changed at run time, ``{name: Python value}``
         (:attr:`TwinWatch.changed`); given back first, so the values restored after them win.
+    shafts_at_rest : bool
+        The simulator restarts with the drive (from rest): the setpoints are not given back.
     """
     extra = [argument for name, value in (changed or {}).items()
              for argument in ('-p', f'{name}:={_argument_value(value)}')]
@@ -133,6 +141,8 @@ def restart_arguments(base_name: str, in_force: Mapping[str, float | bool],
         return [*extra, '-p', 'append:=true']
     if base_name == interface.MOTOR_NODE:
         for parameter, topic in RESTORED_DRIVE_STATE:
+            if shafts_at_rest and parameter in RESTORED_SETPOINTS:
+                continue
             value = in_force.get(topic)
             if value is not None and math.isfinite(value):
                 extra += ['-p', f'{parameter}:={_argument_value(value)}']
@@ -141,7 +151,8 @@ def restart_arguments(base_name: str, in_force: Mapping[str, float | bool],
 
 def restart_command(base_name: str, command: Sequence[str], in_force: Mapping[str, float | bool],
                     changed: Mapping[str, Mapping[str, object]]) -> tuple[list[str], list[str]]:
-    """The command that restarts node ``base_name`` (``host`` for a ``--shared`` host).
+    """The command that restarts node ``base_name`` (``host`` for a host of ``--shared`` or
+    ``--one-process``).
 
     Parameters
     ----------
@@ -158,15 +169,18 @@ def restart_command(base_name: str, command: Sequence[str], in_force: Mapping[st
     -------
     argv : list of str
         The command with the restart's ``-p`` arguments; a host's go to each node it holds
-        (its logger continues its bag like a logger of its own process).
+        (its logger continues its bag like a logger of its own process; its drive, with the
+        simulator in the same host, gets no setpoints: the shafts restart from rest).
     extra : list of str
         Those arguments, for the report.
     """
     if base_name != 'host':
         extra = restart_arguments(base_name, in_force, changed.get(base_name))
         return [*command, *extra], extra
-    extra_by_node = {name: restart_arguments(name, in_force, changed.get(name))
-                     for name in HOSTED_NODES}
+    hosted = [name for name, _ in parse(command[1:])]
+    extra_by_node = {name: restart_arguments(name, in_force, changed.get(name),
+                                             shafts_at_rest=interface.SIMULATOR_NODE in hosted)
+                     for name in hosted}
     return (with_node_arguments(command, extra_by_node),
             [argument for arguments in extra_by_node.values() for argument in arguments])
 

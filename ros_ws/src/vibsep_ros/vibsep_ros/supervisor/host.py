@@ -1,4 +1,5 @@
-"""Several of a twin's nodes in one process (``twin.sh --shared``): the readers of its topics.
+"""Several of a twin's nodes in one process: the readers of its topics (``twin.sh --shared``),
+or the whole twin (``twin.sh --one-process``).
 
 Fast DDS sends a message once per receiving participant (a process, in rclpy), not once per
 reader: on this project's 2-core machine one ``Imu`` publish to three readers cost the
@@ -8,6 +9,15 @@ thread instead of three. So the twin's logger, visualizer, monitor and diagnosis
 the simulator's streams, can run as nodes of one process and one executor, each with its own
 name, namespace and parameters exactly as it has in a process of its own; topics, rates,
 recordings and ``/diagnostics`` are unchanged.
+
+With the simulator and the drive in the same process too (``--one-process``), no message of the
+twin crosses a process: one rclpy context is one DDS participant, and Fast DDS hands a message
+to the readers of its own process without its shared-memory transport and without waking a
+receive thread in another process; it still sends every topic to the participants outside
+(``ros2 topic echo``, a remote peer). The simulator and the drive spin in a thread of their
+own (:data:`OWN_THREAD`), the readers in the main thread. A node whose callback raises ends the
+process (exit 1, the other nodes destroyed first, so the recorders close their files), which
+stops or, with ``--respawn``, restarts the whole twin.
 
     host --node logger --ros-args -r __ns:=/vibsep --params-file twin.yaml -p output:=... \\
          --node visualizer --ros-args ...
@@ -29,7 +39,17 @@ NODES = {
     'visualizer': ('vibsep_ros.nodes.visualizer', 'Visualizer'),
     'monitor': ('vibsep_ros.nodes.monitor', 'MonitorNode'),
     'diagnosis': ('vibsep_ros.nodes.diagnosis', 'DiagnosisNode'),
+    'simulator': ('vibsep_ros.nodes.simulator', 'SimulatorNode'),
+    'motor': ('vibsep_ros.nodes.motor', 'MotorNode'),
 }
+#: Nodes spun in a thread of their own when a host holds them: the simulator's pacing timer
+#: and the drive's control tick then wait for no reader's long callback, only for the GIL
+#: (which Python passes between threads every 5 ms). Measured with ``--one-process``, one twin, 30 s
+#: each in turns: lowest reported RTF 0.995-0.999 in its own thread, 0.87-0.998 in the one
+#: thread, the CPU alike (RESULTS.md, fleet).
+OWN_THREAD = ('simulator', 'motor')
+#: The nodes ``--shared`` puts in a host: the readers of the simulator's streams.
+READERS = ('logger', 'visualizer', 'monitor', 'diagnosis')
 NODE_FLAG = '--node'
 
 
@@ -89,7 +109,7 @@ def main(args: list[str] | None = None) -> int:
         # Each node gets only its own arguments: the global ones would apply to all of them.
         nodes.append((node_class, {'cli_args': node_args, 'use_global_arguments': False}, name))
     return run_nodes(nodes, (ParameterError, ValueError, OSError), args=[],
-                     executor_class=EventsExecutor)
+                     executor_class=EventsExecutor, own_thread=OWN_THREAD)
 
 
 if __name__ == '__main__':

@@ -27,6 +27,10 @@ which only the first publishes ``/clock``.
 delivered once to that process instead of once to each of them. The host starts with the
 simulator (its visualizer, monitor and diagnosis are not held back for the first pose) and is
 stopped last, with the recorders; a host that dies takes its four nodes with it.
+``--one-process`` puts the whole twin in its host, simulator and drive too: no message between
+the twin's nodes crosses a process (DDS still carries every topic to outside subscribers). A
+node that dies ends that process, and so the twin; with ``--respawn`` the whole twin restarts
+(the simulator from rest, the drive with its commands and switches, the bag continued).
 
 Before starting a fleet (``--fleet N``, or any run with ``--strict``) it estimates the CPU the
 twins need against the cores (:mod:`vibsep_ros.supervisor.budget`) and says whether they fit;
@@ -63,7 +67,7 @@ from vibsep_ros import interface
 from vibsep_ros.interface import profiles
 from vibsep_ros.supervisor import budget
 from vibsep_ros.supervisor.group import STANDBY_NODES, Respawner, SupervisorReporter, restart_command
-from vibsep_ros.supervisor.host import NODE_FLAG, NODES as HOSTED_NODES
+from vibsep_ros.supervisor.host import NODE_FLAG, NODES as HOSTED_NODES, READERS as HOST_READERS
 from vibsep_ros.supervisor.identity import NodeIdentity, Twin
 from vibsep_ros.supervisor.respawn import RespawnSettings, settings_from_params_file
 
@@ -126,6 +130,11 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
                         help='run each twin\'s logger, visualizer, monitor and diagnosis as '
                         'nodes of one process (vibsep_ros.supervisor.host; "host" or "host_<i>" here): a '
                         'message is then delivered once to them, not once each')
+    parser.add_argument('--one-process', action='store_true',
+                        help='run each twin (simulator, motor, logger, visualizer, monitor, '
+                        'diagnosis) as nodes of one process ("host" or "host_<i>" here): the '
+                        'messages between them do not cross processes; a node that dies stops '
+                        'the whole twin\'s process (with --respawn the whole process restarts)')
     parser.add_argument('--network', action='store_true',
                         help='open DDS discovery to the network (ROS_AUTOMATIC_DISCOVERY_RANGE='
                         'SUBNET); by default it stays on this host')
@@ -141,6 +150,8 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
     args = parser.parse_args(argv)
     if args.duration is not None and not args.duration > 0:
         parser.error(f'--duration: must be > 0 s (got {args.duration:g})')
+    if args.shared and args.one_process:
+        parser.error('--shared, --one-process: choose one (--one-process holds the --shared nodes too)')
     if args.fleet < 1:
         parser.error(f'--fleet: must be >= 1 twins (got {args.fleet})')
     if not args.rtf >= 0:
@@ -311,6 +322,8 @@ def _twin_commands(args: argparse.Namespace, executables_dir: Path,
     if not args.no_sensors and (executables_dir / 'diagnosis').exists():
         nodes.append(('diagnosis', [str(executables_dir / 'diagnosis'), *common]))
     nodes = [(name, [*argv, *machine] if name in MACHINE_NODES else argv) for name, argv in nodes]
+    if args.one_process:
+        return _hosted(executables_dir, nodes, tuple(HOSTED_NODES))
     return _hosted(executables_dir, nodes) if args.shared else nodes
 
 
@@ -324,15 +337,16 @@ def fleet_budget(args: argparse.Namespace, nodes: Sequence[NodeCommand], scale: 
                            cores=cores)
 
 
-def _hosted(executables_dir: Path, nodes: list[tuple[str, list[str]]]) -> list[tuple[str, list[str]]]:
-    """``nodes`` with those a host can hold merged into one ``host`` process, started first."""
-    hosted = [(name, argv) for name, argv in nodes if name in HOSTED_NODES]
+def _hosted(executables_dir: Path, nodes: list[tuple[str, list[str]]],
+            kinds: Sequence[str] = HOST_READERS) -> list[tuple[str, list[str]]]:
+    """``nodes`` with those of ``kinds`` merged into one ``host`` process, started first."""
+    hosted = [(name, argv) for name, argv in nodes if name in kinds]
     if len(hosted) < 2:
         return nodes
     host = [str(executables_dir / 'host')]
     for name, argv in hosted:
         host += [NODE_FLAG, name, *argv[1:]]
-    return [('host', host), *[(name, argv) for name, argv in nodes if name not in HOSTED_NODES]]
+    return [('host', host), *[(name, argv) for name, argv in nodes if name not in kinds]]
 
 
 class Group:
