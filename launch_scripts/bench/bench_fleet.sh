@@ -1,9 +1,11 @@
 #!/usr/bin/env bash
 # Fleet benchmark (issue 9): the largest number N of full twins (twin.sh --fleet N, each with its
 # own namespace, logger and Rerun recorder) holding RTF 1, 0 overruns and 0 lost messages;
-# --shared: twin.sh --shared (each twin's logger, visualizer, monitor, diagnosis in one process).
+# --shared: twin.sh --shared (each twin's logger, visualizer, monitor, diagnosis in one process);
+# --one-process: twin.sh --one-process (each whole twin in one process).
 #
-#   bash launch_scripts/bench/bench_fleet.sh [--shared] [--window S] [--max-twins N] [--quick]
+#   bash launch_scripts/bench/bench_fleet.sh [--shared | --one-process] [--window S]
+#                                            [--min-twins N] [--max-twins N] [--quick]
 set -euo pipefail
 REPO="$(cd "$(dirname "${BASH_SOURCE[0]}")/../.." && pwd)"
 bash "$REPO/launch_scripts/setup_env.sh"

@@ -15,13 +15,19 @@
    bare physics of item 1, and the total.
 6. ``--fleet``: the largest number N of full twins (``twin.sh --fleet N``: each with its own
    namespace, logger, Rerun recorder, monitor and diagnosis; ``--shared``: those four in one
-   process per twin) that hold RTF 1 with 0 overruns and 0 lost messages on the reliable
-   topics (best-effort ``/clock`` losses are printed) over the window (default 60 s), trying
-   N = 1, 2, ...; N = 1 to 3 are always run, and the CPU per twin of each N is printed with
-   its ratio to N = 1 (launch_scripts/bench/bench_fleet.sh).
+   process per twin; ``--one-process``: the whole twin, simulator and motor too, in one) that
+   hold RTF 1 with 0 overruns and 0 lost messages on the reliable topics (best-effort
+   ``/clock`` losses are printed) over the window (default 60 s), trying N = 1, 2, ...
+   (from ``--min-twins``); N = 1 to 3 are always run, and the CPU per twin of each N is
+   printed with its ratio to N = 1 (launch_scripts/bench/bench_fleet.sh).
+7. ``--compare``: one full twin in each process layout (six processes, ``--shared``,
+   ``--one-process``) in turns, ``--repeats`` rounds of a window each: CPU of one twin, RTF,
+   overruns, lost, per layout and round (a loaded machine's drift falls on every layout alike).
 
     bash launch_scripts/bench/bench_ros.sh [--window S] [--quick] [--png FILE]
-    bash launch_scripts/bench/bench_ros.sh --fleet [--shared] [--window S] [--max-twins N]
+    bash launch_scripts/bench/bench_ros.sh --fleet [--shared | --one-process] [--window S]
+                                           [--min-twins N] [--max-twins N]
+    bash launch_scripts/bench/bench_ros.sh --compare [--window S] [--repeats R]
 """
 
 import argparse
@@ -53,7 +59,8 @@ from vibsep_core.integrate import FixedStepSimulator
 from vibsep_ros import interface
 from vibsep_ros.interface import profiles
 
-DOMAIN_ID = 19
+# Another domain (VIBSEP_BENCH_DOMAIN) keeps two benchmarks on one machine apart.
+DOMAIN_ID = int(os.environ.get('VIBSEP_BENCH_DOMAIN', '19'))
 NAMESPACE = '/bench'
 
 
@@ -333,14 +340,19 @@ def process_tree_cpu_s(pid, exclude=()):
     return total
 
 
-def run_full_twins(count, window, out_dir, shared=False, alongside=None):
+#: The process layouts of a twin: name -> twin.sh flags.
+LAYOUTS = {'six processes': (), 'shared': ('--shared',), 'one process': ('--one-process',)}
+
+
+def run_full_twins(count, window, out_dir, shared=False, alongside=None, flags=None):
     """Run ``twin.sh --fleet count`` (``count`` 1: a plain ``twin.sh``) at default rates.
 
     Once every simulator is up to speed and every logger reports, measures over ``window`` s:
     per twin the smallest achieved real-time factor of the simulator's reports, its overruns
     and the logger's lost messages; per process (the supervisor and every node, with their
     children) its CPU % of one core from /proc. ``shared``: ``twin.sh --shared`` (each twin's
-    logger, visualizer, monitor and diagnosis as nodes of one process). ``alongside``:
+    logger, visualizer, monitor and diagnosis as nodes of one process); ``flags``: other
+    twin.sh flags instead (``--one-process``). ``alongside``:
     ``{name: pid}`` of other processes (and their children) measured in the same window, their
     CPU % returned under those names (bench_floor.py's floor).
 
@@ -351,12 +363,14 @@ def run_full_twins(count, window, out_dir, shared=False, alongside=None):
         the twins did not reach steady running within 120 s.
     """
     env = dict(os.environ, ROS_DOMAIN_ID=str(DOMAIN_ID))
-    run_name = f'fleet_{count}' + ('_shared' if shared else '')
+    flags = tuple(flags if flags is not None else ('--shared',) if shared else ())
+    run_name = f'fleet_{count}' + ''.join('_' + flag.strip('-').replace('-', '_') for flag in flags)
+    run_name = next_free(Path(out_dir), run_name)
     log_path = Path(out_dir) / f'{run_name}.log'
     log = open(log_path, 'wb')
     process = subprocess.Popen(
         ['bash', str(TWIN_SH), '--namespace', NAMESPACE, '--fleet', str(count),
-         *(['--shared'] if shared else []), '--out', str(Path(out_dir) / run_name)], env=env, stdout=log,
+         *flags, '--out', str(Path(out_dir) / run_name)], env=env, stdout=log,
         stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, start_new_session=True)
     watch = DiagnosticsWatch(DOMAIN_ID)
     names = [f'{NAMESPACE}_{i}' if count > 1 else NAMESPACE for i in range(1, count + 1)]
@@ -414,6 +428,15 @@ def run_full_twins(count, window, out_dir, shared=False, alongside=None):
         log.close()
 
 
+def next_free(directory, name):
+    """``name``, or ``name_2``, ``name_3`` ... if a log of that name is in ``directory``."""
+    candidate, number = name, 1
+    while (directory / f'{candidate}.log').exists():
+        number += 1
+        candidate = f'{name}_{number}'
+    return candidate
+
+
 def holds(rows):
     """Whether every twin held RTF 1 (>= 0.99 each report), 0 overruns and 0 lost on the
     reliable topics."""
@@ -445,18 +468,19 @@ def cpu_by_node(cpu):
 def main_fleet(args):
     out_dir = Path(tempfile.mkdtemp(prefix='vibsep_fleet_'))
     window = 10.0 if args.quick else args.window
+    flags = ('--one-process',) if args.one_process else ('--shared',) if args.shared else ()
     print(f'vibsep fleet benchmark ({cpu_model()}): twin.sh --fleet N'
-          f'{" --shared" if args.shared else ""}, every twin with its logger, Rerun recorder, '
+          f'{"".join(" " + flag for flag in flags)}, every twin with its logger, Rerun recorder, '
           f'monitor and diagnosis, {window:.0f} s per N; holds = RTF 1 (>= 0.99 every report), '
           f'0 overruns, 0 lost on the reliable topics; CPU from /proc per twin (all processes / N)')
     largest, largest_on_average, per_twin_1, failed = 0, 0, None, False
     # N = 1 .. 3 are always run: their CPU per twin is the ratio that a loaded machine keeps;
     # beyond, while either criterion still holds.
-    for count in range(1, args.max_twins + 1):
+    for count in range(args.min_twins, args.max_twins + 1):
         if count > 3 and failed and largest_on_average < count - 1:
             break
         load = os.getloadavg()[0]
-        measured = run_full_twins(count, window, out_dir, shared=args.shared)
+        measured = run_full_twins(count, window, out_dir, flags=flags)
         if measured is None:
             print(f'  N = {count}: did not reach steady running (log {out_dir}/fleet_{count}.log)')
             break
@@ -472,13 +496,40 @@ def main_fleet(args):
                   sorted(by_node.items(), key=lambda item: -item[1])) + ')')
         if holds(rows) and not failed:
             largest = count
-        if holds_on_average(rows) and largest_on_average == count - 1:
+        if holds_on_average(rows) and (largest_on_average == count - 1 or count == args.min_twins):
             largest_on_average = count
         failed = failed or not holds(rows)
     print(f'  largest fleet holding RTF 1, 0 overruns, 0 lost for {window:.0f} s: N = {largest} '
           f'(target >= 5)')
     print(f'  largest fleet with its mean RTF within 0.1 % of 1 (single late reports allowed, as '
           f'on a machine loaded by other work), 0 overruns, 0 lost: N = {largest_on_average}')
+    return 0
+
+
+def main_compare(args):
+    """One full twin in each layout of :data:`LAYOUTS`, in turns (item 7)."""
+    out_dir = Path(tempfile.mkdtemp(prefix='vibsep_layouts_'))
+    window = 10.0 if args.quick else args.window
+    print(f'vibsep process layouts ({cpu_model()}): one full twin.sh at default rates per layout, '
+          f'{window:.0f} s each, {args.repeats} rounds in turns; CPU of the whole twin from /proc, '
+          f'% of one core (logs in {out_dir})')
+    totals = {name: [] for name in LAYOUTS}
+    for round_number in range(1, args.repeats + 1):
+        for name, flags in LAYOUTS.items():
+            load = os.getloadavg()[0]
+            measured = run_full_twins(1, window, out_dir, flags=flags)
+            if measured is None:
+                print(f'  round {round_number}, {name}: did not reach steady running')
+                continue
+            rows, cpu = measured
+            totals[name].append(sum(cpu.values()))
+            print(f'  round {round_number}, {name} (load {load:.1f}): {sum(cpu.values()):.1f} % ('
+                  + ', '.join(f'{kind} {percent:.1f}' for kind, percent in
+                              sorted(cpu.items(), key=lambda item: -item[1])) + f'); {row_line(rows)}')
+    for name, values in totals.items():
+        if values:
+            print(f'  {name}: mean {statistics.fmean(values):.1f} % (' + ', '.join(
+                f'{value:.1f}' for value in values) + ')')
     return 0
 
 
@@ -491,15 +542,26 @@ def main():
                         help='picture of the figures (default %(default)s)')
     parser.add_argument('--fleet', action='store_true',
                         help='find the largest fleet of full twins that holds real time')
+    parser.add_argument('--min-twins', type=int, default=1,
+                        help='smallest fleet tried with --fleet (default %(default)s)')
     parser.add_argument('--max-twins', type=int, default=8,
                         help='largest fleet tried with --fleet (default %(default)s)')
     parser.add_argument('--shared', action='store_true',
                         help='with --fleet: twin.sh --shared (each twin\'s logger, visualizer, '
                         'monitor and diagnosis in one process)')
+    parser.add_argument('--one-process', action='store_true',
+                        help='with --fleet: twin.sh --one-process (each whole twin in one process)')
+    parser.add_argument('--compare', action='store_true',
+                        help='one twin in each process layout (six processes, --shared, '
+                        '--one-process) in turns')
+    parser.add_argument('--repeats', type=int, default=2,
+                        help='rounds of --compare (default %(default)s)')
     args = parser.parse_args()
     if args.window is None:
         args.window = 60.0 if args.fleet else 30.0
     os.environ['ROS_DOMAIN_ID'] = str(DOMAIN_ID)
+    if args.compare:
+        return main_compare(args)
     return main_fleet(args) if args.fleet else main_twin(args)
 
 
