@@ -35,6 +35,8 @@ def fleet_budget(argv, executables, scale=1.0, cores=2):
 @pytest.mark.parametrize('argv, per_twin', [
     ([], SIX_PROCESSES),
     (['--shared'], SHARED),
+    # A --one-process twin measured at 0.81 of a --shared one in turns (RESULTS.md, fleet).
+    (['--one-process'], 0.81 * SHARED),
     (['--no-rerun'], SIX_PROCESSES - 8.9),
     (['--no-sensors'], SIX_PROCESSES - 5.5 - 13.4 + 13.4 * 9.4 / 14.2),  # no IMUs, no diagnosis
 ])

@@ -4,7 +4,8 @@ The model: each process of a twin costs what it was measured to cost on the proj
 (:data:`PROCESS_COST`, % of one core, from ``launch_scripts/bench/RESULTS.md``: the cost-floor
 runs and the fleet run of 2026-12-17 on an Intel Xeon, 2 cores), the processes started being
 those of the command line (a host of ``--shared`` costs :data:`HOST_FACTOR` of the nodes it
-holds; a simulator without IMUs :data:`NO_IMU_FACTOR` of one with them). A fleet costs N times
+holds, one of ``--one-process``, which holds the simulator too, :data:`ONE_PROCESS_FACTOR`; a
+simulator without IMUs :data:`NO_IMU_FACTOR` of one with them). A fleet costs N times
 one twin (the fleet runs measured N twins at 0.97-1.05 times N = 1 per twin). That cost is
 scaled by this machine's speed against the measuring one: a calibration of about 0.1 s
 (:func:`calibrate`) times what a twin's work is made of — Python bytecode and thread wake-ups
@@ -32,6 +33,11 @@ PROCESS_COST = {'simulator': 13.4, 'logger': 8.0, 'visualizer': 8.9, 'monitor': 
                 'diagnosis': 5.5, 'motor': 3.0}
 #: A host of ``--shared`` against its nodes run apart: 22.0 % for the four, against 27.5 %.
 HOST_FACTOR = 22.0 / (8.0 + 8.9 + 5.1 + 5.5)
+#: A host of ``--one-process`` (the simulator and drive with the readers) against its nodes run
+#: apart: one twin measured at 0.81 of a ``--shared`` twin in turns with it (37.0 against 45.9 %,
+#: RESULTS.md, fleet, 2026-12-17 23:45), applied to the ``--shared`` twin of this model.
+ONE_PROCESS_FACTOR = 0.81 * (HOST_FACTOR * (8.0 + 8.9 + 5.1 + 5.5) + 13.4 + 3.0) / (
+    13.4 + 8.0 + 8.9 + 5.1 + 5.5 + 3.0)
 #: A simulator without IMUs against one with four (RESULTS.md, the live twin: 9.4 / 14.2 %).
 NO_IMU_FACTOR = 9.4 / 14.2
 #: The supervisor itself, % of one core.
@@ -87,12 +93,13 @@ def process_cost(kind: str, hosted: Sequence[str] = (), *, sensors: bool = True)
     kind : str
         A node kind of :data:`PROCESS_COST`, or ``host``.
     hosted : sequence of str
-        The node kinds a host holds.
+        The node kinds a host holds (with ``simulator``: a host of ``--one-process``).
     sensors : bool
         Whether the simulator publishes its IMUs.
     """
     if kind == 'host':
-        return HOST_FACTOR * sum(process_cost(name) for name in hosted)
+        factor = ONE_PROCESS_FACTOR if 'simulator' in hosted else HOST_FACTOR
+        return factor * sum(process_cost(name, sensors=sensors) for name in hosted)
     if kind not in PROCESS_COST:
         raise ValueError(f'kind: must be one of {", ".join((*PROCESS_COST, "host"))} (got {kind!r})')
     if kind == 'simulator' and not sensors:
