@@ -486,12 +486,14 @@ def main_fleet(args):
             break
         rows, cpu = measured
         per_twin = sum(cpu.values()) / count
-        per_twin_1 = per_twin_1 or per_twin
+        if count == 1:
+            per_twin_1 = per_twin
         by_node = cpu_by_node(cpu)
         print(f'  N = {count} (load average {load:.1f} at the start): {row_line(rows)}'
               f'  -> {"holds" if holds(rows) else "fails"}')
-        print(f'         CPU per twin {per_twin:.1f} % of one core ({per_twin / per_twin_1:.2f} x '
-              f'N = 1); all {count}: {sum(cpu.values()):.1f} % (' + ', '.join(
+        ratio = '' if per_twin_1 is None else f' ({per_twin / per_twin_1:.2f} x N = 1)'
+        print(f'         CPU per twin {per_twin:.1f} % of one core{ratio}; '
+              f'all {count}: {sum(cpu.values()):.1f} % (' + ', '.join(
                   f'{kind} {percent:.1f}' for kind, percent in
                   sorted(by_node.items(), key=lambda item: -item[1])) + ')')
         if holds(rows) and not failed:

@@ -76,9 +76,9 @@ def test_one_process_twin_serves_outside_subscribers_and_records_everything(doma
     assert counts == {topic: v['received'] for topic, v in summary['topics'].items()
                       if v['received']}
     # The bag holds every pose from its first one, within the first second: the logger
-    # subscribes to a topic when its graph poll finds it, so it misses the state the
-    # simulator publishes at its creation, as a logger of its own process does; the probe
-    # was subscribed before the twin started.
+    # subscribes to a topic when its graph poll finds it, after the simulator created it, so
+    # it can miss the state the simulator publishes at its creation, which the probe,
+    # subscribed before the twin started, receives.
     assert recorded[0] <= 1_000_000_000, recorded[:3]
     assert set(np.diff(recorded)) == {5_000_000}, sorted(set(np.diff(recorded)))[:5]
     assert set(stamps[stamps >= recorded[0]]) <= set(recorded)
