@@ -87,7 +87,7 @@ def _spin_for(executor: Executor, seconds: float, failed: list[BaseException]) -
         while rclpy.ok() and time.monotonic() < deadline:
             executor.spin_once(timeout_sec=min(STOP_POLL_S, max(0.0, deadline - time.monotonic())))
     except (KeyboardInterrupt, ExternalShutdownException):
-        pass
+        return  # a second stop ends the drain: the nodes are destroyed with what they took
     except BaseException as error:  # handed to the caller, raised there
         failed.append(error)
 
