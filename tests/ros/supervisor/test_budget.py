@@ -97,3 +97,16 @@ def test_strict_refuses_a_fleet_that_will_not_fit_with_one_line(tmp_path):
     lines = result.stderr.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith('twin.sh: --fleet 40: will not fit: 40 twins x'), lines
     assert not out.exists()  # nothing started, nothing written
+
+
+@pytest.mark.parametrize('argv, advice', [
+    # Five six-process twins need 220 %; five one-process twins 0.81 x 38.4 x 5 = 156 %: they fit.
+    (['--fleet', '5'], '; with --one-process they fit (156 % of 2 cores)'),
+    # Six one-process twins need 187 %: at most five fit, by hand 160 / 31.1.
+    (['--fleet', '6', '--shared'], '; with --one-process at most 5 fit'),
+    (['--fleet', '6', '--one-process'], ''),
+])
+def test_a_fleet_that_does_not_fit_is_told_what_one_process_would_do(argv, advice, executables):
+    args = supervisor.parse_args(argv)
+    assert not fleet_budget(argv, executables).fits
+    assert supervisor.one_process_advice(args, executables, 1.0, cores=2) == advice

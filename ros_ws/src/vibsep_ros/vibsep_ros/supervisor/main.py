@@ -337,6 +337,18 @@ def fleet_budget(args: argparse.Namespace, nodes: Sequence[NodeCommand], scale: 
                            cores=cores)
 
 
+def one_process_advice(args: argparse.Namespace, executables_dir: Path, scale: float,
+                       cores: int | None = None) -> str:
+    """What ``--one-process`` would change for a fleet that does not fit ('' if it is that layout)."""
+    if args.one_process:
+        return ''
+    cheapest = argparse.Namespace(**{**vars(args), 'one_process': True, 'shared': False})
+    estimate = fleet_budget(cheapest, node_commands(cheapest, executables_dir, Path('/out')), scale, cores)
+    if estimate.fits:
+        return f'; with --one-process they fit ({estimate.needed:.0f} % of {estimate.cores} cores)'
+    return f'; with --one-process at most {estimate.most_twins} fit'
+
+
 def _hosted(executables_dir: Path, nodes: list[tuple[str, list[str]]],
             kinds: Sequence[str] = HOST_READERS) -> list[tuple[str, list[str]]]:
     """``nodes`` with those of ``kinds`` merged into one ``host`` process, started first."""
@@ -611,18 +623,21 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = parse_args(argv)
     out_dir = _out_dir(args)
     env = _environment(args)
-    nodes = node_commands(args, Path(get_package_prefix(PACKAGE)) / 'lib' / PACKAGE, out_dir)
+    executables_dir = Path(get_package_prefix(PACKAGE)) / 'lib' / PACKAGE
+    nodes = node_commands(args, executables_dir, out_dir)
     try:
         respawn_settings = _respawn_settings(args)
     except (OSError, ValueError) as error:
         report(f'--params-file: {error}')
         return EXIT_USAGE
     if args.fleet > 1 or args.strict:
-        estimate = fleet_budget(args, nodes, budget.calibrate())
+        scale = budget.calibrate()
+        estimate = fleet_budget(args, nodes, scale)
+        advice = '' if estimate.fits else one_process_advice(args, executables_dir, scale)
         if not estimate.fits and args.strict:
-            print(f'twin.sh: --fleet {args.fleet}: will not fit: {estimate.text()}', file=sys.stderr)
+            print(f'twin.sh: --fleet {args.fleet}: will not fit: {estimate.text()}{advice}', file=sys.stderr)
             return EXIT_USAGE
-        report(f'budget: {estimate.text()}' + ('' if estimate.fits else ' (--strict refuses to start)'))
+        report(f'budget: {estimate.text()}{advice}' + ('' if estimate.fits else ' (--strict refuses to start)'))
     if any(identity.kind in RECORDERS for identity, _ in nodes):
         out_dir.mkdir(parents=True, exist_ok=True)
         report(f'recordings go to {out_dir}')
