@@ -344,15 +344,14 @@ def process_tree_cpu_s(pid, exclude=()):
 LAYOUTS = {'six processes': (), 'shared': ('--shared',), 'one process': ('--one-process',)}
 
 
-def run_full_twins(count, window, out_dir, shared=False, alongside=None, flags=None):
+def run_full_twins(count, window, out_dir, alongside=None, flags=()):
     """Run ``twin.sh --fleet count`` (``count`` 1: a plain ``twin.sh``) at default rates.
 
     Once every simulator is up to speed and every logger reports, measures over ``window`` s:
     per twin the smallest achieved real-time factor of the simulator's reports, its overruns
     and the logger's lost messages; per process (the supervisor and every node, with their
-    children) its CPU % of one core from /proc. ``shared``: ``twin.sh --shared`` (each twin's
-    logger, visualizer, monitor and diagnosis as nodes of one process); ``flags``: other
-    twin.sh flags instead (``--one-process``). ``alongside``:
+    children) its CPU % of one core from /proc. ``flags``: twin.sh's layout flags
+    (:data:`LAYOUTS`: ``--shared``, ``--one-process``). ``alongside``:
     ``{name: pid}`` of other processes (and their children) measured in the same window, their
     CPU % returned under those names (bench_floor.py's floor).
 
@@ -363,7 +362,6 @@ def run_full_twins(count, window, out_dir, shared=False, alongside=None, flags=N
         the twins did not reach steady running within 120 s.
     """
     env = dict(os.environ, ROS_DOMAIN_ID=str(DOMAIN_ID))
-    flags = tuple(flags if flags is not None else ('--shared',) if shared else ())
     run_name = f'fleet_{count}' + ''.join('_' + flag.strip('-').replace('-', '_') for flag in flags)
     run_name = next_free(Path(out_dir), run_name)
     log_path = Path(out_dir) / f'{run_name}.log'
@@ -465,6 +463,11 @@ def cpu_by_node(cpu):
     return kinds
 
 
+def cpu_line(cpu):
+    """``name percent, ...`` of ``{name: % of one core}``, the dearest first."""
+    return ', '.join(f'{name} {percent:.1f}' for name, percent in sorted(cpu.items(), key=lambda item: -item[1]))
+
+
 def main_fleet(args):
     out_dir = Path(tempfile.mkdtemp(prefix='vibsep_fleet_'))
     window = 10.0 if args.quick else args.window
@@ -482,7 +485,7 @@ def main_fleet(args):
         load = os.getloadavg()[0]
         measured = run_full_twins(count, window, out_dir, flags=flags)
         if measured is None:
-            print(f'  N = {count}: did not reach steady running (log {out_dir}/fleet_{count}.log)')
+            print(f'  N = {count}: did not reach steady running (logs in {out_dir})')
             break
         rows, cpu = measured
         per_twin = sum(cpu.values()) / count
@@ -493,9 +496,7 @@ def main_fleet(args):
               f'  -> {"holds" if holds(rows) else "fails"}')
         ratio = '' if per_twin_1 is None else f' ({per_twin / per_twin_1:.2f} x N = 1)'
         print(f'         CPU per twin {per_twin:.1f} % of one core{ratio}; '
-              f'all {count}: {sum(cpu.values()):.1f} % (' + ', '.join(
-                  f'{kind} {percent:.1f}' for kind, percent in
-                  sorted(by_node.items(), key=lambda item: -item[1])) + ')')
+              f'all {count}: {sum(cpu.values()):.1f} % ({cpu_line(by_node)})')
         if holds(rows) and not failed:
             largest = count
         if holds_on_average(rows) and (largest_on_average == count - 1 or count == args.min_twins):
@@ -525,9 +526,8 @@ def main_compare(args):
                 continue
             rows, cpu = measured
             totals[name].append(sum(cpu.values()))
-            print(f'  round {round_number}, {name} (load {load:.1f}): {sum(cpu.values()):.1f} % ('
-                  + ', '.join(f'{kind} {percent:.1f}' for kind, percent in
-                              sorted(cpu.items(), key=lambda item: -item[1])) + f'); {row_line(rows)}')
+            print(f'  round {round_number}, {name} (load {load:.1f}): {sum(cpu.values()):.1f} % '
+                  f'({cpu_line(cpu)}); {row_line(rows)}')
     for name, values in totals.items():
         if values:
             print(f'  {name}: mean {statistics.fmean(values):.1f} % (' + ', '.join(
