@@ -264,6 +264,34 @@ def test_a_run_up_is_not_steady(nominal, phase_reference):
                            shaft_angle=angle if phase_reference == "shaft_angle" else None)
 
 
+@pytest.fixture(scope="module")
+def start_from_rest(nominal):
+    """The live twin's start: at rest until the drive comes up (3 s), its 50 rad/s^2 ramp to the
+    paper's 1000 rpm, then the motor settling."""
+    params = nominal["beta0"]
+    ramp = (np.array([0.0, 3.0, 3.0 + 104.72 / 50.0]), np.array([0.0, 0.0, 104.72]))
+    return params, *_twin_readings(params, duration=STEADY_S + 9.0, setpoint=ramp)
+
+
+@pytest.mark.parametrize("phase_reference", ["shaft_angle", "signals"])
+@pytest.mark.parametrize("start_s", np.arange(0.0, 9.01, 0.5))
+def test_a_window_over_the_start_is_refused_or_right(start_from_rest, phase_reference, start_s):
+    """Every 20 s window from the first sample on, as a live diagnosis takes them: one that holds
+    part of the run-up is refused as not steady, never read as weaker exciters or material (from
+    the signals' phase a run-up at its start read as exciters at 69-93 %)."""
+    params, acceleration, rate, angle = start_from_rest
+    window = slice(round(start_s * rate), round((start_s + STEADY_S) * rate))
+    try:
+        found = diagnosis.diagnose(acceleration[window], rate, params,
+                                   shaft_angle=angle[window] if phase_reference == "shaft_angle" else None)
+    except diagnosis.DiagnosisError as error:
+        assert str(error).startswith(("not at steady speed", "not at steady running")), error
+        assert start_s < 6.0  # the motor has settled 1 s after its ramp: such windows are steady
+    else:
+        assert_allclose(found.unbalance_factors, [1, 1], atol=FACTOR_TOLERANCE)
+        assert found.findings == (diagnosis.NO_FAULT,)
+
+
 @pytest.mark.parametrize(("kwargs", "message"), [
     ({"acceleration": np.zeros((100, 4))}, "acceleration: must have shape"),
     ({"acceleration": np.full((12000, 4, 3), np.nan)}, "acceleration: must be finite"),

@@ -11,7 +11,8 @@ Method
 1. **Speed and phase reference.** With the shaft angle ``phi_d`` at each sample (from
    ``shafts/joint_states``) the speed is the slope of the angle; without it the speed is the
    signals' fundamental (:func:`vibsep_core.figures.shaft_speed`) and ``phi_d = W t``. The run is
-   steady if the speed of each quarter of the window is within ``max_speed_change`` of the mean.
+   steady if the speed of each quarter of the window is within ``max_speed_change`` of the mean
+   and the size of its first harmonic within ``max_amplitude_change`` (a run-up in the window).
 2. **First shaft harmonic** of the 12 axes by least squares over whole revolutions (a constant
    and the first :data:`FITTED_ORDERS` orders): complex amplitudes ``A`` with
    ``a(t) = Re(A exp(i phi_d))``. The constant absorbs gravity and sensor bias, so neither
@@ -71,6 +72,10 @@ FITTED_ORDERS = 3
 #: Relative error of the linear model's sensor amplitudes against the nonlinear twin (measured
 #: at most 4e-5 of the largest amplitude in tests/core/test_diagnosis.py), used as a floor.
 MODEL_ERROR = 5e-5
+#: Largest change of the vibration's first harmonic between quarters of a steady window, of the
+#: quarters' mean: noise leaves ~0.2 %, a spring at 0.6 of nominal changes it by ~0.8 %, an exciter
+#: at 0.8 or 10 % of the frame's mass on the deck by ~10 %, a run-up inside the window by tens of %.
+MAX_AMPLITUDE_CHANGE = 0.05
 #: Quarters of the window whose mean speeds are compared for the steady-speed check.
 _SPEED_SEGMENTS = 4
 #: Segments whose first-harmonic phases refine the speed when no shaft angle is given.
@@ -258,6 +263,27 @@ def _check_steady(segment_speeds: FloatArray, max_change: float) -> None:
                              f" {100 * max_change:.2g} %)")
 
 
+def _check_steady_vibration(design: FloatArray, flat: FloatArray, max_change: float) -> None:
+    """Raise unless the first harmonic's size (RSS over the axes) of each quarter of the window
+    is within ``max_change`` of the quarters' mean.
+
+    A run-up, a coast-down or a change of the machine inside the window is not steady running,
+    even when the speed check lets it through: the phase of the signals cannot follow a run-up
+    (its quarters' speeds come out steady) and a fit over it reads as weaker exciters.
+    """
+    sizes = []
+    for quarter in np.array_split(np.arange(flat.shape[0]), _SPEED_SEGMENTS):
+        coefficients, *_ = np.linalg.lstsq(design[quarter], flat[quarter], rcond=None)
+        sizes.append(math.hypot(np.linalg.norm(coefficients[1]), np.linalg.norm(coefficients[1 + FITTED_ORDERS])))
+    quarters = np.array(sizes)
+    mean = float(np.mean(quarters))
+    change = float(np.max(np.abs(quarters - mean)) / mean) if mean > 0 else math.inf
+    if change > max_change:
+        raise DiagnosisError(f"not at steady running: the vibration at the shaft speed changes by {100 * change:.2g} %"
+                             f" over the window (quarters at {', '.join(f'{q:.4g}' for q in quarters)} m/s^2; at"
+                             f" most {100 * max_change:.2g} %): a run-up, a coast-down or a change of the machine")
+
+
 def _speed_from_signals(samples: FloatArray, rate: float) -> tuple[float, float, FloatArray]:
     """Shaft speed (rad/s), its std and the quarters' speeds from the signals alone.
 
@@ -293,7 +319,8 @@ def _speed_from_signals(samples: FloatArray, rate: float) -> tuple[float, float,
 
 def first_harmonics(acceleration: ArrayLike, rate: float, *, shaft_angle: ArrayLike | None = None,
                     window_s: float = MIN_WINDOW_S, min_window_s: float = MIN_WINDOW_S,
-                    max_speed_change: float = 0.01) -> Harmonics:
+                    max_speed_change: float = 0.01,
+                    max_amplitude_change: float = MAX_AMPLITUDE_CHANGE) -> Harmonics:
     """First shaft harmonic of each accelerometer axis over the last ``window_s`` of data.
 
     Parameters
@@ -311,6 +338,9 @@ def first_harmonics(acceleration: ArrayLike, rate: float, *, shaft_angle: ArrayL
         Shortest window accepted, s.
     max_speed_change : float
         Largest relative deviation of a quarter-window's mean speed from the window's mean.
+    max_amplitude_change : float
+        Largest relative deviation of a quarter-window's first-harmonic size (RSS over every
+        axis) from the quarters' mean.
 
     Returns
     -------
@@ -352,6 +382,7 @@ def first_harmonics(acceleration: ArrayLike, rate: float, *, shaft_angle: ArrayL
     orders = np.outer(angle, np.arange(1, FITTED_ORDERS + 1))
     design = np.column_stack([np.ones_like(angle), np.cos(orders), np.sin(orders)])
     flat = samples.reshape(samples.shape[0], -1)
+    _check_steady_vibration(design, flat, max_amplitude_change)
     coefficients, *_ = np.linalg.lstsq(design, flat, rcond=None)
     noise = np.std(flat - design @ coefficients, axis=0) * math.sqrt(flat.shape[0] / (flat.shape[0] - design.shape[1]))
     # a = c cos(phi) + s sin(phi) = Re((c - i s) exp(i phi)).
@@ -641,7 +672,8 @@ def _estimate(model: FaultModel, measured: ComplexArray, sigma: FloatArray, star
 def diagnose(acceleration: ArrayLike, rate: float, params: Params, *, shaft_angle: ArrayLike | None = None,
              phase_offset_known: bool = True, positions: ArrayLike | None = None,
              window_s: float = MIN_WINDOW_S, min_window_s: float = MIN_WINDOW_S, max_speed_change: float = 0.01,
-             thresholds: Thresholds = Thresholds(), variant: str = "exact") -> Diagnosis:
+             max_amplitude_change: float = MAX_AMPLITUDE_CHANGE, thresholds: Thresholds = Thresholds(),
+             variant: str = "exact") -> Diagnosis:
     """Estimate the spring and unbalance factors and the material on the deck of a running
     machine from its accelerometers.
 
@@ -664,7 +696,7 @@ def diagnose(acceleration: ArrayLike, rate: float, params: Params, *, shaft_angl
         gives the speed and the harmonics, and the overall phase is estimated as without it.
     positions : array_like, shape (n_sensors, 3), optional
         Sensor points, paper body frame, m; default :func:`vibsep_core.sensors.corner_positions`.
-    window_s, min_window_s, max_speed_change : float
+    window_s, min_window_s, max_speed_change, max_amplitude_change : float
         See :func:`first_harmonics`.
     thresholds : Thresholds
     variant : {'exact', 'paper'}
@@ -679,7 +711,8 @@ def diagnose(acceleration: ArrayLike, rate: float, params: Params, *, shaft_angl
         Too short, not at steady speed, or malformed data (the message says which).
     """
     harmonics = first_harmonics(acceleration, rate, shaft_angle=shaft_angle, window_s=window_s,
-                                min_window_s=min_window_s, max_speed_change=max_speed_change)
+                                min_window_s=min_window_s, max_speed_change=max_speed_change,
+                                max_amplitude_change=max_amplitude_change)
     points = sensors.corner_positions(params) if positions is None else np.asarray(positions, dtype=float)
     if points.shape != (harmonics.amplitudes.shape[0], 3):
         raise DiagnosisError(f"positions: must be one (x, y, z) per sensor, {harmonics.amplitudes.shape[0]}"
