@@ -22,7 +22,14 @@ does. Prints each twin process's CPU % of one core (from /proc over the window),
 the ratio and its target, the whole twin against the whole floor, the CPU and the load
 average. Figures are printed, never asserted.
 
-    python launch_scripts/bench/bench_floor.py [--window S] [--quick]
+With ``--one-process`` the twin is ``twin.sh --one-process`` and its floor the same roles as
+nodes of one process, laid out as the twin's host lays out its nodes
+(:mod:`vibsep_ros.supervisor.host`): the publisher and the motor in a second executor in a
+thread of their own, the readers in the main thread's ``EventsExecutor``
+(:func:`vibsep_ros.common.runtime.run_nodes`); one participant, so Fast DDS delivers inside
+the process, as it does for the twin.
+
+    python launch_scripts/bench/bench_floor.py [--window S] [--quick] [--one-process]
 """
 
 import argparse
@@ -71,6 +78,11 @@ READERS = {
     'diagnosis': ([*SENSOR_TOPICS, interface.JOINT_STATES], None, 0.05, True),
 }
 ROLES = ('simulator', *READERS, 'motor')
+#: The floor of a ``twin.sh --one-process`` twin: every role in one process (``--role``).
+ONE_PROCESS = 'one_process'
+#: The twin's process that holds every node with --one-process (vibsep_ros.supervisor).
+TWIN_HOST = 'host'
+
 #: Targets as ratios to the floor (issue 12); the whole twin's in % of one core by CPU.
 RATIO_TARGETS = {'simulator': 1.3, 'logger': 1.5, 'visualizer': 1.5, 'monitor': 1.5,
                  'diagnosis': 1.5}
@@ -138,7 +150,7 @@ class FloorNode(Node):
 
     def destroy_node(self):
         elapsed = time.monotonic() - self.started
-        print(f'FLOOR {self.count} messages in {elapsed:.1f} s '
+        print(f'FLOOR {self.role} {self.count} messages in {elapsed:.1f} s '
               f'({self.count / elapsed:.0f}/s)', flush=True)
         super().destroy_node()
 
@@ -237,14 +249,29 @@ class FloorMotor(FloorNode):
         self.intake.destroy()
 
 
+def reader_class(role):
+    """A :class:`FloorReader` class of one reading role, constructed as a node class is."""
+    return type(f'Floor_{role}', (FloorReader,), {
+        '__init__': lambda self, **kwargs: FloorReader.__init__(self, role, **kwargs)})
+
+
+def run_one_process():
+    """Every floor role as a node of this process, in the twin's host's layout."""
+    from vibsep_ros.common.runtime import run_nodes
+    from vibsep_ros.supervisor.host import OWN_THREAD
+    nodes = [(FloorPublisher, {}, 'simulator'), (FloorMotor, {}, 'motor'),
+             *((reader_class(role), {}, role) for role in READERS)]
+    return run_nodes(nodes, (), [], executor_class=EventsExecutor, own_thread=OWN_THREAD)
+
+
 def run_role(role):
+    if role == ONE_PROCESS:
+        return run_one_process()
     if role == 'simulator':
         return run(FloorPublisher, (), [], executor_class=EventsExecutor)
     if role == 'motor':
         return run(FloorMotor, (), [], executor_class=EventsExecutor)
-    node_class = type(f'Floor_{role}', (FloorReader,), {
-        '__init__': lambda self, **kwargs: FloorReader.__init__(self, role, **kwargs)})
-    return run(node_class, (), [],
+    return run(reader_class(role), (), [],
                executor_class=EventsExecutor if READERS[role][3] else SingleThreadedExecutor)
 
 
@@ -259,11 +286,12 @@ def twin_dds_environment():
     return env
 
 
-def start_floor(log_dir):
-    """Start every floor role as its own process: ``{role: Popen}``."""
+def start_floor(log_dir, one_process=False):
+    """Start every floor role as its own process, or all in one (``one_process``): ``{role:
+    Popen}``."""
     env = twin_dds_environment()
     processes = {}
-    for role in ROLES:
+    for role in (ONE_PROCESS,) if one_process else ROLES:
         log = open(Path(log_dir) / f'floor_{role}.log', 'wb')
         processes[role] = subprocess.Popen(
             [sys.executable, __file__, '--role', role], env=env, stdout=log,
@@ -272,7 +300,7 @@ def start_floor(log_dir):
 
 
 def stop_floor(processes, log_dir):
-    """Stop the floor processes (SIGINT) and return ``{role: its count line}``."""
+    """Stop the floor processes (SIGINT) and return ``{process: its roles' count lines}``."""
     for process in processes.values():
         if process.poll() is None:
             os.killpg(process.pid, signal.SIGINT)
@@ -284,8 +312,8 @@ def stop_floor(processes, log_dir):
             os.killpg(process.pid, signal.SIGKILL)
             process.wait()
         text = (Path(log_dir) / f'floor_{role}.log').read_text(errors='replace')
-        found = [line for line in text.splitlines() if line.startswith('FLOOR ')]
-        lines[role] = found[-1][len('FLOOR '):] if found else f'no count (exit {process.returncode})'
+        found = [line[len('FLOOR '):] for line in text.splitlines() if line.startswith('FLOOR ')]
+        lines[role] = ', '.join(found) if found else f'{role}: no count (exit {process.returncode})'
     return lines
 
 
@@ -297,7 +325,9 @@ def main():
     parser = argparse.ArgumentParser(description=__doc__.split('\n')[0])
     parser.add_argument('--window', type=float, default=30.0, help='s of the window (default 30)')
     parser.add_argument('--quick', action='store_true', help='a 10 s window')
-    parser.add_argument('--role', choices=ROLES, help=argparse.SUPPRESS)  # a floor process
+    parser.add_argument('--one-process', action='store_true',
+                        help='twin.sh --one-process against the floor roles in one process')
+    parser.add_argument('--role', choices=(*ROLES, ONE_PROCESS), help=argparse.SUPPRESS)  # a floor process
     args = parser.parse_args()
     if args.role:
         return run_role(args.role)
@@ -310,17 +340,20 @@ def main():
     log_dir = tempfile.mkdtemp(prefix='vibsep_floor_')
     os.environ['ROS_DOMAIN_ID'] = str(bench_ros.DOMAIN_ID)
     load_start = os.getloadavg()
-    floor = start_floor(log_dir)
+    floor = start_floor(log_dir, args.one_process)
     try:
         # The twin takes longer than the floor to run: the floor is matched by its window.
         measured = bench_ros.run_full_twins(1, window, log_dir, alongside={
-            f'floor {role}': process.pid for role, process in floor.items()})
+            f'floor {TWIN_HOST if role == ONE_PROCESS else role}': process.pid for role, process in floor.items()},
+            flags=bench_ros.LAYOUTS['one process'] if args.one_process else ())
     finally:
         counts = stop_floor(floor, log_dir)
     load_end = os.getloadavg()
     cpu = cpu_model()
-    print(f'vibsep cost floor ({cpu}): a full twin.sh (default configuration) and bare rclpy '
-          f'processes moving its messages (no physics, domain {FLOOR_DOMAIN_ID}), CPU from /proc '
+    layout = ' --one-process' if args.one_process else ''
+    floor_layout = 'one process' if args.one_process else 'processes'
+    print(f'vibsep cost floor ({cpu}): a full twin.sh{layout} (default configuration) and bare rclpy '
+          f'{floor_layout} moving its messages (no physics, domain {FLOOR_DOMAIN_ID}), CPU from /proc '
           f'over the same {window:.0f} s; load average {load_start[0]:.1f} at the start, '
           f'{load_end[0]:.1f} at the end (2 cores)')
     if measured is None:
@@ -332,7 +365,7 @@ def main():
               if name.startswith('floor ')}
     print(f'  {bench_ros.row_line(rows)}')
     print(f'  {"process":<12} {"CPU %":>6} {"floor %":>8} {"ratio":>6}  target')
-    for name in (*ROLES, *sorted(set(twin) - set(ROLES))):
+    for name in (*ROLES, TWIN_HOST, *sorted(set(twin) - {*ROLES, TWIN_HOST})):
         percent, bare = twin.get(name), floors.get(name)
         if percent is None:
             continue
@@ -344,7 +377,7 @@ def main():
     target = whole_twin_target(cpu)
     print(f'  {"whole twin":<12} {total:6.1f} {total_floor:8.1f} {total / total_floor:6.2f}  '
           + (f'<= {target:g} % of one core on this CPU' if target else ''))
-    print('  floor processes moved: ' + '; '.join(f'{role} {line}' for role, line in counts.items()))
+    print('  floor roles moved: ' + '; '.join(counts.values()))
     print(f'  logs: {log_dir}')
     return 0
 
