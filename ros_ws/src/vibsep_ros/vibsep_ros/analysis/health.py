@@ -79,6 +79,34 @@ def health_level(result: diagnosis.Diagnosis, limits: HealthLimits = HealthLimit
     return OK, '; '.join(result.findings)
 
 
+def since_reference(stamps: Mapping[str, np.ndarray], accelerations: Mapping[str, np.ndarray],
+                    shaft: ShaftSeries) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray]]:
+    """The sensor samples from the first joint state on.
+
+    A live diagnosis whose joint-state subscription matched after its IMUs' would otherwise take
+    its first windows without the shaft angle (:func:`window_diagnosis` needs it over the whole
+    window), its speed and phase then from the signals alone.
+
+    Parameters
+    ----------
+    stamps : mapping of str to ndarray of int
+        Sensor name -> stamps (n_i,), ns, increasing.
+    accelerations : mapping of str to ndarray
+        Sensor name -> ``linear_acceleration`` (n_i, 3), m/s^2.
+    shaft : vibsep_ros.analysis.figures.ShaftSeries
+        The joint states.
+
+    Returns
+    -------
+    (dict, dict)
+        ``stamps`` and ``accelerations`` without the samples stamped before ``shaft``'s first.
+    """
+    first_ns = int(np.asarray(shaft.stamps_ns)[0])
+    starts = {name: int(np.searchsorted(series, first_ns)) for name, series in stamps.items()}
+    return ({name: series[starts[name]:] for name, series in stamps.items()},
+            {name: np.asarray(accelerations[name])[starts[name]:] for name in stamps})
+
+
 def window_diagnosis(stamps: Mapping[str, Stamps], accelerations: Mapping[str, ArrayLike],
                      params: Params, *, shaft: ShaftSeries | None = None,
                      window_s: float = diagnosis.MIN_WINDOW_S, end_ns: int | None = None,

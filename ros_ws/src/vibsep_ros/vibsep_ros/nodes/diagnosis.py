@@ -44,7 +44,7 @@ from vibsep_core.names import SPRING_ERROR, SPRING_WARN, UNBALANCE_WARN
 from vibsep_core.params import load_params, parse_assignment
 from vibsep_ros import interface
 from vibsep_ros.analysis.figures import SensorDataError, ShaftSeries
-from vibsep_ros.analysis.health import HealthLimits, health_level, window_diagnosis
+from vibsep_ros.analysis.health import HealthLimits, health_level, since_reference, window_diagnosis
 from vibsep_ros.common import status
 from vibsep_ros.common.intake import Intake
 from vibsep_ros.common.runtime import ParameterSpec, declare_parameters, run
@@ -194,6 +194,7 @@ class DiagnosisNode(Node):
         if self._source.shaft.size >= 2:
             shaft_stamps, values = self._source.shaft.ordered()
             shaft = ShaftSeries(stamps_ns=shaft_stamps, angle=values[:, 0], speed=values[:, 1])
+            stamps, accelerations = since_reference(stamps, accelerations, shaft)
         limits = HealthLimits(*(self.get_parameter(name).value
                                 for name in ('spring_warn', 'spring_error', 'unbalance_warn')))
         future = self._worker.submit(self._estimate, stamps, accelerations, shaft,
