@@ -10,8 +10,11 @@ their bearings' friction.
 """
 
 import dataclasses
+import math
+from pathlib import Path
 
 import numpy as np
+import yaml
 
 from vibsep_core.integrate import FixedStepSimulator
 from vibsep_core.names import DEFAULT_SENSOR_NAMES
@@ -73,3 +76,18 @@ def changed_machine(params: Params, *, mass: float = 1.0, k_y: float = 1.0, k_z:
     return params.replace(M=params.M * mass, k_x=params.k_x * k_x, k_y=params.k_y * k_y, k_z=params.k_z * k_z,
                           b_x=params.b_x * damping, b_y=params.b_y * damping, b_z=params.b_z * damping,
                           y_d=params.y_d * y_d)
+
+
+def write_csv(recording: PassageRecording, directory: Path) -> tuple[Path, Path]:
+    """Write ``recording`` as a plant's CSV (time, twelve accelerometer channels, an rpm channel)
+    with its channel map; return the CSV's and the map's paths."""
+    columns = {f"a{corner}{axis}": recording.acceleration[:, corner - 1, index]
+               for corner in range(1, 5) for index, axis in enumerate("XYZ")}
+    table = np.column_stack([recording.stamps_ns * 1e-9, *columns.values(), recording.shaft_speed * 30 / math.pi])
+    csv_path, map_path = directory / "passage.csv", directory / "map.yaml"
+    np.savetxt(csv_path, table, delimiter=",", header=",".join(["time_s", *columns, "rpm"]), comments="",
+               fmt="%.9g")
+    channel_map = {"channels": {name: {"corner": int(name[1]), "axis": name[2]} for name in columns},
+                   "speed": {"channel": "rpm", "kind": "rpm"}}
+    map_path.write_text(yaml.safe_dump(channel_map), encoding="utf-8")
+    return csv_path, map_path

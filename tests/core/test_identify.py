@@ -14,7 +14,7 @@ import math
 import numpy as np
 import pytest
 from numpy.testing import assert_allclose
-from passage_recordings import changed_machine, record_passage
+from passage_recordings import changed_machine, record_passage, write_csv
 
 from vibsep_core import analysis, identify
 
@@ -156,21 +156,15 @@ def test_vibsep_identify_reads_a_csv_recording_with_an_rpm_channel(recordings, t
     from vibsep_core.cli import main
 
     recording = recordings["heavy-soft"]
-    columns = {f"a{corner}{axis}": recording.acceleration[:, corner - 1, index]
-               for corner in range(1, 5) for index, axis in enumerate("XYZ")}
-    table = np.column_stack([recording.stamps_ns * 1e-9, *columns.values(), recording.shaft_speed * 30 / math.pi])
-    path = tmp_path / "passage.csv"
-    np.savetxt(path, table, delimiter=",", header=",".join(["time_s", *columns, "rpm"]), comments="", fmt="%.9g")
-    channel_map = {"channels": {name: {"corner": int(name[1]), "axis": name[2]} for name in columns},
-                   "speed": {"channel": "rpm", "kind": "rpm"}}
-    (tmp_path / "map.yaml").write_text(yaml.safe_dump(channel_map), encoding="utf-8")
-    assert main(["identify", str(path), "--channels", str(tmp_path / "map.yaml"), "--json"]) == 0
+    path, map_path = write_csv(recording, tmp_path)
+    assert main(["identify", str(path), "--channels", str(map_path), "--json"]) == 0
     found = json.loads(capsys.readouterr().out)["modes"]
     expected = _driven_modes(recording.params, recording.shaft_speed.max())
     assert_allclose([mode["frequency_hz"] for mode in found], [f for f, _ in expected], rtol=FREQUENCY_TOLERANCE)
     assert_allclose([mode["damping_ratio"] for mode in found], [z for _, z in expected], rtol=DAMPING_TOLERANCE)
+    channel_map = yaml.safe_load(map_path.read_text(encoding="utf-8"))
     del channel_map["speed"]
     channel_map["ignore"] = ["rpm"]
-    (tmp_path / "map.yaml").write_text(yaml.safe_dump(channel_map), encoding="utf-8")
-    assert main(["identify", str(path), "--channels", str(tmp_path / "map.yaml")]) == 2
+    map_path.write_text(yaml.safe_dump(channel_map), encoding="utf-8")
+    assert main(["identify", str(path), "--channels", str(map_path)]) == 2
     assert "no speed reference" in capsys.readouterr().err
