@@ -26,7 +26,11 @@ from vibsep_ros.bag.repair import repair_bag
 from vibsep_ros.bag.writer import (
     BagWriteError,
     BagWriter,
+    FileRecord,
+    MetadataTemplate,
     QosProfile,
+    TopicRecord,
+    bag_metadata,
     message_definition,
     parse_qos_profiles,
     qos_profiles_yaml,
@@ -149,6 +153,54 @@ def test_metadata_yaml_counts_match_file(small_bag):
     assert metadata['message_count'] == 600
     assert metadata['starting_time']['nanoseconds_since_epoch'] == T0
     assert metadata['duration']['nanoseconds'] == 399 * 5_000_000
+
+
+def _metadata_document(topic_counts, file_spans, custom_data=None):
+    topics = [TopicRecord(name, 'geometry_msgs/msg/PoseStamped', [QosProfile(), LATCHED], 'RIHS01_ab',
+                          message_count=count) for name, count in topic_counts.items()]
+    files = [FileRecord(f'run_{index}.mcap', start, end, count)
+             for index, (start, end, count) in enumerate(file_spans)]
+    return {'rosbag2_bagfile_information': bag_metadata(topics, files, custom_data)}
+
+
+def _yaml_dump(document):
+    """The independent answer: PyYAML's pure-Python emitter, as rosbag2-style block YAML."""
+    return yaml.dump(document, Dumper=yaml.SafeDumper, default_flow_style=False, sort_keys=False)
+
+
+def test_metadata_template_gives_the_yaml_dump_as_counts_and_layout_change():
+    """One template through a bag's life: counts growing, a topic and a file added, custom data
+    set, a file deleted; each text is the dump's, whether or not the layout was dumped before."""
+    template = MetadataTemplate()
+    steps = [
+        ({'/a': 0}, [(None, None, 0)], None),
+        ({'/a': 7}, [(T0, T0 + 35, 7)], None),
+        ({'/a': 2**63 - 1}, [(T0, T0 + 2**62, 2**63 - 1)], None),
+        ({'/a': 9, '/vibsep/b': 1}, [(T0, T0 + 45, 10)], None),
+        ({'/a': 9, '/vibsep/b': 3}, [(T0, T0 + 45, 10), (T0 + 50, T0 + 90, 2)], None),
+        ({'/a': 9, '/vibsep/b': 3}, [(T0, T0 + 45, 10), (T0 + 50, T0 + 95, 3)], {'vibsep.twin': 'x 1'}),
+        ({'/a': 0, '/vibsep/b': 2}, [(T0 + 50, T0 + 95, 3)], {'vibsep.twin': 'x 1'}),
+        ({'/a': 11}, [(T0, T0 + 35, 7)], None),
+    ]
+    for topic_counts, file_spans, custom_data in steps:
+        document = _metadata_document(topic_counts, file_spans, custom_data)
+        assert template.render(document) == _yaml_dump(document)
+
+
+def test_metadata_yaml_of_a_writer_is_the_dump_of_its_content(tmp_path):
+    """After each flush the file's text is what dumping its own content gives (block YAML, rosbag2's
+    key order), so tools reading it line by line see what a YAML reader sees."""
+    writer = BagWriter(tmp_path / 'live', chunk_size=4096, max_bagfile_size=8192)
+    writer.add_topic('/vibsep/frame/pose', 'geometry_msgs/msg/PoseStamped', [QosProfile()])
+    for flushes in range(1, 5):
+        for i in range(100 * (flushes - 1), 100 * flushes):
+            writer.write('/vibsep/frame/pose', serialize_message(_pose(i)), T0 + i * 5_000_000)
+        writer.flush()
+        text = (tmp_path / 'live' / 'metadata.yaml').read_text(encoding='utf-8')
+        assert text == _yaml_dump(yaml.safe_load(text))
+        assert read_metadata_file(tmp_path / 'live')['message_count'] == 100 * flushes
+    assert len(read_metadata_file(tmp_path / 'live')['files']) > 1
+    writer.close()
 
 
 @pytest.mark.parametrize('options, files', [

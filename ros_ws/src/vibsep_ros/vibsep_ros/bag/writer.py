@@ -325,6 +325,78 @@ def bag_metadata(topics: Sequence[TopicRecord], files: Sequence[FileRecord],
     }
 
 
+#: First digits of the stand-ins for a document's integers in a :class:`MetadataTemplate`'s dump:
+#: 19-digit numbers (below 2**63) that no field of a bag's metadata holds.
+_STAND_IN_BASE = 7_306_151_948_262_700_000
+_STAND_IN = re.compile(r'7306151948262\d{6}')
+
+
+def _integers_and_layout(node: Any, integers: list[int], layout: list[Any]) -> None:
+    """Append ``node``'s integers (depth first) to ``integers`` and everything else to ``layout``."""
+    if isinstance(node, int) and not isinstance(node, bool):
+        integers.append(node)
+        layout.append(int)
+    elif isinstance(node, dict):
+        layout.append(dict)
+        for key, value in node.items():
+            layout.append(key)
+            _integers_and_layout(value, integers, layout)
+        layout.append(len(node))
+    elif isinstance(node, list):
+        layout.append(list)
+        for value in node:
+            _integers_and_layout(value, integers, layout)
+        layout.append(len(node))
+    else:
+        layout.append(node)
+
+
+def _with_stand_ins(node: Any, count: list[int]) -> Any:
+    """``node`` with its integers replaced by ``_STAND_IN_BASE + i``, in the order of the walk."""
+    if isinstance(node, int) and not isinstance(node, bool):
+        count[0] += 1
+        return _STAND_IN_BASE + count[0] - 1
+    if isinstance(node, dict):
+        return {key: _with_stand_ins(value, count) for key, value in node.items()}
+    if isinstance(node, list):
+        return [_with_stand_ins(value, count) for value in node]
+    return node
+
+
+class MetadataTemplate:
+    """The YAML text of documents that differ only in their integers, dumped once per layout.
+
+    A recording bag's ``metadata.yaml`` changes at a flush only in its counts and times, while
+    dumping it through the YAML emitter took about 8 ms of the logger's time each 0.5 s. The
+    template dumps a document once with stand-ins for its integers and fills the numbers into
+    that text; a document of another layout (a topic or a file more, other strings) is dumped
+    again.
+    """
+
+    def __init__(self) -> None:
+        self._layout: tuple[Any, ...] | None = None
+        self._pieces: list[str] = []
+
+    def render(self, document: Mapping) -> str:
+        """The text ``yaml.dump`` gives for ``document`` (block style, keys in order)."""
+        integers: list[int] = []
+        layout: list[Any] = []
+        _integers_and_layout(dict(document), integers, layout)
+        key = tuple(layout)
+        if key != self._layout:
+            text = _dump_yaml(_with_stand_ins(dict(document), [0]))
+            self._pieces = _STAND_IN.split(text)
+            self._layout = key
+            if len(self._pieces) != len(integers) + 1:
+                raise ValueError(f'metadata template: {len(integers)} integers, '
+                                 f'{len(self._pieces) - 1} stand-ins in the dump')
+        parts = [self._pieces[0]]
+        for value, piece in zip(integers, self._pieces[1:], strict=True):
+            parts.append(str(value))
+            parts.append(piece)
+        return ''.join(parts)
+
+
 DIRECTORY_MODE = 0o755  # with FILE_MODE: readable by everyone, writable by the owner
 
 
@@ -335,11 +407,16 @@ def open_recording_file(path: str | os.PathLike[str], mode: str = 'w', **kwargs:
     return os.fdopen(fd, mode, **kwargs)
 
 
-def write_metadata_file(bag_dir: Path, metadata: Mapping) -> None:
-    """Write ``metadata.yaml`` atomically (temporary file, fsync, rename)."""
+def write_metadata_file(bag_dir: Path, metadata: Mapping,
+                        template: MetadataTemplate | None = None) -> None:
+    """Write ``metadata.yaml`` atomically (temporary file, fsync, rename).
+
+    ``template``, when given, makes the text (the same as the YAML dump, faster for a bag
+    rewritten at every flush)."""
     target = Path(bag_dir) / METADATA_FILE_NAME
     temporary = target.with_name(METADATA_FILE_NAME + '.tmp')
-    text = _dump_yaml({'rosbag2_bagfile_information': dict(metadata)})
+    document = {'rosbag2_bagfile_information': dict(metadata)}
+    text = _dump_yaml(document) if template is None else template.render(document)
     try:
         with open_recording_file(temporary, 'w', encoding='utf-8') as stream:
             stream.write(text)
@@ -525,6 +602,7 @@ class BagWriter:
         self._file: McapFile  # the file being written, from _open_file below on
         self._last_flush_ns = time.monotonic_ns()
         self._closed = False
+        self._metadata_template = MetadataTemplate()
         if append and (self.path / METADATA_FILE_NAME).is_file():
             resumed = resume_bag(self.path)
             self._topics = resumed.topics
@@ -759,4 +837,5 @@ class BagWriter:
 
     def _write_metadata(self) -> None:
         write_metadata_file(
-            self.path, bag_metadata(list(self._topics.values()), self._files, self._custom_data))
+            self.path, bag_metadata(list(self._topics.values()), self._files, self._custom_data),
+            self._metadata_template)
