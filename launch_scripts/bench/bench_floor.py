@@ -12,7 +12,7 @@ another DDS domain so the two graphs do not meet:
 - one bare reader per reading node, each with that node's topics, intake
   (``vibsep_ros.common.intake``: raw or deserialized takes), drain period and executor,
   throwing away what it takes: logger (every topic, raw, 0.05 s, ``SingleThreadedExecutor``),
-  visualizer (pose, joint states, sifting points, deserialized, 0.1 s, single-threaded),
+  visualizer (pose and sifting points raw, joint states deserialized, 0.1 s, single-threaded),
   monitor and diagnosis (four IMUs raw and the joint states, 0.05 s, ``EventsExecutor``),
   motor (the joint states raw on an intake drained by its 20 ms steady timer, the newest
   deserialized, ``EventsExecutor``).
@@ -64,18 +64,19 @@ TRAIL_POINTS = 50  # vibsep_ros.nodes.simulator.TRAIL_MAX_SAMPLES (0.5 s trails 
 DIAGNOSTIC_VALUES = 25  # the simulator's status: 13 figures and 12 published counters
 #: The logger's queue depth.
 LOGGER_DEPTH = 2500  # vibsep_ros.nodes.logger.WRITER_HISTORY_DEPTH
-#: Reader roles: (topics relative to the namespace or absolute, raw takes, drain period s,
+#: Reader roles: (topics relative to the namespace or absolute, those taken raw, drain period s,
 #: EventsExecutor).
 SENSOR_TOPICS = [interface.sensor_topic(name) for name in interface.DEFAULT_SENSOR_NAMES]
 STATE_TOPICS = [interface.FRAME_POSE, interface.FRAME_TWIST, interface.JOINT_STATES,
                 interface.SIFTING_POINTS]
+LOGGER_TOPICS = [*STATE_TOPICS, interface.SIFTING_MARKERS, *SENSOR_TOPICS, interface.CLOCK,
+                 interface.DIAGNOSTICS]
 READERS = {
-    'logger': ([*STATE_TOPICS, interface.SIFTING_MARKERS, *SENSOR_TOPICS, interface.CLOCK,
-                interface.DIAGNOSTICS], True, 0.05, False),
+    'logger': (LOGGER_TOPICS, LOGGER_TOPICS, 0.05, False),
     'visualizer': ([interface.FRAME_POSE, interface.JOINT_STATES, interface.SIFTING_POINTS],
-                   False, 0.1, False),
-    'monitor': ([*SENSOR_TOPICS, interface.JOINT_STATES], None, 0.05, True),
-    'diagnosis': ([*SENSOR_TOPICS, interface.JOINT_STATES], None, 0.05, True),
+                   [interface.FRAME_POSE, interface.SIFTING_POINTS], 0.1, False),
+    'monitor': ([*SENSOR_TOPICS, interface.JOINT_STATES], SENSOR_TOPICS, 0.05, True),
+    'diagnosis': ([*SENSOR_TOPICS, interface.JOINT_STATES], SENSOR_TOPICS, 0.05, True),
 }
 ROLES = ('simulator', *READERS, 'motor')
 #: The floor of a ``twin.sh --one-process`` twin: every role in one process (``--role``).
@@ -201,7 +202,7 @@ class FloorReader(FloorNode):
 
     def __init__(self, role, **kwargs):
         super().__init__(role, **kwargs)
-        topics, raw, period, _ = READERS[role]
+        topics, raw_topics, period, _ = READERS[role]
         self.intake = Intake(self)
         self.subscriptions_ = []
         for topic in topics:
@@ -209,9 +210,8 @@ class FloorReader(FloorNode):
             if role == 'logger':  # as bag.qos.subscription_qos chooses it
                 qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=LOGGER_DEPTH,
                                  reliability=qos.reliability, durability=qos.durability)
-            # monitor/diagnosis (raw None): the IMUs raw, the joint states deserialized.
-            take_raw = raw if raw is not None else topic in SENSOR_TOPICS
-            self.subscriptions_.append(self.intake.subscribe(message_type, topic, qos, raw=take_raw))
+            self.subscriptions_.append(self.intake.subscribe(message_type, topic, qos,
+                                                             raw=topic in raw_topics))
         clock = Clock(clock_type=ClockType.STEADY_TIME) if READERS[role][3] else None
         self.create_timer(period, self.on_drain, **({'clock': clock} if clock else {}))
 

@@ -1,14 +1,16 @@
-"""PatchedMessage: the bytes it fills carry what rclpy's serialization of the same message does."""
+"""PatchedMessage: the bytes it fills carry what rclpy's serialization of the same message does;
+the pose readers: what they read from bytes is what rclpy's deserialization gives."""
 
 import random
 
+import numpy as np
 import pytest
 from geometry_msgs.msg import Pose, PoseArray, PoseStamped, TwistStamped
 from rclpy.serialization import deserialize_message, serialize_message
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import Imu, JointState
 
-from vibsep_ros.common.cdr import PatchedMessage, _set
+from vibsep_ros.common.cdr import PatchedMessage, _set, pose_array_positions, pose_stamped_values
 
 POSE = ['position.x', 'position.y', 'position.z',
         'orientation.x', 'orientation.y', 'orientation.z', 'orientation.w']
@@ -102,3 +104,46 @@ def test_markers_with_a_stamp_in_every_marker(samples):
     assert deserialize_message(data, MarkerArray) == deserialize_message(
         serialize_message(expected), MarkerArray)
     assert len(expected.markers) == 10 and len(expected.markers[1].points) == samples
+
+
+def _random_pose(rng, message, prefix=''):
+    for path in POSE:
+        _set(message, prefix + path, rng.uniform(-2.0, 2.0))
+    return message
+
+
+# Frame names of every length modulo 8 move the doubles' alignment padding.
+@pytest.mark.parametrize('frame_id', ['', 'v', 'vi', 'vibsep/world', 'vibsep/world1', 'a' * 13])
+def test_pose_stamped_values_are_those_rclpy_deserializes(frame_id):
+    rng = random.Random(len(frame_id))
+    message = _random_pose(rng, PoseStamped(), 'pose.')
+    message.header.frame_id = frame_id
+    message.header.stamp.sec, message.header.stamp.nanosec = 1_234_567, 890_123_456
+    stamp_ns, values = pose_stamped_values(serialize_message(message))
+    back = deserialize_message(serialize_message(message), PoseStamped)
+    assert stamp_ns == 1_234_567_890_123_456
+    assert values == tuple(float(v) for v in (
+        back.pose.position.x, back.pose.position.y, back.pose.position.z, back.pose.orientation.x,
+        back.pose.orientation.y, back.pose.orientation.z, back.pose.orientation.w))
+
+
+@pytest.mark.parametrize('frame_id, count', [('vibsep/world', 15), ('v', 1), ('vib', 0), ('', 40)])
+def test_pose_array_positions_are_those_rclpy_deserializes(frame_id, count):
+    rng = random.Random(count)
+    message = PoseArray(poses=[_random_pose(rng, Pose()) for _ in range(count)])
+    message.header.frame_id = frame_id
+    message.header.stamp.sec, message.header.stamp.nanosec = 7, 5
+    stamp_ns, positions = pose_array_positions(serialize_message(message))
+    back = deserialize_message(serialize_message(message), PoseArray)
+    assert stamp_ns == 7_000_000_005
+    assert positions.shape == (count, 3)
+    assert np.array_equal(positions, np.array(
+        [[p.position.x, p.position.y, p.position.z] for p in back.poses]).reshape(count, 3))
+
+
+def test_a_big_endian_serialization_is_refused():
+    data = bytearray(serialize_message(PoseStamped()))
+    data[1] = 0
+    with pytest.raises(ValueError, match='little-endian CDR'):
+        pose_stamped_values(bytes(data))
+

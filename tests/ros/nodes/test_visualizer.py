@@ -14,12 +14,12 @@ import pytest
 import rerun as rr
 import rerun.blueprint as rrb
 from diagnostic_msgs.msg import DiagnosticArray
-from geometry_msgs.msg import Pose, PoseArray, PoseStamped
+from geometry_msgs.msg import Point, Pose, PoseArray, PoseStamped
 from numpy.testing import assert_allclose
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rerun.chunk import RrdReader
-from rrd_reading import view_names
+from rrd_reading import temporal_rows, view_names
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64
 
@@ -49,6 +49,8 @@ from vibsep_ros.viz.sink import RrdSegments, _rerun_executable
 NAMESPACE = '/vistest'
 # Paper-frame coordinates (m, rad) of the frame in the published poses, one row per sample.
 COORDINATES = np.array([[1e-3 * k, -2e-3, 0.5e-3 * k, 0.01, -0.02 * k, 0.03] for k in range(5)])
+# Sifting-surface points (ROS world frame, m) of the first sample: nine, all different.
+FIRST_POINTS = np.array([[0.1 * i, 0.05 - 0.02 * i, 0.3 + 0.01 * i * i] for i in range(9)])
 
 
 def _pose(k, q):
@@ -96,7 +98,8 @@ def test_rrd_holds_the_paper_coordinates_of_the_poses(ros, tmp_path):
         joints.publish(JointState(header=message.header, name=list(interface.SHAFT_JOINTS),
                                   position=[0.1 * k, -0.1 * k], velocity=[50.0, -50.0],
                                   effort=[1.0, -1.0]))
-        points.publish(PoseArray(header=message.header, poses=[Pose() for _ in range(9)]))
+        points.publish(PoseArray(header=message.header, poses=[
+            Pose(position=Point(x=x + 1e-3 * k, y=y, z=z)) for x, y, z in FIRST_POINTS]))
     setpoint.publish(Float64(data=80.0))
     deadline = time.monotonic() + 10
     while visualizer.scene.shown < 3 * len(COORDINATES) + 1:
@@ -127,6 +130,11 @@ def test_rrd_holds_the_paper_coordinates_of_the_poses(ros, tmp_path):
                         rtol=0, atol=1e-12, err_msg=name)
     assert _scalars(output, '/plots/shaft/setpoint') == [80.0]
     assert _scalars(output, '/plots/shaft/speed') == [50.0] * len(COORDINATES)
+    # The first drawing of the sifting points is where they are (no motion to magnify yet),
+    # stored as float32.
+    drawn = temporal_rows(output, 'world/sifting/points', 'Points3D:positions')
+    assert next(iter(drawn)) == 5_000_000
+    assert_allclose(np.array(next(iter(drawn.values()))[0]), FIRST_POINTS, rtol=1e-6, atol=1e-7)
 
 
 def _figures(k, end_ns):

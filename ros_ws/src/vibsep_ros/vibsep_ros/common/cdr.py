@@ -1,4 +1,4 @@
-"""Messages published as their CDR bytes, rewritten in place where they change.
+"""Messages published as their CDR bytes, rewritten in place where they change, and read from them.
 
 rclpy converts a message object to C and serializes it on every ``publish``; for the
 simulator's ``Imu`` that cost about 10 us of the 34 us a publish to one reading process took on
@@ -9,6 +9,11 @@ so :class:`PatchedMessage` serializes it once and rewrites only those bytes; ``p
 the bytes as they are (``Publisher.publish`` accepts serialized messages). They deserialize to
 the message ``serialize_message`` would have serialized (tested field by field); only the
 alignment padding may hold other bytes, which Fast CDR leaves unwritten anyway.
+
+The other way, :func:`pose_stamped_values` and :func:`pose_array_positions` read the numbers of
+a serialized ``PoseStamped`` and ``PoseArray`` without building the message: rclpy's
+deserialization makes three Python objects per pose, and the visualizer takes 200 of each
+a second.
 """
 
 import copy
@@ -16,9 +21,14 @@ import struct
 from collections.abc import Sequence
 from typing import Any
 
+import numpy as np
 from rclpy.serialization import serialize_message
 
 _STAMP = struct.Struct('<iI')  # builtin_interfaces/Time: int32 sec, uint32 nanosec
+_UINT32 = struct.Struct('<I')
+_POSE = struct.Struct('<7d')  # geometry_msgs/Pose: position x, y, z, orientation x, y, z, w
+#: Bytes of the encapsulation header; CDR aligns each field relative to its end.
+_ENCAPSULATION = 4
 # Values whose bytes occur nowhere else in a serialization (each is checked to occur once).
 _SENTINEL_SEC, _SENTINEL_NANOSEC = 0x5EC0_5EC1, 987_654_321
 _SENTINEL_BASE = -1.234567890123e+300
@@ -110,3 +120,35 @@ class PatchedMessage:
         for offset, layout, start, end in self._runs:
             layout.pack_into(buffer, offset, *values[start:end])
         return bytes(buffer)
+
+
+def _aligned(offset: int, size: int) -> int:
+    """``offset`` rounded up to a multiple of ``size`` counted from the end of the encapsulation."""
+    return _ENCAPSULATION + (offset - _ENCAPSULATION + size - 1) // size * size
+
+
+def _after_header(data: bytes) -> tuple[int, int]:
+    """The stamp (ns) of a serialized message that begins with a ``std_msgs/Header``, and the
+    offset after its ``frame_id``."""
+    if data[:2] != b'\x00\x01':
+        raise ValueError(f'serialization: must be little-endian CDR (header {data[:4].hex()})')
+    sec, nanosec = _STAMP.unpack_from(data, _ENCAPSULATION)
+    (length,) = _UINT32.unpack_from(data, _ENCAPSULATION + _STAMP.size)
+    return sec * 1_000_000_000 + nanosec, _ENCAPSULATION + _STAMP.size + _UINT32.size + length
+
+
+def pose_stamped_values(data: bytes) -> tuple[int, tuple[float, ...]]:
+    """Stamp (ns) and ``(x, y, z, qx, qy, qz, qw)`` of a serialized ``geometry_msgs/PoseStamped``."""
+    stamp_ns, end = _after_header(data)
+    return stamp_ns, _POSE.unpack_from(data, _aligned(end, 8))
+
+
+def pose_array_positions(data: bytes) -> tuple[int, np.ndarray]:
+    """Stamp (ns) and the positions, shape (n, 3) in m, of a serialized ``geometry_msgs/PoseArray``."""
+    stamp_ns, end = _after_header(data)
+    offset = _aligned(end, _UINT32.size)
+    (count,) = _UINT32.unpack_from(data, offset)
+    if count == 0:
+        return stamp_ns, np.empty((0, 3))
+    poses = np.frombuffer(data, dtype='<f8', count=7 * count, offset=_aligned(offset + _UINT32.size, 8))
+    return stamp_ns, poses.reshape(count, 7)[:, :3]

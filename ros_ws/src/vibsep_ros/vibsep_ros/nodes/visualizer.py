@@ -34,7 +34,7 @@ from rclpy.subscription import Subscription
 from vibsep_core.params import ParameterError, load_params
 from vibsep_core.spec import load_spec
 from vibsep_ros import interface
-from vibsep_ros.common import shedding, status
+from vibsep_ros.common import cdr, shedding, status
 from vibsep_ros.common.intake import Intake, drain
 from vibsep_ros.common.runtime import ParameterSpec, declare_parameters, run
 from vibsep_ros.interface import profiles
@@ -103,6 +103,8 @@ FIXED_AT_START = ('sink', 'output', 'connect_url', 'grpc_port', 'web_port', 'bin
                   'retain_duration')
 #: The 200 Hz streams of the plots, one message in RATE_DIVISORS[PLOTS] kept while their rate is shed.
 PLOTTED_STREAMS = (interface.FRAME_POSE, interface.JOINT_STATES, interface.SIFTING_POINTS)
+#: The 200 Hz streams read from their bytes (vibsep_ros.common.cdr), not deserialized.
+RAW_STREAMS = (interface.FRAME_POSE, interface.SIFTING_POINTS)
 # Relative topic -> (message type, QoS) of what the scene shows.
 SHOWN_TOPICS = {
     **{name: profiles.TOPICS[name] for name in (
@@ -130,7 +132,8 @@ class Visualizer(Node):
         self.scene = self._scene()
         self._intake = Intake(self)
         self._shown_subscriptions: dict[str, Subscription] = {
-            relative: self._intake.subscribe(msg_type, interface.resolve(namespace, relative), qos)
+            relative: self._intake.subscribe(msg_type, interface.resolve(namespace, relative), qos,
+                                             raw=relative in RAW_STREAMS)
             for relative, (msg_type, qos) in SHOWN_TOPICS.items()}
         self._shown_counts = dict.fromkeys(SHOWN_TOPICS, 0)
         # Overload: the 3-D view rate, then the plots' rate shed on the backlog (common/shedding.py).
@@ -203,7 +206,10 @@ class Visualizer(Node):
                 oldest_ns = min(oldest_ns, info['received_timestamp'])
                 if plots_shed and relative in PLOTTED_STREAMS and not self._plots.keep(relative):
                     continue
-                log_message(self.scene, relative, message)
+                if relative in RAW_STREAMS:
+                    self._show_bytes(relative, message)
+                else:
+                    log_message(self.scene, relative, message)
                 self._shown_counts[relative] += 1
         self._on_backlog((now_ns - oldest_ns) * 1e-9)
         if self.scene.shown == shown:
@@ -212,6 +218,16 @@ class Visualizer(Node):
             self.scene.flush()
             self._segments.next_segment()
             self.scene.log_static()
+
+    def _show_bytes(self, relative: str, data: bytes) -> None:
+        """Show a message of :data:`RAW_STREAMS` from its serialization."""
+        if relative == interface.FRAME_POSE:
+            stamp_ns, values = cdr.pose_stamped_values(data)
+            self.scene.add_pose(stamp_ns, values[:3], values[3:])
+        else:
+            stamp_ns, points = cdr.pose_array_positions(data)
+            self.scene.add_sifting_points(stamp_ns, points)
+        self.scene.shown += 1
 
     def _on_backlog(self, backlog_s: float) -> None:
         """Feed the shedding the age of the oldest message taken; apply a step shed or restored."""

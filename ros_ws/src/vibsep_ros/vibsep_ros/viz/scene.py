@@ -595,12 +595,16 @@ class SeparatorScene:
 
     def on_pose(self, message: Any) -> None:
         """``frame/pose`` (geometry_msgs/PoseStamped): frame transform and six coordinates."""
-        nanoseconds = stamp_ns(message.header)
-        self.last_time_ns = nanoseconds
         position = message.pose.position
         orientation = message.pose.orientation
-        quaternion = (orientation.x, orientation.y, orientation.z, orientation.w)
-        translation = np.array([position.x, position.y, position.z])
+        self.add_pose(stamp_ns(message.header), (position.x, position.y, position.z),
+                      (orientation.x, orientation.y, orientation.z, orientation.w))
+
+    def add_pose(self, nanoseconds: int, position: Sequence[float], quaternion: Sequence[float]) -> None:
+        """The frame's pose at ``nanoseconds`` of simulation time: ``position`` (3,) m and
+        ``quaternion`` (x, y, z, w), ROS world frame."""
+        self.last_time_ns = nanoseconds
+        translation = np.array(position)
         if self._draw_due('pose', nanoseconds):
             self._add('world/frame', nanoseconds, (
                 self.motion_scale * translation,
@@ -703,9 +707,12 @@ class SeparatorScene:
 
     def on_sifting_points(self, message: Any) -> None:
         """``sifting/points`` (geometry_msgs/PoseArray): points and fading trails, magnified."""
-        nanoseconds = stamp_ns(message.header)
+        self.add_sifting_points(stamp_ns(message.header), np.array(
+            [[p.position.x, p.position.y, p.position.z] for p in message.poses]))
+
+    def add_sifting_points(self, nanoseconds: int, points: np.ndarray) -> None:
+        """The sifting-surface points at ``nanoseconds``: ``points`` (n, 3) m, ROS world frame."""
         self.last_time_ns = nanoseconds
-        points = np.array([[p.position.x, p.position.y, p.position.z] for p in message.poses])
         if points.size == 0:
             return
         if self._rest_points is None or self._rest_points.shape != points.shape:
