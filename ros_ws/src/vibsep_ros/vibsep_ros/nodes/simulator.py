@@ -285,7 +285,8 @@ class SimulatorNode(Node):
             interface.FRAME_POSE, interface.FRAME_TWIST, interface.JOINT_STATES,
             interface.SIFTING_POINTS, interface.SIFTING_MARKERS, interface.CLOCK)}
         # sensor name -> (publisher, its Imu message patched in place)
-        self._sensor_pubs: dict[str, tuple[Publisher, PatchedMessage]] = {}
+        # Sensor name -> (publisher, its message's bytes, its relative topic).
+        self._sensor_pubs: dict[str, tuple[Publisher, PatchedMessage, str]] = {}
         self._live_sensors: LiveSensors | None = None
         self._divergences = 0
         self._divergence_report = ''
@@ -429,7 +430,7 @@ class SimulatorNode(Node):
     def _apply_sensors(self) -> None:
         """(Re)create the IMU publishers and the live reader for the current SensorSet."""
         self._sensor_batch = []  # between ticks: empty
-        for publisher, _ in self._sensor_pubs.values():
+        for publisher, _, _ in self._sensor_pubs.values():
             self.destroy_publisher(publisher)
         self._sensor_pubs = {}
         self._live_sensors = None
@@ -452,7 +453,8 @@ class SimulatorNode(Node):
             self._sensor_pubs[name] = (
                 self.create_publisher(Imu, topic, profiles.SENSOR_QOS),
                 PatchedMessage(message, [f'{v}.{a}' for v in ('linear_acceleration',
-                                                              'angular_velocity') for a in 'xyz']))
+                                                              'angular_velocity') for a in 'xyz']),
+                topic)
             self._published.setdefault(topic, 0)
 
     def _restart_diagnostics_timer(self) -> None:
@@ -620,10 +622,9 @@ class SimulatorNode(Node):
         accelerations, rates = sensors.read(self._sim.state, self._sim.setpoint, sample,
                                             setpoint_2=self._sim.setpoint_2)
         sec, nanosec = divmod(self._sim_time_ns(), 1_000_000_000)
-        for (name, (publisher, message)), acceleration, rate in zip(
-                self._sensor_pubs.items(), accelerations.tolist(), rates.tolist(), strict=True):
-            self._sensor_batch.append((publisher, message.fill(sec, nanosec, acceleration + rate),
-                                       interface.sensor_topic(name)))
+        for (publisher, message, topic), acceleration, rate in zip(
+                self._sensor_pubs.values(), accelerations.tolist(), rates.tolist(), strict=True):
+            self._sensor_batch.append((publisher, message.fill(sec, nanosec, acceleration + rate), topic))
 
     def _publish(self, publisher: Publisher, name: str, message: Any) -> None:
         publisher.publish(message)
