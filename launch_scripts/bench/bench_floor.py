@@ -12,8 +12,8 @@ another DDS domain so the two graphs do not meet:
 - one bare reader per reading node, each with that node's topics, intake
   (``vibsep_ros.common.intake``: raw or deserialized takes), drain period and executor,
   throwing away what it takes: logger (every topic, raw, 0.05 s, ``SingleThreadedExecutor``),
-  visualizer (pose and sifting points raw, joint states deserialized, 0.1 s, single-threaded),
-  monitor and diagnosis (four IMUs raw and the joint states, 0.05 s, ``EventsExecutor``),
+  visualizer (pose, joint states, sifting points, raw, 0.1 s, single-threaded),
+  monitor and diagnosis (four IMUs and the joint states, raw, 0.05 s, ``EventsExecutor``),
   motor (the joint states raw on an intake drained by its 20 ms steady timer, the newest
   deserialized, ``EventsExecutor``).
 
@@ -71,12 +71,13 @@ STATE_TOPICS = [interface.FRAME_POSE, interface.FRAME_TWIST, interface.JOINT_STA
                 interface.SIFTING_POINTS]
 LOGGER_TOPICS = [*STATE_TOPICS, interface.SIFTING_MARKERS, *SENSOR_TOPICS, interface.CLOCK,
                  interface.DIAGNOSTICS]
+VISUALIZER_TOPICS = [interface.FRAME_POSE, interface.JOINT_STATES, interface.SIFTING_POINTS]
+SOURCE_TOPICS = [*SENSOR_TOPICS, interface.JOINT_STATES]  # vibsep_ros.common.sources.Source
 READERS = {
     'logger': (LOGGER_TOPICS, LOGGER_TOPICS, 0.05, False),
-    'visualizer': ([interface.FRAME_POSE, interface.JOINT_STATES, interface.SIFTING_POINTS],
-                   [interface.FRAME_POSE, interface.SIFTING_POINTS], 0.1, False),
-    'monitor': ([*SENSOR_TOPICS, interface.JOINT_STATES], SENSOR_TOPICS, 0.05, True),
-    'diagnosis': ([*SENSOR_TOPICS, interface.JOINT_STATES], SENSOR_TOPICS, 0.05, True),
+    'visualizer': (VISUALIZER_TOPICS, VISUALIZER_TOPICS, 0.1, False),
+    'monitor': (SOURCE_TOPICS, SOURCE_TOPICS, 0.05, True),
+    'diagnosis': (SOURCE_TOPICS, SOURCE_TOPICS, 0.05, True),
 }
 ROLES = ('simulator', *READERS, 'motor')
 #: The floor of a ``twin.sh --one-process`` twin: every role in one process (``--role``).

@@ -1,12 +1,13 @@
-"""The monitor's batched intake pieces: IMU samples read from their CDR bytes, rings filled in batches."""
+"""The monitor's batched intake pieces: IMU samples and joint states read from their CDR bytes, rings
+filled in batches."""
 
 import numpy as np
 import pytest
 from numpy.testing import assert_array_equal
-from rclpy.serialization import serialize_message
-from sensor_msgs.msg import Imu
+from rclpy.serialization import deserialize_message, serialize_message
+from sensor_msgs.msg import Imu, JointState
 
-from vibsep_ros.common.sources import Ring, imu_acceleration
+from vibsep_ros.common.sources import Ring, imu_acceleration, read_joint_state
 
 
 @pytest.mark.parametrize('frame_id', ['', 'a', 'corner_1', 'corner_1_imu', 'vibsep/corner_4/imu_link_long'])
@@ -26,6 +27,25 @@ def test_imu_acceleration_equals_the_message_fields(frame_id, sec, nanosec, acce
     stamp_ns, read = imu_acceleration(serialize_message(message))
     assert stamp_ns == sec * 1_000_000_000 + nanosec
     assert read == acceleration
+
+
+@pytest.mark.parametrize('frame_id, names, values', [
+    ('vibsep/world', ['shaft_1', 'shaft_2'], [[0.25, -0.25], [104.7, -104.7], [0.5, -0.5]]),
+    ('', ['shaft'], [[3.0], [-1.5], []]),
+    ('vibsep/world_', ['a', 'shaft_22', 'abc'], [[1.0, 2.0, 3.0], [], [7.0, 8.0, 9.0]]),
+])
+def test_a_joint_state_read_from_its_bytes_equals_rclpys(frame_id, names, values):
+    """Independent answer: rclpy's deserialization of the same bytes (names of every length
+    modulo 4 move the doubles' padding; empty arrays have none)."""
+    message = JointState(name=names, position=values[0], velocity=values[1], effort=values[2])
+    message.header.frame_id = frame_id
+    message.header.stamp.sec, message.header.stamp.nanosec = 41, 999_000_001
+    data = serialize_message(message)
+    read, expected = read_joint_state(data), deserialize_message(data, JointState)
+    assert (read.header.stamp.sec, read.header.stamp.nanosec, read.header.frame_id) == (41, 999_000_001, frame_id)
+    assert list(read.name) == list(expected.name)
+    for field in ('position', 'velocity', 'effort'):
+        assert list(getattr(read, field)) == list(getattr(expected, field)), field
 
 
 def _one_by_one(samples, capacity):

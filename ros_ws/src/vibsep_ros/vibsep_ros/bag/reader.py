@@ -5,7 +5,7 @@ a file do not overlap in time (every bag the vibsep logger and rosbag2 write), t
 each chunk's messages sorted in turn, which :func:`_ordered_records` does without mcap's
 per-message heap; otherwise mcap orders them. ``sensor_msgs/msg/Imu`` and ``JointState`` messages of
 the standard definitions are decoded by :func:`_decode_imu` (one ``struct`` call at fixed offsets)
-and :func:`_decode_joint_state` instead of mcap_ros2's generic decoder, to the same values; every
+and :func:`decode_joint_state` instead of mcap_ros2's generic decoder, to the same values; every
 other type by mcap_ros2. Either way a
 file is read one chunk at a time.
 """
@@ -258,7 +258,7 @@ _TIME_AND_LENGTH = struct.Struct('<iII')  # stamp.sec, stamp.nanosec, length of 
 
 
 class JointState(NamedTuple):
-    """``sensor_msgs/msg/JointState`` as :func:`_decode_joint_state` reads it."""
+    """``sensor_msgs/msg/JointState`` as :func:`decode_joint_state` reads it."""
 
     header: Header
     name: list[str]
@@ -304,8 +304,11 @@ def _decode_imu(data: bytes, generic: Callable[[bytes], Any]) -> Any:
                Vector3(*v[13:16]), list(v[16:25]), Vector3(*v[25:28]), list(v[28:37]))
 
 
-def _decode_joint_state(data: bytes, generic: Callable[[bytes], Any]) -> Any:
-    """A ``JointState`` from its little-endian CDR ``data``; another encoding or a bad size: ``generic(data)``."""
+def decode_joint_state(data: bytes, generic: Callable[[bytes], Any]) -> Any:
+    """A ``JointState`` from its little-endian CDR ``data``; another encoding or a bad size: ``generic(data)``.
+
+    About a third of the time of rclpy's deserialization: the live readers of the 200 Hz joint
+    states take their bytes and call this too."""
     if data[:2] != _CDR_LITTLE_ENDIAN or len(data) < 16:
         return generic(data)
     sec, nanosec, length = _TIME_AND_LENGTH.unpack_from(data, 4)
@@ -339,7 +342,7 @@ def _decode_joint_state(data: bytes, generic: Callable[[bytes], Any]) -> Any:
 
 #: Fast decoders by ROS type: (the standard definition's fields, the decoder).
 _FAST_DECODERS = {'sensor_msgs/msg/Imu': (_IMU_DEFINITION, _decode_imu),
-                  'sensor_msgs/msg/JointState': (_JOINT_STATE_DEFINITION, _decode_joint_state)}
+                  'sensor_msgs/msg/JointState': (_JOINT_STATE_DEFINITION, decode_joint_state)}
 
 
 def _decoder(factory: DecoderFactory, channel: Channel, schema: Schema | None) -> Callable[[bytes], Any]:

@@ -10,6 +10,7 @@ window by :func:`vibsep_ros.analysis.figures.window_figures`, the code the offli
 import struct
 import time
 from collections.abc import Sequence
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -20,6 +21,7 @@ from sensor_msgs.msg import Imu, JointState  # type: ignore[import-untyped]  # r
 
 from vibsep_ros import interface
 from vibsep_ros.analysis.figures import ShaftSeries, WindowFigures, window_figures
+from vibsep_ros.bag.reader import decode_joint_state
 from vibsep_ros.common.intake import Intake, drain
 from vibsep_ros.common.runtime import descriptor
 from vibsep_ros.interface import profiles
@@ -70,6 +72,17 @@ def imu_acceleration(data: bytes) -> tuple[int, tuple[float, float, float]]:
     message = deserialize_message(data, Imu)
     a = message.linear_acceleration
     return ns_from_stamp(message.header.stamp), (a.x, a.y, a.z)
+
+
+def _deserialize_joint_state(data: bytes) -> Any:
+    return deserialize_message(data, JointState)
+
+
+def read_joint_state(data: bytes) -> Any:
+    """A serialized ``sensor_msgs/JointState`` as an object with its fields (``header.stamp``,
+    ``name``, ``position``, ``velocity``, ``effort``): read in place for little-endian CDR
+    (:func:`vibsep_ros.bag.reader.decode_joint_state`), deserialized by rclpy otherwise."""
+    return decode_joint_state(data, _deserialize_joint_state)
 
 
 class Ring:
@@ -154,7 +167,7 @@ class Source:
         self._imu_subscriptions = {name: intake.subscribe(Imu, self.topics[name], profiles.SENSOR_QOS,
                                                           raw=True) for name in names}
         self._joint_subscription = (intake.subscribe(JointState, self.topic(node, interface.JOINT_STATES),
-                                                     profiles.STATE_QOS)
+                                                     profiles.STATE_QOS, raw=True)
                                     if use_joint_states else None)
 
     def topic(self, node: Node, relative: str) -> str:
@@ -177,7 +190,8 @@ class Source:
                 self.rings[name].extend(np.array(stamps, dtype=np.int64), np.array(accelerations))
         if self._joint_subscription is not None:
             stamps, values = [], []
-            for message, _ in drain(self._joint_subscription):
+            for data, _ in drain(self._joint_subscription):
+                message = read_joint_state(data)
                 if message.position and message.velocity:
                     stamps.append(ns_from_stamp(message.header.stamp))
                     two = len(message.position) > 1 and len(message.velocity) > 1

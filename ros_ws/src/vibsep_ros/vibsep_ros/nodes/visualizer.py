@@ -37,6 +37,7 @@ from vibsep_ros import interface
 from vibsep_ros.common import cdr, shedding, status
 from vibsep_ros.common.intake import Intake, drain
 from vibsep_ros.common.runtime import ParameterSpec, declare_parameters, run
+from vibsep_ros.common.sources import read_joint_state
 from vibsep_ros.interface import profiles
 from vibsep_ros.viz.scene import SPECTRUM_COORDINATES, SeparatorScene, log_message
 from vibsep_ros.viz.sink import (
@@ -103,8 +104,8 @@ FIXED_AT_START = ('sink', 'output', 'connect_url', 'grpc_port', 'web_port', 'bin
                   'retain_duration')
 #: The 200 Hz streams of the plots, one message in RATE_DIVISORS[PLOTS] kept while their rate is shed.
 PLOTTED_STREAMS = (interface.FRAME_POSE, interface.JOINT_STATES, interface.SIFTING_POINTS)
-#: The 200 Hz streams read from their bytes (vibsep_ros.common.cdr), not deserialized.
-RAW_STREAMS = (interface.FRAME_POSE, interface.SIFTING_POINTS)
+#: The 200 Hz streams read from their bytes (vibsep_ros.common.cdr, .sources), not deserialized.
+RAW_STREAMS = (interface.FRAME_POSE, interface.SIFTING_POINTS, interface.JOINT_STATES)
 # Relative topic -> (message type, QoS) of what the scene shows.
 SHOWN_TOPICS = {
     **{name: profiles.TOPICS[name] for name in (
@@ -224,9 +225,11 @@ class Visualizer(Node):
         if relative == interface.FRAME_POSE:
             stamp_ns, values = cdr.pose_stamped_values(data)
             self.scene.add_pose(stamp_ns, values[:3], values[3:])
-        else:
+        elif relative == interface.SIFTING_POINTS:
             stamp_ns, points = cdr.pose_array_positions(data)
             self.scene.add_sifting_points(stamp_ns, points)
+        else:
+            self.scene.on_joint_states(read_joint_state(data))
         self.scene.shown += 1
 
     def _on_backlog(self, backlog_s: float) -> None:
