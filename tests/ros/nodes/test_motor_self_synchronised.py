@@ -34,9 +34,10 @@ spin_until = functools.partial(node_waits.spin_until, timeout=20.0)
 
 
 class Probe:
-    """The user of the drive and its simulator stand-in: commands, switches, joint states."""
+    """The user of the drive and its simulator stand-in: commands, switches, joint states
+    (``stand_in=False`` beside a real simulator, which then feeds the drive in memory)."""
 
-    def __init__(self, context, add, drive, executor):
+    def __init__(self, context, add, drive, executor, *, stand_in=True):
         self.node = add(Node('drive_probe', namespace=NAMESPACE, context=context))
         self.drive, self.executor = drive, executor
         self.setpoints = {name: [] for name in interface.MOTOR_SETPOINTS}
@@ -55,7 +56,8 @@ class Probe:
         self.joints = self.node.create_publisher(JointState, interface.JOINT_STATES, profiles.STATE_QOS)
         self.stamp_ns = 0
         spin_until(executor, lambda: all(p.get_subscription_count() > 0 for p in self.commands.values())
-                   and self.joints.get_subscription_count() > 0, what='the drive subscriptions')
+                   and (self.joints.get_subscription_count() > 0 or not stand_in),
+                   what='the drive subscriptions')
         spin_until(executor, lambda: all(self.setpoints.values()) and all(self.enabled.values()),
                    what='the latched setpoints and switches')
 
@@ -198,7 +200,7 @@ def test_switched_off_motor_gives_no_torque_in_the_twin(ros):
     simulator = add(SimulatorNode(context=context, namespace=NAMESPACE, parameter_overrides=[
         Parameter('model.drive', value='self_synchronised'), Parameter('sensors_enabled', value=False)]))
     node = add(motor(context, initial_speed=60.0, acceleration=1000.0, diagnostics_period=0.1))
-    probe = Probe(context, add, node, executor)
+    probe = Probe(context, add, node, executor, stand_in=False)
     joints = []
     probe.node.create_subscription(JointState, interface.JOINT_STATES, joints.append, QoSProfile(depth=1000))
     spin_until(executor, lambda: joints and joints[-1].velocity[0] > 30.0, what='the shafts turning')

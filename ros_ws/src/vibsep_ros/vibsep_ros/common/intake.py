@@ -6,6 +6,10 @@ second node that no executor spins; the owning node drains the queues from a tim
 messages wait in the subscription queue (``depth`` messages) until then. Taking a message
 keeps rmw's message info (receive time, publication sequence number), which rclpy's
 ``EventsExecutor`` does not pass to callbacks in Jazzy.
+
+A subscription :meth:`Intake.subscribe_in_memory` makes is fed in memory by a node of its own
+process that offers the topic on the process' :class:`~vibsep_ros.common.local_bus.LocalBus`
+(the simulator of a whole twin in one process), over DDS otherwise.
 """
 
 from collections.abc import Iterator
@@ -15,6 +19,8 @@ from rclpy.event_handler import SubscriptionEventCallbacks
 from rclpy.node import Node
 from rclpy.qos import QoSProfile
 from rclpy.subscription import Subscription
+
+from vibsep_ros.common.local_bus import LocalReader, MessageInfo, bus_of, take_from_dds
 
 
 def _never_called(_message: object) -> None:
@@ -36,6 +42,8 @@ class Intake:
         self.node = Node(f'{owner.get_name()}_intake', namespace=owner.get_namespace(),
                          context=owner.context, use_global_arguments=False,
                          start_parameter_services=False, enable_rosout=False)
+        self._bus = bus_of(self.node.context)
+        self._local_readers: list[LocalReader] = []
 
     def subscribe(self, msg_type: type, topic: str, qos: QoSProfile, *, raw: bool = False) -> Subscription:
         """A subscription whose messages wait in its queue until :func:`drain`."""
@@ -44,22 +52,36 @@ class Intake:
             msg_type, topic, _never_called, qos, raw=raw,
             event_callbacks=SubscriptionEventCallbacks(use_default_callbacks=False))
 
-    def unsubscribe(self, subscription: Subscription) -> None:
+    def subscribe_in_memory(self, msg_type: type, topic: str, qos: QoSProfile, *,
+                            raw: bool = False) -> LocalReader:
+        """As :meth:`subscribe`, fed in memory once a node of this process offers the topic."""
+        reader = self._bus.subscribe(self.subscribe(msg_type, topic, qos, raw=raw),
+                                     self.node.destroy_subscription)
+        self._local_readers.append(reader)
+        return reader
+
+    def unsubscribe(self, subscription: Subscription | LocalReader) -> None:
         """Destroy one subscription (what is still queued is dropped)."""
-        self.node.destroy_subscription(subscription)
+        if isinstance(subscription, LocalReader):
+            self._local_readers.remove(subscription)
+            self._bus.unsubscribe(subscription)
+        else:
+            self.node.destroy_subscription(subscription)
 
     def destroy(self) -> None:
         """Destroy every subscription and the intake node."""
+        for reader in self._local_readers:
+            self._bus.unsubscribe(reader)
+        self._local_readers.clear()
         self.node.destroy_node()
 
 
-def drain(subscription: Subscription) -> Iterator[tuple[Any, dict[str, int]]]:
+def drain(subscription: Subscription | LocalReader) -> Iterator[tuple[Any, MessageInfo]]:
     """Take every queued message: ``(message or serialized bytes, message info)`` each.
 
-    The message info holds rmw's ``source_timestamp`` and ``received_timestamp`` (ns of wall
-    time) and ``publication_sequence_number``.
+    The message info holds ``source_timestamp`` and ``received_timestamp`` (ns of wall time)
+    and ``publication_sequence_number``: rmw's, or the local publisher's.
     """
-    take = subscription.handle.take_message
-    message_type, raw = subscription.msg_type, subscription.raw
-    while (taken := take(message_type, raw)) is not None:
-        yield taken
+    if isinstance(subscription, LocalReader):
+        return iter(subscription.take())
+    return take_from_dds(subscription)

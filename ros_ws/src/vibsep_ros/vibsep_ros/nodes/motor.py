@@ -250,7 +250,7 @@ class MotorNode(Node):
             for name, motor in ((interface.ENABLE_SERVICE, None), (interface.ENABLE_1_SERVICE, 1),
                                 (interface.ENABLE_2_SERVICE, 2))]
         self._intake = Intake(self)
-        self._joint_sub = self._intake.subscribe(
+        self._joint_sub = self._intake.subscribe_in_memory(
             JointState, interface.JOINT_STATES, profiles.STATE_QOS, raw=True)
         follow_topic = self.get_parameter('follow_topic').value
         if follow_topic and not follow_topic.startswith('/'):

@@ -60,6 +60,7 @@ from vibsep_core.sensors import MAX_RATE_HZ, LiveSensors, SensorSet, corner_posi
 from vibsep_ros import interface
 from vibsep_ros.common import shedding
 from vibsep_ros.common.cdr import PatchedMessage
+from vibsep_ros.common.local_bus import LocalTopic, bus_of
 from vibsep_ros.common.pacing import Pacer
 from vibsep_ros.common.runtime import ParameterSpec, declare_parameters, run
 from vibsep_ros.common.status import ERROR, OK, WARN, status, status_array
@@ -270,8 +271,9 @@ class SimulatorNode(Node):
         self._marker_bytes: dict[tuple[int, int], PatchedMessage] = {}
         # (step, state copy, motor 1's torque, motor 2's) of the instants passed this tick
         self._state_batch: list[tuple[int, np.ndarray, float, float]] = []
-        # (publisher, bytes, topic) of the IMU samples read this tick, published with the states
-        self._sensor_batch: list[tuple[Publisher, bytes, str]] = []
+        # (publisher, bytes, topic, local topic) of the IMU samples read this tick, published
+        # with the states
+        self._sensor_batch: list[tuple[Publisher, bytes, str, LocalTopic]] = []
 
     def _init_run_state(self) -> None:
         self._setpoint = 0.0
@@ -284,9 +286,9 @@ class SimulatorNode(Node):
         self._published = {name: 0 for name in (
             interface.FRAME_POSE, interface.FRAME_TWIST, interface.JOINT_STATES,
             interface.SIFTING_POINTS, interface.SIFTING_MARKERS, interface.CLOCK)}
-        # sensor name -> (publisher, its Imu message patched in place)
-        # Sensor name -> (publisher, its message's bytes, its relative topic).
-        self._sensor_pubs: dict[str, tuple[Publisher, PatchedMessage, str]] = {}
+        # Sensor name -> (publisher, its message's bytes, its relative topic, its topic on the
+        # process' local bus).
+        self._sensor_pubs: dict[str, tuple[Publisher, PatchedMessage, str, LocalTopic]] = {}
         self._live_sensors: LiveSensors | None = None
         self._divergences = 0
         self._divergence_report = ''
@@ -308,6 +310,12 @@ class SimulatorNode(Node):
         self._twist_pub = publisher(interface.FRAME_TWIST)
         self._joint_pub = publisher(interface.JOINT_STATES)
         self._points_pub = publisher(interface.SIFTING_POINTS)
+        # The readers of this process (a whole twin in one) take the state streams in memory
+        # (common/local_bus.py); DDS carries them to the others.
+        self._bus = bus_of(self.context)
+        self._local = {name: self._bus.offer(pub.topic_name) for name, pub in (
+            (interface.FRAME_POSE, self._pose_pub), (interface.FRAME_TWIST, self._twist_pub),
+            (interface.JOINT_STATES, self._joint_pub), (interface.SIFTING_POINTS, self._points_pub))}
         self._marker_pub = publisher(interface.SIFTING_MARKERS)
         self._clock_pub = publisher(interface.CLOCK)
         self._diag_pub = publisher(interface.DIAGNOSTICS)
@@ -430,7 +438,7 @@ class SimulatorNode(Node):
     def _apply_sensors(self) -> None:
         """(Re)create the IMU publishers and the live reader for the current SensorSet."""
         self._sensor_batch = []  # between ticks: empty
-        for publisher, _, _ in self._sensor_pubs.values():
+        for publisher, _, _, _ in self._sensor_pubs.values():
             self.destroy_publisher(publisher)
         self._sensor_pubs = {}
         self._live_sensors = None
@@ -450,11 +458,12 @@ class SimulatorNode(Node):
                 message.linear_acceleration_covariance[diagonal] = sensors.accel_covariance
                 message.angular_velocity_covariance[diagonal] = sensors.gyro_covariance
             topic = interface.sensor_topic(name)
+            sensor_publisher = self.create_publisher(Imu, topic, profiles.SENSOR_QOS)
             self._sensor_pubs[name] = (
-                self.create_publisher(Imu, topic, profiles.SENSOR_QOS),
+                sensor_publisher,
                 PatchedMessage(message, [f'{v}.{a}' for v in ('linear_acceleration',
                                                               'angular_velocity') for a in 'xyz']),
-                topic)
+                topic, self._bus.offer(sensor_publisher.topic_name))
             self._published.setdefault(topic, 0)
 
     def _restart_diagnostics_timer(self) -> None:
@@ -555,8 +564,9 @@ class SimulatorNode(Node):
         busy time).
         """
         sensor_batch, self._sensor_batch = self._sensor_batch, []
-        for publisher, data, topic in sensor_batch:
+        for publisher, data, topic, local in sensor_batch:
             publisher.publish(data)
+            local.deliver(data)
             self._published[topic] += 1
         batch, self._state_batch = self._state_batch, []
         if not batch:
@@ -622,12 +632,16 @@ class SimulatorNode(Node):
         accelerations, rates = sensors.read(self._sim.state, self._sim.setpoint, sample,
                                             setpoint_2=self._sim.setpoint_2)
         sec, nanosec = divmod(self._sim_time_ns(), 1_000_000_000)
-        for (publisher, message, topic), acceleration, rate in zip(
+        for (publisher, message, topic, local), acceleration, rate in zip(
                 self._sensor_pubs.values(), accelerations.tolist(), rates.tolist(), strict=True):
-            self._sensor_batch.append((publisher, message.fill(sec, nanosec, acceleration + rate), topic))
+            self._sensor_batch.append((publisher, message.fill(sec, nanosec, acceleration + rate),
+                                       topic, local))
 
     def _publish(self, publisher: Publisher, name: str, message: Any) -> None:
         publisher.publish(message)
+        local = self._local.get(name)
+        if local is not None:
+            local.deliver(message)
         self._published[name] += 1
 
     def _publish_markers(self, stamp_ns: int) -> None:

@@ -29,13 +29,13 @@ from diagnostic_msgs.msg import DiagnosticArray  # type: ignore[import-untyped] 
 from rcl_interfaces.msg import SetParametersResult  # type: ignore[import-untyped]  # no py.typed
 from rclpy.node import Node
 from rclpy.parameter import Parameter
-from rclpy.subscription import Subscription
 
 from vibsep_core.params import ParameterError, load_params
 from vibsep_core.spec import load_spec
 from vibsep_ros import interface
 from vibsep_ros.common import cdr, shedding, status
 from vibsep_ros.common.intake import Intake, drain
+from vibsep_ros.common.local_bus import LocalReader
 from vibsep_ros.common.runtime import ParameterSpec, declare_parameters, run
 from vibsep_ros.common.sources import read_joint_state
 from vibsep_ros.interface import profiles
@@ -132,8 +132,8 @@ class Visualizer(Node):
         self._open_sink()
         self.scene = self._scene()
         self._intake = Intake(self)
-        self._shown_subscriptions: dict[str, Subscription] = {
-            relative: self._intake.subscribe(msg_type, interface.resolve(namespace, relative), qos,
+        self._shown_subscriptions: dict[str, LocalReader] = {
+            relative: self._intake.subscribe_in_memory(msg_type, interface.resolve(namespace, relative), qos,
                                              raw=relative in RAW_STREAMS)
             for relative, (msg_type, qos) in SHOWN_TOPICS.items()}
         self._shown_counts = dict.fromkeys(SHOWN_TOPICS, 0)

@@ -14,8 +14,11 @@ With the simulator and the drive in the same process too (``--one-process``), no
 twin crosses a process: one rclpy context is one DDS participant, and Fast DDS hands a message
 to the readers of its own process without its shared-memory transport and without waking a
 receive thread in another process; it still sends every topic to the participants outside
-(``ros2 topic echo``, a remote peer). The simulator and the drive spin in a thread of their
-own (:data:`OWN_THREAD`), the readers in the main thread. A node whose callback raises ends the
+(``ros2 topic echo``, a remote peer). The simulator's state streams (IMUs, joint states, pose,
+twist, sifting points) reach the visualizer, monitor, diagnosis and drive in memory, not
+through DDS at all (``common/local_bus.py``); the logger still records what DDS delivers.
+The simulator and the drive spin in a thread of their own (:data:`OWN_THREAD`), the readers
+in the main thread. A node whose callback raises ends the
 process (exit 1, the other nodes destroyed first, so the recorders close their files), which
 stops or, with ``--respawn``, restarts the whole twin.
 
