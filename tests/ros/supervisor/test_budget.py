@@ -10,11 +10,12 @@ from numpy.testing import assert_allclose
 
 from vibsep_ros.supervisor import budget, main as supervisor
 
-# The per-process figures of RESULTS.md (cost floor, 2026-12-17, 18:50, Intel Xeon), by hand.
-SIX_PROCESSES = 13.4 + 8.0 + 8.9 + 5.1 + 5.5 + 3.0
-# RESULTS.md's fleet run of the same day measured one --shared twin at 37.2 %: host 22.0,
-# simulator 12.3, motor 2.8; the model takes the host's 22.0 and the six-process run's others.
-SHARED = 22.0 + 13.4 + 3.0
+# The per-process figures of RESULTS.md (the budget, 2026-12-24, AMD EPYC: one twin in each
+# layout, two rounds in turns), by hand: simulator, logger, visualizer, monitor, diagnosis, motor.
+SIX_PROCESSES = 16.2 + 10.05 + 6.85 + 6.0 + 7.9 + 3.6
+# The same rounds measured one --shared twin at 39.7 % and one --one-process twin at 30.0 %.
+SHARED = 39.7
+ONE_PROCESS = 30.0
 EXECUTABLES = ('logger', 'visualizer', 'simulator', 'motor', 'monitor', 'diagnosis', 'host')
 
 
@@ -35,10 +36,9 @@ def fleet_budget(argv, executables, scale=1.0, cores=2):
 @pytest.mark.parametrize('argv, per_twin', [
     ([], SIX_PROCESSES),
     (['--shared'], SHARED),
-    # A --one-process twin measured at 0.81 of a --shared one in turns (RESULTS.md, fleet).
-    (['--one-process'], 0.81 * SHARED),
-    (['--no-rerun'], SIX_PROCESSES - 8.9),
-    (['--no-sensors'], SIX_PROCESSES - 5.5 - 13.4 + 13.4 * 9.4 / 14.2),  # no IMUs, no diagnosis
+    (['--one-process'], ONE_PROCESS),
+    (['--no-rerun'], SIX_PROCESSES - 6.85),
+    (['--no-sensors'], SIX_PROCESSES - 7.9 - 16.2 + 16.2 * 9.4 / 14.2),  # no IMUs, no diagnosis
 ])
 def test_a_twin_costs_the_measured_figures_of_the_processes_it_starts(argv, per_twin, executables):
     estimate = fleet_budget(['--fleet', '3', *argv], executables)
@@ -47,10 +47,10 @@ def test_a_twin_costs_the_measured_figures_of_the_processes_it_starts(argv, per_
 
 
 @pytest.mark.parametrize('twins, scale, fits', [
-    (3, 1.0, True),    # 132 % of the 160 % of two cores
-    (4, 1.0, False),   # 176 %
-    (3, 1.25, False),  # 165 %: a slower machine
-    (4, 0.8, True),    # 141 %: a faster one
+    (3, 1.0, True),    # 152 % of the 160 % of two cores
+    (4, 1.0, False),   # 202 %
+    (3, 1.25, False),  # 190 %: a slower machine
+    (4, 0.75, True),   # 152 %: a faster one
 ])
 def test_a_fleet_fits_within_four_fifths_of_the_cores(twins, scale, fits, executables):
     estimate = fleet_budget(['--fleet', str(twins)], executables, scale=scale)
@@ -100,9 +100,9 @@ def test_strict_refuses_a_fleet_that_will_not_fit_with_one_line(tmp_path):
 
 
 @pytest.mark.parametrize('argv, advice', [
-    # Five six-process twins need 220 %; five one-process twins 0.81 x 38.4 x 5 = 156 %: they fit.
-    (['--fleet', '5'], '; with --one-process they fit (156 % of 2 cores)'),
-    # Six one-process twins need 187 %: at most five fit, by hand 160 / 31.1.
+    # Five six-process twins need 253 %; five one-process twins 5 x 30.0 = 150 %: they fit.
+    (['--fleet', '5'], '; with --one-process they fit (150 % of 2 cores)'),
+    # Six one-process twins need 180 %: at most five fit, by hand 160 / 30.0.
     (['--fleet', '6', '--shared'], '; with --one-process at most 5 fit'),
     (['--fleet', '6', '--one-process'], ''),
 ])

@@ -1,79 +1,65 @@
 """Will N twins fit on this machine? The CPU budget ``twin.sh --fleet N`` estimates before starting.
 
 The model: each process of a twin costs what it was measured to cost on the project's machine
-(:data:`PROCESS_COST`, % of one core, from ``launch_scripts/bench/RESULTS.md``: the cost-floor
-runs and the fleet run of 2026-12-17 on an Intel Xeon, 2 cores), the processes started being
-those of the command line (a host of ``--shared`` costs :data:`HOST_FACTOR` of the nodes it
-holds, one of ``--one-process``, which holds the simulator too, :data:`ONE_PROCESS_FACTOR`; a
-simulator without IMUs :data:`NO_IMU_FACTOR` of one with them). A fleet costs N times
-one twin (the fleet runs measured N twins at 0.97-1.05 times N = 1 per twin). That cost is
-scaled by this machine's speed against the measuring one: a calibration of about 0.1 s
-(:func:`calibrate`) times what a twin's work is made of — Python bytecode and thread wake-ups
-through the kernel (each DDS delivery is one) — and compares the best of a few runs with
-:data:`REFERENCE_CALIBRATION_S`, its time on the measuring machine. A fleet fits when it needs
-at most :data:`USABLE_FRACTION` of the cores: a shared fleet of five at 171 % of two cores held
-real time only on the mean, four at 141 % strictly (RESULTS.md, fleet, 2026-12-13); the model
-puts four at 154 %.
+(:data:`PROCESS_COST`, % of one core, from ``launch_scripts/bench/RESULTS.md``: one twin in each
+process layout in turns, ``bench_ros.py --compare``, on an AMD EPYC, 2 cores), the processes
+started being those of the command line (a host of ``--shared`` costs :data:`HOST_FACTOR` of
+the nodes it holds, one of ``--one-process``, which holds the simulator too,
+:data:`ONE_PROCESS_FACTOR`; a simulator without IMUs :data:`NO_IMU_FACTOR` of one with them).
+A fleet costs N times one twin (the fleet runs measured N twins at 0.75-1.05 times N = 1 per
+twin: an estimate on the safe side). That cost is scaled by this machine's speed against the
+measuring one: a calibration of Python bytecode, about 0.07 s (:func:`calibrate`), whose best
+of a few runs is compared with :data:`REFERENCE_CALIBRATION_S`, its time on the measuring
+machine. A fleet fits when it needs at most :data:`USABLE_FRACTION` of the cores: a shared
+fleet of five at 171 % of two cores held real time only on the mean, four at 141 % strictly
+(RESULTS.md, fleet, 2026-12-13).
 
-This is an estimate to warn with, not a guarantee: the cost of moving messages through DDS
-varied 2.3-fold between two machines whose Python speed was alike, and other work on the
-machine is not counted (only the calibration's best run feels it).
+The calibration once timed thread wake-ups too (a ping-pong of two threads), as the part of a
+twin's work that goes through the kernel: on the AMD EPYC that made the machine 4.4 times slower
+than the Intel Xeon it was referred to, where the twin measured 0.8-1.15 times its Xeon cost
+(a wake-up of a virtual CPU is slow there in wall time, and the twin's wake-ups are mostly its
+own timers). This is an estimate to warn with, not a guarantee: the cost of moving messages
+through DDS varied 2.3-fold between two machines whose Python speed was alike, and other work on
+the machine is not counted (only the calibration's best run feels it).
 """
 
 import dataclasses
 import os
-import threading
 import time
 from collections.abc import Iterable, Sequence
 
-#: CPU of one process, % of one core, on the machine :data:`REFERENCE_CPU` (RESULTS.md: the
-#: cost floor, 2026-12-17, 18:50 run, for the six processes; the fleet run of the same day for
-#: the simulator and motor of ``--shared``, whose host costs :data:`HOST_FACTOR` of its nodes).
-PROCESS_COST = {'simulator': 13.4, 'logger': 8.0, 'visualizer': 8.9, 'monitor': 5.1,
-                'diagnosis': 5.5, 'motor': 3.0}
-#: A host of ``--shared`` against its nodes run apart: 22.0 % for the four, against 27.5 %.
-HOST_FACTOR = 22.0 / (8.0 + 8.9 + 5.1 + 5.5)
-#: A host of ``--one-process`` (the simulator and drive with the readers) against its nodes run
-#: apart: one twin measured at 0.81 of a ``--shared`` twin in turns with it (37.0 against 45.9 %,
-#: RESULTS.md, fleet, 2026-12-17 23:45), applied to the ``--shared`` twin of this model.
-ONE_PROCESS_FACTOR = 0.81 * (HOST_FACTOR * (8.0 + 8.9 + 5.1 + 5.5) + 13.4 + 3.0) / (
-    13.4 + 8.0 + 8.9 + 5.1 + 5.5 + 3.0)
+#: CPU of one process, % of one core, on the machine :data:`REFERENCE_CPU`: one six-process twin,
+#: the mean of two rounds of ``bench_ros.py --compare`` (RESULTS.md, the budget, 2026-12-24).
+PROCESS_COST = {'simulator': 16.2, 'logger': 10.05, 'visualizer': 6.85, 'monitor': 6.0,
+                'diagnosis': 7.9, 'motor': 3.6}
+#: A host of ``--shared`` against its nodes run apart, so that the ``--shared`` twin of the same
+#: rounds comes out at its measured 39.7 % with the simulator and motor at their six-process cost.
+HOST_FACTOR = (39.7 - 16.2 - 3.6) / (10.05 + 6.85 + 6.0 + 7.9)
+#: A host of ``--one-process`` (the simulator and drive with the readers, which take the
+#: simulator's streams in memory) against its nodes run apart: 30.0 % in the same rounds.
+ONE_PROCESS_FACTOR = 30.0 / (16.2 + 10.05 + 6.85 + 6.0 + 7.9 + 3.6)
 #: A simulator without IMUs against one with four (RESULTS.md, the live twin: 9.4 / 14.2 %).
 NO_IMU_FACTOR = 9.4 / 14.2
 #: The supervisor itself, % of one core.
 SUPERVISOR_COST = 0.1
-#: Where :data:`PROCESS_COST` was measured, and :func:`calibrate`'s best time there, s.
-REFERENCE_CPU = 'Intel(R) Xeon(R) Processor'
-REFERENCE_CALIBRATION_S = 0.0175
+#: Where :data:`PROCESS_COST` was measured, and :func:`calibrate`'s best time there, s (the
+#: median of eight fresh processes, as ``twin.sh`` calls it: 13.7-15.5 ms).
+REFERENCE_CPU = 'AMD EPYC'
+REFERENCE_CALIBRATION_S = 0.0138
 #: Share of the cores a fleet may need and still keep real time.
 USABLE_FRACTION = 0.8
-#: Python loop iterations and thread round trips of one calibration run.
+#: Python loop iterations of one calibration run.
 CALIBRATION_LOOPS = 100_000
-CALIBRATION_ROUND_TRIPS = 1_000
 
 
-def calibration_run(loops: int = CALIBRATION_LOOPS, round_trips: int = CALIBRATION_ROUND_TRIPS) -> float:
-    """Wall-clock s of one calibration run: ``loops`` of Python arithmetic and dict work, then
-    ``round_trips`` wake-ups of a second thread and back (two futex wake-ups each)."""
+def calibration_run(loops: int = CALIBRATION_LOOPS) -> float:
+    """Wall-clock s of one calibration run: ``loops`` of Python arithmetic and dict work."""
     started = time.perf_counter()
     table: dict[int, int] = {}
     total = 0
     for index in range(loops):
         total += index * index % 7
         table[index & 255] = total
-    ping, pong = threading.Semaphore(0), threading.Semaphore(0)
-
-    def echo() -> None:
-        for _ in range(round_trips):
-            ping.acquire()
-            pong.release()
-
-    thread = threading.Thread(target=echo, daemon=True)
-    thread.start()
-    for _ in range(round_trips):
-        ping.release()
-        pong.acquire()
-    thread.join()
     return time.perf_counter() - started
 
 
