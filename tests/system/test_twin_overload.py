@@ -64,6 +64,18 @@ def assert_one_step_at_a_time(sequence, steps):
     return levels
 
 
+def spin_until_reported(probe, predicate, timeout, what):
+    """``probe.spin_until``, and on a time-out the shedding reports received so far: what the
+    twin said is what tells a slow machine from a wrong shed."""
+    try:
+        probe.spin_until(predicate, timeout, what)
+    except AssertionError as error:
+        reports = [f'{node}: level {level} {message!r} shed {values["shed"]!r}'
+                   for node in ('simulator', 'visualizer')
+                   for level, message, values in shedding_reports(probe, node)]
+        raise AssertionError('\n'.join([str(error), *reports[-30:]])) from None
+
+
 def bag_contents(bag, decoded_topics):
     """``({topic: [publish ns]}, {topic: [(publish ns, message)]})`` of every split file of
     ``bag``: every message's publish time, and the messages of ``decoded_topics`` decoded."""
@@ -92,22 +104,23 @@ def test_an_overloaded_twin_sheds_in_order_restores_and_loses_nothing_unannounce
         probe.wait_for_twin()
         # The nodes starting on one core can make the simulator shed for a moment already: the
         # load starts once every node runs and nothing is shed.
-        probe.spin_until(lambda: shedding_reports(probe, 'visualizer') and
-                         shedding_reports(probe, 'simulator')[-1][2]['shed'] == 'none',
-                         60.0, 'every node running, nothing shed')
+        spin_until_reported(probe, lambda: shedding_reports(probe, 'visualizer') and
+                            shedding_reports(probe, 'simulator')[-1][2]['shed'] == 'none',
+                            60.0, 'every node running, nothing shed')
         assert shedding_reports(probe, 'simulator')[-1][0] == OK
 
         busy = [busy_process() for _ in range(BUSY_PROCESSES)]
-        probe.spin_until(lambda: shedding_reports(probe, 'simulator')[-1][2]['shed']
-                         == ', '.join(shedding.SIMULATOR_SHEDS),
-                         SHED_TIMEOUT_S, 'the simulator to shed everything it can')
+        spin_until_reported(probe, lambda: shedding_reports(probe, 'simulator')[-1][2]['shed']
+                            == ', '.join(shedding.SIMULATOR_SHEDS),
+                            SHED_TIMEOUT_S, 'the simulator to shed everything it can')
         for process in busy:
             process.kill()
             process.wait()
         busy = []
-        probe.spin_until(lambda: shedding_reports(probe, 'simulator')[-1][:2] == (OK, 'all output restored')
-                         and shedding_reports(probe, 'visualizer')[-1][2]['shed'] == 'none',
-                         RESTORE_TIMEOUT_S, 'everything restored')
+        spin_until_reported(probe, lambda: shedding_reports(probe, 'simulator')[-1][:2]
+                            == (OK, 'all output restored')
+                            and shedding_reports(probe, 'visualizer')[-1][2]['shed'] == 'none',
+                            RESTORE_TIMEOUT_S, 'everything restored')
     finally:
         for process in busy:
             process.kill()
