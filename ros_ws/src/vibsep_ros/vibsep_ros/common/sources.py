@@ -164,11 +164,13 @@ class Source:
         self.rings = {name: Ring(capacity, 3) for name in names}
         self.shaft = Ring(joint_capacity, 4)  # shaft 1's angle and speed, shaft 2's (NaN if absent)
         self.topics = {name: self.topic(node, interface.sensor_topic(name)) for name in names}
-        self._imu_subscriptions = {name: intake.subscribe_in_memory(Imu, self.topics[name], profiles.SENSOR_QOS,
-                                                          raw=True) for name in names}
-        self._joint_subscription = (intake.subscribe_in_memory(JointState, self.topic(node, interface.JOINT_STATES),
-                                                     profiles.STATE_QOS, raw=True)
-                                    if use_joint_states else None)
+        self._imu_subscriptions = {
+            name: intake.subscribe_in_memory(Imu, self.topics[name], profiles.SENSOR_QOS, raw=True)
+            for name in names}
+        self._joint_subscription = (
+            intake.subscribe_in_memory(JointState, self.topic(node, interface.JOINT_STATES),
+                                       profiles.STATE_QOS, raw=True)
+            if use_joint_states else None)
 
     def topic(self, node: Node, relative: str) -> str:
         """Name to subscribe to: relative in the node's own namespace, else absolute."""
