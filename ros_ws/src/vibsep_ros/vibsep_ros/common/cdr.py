@@ -10,7 +10,8 @@ the bytes as they are (``Publisher.publish`` accepts serialized messages). They 
 the message ``serialize_message`` would have serialized (tested field by field); only the
 alignment padding may hold other bytes, which Fast CDR leaves unwritten anyway.
 
-The other way, :func:`pose_stamped_values` and :func:`pose_array_positions` read the numbers of
+The other way, :func:`pose_stamped_values` and :func:`pose_array_positions` (on
+:func:`header_stamp_and_end` and :func:`aligned`) read the numbers of
 a serialized ``PoseStamped`` and ``PoseArray`` without building the message: rclpy's
 deserialization makes three Python objects per pose, and the visualizer takes 200 of each
 a second.
@@ -25,6 +26,8 @@ import numpy as np
 from rclpy.serialization import serialize_message
 
 _STAMP = struct.Struct('<iI')  # builtin_interfaces/Time: int32 sec, uint32 nanosec
+#: Little-endian plain CDR (XCDR1), as every Jazzy rmw serializes by default.
+CDR_LITTLE_ENDIAN = b'\x00\x01'
 _UINT32 = struct.Struct('<I')
 _POSE = struct.Struct('<7d')  # geometry_msgs/Pose: position x, y, z, orientation x, y, z, w
 #: Bytes of the encapsulation header; CDR aligns each field relative to its end.
@@ -95,7 +98,7 @@ class PatchedMessage:
         for path, value in zip(fields, sentinels, strict=True):
             _set(probe, path, value)
         data = serialize_message(probe)
-        if data[:2] != b'\x00\x01':
+        if data[:2] != CDR_LITTLE_ENDIAN:
             raise ValueError(f'serialization: must be little-endian CDR (header {data[:4].hex()})')
         self._stamp_offsets = [_offset(data, _STAMP.pack(_SENTINEL_SEC + index, _SENTINEL_NANOSEC),
                                        path) for index, path in enumerate(stamps)]
@@ -122,15 +125,15 @@ class PatchedMessage:
         return bytes(buffer)
 
 
-def _aligned(offset: int, size: int) -> int:
+def aligned(offset: int, size: int) -> int:
     """``offset`` rounded up to a multiple of ``size`` counted from the end of the encapsulation."""
     return _ENCAPSULATION + (offset - _ENCAPSULATION + size - 1) // size * size
 
 
-def _after_header(data: bytes) -> tuple[int, int]:
+def header_stamp_and_end(data: bytes) -> tuple[int, int]:
     """The stamp (ns) of a serialized message that begins with a ``std_msgs/Header``, and the
     offset after its ``frame_id``."""
-    if data[:2] != b'\x00\x01':
+    if data[:2] != CDR_LITTLE_ENDIAN:
         raise ValueError(f'serialization: must be little-endian CDR (header {data[:4].hex()})')
     sec, nanosec = _STAMP.unpack_from(data, _ENCAPSULATION)
     (length,) = _UINT32.unpack_from(data, _ENCAPSULATION + _STAMP.size)
@@ -139,16 +142,16 @@ def _after_header(data: bytes) -> tuple[int, int]:
 
 def pose_stamped_values(data: bytes) -> tuple[int, tuple[float, ...]]:
     """Stamp (ns) and ``(x, y, z, qx, qy, qz, qw)`` of a serialized ``geometry_msgs/PoseStamped``."""
-    stamp_ns, end = _after_header(data)
-    return stamp_ns, _POSE.unpack_from(data, _aligned(end, 8))
+    stamp_ns, end = header_stamp_and_end(data)
+    return stamp_ns, _POSE.unpack_from(data, aligned(end, 8))
 
 
 def pose_array_positions(data: bytes) -> tuple[int, np.ndarray]:
     """Stamp (ns) and the positions, shape (n, 3) in m, of a serialized ``geometry_msgs/PoseArray``."""
-    stamp_ns, end = _after_header(data)
-    offset = _aligned(end, _UINT32.size)
+    stamp_ns, end = header_stamp_and_end(data)
+    offset = aligned(end, _UINT32.size)
     (count,) = _UINT32.unpack_from(data, offset)
     if count == 0:
         return stamp_ns, np.empty((0, 3))
-    poses = np.frombuffer(data, dtype='<f8', count=7 * count, offset=_aligned(offset + _UINT32.size, 8))
+    poses = np.frombuffer(data, dtype='<f8', count=7 * count, offset=aligned(offset + _UINT32.size, 8))
     return stamp_ns, poses.reshape(count, 7)[:, :3]

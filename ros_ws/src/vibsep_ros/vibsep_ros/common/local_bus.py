@@ -197,6 +197,10 @@ class LocalBus:
         with self._lock:
             topic = reader.topic_name
             remaining = tuple(r for r in self._readers.get(topic, ()) if r is not reader)
-            self._readers = {**{t: r for t, r in self._readers.items() if t != topic},
-                             **({topic: remaining} if remaining else {})}
+            readers = dict(self._readers)
+            if remaining:
+                readers[topic] = remaining
+            else:
+                readers.pop(topic, None)
+            self._readers = readers
         reader.close()

@@ -22,6 +22,7 @@ from sensor_msgs.msg import Imu, JointState  # type: ignore[import-untyped]  # r
 from vibsep_ros import interface
 from vibsep_ros.analysis.figures import ShaftSeries, WindowFigures, window_figures
 from vibsep_ros.bag.reader import decode_joint_state
+from vibsep_ros.common import cdr
 from vibsep_ros.common.intake import Intake, drain
 from vibsep_ros.common.runtime import descriptor
 from vibsep_ros.interface import profiles
@@ -35,11 +36,7 @@ JOINT_STATES_PER_SAMPLE = 1.0
 #: Default s between drains of the subscription queues (20 Hz: 25 of the 2500 queued IMU
 #: samples at 500 Hz, so a drain may come late by almost 5 s before one is lost).
 DRAIN_PERIOD_S = 0.05
-_STAMP = struct.Struct('<iI')
-_FRAME_ID_LENGTH = struct.Struct('<I')
 _VECTOR = struct.Struct('<3d')
-# Little-endian plain CDR (XCDR1), as every Jazzy rmw serializes by default.
-_CDR_LE = b'\x00\x01'
 # Bytes of an Imu after its header: orientation (4 doubles), its covariance (9), angular
 # velocity (3), its covariance (9), linear acceleration (3), its covariance (9).
 _IMU_BODY = 8 * (4 + 9 + 3 + 9 + 3 + 9)
@@ -62,13 +59,11 @@ def imu_acceleration(data: bytes) -> tuple[int, tuple[float, float, float]]:
         little-endian CDR (the header's frame_id is the only field of variable length); any
         other encoding is deserialized by rclpy.
     """
-    if data[:2] == _CDR_LE and len(data) >= 16:
-        (frame_id_length,) = _FRAME_ID_LENGTH.unpack_from(data, 12)
-        # Doubles are aligned to 8 bytes from the end of the 4-byte encapsulation header.
-        body = 4 + (12 + frame_id_length + 7) // 8 * 8
+    if data[:2] == cdr.CDR_LITTLE_ENDIAN and len(data) >= 16:
+        stamp_ns, header_end = cdr.header_stamp_and_end(data)
+        body = cdr.aligned(header_end, 8)
         if len(data) == body + _IMU_BODY:
-            sec, nanosec = _STAMP.unpack_from(data, 4)
-            return sec * 1_000_000_000 + nanosec, _VECTOR.unpack_from(data, body + _ACCELERATION_IN_BODY)
+            return stamp_ns, _VECTOR.unpack_from(data, body + _ACCELERATION_IN_BODY)
     message = deserialize_message(data, Imu)
     a = message.linear_acceleration
     return ns_from_stamp(message.header.stamp), (a.x, a.y, a.z)

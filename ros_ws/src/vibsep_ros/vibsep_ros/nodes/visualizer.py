@@ -133,8 +133,8 @@ class Visualizer(Node):
         self.scene = self._scene()
         self._intake = Intake(self)
         self._shown_subscriptions: dict[str, LocalReader] = {
-            relative: self._intake.subscribe_in_memory(msg_type, interface.resolve(namespace, relative), qos,
-                                             raw=relative in RAW_STREAMS)
+            relative: self._intake.subscribe_in_memory(
+                msg_type, interface.resolve(namespace, relative), qos, raw=relative in RAW_STREAMS)
             for relative, (msg_type, qos) in SHOWN_TOPICS.items()}
         self._shown_counts = dict.fromkeys(SHOWN_TOPICS, 0)
         # Overload: the 3-D view rate, then the plots' rate shed on the backlog (common/shedding.py).

@@ -34,10 +34,11 @@ PROCESS_COST = {'simulator': 16.2, 'logger': 10.05, 'visualizer': 6.85, 'monitor
                 'diagnosis': 7.9, 'motor': 3.6}
 #: A host of ``--shared`` against its nodes run apart, so that the ``--shared`` twin of the same
 #: rounds comes out at its measured 39.7 % with the simulator and motor at their six-process cost.
-HOST_FACTOR = (39.7 - 16.2 - 3.6) / (10.05 + 6.85 + 6.0 + 7.9)
+HOST_FACTOR = (39.7 - PROCESS_COST['simulator'] - PROCESS_COST['motor']) / sum(
+    PROCESS_COST[kind] for kind in ('logger', 'visualizer', 'monitor', 'diagnosis'))
 #: A host of ``--one-process`` (the simulator and drive with the readers, which take the
 #: simulator's streams in memory) against its nodes run apart: 30.0 % in the same rounds.
-ONE_PROCESS_FACTOR = 30.0 / (16.2 + 10.05 + 6.85 + 6.0 + 7.9 + 3.6)
+ONE_PROCESS_FACTOR = 30.0 / sum(PROCESS_COST.values())
 #: A simulator without IMUs against one with four (RESULTS.md, the live twin: 9.4 / 14.2 %).
 NO_IMU_FACTOR = 9.4 / 14.2
 #: The supervisor itself, % of one core.
