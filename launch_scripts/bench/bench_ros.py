@@ -57,6 +57,7 @@ from twin_harness import TWIN_SH, Probe, Twin, stamp_ns
 
 from vibsep_core.integrate import FixedStepSimulator
 from vibsep_ros import interface
+from vibsep_ros.common import shedding
 from vibsep_ros.interface import profiles
 
 # Another domain (VIBSEP_BENCH_DOMAIN) keeps two benchmarks on one machine apart.
@@ -406,6 +407,7 @@ def run_full_twins(count, window, out_dir, alongside=None, flags=()):
             logger = watch.history[f'{ns}/logger'][-1]
             rows.append({'namespace': ns,
                          'min_rtf': min(float(s['real_time_factor_achieved']) for s in statuses),
+                         'worst_lag_ms': max(float(s['worst_lag_ms']) for s in statuses),
                          # Simulation time over wall time across the window (report arrivals).
                          'mean_rtf': (float(last['sim_time_s']) - float(first['sim_time_s']))
                          / (last[RECEIVED_KEY] - first[RECEIVED_KEY]),
@@ -441,15 +443,23 @@ def holds(rows):
     return all(r['min_rtf'] >= 0.99 and r['overruns'] == 0 and r['lost'] == 0 for r in rows)
 
 
-def holds_on_average(rows):
-    """:func:`holds` with the window's mean RTF within 0.1 % of 1 instead of every report's."""
-    return all(abs(r['mean_rtf'] - 1.0) < 1e-3 and r['overruns'] == 0 and r['lost'] == 0
-               for r in rows)
+#: A state published later than this is late for real time: the simulator's own threshold of
+#: overload (50 ms, 10 states at 200 Hz).
+REAL_TIME_LAG_MS = 1e3 * shedding.SIMULATOR_SETTINGS.high
+
+
+def holds_in_real_time(rows):
+    """:func:`holds` with the window's mean RTF within 0.1 % of 1 and no state published more
+    than :data:`REAL_TIME_LAG_MS` late, instead of every 1 s report's RTF >= 0.99: the simulator
+    advances in ticks of 20 ms (four states at 200 Hz), so a report that falls just before a tick
+    instead of just after it reads 0.98 with no state late at all."""
+    return all(abs(r['mean_rtf'] - 1.0) < 1e-3 and r['worst_lag_ms'] <= REAL_TIME_LAG_MS
+               and r['overruns'] == 0 and r['lost'] == 0 for r in rows)
 
 
 def row_line(rows):
     return '; '.join(f"{r['namespace']} RTF min {r['min_rtf']:.3f} mean {r['mean_rtf']:.4f}, "
-                     f"overruns {r['overruns']}, "
+                     f"worst lag {r['worst_lag_ms']:.1f} ms, overruns {r['overruns']}, "
                      f"lost {r['lost']}" + (f" (/clock {r['clock_lost']})" if r['clock_lost'] else '')
                      for r in rows)
 
@@ -476,11 +486,11 @@ def main_fleet(args):
           f'{"".join(" " + flag for flag in flags)}, every twin with its logger, Rerun recorder, '
           f'monitor and diagnosis, {window:.0f} s per N; holds = RTF 1 (>= 0.99 every report), '
           f'0 overruns, 0 lost on the reliable topics; CPU from /proc per twin (all processes / N)')
-    largest, largest_on_average, per_twin_1, failed = 0, 0, None, False
+    largest, largest_in_real_time, per_twin_1, failed = 0, 0, None, False
     # N = 1 .. 3 are always run: their CPU per twin is the ratio that a loaded machine keeps;
     # beyond, while either criterion still holds.
     for count in range(args.min_twins, args.max_twins + 1):
-        if count > 3 and failed and largest_on_average < count - 1:
+        if count > 3 and failed and largest_in_real_time < count - 1:
             break
         load = os.getloadavg()[0]
         measured = run_full_twins(count, window, out_dir, flags=flags)
@@ -493,19 +503,20 @@ def main_fleet(args):
             per_twin_1 = per_twin
         by_node = cpu_by_node(cpu)
         print(f'  N = {count} (load average {load:.1f} at the start): {row_line(rows)}'
-              f'  -> {"holds" if holds(rows) else "fails"}')
+              f'  -> {"holds" if holds(rows) else "fails"}'
+              f'{", in real time" if holds_in_real_time(rows) else ", not in real time"}')
         ratio = '' if per_twin_1 is None else f' ({per_twin / per_twin_1:.2f} x N = 1)'
         print(f'         CPU per twin {per_twin:.1f} % of one core{ratio}; '
               f'all {count}: {sum(cpu.values()):.1f} % ({cpu_line(by_node)})')
         if holds(rows) and not failed:
             largest = count
-        if holds_on_average(rows) and (largest_on_average == count - 1 or count == args.min_twins):
-            largest_on_average = count
+        if holds_in_real_time(rows) and (largest_in_real_time == count - 1 or count == args.min_twins):
+            largest_in_real_time = count
         failed = failed or not holds(rows)
     print(f'  largest fleet holding RTF 1, 0 overruns, 0 lost for {window:.0f} s: N = {largest} '
           f'(target >= 5)')
-    print(f'  largest fleet with its mean RTF within 0.1 % of 1 (single late reports allowed, as '
-          f'on a machine loaded by other work), 0 overruns, 0 lost: N = {largest_on_average}')
+    print(f'  largest fleet in real time (mean RTF within 0.1 % of 1, no state more than '
+          f'{REAL_TIME_LAG_MS:.0f} ms late), 0 overruns, 0 lost: N = {largest_in_real_time}')
     return 0
 
 

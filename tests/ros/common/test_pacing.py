@@ -52,6 +52,21 @@ def test_a_late_tick_is_caught_up_within_the_bound_and_counted_late():
     assert (pace.late_ticks, pace.overruns) == (1, 0)
 
 
+@pytest.mark.parametrize('rtf', [0.5, 1.0, 2.0])
+def test_the_worst_lag_of_a_span_is_its_latest_tick_and_the_next_span_starts_at_0(rtf):
+    clock = FakeClock()
+    pace = pacer(clock, real_time_factor=rtf)
+    step = pace.tick(0).target_step
+    # Ticks 30, 70 and 45 steps of simulation time late, each caught up.
+    for late_steps in (30, 70, 45):
+        clock.now += (20 + late_steps) * DT / rtf
+        step = pace.tick(step).target_step
+    assert pace.take_worst_lag() == pytest.approx(70 * DT / rtf, rel=1e-12)
+    clock.now += 20 * DT / rtf
+    pace.tick(step)
+    assert pace.take_worst_lag() == 0.0
+
+
 def test_beyond_the_bound_only_the_bound_is_integrated_and_the_caller_anchors_again():
     clock = FakeClock()
     pace = pacer(clock, max_catch_up=1000)

@@ -1,13 +1,15 @@
 """The host (several of a twin's nodes in one process) and how ``twin.sh --shared`` and
 ``--one-process`` build it."""
 
+import sys
 from pathlib import Path
 
 import pytest
 from ament_index_python.packages import get_package_prefix
 
 from vibsep_ros import interface
-from vibsep_ros.supervisor import main as supervisor
+from vibsep_ros.common import runtime
+from vibsep_ros.supervisor import host, main as supervisor
 from vibsep_ros.supervisor.group import restart_arguments, restart_command
 from vibsep_ros.supervisor.host import NODES, READERS, parse
 from vibsep_ros.supervisor.identity import NodeIdentity
@@ -136,3 +138,35 @@ def test_a_restarted_one_process_twin_gives_the_drive_its_commands_not_its_setpo
     assert dict(parse(argv[1:]))['logger'][-2:] == ['-p', 'append:=true']
     alone = restart_arguments('motor', in_force)
     assert 'initial_setpoint:=75.0' in alone and 'initial_setpoint_2:=65.0' in alone
+
+
+
+@pytest.fixture
+def switch_interval():
+    """The test process's GIL switch interval before the test, restored after it."""
+    before = sys.getswitchinterval()
+    yield before
+    sys.setswitchinterval(before)
+
+
+@pytest.mark.parametrize('nodes, own_thread', [
+    (('logger', 'simulator', 'motor', 'visualizer'), True),
+    (('motor',), True),
+    (('logger', 'visualizer', 'monitor', 'diagnosis'), False),
+], ids=['one-process', 'drive', 'shared'])
+def test_a_host_with_a_node_in_its_own_thread_shortens_the_gil_switch_interval(
+        switch_interval, monkeypatch, nodes, own_thread):
+    seen = {}
+
+    def run_nodes(entries, *_, **options):
+        seen.update(interval=sys.getswitchinterval(), nodes=[name for _, _, name in entries],
+                    own_thread=options['own_thread'])
+        return 0
+
+    monkeypatch.setattr(runtime, 'run_nodes', run_nodes)
+    argv = [token for name in nodes for token in ('--node', name, '--ros-args', '-r', '__ns:=/host_test')]
+    assert host.main(argv) == 0
+    assert seen['nodes'] == list(nodes)
+    assert any(name in seen['own_thread'] for name in nodes) == own_thread
+    expected = host.OWN_THREAD_SWITCH_INTERVAL_S if own_thread else switch_interval
+    assert seen['interval'] == pytest.approx(expected, rel=1e-9)

@@ -52,6 +52,9 @@ class Pacer:
     lag_s : float
         How late the last tick was beyond one tick period, wall-clock s (0 on time, and as
         fast as possible): the simulator's load signal (:mod:`vibsep_ros.common.shedding`).
+    worst_lag_s : float
+        The largest ``lag_s`` since :meth:`take_worst_lag` was last called, wall-clock s: how
+        late the most delayed state of that span was published.
     """
 
     def __init__(self, dt: float, *, real_time_factor: float = 1.0, steps_per_tick: int = 1,
@@ -66,6 +69,7 @@ class Pacer:
         self.late_ticks = 0
         self.overruns = 0
         self.lag_s = 0.0
+        self.worst_lag_s = 0.0
 
     def set_pace(self, real_time_factor: float, steps_per_tick: int, max_catch_up: int) -> None:
         """Change the real-time factor, the steps per tick and the catch-up bound (see above).
@@ -114,6 +118,7 @@ class Pacer:
         behind = target - step
         self.lag_s = 0.0 if self.real_time_factor == 0.0 else \
             max(0, behind - self.steps_per_tick) * self.dt / self.real_time_factor
+        self.worst_lag_s = max(self.worst_lag_s, self.lag_s)
         if behind > self.steps_per_tick:
             self.late_ticks += 1
         overrun = behind > self.max_catch_up
@@ -121,3 +126,9 @@ class Pacer:
             self.overruns += 1
             target = step + self.max_catch_up
         return Tick(target, overrun)
+
+    def take_worst_lag(self) -> float:
+        """:attr:`worst_lag_s`, then starts the next span from 0 (the simulator's report
+        period)."""
+        worst, self.worst_lag_s = self.worst_lag_s, 0.0
+        return worst

@@ -2,7 +2,9 @@
 
 Subscribes to the four ``sensors/corner_<i>/imu`` of the machine it watches (its own twin's, or
 a measured machine's by remapping) and ``shafts/joint_states`` (the phase reference), keeps the
-last ``window_s`` of samples in ring buffers and, every ``period_s`` (wall clock), estimates the
+last ``window_s`` of samples in ring buffers and, every ``period_s`` (wall clock; the first after
+a random fraction of it, so that the twins of a fleet, started together, do not all estimate at
+the same moment and starve each other's physics), estimates the
 spring stiffness and unbalance factors against the nominal machine (``params_file`` and
 ``nominal_overrides``) with :func:`vibsep_ros.analysis.health.window_diagnosis` — the code ``vibsep
 diagnose BAG`` runs offline.
@@ -25,6 +27,7 @@ exciters' phase difference is estimated with the faults.
 
 import concurrent.futures
 import math
+import random
 import threading
 from typing import Any
 
@@ -143,7 +146,11 @@ class DiagnosisNode(Node):
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         self._drain_timer = self.create_timer(self.get_parameter('drain_period').value, self._source.drain,
                                               clock=steady)
-        self._timer = self.create_timer(self.get_parameter('period_s').value, self._on_tick, clock=steady)
+        # The first period is a random fraction (a phase), then the period itself (_on_tick):
+        # five twins' estimates at one moment lagged their physics by 50-110 ms.
+        self._phased = False
+        self._timer = self.create_timer(random.uniform(0.05, 1.0) * self.get_parameter('period_s').value,
+                                        self._on_tick, clock=steady)
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self.add_post_set_parameters_callback(self._after_set_parameters)
         self.get_logger().info(f'diagnosing {", ".join(interface.DEFAULT_SENSOR_NAMES)} every '
@@ -179,6 +186,10 @@ class DiagnosisNode(Node):
 
     def _on_tick(self) -> None:
         """Snapshot the rings (fast, on the executor) and hand the estimate to the worker."""
+        if not self._phased:  # the phase has passed: every period_s from now on
+            self._phased = True
+            self._timer.timer_period_ns = round(1e9 * self.get_parameter('period_s').value)
+            self._timer.reset()
         self._source.drain()
         problem = self._source.problem(self, self.get_parameter('stale_timeout').value)
         if problem is not None:

@@ -702,6 +702,8 @@ class SimulatorNode(Node):
             'real_time_factor_achieved': f'{achieved_rtf:.4f}',
             'step_time_us': f'{step_time_us:.2f}',
             'late_ticks': str(self._pacer.late_ticks),
+            # The most delayed tick of this report's span: real time as readers see it.
+            'worst_lag_ms': f'{1e3 * self._pacer.take_worst_lag():.1f}',
             'overruns': str(self._pacer.overruns),
             'divergences': str(self._divergences),
             'drive': self._sim.params.drive,

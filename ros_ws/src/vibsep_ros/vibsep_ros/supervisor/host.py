@@ -47,10 +47,16 @@ NODES = {
 }
 #: Nodes spun in a thread of their own when a host holds them: the simulator's pacing timer
 #: and the drive's control tick then wait for no reader's long callback, only for the GIL
-#: (which Python passes between threads every 5 ms). Measured with ``--one-process``, one twin, 30 s
-#: each in turns: lowest reported RTF 0.995-0.999 in its own thread, 0.87-0.998 in the one
-#: thread, the CPU alike (RESULTS.md, fleet).
+#: (passed between threads every :data:`OWN_THREAD_SWITCH_INTERVAL_S` there). Measured with
+#: ``--one-process``, one twin, 30 s each in turns: lowest reported RTF 0.995-0.999 in its own
+#: thread, 0.87-0.998 in the one thread, the CPU alike (RESULTS.md, fleet).
 OWN_THREAD = ('simulator', 'motor')
+#: Python's GIL switch interval in a host with a node of :data:`OWN_THREAD`, s (Python's default
+#: 5 ms): the simulator's thread waits for the readers' and the diagnosis worker's turns at the
+#: GIL, up to a switch interval each. Five one-process twins on 2 cores, 60 s, in turns: the
+#: most delayed state 16-104 ms late in four runs with 1 ms, 19-566 ms in three with 5 ms (both
+#: move with the machine's speed of the moment); one twin's CPU alike (RESULTS.md, fleet).
+OWN_THREAD_SWITCH_INTERVAL_S = 0.001
 #: The nodes ``--shared`` puts in a host: the readers of the simulator's streams.
 READERS = ('logger', 'visualizer', 'monitor', 'diagnosis')
 NODE_FLAG = '--node'
@@ -105,6 +111,8 @@ def main(args: list[str] | None = None) -> int:
     except ValueError as error:
         rclpy.logging.get_logger('host').fatal(f'cannot start: {error}')
         return EXIT_BAD_CONFIGURATION
+    if any(name in OWN_THREAD for name, _ in specs):
+        sys.setswitchinterval(OWN_THREAD_SWITCH_INTERVAL_S)
     nodes = []
     for name, node_args in specs:
         module, class_name = NODES[name]
