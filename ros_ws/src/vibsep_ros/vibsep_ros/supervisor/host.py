@@ -53,9 +53,9 @@ NODES = {
 OWN_THREAD = ('simulator', 'motor')
 #: Python's GIL switch interval in a host with a node of :data:`OWN_THREAD`, s (Python's default
 #: 5 ms): the simulator's thread waits for the readers' and the diagnosis worker's turns at the
-#: GIL, up to a switch interval each. Five one-process twins on 2 cores, 60 s, in turns: the
-#: most delayed state 16-104 ms late in four runs with 1 ms, 19-566 ms in three with 5 ms (both
-#: move with the machine's speed of the moment); one twin's CPU alike (RESULTS.md, fleet).
+#: GIL, up to a switch interval each. Five one-process twins on 2 cores, 60 s runs: the most
+#: delayed state at most 16-50 ms late in three of six runs with 1 ms, in none of five with 5 ms
+#: (both move with the machine's speed of the moment); one twin's CPU alike (RESULTS.md, fleet).
 OWN_THREAD_SWITCH_INTERVAL_S = 0.001
 #: The nodes ``--shared`` puts in a host: the readers of the simulator's streams.
 READERS = ('logger', 'visualizer', 'monitor', 'diagnosis')
