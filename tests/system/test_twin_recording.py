@@ -213,6 +213,12 @@ def _shows_the_recording(png):
     return box_share > 0.01 and distinct > 200
 
 
+def _milliseconds_left(deadline: float) -> float:
+    """What is left until ``deadline`` (time.monotonic() s), ms, at least 1 s: a Playwright
+    timeout."""
+    return max(1000.0, 1e3 * (deadline - time.monotonic()))
+
+
 def test_web_viewer_screenshot_shows_the_recording(run_dir, tmp_path):
     if not os.access(CHROMIUM, os.X_OK):
         pytest.skip(f'{CHROMIUM} missing: run launch_scripts/install_browser.sh')
@@ -242,13 +248,15 @@ def test_web_viewer_screenshot_shows_the_recording(run_dir, tmp_path):
         with sync_playwright() as playwright:
             browser = playwright.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS)
             page = browser.new_page(viewport={'width': 1600, 'height': 900})
-            page.goto(url + '&renderer=webgl')
             # The loop ends as soon as the recording shows: the bound only has to outlast the
             # slowest start, CPU-bound (the WASM viewer takes ~20 s under a software renderer).
+            # Each call may take what is left of it: beside a busy core one screenshot of the
+            # starting viewer took longer than Playwright's own 30 s.
             deadline = time.monotonic() + 300
+            page.goto(url + '&renderer=webgl', timeout=_milliseconds_left(deadline))
             while True:
                 page.wait_for_timeout(3000)
-                page.screenshot(path=shot)
+                page.screenshot(path=shot, timeout=_milliseconds_left(deadline))
                 if _shows_the_recording(shot) or time.monotonic() > deadline:
                     break
             browser.close()
