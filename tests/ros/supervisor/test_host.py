@@ -9,9 +9,9 @@ from ament_index_python.packages import get_package_prefix
 
 from vibsep_ros import interface
 from vibsep_ros.common import runtime
-from vibsep_ros.supervisor import host, main as supervisor
+from vibsep_ros.supervisor import main as supervisor
 from vibsep_ros.supervisor.group import restart_arguments, restart_command
-from vibsep_ros.supervisor.host import NODES, READERS, parse
+from vibsep_ros.supervisor.host import NODES, OWN_THREAD_SWITCH_INTERVAL_S, READERS, main as host_main, parse
 from vibsep_ros.supervisor.identity import NodeIdentity
 
 EXECUTABLES = Path(get_package_prefix('vibsep_ros')) / 'lib' / 'vibsep_ros'
@@ -140,7 +140,6 @@ def test_a_restarted_one_process_twin_gives_the_drive_its_commands_not_its_setpo
     assert 'initial_setpoint:=75.0' in alone and 'initial_setpoint_2:=65.0' in alone
 
 
-
 @pytest.fixture
 def switch_interval():
     """The test process's GIL switch interval before the test, restored after it."""
@@ -165,8 +164,8 @@ def test_a_host_with_a_node_in_its_own_thread_shortens_the_gil_switch_interval(
 
     monkeypatch.setattr(runtime, 'run_nodes', run_nodes)
     argv = [token for name in nodes for token in ('--node', name, '--ros-args', '-r', '__ns:=/host_test')]
-    assert host.main(argv) == 0
+    assert host_main(argv) == 0
     assert seen['nodes'] == list(nodes)
     assert any(name in seen['own_thread'] for name in nodes) == own_thread
-    expected = host.OWN_THREAD_SWITCH_INTERVAL_S if own_thread else switch_interval
+    expected = OWN_THREAD_SWITCH_INTERVAL_S if own_thread else switch_interval
     assert seen['interval'] == pytest.approx(expected, rel=1e-9)
