@@ -1,9 +1,9 @@
 """Soak run of the full twin (logger and Rerun on): does it keep everything for the duration?
 
-    bash launch_scripts/soak.sh [--duration 600] [--out DIR]
+    bash launch_scripts/soak.sh [--duration 600] [--out DIR] [--process-per-node]
 
 Runs ``twin.sh`` in its own DDS domain until its bag has recorded poses for D s (then
-Ctrl-C, as a user stops it), samples every node's resident memory and CPU from ``/proc`` every
+Ctrl-C, as a user stops it), samples every process's resident memory and CPU from ``/proc`` every
 5 s, and at the end prints and checks
 
 - 0 lost messages on the reliable topics in ``bag_summary.yaml`` (losses of best-effort
@@ -15,9 +15,11 @@ Ctrl-C, as a user stops it), samples every node's resident memory and CPU from `
 - the bag holds 200 poses a second of its recorded span (the simulator's publication times)
   within 0.5 %, and for runs of 5 min or more 200 x D within 0.5 % (shorter runs print it:
   the start detection alone is up to a second);
-- each node's RSS grows by less than 5 % from minute 2 to the end (runs shorter than 6 min
-  use the window from two thirds of the duration, said in the output; never from before the
-  diagnosis node's first analysis, some 30 s in, which adds ~50 MiB once).
+- each process's RSS (the twin's one process by default) grows by less than 5 % from minute 2
+  to the end (runs shorter than 6 min use the window from two thirds of the duration, said in
+  the output; never from before the diagnosis node's first analysis, some 30 s in, which adds
+  ~50 MiB once). ``--process-per-node`` runs each node in a process of its own, so that the
+  growth is told per node.
 
 Exit code 0 when every check passes, 1 otherwise (2 for bad arguments).
 """
@@ -33,6 +35,7 @@ import subprocess
 import sys
 import tempfile
 import time
+from collections.abc import Sequence
 from pathlib import Path
 
 import yaml
@@ -265,14 +268,15 @@ def checks(duration_s: float, out: Path, samples: dict, namespace: str = NAMESPA
     return results
 
 
-def run(duration_s: float, out: Path, domain_id: int) -> tuple[int, dict]:
-    """Run the twin for ``duration_s``; ``(exit code, {node: [(t s, RSS MiB, CPU %)]})``."""
+def run(duration_s: float, out: Path, domain_id: int, layout: Sequence[str] = ()) -> tuple[int, dict]:
+    """Run the twin (``twin.sh`` with the layout flags ``layout``) for ``duration_s``;
+    ``(exit code, {process: [(t s, RSS MiB, CPU %)]})``."""
     log_path = out / 'twin.log'
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain_id))
     with open(log_path, 'wb') as log:
         twin = subprocess.Popen(
             ['bash', str(REPO / 'launch_scripts' / 'twin.sh'), '--namespace', NAMESPACE,
-             '--out', str(out)], env=env, stdout=log,
+             '--out', str(out), *layout], env=env, stdout=log,
             stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, start_new_session=True)
     samples, last_cpu, pids = {}, {}, {}
     started = time.monotonic()
@@ -293,7 +297,7 @@ def run(duration_s: float, out: Path, domain_id: int) -> tuple[int, dict]:
                 os.killpg(twin.pid, signal.SIGINT)  # Ctrl-C: the twin stops, exit 0
                 twin.wait(timeout=120)
                 break
-            for name, pid in re.findall(r'started (\w+) \(pid (\d+)\)', log_path.read_text()):
+            for name, pid in re.findall(r'started (\w+) \(pid (\d+)[:)]', log_path.read_text()):
                 pids.setdefault(name, int(pid))
             now = time.monotonic()
             if now >= next_sample:
@@ -331,17 +335,20 @@ def main(argv=None) -> int:
                         help='run directory (default: a new temporary one)')
     parser.add_argument('--domain', type=int, default=100 + os.getpid() % 100,
                         help='DDS domain of the soak twin')
+    parser.add_argument('--process-per-node', action='store_true',
+                        help='run each node in a process of its own (RSS and CPU per node)')
     args = parser.parse_args(argv)
     if not args.duration >= 30.0:
         parser.error(f'--duration: must be >= 30 s (got {args.duration:g})')
     out = args.out or Path(tempfile.mkdtemp(prefix='vibsep_soak_'))
     out.mkdir(parents=True, exist_ok=True)
     print(f'soak: {args.duration:g} s of the full twin in {out} on {cpu_model()}', flush=True)
-    code, samples = run(args.duration, out, args.domain)
+    code, samples = run(args.duration, out, args.domain,
+                        ('--process-per-node',) if args.process_per_node else ())
     if code != 0:
         print(f'soak: twin exited with code {code}; see {out / "twin.log"}', file=sys.stderr)
         return 1
-    print('\nsoak: mean CPU per node: ' + ', '.join(
+    print('\nsoak: mean CPU per process: ' + ', '.join(
         f'{name} {sum(c for _, _, c in s[1:]) / max(1, len(s) - 1):.1f} %'
         for name, s in samples.items()))
     results = checks(args.duration, out, samples)

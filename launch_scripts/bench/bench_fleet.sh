@@ -1,10 +1,10 @@
 #!/usr/bin/env bash
 # Fleet benchmark (issue 9): the largest number N of full twins (twin.sh --fleet N, each with its
-# own namespace, logger and Rerun recorder) holding RTF 1, 0 overruns and 0 lost messages;
-# --shared: twin.sh --shared (each twin's logger, visualizer, monitor, diagnosis in one process);
-# --one-process: twin.sh --one-process (each whole twin in one process).
+# own namespace, logger and Rerun recorder; by default each whole twin in one process) holding
+# RTF 1, 0 overruns and 0 lost messages; --shared: twin.sh --shared (each twin's logger,
+# visualizer, monitor, diagnosis in one process); --process-per-node: six processes per twin.
 #
-#   bash launch_scripts/bench/bench_fleet.sh [--shared | --one-process] [--window S]
+#   bash launch_scripts/bench/bench_fleet.sh [--one-process | --shared | --process-per-node] [--window S]
 #                                            [--min-twins N] [--max-twins N] [--quick]
 set -euo pipefail
 REPO="$(cd "$(dirname "${BASH_SOURCE[0]}")/../.." && pwd)"

@@ -1,7 +1,7 @@
 """The floor of the twin's cost: bare rclpy processes moving the twin's messages, no physics.
 
-Measured in the same window as a full default ``twin.sh`` (bench_ros.run_full_twins), on
-another DDS domain so the two graphs do not meet:
+Measured in the same window as a full ``twin.sh --process-per-node`` (bench_ros.run_full_twins),
+on another DDS domain so the two graphs do not meet:
 
 - a floor publisher: the simulator's message set (pose, twist, joint states, sifting points,
   /clock at 200 Hz, the markers at 10 Hz, four 500 Hz ``Imu`` streams, /diagnostics at 1 Hz)
@@ -22,14 +22,16 @@ does. Prints each twin process's CPU % of one core (from /proc over the window),
 the ratio and its target, the whole twin against the whole floor, the CPU and the load
 average. Figures are printed, never asserted.
 
-With ``--one-process`` the twin is ``twin.sh --one-process`` and its floor the same roles as
-nodes of one process, laid out as the twin's host lays out its nodes
+By default (or with ``--one-process``) the twin is ``twin.sh``'s default, each whole twin in one
+process, and its floor the same roles as nodes of one process, laid out as the twin's host lays out its nodes
 (:mod:`vibsep_ros.supervisor.host`): the publisher and the motor in a second executor in a
 thread of their own, the readers in the main thread's ``EventsExecutor``
 (:func:`vibsep_ros.common.runtime.run_nodes`); one participant, so Fast DDS delivers inside
 the process, as it does for the twin.
 
-    python launch_scripts/bench/bench_floor.py [--window S] [--quick] [--one-process]
+With ``--process-per-node`` the twin is six processes and its floor the bare processes above.
+
+    python launch_scripts/bench/bench_floor.py [--window S] [--quick] [--process-per-node]
 """
 
 import argparse
@@ -326,8 +328,11 @@ def main():
     parser = argparse.ArgumentParser(description=__doc__.split('\n')[0])
     parser.add_argument('--window', type=float, default=30.0, help='s of the window (default 30)')
     parser.add_argument('--quick', action='store_true', help='a 10 s window')
-    parser.add_argument('--one-process', action='store_true',
-                        help='twin.sh --one-process against the floor roles in one process')
+    layout = parser.add_mutually_exclusive_group()
+    layout.add_argument('--one-process', action='store_true',
+                        help='the default: twin.sh (one process) against the floor roles in one process')
+    layout.add_argument('--process-per-node', action='store_true',
+                        help='twin.sh --process-per-node against one floor process per role')
     parser.add_argument('--role', choices=(*ROLES, ONE_PROCESS), help=argparse.SUPPRESS)  # a floor process
     args = parser.parse_args()
     if args.role:
@@ -341,18 +346,19 @@ def main():
     log_dir = tempfile.mkdtemp(prefix='vibsep_floor_')
     os.environ['ROS_DOMAIN_ID'] = str(bench_ros.DOMAIN_ID)
     load_start = os.getloadavg()
-    floor = start_floor(log_dir, args.one_process)
+    one_process = not args.process_per_node
+    floor = start_floor(log_dir, one_process)
     try:
         # The twin takes longer than the floor to run: the floor is matched by its window.
         measured = bench_ros.run_full_twins(1, window, log_dir, alongside={
             f'floor {TWIN_HOST if role == ONE_PROCESS else role}': process.pid for role, process in floor.items()},
-            flags=bench_ros.LAYOUTS['one process'] if args.one_process else ())
+            flags=bench_ros.LAYOUTS['one process' if one_process else 'six processes'])
     finally:
         counts = stop_floor(floor, log_dir)
     load_end = os.getloadavg()
     cpu = cpu_model()
-    layout = ' --one-process' if args.one_process else ''
-    floor_layout = 'one process' if args.one_process else 'processes'
+    layout = '' if one_process else ' --process-per-node'
+    floor_layout = 'one process' if one_process else 'processes'
     print(f'vibsep cost floor ({cpu}): a full twin.sh{layout} (default configuration) and bare rclpy '
           f'{floor_layout} moving its messages (no physics, domain {FLOOR_DOMAIN_ID}), CPU from /proc '
           f'over the same {window:.0f} s; load average {load_start[0]:.1f} at the start, '

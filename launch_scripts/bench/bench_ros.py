@@ -10,22 +10,23 @@
    simulator's subscription receives), as seen by a subscriber on the same host.
 4. Fastest sustained real-time factor: the achieved factor with ``real_time_factor = 0``
    (as fast as possible), with overruns.
-5. The whole twin: a full ``twin.sh`` at default rates (logger, visualizer, monitor, diagnosis,
-   four IMUs), each process's CPU % of one core from /proc over the window, its ratio to the
+5. The whole twin: a full ``twin.sh --process-per-node`` at default rates (logger, visualizer,
+   monitor, diagnosis, four IMUs), each process's CPU % of one core from /proc over the window, its ratio to the
    bare physics of item 1, and the total.
 6. ``--fleet``: the largest number N of full twins (``twin.sh --fleet N``: each with its own
-   namespace, logger, Rerun recorder, monitor and diagnosis; ``--shared``: those four in one
-   process per twin; ``--one-process``: the whole twin, simulator and motor too, in one) that
+   namespace, logger, Rerun recorder, monitor and diagnosis, by default the whole twin in one
+   process; ``--shared``: those four in one process per twin, the simulator and motor apart;
+   ``--process-per-node``: six processes per twin) that
    hold RTF 1 with 0 overruns and 0 lost messages on the reliable topics (best-effort
    ``/clock`` losses are printed) over the window (default 60 s), trying N = 1, 2, ...
    (from ``--min-twins``); N = 1 to 3 are always run, and the CPU per twin of each N is
    printed with its ratio to N = 1 (launch_scripts/bench/bench_fleet.sh).
-7. ``--compare``: one full twin in each process layout (six processes, ``--shared``,
-   ``--one-process``) in turns, ``--repeats`` rounds of a window each: CPU of one twin, RTF,
+7. ``--compare``: one full twin in each process layout (``--process-per-node``, ``--shared``,
+   one process) in turns, ``--repeats`` rounds of a window each: CPU of one twin, RTF,
    overruns, lost, per layout and round (a loaded machine's drift falls on every layout alike).
 
     bash launch_scripts/bench/bench_ros.sh [--window S] [--quick] [--png FILE]
-    bash launch_scripts/bench/bench_ros.sh --fleet [--shared | --one-process] [--window S]
+    bash launch_scripts/bench/bench_ros.sh --fleet [--shared | --process-per-node] [--window S]
                                            [--min-twins N] [--max-twins N]
     bash launch_scripts/bench/bench_ros.sh --compare [--window S] [--repeats R]
 """
@@ -252,7 +253,7 @@ def main_twin(args):
     finally:
         probe.close()
         twin.kill()
-    whole = run_full_twins(1, window, log_dir)
+    whole = run_full_twins(1, window, log_dir, flags=LAYOUTS['six processes'])
     bare = bare_core_cpu_s_per_sim_s(real_time['sim_seconds'])
     bare_percent = 100.0 * bare  # at RTF 1 one simulated second per wall second
 
@@ -318,7 +319,7 @@ class DiagnosticsWatch:
 def node_pids(log_path):
     """``{node name: pid}`` of every node the supervisor reported starting in ``log_path``."""
     return {name: int(pid) for name, pid in
-            re.findall(r'started (\w+) \(pid (\d+)\)', Path(log_path).read_text(errors='replace'))}
+            re.findall(r'started (\w+) \(pid (\d+)[:)]', Path(log_path).read_text(errors='replace'))}
 
 
 def process_tree_cpu_s(pid, exclude=()):
@@ -342,7 +343,7 @@ def process_tree_cpu_s(pid, exclude=()):
 
 
 #: The process layouts of a twin: name -> twin.sh flags.
-LAYOUTS = {'six processes': (), 'shared': ('--shared',), 'one process': ('--one-process',)}
+LAYOUTS = {'six processes': ('--process-per-node',), 'shared': ('--shared',), 'one process': ()}
 
 
 def run_full_twins(count, window, out_dir, alongside=None, flags=()):
@@ -352,7 +353,8 @@ def run_full_twins(count, window, out_dir, alongside=None, flags=()):
     per twin the smallest achieved real-time factor of the simulator's reports, its overruns
     and the logger's lost messages; per process (the supervisor and every node, with their
     children) its CPU % of one core from /proc. ``flags``: twin.sh's layout flags
-    (:data:`LAYOUTS`: ``--shared``, ``--one-process``). ``alongside``:
+    (:data:`LAYOUTS`: ``--process-per-node``, ``--shared``; none for the default, one process
+    per twin). ``alongside``:
     ``{name: pid}`` of other processes (and their children) measured in the same window, their
     CPU % returned under those names (bench_floor.py's floor).
 
@@ -481,7 +483,7 @@ def cpu_line(cpu):
 def main_fleet(args):
     out_dir = Path(tempfile.mkdtemp(prefix='vibsep_fleet_'))
     window = 10.0 if args.quick else args.window
-    flags = ('--one-process',) if args.one_process else ('--shared',) if args.shared else ()
+    flags = LAYOUTS['six processes' if args.process_per_node else 'shared' if args.shared else 'one process']
     print(f'vibsep fleet benchmark ({cpu_model()}): twin.sh --fleet N'
           f'{"".join(" " + flag for flag in flags)}, every twin with its logger, Rerun recorder, '
           f'monitor and diagnosis, {window:.0f} s per N; holds = RTF 1 (>= 0.99 every report), '
@@ -559,14 +561,18 @@ def main():
                         help='smallest fleet tried with --fleet (default %(default)s)')
     parser.add_argument('--max-twins', type=int, default=8,
                         help='largest fleet tried with --fleet (default %(default)s)')
-    parser.add_argument('--shared', action='store_true',
+    layout = parser.add_mutually_exclusive_group()
+    layout.add_argument('--one-process', action='store_true',
+                        help='with --fleet: twin.sh\'s default layout, each whole twin in one '
+                        'process (the default here too)')
+    layout.add_argument('--shared', action='store_true',
                         help='with --fleet: twin.sh --shared (each twin\'s logger, visualizer, '
                         'monitor and diagnosis in one process)')
-    parser.add_argument('--one-process', action='store_true',
-                        help='with --fleet: twin.sh --one-process (each whole twin in one process)')
+    layout.add_argument('--process-per-node', action='store_true',
+                        help='with --fleet: twin.sh --process-per-node (six processes per twin)')
     parser.add_argument('--compare', action='store_true',
-                        help='one twin in each process layout (six processes, --shared, '
-                        '--one-process) in turns')
+                        help='one twin in each process layout (--process-per-node, --shared, '
+                        'one process) in turns')
     parser.add_argument('--repeats', type=int, default=2,
                         help='rounds of --compare (default %(default)s)')
     args = parser.parse_args()

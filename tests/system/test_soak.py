@@ -61,6 +61,5 @@ def test_soak_of_60_s_passes_every_check(tmp_path):
     assert verdicts and all(line.startswith('PASS') for line in verdicts), result.stdout
     names = '\n'.join(verdicts)
     for check in ('lost messages', 'poses published vs recorded', 'real-time factor',
-                  'pose count vs 200 x recorded span', 'RSS growth simulator',
-                  'RSS growth logger', 'RSS growth visualizer'):
+                  'pose count vs 200 x recorded span', 'RSS growth host'):
         assert check in names, result.stdout

@@ -154,4 +154,4 @@ def test_a_twin_following_a_machine_reports_its_weaker_exciters(domain_id, tmp_p
         probe.close()
         for twin in (follower, machine):
             twin.kill()
-    assert 'started monitor' in follower.log()
+    assert follower.started_pid('monitor') is not None and machine.started_pid('monitor') is None

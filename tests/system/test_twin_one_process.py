@@ -51,7 +51,7 @@ def test_one_process_twin_serves_outside_subscribers_and_records_everything(doma
         process.kill()
     log = process.log()
     # One process: the supervisor started only the host, which holds every node.
-    assert re.findall(r'started (\w+) \(pid \d+\)', log) == ['host'], log
+    assert re.findall(r'started (\w+) \(pid \d+[:)]', log) == ['host'], log
     statuses = {status.name for array in probe.received[interface.DIAGNOSTICS]
                 for status in array.status}
     for node in ('simulator', 'motor', 'logger', 'visualizer', 'monitor', 'diagnosis'):

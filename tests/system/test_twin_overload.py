@@ -96,7 +96,8 @@ def bag_contents(bag, decoded_topics):
 def test_an_overloaded_twin_sheds_in_order_restores_and_loses_nothing_unannounced(
         domain_id, tmp_path):
     out = tmp_path / 'run'
-    twin = Twin(tmp_path / 'twin.log', '--namespace', NAMESPACE, '--out', str(out),
+    # A process per node, as BUSY_PROCESSES was sized for (a one-process twin is one session).
+    twin = Twin(tmp_path / 'twin.log', '--namespace', NAMESPACE, '--out', str(out), '--process-per-node',
                 domain_id=domain_id, logger=True, rerun=True, prefix=('taskset', '-c', str(CORE)))
     probe = Probe(domain_id, NAMESPACE)
     busy = []

@@ -1,4 +1,5 @@
-"""twin.sh --respawn: SIGKILL of the simulator, the drive and the logger, and what comes back.
+"""twin.sh --respawn --process-per-node: SIGKILL of the simulator, the drive and the logger, and
+what comes back.
 
 One twin (logger on) for the module; each test kills one node and waits, bounded, for it to
 come back. The simulator comes back from rest at simulation time 0 (as after a reset); the
@@ -37,7 +38,7 @@ SPEED = 60.0
 def twin(domain_id, tmp_path_factory):
     out = tmp_path_factory.mktemp('respawn')
     process = Twin(out / 'twin.log', '--namespace', NAMESPACE, '--respawn', '--no-monitor',
-                   '--speed', '0', '--out', str(out / 'rec'), domain_id=domain_id, logger=True)
+                   '--process-per-node', '--speed', '0', '--out', str(out / 'rec'), domain_id=domain_id, logger=True)
     probe = Probe(domain_id, NAMESPACE)
     try:
         probe.wait_for_twin()

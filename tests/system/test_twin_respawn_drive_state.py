@@ -1,4 +1,5 @@
-"""twin.sh --respawn: a drive SIGKILLed after motor 2 was given its own command and tripped.
+"""twin.sh --respawn --process-per-node: a drive SIGKILLed after motor 2 was given its own command
+and tripped.
 
 The restarted drive comes back with motor 2's command, setpoint and switch of the one before
 (the supervisor keeps the drive's latched topics and passes them as ``initial_*`` parameters):
@@ -28,7 +29,7 @@ def newest(probe, topic):
 
 def test_killed_drive_comes_back_with_motor_2_tripped_and_its_own_command(domain_id, tmp_path):
     process = Twin(tmp_path / 'twin.log', '--namespace', NAMESPACE, '--respawn', '--no-monitor',
-                   '--no-sensors', '--speed', str(SPEED), '--out', str(tmp_path / 'rec'),
+                   '--process-per-node', '--no-sensors', '--speed', str(SPEED), '--out', str(tmp_path / 'rec'),
                    domain_id=domain_id)
     probe = Probe(domain_id, NAMESPACE)
     try:

@@ -34,7 +34,7 @@ def shared_run(domain_id, tmp_path_factory):
 
 def test_one_host_process_per_twin_holds_its_readers(shared_run):
     _, log = shared_run
-    started = re.findall(r'started (\w+) \(pid \d+\)', log)
+    started = re.findall(r'started (\w+) \(pid \d+[:)]', log)
     assert sorted(started) == ['host_1', 'host_2', 'motor_1', 'motor_2',
                                'simulator_1', 'simulator_2'], log
 

@@ -37,7 +37,8 @@ def twins(domain_id, tmp_path):
 def test_namespaced_twins_do_not_see_each_others_commands_and_die_alone(twins):
     start, probe = twins
     left = start('left', '--namespace', '/left', '--speed', '0')
-    right = start('right', '--namespace', '/right', '--speed', '0')
+    # A process per node: the simulator dies alone, and its drive is stopped with it.
+    right = start('right', '--namespace', '/right', '--speed', '0', '--process-per-node')
     left_probe, right_probe = probe('/left'), probe('/right')
     left_probe.wait_for_twin()
     right_probe.wait_for_twin()
@@ -73,15 +74,17 @@ def test_duration_ends_the_run_with_exit_code_0(twins):
     assert 'duration of 4 s reached; stopping' in twin.log()
 
 
-def test_bad_configuration_stops_the_twin_with_one_line(twins, tmp_path):
+@pytest.mark.parametrize('layout, process', [((), 'host'), (('--process-per-node',), 'simulator')],
+                         ids=['one-process', 'process-per-node'])
+def test_bad_configuration_stops_the_twin_with_one_line(twins, tmp_path, layout, process):
     start, _ = twins
     params = tmp_path / 'bad.yaml'
     params.write_text('/**/simulator:\n  ros__parameters:\n    model.k_y: -3.0\n')
-    twin = start('bad', '--namespace', '/bad', '--params-file', str(params))
+    twin = start('bad', '--namespace', '/bad', '--params-file', str(params), *layout)
     assert twin.wait(timeout=60.0) == 2, twin.log()
     log = twin.log()
     assert 'cannot start: k_y: must be >= 0 N/m (got -3.0)' in log
-    assert 'simulator exited with code 2; stopping the others' in log
+    assert f'{process} exited with code 2; stopping the others' in log
     assert 'Traceback' not in log
 
 

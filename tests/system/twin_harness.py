@@ -46,13 +46,20 @@ class Twin:
     def log(self):
         return self.log_path.read_text(errors='replace')
 
+    def started_pid(self, name):
+        """Pid of the process of node ``name`` if the supervisor reported it started (its own,
+        or that of the host holding it), else None."""
+        match = re.search(rf'started {name} \(pid (\d+)\)|started host\w* \(pid (\d+): [^)]*\b{name}\b',
+                          self.log())
+        return None if match is None else int(match.group(1) or match.group(2))
+
     def child_pid(self, name):
-        """Pid of node ``name`` as the supervisor reported it, waiting for the report."""
+        """:meth:`started_pid` of node ``name``, waiting for the report."""
         deadline = time.monotonic() + START_TIMEOUT_S
         while time.monotonic() < deadline:
-            match = re.search(rf'started {name} \(pid (\d+)\)', self.log())
-            if match:
-                return int(match.group(1))
+            pid = self.started_pid(name)
+            if pid is not None:
+                return pid
             assert self.process.poll() is None, f'twin exited early:\n{self.log()}'
             time.sleep(0.1)
         raise AssertionError(f'{name} not started within {START_TIMEOUT_S} s:\n{self.log()}')
@@ -61,7 +68,7 @@ class Twin:
         """Pid of the newest start of node ``name`` (other than pid ``after``), waiting for it."""
         deadline = time.monotonic() + START_TIMEOUT_S
         while time.monotonic() < deadline:
-            pids = [int(p) for p in re.findall(rf'started {name} \(pid (\d+)\)', self.log())]
+            pids = [int(p) for p in re.findall(rf'started {name} \(pid (\d+)[:)]', self.log())]
             if pids and pids[-1] != after:
                 return pids[-1]
             assert self.process.poll() is None, f'twin exited early:\n{self.log()}'
@@ -89,7 +96,7 @@ class Twin:
             except subprocess.TimeoutExpired:
                 os.killpg(self.process.pid, signal.SIGKILL)
                 self.process.wait()
-        for match in re.finditer(r'started \w+ \(pid (\d+)\)', self.log()):
+        for match in re.finditer(r'started \w+ \(pid (\d+)[:)]', self.log()):
             try:
                 os.killpg(int(match.group(1)), signal.SIGKILL)
             except ProcessLookupError:

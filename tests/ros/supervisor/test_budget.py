@@ -33,12 +33,16 @@ def fleet_budget(argv, executables, scale=1.0, cores=2):
     return supervisor.fleet_budget(args, nodes, scale, cores)
 
 
+PER_NODE = '--process-per-node'
+
+
 @pytest.mark.parametrize('argv, per_twin', [
-    ([], SIX_PROCESSES),
+    ([], ONE_PROCESS),
+    ([PER_NODE], SIX_PROCESSES),
     (['--shared'], SHARED),
     (['--one-process'], ONE_PROCESS),
-    (['--no-rerun'], SIX_PROCESSES - 6.85),
-    (['--no-sensors'], SIX_PROCESSES - 7.9 - 16.2 + 16.2 * 9.4 / 14.2),  # no IMUs, no diagnosis
+    ([PER_NODE, '--no-rerun'], SIX_PROCESSES - 6.85),
+    ([PER_NODE, '--no-sensors'], SIX_PROCESSES - 7.9 - 16.2 + 16.2 * 9.4 / 14.2),  # no IMUs, no diagnosis
 ])
 def test_a_twin_costs_the_measured_figures_of_the_processes_it_starts(argv, per_twin, executables):
     estimate = fleet_budget(['--fleet', '3', *argv], executables)
@@ -53,7 +57,7 @@ def test_a_twin_costs_the_measured_figures_of_the_processes_it_starts(argv, per_
     (4, 0.75, True),   # 152 %: a faster one
 ])
 def test_a_fleet_fits_within_four_fifths_of_the_cores(twins, scale, fits, executables):
-    estimate = fleet_budget(['--fleet', str(twins)], executables, scale=scale)
+    estimate = fleet_budget(['--fleet', str(twins), PER_NODE], executables, scale=scale)
     assert estimate.usable == 160.0
     assert estimate.fits is fits
     assert (scale * (twins * SIX_PROCESSES + 0.1) <= 160.0) is fits
@@ -101,10 +105,11 @@ def test_strict_refuses_a_fleet_that_will_not_fit_with_one_line(tmp_path):
 
 @pytest.mark.parametrize('argv, advice', [
     # Five six-process twins need 253 %; five one-process twins 5 x 30.0 = 150 %: they fit.
-    (['--fleet', '5'], '; with --one-process they fit (150 % of 2 cores)'),
+    (['--fleet', '5', PER_NODE], '; with --one-process they fit (150 % of 2 cores)'),
     # Six one-process twins need 180 %: at most five fit, by hand 160 / 30.0.
     (['--fleet', '6', '--shared'], '; with --one-process at most 5 fit'),
     (['--fleet', '6', '--one-process'], ''),
+    (['--fleet', '6'], ''),
 ])
 def test_a_fleet_that_does_not_fit_is_told_what_one_process_would_do(argv, advice, executables):
     args = supervisor.parse_args(argv)

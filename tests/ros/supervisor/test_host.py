@@ -42,7 +42,7 @@ def commands(*argv):
 
 
 def test_shared_puts_each_twins_readers_in_one_host_started_first():
-    plain = dict(commands('--fleet', '2'))
+    plain = dict(commands('--fleet', '2', '--process-per-node'))
     shared = commands('--fleet', '2', '--shared')
     assert [name for name, _ in shared] == ['host_1', 'simulator_1', 'motor_1',
                                             'host_2', 'simulator_2', 'motor_2']
@@ -60,9 +60,10 @@ def test_shared_puts_each_twins_readers_in_one_host_started_first():
     assert set(NODES) == {*READERS, 'simulator', 'motor'}
 
 
-def test_one_process_puts_each_whole_twin_in_one_host_recorders_first():
-    plain = dict(commands('--fleet', '2'))
-    one = commands('--fleet', '2', '--one-process')
+@pytest.mark.parametrize('layout', [(), ('--one-process',)], ids=['default', 'one-process'])
+def test_one_process_puts_each_whole_twin_in_one_host_recorders_first(layout):
+    plain = dict(commands('--fleet', '2', '--process-per-node'))
+    one = commands('--fleet', '2', *layout)
     assert [name for name, _ in one] == ['host_1', 'host_2']
     for index in (1, 2):
         hosted = parse(dict(one)[f'host_{index}'][1:])
@@ -80,9 +81,23 @@ def test_one_process_puts_each_whole_twin_in_one_host_recorders_first():
     assert [name for name, _ in parse(bare[0][1][1:])] == ['simulator', 'motor']
 
 
-def test_shared_and_one_process_are_one_choice():
+@pytest.mark.parametrize('layouts', [
+    ['--shared', '--one-process'], ['--shared', '--process-per-node'],
+    ['--one-process', '--process-per-node'],
+])
+def test_the_layouts_are_one_choice(layouts, capsys):
     with pytest.raises(SystemExit):
-        supervisor.parse_args(['--shared', '--one-process'])
+        supervisor.parse_args(layouts)
+    assert 'not allowed with argument' in capsys.readouterr().err
+
+
+def test_a_process_per_node_starts_each_node_alone_the_readers_late():
+    started = commands('--process-per-node')
+    assert [name for name, _ in started] == ['logger', 'visualizer', 'simulator', 'motor',
+                                             'monitor', 'diagnosis']
+    assert all(argv[0] == str(EXECUTABLES / name) for name, argv in started)
+    assert [name for name, _ in started if supervisor.is_late(NodeIdentity(name))] == [
+        'visualizer', 'monitor', 'diagnosis']
 
 
 def test_shared_leaves_out_disabled_nodes_and_needs_two_to_host():

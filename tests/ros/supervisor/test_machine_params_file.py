@@ -39,7 +39,7 @@ def machine(tmp_path):
 
 
 def test_a_machine_file_reaches_every_node_that_models_the_machine(machine):
-    nodes = commands('--params-file', str(machine))
+    nodes = commands('--params-file', str(machine), '--process-per-node')
     names = {identity.kind for identity, _ in nodes}
     assert MODELLING <= names
     for identity, argv in nodes:
@@ -59,15 +59,20 @@ def given_path(nodes):
 
 def test_a_relative_machine_file_is_given_as_an_absolute_path(machine, monkeypatch):
     monkeypatch.chdir(machine.parent)
-    assert given_path(commands('--params-file', machine.name)) == str(machine.resolve())
+    assert given_path(commands('--params-file', machine.name, '--process-per-node')) == str(machine.resolve())
 
 
-def test_shared_hosts_hand_the_machine_file_to_each_hosted_node(machine):
-    nodes = dict((identity.kind, argv) for identity, argv in commands('--params-file', str(machine), '--shared'))
+@pytest.mark.parametrize('layout, modelling', [
+    (['--shared'], ('visualizer', 'monitor', 'diagnosis')),
+    ([], ('visualizer', 'simulator', 'monitor', 'diagnosis')),
+], ids=['shared', 'default'])
+def test_hosts_hand_the_machine_file_to_each_hosted_node(machine, layout, modelling):
+    nodes = dict((identity.kind, argv) for identity, argv in commands('--params-file', str(machine), *layout))
     host = nodes['host']
     hosted = ' '.join(host).split(' --node ')[1:]
     by_name = {chunk.split(' ', 1)[0]: chunk for chunk in hosted}
-    for name in ('visualizer', 'monitor', 'diagnosis'):
+    assert {*modelling, 'logger'} <= set(by_name)
+    for name in modelling:
         assert f'params_file:={machine}' in by_name[name], name
     assert 'params_file:=' not in by_name['logger']
 
@@ -75,7 +80,7 @@ def test_shared_hosts_hand_the_machine_file_to_each_hosted_node(machine):
 def test_a_ros_parameter_file_goes_through_unchanged(tmp_path):
     ros_file = tmp_path / 'twin.yaml'
     ros_file.write_text('/**/simulator:\n  ros__parameters:\n    real_time_factor: 2.0\n', encoding='utf-8')
-    for _, argv in commands('--params-file', str(ros_file)):
+    for _, argv in commands('--params-file', str(ros_file), '--process-per-node'):
         assert _option(argv, '--params-file') == [str(ros_file)]
         assert not any(p.startswith('params_file:=') for p in _option(argv, '-p'))
 

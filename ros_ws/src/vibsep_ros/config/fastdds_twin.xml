@@ -2,9 +2,9 @@
 <!--
   The twin's Fast DDS profile. launch_scripts/twin.sh points every twin process at it
   (FASTRTPS_DEFAULT_PROFILES_FILE; FASTDDS_DEFAULT_PROFILES_FILE for Fast DDS 3) unless the user
-  chose a profile file of their own. Only the participant's liveliness and the writers'
-  heartbeat period change; everything else (transports, discovery range, QoS) stays as
-  rmw_fastrtps makes it. Why, with the measurements: doc/operations.md, "A cut network".
+  chose a profile file of their own. Only the participant's liveliness, its send sockets'
+  buffer and the writers' heartbeat period change; everything else (transports, discovery
+  range, QoS) stays as rmw_fastrtps makes it. Why, with the measurements: doc/operations.md, "A cut network".
 
   A peer drops a participant it has heard nothing from for the lease that participant
   announces. After a cut longer than both leases both sides have dropped each other, and the
@@ -18,6 +18,15 @@
       than Fast DDS's 20 s, so a cut of 12 s or more heals within an announcement period.
   leaseAnnouncement 1 s: the longest wait for the twin's announcement once a link is back
       (Fast DDS's default is 3 s). About 150 bytes a second per participant.
+  sendSocketBufferSize 212992 bytes: Linux doubles what a socket asks for (socket(7)), capped
+      at net.core.wmem_max (212992 by default), so the twin's send sockets hold 416 KiB, twice
+      what the kernel queues for a neighbour whose address it is resolving
+      (net.ipv4.neigh.*.unres_qlen_bytes, 212992). With the default buffer, equal to that
+      queue, a peer gone from the link filled the queue and the socket together, and every
+      send blocked until the address resolution failed, about 3 s at a time: a one-process
+      twin stalled 2 s during a 10 s cut (2 overruns, RTF 0.52-0.82 over the cut; in six
+      processes the others' packets shared the queue, so it dropped before the simulator's
+      socket filled). Now the queue drops its oldest packets first and the twin keeps its pace.
   heartbeatPeriod 0.5 s (data writers): a newly matched reader of Cyclone DDS takes no data
       before the writer's first heartbeat, so this bounds its wait for the first sample after
       every (re)discovery (Fast DDS's default is 3 s).
@@ -26,6 +35,7 @@
     <profiles>
         <participant profile_name="vibsep_twin" is_default_profile="true">
             <rtps>
+                <sendSocketBufferSize>212992</sendSocketBufferSize>
                 <builtin>
                     <discovery_config>
                         <leaseDuration>

@@ -19,7 +19,7 @@ class NodeIdentity:
     ----------
     kind : str
         The node's executable: ``simulator``, ``motor``, ``logger``, ``visualizer``,
-        ``monitor``, ``diagnosis``, or ``host`` for a ``--shared`` host.
+        ``monitor``, ``diagnosis``, or ``host`` for a host of several nodes.
     twin : int or None
         The twin's number in a fleet (1 .. N), None for the one twin of a run without
         ``--fleet``.

@@ -7,8 +7,9 @@ with ``--respawn`` (or ``respawn: true`` in the parameter file's ``supervisor`` 
 restarted instead, with exponential backoff (:mod:`vibsep_ros.supervisor.respawn`), and reported on
 ``/diagnostics`` (:mod:`vibsep_ros.supervisor.group`); a node that exits 2 (bad configuration)
 still stops the twin, as a restart cannot fix it.
-The simulator, drive and logger start first; the visualizer, monitor and diagnosis once every
-twin's simulator has published its first pose (at most ``LATE_START_WAIT_S``): on two cores,
+With a process per node (``--process-per-node``, below) the simulator, drive and logger start
+first; the visualizer, monitor and diagnosis once every twin's simulator has published its
+first pose (at most ``LATE_START_WAIT_S``): on two cores,
 all nodes importing at once delayed the first pose by seconds. The logger starts with the
 simulator so that the recording begins at its first pose; the Rerun recording begins about a
 second later, and the monitor and diagnosis, which need seconds of samples for a window, lose
@@ -22,15 +23,17 @@ every further one is started with ``--no-clock``; ``--fleet N`` starts N twins (
 ``NS_1`` .. ``NS_N``, each with its own recorders and recordings under ``DIR/<name>``) of
 which only the first publishes ``/clock``.
 
-``--shared`` runs each twin's logger, visualizer, monitor and diagnosis as nodes of one process
-(:mod:`vibsep_ros.supervisor.host`, reported as ``host`` or ``host_<i>``): the simulator's messages are then
-delivered once to that process instead of once to each of them. The host starts with the
-simulator (its visualizer, monitor and diagnosis are not held back for the first pose) and is
-stopped last, with the recorders; a host that dies takes its four nodes with it.
-``--one-process`` puts the whole twin in its host, simulator and drive too: no message between
-the twin's nodes crosses a process (DDS still carries every topic to outside subscribers). A
-node that dies ends that process, and so the twin; with ``--respawn`` the whole twin restarts
-(the simulator from rest, the drive with its commands and switches, the bag continued).
+By default each whole twin runs as nodes of one process (:mod:`vibsep_ros.supervisor.host`,
+reported as ``host`` or ``host_<i>`` with the nodes it holds): no message between the twin's
+nodes crosses a process (DDS still carries every topic to outside subscribers); on 2 cores of
+an AMD EPYC that takes about 0.6 times the CPU of a process per node
+(launch_scripts/bench/RESULTS.md). A node that dies ends that process, and so the twin; with
+``--respawn`` the whole twin restarts (the simulator from rest, the drive with its commands and
+switches, the bag continued). ``--process-per-node`` runs each node in a process of its own, as
+``ros2 run`` would, and a node that dies or is restarted takes only itself down. ``--shared``
+is between the two: each twin's logger, visualizer, monitor and diagnosis as nodes of one host,
+started with the simulator and stopped last with the recorders (a host that dies takes its four
+nodes with it), the simulator and drive in a process each.
 
 Before starting a fleet (``--fleet N``, or any run with ``--strict``) it estimates the CPU the
 twins need against the cores (:mod:`vibsep_ros.supervisor.budget`) and says whether they fit;
@@ -126,15 +129,19 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
     parser.add_argument('--fleet', type=int, default=1, metavar='N',
                         help='start N twins in namespaces NS_1 .. NS_N; only the first publishes '
                         '/clock (default %(default)s: one twin in NS)')
-    parser.add_argument('--shared', action='store_true',
-                        help='run each twin\'s logger, visualizer, monitor and diagnosis as '
-                        'nodes of one process (vibsep_ros.supervisor.host; "host" or "host_<i>" here): a '
-                        'message is then delivered once to them, not once each')
-    parser.add_argument('--one-process', action='store_true',
-                        help='run each twin (simulator, motor, logger, visualizer, monitor, '
-                        'diagnosis) as nodes of one process ("host" or "host_<i>" here): the '
-                        'messages between them do not cross processes; a node that dies stops '
+    layout = parser.add_mutually_exclusive_group()
+    layout.add_argument('--one-process', action='store_true',
+                        help='the default: run each twin (simulator, motor, logger, visualizer, '
+                        'monitor, diagnosis) as nodes of one process ("host" or "host_<i>" here): '
+                        'the messages between them do not cross processes; a node that dies stops '
                         'the whole twin\'s process (with --respawn the whole process restarts)')
+    layout.add_argument('--shared', action='store_true',
+                        help='run each twin\'s logger, visualizer, monitor and diagnosis as '
+                        'nodes of one process, the simulator and motor in one each: a message is '
+                        'then delivered once to the readers, not once each')
+    layout.add_argument('--process-per-node', action='store_true',
+                        help='run each node in a process of its own (the costliest layout): a '
+                        'node that dies takes only itself down, and --respawn restarts only it')
     parser.add_argument('--network', action='store_true',
                         help='open DDS discovery to the network (ROS_AUTOMATIC_DISCOVERY_RANGE='
                         'SUBNET); by default it stays on this host')
@@ -150,8 +157,8 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
     args = parser.parse_args(argv)
     if args.duration is not None and not args.duration > 0:
         parser.error(f'--duration: must be > 0 s (got {args.duration:g})')
-    if args.shared and args.one_process:
-        parser.error('--shared, --one-process: choose one (--one-process holds the --shared nodes too)')
+    # One process per twin unless another layout was chosen (argparse keeps the three exclusive).
+    args.one_process = not (args.shared or args.process_per_node)
     if args.fleet < 1:
         parser.error(f'--fleet: must be >= 1 twins (got {args.fleet})')
     if not args.rtf >= 0:
@@ -331,8 +338,7 @@ def fleet_budget(args: argparse.Namespace, nodes: Sequence[NodeCommand], scale: 
                  cores: int | None = None) -> budget.Budget:
     """The CPU budget of the fleet of ``nodes`` (one twin's processes times ``--fleet``)."""
     first = nodes[0][0].twin
-    processes = [(identity.kind, [argv[i + 1] for i, token in enumerate(argv) if token == NODE_FLAG])
-                 for identity, argv in nodes if identity.twin == first]
+    processes = [(identity.kind, held_nodes(argv)) for identity, argv in nodes if identity.twin == first]
     return budget.estimate(args.fleet, processes, sensors=not args.no_sensors, scale=scale,
                            cores=cores)
 
@@ -342,11 +348,17 @@ def one_process_advice(args: argparse.Namespace, executables_dir: Path, scale: f
     """What ``--one-process`` would change for a fleet that does not fit ('' if it is that layout)."""
     if args.one_process:
         return ''
-    cheapest = argparse.Namespace(**{**vars(args), 'one_process': True, 'shared': False})
+    cheapest = argparse.Namespace(**{**vars(args), 'one_process': True, 'shared': False,
+                                     'process_per_node': False})
     estimate = fleet_budget(cheapest, node_commands(cheapest, executables_dir, Path('/out')), scale, cores)
     if estimate.fits:
         return f'; with --one-process they fit ({estimate.needed:.0f} % of {estimate.cores} cores)'
     return f'; with --one-process at most {estimate.most_twins} fit'
+
+
+def held_nodes(argv: Sequence[str]) -> list[str]:
+    """The nodes a host's command ``argv`` holds, in order ([] for a node's own process)."""
+    return [argv[i + 1] for i, token in enumerate(argv) if token == NODE_FLAG]
 
 
 def _hosted(executables_dir: Path, nodes: list[tuple[str, list[str]]],
@@ -372,7 +384,9 @@ class Group:
         """Start node ``identity`` as ``argv`` in a session of its own."""
         self.children.append((identity, subprocess.Popen(
             argv, env=env, start_new_session=True, preexec_fn=stop_with_parent)))
-        report(f'started {identity.name} (pid {self.children[-1][1].pid})')
+        held = held_nodes(argv)
+        holding = f': {", ".join(held)}' if held else ''
+        report(f'started {identity.name} (pid {self.children[-1][1].pid}{holding})')
 
     def request_stop(self, reason: str) -> None:
         """Ask the supervisor to stop the group, for ``reason`` (the first one asked wins)."""
