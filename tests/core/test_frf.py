@@ -95,3 +95,17 @@ def test_frf_command_line(tmp_path, capsys):
 def test_frf_command_line_rejects_an_empty_band(capsys):
     assert cli.main(["frf", "--min-hz", "5", "--max-hz", "2"]) == 2
     assert "min-hz, max-hz: need 0 < min-hz < max-hz" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("drive, speed", [("geared", 0.0), ("geared", 104.72), ("self_synchronised", 80.0)])
+@pytest.mark.parametrize("variant", ["exact", "paper"])
+def test_stiffness_and_force_alone_are_those_of_the_whole_linear_model(paper_params, drive, speed, variant):
+    """What the fault model takes of a linearisation without the rest of it (its springs'
+    stiffness, its shafts' forces) is the linear model's own, a faulty machine's included."""
+    machine = paper_params.replace(drive=drive, spring_stiffness_factors=[1.0, 0.7, 1.0, 1.2],
+                                   unbalance_factors=[1.0, 0.0], beta=0.4)
+    whole = analysis.linearize(machine, speed=speed, variant=variant)
+    assert_allclose(analysis.frame_stiffness(machine, variant), whole.stiffness, rtol=1e-13,
+                    atol=1e-13 * np.abs(whole.stiffness).max())
+    assert_allclose(analysis.unbalance_force(machine, speed, variant), whole.force, rtol=1e-13,
+                    atol=1e-13 * np.abs(whole.force).max())

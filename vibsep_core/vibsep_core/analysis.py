@@ -100,6 +100,54 @@ class LinearModel:
         return np.linalg.solve(dynamic, self.force)
 
 
+def _revolution(params: Params, variant: str) -> list[tuple[float, FloatArray]]:
+    """``(shaft angle, state at rest)`` at each of the averaging angles of one revolution, the
+    frame at static equilibrium; ``params`` of the geared drive (both shafts at one angle)."""
+    check_variant(variant)
+    equilibrium = static_equilibrium(variant, params)
+    states = []
+    for angle in 2 * np.pi * np.arange(_AVERAGING_ANGLES) / _AVERAGING_ANGLES:
+        at_rest = equilibrium.copy()
+        at_rest[6] = angle
+        states.append((float(angle), at_rest))
+    return states
+
+
+def _geared(params: Params) -> Params:
+    return params if params.drive == "geared" else params.replace(drive="geared")
+
+
+def _mean_stiffness(revolution: list[tuple[float, FloatArray]], params: Params, variant: str) -> FloatArray:
+    stiffness: FloatArray = np.mean([stiffness_matrix(variant, state, params)[:6, :6]
+                                     for _, state in revolution], axis=0)
+    return stiffness
+
+
+def _force_harmonic(revolution: list[tuple[float, FloatArray]], params: Params, speed: float,
+                    variant: str) -> ComplexArray:
+    force = np.zeros(6, dtype=np.complex128)
+    for angle, at_rest in revolution:
+        spinning = at_rest.copy()
+        spinning[N_DOF + 6] = speed
+        # A constant shaft speed needs no shaft acceleration: the frame feels only these forces.
+        force += generalized_forces(variant, spinning, params)[:6] * np.exp(-1j * angle)
+    result: ComplexArray = 2 * force / len(revolution)
+    return result
+
+
+def frame_stiffness(params: Params, variant: str = "exact") -> FloatArray:
+    """The frame's stiffness (6, 6) of :func:`linearize`, alone (a fraction of its cost)."""
+    geared = _geared(params)
+    return _mean_stiffness(_revolution(geared, variant), geared, variant)
+
+
+def unbalance_force(params: Params, speed: float, variant: str = "exact") -> ComplexArray:
+    """The unbalance force amplitude (6,) complex of :func:`linearize` at shaft speed ``speed``
+    (rad/s), alone (a small fraction of its cost), N and N m."""
+    geared = _geared(params)
+    return _force_harmonic(_revolution(geared, variant), geared, float(speed), variant)
+
+
 def linearize(params: Params, speed: float | None = None, variant: str = "exact") -> LinearModel:
     """Linear model of the frame at shaft speed ``speed`` (rad/s, default ``params.omega``).
 
@@ -107,31 +155,21 @@ def linearize(params: Params, speed: float | None = None, variant: str = "exact"
     force is the first shaft harmonic of the generalised force on the frame with the frame held
     at equilibrium and the shafts turning at constant ``speed``. For the self-synchronised drive
     it is the frame with the shafts held at phase difference ``gear_phase_error``
-    (:mod:`vibsep_core.synchronisation` finds the phase they lock into).
+    (:mod:`vibsep_core.synchronisation` finds the phase they lock into). Each is averaged over
+    the shaft angles of one revolution.
     """
-    check_variant(variant)
-    if params.drive != "geared":
-        params = params.replace(drive="geared")
+    params = _geared(params)
     speed = params.omega if speed is None else float(speed)
-    equilibrium = static_equilibrium(variant, params)
-    angles = 2 * np.pi * np.arange(_AVERAGING_ANGLES) / _AVERAGING_ANGLES
-    mass = np.zeros((6, 6))
+    revolution = _revolution(params, variant)
+    mass = np.mean([mass_matrix(variant, state[:N_DOF], params)[:6, :6] for _, state in revolution], axis=0)
     damping = np.zeros((6, 6))
-    stiffness = np.zeros((6, 6))
-    force = np.zeros(6, dtype=np.complex128)
-    for angle in angles:
-        at_rest = equilibrium.copy()
-        at_rest[6] = angle
-        mass += mass_matrix(variant, at_rest[:N_DOF], params)[:6, :6]
-        stiffness += stiffness_matrix(variant, at_rest, params)[:6, :6]
+    for _, at_rest in revolution:
         spinning = at_rest.copy()
         spinning[N_DOF + 6] = speed
         damping += damping_matrix(variant, spinning, params)[:6, :6]
-        # A constant shaft speed needs no shaft acceleration: the frame feels only these forces.
-        force += generalized_forces(variant, spinning, params)[:6] * np.exp(-1j * angle)
-    count = len(angles)
-    return LinearModel(mass=mass / count, damping=damping / count, stiffness=stiffness / count,
-                       force=2 * force / count, speed=speed)
+    return LinearModel(mass=mass, damping=damping / len(revolution),
+                       stiffness=_mean_stiffness(revolution, params, variant),
+                       force=_force_harmonic(revolution, params, speed, variant), speed=speed)
 
 
 class Modes(TypedDict):

@@ -507,15 +507,14 @@ def fault_model(params: Params, speed: float, positions: ArrayLike | None = None
         up, down = point.copy(), point.copy()
         up[i] += _BASIS_STEP
         down[i] = max(down[i] - _BASIS_STEP, 0.0)
-        spring_stiffness[i] = ((analysis.linearize(_at(params, up), speed=speed, variant=variant).stiffness
-                                - analysis.linearize(_at(params, down), speed=speed,
-                                                     variant=variant).stiffness) / (up[i] - down[i]))
+        spring_stiffness[i] = ((analysis.frame_stiffness(_at(params, up), variant)
+                                - analysis.frame_stiffness(_at(params, down), variant)) / (up[i] - down[i]))
     shaft_forces = np.empty((2, 6), dtype=complex)
     for j in range(2):
         alone = point.copy()
         alone[4:6] = 0.0
         alone[4 + j] = 1.0
-        shaft_forces[j] = analysis.linearize(_at(params, alone), speed=speed, variant=variant).force
+        shaft_forces[j] = analysis.unbalance_force(_at(params, alone), speed, variant)
     # The material's mass enters the mass matrix linearly; its weight's sag of the springs nearly so.
     heavier = point.copy()
     heavier[_MATERIAL] += _MATERIAL_STEP * params.M
