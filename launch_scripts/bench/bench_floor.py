@@ -23,8 +23,8 @@ the ratio and its target, the whole twin against the whole floor, the CPU and th
 average. Figures are printed, never asserted.
 
 By default (or with ``--one-process``) the twin is ``twin.sh``'s default, each whole twin in one
-process, and its floor the same roles as nodes of one process, laid out as the twin's host lays out its nodes
-(:mod:`vibsep_ros.supervisor.host`): the publisher and the motor in a second executor in a
+process, and its floor the same roles as nodes of one process, laid out as the twin's host lays
+out its nodes (:mod:`vibsep_ros.supervisor.host`): the publisher and the motor in a second executor in a
 thread of their own, the readers in the main thread's ``EventsExecutor``
 (:func:`vibsep_ros.common.runtime.run_nodes`); one participant, so Fast DDS delivers inside
 the process, as it does for the twin.

@@ -11,8 +11,8 @@
 4. Fastest sustained real-time factor: the achieved factor with ``real_time_factor = 0``
    (as fast as possible), with overruns.
 5. The whole twin: a full ``twin.sh --process-per-node`` at default rates (logger, visualizer,
-   monitor, diagnosis, four IMUs), each process's CPU % of one core from /proc over the window, its ratio to the
-   bare physics of item 1, and the total.
+   monitor, diagnosis, four IMUs), each process's CPU % of one core from /proc over the window,
+   its ratio to the bare physics of item 1, and the total.
 6. ``--fleet``: the largest number N of full twins (``twin.sh --fleet N``: each with its own
    namespace, logger, Rerun recorder, monitor and diagnosis, by default the whole twin in one
    process; ``--shared``: those four in one process per twin, the simulator and motor apart;

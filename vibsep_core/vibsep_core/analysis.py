@@ -117,6 +117,13 @@ def _geared(params: Params) -> Params:
     return params if params.drive == "geared" else params.replace(drive="geared")
 
 
+def _spinning(at_rest: FloatArray, speed: float) -> FloatArray:
+    """``at_rest`` with the shafts turning at ``speed`` (rad/s), the frame still."""
+    spinning = at_rest.copy()
+    spinning[N_DOF + 6] = speed
+    return spinning
+
+
 def _mean_stiffness(revolution: list[tuple[float, FloatArray]], params: Params, variant: str) -> FloatArray:
     stiffness: FloatArray = np.mean([stiffness_matrix(variant, state, params)[:6, :6]
                                      for _, state in revolution], axis=0)
@@ -127,10 +134,8 @@ def _force_harmonic(revolution: list[tuple[float, FloatArray]], params: Params, 
                     variant: str) -> ComplexArray:
     force = np.zeros(6, dtype=np.complex128)
     for angle, at_rest in revolution:
-        spinning = at_rest.copy()
-        spinning[N_DOF + 6] = speed
         # A constant shaft speed needs no shaft acceleration: the frame feels only these forces.
-        force += generalized_forces(variant, spinning, params)[:6] * np.exp(-1j * angle)
+        force += generalized_forces(variant, _spinning(at_rest, speed), params)[:6] * np.exp(-1j * angle)
     result: ComplexArray = 2 * force / len(revolution)
     return result
 
@@ -162,12 +167,9 @@ def linearize(params: Params, speed: float | None = None, variant: str = "exact"
     speed = params.omega if speed is None else float(speed)
     revolution = _revolution(params, variant)
     mass = np.mean([mass_matrix(variant, state[:N_DOF], params)[:6, :6] for _, state in revolution], axis=0)
-    damping = np.zeros((6, 6))
-    for _, at_rest in revolution:
-        spinning = at_rest.copy()
-        spinning[N_DOF + 6] = speed
-        damping += damping_matrix(variant, spinning, params)[:6, :6]
-    return LinearModel(mass=mass, damping=damping / len(revolution),
+    damping = np.mean([damping_matrix(variant, _spinning(state, speed), params)[:6, :6]
+                       for _, state in revolution], axis=0)
+    return LinearModel(mass=mass, damping=damping,
                        stiffness=_mean_stiffness(revolution, params, variant),
                        force=_force_harmonic(revolution, params, speed, variant), speed=speed)
 
