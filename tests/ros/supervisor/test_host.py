@@ -108,6 +108,19 @@ def test_shared_leaves_out_disabled_nodes_and_needs_two_to_host():
     assert [name for name, _ in alone] == ['logger', 'simulator', 'motor']
 
 
+@pytest.mark.parametrize('argv, recording', [
+    ([], {'host'}),
+    (['--no-log', '--no-rerun'], set()),
+    (['--no-log', '--no-rerun', '--process-per-node'], set()),
+    (['--no-log', '--shared'], {'host'}),
+    (['--no-rerun', '--process-per-node'], {'logger'}),
+])
+def test_only_processes_with_a_logger_or_visualizer_write_recordings(argv, recording):
+    """The supervisor makes the recordings' folder only for these (no empty folders)."""
+    nodes = supervisor.node_commands(supervisor.parse_args(argv), EXECUTABLES, Path('/out'))
+    assert {identity.name for identity, command in nodes if supervisor.records(identity, command)} == recording
+
+
 def test_a_host_is_stopped_with_the_recorders_last():
     assert 'host' in supervisor.RECORDERS
     assert not supervisor.is_late(NodeIdentity('host', 3))

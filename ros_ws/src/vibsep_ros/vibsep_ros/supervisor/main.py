@@ -208,8 +208,11 @@ def machine_file(path: str) -> str | None:
     return str(Path(path).resolve())
 
 
-#: A host (--shared) holds the recorders, so it is one too.
-RECORDERS = ('logger', 'visualizer', 'host')
+#: The nodes that write recordings.
+RECORDING_NODES = ('logger', 'visualizer')
+#: Processes stopped last, so that they see the end of the run: the recording nodes, and a host,
+#: which holds them when they run.
+RECORDERS = (*RECORDING_NODES, 'host')
 #: Nodes started once the simulators publish (see the module docstring).
 LATE_NODES = ('visualizer', 'monitor', 'diagnosis')
 #: Wall-clock s the late nodes wait at most for the first poses (a numba compile on a fresh
@@ -359,6 +362,12 @@ def one_process_advice(args: argparse.Namespace, executables_dir: Path, scale: f
 def held_nodes(argv: Sequence[str]) -> list[str]:
     """The nodes a host's command ``argv`` holds, in order ([] for a node's own process)."""
     return [argv[i + 1] for i, token in enumerate(argv) if token == NODE_FLAG]
+
+
+def records(identity: NodeIdentity, argv: Sequence[str]) -> bool:
+    """Whether process ``identity`` (command ``argv``) writes recordings: a recording node, or
+    a host that holds one."""
+    return identity.kind in RECORDING_NODES or any(name in RECORDING_NODES for name in held_nodes(argv))
 
 
 def _hosted(executables_dir: Path, nodes: list[tuple[str, list[str]]],
@@ -652,7 +661,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             print(f'twin.sh: --fleet {args.fleet}: will not fit: {estimate.text()}{advice}', file=sys.stderr)
             return EXIT_USAGE
         report(f'budget: {estimate.text()}{advice}' + ('' if estimate.fits else ' (--strict refuses to start)'))
-    if any(identity.kind in RECORDERS for identity, _ in nodes):
+    if any(records(identity, argv) for identity, argv in nodes):
         out_dir.mkdir(parents=True, exist_ok=True)
         report(f'recordings go to {out_dir}')
     group = Group()
