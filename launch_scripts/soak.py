@@ -28,7 +28,6 @@ from __future__ import annotations
 
 import argparse
 import os
-import re
 import signal
 import struct
 import subprocess
@@ -297,8 +296,8 @@ def run(duration_s: float, out: Path, domain_id: int, layout: Sequence[str] = ()
                 os.killpg(twin.pid, signal.SIGINT)  # Ctrl-C: the twin stops, exit 0
                 twin.wait(timeout=120)
                 break
-            for name, pid in re.findall(r'started (\w+) \(pid (\d+)[:)]', log_path.read_text()):
-                pids.setdefault(name, int(pid))
+            for start in started(log_path.read_text()):
+                pids.setdefault(start.name, start.pid)
             now = time.monotonic()
             if now >= next_sample:
                 for name, pid in pids.items():

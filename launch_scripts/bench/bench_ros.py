@@ -33,7 +33,6 @@
 
 import argparse
 import os
-import re
 import signal
 import statistics
 import subprocess
@@ -60,6 +59,7 @@ from vibsep_core.integrate import FixedStepSimulator
 from vibsep_ros import interface
 from vibsep_ros.common import shedding
 from vibsep_ros.interface import profiles
+from vibsep_ros.supervisor.identity import started
 
 # Another domain (VIBSEP_BENCH_DOMAIN) keeps two benchmarks on one machine apart.
 DOMAIN_ID = int(os.environ.get('VIBSEP_BENCH_DOMAIN', '19'))
@@ -318,8 +318,7 @@ class DiagnosticsWatch:
 
 def node_pids(log_path):
     """``{node name: pid}`` of every node the supervisor reported starting in ``log_path``."""
-    return {name: int(pid) for name, pid in
-            re.findall(r'started (\w+) \(pid (\d+)[:)]', Path(log_path).read_text(errors='replace'))}
+    return {start.name: start.pid for start in started(Path(log_path).read_text(errors='replace'))}
 
 
 def process_tree_cpu_s(pid, exclude=()):

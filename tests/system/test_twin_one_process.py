@@ -19,6 +19,7 @@ from twin_harness import Probe, Twin, stamp_ns
 
 from vibsep_ros import interface
 from vibsep_ros.interface import profiles
+from vibsep_ros.supervisor.identity import started
 
 pytestmark = pytest.mark.twin  # every test here starts whole twins (twin.sh)
 
@@ -51,7 +52,7 @@ def test_one_process_twin_serves_outside_subscribers_and_records_everything(doma
         process.kill()
     log = process.log()
     # One process: the supervisor started only the host, which holds every node.
-    assert re.findall(r'started (\w+) \(pid \d+[:)]', log) == ['host'], log
+    assert [start.name for start in started(log)] == ['host'], log
     statuses = {status.name for array in probe.received[interface.DIAGNOSTICS]
                 for status in array.status}
     for node in ('simulator', 'motor', 'logger', 'visualizer', 'monitor', 'diagnosis'):

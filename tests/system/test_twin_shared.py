@@ -2,7 +2,6 @@
 nodes of one process, and each still records, shows and reports exactly its own twin."""
 
 import os
-import re
 import subprocess
 from pathlib import Path
 
@@ -13,6 +12,8 @@ from twin_harness import TWIN_SH
 
 from vibsep_ros import interface
 from vibsep_ros.interface import profiles
+from vibsep_ros.supervisor.host import READERS as HOST_READERS
+from vibsep_ros.supervisor.identity import started
 
 pytestmark = pytest.mark.twin  # every test here starts whole twins (twin.sh)
 
@@ -34,9 +35,10 @@ def shared_run(domain_id, tmp_path_factory):
 
 def test_one_host_process_per_twin_holds_its_readers(shared_run):
     _, log = shared_run
-    started = re.findall(r'started (\w+) \(pid \d+[:)]', log)
-    assert sorted(started) == ['host_1', 'host_2', 'motor_1', 'motor_2',
-                               'simulator_1', 'simulator_2'], log
+    processes = {start.name: start.held for start in started(log)}
+    assert sorted(processes) == ['host_1', 'host_2', 'motor_1', 'motor_2',
+                                 'simulator_1', 'simulator_2'], log
+    assert sorted(processes['host_1']) == sorted(processes['host_2']) == sorted(HOST_READERS), log
 
 
 @pytest.mark.parametrize('index', [1, 2])

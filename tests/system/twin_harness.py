@@ -3,7 +3,6 @@
 import contextlib
 import math
 import os
-import re
 import shutil
 import signal
 import subprocess
@@ -22,6 +21,7 @@ from rosbags.highlevel import AnyReader
 from vibsep_ros import interface
 from vibsep_ros.interface import profiles
 from vibsep_ros.interface.conversions import ns_from_stamp as stamp_ns
+from vibsep_ros.supervisor.identity import started
 
 REPO = Path(__file__).resolve().parents[2]
 TWIN_SH = REPO / 'launch_scripts' / 'twin.sh'
@@ -49,9 +49,7 @@ class Twin:
     def started_pid(self, name):
         """Pid of the process of node ``name`` if the supervisor reported it started (its own,
         or that of the host holding it), else None."""
-        match = re.search(rf'started {name} \(pid (\d+)\)|started host\w* \(pid (\d+): [^)]*\b{name}\b',
-                          self.log())
-        return None if match is None else int(match.group(1) or match.group(2))
+        return next((start.pid for start in started(self.log()) if start.runs(name)), None)
 
     def child_pid(self, name):
         """:meth:`started_pid` of node ``name``, waiting for the report."""
@@ -68,7 +66,7 @@ class Twin:
         """Pid of the newest start of node ``name`` (other than pid ``after``), waiting for it."""
         deadline = time.monotonic() + START_TIMEOUT_S
         while time.monotonic() < deadline:
-            pids = [int(p) for p in re.findall(rf'started {name} \(pid (\d+)[:)]', self.log())]
+            pids = [start.pid for start in started(self.log()) if start.name == name]
             if pids and pids[-1] != after:
                 return pids[-1]
             assert self.process.poll() is None, f'twin exited early:\n{self.log()}'
@@ -96,9 +94,9 @@ class Twin:
             except subprocess.TimeoutExpired:
                 os.killpg(self.process.pid, signal.SIGKILL)
                 self.process.wait()
-        for match in re.finditer(r'started \w+ \(pid (\d+)[:)]', self.log()):
+        for start in started(self.log()):
             try:
-                os.killpg(int(match.group(1)), signal.SIGKILL)
+                os.killpg(start.pid, signal.SIGKILL)
             except ProcessLookupError:
                 pass
 

@@ -1,11 +1,13 @@
 """Who a supervised process is (vibsep_ros.supervisor.identity), and the names it is given."""
 
+import os
+import sys
 from pathlib import Path
 
 import pytest
 
 from vibsep_ros.supervisor import main as supervisor
-from vibsep_ros.supervisor.identity import NodeIdentity, Twin
+from vibsep_ros.supervisor.identity import NodeIdentity, Started, Twin, started
 
 
 def test_a_lone_twins_node_is_named_by_its_kind_a_fleets_with_its_number():
@@ -35,3 +37,21 @@ def test_the_fleet_numbers_its_twins_and_only_the_first_publishes_the_clock():
     assert twins[1].node('motor') == NodeIdentity('motor', 2)
     (alone,) = supervisor.fleet(supervisor.parse_args([]), Path('/out'))
     assert alone == Twin(None, '/vibsep', Path('/out'), True)
+
+
+@pytest.mark.parametrize('identity, nodes, held', [
+    (NodeIdentity('motor'), [], ()),
+    (NodeIdentity('host', 2), ['logger', 'simulator'], ('logger', 'simulator')),
+])
+def test_the_start_the_supervisor_reports_reads_back_with_its_pid_and_held_nodes(capsys, identity, nodes, held):
+    group = supervisor.Group()
+    # A host's command names its nodes after --node; `python -c pass` ignores them and exits.
+    argv = [sys.executable, '-c', 'pass', *[token for node in nodes for token in (supervisor.NODE_FLAG, node)]]
+    group.start(identity, argv, dict(os.environ))
+    (_, process), = group.children
+    process.wait(timeout=30)
+    reported = capsys.readouterr().err
+    assert started(f'noise\n{reported}more noise (pid 7)\n') == [Started(identity.name, process.pid, held)]
+    assert started(reported)[0].runs(identity.name)
+    assert all(started(reported)[0].runs(node) for node in nodes)
+    assert not started(reported)[0].runs('visualizer')

@@ -8,7 +8,12 @@ of the fleet and makes its nodes' identities.
 """
 
 import dataclasses
+import re
 from pathlib import Path
+
+#: The supervisor's report of a process it started, ``started NAME (pid N)``, with the nodes a
+#: host holds after the pid (``started host (pid N: logger, simulator)``).
+STARTED = re.compile(r'started (?P<name>\w+) \(pid (?P<pid>\d+)(?:: (?P<held>\w+(?:, \w+)*))?\)')
 
 
 @dataclasses.dataclass(frozen=True)
@@ -39,6 +44,40 @@ class NodeIdentity:
     def name(self) -> str:
         """The name the supervisor reports: ``kind``, or ``kind_<twin>`` in a fleet."""
         return self.kind if self.twin is None else f'{self.kind}_{self.twin}'
+
+
+@dataclasses.dataclass(frozen=True)
+class Started:
+    """One process the supervisor reported starting (see :data:`STARTED`).
+
+    Attributes
+    ----------
+    name : str
+        Its :attr:`NodeIdentity.name`.
+    pid : int
+        Its process id.
+    held : tuple of str
+        The nodes it holds if it is a host, else empty.
+    """
+
+    name: str
+    pid: int
+    held: tuple[str, ...] = ()
+
+    def report(self) -> str:
+        """The supervisor's line for this start, which :func:`started` reads back."""
+        holding = f': {", ".join(self.held)}' if self.held else ''
+        return f'started {self.name} (pid {self.pid}{holding})'
+
+    def runs(self, node: str) -> bool:
+        """Whether this process runs node ``node``: it is the node, or a host holding it."""
+        return self.name == node or node in self.held
+
+
+def started(log: str) -> list[Started]:
+    """Every start the supervisor reported in ``log`` (its output), in order."""
+    return [Started(match['name'], int(match['pid']), tuple(match['held'].split(', ')) if match['held'] else ())
+            for match in STARTED.finditer(log)]
 
 
 @dataclasses.dataclass(frozen=True)

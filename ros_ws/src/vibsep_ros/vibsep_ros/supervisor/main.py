@@ -71,7 +71,7 @@ from vibsep_ros.interface import profiles
 from vibsep_ros.supervisor import budget
 from vibsep_ros.supervisor.group import STANDBY_NODES, Respawner, SupervisorReporter, restart_command
 from vibsep_ros.supervisor.host import NODE_FLAG, NODES as HOSTED_NODES, READERS as HOST_READERS
-from vibsep_ros.supervisor.identity import NodeIdentity, Twin
+from vibsep_ros.supervisor.identity import NodeIdentity, Started, Twin
 from vibsep_ros.supervisor.respawn import RespawnSettings, settings_from_params_file
 
 #: A node to start: who it is and its command line.
@@ -393,9 +393,7 @@ class Group:
         """Start node ``identity`` as ``argv`` in a session of its own."""
         self.children.append((identity, subprocess.Popen(
             argv, env=env, start_new_session=True, preexec_fn=stop_with_parent)))
-        held = held_nodes(argv)
-        holding = f': {", ".join(held)}' if held else ''
-        report(f'started {identity.name} (pid {self.children[-1][1].pid}{holding})')
+        report(Started(identity.name, self.children[-1][1].pid, tuple(held_nodes(argv))).report())
 
     def request_stop(self, reason: str) -> None:
         """Ask the supervisor to stop the group, for ``reason`` (the first one asked wins)."""
@@ -405,7 +403,7 @@ class Group:
     def adopt(self, identity: NodeIdentity, process: subprocess.Popen[bytes]) -> None:
         """Supervise the already running ``process`` as node ``identity`` (a standby taking over)."""
         self.children.append((identity, process))
-        report(f'started {identity.name} (pid {process.pid}) from its standby')
+        report(f'{Started(identity.name, process.pid).report()} from its standby')
 
     def remove(self, identity: NodeIdentity) -> None:
         """Forget the (exited) child ``identity``."""
