@@ -22,10 +22,6 @@ pytestmark = pytest.mark.twin  # starts a whole twin (twin.sh)
 
 NAMESPACE = '/overload'
 CORE = 0  # the twin and the busy processes share this core
-# Each as hungry as it gets, in a session of its own: with the kernel's autogroups every session
-# is one scheduling entity, and the twin's nodes run in sessions of their own too, so the twin's
-# share of its core falls to about 6 in 14 (busy processes of one session would count as one).
-BUSY_PROCESSES = 8
 SHED_TIMEOUT_S = 45.0
 RESTORE_TIMEOUT_S = 40.0
 
@@ -92,12 +88,18 @@ def bag_contents(bag, decoded_topics):
     return times, decoded
 
 
+# The busy processes are each as hungry as it gets, in a session of its own: with the kernel's
+# autogroups every session is one scheduling entity (busy processes of one session would count as
+# one), and so is each of the twin's processes. Its share of the core is then its sessions in all.
 @pytest.mark.skipif(shutil.which('taskset') is None, reason='needs taskset (util-linux)')
+@pytest.mark.parametrize('layout, busy_processes', [
+    ((), 6),  # the default, one process: 1 in 7 of the core
+    (('--process-per-node',), 8),  # six: 6 in 14
+], ids=['one process', 'process per node'])
 def test_an_overloaded_twin_sheds_in_order_restores_and_loses_nothing_unannounced(
-        domain_id, tmp_path):
+        domain_id, tmp_path, layout, busy_processes):
     out = tmp_path / 'run'
-    # A process per node, as BUSY_PROCESSES was sized for (a one-process twin is one session).
-    twin = Twin(tmp_path / 'twin.log', '--namespace', NAMESPACE, '--out', str(out), '--process-per-node',
+    twin = Twin(tmp_path / 'twin.log', '--namespace', NAMESPACE, '--out', str(out), *layout,
                 domain_id=domain_id, logger=True, rerun=True, prefix=('taskset', '-c', str(CORE)))
     probe = Probe(domain_id, NAMESPACE)
     busy = []
@@ -106,11 +108,12 @@ def test_an_overloaded_twin_sheds_in_order_restores_and_loses_nothing_unannounce
         # The nodes starting on one core can make the simulator shed for a moment already: the
         # load starts once every node runs and nothing is shed.
         spin_until_reported(probe, lambda: shedding_reports(probe, 'visualizer') and
+                            shedding_reports(probe, 'simulator') and
                             shedding_reports(probe, 'simulator')[-1][2]['shed'] == 'none',
                             60.0, 'every node running, nothing shed')
         assert shedding_reports(probe, 'simulator')[-1][0] == OK
 
-        busy = [busy_process() for _ in range(BUSY_PROCESSES)]
+        busy = [busy_process() for _ in range(busy_processes)]
         spin_until_reported(probe, lambda: shedding_reports(probe, 'simulator')[-1][2]['shed']
                             == ', '.join(shedding.SIMULATOR_SHEDS),
                             SHED_TIMEOUT_S, 'the simulator to shed everything it can')

@@ -117,6 +117,22 @@ def test_statuses_name_what_is_shed_and_why_and_the_restore():
     assert {v.key: v.value for v in status.values}['shed/sensors/a/imu'] == 'x'
 
 
+def test_the_shed_names_the_load_that_caused_it_not_the_load_at_that_moment():
+    controller = Shedding(SIMULATOR_SHEDS, SETTINGS)
+    now, _ = feed(controller, 0.0, 0.5, 0.3)  # above high: high from here
+    now, events = feed(controller, now, 1.6, 0.03)  # in the band, still high: shed at 2 s
+    assert [e.step for e in events] == [MARKERS] and events[0].load == 0.03
+    _, message, _ = controller.report()
+    assert message.startswith('shed markers: lag 0.3 s above 0.05 s for 2 s; now 0.03 s'), message
+    # Restored, then a new rise that stays in the band sheds nothing, and the next one is its own.
+    now, _ = feed(controller, now, 5.1, 0.0)
+    assert controller.level == 0
+    now, _ = feed(controller, now, 0.1, 0.06)
+    now, events = feed(controller, now, 2.0, 0.02)
+    assert [e.step for e in events] == [MARKERS]
+    assert controller.report()[1].startswith('shed markers: lag 0.06 s above'), controller.report()[1]
+
+
 @pytest.mark.parametrize(('field', 'kwargs'), [
     ('low', {'high': 1.0, 'low': -1.0}),
     ('high', {'high': 0.1, 'low': 0.1}),

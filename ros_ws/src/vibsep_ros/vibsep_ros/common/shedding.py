@@ -162,7 +162,8 @@ class Shedding:
     load : float
         The smoothed load.
     peak : float
-        The highest smoothed load while anything was shed (since the last full restore).
+        The highest smoothed load since it rose above ``settings.high`` with nothing shed, for as
+        long as it stays high or anything is shed: what made the twin shed.
     events : list of ShedEvent
         Every step shed or restored, in order.
     """
@@ -226,27 +227,25 @@ class Shedding:
             weight = 1.0 if settings.smoothing == 0.0 else 1.0 - math.exp(-elapsed / settings.smoothing)
             self.load += weight * (load - self.load)
         self._last_time = now
-        if self._level:
-            self.peak = max(self.peak, self.load)
         high = self.load > settings.high if not self._high else self.load >= settings.low
         if high != self._high:
             self._high, self._since = high, now
             self._exhausted_since = None
+            if high and not self._level:
+                self.peak = 0.0  # the load that sheds the first step is this rise's
+        if self._high or self._level:
+            self.peak = max(self.peak, self.load)
         assert self._since is not None
         held = now - self._since
         if high and held >= settings.shed_after:
             self._since = now
             if self._level < len(self.steps):
-                self.peak = max(self.peak, self.load)
                 return self._step(now, shed=True)
             if self._exhausted_since is None:
                 self._exhausted_since = now
         elif not high and held >= settings.restore_after and self._level:
             self._since = now
-            event = self._step(now, shed=False)
-            if not self._level:
-                self.peak = 0.0
-            return event
+            return self._step(now, shed=False)
         return None
 
     def _step(self, now: float, *, shed: bool) -> ShedEvent:
