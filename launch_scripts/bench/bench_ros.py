@@ -483,6 +483,8 @@ def main_fleet(args):
     out_dir = Path(tempfile.mkdtemp(prefix='vibsep_fleet_'))
     window = 10.0 if args.quick else args.window
     flags = LAYOUTS['six processes' if args.process_per_node else 'shared' if args.shared else 'one process']
+    if args.realtime_priority:
+        flags = (*flags, '--realtime-priority', str(args.realtime_priority))
     print(f'vibsep fleet benchmark ({cpu_model()}): twin.sh --fleet N'
           f'{"".join(" " + flag for flag in flags)}, every twin with its logger, Rerun recorder, '
           f'monitor and diagnosis, {window:.0f} s per N; holds = RTF 1 (>= 0.99 every report), '
@@ -569,6 +571,9 @@ def main():
                         'monitor and diagnosis in one process)')
     layout.add_argument('--process-per-node', action='store_true',
                         help='with --fleet: twin.sh --process-per-node (six processes per twin)')
+    parser.add_argument('--realtime-priority', type=int, default=0, metavar='P',
+                        help='with --fleet: twin.sh --realtime-priority P (the physics threads '
+                        'under SCHED_FIFO; default 0: normal scheduling)')
     parser.add_argument('--compare', action='store_true',
                         help='one twin in each process layout (--process-per-node, --shared, '
                         'one process) in turns')

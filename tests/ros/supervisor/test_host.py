@@ -197,3 +197,27 @@ def test_a_host_with_a_node_in_its_own_thread_shortens_the_gil_switch_interval(
     assert any(name in seen['own_thread'] for name in nodes) == own_thread
     expected = OWN_THREAD_SWITCH_INTERVAL_S if own_thread else switch_interval
     assert seen['interval'] == pytest.approx(expected, rel=1e-9)
+
+
+@pytest.mark.parametrize('layout', [(), ('--process-per-node',)], ids=['one process', 'process per node'])
+def test_realtime_priority_reaches_the_simulator_and_only_it(layout):
+    def simulator_parameters(*argv):
+        nodes = dict(commands(*layout, *argv))
+        simulator = (dict(parse(nodes['host'][1:]))['simulator'] if 'host' in nodes
+                     else nodes['simulator'][1:])
+        others = [argument for name, node_argv in nodes.items() for argument in node_argv
+                  if name not in ('simulator', 'host')]
+        return simulator, others
+
+    simulator, others = simulator_parameters('--realtime-priority', '50')
+    assert 'realtime_priority:=50' in simulator
+    assert not any('realtime_priority' in argument for argument in others)
+    assert not any('realtime_priority' in argument for argument in simulator_parameters()[0])
+
+
+@pytest.mark.parametrize('value', ['-1', '100'])
+def test_a_realtime_priority_out_of_range_is_refused_by_name(capsys, value):
+    with pytest.raises(SystemExit) as stopped:
+        supervisor.parse_args(['--realtime-priority', value])
+    assert stopped.value.code == 2
+    assert f'--realtime-priority: must be in [0, 99] (got {value})' in capsys.readouterr().err

@@ -58,7 +58,7 @@ from vibsep_core.params import (
 )
 from vibsep_core.sensors import MAX_RATE_HZ, LiveSensors, SensorSet, corner_positions
 from vibsep_ros import interface
-from vibsep_ros.common import shedding
+from vibsep_ros.common import realtime, shedding
 from vibsep_ros.common.cdr import PatchedMessage
 from vibsep_ros.common.local_bus import LocalTopic, bus_of
 from vibsep_ros.common.pacing import Pacer
@@ -115,6 +115,12 @@ PARAMETERS = (
     ParameterSpec('publish_clock', True, 'Publish /clock from simulation time (for use_sim_time '
                   'nodes). One /clock per DDS domain: with several twins in a domain only one '
                   'should publish it.'),
+    ParameterSpec('realtime_priority', 0, 'SCHED_FIFO priority of the thread that runs the '
+                  'physics (and the drive, in one process with it); 0: normal scheduling. Needs '
+                  'root, CAP_SYS_NICE or an rtprio limit (ulimit -r): refused, the twin runs on at '
+                  'normal priority and says so. Given up when that thread uses more than '
+                  f'{realtime.MAX_CORE_SHARE:g} of a core over {realtime.GUARD_WINDOW_S:g} s.',
+                  integer=(0, realtime.MAX_PRIORITY)),
 )
 
 
@@ -300,6 +306,14 @@ class SimulatorNode(Node):
         self._step_wall_s = 0.0
         self._steps_timed = 0
         self._trails: deque[np.ndarray] = deque()
+        # realtime_priority, as last applied to the ticking thread (None: to apply at the next
+        # tick; a thread starts at 0, normal), the priority in force there, and what the
+        # diagnostics say of it.
+        self._priority_wanted: int = self.get_parameter('realtime_priority').value
+        self._priority_applied: int | None = 0
+        self._priority_in_force = 0
+        self._scheduling = 'normal'
+        self._realtime_guard = realtime.RealtimeGuard()
 
     def _create_endpoints(self) -> None:
         def publisher(name: str) -> Publisher:
@@ -406,6 +420,10 @@ class SimulatorNode(Node):
             self._sensor_set = self._pending_sensors
             self._apply_sensors()
         self._apply_rates()
+        if any(p.name == 'realtime_priority' for p in parameters):
+            # Asked again at the next tick, also after a refusal or a give-up.
+            self._priority_wanted = self.get_parameter('realtime_priority').value
+            self._priority_applied = None
         if any(p.name == 'diagnostics_period' for p in parameters):
             self._restart_diagnostics_timer()
         self.get_logger().info('parameters set: ' + ', '.join(
@@ -483,6 +501,7 @@ class SimulatorNode(Node):
         self._pacer.anchor(self._sim.step_count)
 
     def _on_tick(self) -> None:
+        self._keep_scheduling()
         if self._paused:
             return
         tick = self._pacer.tick(self._sim.step_count)
@@ -492,6 +511,35 @@ class SimulatorNode(Node):
         self._advance_to(tick.target_step)
         if tick.overrun:
             self._anchor()  # the lag is dropped: pace on from here
+
+    def _keep_scheduling(self) -> None:
+        """Give the ticking thread its realtime_priority, and take it back if the thread uses
+        too much of a core (:mod:`vibsep_ros.common.realtime`)."""
+        wanted = self._priority_wanted
+        if wanted != self._priority_applied:
+            self._priority_applied = wanted
+            try:
+                realtime.set_priority(wanted)
+            except PermissionError as error:
+                if self._priority_in_force:
+                    realtime.set_priority(0)  # not the old priority under a new setting
+                self._priority_in_force, self._scheduling = 0, 'normal: ' + realtime.refusal(wanted, error)
+                self.get_logger().warning(f'realtime_priority {wanted}: {self._scheduling}')
+                return
+            self._priority_in_force = wanted
+            self._scheduling = f'SCHED_FIFO {wanted}' if wanted else 'normal'
+            self._realtime_guard.restart()
+            self.get_logger().info(f'physics thread: {self._scheduling}')
+        if self._priority_in_force:
+            share = self._realtime_guard.update(time.monotonic(), time.thread_time())
+            if share is not None:
+                realtime.set_priority(0)
+                guard = self._realtime_guard
+                self._scheduling = (f'normal: SCHED_FIFO {self._priority_in_force} given up (the '
+                                    f'thread used {share:.2f} of a core over {guard.window_s:g} s, '
+                                    f'more than {guard.max_share:g})')
+                self._priority_in_force = 0
+                self.get_logger().warning(f'realtime_priority: {self._scheduling}')
 
     def _advance_to(self, target_step: int) -> None:
         """Integrate up to ``target_step``, publishing at every state and sensor instant passed."""
@@ -712,6 +760,7 @@ class SimulatorNode(Node):
             'motor_enabled': ', '.join(str(on) for on in self._sim.motor_enabled[:self._motor_count()]),
             'max_angle_deg': f'{math.degrees(float(angles.max())):.4g}',
             'small_angle_ok': str(small_angles),
+            'scheduling': self._scheduling,
         }
         if self._sim.self_synchronised:
             values.update({'setpoint_2_rad_s': f'{self._sim.setpoint_2:.6g}',

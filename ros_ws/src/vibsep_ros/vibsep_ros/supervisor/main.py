@@ -67,6 +67,7 @@ from vibsep_core.exit_codes import EXIT_USAGE
 from vibsep_core.params import load_params, read_parameter_file
 from vibsep_core.processes import stop_with_parent
 from vibsep_ros import interface
+from vibsep_ros.common import realtime
 from vibsep_ros.interface import profiles
 from vibsep_ros.supervisor import budget
 from vibsep_ros.supervisor.group import STANDBY_NODES, Respawner, SupervisorReporter, restart_command
@@ -150,6 +151,13 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
                         '/diagnostics (<namespace>/supervisor) and here; also "respawn: true" '
                         'in the parameter file\'s supervisor section (without it a dying node '
                         'stops the twin)')
+    parser.add_argument('--realtime-priority', type=int, default=0, metavar='P',
+                        help='run each simulator\'s physics thread under SCHED_FIFO at priority P '
+                        f'(1..{realtime.MAX_PRIORITY}; ros2_control uses 50): the physics keeps '
+                        'its schedule before every normal thread when the machine is busy (a '
+                        'fleet on a small machine). Needs root, CAP_SYS_NICE or ulimit -r >= P; '
+                        'refused, the twin runs at normal priority and says so (default 0: '
+                        'normal scheduling)')
     parser.add_argument('--strict', action='store_true',
                         help='refuse to start (exit 2) when the CPU budget estimated for the '
                         'twins exceeds what this machine keeps real time with (checked for '
@@ -163,6 +171,9 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
         parser.error(f'--fleet: must be >= 1 twins (got {args.fleet})')
     if not args.rtf >= 0:
         parser.error(f'--rtf: must be >= 0 (got {args.rtf:g})')
+    if not 0 <= args.realtime_priority <= realtime.MAX_PRIORITY:
+        parser.error(f'--realtime-priority: must be in [0, {realtime.MAX_PRIORITY}] '
+                     f'(got {args.realtime_priority})')
     if not args.namespace.startswith('/'):
         args.namespace = '/' + args.namespace
     args.machine_file = None
@@ -320,7 +331,9 @@ def _twin_commands(args: argparse.Namespace, executables_dir: Path,
                                 '-p', f'real_time_factor:={args.rtf!r}',
                                 '-p', f'variant:={args.variant}',
                                 '-p', f'publish_clock:={"true" if clock else "false"}',
-                                '-p', f'sensors_enabled:={"false" if args.no_sensors else "true"}']))
+                                '-p', f'sensors_enabled:={"false" if args.no_sensors else "true"}',
+                                *(['-p', f'realtime_priority:={args.realtime_priority}']
+                                  if args.realtime_priority else [])]))
     follow = [] if args.follow is None else [
         '-p', f'follow_topic:={interface.resolve(args.follow, interface.JOINT_STATES)}',
         '-p', 'pi_enabled:=true']
