@@ -1,7 +1,9 @@
 """Several nodes of one process (``run_nodes``): a callback's exception, in the main thread or
-in the nodes' own thread, ends the process non-zero after the other nodes were destroyed."""
+in the nodes' own thread, ends the process non-zero after the other nodes were destroyed; what
+start-up made is out of the garbage collector's walks."""
 
 import os
+import re
 import subprocess
 import sys
 import textwrap
@@ -9,6 +11,7 @@ import textwrap
 import pytest
 
 SCRIPT = textwrap.dedent("""
+    import gc
     import sys
     from rclpy.experimental import EventsExecutor
     from rclpy.node import Node
@@ -20,6 +23,8 @@ SCRIPT = textwrap.dedent("""
             self.create_timer(0.05, self.fail)
 
         def fail(self):
+            print(f'collector: {len(gc.get_objects())} tracked, {gc.get_freeze_count()} frozen',
+                  flush=True)
             raise RuntimeError('failing callback')
 
     class Recorder(Node):
@@ -49,3 +54,6 @@ def test_a_failing_callback_ends_the_process_after_the_others_are_destroyed(doma
     assert result.returncode == 1, result.stdout + result.stderr
     assert 'recorder destroyed' in result.stdout, result.stdout + result.stderr
     assert 'RuntimeError: failing callback' in result.stderr, result.stderr
+    # rclpy, numpy and the nodes: tens of thousands of objects a full collection no longer walks.
+    tracked, frozen = map(int, re.search(r'collector: (\d+) tracked, (\d+) frozen', result.stdout).groups())
+    assert frozen > 10_000 and frozen > 5 * tracked, result.stdout

@@ -1,6 +1,7 @@
 """What every vibsep node shares: parameter descriptors and the jazzy-demo main loop."""
 
 import dataclasses
+import gc
 import os
 import signal
 import sys
@@ -289,6 +290,12 @@ def run_nodes(nodes: Sequence[NodeEntry], configuration_errors: tuple[type[Excep
         for node, name in zip(created, names, strict=True):
             spinning[node] = side if side is not None and name in own_thread else executor
             spinning[node].add_node(node)
+        # What exists now (modules, compiled kernels, the nodes: 180 000 objects in a one-process
+        # twin) lives as long as the process. A full collection walks every object it tracks,
+        # holding the GIL, and the physics thread waits: 190-205 ms in that twin, 2-32 ms with
+        # them frozen out of the collector's sight (RESULTS.md, "Garbage collection").
+        gc.collect()
+        gc.freeze()
         failed: list[BaseException] = []
         thread = None
         if side is not None:
