@@ -270,6 +270,8 @@ def checks(duration_s: float, out: Path, samples: dict, namespace: str = NAMESPA
 def run(duration_s: float, out: Path, domain_id: int, layout: Sequence[str] = ()) -> tuple[int, dict]:
     """Run the twin (``twin.sh`` with the layout flags ``layout``) for ``duration_s``;
     ``(exit code, {process: [(t s, RSS MiB, CPU %)]})``."""
+    from vibsep_ros.supervisor import identity
+
     log_path = out / 'twin.log'
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain_id))
     with open(log_path, 'wb') as log:
@@ -296,7 +298,7 @@ def run(duration_s: float, out: Path, domain_id: int, layout: Sequence[str] = ()
                 os.killpg(twin.pid, signal.SIGINT)  # Ctrl-C: the twin stops, exit 0
                 twin.wait(timeout=120)
                 break
-            for start in started(log_path.read_text()):
+            for start in identity.started(log_path.read_text()):
                 pids.setdefault(start.name, start.pid)
             now = time.monotonic()
             if now >= next_sample:
