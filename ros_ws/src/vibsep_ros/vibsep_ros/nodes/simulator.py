@@ -306,12 +306,9 @@ class SimulatorNode(Node):
         self._step_wall_s = 0.0
         self._steps_timed = 0
         self._trails: deque[np.ndarray] = deque()
-        # realtime_priority, as last applied to the ticking thread (None: to apply at the next
-        # tick; a thread starts at 0, normal), the priority in force there, and what the
-        # diagnostics say of it.
-        self._priority_wanted: int = self.get_parameter('realtime_priority').value
-        self._priority_applied: int | None = 0
-        self._priority_in_force = 0
+        # realtime_priority still to apply to the ticking thread at its next tick (None: nothing
+        # to apply; a thread starts normal), and what the diagnostics say of its scheduling.
+        self._priority_pending: int | None = self.get_parameter('realtime_priority').value or None
         self._scheduling = 'normal'
         self._realtime_guard = realtime.RealtimeGuard()
 
@@ -422,8 +419,7 @@ class SimulatorNode(Node):
         self._apply_rates()
         if any(p.name == 'realtime_priority' for p in parameters):
             # Asked again at the next tick, also after a refusal or a give-up.
-            self._priority_wanted = self.get_parameter('realtime_priority').value
-            self._priority_applied = None
+            self._priority_pending = self.get_parameter('realtime_priority').value
         if any(p.name == 'diagnostics_period' for p in parameters):
             self._restart_diagnostics_timer()
         self.get_logger().info('parameters set: ' + ', '.join(
@@ -515,30 +511,28 @@ class SimulatorNode(Node):
     def _keep_scheduling(self) -> None:
         """Give the ticking thread its realtime_priority, and take it back if the thread uses
         too much of a core (:mod:`vibsep_ros.common.realtime`)."""
-        wanted = self._priority_wanted
-        if wanted != self._priority_applied:
-            self._priority_applied = wanted
+        wanted, self._priority_pending = self._priority_pending, None
+        if wanted is not None:
             try:
                 realtime.set_priority(wanted)
             except PermissionError as error:
-                if self._priority_in_force:
+                if realtime.thread_priority():
                     realtime.set_priority(0)  # not the old priority under a new setting
-                self._priority_in_force, self._scheduling = 0, 'normal: ' + realtime.refusal(wanted, error)
+                self._scheduling = 'normal: ' + realtime.refusal(wanted, error)
                 self.get_logger().warning(f'realtime_priority {wanted}: {self._scheduling}')
                 return
-            self._priority_in_force = wanted
             self._scheduling = f'SCHED_FIFO {wanted}' if wanted else 'normal'
             self._realtime_guard.restart()
             self.get_logger().info(f'physics thread: {self._scheduling}')
-        if self._priority_in_force:
+        in_force = realtime.thread_priority()
+        if in_force:
             share = self._realtime_guard.update(time.monotonic(), time.thread_time())
             if share is not None:
                 realtime.set_priority(0)
                 guard = self._realtime_guard
-                self._scheduling = (f'normal: SCHED_FIFO {self._priority_in_force} given up (the '
-                                    f'thread used {share:.2f} of a core over {guard.window_s:g} s, '
-                                    f'more than {guard.max_share:g})')
-                self._priority_in_force = 0
+                self._scheduling = (f'normal: SCHED_FIFO {in_force} given up (the thread used '
+                                    f'{share:.2f} of a core over {guard.window_s:g} s, more than '
+                                    f'{guard.max_share:g})')
                 self.get_logger().warning(f'realtime_priority: {self._scheduling}')
 
     def _advance_to(self, target_step: int) -> None:
