@@ -5,9 +5,11 @@ import os
 
 import pytest
 
-#: DDS domains the suite hands out: 1-230 (0 is everyone's default; Fast DDS's port formula
-#: accepts up to 232).
-FIRST_DOMAIN, DOMAINS = 1, 230
+#: DDS domains the suite hands out: 1-199. 0 is everyone's default; 200-232 (the highest Fast
+#: DDS's port formula accepts) are the benchmarks' (launch_scripts/bench), so a benchmark run
+#: beside the suite cannot cross-talk with its twins: ``/clock`` and ``/diagnostics`` are not
+#: namespaced.
+FIRST_DOMAIN, DOMAINS = 1, 199
 _handed_out = itertools.count()
 # Concurrent pytest runs (two developers, a CI job beside a session) start at different places.
 _offset = os.getpid() * 37 % DOMAINS

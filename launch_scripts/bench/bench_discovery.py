@@ -64,7 +64,7 @@ def main() -> int:
     parser.add_argument('--settle', type=float, default=4.0,
                         help='s a prepared participant waits before its publisher')
     args = parser.parse_args()
-    os.environ.setdefault('ROS_DOMAIN_ID', str(150 + os.getpid() % 50))
+    os.environ.setdefault('ROS_DOMAIN_ID', str(203 + os.getpid() % 30))  # 200-232: the benchmarks'
 
     import rclpy
     from rclpy.executors import SingleThreadedExecutor

@@ -55,7 +55,7 @@ from vibsep_ros.common.intake import Intake, drain
 from vibsep_ros.common.runtime import run
 from vibsep_ros.interface import profiles
 
-FLOOR_DOMAIN_ID = 23  # bench_ros's twin runs on 19
+FLOOR_DOMAIN_ID = 201  # bench_ros's twin runs on 200
 NAMESPACE = '/bench'  # as bench_ros's twin: the same topic name lengths
 STATE_RATE = 200.0
 STATES_PER_TICK = 4

@@ -39,7 +39,7 @@ from machine import cpu_model
 from vibsep_ros import interface
 from vibsep_ros.interface import profiles
 
-DOMAIN_ID = 29
+DOMAIN_ID = 202  # a benchmark's domain: 200-232 (tests/conftest.py)
 NAMESPACE = '/benchlog'
 STATE_HZ, MARKER_HZ, DIAGNOSTICS_HZ, IMU_HZ = 200.0, 10.0, 1.0, 500.0
 BURST_FACTOR = 10

@@ -61,8 +61,9 @@ from vibsep_ros.common import shedding
 from vibsep_ros.interface import profiles
 from vibsep_ros.supervisor.identity import started
 
-# Another domain (VIBSEP_BENCH_DOMAIN) keeps two benchmarks on one machine apart.
-DOMAIN_ID = int(os.environ.get('VIBSEP_BENCH_DOMAIN', '19'))
+# Another domain (VIBSEP_BENCH_DOMAIN) keeps two benchmarks on one machine apart. The benchmarks'
+# domains are 200-232, which the test suite never hands out (tests/conftest.py).
+DOMAIN_ID = int(os.environ.get('VIBSEP_BENCH_DOMAIN', '200'))
 NAMESPACE = '/bench'
 
 
