@@ -11,10 +11,11 @@ import pytest
 import yaml
 from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
+from node_waits import in_new_thread
 from twin_harness import Probe, Twin
 
 from vibsep_ros import interface
-from vibsep_ros.common import shedding
+from vibsep_ros.common import realtime, shedding
 from vibsep_ros.common.status import ERROR, OK, WARN
 from vibsep_ros.interface.conversions import ns_from_stamp
 
@@ -24,6 +25,7 @@ NAMESPACE = '/overload'
 CORE = 0  # the twin and the busy processes share this core
 SHED_TIMEOUT_S = 45.0
 RESTORE_TIMEOUT_S = 40.0
+REALTIME_PRIORITY = 50
 
 
 def busy_process():
@@ -88,6 +90,92 @@ def bag_contents(bag, decoded_topics):
     return times, decoded
 
 
+def realtime_refused():
+    """Why this process may not give a thread ``SCHED_FIFO`` (None if it may): the twin's
+    simulator asks for the same."""
+    try:
+        in_new_thread(lambda: realtime.set_priority(1), 10.0)
+    except PermissionError as error:
+        return str(error)
+    return None
+
+
+class Overload:
+    """A twin on :data:`CORE` with busy processes beside it, until they go and it has recovered.
+
+    ``loaded(probe)`` says when the load has done what the test waits for; the busy processes
+    then go and ``recovered(probe)`` says when the twin has restored its output. ``probe`` has
+    every report received, ``out`` the twin's output folder.
+    """
+
+    def __init__(self, domain_id, tmp_path, options, busy_processes):
+        self.out = tmp_path / 'run'
+        self.twin = Twin(tmp_path / 'twin.log', '--namespace', NAMESPACE, '--out', str(self.out),
+                         *options, domain_id=domain_id, logger=True, rerun=True,
+                         prefix=('taskset', '-c', str(CORE)))
+        self.probe = Probe(domain_id, NAMESPACE)
+        self.busy_processes = busy_processes
+
+    def run(self, loaded, loaded_what, recovered, recovered_what):
+        probe, busy = self.probe, []
+        try:
+            probe.wait_for_twin()
+            # The nodes starting on one core can make the simulator shed for a moment already:
+            # the load starts once every node runs and nothing is shed.
+            spin_until_reported(probe, lambda: shedding_reports(probe, 'visualizer') and
+                                shedding_reports(probe, 'simulator') and
+                                shedding_reports(probe, 'simulator')[-1][2]['shed'] == 'none',
+                                60.0, 'every node running, nothing shed')
+            assert shedding_reports(probe, 'simulator')[-1][0] == OK
+            busy = [busy_process() for _ in range(self.busy_processes)]
+            spin_until_reported(probe, lambda: loaded(probe), SHED_TIMEOUT_S, loaded_what)
+            for process in busy:
+                process.kill()
+                process.wait()
+            busy = []
+            spin_until_reported(probe, lambda: recovered(probe), RESTORE_TIMEOUT_S, recovered_what)
+        finally:
+            for process in busy:
+                process.kill()
+                process.wait()
+            try:
+                assert self.twin.stop() == 0, self.twin.log()
+            finally:
+                self.twin.kill()
+                probe.close()
+
+    def assert_visualizer_shed_in_order_and_back(self):
+        """The visualizer's own steps, if its backlog made it shed: in their order and back.
+        Returns the most it shed at once."""
+        visualizer = shed_sequence(shedding_reports(self.probe, 'visualizer'))
+        print('visualizer sheds:', ' -> '.join(visualizer))
+        levels = assert_one_step_at_a_time(visualizer, shedding.VISUALIZER_SHEDS)
+        assert levels[-1] == 0
+        return max(levels)
+
+    def assert_nothing_lost_unannounced(self, summary, times, decoded):
+        """Between the simulator's first and last recorded reports, every message it says it
+        published is in the bag or counted lost in the summary."""
+        name = interface.resolve(NAMESPACE, interface.SIMULATOR_NODE)
+        reports = [(stamp, {kv.key: int(kv.value) for kv in status.values
+                            if kv.key.startswith('published/')})
+                   for stamp, array in decoded[interface.DIAGNOSTICS]
+                   for status in array.status if status.name == name]
+        (first_ns, first_counts), (last_ns, last_counts) = reports[1], reports[-1]
+        unannounced = {}
+        for key, count in last_counts.items():
+            topic = interface.resolve(NAMESPACE, key[len('published/'):])
+            if topic not in summary['topics'] or topic == interface.CLOCK:
+                continue  # not recorded (another twin's /clock), or best effort
+            published = count - first_counts[key]
+            recorded = sum(1 for stamp in times.get(topic, []) if first_ns <= stamp < last_ns)
+            lost = summary['topics'][topic]['lost']
+            print(f'{topic}: published {published}, recorded {recorded}, lost {lost}')
+            if published > recorded + lost:
+                unannounced[topic] = published - recorded - lost
+        assert unannounced == {}
+
+
 # The busy processes are each as hungry as it gets, in a session of its own: with the kernel's
 # autogroups every session is one scheduling entity (busy processes of one session would count as
 # one), and so is each of the twin's processes. Its share of the core is then its sessions in all.
@@ -98,42 +186,12 @@ def bag_contents(bag, decoded_topics):
 ], ids=['one process', 'process per node'])
 def test_an_overloaded_twin_sheds_in_order_restores_and_loses_nothing_unannounced(
         domain_id, tmp_path, layout, busy_processes):
-    out = tmp_path / 'run'
-    twin = Twin(tmp_path / 'twin.log', '--namespace', NAMESPACE, '--out', str(out), *layout,
-                domain_id=domain_id, logger=True, rerun=True, prefix=('taskset', '-c', str(CORE)))
-    probe = Probe(domain_id, NAMESPACE)
-    busy = []
-    try:
-        probe.wait_for_twin()
-        # The nodes starting on one core can make the simulator shed for a moment already: the
-        # load starts once every node runs and nothing is shed.
-        spin_until_reported(probe, lambda: shedding_reports(probe, 'visualizer') and
-                            shedding_reports(probe, 'simulator') and
-                            shedding_reports(probe, 'simulator')[-1][2]['shed'] == 'none',
-                            60.0, 'every node running, nothing shed')
-        assert shedding_reports(probe, 'simulator')[-1][0] == OK
-
-        busy = [busy_process() for _ in range(busy_processes)]
-        spin_until_reported(probe, lambda: shedding_reports(probe, 'simulator')[-1][2]['shed']
-                            == ', '.join(shedding.SIMULATOR_SHEDS),
-                            SHED_TIMEOUT_S, 'the simulator to shed everything it can')
-        for process in busy:
-            process.kill()
-            process.wait()
-        busy = []
-        spin_until_reported(probe, lambda: shedding_reports(probe, 'simulator')[-1][:2]
-                            == (OK, 'all output restored')
-                            and shedding_reports(probe, 'visualizer')[-1][2]['shed'] == 'none',
-                            RESTORE_TIMEOUT_S, 'everything restored')
-    finally:
-        for process in busy:
-            process.kill()
-            process.wait()
-        try:
-            assert twin.stop() == 0, twin.log()
-        finally:
-            twin.kill()
-            probe.close()
+    overload = Overload(domain_id, tmp_path, layout, busy_processes)
+    overload.run(lambda probe: shedding_reports(probe, 'simulator')[-1][2]['shed']
+                 == ', '.join(shedding.SIMULATOR_SHEDS), 'the simulator to shed everything it can',
+                 lambda probe: shedding_reports(probe, 'simulator')[-1][:2] == (OK, 'all output restored')
+                 and shedding_reports(probe, 'visualizer')[-1][2]['shed'] == 'none', 'everything restored')
+    probe, out, twin = overload.probe, overload.out, overload.twin
 
     simulator = shedding_reports(probe, 'simulator')
     # One step at a time in the stated order, all of them, then back the other way.
@@ -144,10 +202,7 @@ def test_an_overloaded_twin_sheds_in_order_restores_and_loses_nothing_unannounce
     first = next(message for level, message in warned if level == WARN)
     assert first.startswith('shed markers: lag ') and 'above 0.05 s for 2 s' in first, first
     print('simulator:', *(message for _, message in warned[::3]), sep='\n  ')
-    # The visualizer's own steps, if its backlog made it shed: in their order and back.
-    visualizer = shed_sequence(shedding_reports(probe, 'visualizer'))
-    print('visualizer sheds:', ' -> '.join(visualizer))
-    assert assert_one_step_at_a_time(visualizer, shedding.VISUALIZER_SHEDS)[-1] == 0
+    overload.assert_visualizer_shed_in_order_and_back()
 
     summary = yaml.safe_load((out / 'bag_summary.yaml').read_text())
     assert summary['status'] == 'ok'
@@ -160,24 +215,41 @@ def test_an_overloaded_twin_sheds_in_order_restores_and_loses_nothing_unannounce
     spacings = {round((b - a) * 1e-6) for a, b in itertools.pairwise(stamps)}
     print(f'IMU stamp spacings in the bag, ms: {sorted(spacings)}')
     assert {2, 10} <= spacings
+    overload.assert_nothing_lost_unannounced(summary, times, decoded)
 
-    # Nothing lost unannounced: between the simulator's first and last recorded reports, every
-    # message it says it published is in the bag or counted lost in the summary.
+
+# With the physics at SCHED_FIFO (twin.sh --realtime-priority, what the README recommends for
+# fleets) the busy processes take the core from the readers, not from the physics: it keeps real
+# time and sheds nothing, the visualizer sheds its own output, and the bag still loses nothing
+# unannounced. Eight busy processes: a ninth of the core for the readers, which is too little.
+@pytest.mark.skipif(shutil.which('taskset') is None, reason='needs taskset (util-linux)')
+def test_an_overloaded_twin_with_realtime_physics_keeps_time_and_loses_nothing_unannounced(
+        domain_id, tmp_path):
+    refused = realtime_refused()
+    if refused is not None:
+        pytest.skip(f'SCHED_FIFO refused here: {refused}')
+    overload = Overload(domain_id, tmp_path, ('--realtime-priority', str(REALTIME_PRIORITY)), 8)
+    overload.run(lambda probe: shedding_reports(probe, 'visualizer')[-1][2]['shed'] != 'none',
+                 'the visualizer to shed',
+                 lambda probe: shedding_reports(probe, 'visualizer')[-1][2]['shed'] == 'none',
+                 'the visualizer to restore')
+    probe, out = overload.probe, overload.out
+
     name = interface.resolve(NAMESPACE, interface.SIMULATOR_NODE)
-    reports = [(stamp, {kv.key: int(kv.value) for kv in status.values
-                        if kv.key.startswith('published/')})
-               for stamp, array in decoded[interface.DIAGNOSTICS]
-               for status in array.status if status.name == name]
-    (first_ns, first_counts), (last_ns, last_counts) = reports[1], reports[-1]
-    unannounced = {}
-    for key, count in last_counts.items():
-        topic = interface.resolve(NAMESPACE, key[len('published/'):])
-        if topic not in summary['topics'] or topic == interface.CLOCK:
-            continue  # not recorded (another twin's /clock), or best effort
-        published = count - first_counts[key]
-        recorded = sum(1 for stamp in times.get(topic, []) if first_ns <= stamp < last_ns)
-        lost = summary['topics'][topic]['lost']
-        print(f'{topic}: published {published}, recorded {recorded}, lost {lost}')
-        if published > recorded + lost:
-            unannounced[topic] = published - recorded - lost
-    assert unannounced == {}
+    reports = [{kv.key: kv.value for kv in status.values}
+               for array in probe.received[interface.DIAGNOSTICS] for status in array.status
+               if status.name == name]
+    assert {report['scheduling'] for report in reports} == {f'SCHED_FIFO {REALTIME_PRIORITY}'}
+    worst_lags_ms = [float(report['worst_lag_ms']) for report in reports]
+    print(f'simulator: worst lag per report {min(worst_lags_ms)}-{max(worst_lags_ms)} ms, '
+          f'real-time factor {min(float(r["real_time_factor_achieved"]) for r in reports)}-'
+          f'{max(float(r["real_time_factor_achieved"]) for r in reports)}')
+    # Real time throughout: never a lag long enough to shed, never one dropped.
+    assert shed_sequence(shedding_reports(probe, 'simulator')) == ['none']
+    assert reports[-1]['overruns'] == '0'
+    assert overload.assert_visualizer_shed_in_order_and_back() >= 1
+
+    summary = yaml.safe_load((out / 'bag_summary.yaml').read_text())
+    assert summary['status'] == 'ok'
+    times, decoded = bag_contents(out / 'bag', [interface.DIAGNOSTICS])
+    overload.assert_nothing_lost_unannounced(summary, times, decoded)
