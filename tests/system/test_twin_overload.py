@@ -25,7 +25,6 @@ NAMESPACE = '/overload'
 CORE = 0  # the twin and the busy processes share this core
 SHED_TIMEOUT_S = 45.0
 RESTORE_TIMEOUT_S = 40.0
-REALTIME_PRIORITY = 50
 
 
 def busy_process():
@@ -228,7 +227,7 @@ def test_an_overloaded_twin_with_realtime_physics_keeps_time_and_loses_nothing_u
     refused = realtime_refused()
     if refused is not None:
         pytest.skip(f'SCHED_FIFO refused here: {refused}')
-    overload = Overload(domain_id, tmp_path, ('--realtime-priority', str(REALTIME_PRIORITY)), 8)
+    overload = Overload(domain_id, tmp_path, ('--realtime-priority', str(realtime.RECOMMENDED_PRIORITY)), 8)
     overload.run(lambda probe: shedding_reports(probe, 'visualizer')[-1][2]['shed'] != 'none',
                  'the visualizer to shed',
                  lambda probe: shedding_reports(probe, 'visualizer')[-1][2]['shed'] == 'none',
@@ -239,7 +238,7 @@ def test_an_overloaded_twin_with_realtime_physics_keeps_time_and_loses_nothing_u
     reports = [{kv.key: kv.value for kv in status.values}
                for array in probe.received[interface.DIAGNOSTICS] for status in array.status
                if status.name == name]
-    assert {report['scheduling'] for report in reports} == {f'SCHED_FIFO {REALTIME_PRIORITY}'}
+    assert {report['scheduling'] for report in reports} == {f'SCHED_FIFO {realtime.RECOMMENDED_PRIORITY}'}
     worst_lags_ms = [float(report['worst_lag_ms']) for report in reports]
     print(f'simulator: worst lag per report {min(worst_lags_ms)}-{max(worst_lags_ms)} ms, '
           f'real-time factor {min(float(r["real_time_factor_achieved"]) for r in reports)}-'

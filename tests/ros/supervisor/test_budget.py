@@ -115,3 +115,16 @@ def test_a_fleet_that_does_not_fit_is_told_what_one_process_would_do(argv, advic
     args = supervisor.parse_args(argv)
     assert not fleet_budget(argv, executables).fits
     assert supervisor.one_process_advice(args, executables, 1.0, cores=2) == advice
+
+
+@pytest.mark.parametrize('argv, advised', [
+    (['--fleet', '5'], True),
+    (['--fleet', '2', '--process-per-node'], True),
+    (['--fleet', '5', '--realtime-priority', '50'], False),
+    (['--fleet', '5', '--realtime-priority', '1'], False),
+    (['--strict'], False),  # one twin: the budget is told, the advice is for fleets
+])
+def test_a_fleet_without_realtime_priority_is_told_of_it(argv, advised):
+    advice = supervisor.realtime_advice(supervisor.parse_args(argv))
+    assert advice == ('; --realtime-priority 50 keeps each physics on time when the machine is busy '
+                      '(root or CAP_SYS_NICE)' if advised else '')

@@ -20,6 +20,8 @@ import os
 
 #: Highest SCHED_FIFO priority Linux gives (``sched_get_priority_max``).
 MAX_PRIORITY = 99
+#: What ros2_control's controller manager gives its update loop, and what a fleet is advised.
+RECOMMENDED_PRIORITY = 50
 #: Share of one core above which the guard gives the priority up. The simulator's thread uses
 #: about a tenth of a core; catching up after a stall takes at most a few tenths of a second.
 MAX_CORE_SHARE = 0.8

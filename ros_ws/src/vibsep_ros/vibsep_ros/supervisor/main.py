@@ -153,8 +153,8 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
                         'stops the twin)')
     parser.add_argument('--realtime-priority', type=int, default=0, metavar='P',
                         help='run each simulator\'s physics thread under SCHED_FIFO at priority P '
-                        f'(1..{realtime.MAX_PRIORITY}; ros2_control uses 50): the physics keeps '
-                        'its schedule before every normal thread when the machine is busy (a '
+                        f'(1..{realtime.MAX_PRIORITY}; ros2_control uses {realtime.RECOMMENDED_PRIORITY}): '
+                        'the physics keeps its schedule before every normal thread when the machine is busy (a '
                         'fleet on a small machine). Needs root, CAP_SYS_NICE or ulimit -r >= P; '
                         'refused, the twin runs at normal priority and says so (default 0: '
                         'normal scheduling)')
@@ -370,6 +370,15 @@ def one_process_advice(args: argparse.Namespace, executables_dir: Path, scale: f
     if estimate.fits:
         return f'; with --one-process they fit ({estimate.needed:.0f} % of {estimate.cores} cores)'
     return f'; with --one-process at most {estimate.most_twins} fit'
+
+
+def realtime_advice(args: argparse.Namespace) -> str:
+    """What ``--realtime-priority`` would change for a fleet run without it ('' otherwise): the
+    same CPU, but the physics first when the machine is busy (doc/operations.md)."""
+    if args.fleet < 2 or args.realtime_priority:
+        return ''
+    return (f'; --realtime-priority {realtime.RECOMMENDED_PRIORITY} keeps each physics on time when the '
+            'machine is busy (root or CAP_SYS_NICE)')
 
 
 def held_nodes(argv: Sequence[str]) -> list[str]:
@@ -671,7 +680,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         if not estimate.fits and args.strict:
             print(f'twin.sh: --fleet {args.fleet}: will not fit: {estimate.text()}{advice}', file=sys.stderr)
             return EXIT_USAGE
-        report(f'budget: {estimate.text()}{advice}' + ('' if estimate.fits else ' (--strict refuses to start)'))
+        report(f'budget: {estimate.text()}{advice}' + ('' if estimate.fits else ' (--strict refuses to start)')
+               + realtime_advice(args))
     if any(records(identity, argv) for identity, argv in nodes):
         out_dir.mkdir(parents=True, exist_ok=True)
         report(f'recordings go to {out_dir}')
