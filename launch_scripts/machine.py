@@ -14,3 +14,15 @@ def cpu_model() -> str:
         names = []
     name = names[0] if names else (platform.processor() or "unknown CPU")
     return f"{name}, {os.cpu_count()} cores"
+
+
+def steal_s() -> float | None:
+    """CPU s all cores of this virtual machine have lost to the hypervisor since boot (``steal`` of
+    ``/proc/stat``: time the vCPUs were ready but not run), or None where the kernel does not say."""
+    try:
+        fields = Path("/proc/stat").read_text().splitlines()[0].split()
+    except OSError:
+        return None
+    if fields[0] != "cpu" or len(fields) < 9:
+        return None
+    return int(fields[8]) / os.sysconf("SC_CLK_TCK")

@@ -366,11 +366,11 @@ def main():
     if measured is None:
         print(f'  the twin did not reach steady running (logs in {log_dir})')
         return 1
-    rows, measured_cpu = measured
+    rows, measured_cpu, stolen = measured
     twin = {name: value for name, value in measured_cpu.items() if not name.startswith('floor ')}
     floors = {name[len('floor '):]: value for name, value in measured_cpu.items()
               if name.startswith('floor ')}
-    print(f'  {bench_ros.row_line(rows)}')
+    print(f'  {bench_ros.row_line(rows)}{bench_ros.steal_line(stolen)}')
     print(f'  {"process":<12} {"CPU %":>6} {"floor %":>8} {"ratio":>6}  target')
     for name in (*ROLES, TWIN_HOST, *sorted(set(twin) - {*ROLES, TWIN_HOST})):
         percent, bare = twin.get(name), floors.get(name)

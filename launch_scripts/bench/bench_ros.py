@@ -32,6 +32,7 @@
 """
 
 import argparse
+import itertools
 import os
 import signal
 import statistics
@@ -52,7 +53,7 @@ from tqdm import tqdm
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[2] / 'tests' / 'system'))
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # launch_scripts/: machine.py
-from machine import cpu_model
+from machine import cpu_model, steal_s
 from twin_harness import TWIN_SH, Probe, Twin, stamp_ns
 
 from vibsep_core.integrate import FixedStepSimulator
@@ -218,7 +219,7 @@ def print_whole_twin(whole, window, bare_percent, log_dir):
     if whole is None:
         print(f'  full twin.sh: did not reach steady running (log {log_dir}/fleet_1.log)')
         return
-    rows, cpu = whole
+    rows, cpu, _ = whole
     print(f'  full twin.sh (default config: logger, visualizer, monitor, diagnosis, four IMUs), '
           f'per process over {window:.0f} s; {row_line(rows)}:')
     for name, percent in sorted(cpu.items(), key=lambda item: -item[1]):
@@ -394,22 +395,28 @@ def run_full_twins(count, window, out_dir, alongside=None, flags=()):
                 **{name: (pid, ()) for name, pid in (alongside or {}).items()}}
         cpu_start = {name: process_tree_cpu_s(*pid) for name, pid in pids.items()}
         wall_start = time.monotonic()
+        steals = [(wall_start, steal_s())]  # (monotonic s, steal s since boot) each second
         for _ in tqdm(range(round(window)), desc=f'{count} twin{"s" if count > 1 else ""}',
                       unit='s', file=sys.stderr):
             watch.spin_for(1.0)
+            steals.append((time.monotonic(), steal_s()))
         wall = time.monotonic() - wall_start
         cpu_end = {name: process_tree_cpu_s(*pid) for name, pid in pids.items()}
         cpu = {name: 100.0 * (cpu_end[name] - cpu_start[name]) / wall for name in pids
                if cpu_start[name] is not None and cpu_end[name] is not None}
+        stolen = stolen_per_second(steals)
         rows = []
         for ns in names:
             first, index = start[ns]
             statuses = watch.history[f'{ns}/simulator'][index:]
             last = statuses[-1]
             logger = watch.history[f'{ns}/logger'][-1]
+            worst = max(statuses, key=lambda s: float(s['worst_lag_ms']))
             rows.append({'namespace': ns,
                          'min_rtf': min(float(s['real_time_factor_achieved']) for s in statuses),
-                         'worst_lag_ms': max(float(s['worst_lag_ms']) for s in statuses),
+                         'worst_lag_ms': float(worst['worst_lag_ms']),
+                         # Steal in the second before the worst report arrived (its span).
+                         'steal_at_worst': steal_before(stolen, worst[RECEIVED_KEY]),
                          # Simulation time over wall time across the window (report arrivals).
                          'mean_rtf': (float(last['sim_time_s']) - float(first['sim_time_s']))
                          / (last[RECEIVED_KEY] - first[RECEIVED_KEY]),
@@ -418,7 +425,7 @@ def run_full_twins(count, window, out_dir, alongside=None, flags=()):
                          'clock_lost': int(logger.get(f'lost {interface.CLOCK}', '0')),
                          'lost': int(logger.get('lost', '-1'))
                          - int(logger.get(f'lost {interface.CLOCK}', '0'))})
-        return rows, cpu
+        return rows, cpu, stolen
     finally:
         watch.close()
         if process.poll() is None:
@@ -428,6 +435,33 @@ def run_full_twins(count, window, out_dir, alongside=None, flags=()):
             except subprocess.TimeoutExpired:
                 os.killpg(process.pid, signal.SIGKILL)
         log.close()
+
+
+def stolen_per_second(samples):
+    """``[(end monotonic s, % of one core stolen by the hypervisor over the second before)]``
+    from ``[(monotonic s, steal s since boot)]``; [] where the kernel does not count steal."""
+    if any(steal is None for _, steal in samples):
+        return []
+    return [(t1, 100.0 * (s1 - s0) / (t1 - t0))
+            for (t0, s0), (t1, s1) in itertools.pairwise(samples)]
+
+
+def steal_before(stolen, when):
+    """% of one core stolen over the sampled second that holds monotonic time ``when`` - 0.5 s
+    (a report covers the second before it arrives), None outside the samples."""
+    for end, percent in stolen:
+        if end - 1.0 <= when - 0.5 < end:
+            return percent
+    return None
+
+
+def steal_line(stolen):
+    """What the hypervisor took over a window, for people ('' where the kernel does not say)."""
+    if not stolen:
+        return ''
+    percents = [percent for _, percent in stolen]
+    return (f'; stolen by the hypervisor: mean {statistics.fmean(percents):.1f} %, '
+            f'worst second {max(percents):.1f} % of one core')
 
 
 def next_free(directory, name):
@@ -461,7 +495,9 @@ def holds_in_real_time(rows):
 
 def row_line(rows):
     return '; '.join(f"{r['namespace']} RTF min {r['min_rtf']:.3f} mean {r['mean_rtf']:.4f}, "
-                     f"worst lag {r['worst_lag_ms']:.1f} ms, overruns {r['overruns']}, "
+                     f"worst lag {r['worst_lag_ms']:.1f} ms"
+                     + ('' if r['steal_at_worst'] is None else f" (steal {r['steal_at_worst']:.0f} %)")
+                     + f", overruns {r['overruns']}, "
                      f"lost {r['lost']}" + (f" (/clock {r['clock_lost']})" if r['clock_lost'] else '')
                      for r in rows)
 
@@ -501,7 +537,7 @@ def main_fleet(args):
         if measured is None:
             print(f'  N = {count}: did not reach steady running (logs in {out_dir})')
             break
-        rows, cpu = measured
+        rows, cpu, stolen = measured
         per_twin = sum(cpu.values()) / count
         if count == 1:
             per_twin_1 = per_twin
@@ -511,7 +547,7 @@ def main_fleet(args):
               f'{", in real time" if holds_in_real_time(rows) else ", not in real time"}')
         ratio = '' if per_twin_1 is None else f' ({per_twin / per_twin_1:.2f} x N = 1)'
         print(f'         CPU per twin {per_twin:.1f} % of one core{ratio}; '
-              f'all {count}: {sum(cpu.values()):.1f} % ({cpu_line(by_node)})')
+              f'all {count}: {sum(cpu.values()):.1f} % ({cpu_line(by_node)}){steal_line(stolen)}')
         if holds(rows) and not failed:
             largest = count
         if holds_in_real_time(rows) and (largest_in_real_time == count - 1 or count == args.min_twins):
@@ -539,10 +575,10 @@ def main_compare(args):
             if measured is None:
                 print(f'  round {round_number}, {name}: did not reach steady running')
                 continue
-            rows, cpu = measured
+            rows, cpu, stolen = measured
             totals[name].append(sum(cpu.values()))
             print(f'  round {round_number}, {name} (load {load:.1f}): {sum(cpu.values()):.1f} % '
-                  f'({cpu_line(cpu)}); {row_line(rows)}')
+                  f'({cpu_line(cpu)}); {row_line(rows)}{steal_line(stolen)}')
     for name, values in totals.items():
         if values:
             print(f'  {name}: mean {statistics.fmean(values):.1f} % (' + ', '.join(
