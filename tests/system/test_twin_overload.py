@@ -1,6 +1,7 @@
 """A twin overloaded by busy processes on its core: it sheds optional output in the stated order,
 says so on ``/diagnostics``, restores it when the load goes, and its bag loses nothing
-unannounced."""
+unannounced. With its physics at ``SCHED_FIFO`` the physics keeps real time instead, and the
+readers shed what is theirs."""
 
 import itertools
 import shutil
