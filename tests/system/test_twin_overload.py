@@ -100,6 +100,39 @@ def realtime_refused():
     return None
 
 
+def assert_visualizer_shed_in_order_and_back(probe):
+    """The visualizer's own steps, if its backlog made it shed: in their order and back.
+    Returns the most it shed at once."""
+    visualizer = shed_sequence(shedding_reports(probe, 'visualizer'))
+    print('visualizer sheds:', ' -> '.join(visualizer))
+    levels = assert_one_step_at_a_time(visualizer, shedding.VISUALIZER_SHEDS)
+    assert levels[-1] == 0
+    return max(levels)
+
+def assert_nothing_lost_unannounced(summary, times, decoded):
+    """Between the simulator's first and last recorded reports (of the bag's ``/diagnostics``
+    in ``decoded``), every message it says it published is in the bag (publish times in
+    ``times``) or counted lost in the summary."""
+    name = interface.resolve(NAMESPACE, interface.SIMULATOR_NODE)
+    reports = [(stamp, {kv.key: int(kv.value) for kv in status.values
+                        if kv.key.startswith('published/')})
+               for stamp, array in decoded[interface.DIAGNOSTICS]
+               for status in array.status if status.name == name]
+    (first_ns, first_counts), (last_ns, last_counts) = reports[1], reports[-1]
+    unannounced = {}
+    for key, count in last_counts.items():
+        topic = interface.resolve(NAMESPACE, key[len('published/'):])
+        if topic not in summary['topics'] or topic == interface.CLOCK:
+            continue  # not recorded (another twin's /clock), or best effort
+        published = count - first_counts[key]
+        recorded = sum(1 for stamp in times.get(topic, []) if first_ns <= stamp < last_ns)
+        lost = summary['topics'][topic]['lost']
+        print(f'{topic}: published {published}, recorded {recorded}, lost {lost}')
+        if published > recorded + lost:
+            unannounced[topic] = published - recorded - lost
+    assert unannounced == {}
+
+
 class Overload:
     """A twin on :data:`CORE` with busy processes beside it, until they go and it has recovered.
 
@@ -144,37 +177,6 @@ class Overload:
                 self.twin.kill()
                 probe.close()
 
-    def assert_visualizer_shed_in_order_and_back(self):
-        """The visualizer's own steps, if its backlog made it shed: in their order and back.
-        Returns the most it shed at once."""
-        visualizer = shed_sequence(shedding_reports(self.probe, 'visualizer'))
-        print('visualizer sheds:', ' -> '.join(visualizer))
-        levels = assert_one_step_at_a_time(visualizer, shedding.VISUALIZER_SHEDS)
-        assert levels[-1] == 0
-        return max(levels)
-
-    def assert_nothing_lost_unannounced(self, summary, times, decoded):
-        """Between the simulator's first and last recorded reports, every message it says it
-        published is in the bag or counted lost in the summary."""
-        name = interface.resolve(NAMESPACE, interface.SIMULATOR_NODE)
-        reports = [(stamp, {kv.key: int(kv.value) for kv in status.values
-                            if kv.key.startswith('published/')})
-                   for stamp, array in decoded[interface.DIAGNOSTICS]
-                   for status in array.status if status.name == name]
-        (first_ns, first_counts), (last_ns, last_counts) = reports[1], reports[-1]
-        unannounced = {}
-        for key, count in last_counts.items():
-            topic = interface.resolve(NAMESPACE, key[len('published/'):])
-            if topic not in summary['topics'] or topic == interface.CLOCK:
-                continue  # not recorded (another twin's /clock), or best effort
-            published = count - first_counts[key]
-            recorded = sum(1 for stamp in times.get(topic, []) if first_ns <= stamp < last_ns)
-            lost = summary['topics'][topic]['lost']
-            print(f'{topic}: published {published}, recorded {recorded}, lost {lost}')
-            if published > recorded + lost:
-                unannounced[topic] = published - recorded - lost
-        assert unannounced == {}
-
 
 # The busy processes are each as hungry as it gets, in a session of its own: with the kernel's
 # autogroups every session is one scheduling entity (busy processes of one session would count as
@@ -202,7 +204,7 @@ def test_an_overloaded_twin_sheds_in_order_restores_and_loses_nothing_unannounce
     first = next(message for level, message in warned if level == WARN)
     assert first.startswith('shed markers: lag ') and 'above 0.05 s for 2 s' in first, first
     print('simulator:', *(message for _, message in warned[::3]), sep='\n  ')
-    overload.assert_visualizer_shed_in_order_and_back()
+    assert_visualizer_shed_in_order_and_back(probe)
 
     summary = yaml.safe_load((out / 'bag_summary.yaml').read_text())
     assert summary['status'] == 'ok'
@@ -215,7 +217,7 @@ def test_an_overloaded_twin_sheds_in_order_restores_and_loses_nothing_unannounce
     spacings = {round((b - a) * 1e-6) for a, b in itertools.pairwise(stamps)}
     print(f'IMU stamp spacings in the bag, ms: {sorted(spacings)}')
     assert {2, 10} <= spacings
-    overload.assert_nothing_lost_unannounced(summary, times, decoded)
+    assert_nothing_lost_unannounced(summary, times, decoded)
 
 
 # With the physics at SCHED_FIFO (twin.sh --realtime-priority, what the README recommends for
@@ -247,9 +249,9 @@ def test_an_overloaded_twin_with_realtime_physics_keeps_time_and_loses_nothing_u
     # Real time throughout: never a lag long enough to shed, never one dropped.
     assert shed_sequence(shedding_reports(probe, 'simulator')) == ['none']
     assert reports[-1]['overruns'] == '0'
-    assert overload.assert_visualizer_shed_in_order_and_back() >= 1
+    assert assert_visualizer_shed_in_order_and_back(probe) >= 1
 
     summary = yaml.safe_load((out / 'bag_summary.yaml').read_text())
     assert summary['status'] == 'ok'
     times, decoded = bag_contents(out / 'bag', [interface.DIAGNOSTICS])
-    overload.assert_nothing_lost_unannounced(summary, times, decoded)
+    assert_nothing_lost_unannounced(summary, times, decoded)

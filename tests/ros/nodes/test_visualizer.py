@@ -15,6 +15,7 @@ import rerun as rr
 import rerun.blueprint as rrb
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import Point, Pose, PoseArray, PoseStamped
+from node_waits import spin_until
 from numpy.testing import assert_allclose
 from rclpy.node import Node
 from rclpy.parameter import Parameter
@@ -30,6 +31,8 @@ from vibsep_core.params import ParameterError, load_params
 from vibsep_core.spec import load_spec
 from vibsep_ros import interface
 from vibsep_ros.analysis.figures import WindowFigures
+from vibsep_ros.common import shedding
+from vibsep_ros.common.status import WARN
 from vibsep_ros.interface import conversions, profiles
 from vibsep_ros.nodes.diagnosis import health_array
 from vibsep_ros.nodes.monitor import metrics_array
@@ -502,3 +505,30 @@ def test_the_spec_in_params_file_is_the_scenes_and_a_bad_one_is_refused_by_name(
         Visualizer(context=context, parameter_overrides=[
             Parameter('output', value=str(tmp_path / 'w.rrd')),
             Parameter('params_file', value=str(bad))])
+
+
+def test_each_shed_step_is_announced_on_diagnostics_when_it_is_taken(ros, tmp_path):
+    """A starved visualizer's periodic report can come after its next step, which would hide
+    this one: each step is published at once, the shedding's status alone, well before the
+    report (60 s away here)."""
+    context, executor, add = ros
+    visualizer = add(Visualizer(context=context, parameter_overrides=[
+        Parameter('output', value=str(tmp_path / 'v.rrd')), Parameter('diagnostics_period', value=60.0)]))
+    listener = add(Node('listener', context=context))
+    arrays = []
+    listener.create_subscription(DiagnosticArray, interface.DIAGNOSTICS, arrays.append,
+                                 profiles.DIAGNOSTICS_QOS)
+    name = visualizer.get_fully_qualified_name()
+
+    def announced():
+        return [{kv.key: kv.value for kv in status.values} | {'level': status.level}
+                for array in arrays for status in array.status if status.name == name + '/shedding']
+
+    def backlogged():
+        visualizer._on_backlog(10.0)  # s: far above the visualizer's 0.5 s
+        return announced()
+    # The first step waits for the backlog to stay high for the settings' hold (2 s).
+    spin_until(executor, backlogged, 20.0, 'the first shed announced')
+    assert [status['shed'] for status in announced()] == [shedding.VISUALIZER_SHEDS[0]]
+    assert announced()[0]['level'] == WARN
+    assert all(len(array.status) == 1 for array in arrays)  # no periodic report among them

@@ -20,6 +20,7 @@ from collections import deque
 from typing import Any
 
 import numpy as np
+from diagnostic_msgs.msg import DiagnosticStatus  # type: ignore[import-untyped]  # rosidl-generated: no py.typed
 from geometry_msgs.msg import (  # type: ignore[import-untyped]  # rosidl-generated: no py.typed
     Point,
     Pose,
@@ -504,6 +505,8 @@ class SimulatorNode(Node):
         event = self._shedding.update(time.monotonic(), self._pacer.lag_s)
         if event is not None:
             self.get_logger().warning(event.text('lag', 's'))
+            # Each step announced when it is taken, not only in the next periodic report.
+            self._diag_pub.publish(status_array([self._shedding_status(None)], self._sim_time_ns()))
         self._advance_to(tick.target_step)
         if tick.overrun:
             self._anchor()  # the lag is dropped: pace on from here
@@ -761,13 +764,17 @@ class SimulatorNode(Node):
                            'shaft_2_speed_rad_s': f'{self._shaft_speeds()[1]:.6g}'})
         values.update({interface.published_count_key(name): str(count)
                        for name, count in self._published.items()})
+        self._diag_pub.publish(status_array(
+            [status(self.get_fully_qualified_name(), level, message, values),
+             self._shedding_status(achieved_rtf)], self._sim_time_ns()))
+
+    def _shedding_status(self, real_time_factor: float | None) -> DiagnosticStatus:
+        """The shedding's status, with the IMU topics announced shed while their rate is."""
         announced = {} if not self._shedding.is_shed(shedding.IMU_RATE) or self._sensor_set is None else {
             shedding.shed_key(interface.sensor_topic(name)): shedding.shed_rate_note(
                 shedding.IMU_RATE, self._sensor_set.rate) for name in self._sensor_set.names}
-        self._diag_pub.publish(status_array(
-            [status(self.get_fully_qualified_name(), level, message, values),
-             self._shedding.status(self.get_fully_qualified_name() + '/shedding', achieved_rtf,
-                                   announced)], self._sim_time_ns()))
+        return self._shedding.status(self.get_fully_qualified_name() + '/shedding', real_time_factor,
+                                     announced)
 
     # -- subscriptions and services ----------------------------------------------------------
 

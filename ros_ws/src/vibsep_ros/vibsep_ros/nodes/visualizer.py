@@ -25,7 +25,7 @@ import sys
 import time
 from typing import Any
 
-from diagnostic_msgs.msg import DiagnosticArray  # type: ignore[import-untyped]  # rosidl-generated: no py.typed
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus  # type: ignore[import-untyped]  # rosidl-generated
 from rcl_interfaces.msg import SetParametersResult  # type: ignore[import-untyped]  # no py.typed
 from rclpy.node import Node
 from rclpy.parameter import Parameter
@@ -241,13 +241,19 @@ class Visualizer(Node):
         divisor = shedding.RATE_DIVISORS[shedding.THREE_D_VIEW]
         self.scene.scene_period = self._scene_period * (
             divisor if self._shedding.is_shed(shedding.THREE_D_VIEW) else 1)
+        # Each step announced when it is taken: a starved node's periodic report can come after
+        # the next step, which would hide this one.
+        self._diagnostics_pub.publish(status.status_array([self._shedding_status()], self.scene.last_time_ns))
+
+    def _shedding_status(self) -> DiagnosticStatus:
+        return self._shedding.status(self.get_fully_qualified_name() + '/shedding')
 
     def _publish_diagnostics(self) -> None:
         report = status.status(self.get_fully_qualified_name(), status.OK, self.sink_description, {
             'sim_time_s': f'{self.scene.last_time_ns * 1e-9:.3f}',
             **{f'shown/{topic}': str(count) for topic, count in self._shown_counts.items()}})
         self._diagnostics_pub.publish(status.status_array(
-            [report, self._shedding.status(self.get_fully_qualified_name() + '/shedding')],
+            [report, self._shedding_status()],
             self.scene.last_time_ns))
 
     def _apply_parameters(self, parameters: list[Parameter]) -> None:
