@@ -36,6 +36,13 @@ def busy_process():
         start_new_session=True)
 
 
+def stop_busy(processes):
+    """Kill the :func:`busy_process` ``processes`` and reap them."""
+    for process in processes:
+        process.kill()
+        process.wait()
+
+
 def shedding_reports(probe, node):
     """``(level, message, values)`` of each shedding status of ``node`` received, in order."""
     name = interface.resolve(NAMESPACE, f'{node}/shedding')
@@ -162,15 +169,11 @@ class Overload:
             assert shedding_reports(probe, 'simulator')[-1][0] == OK
             busy = [busy_process() for _ in range(self.busy_processes)]
             spin_until_reported(probe, lambda: loaded(probe), SHED_TIMEOUT_S, loaded_what)
-            for process in busy:
-                process.kill()
-                process.wait()
+            stop_busy(busy)
             busy = []
             spin_until_reported(probe, lambda: recovered(probe), RESTORE_TIMEOUT_S, recovered_what)
         finally:
-            for process in busy:
-                process.kill()
-                process.wait()
+            stop_busy(busy)
             try:
                 assert self.twin.stop() == 0, self.twin.log()
             finally:

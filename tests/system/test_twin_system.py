@@ -183,15 +183,15 @@ def test_pause_stops_time_step_and_resume_advance_it(twin):
     paused_ns = paused_sim_time_ns(probe)
     probe.clear()
     probe.spin_for(1.0)
-    # Clocks still in flight at the pause are from before it; none is newer. (Seen once, on a
-    # busy machine, unexplained: what arrived is in the message.)
-    newer = [stamp_ns(m.clock) for m in probe.received[interface.CLOCK] if stamp_ns(m.clock) > paused_ns]
-    assert not newer, (f'paused at {paused_ns} ns, {len(newer)} of {len(probe.received[interface.CLOCK])} '
-                       f'clocks newer: {newer[:5]} ...; simulator now {probe.status(interface.SIMULATOR_NODE)}')
 
     def clocks_after_pause():
         return [c for c in (stamp_ns(m.clock) for m in probe.received[interface.CLOCK])
                 if c > paused_ns]
+    # Clocks still in flight at the pause are from before it; none is newer. (Seen once, beside
+    # other work; another twin's /clock in this domain would do it: what arrived is in the message.)
+    newer = clocks_after_pause()
+    assert not newer, (f'paused at {paused_ns} ns, {len(newer)} of {len(probe.received[interface.CLOCK])} '
+                       f'clocks newer: {newer[:5]} ...; simulator now {probe.status(interface.SIMULATOR_NODE)}')
     for k in (1, 2):
         assert probe.call(Trigger, interface.STEP_SERVICE, Trigger.Request()).success
         probe.spin_until(lambda k=k: len(clocks_after_pause()) >= k, 10.0, 'stepped clock')
