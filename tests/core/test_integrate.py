@@ -6,6 +6,7 @@ import pytest
 from numpy.testing import assert_allclose
 
 from vibsep_core import analysis, model
+from vibsep_core.impacts import impact_schedule
 from vibsep_core.integrate import DEFAULT_DT, DivergenceError, FixedStepSimulator, setpoint_schedule, simulate
 from vibsep_core.steady import mean_speed
 
@@ -100,6 +101,56 @@ def test_stepwise_simulator_takes_new_parameters(paper_params):
     simulator.set_params(changed)
     simulator.advance(300, paper_params.omega)
     assert_allclose(simulator.state, expected, rtol=0, atol=1e-12)
+
+
+# A deck with material: its random impacts split the stepping inside the recorded span.
+IMPACTS = {"material_mass": 5.2, "material_position": [-0.1, 0.08, 0.12], "material_impact_rate": 40.0,
+           "material_impact_scale": 0.05, "material_impact_seed": 3}
+
+
+@pytest.mark.parametrize(
+    ("changes", "setpoint_2"),
+    [({}, None), (IMPACTS, None), ({"drive": "self_synchronised"}, 95.0)],
+    ids=["geared", "material impacts", "self-synchronised"],
+)
+def test_the_states_recorded_by_one_advance_are_the_batch_runs_steps(paper_params, changes, setpoint_2):
+    params = paper_params.replace(**changes)
+    setpoint = params.omega
+    simulator = FixedStepSimulator("exact", params)
+    simulator.advance(137, setpoint, setpoint_2)  # off the recording's grid
+    start, steps = simulator.state.copy(), 450
+    recorded = np.empty((steps, start.size))
+    simulator.advance(steps, setpoint, setpoint_2, states_out=recorded)
+    assert_allclose(recorded[-1], simulator.state, rtol=0, atol=0)
+    # The batch run from the same state, every step sampled; the impacts' stream restarts with
+    # its time, so the impacts case compares the stepwise simulator split at every step instead.
+    if changes is IMPACTS:
+        reference = FixedStepSimulator("exact", params)
+        reference.advance(137, setpoint)
+        expected = np.empty_like(recorded)
+        for row in range(steps):
+            reference.advance(1, setpoint)
+            expected[row] = reference.state
+        times = impact_schedule(params, (137 + steps) * DEFAULT_DT)[0]
+        assert np.count_nonzero(times > 137 * DEFAULT_DT) >= 5
+    else:
+        run = simulate(params, steps * DEFAULT_DT, sample_dt=DEFAULT_DT, initial_state=start, setpoint=setpoint,
+                       setpoint_2=setpoint_2)
+        expected = run.states[1:]
+    assert_allclose(recorded, expected, rtol=0, atol=1e-12)
+    torque, torque_2 = simulator.torques_at(recorded[-1:])
+    assert (torque[0], torque_2[0]) == (simulator.torque, simulator.torque_2)
+
+
+@pytest.mark.parametrize(
+    "states_out", [np.empty((9, 14)), np.empty((10, 16)), np.empty((14, 10)).T],
+    ids=["too few rows", "a self-synchronised state's size", "not C-contiguous"],
+)
+def test_a_wrong_states_out_is_refused_and_nothing_stepped(paper_params, states_out):
+    simulator = FixedStepSimulator("exact", paper_params)
+    with pytest.raises(ValueError, match=r"states_out: must be a C-contiguous \(10, 14\) array"):
+        simulator.advance(10, paper_params.omega, states_out=states_out)
+    assert simulator.step_count == 0
 
 
 @pytest.mark.parametrize(

@@ -156,6 +156,23 @@ def test_live_readings_equal_the_offline_ones(paper_params, paper_runs):
         assert_allclose(rate, offline.angular_velocity[row], rtol=1e-13, atol=1e-16)
 
 
+@pytest.mark.parametrize("drive", ["geared", "self_synchronised"])
+def test_a_tick_of_live_readings_equals_the_offline_ones(paper_params, drive):
+    # One call for samples that straddle a noise block (511, 512), as a simulator tick reads them.
+    params = paper_params.replace(drive=drive)
+    run = integrate.simulate(params, 1.1, setpoint_2=95.0 if drive == "self_synchronised" else None)
+    sensor_set = sensors.SensorSet.corners(params)
+    offline = sensors.read_trajectory(sensor_set, run)
+    rows = np.arange(505, 517)
+    steps = offline.index[rows] * sensor_set.steps_per_sample(1e-3)
+    live = sensors.LiveSensors(sensor_set, "exact", params)
+    force, rate = live.read_many(np.hstack([run.q[steps], run.qd[steps]]), run.setpoint[steps[0]],
+                                 offline.index[rows], None if run.setpoint_2 is None else run.setpoint_2[steps[0]])
+    assert force.shape == rate.shape == (rows.size, 4, 3)
+    assert_allclose(force, offline.linear_acceleration[rows], rtol=1e-13, atol=1e-13)
+    assert_allclose(rate, offline.angular_velocity[rows], rtol=1e-13, atol=1e-16)
+
+
 def test_zero_noise_gives_the_exact_readings(paper_params, paper_runs):
     quiet = sensors.SensorSet.corners(paper_params, accel_noise_density=0.0, accel_bias=0.0,
                                       gyro_noise_density=0.0, seed=7)

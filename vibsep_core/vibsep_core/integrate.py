@@ -593,28 +593,40 @@ class FixedStepSimulator:
         self._p = kernel_parameters(self.params, self.motor_enabled)
         self._update_torques()
 
-    def _run(self, t: float, n_steps: int) -> None:
-        """``n_steps`` RK4 steps of the kernel from time ``t`` at the current setpoints."""
+    def _run(self, t: float, n_steps: int, records: FloatArray | None) -> None:
+        """``n_steps`` RK4 steps of the kernel from time ``t`` at the current setpoints; the state
+        after each step into ``records`` (n_steps, state size) when given."""
+        every, out = (1, records) if records is not None else (n_steps, self._record)
         if self.self_synchronised:
             rk4_run_sync(VARIANT_CODE[self.variant], self.state, t, self.dt, n_steps, self._p,
                          self._times, np.array([self.setpoint]), self._times, np.array([self.setpoint_2]),
-                         n_steps, self._record)
+                         every, out)
         else:
             rk4_run(VARIANT_CODE[self.variant], self.state, t, self.dt, n_steps, self._p, self._times,
-                    np.array([self.setpoint]), n_steps, self._record)
+                    np.array([self.setpoint]), every, out)
+
+    def torques_at(self, states: ArrayLike) -> tuple[FloatArray, FloatArray]:
+        """Motor 1's and motor 2's torques (N m), shape (n,) each, at states (n, 14) or (n, 16)
+        and the last setpoints (motor 2's zeros for the geared drive)."""
+        states = np.asarray(states, dtype=float)
+        n = states.shape[1] // 2
+        torque = motor_torques(self.params, states[:, n + 6], self.setpoint, 1, self.motor_enabled[0])
+        torque_2 = (motor_torques(self.params, states[:, n + 7], self.setpoint_2, 2, self.motor_enabled[1])
+                    if self.self_synchronised else np.zeros(states.shape[0]))
+        return torque, torque_2
 
     def _update_torques(self) -> None:
-        n = self.state.size // 2
-        self.torque = float(motor_torques(self.params, self.state[n + 6], self.setpoint, 1, self.motor_enabled[0]))
-        self.torque_2 = (float(motor_torques(self.params, self.state[n + 7], self.setpoint_2, 2,
-                                             self.motor_enabled[1]))
-                         if self.self_synchronised else 0.0)
+        torque, torque_2 = self.torques_at(self.state[np.newaxis])
+        self.torque, self.torque_2 = float(torque[0]), float(torque_2[0])
 
-    def advance(self, n_steps: int, setpoint: float, setpoint_2: float | None = None) -> None:
+    def advance(self, n_steps: int, setpoint: float, setpoint_2: float | None = None,
+                states_out: FloatArray | None = None) -> None:
         """Integrate ``n_steps`` steps with the motor no-load speed ``setpoint`` (rad/s).
 
         ``setpoint_2``: motor 2's of the self-synchronised drive (rad/s); ``None`` puts both
         motors on one supply, ``setpoint * omega_2 / omega`` (ignored by the geared drive).
+        ``states_out``: C-contiguous (n_steps, state size) that receives the state after each
+        step (so a simulator tick's instants come out of one call).
 
         Raises
         ------
@@ -627,6 +639,10 @@ class FixedStepSimulator:
         """
         if n_steps < 1:
             return
+        if states_out is not None and (states_out.shape != (n_steps, self.state.size)
+                                       or not states_out.flags.c_contiguous):
+            raise ValueError(f"states_out: must be a C-contiguous ({n_steps}, {self.state.size}) array, got "
+                             f"shape {states_out.shape}")
         second = default_setpoint_2(self.params, setpoint) if setpoint_2 is None else setpoint_2
         for value in (setpoint, second):
             if not (math.isfinite(value) and value >= 0):
@@ -645,7 +661,7 @@ class FixedStepSimulator:
                     impacts.advance()
                     continue
                 count = min(until, n_steps - done)
-                self._run(now, count)
+                self._run(now, count, None if states_out is None else states_out[done:done + count])
                 done += count
         except ArithmeticError as error:
             self.state[:] = before

@@ -27,8 +27,8 @@ sigma_c^2 rate``. Each accelerometer axis has a constant bias drawn uniformly in
 ``k / rate`` on the simulation clock) is a function of the seed and ``k`` alone, so a live run
 and an offline run of the same motion read the same numbers.
 
-Two paths: :class:`LiveSensors` reads one state at a time for the live simulator (compiled,
-no per-sample allocations beyond the result), :func:`read_trajectory` reads a whole
+Two paths: :class:`LiveSensors` reads the states of a simulator tick for the live simulator
+(compiled, one pass for the tick's samples), :func:`read_trajectory` reads a whole
 :class:`vibsep_core.integrate.Trajectory` at the sensor rate.
 """
 
@@ -303,23 +303,6 @@ def _read_states(variant_code: int, rotations: FloatArray, q: FloatArray, q_dot:
 
 
 @numba.njit(cache=True)
-def _live_sample(variant_code: int, state: FloatArray, p: FloatArray, setpoint: float, rotation: FloatArray,
-                 positions: FloatArray, gravity: float, axes: FloatArray, work: model.Work, derivative: FloatArray,
-                 out: FloatArray) -> None:
-    model.state_derivative(variant_code, state, p, setpoint, work, derivative)
-    _read_sample(variant_code, rotation, state[:7], state[7:], derivative[7:], positions, gravity, axes, out)
-
-
-@numba.njit(cache=True)
-def _live_sample_sync(variant_code: int, state: FloatArray, p: FloatArray, setpoint: float, setpoint_2: float,
-                      rotation: FloatArray, positions: FloatArray, gravity: float, axes: FloatArray, work: model.Work,
-                      derivative: FloatArray, out: FloatArray) -> None:
-    """:func:`_live_sample` of the self-synchronised drive: state (16,), two motor setpoints."""
-    model.state_derivative_sync(variant_code, state, p, setpoint, setpoint_2, work, derivative)
-    _read_sample(variant_code, rotation, state[:8], state[8:], derivative[8:], positions, gravity, axes, out)
-
-
-@numba.njit(cache=True)
 def _trajectory_accelerations_sync(variant_code: int, states: FloatArray, p: FloatArray, setpoints: FloatArray,
                                    setpoints_2: FloatArray, out: FloatArray) -> None:
     """Generalised accelerations (n, 8) of the states (n, 16) of a self-synchronised run."""
@@ -503,8 +486,6 @@ class LiveSensors:
         self._p = model.kernel_parameters(params, motor_enabled)
         self._gravity = float(params.g)
         self._sync = model.is_self_synchronised(params)
-        self._work = model.new_work_sync() if self._sync else model.new_work()
-        self._derivative = np.empty(2 * model.n_dof(params))
 
     def read(self, state: ArrayLike, setpoint: float, index: int | None = None,
              setpoint_2: float | None = None) -> tuple[FloatArray, FloatArray]:
@@ -527,21 +508,50 @@ class LiveSensors:
         linear_acceleration, angular_velocity : numpy.ndarray
             Shape (n_sensors, 3) each, m/s^2 and rad/s, sensor axes (new arrays).
         """
-        out = np.empty((len(self._positions), 6))
-        state = np.asarray(state, dtype=float)
-        rotation = model.frame_rotation(self.variant, state[3:6])
+        force, rate = self.read_many(np.asarray(state, dtype=float)[np.newaxis], setpoint,
+                                     None if index is None else [index], setpoint_2)
+        return force[0], rate[0]
+
+    def read_many(self, states: ArrayLike, setpoint: float, indices: ArrayLike | None = None,
+                  setpoint_2: float | None = None) -> tuple[FloatArray, FloatArray]:
+        """Readings at several states of one setting (a simulator tick's samples), in one
+        compiled pass.
+
+        Parameters
+        ----------
+        states : numpy.ndarray, shape (n, 14), or (n, 16) for the self-synchronised drive
+        setpoint, setpoint_2 : float
+            As :meth:`read`, in effect at every state.
+        indices : array_like of int, shape (n,), optional
+            Sample numbers choosing the noise; None: the ideal readings.
+
+        Returns
+        -------
+        linear_acceleration, angular_velocity : numpy.ndarray
+            Shape (n, n_sensors, 3) each, m/s^2 and rad/s, sensor axes; row ``k`` is
+            :meth:`read` of ``states[k]``, ``indices[k]``.
+        """
+        states = np.ascontiguousarray(states, dtype=float)
+        n_dof = states.shape[1] // 2
+        q_ddot = np.empty((states.shape[0], n_dof))
+        setpoints = np.full(states.shape[0], float(setpoint))
         if self._sync:
             second = model.default_setpoint_2(self.params, setpoint) if setpoint_2 is None else float(setpoint_2)
-            _live_sample_sync(self._code, state, self._p, float(setpoint), second, rotation, self._positions,
-                              self._gravity, self._axes, self._work, self._derivative, out)
+            _trajectory_accelerations_sync(self._code, states, self._p, setpoints,
+                                           np.full(states.shape[0], second), q_ddot)
         else:
-            _live_sample(self._code, state, self._p, float(setpoint), rotation, self._positions, self._gravity,
-                         self._axes, self._work, self._derivative, out)
-        if index is not None and not self.sensors.noiseless:
-            block, row = divmod(int(index), NOISE_BLOCK_SAMPLES)
-            if block != self._block_number:
-                self._block = self.sensors.noise_block(block) * self._std
-                self._block[..., :3] += self._biases
-                self._block_number = block
-            out += self._block[row]
-        return out[:, :3], out[:, 3:]
+            _trajectory_accelerations(self._code, states, self._p, setpoints, q_ddot)
+        rotations = np.ascontiguousarray(model.frame_rotation(self.variant, states[:, 3:6]))
+        out = np.empty((states.shape[0], len(self._positions), 6))
+        _read_states(self._code, rotations, np.ascontiguousarray(states[:, :n_dof]),
+                     np.ascontiguousarray(states[:, n_dof:]), q_ddot, self._positions, self._gravity, self._axes,
+                     out)
+        if indices is not None and not self.sensors.noiseless:
+            for row, index in enumerate(np.asarray(indices, dtype=np.int64).tolist()):
+                block, within = divmod(index, NOISE_BLOCK_SAMPLES)
+                if block != self._block_number:
+                    self._block = self.sensors.noise_block(block) * self._std
+                    self._block[..., :3] += self._biases
+                    self._block_number = block
+                out[row] += self._block[within]
+        return out[..., :3], out[..., 3:]

@@ -9,8 +9,8 @@ catch-up is bounded (``max_catch_up_steps``); beyond it the lag is dropped and c
 overrun.
 
 Executor wake-ups, not the physics, set the node's CPU cost: several states per wake-up, the
-messages filled in place, and the per-state geometry computed for the states of a tick at once
-(closed-form quaternions, no matrix decomposition per sample).
+messages filled in place, and the physics, the IMU readings and the geometry each computed for
+the instants of a tick at once.
 """
 
 import functools
@@ -539,33 +539,39 @@ class SimulatorNode(Node):
                 self.get_logger().warning(f'realtime_priority: {self._scheduling}')
 
     def _advance_to(self, target_step: int) -> None:
-        """Integrate up to ``target_step``, publishing at every state and sensor instant passed."""
-        sim, per_state, sensors = self._sim, self._steps_per_state, self._live_sensors
-        per_sample = self._steps_per_sample if sensors is not None else None
-        while sim.step_count < target_step:
-            step = sim.step_count
-            n = min(per_state - step % per_state, target_step - step)
-            if per_sample is not None:
-                n = min(n, per_sample - step % per_sample)
+        """Integrate up to ``target_step`` in one call, then publish every state and sensor
+        instant passed.
+
+        The physics, the IMU readings and the state geometry each run once per tick over all of
+        its instants: broken at every instant, their Python overhead was most of the
+        simulator's own cost (py-spy, bench_floor.py).
+        """
+        sim = self._sim
+        first = sim.step_count
+        if target_step > first:
+            states = np.empty((target_step - first, sim.state.size))
             started = time.perf_counter()
             try:
-                sim.advance(n, self._setpoint, self._setpoint_2)
+                sim.advance(target_step - first, self._setpoint, self._setpoint_2, states_out=states)
             except DivergenceError as error:
                 self._recover_from(error)
-                break
-            self._step_wall_s += time.perf_counter() - started
-            self._steps_timed += n
-            if sensors is not None and per_sample is not None and sim.step_count % per_sample == 0:
-                self._publish_sensors(sensors, sim.step_count // per_sample)
-            if sim.step_count % per_state == 0:
-                self._record_state()
+            else:
+                self._step_wall_s += time.perf_counter() - started
+                self._steps_timed += target_step - first
+                steps = np.arange(first + 1, target_step + 1)
+                if self._live_sensors is not None:
+                    self._read_sensors(self._live_sensors, steps, states)
+                at_state = steps % self._steps_per_state == 0
+                torques, torques_2 = sim.torques_at(states[at_state])
+                self._state_batch.extend(zip(steps[at_state].tolist(), states[at_state],
+                                             torques.tolist(), torques_2.tolist(), strict=True))
         self._publish_states()
 
     def _recover_from(self, error: DivergenceError) -> None:
         """Keep running after an unstable step: the model parameters before the last change back.
 
-        States of this tick already recorded were finite and are published; time goes on, so the
-        published stream keeps its grid.
+        The tick's states are not published (the step was unstable for all of them); time goes
+        on from the tick's start, so the published stream keeps its grid.
         """
         self._divergences += 1
         # The steps since the change that made the step unstable grew wild before they overflowed:
@@ -668,19 +674,25 @@ class SimulatorNode(Node):
     def _motor_count(self) -> int:
         return 2 if self._sim.self_synchronised else 1
 
-    def _publish_sensors(self, sensors: LiveSensors, sample: int) -> None:
-        """Read every IMU at the current state, sample number ``sample``, for the tick's burst
-        (:meth:`_publish_states`); one sample in RATE_DIVISORS[IMU_RATE] while that is shed."""
-        if self._shedding.is_shed(shedding.IMU_RATE) and \
-                sample % shedding.RATE_DIVISORS[shedding.IMU_RATE]:
+    def _read_sensors(self, sensors: LiveSensors, steps: np.ndarray, states: np.ndarray) -> None:
+        """Read every IMU at the sensor instants among ``steps`` (the states after them, ``states``)
+        for the tick's burst (:meth:`_publish_states`); one sample in RATE_DIVISORS[IMU_RATE]
+        while that is shed."""
+        samples, within = np.divmod(steps, self._steps_per_sample)
+        chosen = within == 0
+        if self._shedding.is_shed(shedding.IMU_RATE):
+            chosen &= samples % shedding.RATE_DIVISORS[shedding.IMU_RATE] == 0
+        if not chosen.any():
             return
-        accelerations, rates = sensors.read(self._sim.state, self._sim.setpoint, sample,
-                                            setpoint_2=self._sim.setpoint_2)
-        sec, nanosec = divmod(self._sim_time_ns(), 1_000_000_000)
-        for (publisher, message, topic, local), acceleration, rate in zip(
-                self._sensor_pubs.values(), accelerations.tolist(), rates.tolist(), strict=True):
-            self._sensor_batch.append((publisher, message.fill(sec, nanosec, acceleration + rate),
-                                       topic, local))
+        accelerations, rates = sensors.read_many(states[chosen], self._sim.setpoint, samples[chosen],
+                                                 setpoint_2=self._sim.setpoint_2)
+        readings = np.concatenate((accelerations, rates), axis=2).tolist()  # (samples, sensors, 6)
+        dt = self._sim.dt
+        for step, sample_readings in zip(steps[chosen].tolist(), readings, strict=True):
+            sec, nanosec = divmod(round(step * dt * 1e9), 1_000_000_000)
+            for (publisher, message, topic, local), values in zip(
+                    self._sensor_pubs.values(), sample_readings, strict=True):
+                self._sensor_batch.append((publisher, message.fill(sec, nanosec, values), topic, local))
 
     def _publish(self, publisher: Publisher, name: str, message: Any) -> None:
         publisher.publish(message)
