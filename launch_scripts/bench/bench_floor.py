@@ -54,11 +54,13 @@ from vibsep_ros import interface
 from vibsep_ros.common.intake import Intake, drain
 from vibsep_ros.common.runtime import run
 from vibsep_ros.interface import profiles
+from vibsep_ros.nodes.simulator import PARAMETERS as SIMULATOR_PARAMETERS
 
 FLOOR_DOMAIN_ID = 201  # bench_ros's twin runs on 200
 NAMESPACE = '/bench'  # as bench_ros's twin: the same topic name lengths
 STATE_RATE = 200.0
-STATES_PER_TICK = 4
+#: The simulator's batching: state instants per timer wake-up (its parameter's default).
+STATES_PER_TICK = next(spec.default for spec in SIMULATOR_PARAMETERS if spec.name == 'states_per_tick')
 IMU_RATE = 500.0
 MARKER_RATE = 10.0
 SIFTING_POINTS = 9  # vibsep_core.model.default_sifting_grid of the shipped machine

@@ -1,7 +1,7 @@
 """Simulator node: the separator model integrated in real time, its state published over ROS 2.
 
 A steady-clock timer fires once per ``states_per_tick`` state periods (in wall time: the
-simulated period divided by the real-time factor; 4 x 5 ms by default). Each tick advances the
+simulated period divided by the real-time factor; 8 x 5 ms by default). Each tick advances the
 physics to where the wall clock says simulation time should be, publishing the state at every
 state instant it passes (stamps stay on the state period's grid) and the virtual IMUs at every
 sensor instant, so a late wake-up is caught up without gaps in the published streams. The
@@ -10,7 +10,10 @@ overrun.
 
 Executor wake-ups, not the physics, set the node's CPU cost: several states per wake-up, the
 messages filled in place, and the physics, the IMU readings and the geometry each computed for
-the instants of a tick at once.
+the instants of a tick at once. A wake-up's work runs from cold caches (the 20 steps of a 50 Hz
+tick took 290 us when called every 20 ms, 42 us back to back), so each wake-up costs far more
+than the work it does: 8 states a wake-up instead of 4 took the simulator from 17 to 12 % of a
+core (RESULTS.md).
 """
 
 import functools
@@ -110,7 +113,7 @@ PARAMETERS = (
     ParameterSpec('max_catch_up_steps', 1000, 'Most physics steps one late tick may integrate to '
                   'catch up; beyond it the lag is dropped and counted as an overrun.',
                   integer=(1, 1_000_000)),
-    ParameterSpec('states_per_tick', 4, 'State instants per timer wake-up: the tick timer runs at '
+    ParameterSpec('states_per_tick', 8, 'State instants per timer wake-up: the tick timer runs at '
                   'state_rate / this (fewer wake-ups cost less CPU; states are published up to '
                   'this many periods late).', integer=(1, 100)),
     ParameterSpec('publish_clock', True, 'Publish /clock from simulation time (for use_sim_time '
@@ -543,8 +546,7 @@ class SimulatorNode(Node):
         instant passed.
 
         The physics, the IMU readings and the state geometry each run once per tick over all of
-        its instants: broken at every instant, their Python overhead was most of the
-        simulator's own cost (py-spy, bench_floor.py).
+        its instants.
         """
         sim = self._sim
         first = sim.step_count
