@@ -5,8 +5,9 @@ on another DDS domain so the two graphs do not meet:
 
 - a floor publisher: the simulator's message set (pose, twist, joint states, sifting points,
   /clock at 200 Hz, the markers at 10 Hz, four 500 Hz ``Imu`` streams, /diagnostics at 1 Hz)
-  with the simulator's types, serialized sizes, QoS and batching (one 50 Hz steady timer: four
-  state instants and ten samples per IMU per wake-up), the bytes serialized once and published
+  with the simulator's types, serialized sizes, QoS and batching (one steady timer at the
+  simulator's tick: its ``states_per_tick`` state instants and the IMU samples between them per
+  wake-up), the bytes serialized once and published
   as they are, on the simulator's executor (``EventsExecutor``) and spin loop
   (``vibsep_ros.common.runtime.run``);
 - one bare reader per reading node, each with that node's topics, intake
@@ -52,7 +53,7 @@ from rclpy.serialization import deserialize_message, serialize_message
 
 from vibsep_ros import interface
 from vibsep_ros.common.intake import Intake, drain
-from vibsep_ros.common.runtime import run
+from vibsep_ros.common.runtime import default_value, run
 from vibsep_ros.interface import profiles
 from vibsep_ros.nodes.simulator import PARAMETERS as SIMULATOR_PARAMETERS
 
@@ -60,7 +61,7 @@ FLOOR_DOMAIN_ID = 201  # bench_ros's twin runs on 200
 NAMESPACE = '/bench'  # as bench_ros's twin: the same topic name lengths
 STATE_RATE = 200.0
 #: The simulator's batching: state instants per timer wake-up (its parameter's default).
-STATES_PER_TICK = next(spec.default for spec in SIMULATOR_PARAMETERS if spec.name == 'states_per_tick')
+STATES_PER_TICK = default_value(SIMULATOR_PARAMETERS, 'states_per_tick')
 IMU_RATE = 500.0
 MARKER_RATE = 10.0
 SIFTING_POINTS = 9  # vibsep_core.model.default_sifting_grid of the shipped machine

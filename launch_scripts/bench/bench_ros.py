@@ -487,8 +487,8 @@ REAL_TIME_LAG_MS = 1e3 * shedding.SIMULATOR_SETTINGS.high
 def holds_in_real_time(rows):
     """:func:`holds` with the window's mean RTF within 0.1 % of 1 and no state published more
     than :data:`REAL_TIME_LAG_MS` late, instead of every 1 s report's RTF >= 0.99: the simulator
-    advances in ticks of 20 ms (four states at 200 Hz), so a report that falls just before a tick
-    instead of just after it reads 0.98 with no state late at all."""
+    advances in ticks (40 ms by default: eight states at 200 Hz), so a report that falls just
+    before a tick instead of just after it reads 0.96 with no state late at all."""
     return all(abs(r['mean_rtf'] - 1.0) < 1e-3 and r['worst_lag_ms'] <= REAL_TIME_LAG_MS
                and r['overruns'] == 0 and r['lost'] == 0 for r in rows)
 

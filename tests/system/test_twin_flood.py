@@ -21,7 +21,9 @@ from rclpy.qos import qos_profile_parameters
 from twin_harness import Probe, Twin
 
 from vibsep_ros import interface
+from vibsep_ros.common.runtime import default_value
 from vibsep_ros.interface import profiles
+from vibsep_ros.nodes.simulator import PARAMETERS as SIMULATOR_PARAMETERS
 
 pytestmark = pytest.mark.twin  # every test here starts whole twins (twin.sh)
 
@@ -30,6 +32,8 @@ FLOOD_S = float(os.environ.get('VIBSEP_FLOOD_S', '2'))
 COMMAND_RATE_HZ = 10_000.0
 PARAMETER_RATE_HZ = 100.0
 LAST_COMMAND = 66.5  # rad/s, valid and unlike any other command sent
+#: The simulator's tick, s: one tick in a 1 s report is the resolution of the achieved RTF.
+TICK_S = default_value(SIMULATOR_PARAMETERS, 'states_per_tick') / default_value(SIMULATOR_PARAMETERS, 'state_rate')
 #: Every fifth parameter set asks for this trail_duration, out of its range and refused.
 OUT_OF_RANGE_TRAIL = -1.0
 # Every tenth command is invalid (refused, the previous valid one stays).
@@ -126,10 +130,10 @@ def test_flood_of_commands_and_parameter_sets(twin):
              if successful != (value != OUT_OF_RANGE_TRAIL)]
     assert not wrong, f'{len(wrong)} of {sets} parameter sets answered wrongly (index, value, successful): {wrong[:5]}'
     assert any(value == OUT_OF_RANGE_TRAIL for value, _ in answers)
-    # The simulator is back at RTF 1 after (whatever it went through during the flood): one
-    # 20 ms tick in a 1 s report is the resolution of the achieved RTF.
+    # The simulator is back at RTF 1 after (whatever it went through during the flood), to the
+    # resolution of a 1 s report (one tick) and a millisecond of timer jitter.
     def recovered():
-        return any(abs(float(r['real_time_factor_achieved']) - 1.0) <= 0.021
+        return any(abs(float(r['real_time_factor_achieved']) - 1.0) <= TICK_S + 0.001
                    for r in simulator_reports(probe))
 
     probe.clear()

@@ -147,7 +147,7 @@ def test_a_cut_link_heals_without_the_twin_noticing(domain_id, hosts, tmp_path):
         after = listened(output)[1][-1]
         print(f'RTF over the cut {rtf:.5f} ({span_s:.1f} s of poses), overruns {after[3]:g}')
         # Tolerance: the smallest publication lag in each 1 s window is a prompt tick's, within
-        # a few ms of the other's (a 20 ms tick publishes 4 states at once: the newest is the
+        # a few ms of the other's (a tick publishes its states at once: the newest is the
         # prompt one).
         assert abs(rtf - 1.0) < 0.02 / span_s
         assert after[3] == before[3] == 0

@@ -172,6 +172,15 @@ def _parameter_type(value: object) -> int:
     raise TypeError(f'default: must be a bool, int, float, str or list of them (got {value!r})')
 
 
+def default_value(table: Sequence[ParameterSpec], name: str) -> Any:
+    """The default of parameter ``name`` in ``table`` (for what must follow it: benchmarks,
+    tests)."""
+    for spec in table:
+        if spec.name == name:
+            return spec.default
+    raise KeyError(f'{name}: no such parameter in the table')
+
+
 def declare_parameters(node: Node, table: Sequence[ParameterSpec]) -> None:
     """Declare every parameter of ``table`` on ``node``, typed and with its range."""
     for spec in table:
