@@ -7,9 +7,8 @@ on another DDS domain so the two graphs do not meet:
   /clock at 200 Hz, the markers at 10 Hz, four 500 Hz ``Imu`` streams, /diagnostics at 1 Hz)
   with the simulator's types, serialized sizes, QoS and batching (one steady timer at the
   simulator's tick: its ``states_per_tick`` state instants and the IMU samples between them per
-  wake-up), the bytes serialized once and published
-  as they are, on the simulator's executor (``EventsExecutor``) and spin loop
-  (``vibsep_ros.common.runtime.run``);
+  wake-up), the bytes serialized once and published as they are, on the simulator's executor
+  (``EventsExecutor``) and spin loop (``vibsep_ros.common.runtime.run``);
 - one bare reader per reading node, each with that node's topics, intake
   (``vibsep_ros.common.intake``: raw or deserialized takes), drain period and executor,
   throwing away what it takes: logger (every topic, raw, 0.05 s, ``SingleThreadedExecutor``),

@@ -564,9 +564,10 @@ class SimulatorNode(Node):
                 if self._live_sensors is not None:
                     self._read_sensors(self._live_sensors, steps, states)
                 at_state = steps % self._steps_per_state == 0
-                torques, torques_2 = sim.torques_at(states[at_state])
-                self._state_batch.extend(zip(steps[at_state].tolist(), states[at_state],
-                                             torques.tolist(), torques_2.tolist(), strict=True))
+                recorded = states[at_state]
+                torques, torques_2 = sim.torques_at(recorded)
+                self._state_batch.extend(zip(steps[at_state].tolist(), recorded, torques.tolist(),
+                                             torques_2.tolist(), strict=True))
         self._publish_states()
 
     def _recover_from(self, error: DivergenceError) -> None:
@@ -598,6 +599,10 @@ class SimulatorNode(Node):
         self._anchor()
 
     # -- publishing ------------------------------------------------------------------------
+
+    def _step_ns(self, step: int) -> int:
+        """Simulation time of step number ``step``, ns: the stamp of what is published there."""
+        return round(step * self._sim.dt * 1e9)
 
     def _sim_time_ns(self) -> int:
         return round(self._sim.t * 1e9)
@@ -633,7 +638,7 @@ class SimulatorNode(Node):
         rates = conversions.vector_to_ros(frame_angular_velocity(variant, states)).tolist()
         points = conversions.vector_to_ros(body_points(variant, states[:, :6], self._sifting_local))
         for index, (step, state, torque, torque_2) in enumerate(batch):
-            stamp_ns = round(step * self._sim.dt * 1e9)
+            stamp_ns = self._step_ns(step)
             sec, nanosec = divmod(stamp_ns, 1_000_000_000)
             quaternion = quaternions[index]
             self._publish(self._pose_pub, interface.FRAME_POSE, self._pose_bytes.fill(
@@ -689,9 +694,8 @@ class SimulatorNode(Node):
         accelerations, rates = sensors.read_many(states[chosen], self._sim.setpoint, samples[chosen],
                                                  setpoint_2=self._sim.setpoint_2)
         readings = np.concatenate((accelerations, rates), axis=2).tolist()  # (samples, sensors, 6)
-        dt = self._sim.dt
         for step, sample_readings in zip(steps[chosen].tolist(), readings, strict=True):
-            sec, nanosec = divmod(round(step * dt * 1e9), 1_000_000_000)
+            sec, nanosec = divmod(self._step_ns(step), 1_000_000_000)
             for (publisher, message, topic, local), values in zip(
                     self._sensor_pubs.values(), sample_readings, strict=True):
                 self._sensor_batch.append((publisher, message.fill(sec, nanosec, values), topic, local))
